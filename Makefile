@@ -1,0 +1,46 @@
+# kinbot — every entry point people and CI use. Each target runs `setup` first (idempotent).
+SHELL := /bin/bash
+PY := .venv/bin/python
+ROUTER ?= tcp/127.0.0.1:7447
+ROBOT ?= r1
+X ?= 6.0
+Y ?= 3.5
+
+.PHONY: setup test test-firmware test-python lint bench router demo up goal map replay clean
+
+setup:
+	@./deploy/setup.sh
+
+test: setup
+	@./deploy/run_tests.sh
+
+test-firmware:
+	@$(MAKE) -s -C firmware test
+
+lint: setup
+	@$(PY) -m ruff check common services tests
+	@$(PY) -m ruff format --check common services tests
+	@$(PY) -m mypy
+
+bench: setup
+	@$(PY) -m tests.bench
+
+router: setup
+	@$(PY) -m common.router --listen $(ROUTER)
+
+# the main job: a whole mission in the simulator (see README)
+demo: setup
+	@$(PY) -m services.demo
+
+up: setup
+	@$(PY) -m services.launch
+
+goal: setup
+	@.venv/bin/zenoh --mode client --connect $(ROUTER) put -k kinbot/$(ROBOT)/goal --encoder msgpack -v '{"x": $(X), "y": $(Y)}'
+
+replay: setup
+	@$(PY) -m services.recorder replay $(FILE) --connect $(ROUTER)
+
+clean:
+	rm -rf .bench .pytest_cache .mypy_cache .ruff_cache
+	-$(MAKE) -s -C firmware clean

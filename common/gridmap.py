@@ -1,0 +1,194 @@
+"""2D occupancy grid shared by the map store, planner, localiser and evaluators.
+
+Frame and indexing: `occ[iy, ix]`, row 0 at the *lowest* y (the map frame's origin is the lower
+left corner of cell (0, 0), as in ROS `nav_msgs/OccupancyGrid`). Cell centres are at
+`origin + (i + 0.5) * resolution_m`. Values follow ROS: FREE = 0, OCCUPIED = 100, UNKNOWN = -1.
+
+File format: ROS map_server YAML + PGM/PNG (trinary mode). The image stores row 0 at the *top*,
+so reading and writing flip it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from scipy import ndimage
+
+FREE = 0
+OCCUPIED = 100
+UNKNOWN = -1
+
+
+class MapFormatError(ValueError):
+    """A map file that cannot be read as a map_server map; the message names file and field."""
+
+
+@dataclass
+class GridMap:
+    occ: np.ndarray  # int8 [H, W]: FREE / OCCUPIED / UNKNOWN
+    resolution_m: float
+    origin_xy_m: tuple[float, float] = (0.0, 0.0)
+    version: int = 0
+    _nav_cache: dict[float, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self.occ = np.ascontiguousarray(self.occ, dtype=np.int8)
+        if self.occ.ndim != 2 or self.occ.size == 0:
+            raise ValueError(f"occupancy grid must be a non-empty 2D array, got {self.occ.shape}")
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0):
+            raise ValueError(f"resolution_m must be positive, got {self.resolution_m}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.occ.shape  # type: ignore[return-value]
+
+    @property
+    def width_m(self) -> float:
+        return self.occ.shape[1] * self.resolution_m
+
+    @property
+    def height_m(self) -> float:
+        return self.occ.shape[0] * self.resolution_m
+
+    def free(self) -> np.ndarray:
+        return self.occ == FREE
+
+    def navigable(self, robot_radius_m: float) -> np.ndarray:
+        """Free cells whose centre is at least `robot_radius_m` from any non-free cell's edge.
+
+        Unknown counts as not navigable. Cached per radius; call `invalidate()` after editing occ.
+        """
+        key = round(float(robot_radius_m), 6)
+        nav = self._nav_cache.get(key)
+        if nav is None:
+            free = self.free()
+            if robot_radius_m <= 0:
+                nav = free
+            else:
+                # distance (cells) from each free cell centre to the nearest non-free cell centre;
+                # the blocking cell's edge is half a cell closer.
+                dist_m = ndimage.distance_transform_edt(free) * self.resolution_m
+                nav = free & (dist_m - 0.5 * self.resolution_m >= robot_radius_m)
+            nav.setflags(write=False)
+            self._nav_cache[key] = nav
+        return nav
+
+    def invalidate(self) -> None:
+        self._nav_cache.clear()
+
+    def world_to_cell(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """(ix, iy) of the cell containing the point; may be outside the grid."""
+        ix = math.floor((x_m - self.origin_xy_m[0]) / self.resolution_m)
+        iy = math.floor((y_m - self.origin_xy_m[1]) / self.resolution_m)
+        return ix, iy
+
+    def cell_to_world(self, ix: float, iy: float) -> tuple[float, float]:
+        """Centre of cell (ix, iy) in metres."""
+        return (
+            self.origin_xy_m[0] + (ix + 0.5) * self.resolution_m,
+            self.origin_xy_m[1] + (iy + 0.5) * self.resolution_m,
+        )
+
+    def in_bounds(self, ix: int, iy: int) -> bool:
+        return 0 <= ix < self.occ.shape[1] and 0 <= iy < self.occ.shape[0]
+
+    def resampled(self, resolution_m: float) -> GridMap:
+        """The same area at another cell size; a coarse cell is free only if all it covers is free,
+        occupied if any of it is occupied, unknown otherwise."""
+        f = resolution_m / self.resolution_m
+        h = max(1, math.ceil(self.occ.shape[0] / f))
+        w = max(1, math.ceil(self.occ.shape[1] / f))
+        iy = np.minimum((np.arange(self.occ.shape[0]) / f).astype(int), h - 1)
+        ix = np.minimum((np.arange(self.occ.shape[1]) / f).astype(int), w - 1)
+        occ_any = np.zeros((h, w), bool)
+        nonfree_any = np.zeros((h, w), bool)
+        np.logical_or.at(occ_any, (iy[:, None], ix[None, :]), self.occ == OCCUPIED)
+        np.logical_or.at(nonfree_any, (iy[:, None], ix[None, :]), self.occ != FREE)
+        out = np.full((h, w), UNKNOWN, np.int8)
+        out[~nonfree_any] = FREE
+        out[occ_any] = OCCUPIED
+        return GridMap(out, resolution_m, self.origin_xy_m, self.version)
+
+
+def load_map_server(yaml_path: str | os.PathLike[str]) -> GridMap:
+    """Read a ROS map_server map (YAML + PGM/PNG, trinary interpretation)."""
+    yaml_path = Path(yaml_path)
+    try:
+        meta = yaml.safe_load(yaml_path.read_text())
+    except FileNotFoundError:
+        raise MapFormatError(f"{yaml_path}: no such map file") from None
+    except yaml.YAMLError as e:
+        raise MapFormatError(f"{yaml_path}: not valid YAML: {e}") from None
+    if not isinstance(meta, dict):
+        raise MapFormatError(f"{yaml_path}: expected a mapping with image, resolution, origin")
+    for key in ("image", "resolution", "origin"):
+        if key not in meta:
+            raise MapFormatError(f"{yaml_path}: missing field '{key}'")
+    try:
+        res = float(meta["resolution"])
+        origin = [float(v) for v in meta["origin"]]
+        negate = int(meta.get("negate", 0))
+        occ_t = float(meta.get("occupied_thresh", 0.65))
+        free_t = float(meta.get("free_thresh", 0.196))
+    except (TypeError, ValueError) as e:
+        raise MapFormatError(f"{yaml_path}: bad numeric field: {e}") from None
+    if len(origin) < 2 or not all(math.isfinite(v) for v in origin) or res <= 0:
+        raise MapFormatError(f"{yaml_path}: 'origin' must be [x, y, yaw] and resolution > 0")
+    if len(origin) >= 3 and abs(origin[2]) > 1e-9:
+        raise MapFormatError(f"{yaml_path}: rotated maps (origin yaw {origin[2]}) unsupported")
+    img_path = Path(meta["image"])
+    if not img_path.is_absolute():
+        img_path = yaml_path.parent / img_path
+    img = cv2.imread(str(img_path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise MapFormatError(f"{yaml_path}: image '{img_path}' missing or unreadable")
+    if img.ndim == 3:
+        img = img[..., :3].mean(axis=2)
+    scale = 65535.0 if img.dtype == np.uint16 else 255.0
+    v = img.astype(np.float64) / scale
+    p = v if negate else 1.0 - v  # probability of occupancy
+    occ = np.full(p.shape, UNKNOWN, np.int8)
+    occ[p > occ_t] = OCCUPIED
+    occ[p < free_t] = FREE
+    return GridMap(np.flipud(occ), res, (origin[0], origin[1]))
+
+
+def save_map_server(grid: GridMap, folder: str | os.PathLike[str], name: str = "map") -> Path:
+    """Write `name.yaml` + `name.pgm` into folder (each file atomically); returns the YAML path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    img = np.full(grid.occ.shape, 205, np.uint8)
+    img[grid.occ == FREE] = 254
+    img[grid.occ == OCCUPIED] = 0
+    pgm = folder / f"{name}.pgm"
+    ok, buf = cv2.imencode(".pgm", np.flipud(img))
+    if not ok:
+        raise OSError(f"could not encode {pgm}")
+    _atomic_write(pgm, buf.tobytes())
+    meta = {
+        "image": pgm.name,
+        "mode": "trinary",
+        "resolution": float(grid.resolution_m),
+        "origin": [float(grid.origin_xy_m[0]), float(grid.origin_xy_m[1]), 0.0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+    }
+    out = folder / f"{name}.yaml"
+    _atomic_write(out, yaml.safe_dump(meta, sort_keys=False).encode())
+    return out
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)

@@ -1,0 +1,47 @@
+"""A zenoh router in a Python process: `python -m common.router [--listen tcp/127.0.0.1:7447]`.
+
+Reads `deploy/zenoh/router.json5` (multicast scouting off) and applies the same bus flags as every
+service. Prints `router listening on ...` once ready, runs until SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+
+import zenoh
+
+from common.bus import DEPLOY_ZENOH, zenoh_config
+from common.errors import BusError
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m common.router", description=__doc__)
+    p.add_argument("--config", default=DEPLOY_ZENOH / "router.json5")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT")
+    p.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE")
+    args = p.parse_args(argv)
+    try:
+        conf = zenoh_config(args)
+        conf.insert_json5("mode", json.dumps("router"))
+        session = zenoh.open(conf)
+    except (BusError, zenoh.ZError) as e:
+        print(f"router: {e}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    endpoints = json.loads(conf.get_json("listen/endpoints"))
+    print(f"router listening on {', '.join(endpoints)}", flush=True)
+    stop.wait()
+    session.close()
+    print("router stopped", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,173 @@
+"""The service runner: config, bus session, liveliness, stats, logging and clean shutdown.
+
+    def run(cfg: PlannerConfig, ctx: Context) -> None:   # returns once ctx.stop is set
+        ...
+
+    if __name__ == "__main__":
+        sys.exit(service.main("planner", PlannerConfig, run))
+
+SIGINT/SIGTERM set `ctx.stop`; `run` is expected to return promptly, after which the liveliness
+token is withdrawn and the session closed. If that takes longer than `shutdown_timeout_s` the
+process exits hard (status 3) so that no supervisor waits on a stuck service.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+from common import config
+from common.bus import Bus, add_bus_args, bus_from_args
+from common.errors import KinbotError
+
+T = TypeVar("T")
+_exited = threading.Event()  # set once run_service has closed everything
+
+
+class LogfmtFormatter(logging.Formatter):
+    """`ts=... level=INFO service=planner msg="..." key=value` — one event per line."""
+
+    def __init__(self, service: str) -> None:
+        super().__init__()
+        self.service = service
+
+    def format(self, record: logging.LogRecord) -> str:
+        ts = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))
+        msg = record.getMessage().replace('"', "'")
+        line = f'ts={ts}.{int(record.msecs):03d}Z level={record.levelname} service={self.service} msg="{msg}"'
+        for k, v in getattr(record, "fields", {}).items():
+            line += f" {k}={v}"
+        if record.exc_info:
+            line += " exc=" + repr(self.formatException(record.exc_info))
+        return line
+
+
+def setup_logging(service: str, level: str = "INFO") -> logging.Logger:
+    h = logging.StreamHandler(sys.stderr)
+    h.setFormatter(LogfmtFormatter(service))
+    root = logging.getLogger()
+    root.handlers[:] = [h]
+    root.setLevel(level.upper())
+    return logging.getLogger(f"kinbot.{service}")
+
+
+@dataclass
+class Context:
+    name: str
+    bus: Bus
+    log: logging.Logger
+    stop: threading.Event = field(default_factory=threading.Event)
+    started_s: float = field(default_factory=time.monotonic)
+    # extra figures for the stats reply, e.g. {"frames_gaps": 3}
+    extra_stats: Callable[[], dict[str, Any]] = lambda: {}
+
+    @property
+    def robot(self) -> str:
+        return self.bus.robot
+
+    def running(self) -> bool:
+        return not self.stop.is_set()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Sleep until stop (True) or the timeout (False)."""
+        return self.stop.wait(timeout_s)
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "stamp_ns": time.time_ns(),
+            "service": self.name,
+            "robot": self.robot,
+            "uptime_s": time.monotonic() - self.started_s,
+            **self.bus.counters.snapshot(),
+            "extra": self.extra_stats(),
+        }
+
+
+def add_service_args(parser: argparse.ArgumentParser) -> None:
+    add_bus_args(parser)
+    g = parser.add_argument_group("service")
+    g.add_argument("--params", type=Path, help=f"parameter file (default {config.PARAMS})")
+    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one parameter of this service")  # fmt: skip
+    g.add_argument("--log-level", default=os.environ.get("KINBOT_LOG_LEVEL", "INFO"))
+
+
+def install_stop(stop: threading.Event, log: logging.Logger, timeout_s: float) -> None:
+    """SIGINT/SIGTERM → stop.set(); a second signal or a stuck shutdown exits hard."""
+
+    def hard_exit() -> None:
+        if not _exited.wait(timeout_s):
+            log.error("shutdown took longer than %.1f s, exiting hard", timeout_s)
+            logging.shutdown()
+            os._exit(3)
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        if stop.is_set():
+            os._exit(130)
+        log.info("stopping on %s", signal.Signals(signum).name)
+        stop.set()
+        threading.Thread(target=hard_exit, daemon=True).start()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+
+def run_service(
+    name: str,
+    cfg_cls: type[T],
+    run: Callable[[T, Context], None],
+    args: argparse.Namespace,
+    shutdown_timeout_s: float = 1.8,
+) -> int:
+    """Load the config, open the bus, announce liveliness and stats, call `run`, close."""
+    log = setup_logging(name, args.log_level)
+    try:
+        cfg = config.load(cfg_cls, name, args.params, config.parse_overrides(args.set))
+        bus = bus_from_args(args)
+    except KinbotError as e:
+        log.error("%s", e)
+        return 2
+    ctx = Context(name, bus, log)
+    install_stop(ctx.stop, log, shutdown_timeout_s)
+    token = bus.token(f"kinbot/{bus.robot}/health/{name}")
+    bus.queryable(f"kinbot/{bus.robot}/{name}/stats", "Stats", lambda _r, _k, _p: ctx.stats())
+    log.info("started (robot %s)", bus.robot)
+    code = 0
+    try:
+        run(cfg, ctx)
+    except KinbotError as e:
+        log.error("%s", e)
+        code = 2
+    except Exception:
+        log.exception("crashed")
+        code = 1
+    finally:
+        ctx.stop.set()
+        try:
+            token.undeclare()
+        finally:
+            bus.close()
+        log.info("stopped")
+        _exited.set()
+    return code
+
+
+def main(
+    name: str,
+    cfg_cls: type[T],
+    run: Callable[[T, Context], None],
+    argv: list[str] | None = None,
+    shutdown_timeout_s: float = 1.8,
+) -> int:
+    parser = argparse.ArgumentParser(prog=f"python -m services.{name}")
+    add_service_args(parser)
+    return run_service(name, cfg_cls, run, parser.parse_args(argv), shutdown_timeout_s)

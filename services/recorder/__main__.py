@@ -1,0 +1,105 @@
+"""python -m services.recorder {record,info,replay,recover} ..."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from common import service
+from common.bus import add_bus_args, bus_from_args
+from common.errors import KinbotError
+from services.recorder.mcapfile import RecordingError, recover, summarise
+from services.recorder.record import RecorderConfig, record
+from services.recorder.replay import replay
+
+
+def _cmd_record(args: argparse.Namespace) -> int:
+    if args.keys:
+        args.set.append(f"keys={args.keys}")
+    return service.run_service(
+        "recorder", RecorderConfig, lambda cfg, ctx: record(cfg, ctx, args.out), args,
+        shutdown_timeout_s=10.0,
+    )  # fmt: skip
+
+
+def _cmd_info(args: argparse.Namespace) -> int:
+    s = summarise(args.file)
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    print(f"{s['file']}: {s['messages']} messages, {s['duration_s']:.2f} s, {s['chunks']} chunks, "
+          f"{s['bytes'] / 1e6:.2f} MB, from {s['recorded_at']} UTC")  # fmt: skip
+    print(f"schemas: {', '.join(s['schemas']) or '-'}")
+    print(f"{'key':<40} {'schema':<16} {'messages':>9} {'rate Hz':>9}")
+    for c in s["channels"]:
+        print(f"{c['key']:<40} {c['schema'] or '-':<16} {c['messages']:>9} {c['rate_hz']:>9.2f}")
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    rules = []
+    for r in args.remap:
+        old, sep, new = r.partition("=")
+        if not sep:
+            raise SystemExit(f"--remap expects OLD=NEW, got {r!r}")
+        rules.append((old, new))
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    bus = bus_from_args(args)
+    try:
+        n = replay(bus, args.file, stop, args.rate, args.loop, args.start, args.keys, rules)
+    finally:
+        bus.close()
+    print(f"replayed {n} messages", file=sys.stderr)
+    return 0
+
+
+def _cmd_recover(args: argparse.Namespace) -> int:
+    r = recover(args.broken, args.out)
+    print(f"recovered {r['messages']} messages on {r['channels']} channels into {args.out} "
+          f"({r['note']})")  # fmt: skip
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m services.recorder", description="MCAP record/replay"
+    )
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("record", help="record a key expression to MCAP")
+    r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--keys", help="key expression (default kinbot/**)")
+    service.add_service_args(r)
+    r.set_defaults(fn=_cmd_record)
+    i = sub.add_parser("info", help="channels, schemas, counts, rates, duration")
+    i.add_argument("file", type=Path)
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(fn=_cmd_info)
+    rp = sub.add_parser("replay", help="publish a recording with its original timing")
+    rp.add_argument("file", type=Path)
+    rp.add_argument("--rate", type=float, default=1.0)
+    rp.add_argument("--loop", action="store_true")
+    rp.add_argument("--start", type=float, default=0.0, metavar="SECONDS")
+    rp.add_argument("--keys", default=None)
+    rp.add_argument("--remap", action="append", default=[], metavar="OLD=NEW")
+    add_bus_args(rp)
+    rp.set_defaults(fn=_cmd_replay)
+    rc = sub.add_parser("recover", help="turn a file whose writer died into a valid one")
+    rc.add_argument("broken", type=Path)
+    rc.add_argument("out", type=Path)
+    rc.set_defaults(fn=_cmd_recover)
+    args = p.parse_args(argv)
+    try:
+        return int(args.fn(args))
+    except (RecordingError, KinbotError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""Fixtures: a real zenoh router on a free loopback port, and child processes that are always
+torn down (by process group)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+
+from common.bus import Bus
+from tests.support import PY, Proc, free_port, open_bus
+
+
+@pytest.fixture
+def procs(tmp_path: Path) -> Iterator[Callable[..., Proc]]:
+    started: list[Proc] = []
+
+    def spawn(*args: str, env: dict[str, str] | None = None) -> Proc:
+        p = Proc(list(args), tmp_path / f"proc{len(started)}.log", env)
+        started.append(p)
+        return p
+
+    yield spawn
+    for p in reversed(started):
+        p.stop()
+
+
+@pytest.fixture
+def router(procs: Callable[..., Proc]) -> str:
+    """Endpoint of a fresh router on a free loopback port (never 7447)."""
+    for _ in range(3):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        r = procs(PY, "-m", "common.router", "--listen", endpoint)
+        try:
+            r.wait_for("router listening", 20)
+            return endpoint
+        except AssertionError:
+            r.stop()
+    raise AssertionError("could not start a router")
+
+
+@pytest.fixture
+def bus(router: str) -> Iterator[Bus]:
+    b = open_bus(router)
+    yield b
+    b.close()

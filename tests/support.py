@@ -1,0 +1,106 @@
+"""Test support: real child processes in their own process group, loopback ports, bus helpers."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from common.bus import Bus, ZenohTransport, zenoh_config
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+PY = sys.executable
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Proc:
+    """A child process in its own session/process group; `stop()` signals the whole group."""
+
+    def __init__(self, args: list[str], log: Path, env: dict[str, str] | None = None) -> None:
+        self.args = args
+        self.log_path = log
+        self._log = open(log, "wb")
+        self.p = subprocess.Popen(
+            args, cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+        )  # fmt: skip
+
+    def output(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")
+
+    def wait_for(self, text: str, timeout_s: float = 20.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if text in self.output():
+                return
+            if self.p.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"{self.args} never printed {text!r}; output:\n{self.output()}")
+
+    def signal(self, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(self.p.pid, sig)
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        if self.p.poll() is None:
+            self.signal(signal.SIGTERM)
+            try:
+                self.p.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                self.p.wait()
+        self.signal(signal.SIGKILL)  # anything the child left behind in its group
+        self._log.close()
+        return self.p.returncode
+
+
+def bus_args(endpoint: str, robot: str = "r1") -> list[str]:
+    return ["--connect", endpoint, "--robot", robot]
+
+
+def open_bus(endpoint: str, robot: str = "r1") -> Bus:
+    ns = argparse.Namespace(config=None, connect=[endpoint], listen=None, cfg=[], robot=robot)
+    return Bus(ZenohTransport(zenoh_config(ns)), robot)
+
+
+def wait_until(pred, timeout_s: float = 10.0, step_s: float = 0.02) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return bool(pred())
+
+
+def sync(tx: Bus, rx: Bus, timeout_s: float = 10.0) -> None:
+    """Return once samples from `tx` reach subscriptions `rx` declared before this call.
+
+    Declarations travel in order, so a probe subscription declared last being routed means the
+    earlier ones are too.
+    """
+    import uuid
+
+    key = f"test/sync/{uuid.uuid4().hex}"
+    seen = threading.Event()
+    rx.subscribe_raw(key, lambda k, p: seen.set())
+    deadline = time.monotonic() + timeout_s
+    while not seen.is_set():
+        if time.monotonic() > deadline:
+            raise AssertionError("subscriptions never reached the publisher")
+        tx.transport.put(key, b"probe")
+        seen.wait(0.05)
