@@ -1,0 +1,17 @@
+"""Localiser: Monte Carlo localisation of the robot on the site's 2D grid map.
+
+Algorithm modules (no bus, no zenoh):
+
+- `motion`      odometry motion model (differential drive, alpha1..4 noise), vectorised
+- `field`       likelihood-field measurement model on a `GridMap`
+- `scan`        RangeScan dict -> subsampled beams in the robot frame
+- `sampling`    KLD particle count, low-variance resampling, effective sample size
+- `estimate`    weighted pose statistics (circular heading), best cluster, confidence
+- `scanfit`     sweep buffer and the scan-fit proposal used for global localisation / recovery
+- `mcl`         the filter (`Localiser`): global, hint, tracking, lost, recovery; PoseEstimate
+- `seedmode`    the seed thesis' 6-heading particle filter, over a turn/measure/move robot
+- `raysim`      small 2D ray-cast simulator: scans, odometry with slip, a simulated robot
+- `synthmap`    a synthetic ~80 m² rooms-and-corridor map
+- `logs`        CARMEN log reader/writer and the MCAP message-stream interface
+- `evaluate`    offline replay of a log against ground truth; `scenarios` for seeded experiments
+"""

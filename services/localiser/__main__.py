@@ -1,0 +1,89 @@
+"""`python -m services.localiser <command>`: argparse dispatcher.
+
+Commands: `evaluate` (offline replay of a log against ground truth). Further commands (e.g.
+`serve`) register themselves in `COMMANDS` with an `add_<name>(subparsers)` function.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from common.gridmap import MapFormatError, load_map_server
+from services.localiser.evaluate import evaluate, format_text
+from services.localiser.logs import LogFormatError, ScanEvent, read_carmen, read_mcap
+from services.localiser.mcl import LocaliserConfig
+
+
+def _events(args: argparse.Namespace) -> Iterator[ScanEvent]:
+    path = Path(args.log)
+    if path.suffix == ".mcap":
+        try:
+            from common.codec import decode  # type: ignore[import-not-found, attr-defined]
+        except ImportError:
+            raise LogFormatError(f"{path}: reading MCAP needs common.codec.decode") from None
+        return read_mcap(path, decode, args.robot)
+    return read_carmen(path, max_range_m=args.max_range, fov=math.radians(args.fov_deg))
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    grid = load_map_server(args.map)
+    cfg = LocaliserConfig(max_range_m=args.max_range)
+    hint = None
+    if args.hint is not None:
+        x, y, th = args.hint
+        hint = (x, y, math.radians(th), args.hint_std_m, math.radians(args.hint_std_deg))
+    result = evaluate(
+        grid, _events(args), cfg, seed=args.seed, hint=hint, sample_every_s=args.every
+    )
+    if args.json:
+        print(json.dumps(result.to_json()))
+    else:
+        print(format_text(result))
+    return 0
+
+
+def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("evaluate", help="replay a log (CARMEN or MCAP) and score the filter")
+    p.add_argument("--map", required=True, help="map_server YAML")
+    p.add_argument("--log", required=True, help="CARMEN log, or an MCAP recording (.mcap)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--max-range", type=float, default=8.0, help="sensor max range, m")
+    p.add_argument("--fov-deg", type=float, default=180.0, help="CARMEN FLASER field of view")
+    p.add_argument("--robot", default="robot1", help="robot name in MCAP keys")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--every", type=float, default=1.0, help="error sample period, s")
+    p.add_argument(
+        "--hint",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "THETA_DEG"),
+        help="start from a pose hint instead of global localisation",
+    )
+    p.add_argument("--hint-std-m", type=float, default=0.3)
+    p.add_argument("--hint-std-deg", type=float, default=10.0)
+    p.set_defaults(func=cmd_evaluate)
+
+
+COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_evaluate]  # type: ignore[type-arg]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.localiser")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in COMMANDS:
+        add(sub)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (MapFormatError, LogFormatError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
