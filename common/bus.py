@@ -171,7 +171,7 @@ class Bus:
             self.counters.got(msg.get("stamp_ns"))
             try:
                 callback(msg, k)
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 - a callback bug must not kill the transport
                 self.counters.error(f"subscriber {key}", e)
 
         h = self.transport.subscribe(key, on_raw)
@@ -263,6 +263,9 @@ class Bus:
 # ---------------------------------------------------------------- zenoh
 
 
+_BLOCK = zenoh.CongestionControl.BLOCK
+
+
 class ZenohTransport:
     def __init__(self, conf: zenoh.Config) -> None:
         try:
@@ -273,7 +276,9 @@ class ZenohTransport:
 
     def put(self, key: str, payload: bytes, express: bool = True) -> None:
         try:
-            self.session.put(key, payload, express=express)
+            # BLOCK: a congested link slows the publisher instead of silently losing samples
+            # (the recorder must see everything); express: no batching delay
+            self.session.put(key, payload, express=express, congestion_control=_BLOCK)
         except zenoh.ZError as e:
             raise BusError(f"put on {key} failed: {e}") from None
 

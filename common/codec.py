@@ -124,6 +124,6 @@ def peek_stamp_ns(data: bytes | bytearray | memoryview) -> int | None:
                 v = up.unpack()
                 return v if isinstance(v, int) else None
             up.skip()
-    except Exception:
+    except Exception:  # noqa: BLE001 - a malformed payload simply has no stamp
         return None
     return None

@@ -127,7 +127,7 @@ def salvage(path: Path) -> tuple[list[Schema], list[Channel], list[Message], str
                     channels.append(rec)
                 elif isinstance(rec, Message):
                     messages.append(rec)
-        except (McapError, ValueError, EOFError, Exception) as e:
+        except Exception as e:  # noqa: BLE001 - any damage ends the salvage, keeping what came before
             why = f"stopped at damage: {type(e).__name__}: {e}"
     return found_schemas, channels, messages, why
 

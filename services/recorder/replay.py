@@ -20,10 +20,16 @@ def remap(key: str, rules: list[tuple[str, str]]) -> str:
 
 def replay(bus: Bus, path: Path, stop: threading.Event, rate: float = 1.0, loop: bool = False,
            start_s: float = 0.0, keys: str | None = None,
-           rules: list[tuple[str, str]] | None = None) -> int:  # fmt: skip
-    """Publish the recording's payloads unchanged; returns the number of messages sent."""
+           rules: list[tuple[str, str]] | None = None, settle_s: float = 0.5) -> int:  # fmt: skip
+    """Publish the recording's payloads unchanged; returns the number of messages sent.
+
+    Waits `settle_s` first: a fresh session's first puts would otherwise race its connection
+    set-up and arrive bunched together.
+    """
     if rate <= 0:
         raise ValueError("rate must be > 0")
+    if stop.wait(settle_s):
+        return 0
     sent = 0
     while not stop.is_set():
         t0_rec: int | None = None

@@ -13,7 +13,11 @@ from tests.support import open_bus, sync, wait_until
 
 def _same(a, b):
     if isinstance(a, np.ndarray):
-        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+        return (
+            isinstance(b, np.ndarray)
+            and a.dtype == b.dtype
+            and np.array_equal(a, b, equal_nan=True)
+        )
     if isinstance(a, dict):
         return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
     if isinstance(a, list):
@@ -27,7 +31,11 @@ def test_every_schema_example_round_trips_through_the_router(router, bus):
     lock = threading.Lock()
     try:
         for name in schemas.names():
-            rx.subscribe(f"test/rt/{name}", name, lambda m, k: (lock.acquire(), got.append((k, m)), lock.release()))
+            rx.subscribe(
+                f"test/rt/{name}",
+                name,
+                lambda m, k: (lock.acquire(), got.append((k, m)), lock.release()),
+            )
         sent = []
         sync(bus, rx)
         for name in schemas.names():
@@ -35,7 +43,9 @@ def test_every_schema_example_round_trips_through_the_router(router, bus):
                 bus.publish(f"test/rt/{name}", name, ex)
                 sent.append((f"test/rt/{name}", ex))
         assert wait_until(lambda: len(got) >= len(sent))
-        for (k1, m1), (k2, m2) in zip(sorted(sent, key=lambda s: s[0]), sorted(got, key=lambda s: s[0])):
+        for (k1, m1), (k2, m2) in zip(
+            sorted(sent, key=lambda s: s[0]), sorted(got, key=lambda s: s[0]), strict=True
+        ):
             assert k1 == k2 and _same(m1, m2), k1
     finally:
         rx.close()
@@ -48,7 +58,10 @@ BAD = {
     "missing fields": codec.encode({"magnitude": 10}),
     "nan": msgpack.packb({"kind": "forward", "magnitude": 10, "stamp_ns": 1, "x": math.nan}),
     "oversized array": msgpack.packb(
-        {"kind": "forward", "a": msgpack.ExtType(1, b"\x03<u2\x02" + (60000).to_bytes(4, "little") * 2)}
+        {
+            "kind": "forward",
+            "a": msgpack.ExtType(1, b"\x03<u2\x02" + (60000).to_bytes(4, "little") * 2),
+        }
     ),
 }
 
@@ -61,7 +74,9 @@ def test_bad_payloads_are_counted_and_the_subscriber_keeps_working(router, bus):
         sync(bus, rx)
         for i, payload in enumerate(BAD.values()):
             bus.transport.put("kinbot/r1/motor/cmd", payload)
-            bus.publish("kinbot/r1/motor/cmd", "MotionCommand", {"id": i, "kind": "forward", "magnitude": 5})
+            bus.publish(
+                "kinbot/r1/motor/cmd", "MotionCommand", {"id": i, "kind": "forward", "magnitude": 5}
+            )
         assert wait_until(lambda: len(good) == len(BAD))
         assert good == list(range(len(BAD)))
         snap = rx.counters.snapshot()
@@ -75,9 +90,13 @@ def test_bad_payloads_are_counted_and_the_subscriber_keeps_working(router, bus):
 def test_queryable_errors_reach_the_caller(router, bus):
     srv = open_bus(router)
     try:
-        srv.queryable("kinbot/site/t/plan", "Path", lambda req, k, p: 1 / 0, request_schema="PlanRequest")
+        srv.queryable(
+            "kinbot/site/t/plan", "Path", lambda req, k, p: 1 / 0, request_schema="PlanRequest"
+        )
         assert wait_until(lambda: bus.get("kinbot/site/t/plan", "Path", timeout_s=0.5))
-        (r,) = bus.get("kinbot/site/t/plan", "Path", {"start": [0, 0], "goal": [1, 1]}, "PlanRequest")
+        (r,) = bus.get(
+            "kinbot/site/t/plan", "Path", {"start": [0, 0], "goal": [1, 1]}, "PlanRequest"
+        )
         assert r.msg is None and "internal error" in r.error
         (r,) = bus.get("kinbot/site/t/plan", "Path")
         assert r.msg is None and "PlanRequest" in r.error
