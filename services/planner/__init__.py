@@ -1,0 +1,25 @@
+"""Path planner: A* with a clearance cost on the navigable grid, then a line-of-sight smoother."""
+
+from .errors import (
+    GoalOccupied,
+    NoPath,
+    OutOfMap,
+    PlanError,
+    SmoothingViolation,
+    StartOccupied,
+)
+from .planner import PlanOptions, PlanResult, error_dict, plan, warm_up
+
+__all__ = [
+    "GoalOccupied",
+    "NoPath",
+    "OutOfMap",
+    "PlanError",
+    "PlanOptions",
+    "PlanResult",
+    "SmoothingViolation",
+    "StartOccupied",
+    "error_dict",
+    "plan",
+    "warm_up",
+]
