@@ -1,0 +1,161 @@
+"""depth_to_scan: the virtual laser of rendered frames against known geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.depth_capture.laser import depth_to_scan
+from services.sim.kinect import Intrinsics, Mount, NoiseModel, VirtualKinect
+from services.sim.world import build_world, load_world
+
+QUIET = NoiseModel(enabled=False)
+
+
+def wall_world(d: float, furniture: list | None = None):
+    return build_world(
+        {
+            "floor": {"outline": [[-1, -10], [20, -10], [20, 10], [-1, 10]]},
+            "walls": [{"points": [[d + 0.05, -10], [d + 0.05, 10]], "thickness": 0.1}],
+            "furniture": furniture or [],
+        }
+    )
+
+
+def bearings(scan: dict) -> np.ndarray:
+    n = len(scan["ranges_m"])
+    return scan["angle_min"] + scan["angle_increment"] * np.arange(n)
+
+
+def corridor_expected(phi: np.ndarray, x0: float, y0: float) -> np.ndarray:
+    """Ranges from (x0, y0) looking +x in the default world's corridor; NaN where the ray
+    leaves through a doorway or the wall is beyond the depth range."""
+    south, north = 0.075, 1.55
+    doors = [(1.55, 2.45), (5.55, 6.45), (9.5, 10.5)]
+    out = np.full(phi.shape, np.nan)
+    for i, a in enumerate(phi):
+        if abs(a) < 1e-6:
+            continue
+        r = (north - y0) / math.sin(a) if a > 0 else (y0 - south) / math.sin(-a)
+        x_hit = x0 + r * math.cos(a)
+        if r * math.cos(a) > 5.5:
+            continue  # beyond the Kinect's depth range
+        if a > 0 and any(lo - 0.05 < x_hit < hi + 0.05 for lo, hi in doors):
+            continue
+        out[i] = r
+    return out
+
+
+def test_scan_of_a_rendered_corridor_matches_the_wall_distances():
+    w = load_world("default")
+    frame = VirtualKinect(w, noise=QUIET).render(1.0, 0.8, 0.0)
+    scan = depth_to_scan(frame)
+    phi = bearings(scan)
+    expect = corridor_expected(phi, 1.0, 0.8)
+    got = scan["ranges_m"]
+    ok = np.isfinite(expect)
+    assert ok.sum() > 300
+    assert np.isfinite(got[ok]).mean() > 0.99
+    # a beam is the nearest return over its bearing bin (one increment wide): on an oblique
+    # wall the range changes across the bin by up to the slope times the increment
+    inc = scan["angle_increment"]
+    slope = np.abs(
+        corridor_expected(phi + inc / 2, 1.0, 0.8) - corridor_expected(phi - inc / 2, 1.0, 0.8)
+    )
+    ok &= np.isfinite(slope)
+    assert (np.abs(got[ok] - expect[ok]) <= 0.005 + slope[ok]).all()
+    assert scan["ranges_m"].dtype == np.float32
+    assert scan["angle_increment"] > 0 and scan["angle_min"] < 0
+
+
+def test_scan_of_a_noisy_corridor_stays_within_the_noise_model():
+    w = load_world("default")
+    frame = VirtualKinect(w, seed=5).render(1.0, 0.8, 0.0)
+    scan = depth_to_scan(frame)
+    expect = corridor_expected(bearings(scan), 1.0, 0.8)
+    got = scan["ranges_m"]
+    both = np.isfinite(expect) & np.isfinite(got)
+    assert both.sum() > 0.5 * np.isfinite(expect).sum()
+    nm = NoiseModel()
+    tol = 4 * nm.sigma_m(expect[both]) + nm.step_m(expect[both]) + 0.01
+    assert (np.abs(got[both] - expect[both]) < tol).mean() > 0.99
+
+
+def test_flat_wall_angles_and_ranges():
+    frame = VirtualKinect(wall_world(2.0), noise=QUIET).render(0.0, 0.0, 0.0)
+    scan = depth_to_scan(frame)
+    phi = bearings(scan)
+    k = Intrinsics.kinect(640)
+    half = math.atan((k.width - 1) / 2 / k.fx)
+    assert scan["angle_min"] == pytest.approx(-half, abs=1e-4)
+    assert phi[-1] == pytest.approx(half, abs=1e-4)
+    assert np.isfinite(scan["ranges_m"]).all()
+    np.testing.assert_allclose(scan["ranges_m"], 2.0 / np.cos(phi), atol=0.005)
+    assert scan["range_min_m"] == 0.5 and scan["range_max_m"] >= 5.5
+    far = depth_to_scan(VirtualKinect(wall_world(6.0), noise=QUIET).render(0, 0, 0))
+    assert np.isnan(far["ranges_m"]).all()
+
+
+def test_pitched_and_offset_mount_is_taken_into_account():
+    mount = Mount(height_m=0.25, forward_m=0.12, pitch_rad=math.radians(15))
+    frame = VirtualKinect(wall_world(2.0), Intrinsics.kinect(320), mount, noise=QUIET).render(
+        0.0, 0.0, 0.0
+    )
+    scan = depth_to_scan(frame, beams=160)
+    assert len(scan["ranges_m"]) == 160
+    assert scan["origin_forward_m"] == pytest.approx(0.12)
+    phi = bearings(scan)
+    good = np.isfinite(scan["ranges_m"])
+    assert good.mean() > 0.95
+    # ranges are from the camera, which is 0.12 m ahead of the rotation centre
+    np.testing.assert_allclose(scan["ranges_m"][good], (2.0 - 0.12) / np.cos(phi[good]), atol=0.01)
+
+
+def test_height_band_sees_only_obstacles_at_sensor_height():
+    low = {"type": "box", "center": [1.0, 0.0], "size": [0.2, 3.0, 0.15]}
+    tall = {"type": "box", "center": [1.0, 0.0], "size": [0.2, 3.0, 0.30]}
+    for box, expect in [(low, 2.0), (tall, 0.9)]:
+        frame = VirtualKinect(wall_world(2.0, [box]), noise=QUIET).render(0.0, 0.0, 0.0)
+        r = depth_to_scan(frame)["ranges_m"]
+        centre = r[len(r) // 2 - 20 : len(r) // 2 + 20]
+        np.testing.assert_allclose(centre, expect, atol=0.01)
+    # a wide band reaches down to the low box
+    frame = VirtualKinect(wall_world(2.0, [low]), noise=QUIET).render(0.0, 0.0, 0.0)
+    wide = depth_to_scan(frame, band_m=0.3)["ranges_m"]
+    assert abs(float(wide[len(wide) // 2]) - 0.9) < 0.01
+
+
+def test_scan_fields_and_bad_frames():
+    frame = VirtualKinect(wall_world(2.0), Intrinsics.kinect(320)).render(0, 0, 0, t=2.0)
+    scan = depth_to_scan(frame)
+    assert set(scan) == {
+        "stamp_ns",
+        "seq",
+        "frame_id",
+        "angle_min",
+        "angle_increment",
+        "range_min_m",
+        "range_max_m",
+        "ranges_m",
+        "origin_forward_m",
+    }
+    assert scan["stamp_ns"] == frame["stamp_ns"] and scan["seq"] == frame["seq"]
+    bad = dict(frame)
+    del bad["fx"]
+    with pytest.raises(ValueError, match="lacks field 'fx'"):
+        depth_to_scan(bad)
+    wrong = dict(frame, depth_mm=np.zeros((10, 10), np.uint16))
+    with pytest.raises(ValueError, match="shape"):
+        depth_to_scan(wrong)
+
+
+def test_frames_and_scans_match_the_message_schemas():
+    from common import codec, schemas
+
+    frame = VirtualKinect(load_world("default"), Intrinsics.kinect(320)).render(1.0, 0.8, 0.0)
+    schemas.get("DepthFrame").validate(frame)
+    scan = depth_to_scan(frame)
+    back = schemas.get("RangeScan").validate(codec.decode(codec.encode(scan)))
+    np.testing.assert_array_equal(back["ranges_m"], scan["ranges_m"])  # NaN survives too
