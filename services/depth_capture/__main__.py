@@ -1,0 +1,5 @@
+import sys
+
+from services.depth_capture.main import main
+
+sys.exit(main())

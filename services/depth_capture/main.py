@@ -1,0 +1,143 @@
+"""The depth capture service: a driver's DepthFrames on the bus, plus the virtual laser scan.
+
+    python -m services.depth_capture [bus flags] [--set driver=tum --set folder=PATH]
+
+Inputs: the driver (`sim`: `kinbot/sim/<robot>/depth` from the simulator; `tum`: a folder;
+`mcap`: a recording; `freenect`: a Kinect v1). Outputs: DepthFrame on `kinbot/<robot>/depth`,
+RangeScan on `kinbot/<robot>/scan`. Sequence gaps of the source and frames this service had to
+drop are counted in its stats (`gaps`, `dropped`), never lost silently.
+"""
+
+from __future__ import annotations
+
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from common import codec, service
+from common.service import Context
+from services.depth_capture.drivers import CameraInfo, DepthDriver, DriverError, make_driver
+from services.depth_capture.laser import depth_to_scan
+
+
+@dataclass(frozen=True)
+class DepthCaptureConfig:
+    driver: str = "sim"  # sim | tum | mcap | freenect
+    folder: str = ""  # tum: the dataset folder
+    recording: str = ""  # mcap: the recording
+    loop: bool = False  # tum: start again at the end
+    rate_hz: float = 30.0  # tum: frame rate when depth.txt gives none
+    restamp: bool = True  # tum/mcap: stamp frames with the time they are published
+    fx: float = 525.0
+    fy: float = 525.0
+    cx: float = 319.5
+    cy: float = 239.5
+    min_range_m: float = 0.5
+    max_range_m: float = 5.5
+    height_m: float = 0.25
+    forward_m: float = 0.0
+    pitch_rad: float = 0.0
+    publish_scan: bool = True
+    scan_band_m: float = 0.06
+    scan_beams: int = 0  # 0: one beam per central image column
+    sim_queue_frames: int = 4
+
+    def camera(self) -> CameraInfo:
+        return CameraInfo(self.fx, self.fy, self.cx, self.cy, self.min_range_m, self.max_range_m,
+                          self.height_m, self.forward_m, self.pitch_rad)  # fmt: skip
+
+
+class Counts:
+    def __init__(self) -> None:
+        self.frames = 0
+        self.gaps = 0
+        self.dropped = 0
+        self.last_seq: int | None = None
+
+    def seen(self, seq: int) -> None:
+        if self.last_seq is not None and seq > self.last_seq + 1:
+            self.gaps += seq - self.last_seq - 1
+        self.last_seq = seq
+        self.frames += 1
+
+
+def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthDriver:
+    if cfg.driver == "sim":
+        q: queue.Queue[dict[str, Any]] = queue.Queue(cfg.sim_queue_frames)
+
+        def on_frame(frame: dict[str, Any], _key: str) -> None:
+            try:
+                q.put_nowait(frame)
+            except queue.Full:
+                counts.dropped += 1
+
+        ctx.bus.subscribe(f"kinbot/sim/{ctx.robot}/depth", "DepthFrame", on_frame)
+
+        def source() -> dict[str, Any] | None:
+            while not ctx.stop.is_set():
+                try:
+                    return q.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+            return None
+
+        return make_driver("sim", source=source)
+    if cfg.driver == "tum":
+        return make_driver("tum", folder=cfg.folder, camera=cfg.camera(), rate_hz=cfg.rate_hz,
+                           loop=cfg.loop, pace=True)  # fmt: skip
+    if cfg.driver == "mcap":
+        return make_driver("mcap", path=cfg.recording, decode=codec.decode)
+    if cfg.driver == "freenect":
+        return make_driver("freenect", camera=cfg.camera())
+    raise DriverError(f"unknown driver {cfg.driver!r}: choose sim, tum, mcap or freenect")
+
+
+def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
+    counts = Counts()
+    ctx.extra_stats = lambda: {"frames": counts.frames, "gaps": counts.gaps, "dropped": counts.dropped,
+                               "driver": cfg.driver}  # fmt: skip
+    try:
+        driver = open_driver(cfg, ctx, counts)
+    except DriverError as e:
+        ctx.log.error("%s", e)
+        raise SystemExit(2) from None
+    depth_pub = ctx.bus.publisher(ctx.bus.key("depth"), "DepthFrame")
+    scan_pub = ctx.bus.publisher(ctx.bus.key("scan"), "RangeScan")
+    ctx.log.info("publishing %s frames on %s", cfg.driver, depth_pub.key)
+
+    def pump() -> None:
+        try:
+            with driver:
+                for frame in driver:
+                    if ctx.stop.is_set():
+                        break
+                    if cfg.restamp and cfg.driver != "sim":
+                        frame["stamp_ns"] = time.time_ns()
+                    counts.seen(int(frame["seq"]))
+                    depth_pub.put(frame)
+                    if cfg.publish_scan:
+                        scan_pub.put(depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None))
+        except DriverError as e:
+            ctx.log.error("%s", e)
+        except Exception as e:  # noqa: BLE001 - report, then stop like a finished source
+            ctx.bus.counters.error("depth pump", e)
+        ctx.log.info("source ended after %d frames (%d gaps, %d dropped)", counts.frames, counts.gaps,
+                     counts.dropped)  # fmt: skip
+
+    worker = threading.Thread(target=pump, name="depth-pump", daemon=True)
+    worker.start()
+    while worker.is_alive() and not ctx.wait(0.2):
+        pass
+    ctx.stop.set()
+    worker.join(1.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service.main("depth_capture", DepthCaptureConfig, run, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

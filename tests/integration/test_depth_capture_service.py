@@ -1,0 +1,67 @@
+"""The depth capture service as a real process over a loopback router."""
+
+import threading
+
+import cv2
+import numpy as np
+
+from tests.support import PY, SHARED_DATA, bus_args, open_bus, sync, wait_until
+
+TUM = SHARED_DATA / "tum_pair"
+
+
+def _collect(bus, key, schema):
+    got, lock = [], threading.Lock()
+
+    def on(m, k):
+        with lock:
+            got.append(m)
+
+    bus.subscribe(key, schema, on)
+    return got
+
+
+def test_tum_driver_publishes_frames_in_metres_and_scans(router, bus, procs):
+    frames = _collect(bus, "kinbot/r1/depth", "DepthFrame")
+    scans = _collect(bus, "kinbot/r1/scan", "RangeScan")
+    probe = open_bus(router)
+    sync(probe, bus)
+    probe.close()
+    p = procs(PY, "-m", "services.depth_capture", *bus_args(router), "--set", "driver=tum",
+              "--set", f"folder={TUM}", "--set", "fx=520.9", "--set", "fy=521.0",
+              "--set", "cx=325.1", "--set", "cy=249.7")  # fmt: skip
+    assert wait_until(lambda: len(frames) >= 2 and len(scans) >= 2, 30), p.output()
+    for i, f in enumerate(frames[:2], start=1):
+        png = cv2.imread(str(TUM / f"{i}_depth.png"), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_allclose(f["depth_mm"] / 1000.0, png / 5000.0, atol=0.001)
+        assert f["fx"] == 520.9 and f["seq"] == i - 1
+    assert np.isfinite(scans[0]["ranges_m"]).any()
+    p.wait_for("source ended")
+
+
+def test_sim_driver_republishes_and_counts_gaps(router, bus, procs):
+    frames = _collect(bus, "kinbot/r1/depth", "DepthFrame")
+    p = procs(PY, "-m", "services.depth_capture", *bus_args(router))
+    p.wait_for("publishing sim frames")
+    assert wait_until(lambda: bus.get("kinbot/r1/depth_capture/stats", "Stats", timeout_s=0.5))
+    import time
+
+    time.sleep(0.3)
+    ex = {"stamp_ns": 1, "frame_id": "cam", "width": 64, "height": 48, "fx": 52.5, "fy": 52.5,
+          "cx": 31.5, "cy": 23.5, "min_range_m": 0.5, "max_range_m": 5.5,
+          "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+    for seq in [0, 1, 2, 5, 6]:  # 3 and 4 never arrive
+        bus.publish("kinbot/sim/r1/depth", "DepthFrame",
+                    dict(ex, seq=seq, depth_mm=np.full((48, 64), 1500, np.uint16)))  # fmt: skip
+        time.sleep(0.05)
+    assert wait_until(lambda: len(frames) == 5)
+    assert [f["seq"] for f in frames] == [0, 1, 2, 5, 6]
+    (stats,) = bus.get("kinbot/r1/depth_capture/stats", "Stats")
+    assert stats.msg["extra"]["gaps"] == 2 and stats.msg["extra"]["frames"] == 5
+
+
+def test_missing_folder_is_a_clear_error(router, procs, tmp_path):
+    p = procs(PY, "-m", "services.depth_capture", *bus_args(router), "--set", "driver=tum",
+              "--set", f"folder={tmp_path / 'nope'}")  # fmt: skip
+    assert p.p.wait(30) == 2
+    assert "no such folder" in p.output()
