@@ -121,7 +121,13 @@ def add_render(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_render)
 
 
-COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_scan, add_render]
+def add_run(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from services.sim.main import add_run as add
+
+    add(sub)
+
+
+COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_scan, add_render, add_run]
 
 
 def main(argv: list[str] | None = None) -> int:

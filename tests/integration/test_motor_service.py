@@ -1,0 +1,82 @@
+"""Simulator + motor gateway as real processes: MotionCommands on the bus move the plant."""
+
+import math
+import threading
+import time
+
+import pytest
+
+from tests.support import PY, bus_args, wait_until
+
+EXACT = ["--set", "slip_std=0", "--set", "speed_noise_std=0", "--set", "motor_mismatch_std=0"]
+
+
+@pytest.fixture
+def robot(router, bus, procs, tmp_path):
+    sim = procs(PY, "-m", "services.sim", "run", *bus_args(router), *EXACT,
+                "--set", f"link_path={tmp_path / 'uart'}")  # fmt: skip
+    sim.wait_for("firmware UART")
+    gw = procs(PY, "-m", "services.motor_gateway", *bus_args(router))
+    gw.wait_for("serial link")
+    seen = {"truth": [], "state": [], "odom": []}
+    lock = threading.Lock()
+
+    def keep(name):
+        def on(m, _k):
+            with lock:
+                seen[name].append(m)
+
+        return on
+
+    bus.subscribe("kinbot/sim/r1/truth", "Truth", keep("truth"))
+    bus.subscribe("kinbot/r1/motor/state", "MotorState", keep("state"))
+    bus.subscribe("kinbot/r1/odom", "Odometry", keep("odom"))
+    assert wait_until(lambda: seen["truth"] and seen["state"] and seen["state"][-1]["link_ok"], 20)
+    return seen
+
+
+def _run(bus, seen, cid, kind, magnitude):
+    bus.publish(
+        "kinbot/r1/motor/cmd", "MotionCommand", {"id": cid, "kind": kind, "magnitude": magnitude}
+    )
+    assert wait_until(
+        lambda: seen["state"][-1]["command_id"] == cid and seen["state"][-1]["state"] == "done", 30
+    )
+    time.sleep(0.3)
+
+
+def test_forward_and_turn_over_the_bus(bus, robot):
+    seen = robot
+    t0 = dict(seen["truth"][-1])
+    _run(bus, seen, 1, "forward", 100)
+    t1 = dict(seen["truth"][-1])
+    assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.0) <= 0.012
+    assert abs(seen["odom"][-1]["x"] - 1.0) <= 0.012  # odometry frame starts at the start pose
+    _run(bus, seen, 2, "left", 90)
+    turned = math.degrees(math.remainder(seen["truth"][-1]["theta"] - t1["theta"], math.tau))
+    assert abs(turned - 90) <= 3
+    stamps = [o["stamp_ns"] for o in seen["odom"][-20:]]
+    assert (stamps[-1] - stamps[0]) / 1e9 / 19 <= 0.1  # odometry at >= 10 Hz
+
+
+def test_pause_stops_and_resume_finishes(bus, robot):
+    seen = robot
+    t0 = dict(seen["truth"][-1])
+    bus.publish(
+        "kinbot/r1/motor/cmd", "MotionCommand", {"id": 5, "kind": "forward", "magnitude": 150}
+    )
+    assert wait_until(lambda: seen["state"][-1]["state"] == "moving", 10)
+    time.sleep(1.0)
+    bus.publish("kinbot/r1/motor/cmd", "MotionCommand", {"id": 6, "kind": "pause"})
+    assert wait_until(lambda: seen["state"][-1]["state"] == "paused", 5)
+    time.sleep(0.5)
+    p1 = dict(seen["truth"][-1])
+    time.sleep(1.0)
+    p2 = dict(seen["truth"][-1])
+    assert math.hypot(p2["x"] - p1["x"], p2["y"] - p1["y"]) < 0.005  # stopped
+    assert 0.2 < math.hypot(p1["x"] - t0["x"], p1["y"] - t0["y"]) < 1.4
+    bus.publish("kinbot/r1/motor/cmd", "MotionCommand", {"id": 7, "kind": "resume"})
+    assert wait_until(lambda: seen["state"][-1]["state"] == "done", 30)
+    time.sleep(0.3)
+    t1 = seen["truth"][-1]
+    assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.5) <= 0.012 * 2
