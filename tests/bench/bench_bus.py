@@ -132,7 +132,30 @@ def recorder_load(endpoint: str, tmp: Path, duration_s: float) -> None:
     )
 
 
+def validation() -> None:
+    from common import schemas
+
+    sch = schemas.get("DepthFrame")
+    data = codec.encode(depth_frame(0))
+    for _ in range(50):
+        sch.validate(codec.decode(data))
+    n = 2000
+    t0 = time.perf_counter()
+    for _ in range(n):
+        codec.decode(data)
+    t_dec = (time.perf_counter() - t0) / n
+    msg = codec.decode(data)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        sch.validate(msg)
+    t_val = (time.perf_counter() - t0) / n
+    record("DepthFrame 640x480 decode", t_dec * 1e3, "ms", "well under 1 ms")
+    record("DepthFrame 640x480 validate (array aside)", t_val * 1e3, "ms", "well under 1 ms")
+
+
 def main() -> None:
+    section("codec + schema")
+    validation()
     duration_s = float(os.environ.get("KINBOT_BENCH_RECORDER_S", "60"))
     with TemporaryDirectory() as d:
         tmp = Path(d)

@@ -16,7 +16,9 @@ def test_arrays_round_trip_without_copy():
     np.testing.assert_array_equal(out["nested"]["r"], msg["nested"]["r"])
 
 
-@pytest.mark.parametrize("dtype", ["bool", "int8", "uint8", "int16", "int32", "int64", "float32", "float64"])
+@pytest.mark.parametrize(
+    "dtype", ["bool", "int8", "uint8", "int16", "int32", "int64", "float32", "float64"]
+)
 def test_every_wire_dtype(dtype):
     a = (np.arange(12) % 3).astype(dtype).reshape(3, 4)
     np.testing.assert_array_equal(codec.decode(codec.encode({"a": a}))["a"], a)
@@ -43,7 +45,10 @@ def test_numpy_scalars_and_tuples_encode():
         (msgpack.packb({1: 2}), "invalid"),
         (msgpack.packb({"a": msgpack.ExtType(9, b"x")}), "unknown msgpack ext"),
         (msgpack.packb({"a": msgpack.ExtType(1, b"\x03<c8\x01\x01\x00\x00\x00abcdefgh")}), "dtype"),
-        (msgpack.packb({"a": msgpack.ExtType(1, b"\x03<u2\x01\x05\x00\x00\x00ab")}), "needs 10 bytes"),
+        (
+            msgpack.packb({"a": msgpack.ExtType(1, b"\x03<u2\x01\x05\x00\x00\x00ab")}),
+            "needs 10 bytes",
+        ),
     ],
 )
 def test_bad_payloads_get_a_clear_error(payload, why):

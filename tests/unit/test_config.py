@@ -36,7 +36,9 @@ def test_unknown_keys_are_rejected_with_their_name(tmp_path):
         config.load(DemoConfig, "demo", p)
 
 
-@pytest.mark.parametrize("text", ["demo:\n  retries: 2.5\n", "demo:\n  enabled: 1\n", "demo: [1]\n"])
+@pytest.mark.parametrize(
+    "text", ["demo:\n  retries: 2.5\n", "demo:\n  enabled: 1\n", "demo: [1]\n"]
+)
 def test_wrong_types_are_rejected(tmp_path, text):
     with pytest.raises(ConfigError):
         config.load(DemoConfig, "demo", write(tmp_path, text))
