@@ -8,7 +8,7 @@ from .errors import (
     SmoothingViolation,
     StartOccupied,
 )
-from .planner import PlanOptions, PlanResult, error_dict, plan, warm_up
+from .planner import PlanOptions, PlanResult, clearance_cost, error_dict, plan, prepare, warm_up
 
 __all__ = [
     "GoalOccupied",
@@ -19,7 +19,9 @@ __all__ = [
     "PlanResult",
     "SmoothingViolation",
     "StartOccupied",
+    "clearance_cost",
     "error_dict",
     "plan",
+    "prepare",
     "warm_up",
 ]

@@ -1,4 +1,5 @@
-"""`python -m services.planner <command>`: `plan` plans one path on a map file.
+"""`python -m services.planner <command>`: `plan` plans one path on a map file, `serve` runs
+the planner service on the bus (`main.py`).
 
 The dispatcher is plain argparse subcommands; each command module registers its own parser
 with an `add_<name>_command(subparsers)` function and sets `func`.
@@ -9,7 +10,20 @@ from __future__ import annotations
 import argparse
 import sys
 
+from common import service
+
 from . import cli
+from .main import PlannerConfig, run
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    return service.run_service("planner", PlannerConfig, run, args)
+
+
+def add_serve_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("serve", help="run the planner on the bus (goal + pose + map -> path)")
+    service.add_service_args(p)
+    p.set_defaults(func=cmd_serve)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cli.add_plan_command(sub)
+    add_serve_command(sub)
     return parser
 
 

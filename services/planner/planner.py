@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -144,6 +146,45 @@ def warm_up() -> None:
     gradient_smooth(pts, 0.5, 0.1, 1e-3, 10)
 
 
+_PEN_CACHE: OrderedDict[tuple[int, float, float], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+_PEN_CACHE_SIZE = 4  # a few map versions x radii; a map's layers are some MB at most
+_PEN_LOCK = threading.Lock()
+
+
+def clearance_cost(nav: np.ndarray, resolution_m: float, range_m: float) -> np.ndarray:
+    """`costmap.clearance_penalty`, cached for the last few read-only navigable layers.
+
+    `GridMap.navigable` hands out one read-only array per map and radius, so a map version
+    keeps its penalty across plans and a new version (a new GridMap) gets a new one. The entry
+    holds the layer itself, so its `id` cannot be reused while cached. Do not write to the
+    returned array.
+    """
+    if nav.flags.writeable:  # may change under us: never cache
+        return clearance_penalty(nav, resolution_m, range_m)
+    key = (id(nav), float(resolution_m), float(range_m))
+    with _PEN_LOCK:
+        hit = _PEN_CACHE.get(key)
+        if hit is not None and hit[0] is nav:
+            _PEN_CACHE.move_to_end(key)
+            return hit[1]
+    pen = clearance_penalty(nav, resolution_m, range_m)
+    with _PEN_LOCK:
+        _PEN_CACHE[key] = (nav, pen)
+        while len(_PEN_CACHE) > _PEN_CACHE_SIZE:
+            _PEN_CACHE.popitem(last=False)
+    return pen
+
+
+def prepare(grid: GridMap, options: PlanOptions | None = None) -> np.ndarray:
+    """Compute (and cache) the navigable layer and clearance cost `plan` will use on `grid`,
+    so the first plan on a new map version does not pay for them; returns the layer."""
+    opts = options or PlanOptions()
+    nav = grid.navigable(opts.robot_radius_m)
+    if opts.clearance_weight > 0:
+        clearance_cost(nav, grid.resolution_m, opts.clearance_range_m)
+    return nav
+
+
 def plan(
     grid: GridMap,
     start_xy: tuple[float, float],
@@ -167,7 +208,7 @@ def plan(
     g_cell, g_snapped = _check_or_snap(grid, nav, goal_xy, g_cell, opts, "goal")
 
     if opts.clearance_weight > 0:
-        pen = clearance_penalty(nav, res, opts.clearance_range_m)
+        pen = clearance_cost(nav, res, opts.clearance_range_m)
     else:
         pen = np.zeros(nav.shape, np.float64)
     search = astar if opts.search == "fast" else astar_reference

@@ -1,0 +1,427 @@
+"""The planner service: `plan()` on the bus.
+
+Inputs: `kinbot/<robot>/goal` (Goal), `kinbot/<robot>/pose` (PoseEstimate, the latest is kept; with
+none yet, a goal asks the localiser's `kinbot/<robot>/pose` queryable),
+`kinbot/site/<site>/map/version` (MapVersion). Output: `kinbot/<robot>/path` (Path). Queryable:
+`kinbot/site/<site>/plan` answers a PlanRequest with a Path (site-scoped: any robot or tool).
+
+Threads (zenoh callbacks only store the message and wake a thread):
+- the map loader asks `kinbot/site/<site>/map` until the map store answers, and again whenever
+  a newer version is announced; it computes the navigable layer and clearance cost of the new
+  map before handing it over, so planning never waits for them;
+- the worker plans: ad-hoc queries first (each one answered), then the *latest* goal (a goal
+  replaced before the worker got to it is dropped and counted), then the check of the current
+  path against a new map version.
+
+The active goal is the last goal received. It is planned again, from the current pose, when a
+new map version blocks the part of its path still ahead of the robot, when a new map arrives
+after a failed plan (NO_MAP, NO_PATH, ...), and when the first pose arrives after NO_POSE. It is
+dropped once the robot is within the goal's tolerance of it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from concurrent.futures import Future
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from common import service
+from common.bus import Bus
+from common.errors import BusError, MessageError
+from common.gridmap import GridMap
+from common.service import Context
+
+from .errors import PlanError
+from .pathcheck import first_blocked
+from .planner import PlanOptions, error_dict, plan, prepare, warm_up
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The `planner:` block of deploy/params.yaml."""
+
+    site: str = "lab"
+    robot_radius_m: float = 0.27  # the map store's default navigable layer
+    clearance_weight: float = 1.0
+    clearance_range_m: float = 0.5
+    heuristic: str = "octile"
+    smoother: str = "los"
+    # a pose estimate a little inside the inflated border (noise, a patch near the robot)
+    # still plans: the path starts at the nearest navigable cell this close
+    start_snap_tolerance_m: float = 0.25
+    goal_snap_from_tolerance: bool = True  # a blocked goal may move by up to Goal.tolerance_m
+    map_timeout_s: float = 1.0  # one map query
+    map_retry_s: float = 1.0  # pause between map queries while the map store does not answer
+    query_timeout_s: float = 5.0  # an ad-hoc plan waiting for the worker
+    pose_query_timeout_s: float = 0.3  # asking the localiser for its pose when none came yet
+
+    def __post_init__(self) -> None:
+        self.options()  # PlanOptions names the bad field
+        for name in ("map_timeout_s", "query_timeout_s", "pose_query_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not self.map_retry_s >= 0:
+            raise ValueError(f"map_retry_s must be >= 0, got {self.map_retry_s}")
+
+    def options(self, goal_tolerance_m: float | None = None) -> PlanOptions:
+        return PlanOptions(
+            robot_radius_m=self.robot_radius_m,
+            clearance_weight=self.clearance_weight,
+            clearance_range_m=self.clearance_range_m,
+            heuristic=self.heuristic,
+            smoother=self.smoother,
+            snap_tolerance_m=self.start_snap_tolerance_m,
+            goal_snap_tolerance_m=goal_tolerance_m if self.goal_snap_from_tolerance else 0.0,
+        )
+
+
+class MapUnavailable(Exception):
+    """The map store gave no usable map this time (the message says why)."""
+
+
+def grid_from_map(msg: dict[str, Any]) -> GridMap:
+    """A GridMap from a Map message (needs the `occ` layer)."""
+    site = msg.get("site", "?")
+    occ = msg.get("occ")
+    if occ is None:
+        raise MapUnavailable(f"map of site {site!r}: reply has no 'occ' layer")
+    occ = np.asarray(occ)
+    if occ.shape != (msg["height"], msg["width"]):
+        raise MapUnavailable(
+            f"map of site {site!r}: occ has shape {occ.shape}, height x width is "
+            f"{msg['height']} x {msg['width']}"
+        )
+    ox, oy = (float(v) for v in msg["origin"])
+    try:
+        return GridMap(np.array(occ, dtype=np.int8), float(msg["resolution_m"]), (ox, oy),
+                       version=int(msg["version"]))  # fmt: skip
+    except ValueError as e:
+        raise MapUnavailable(f"map of site {site!r}: {e}") from None
+
+
+def fetch_map(bus: Bus, cfg: PlannerConfig) -> GridMap:
+    """The newest map any map store answers with."""
+    key = f"kinbot/site/{cfg.site}/map"
+    request = {"robot_radius_m": cfg.robot_radius_m, "layers": ["occ"]}
+    try:
+        replies = bus.get(key, "Map", request, "MapRequest", timeout_s=cfg.map_timeout_s)
+    except BusError as e:
+        raise MapUnavailable(f"{key}: {e}") from None
+    if not replies:
+        raise MapUnavailable(f"{key}: no reply")
+    grids, problems = [], []
+    for r in replies:
+        if r.msg is None:
+            problems.append(f"{r.key}: {r.error}")
+            continue
+        try:
+            grids.append(grid_from_map(r.msg))
+        except MapUnavailable as e:
+            problems.append(str(e))
+    if not grids:
+        raise MapUnavailable("; ".join(problems))
+    return max(grids, key=lambda g: g.version)
+
+
+class PlannerNode:
+    """State shared by the callbacks, the map loader and the worker."""
+
+    def __init__(self, cfg: PlannerConfig, ctx: Context) -> None:
+        self.cfg = cfg
+        self.ctx = ctx
+        self.bus = ctx.bus
+        self.log = ctx.log
+        self.lock = threading.Lock()  # guards everything below
+        self.wake = threading.Condition(self.lock)
+        self.grid: GridMap | None = None
+        self.version_seen = -1  # newest version announced on map/version
+        self.pose: dict[str, Any] | None = None
+        self.goal: dict[str, Any] | None = None  # the active goal
+        self.path: dict[str, Any] | None = None  # the last Path published for it
+        self.pending_goal: dict[str, Any] | None = None  # to plan next (latest wins)
+        self.wait_pose = False  # the active goal got NO_POSE: plan on the first pose
+        self.map_changed = False  # a new grid to check the active path against
+        self.queries: deque[tuple[dict[str, Any], Future[dict[str, Any]]]] = deque()
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("goals", "goals_superseded", "poses", "goals_reached", "plans", "plans_ok", "plans_failed",
+             "replans", "paths_still_clear", "queries", "map_loads"), 0)  # fmt: skip
+        self.by_status: dict[str, int] = {}
+        self.plan_ms_last = 0.0
+        self.pub = self.bus.publisher(self.bus.key("path"), "Path")
+
+    # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
+    def on_goal(self, msg: dict[str, Any], _key: str) -> None:
+        with self.wake:
+            self.counts["goals"] += 1
+            if self.pending_goal is not None:
+                self.counts["goals_superseded"] += 1
+            self.pending_goal = msg
+            self.wake.notify_all()
+
+    def on_pose(self, msg: dict[str, Any], _key: str) -> None:
+        with self.wake:
+            self.pose = msg
+            self.counts["poses"] += 1
+            if self.wait_pose and self.goal is not None and self.pending_goal is None:
+                self.wait_pose = False
+                self.pending_goal = self.goal
+                self.wake.notify_all()
+
+    def on_version(self, msg: dict[str, Any], _key: str) -> None:
+        with self.wake:
+            self.version_seen = max(self.version_seen, int(msg["version"]))
+            self.wake.notify_all()
+
+    def on_query(
+        self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
+    ) -> dict[str, Any]:
+        """Hand the request to the worker and wait for its Path."""
+        if req is None:  # the bus validates a payload; an empty one has no start and goal
+            raise MessageError("a plan query needs a PlanRequest payload (start, goal)")
+        fut: Future[dict[str, Any]] = Future()
+        with self.wake:
+            self.counts["queries"] += 1
+            self.queries.append((req, fut))
+            self.wake.notify_all()
+        return fut.result(timeout=self.cfg.query_timeout_s)
+
+    def stats(self) -> dict[str, Any]:
+        with self.lock:
+            out: dict[str, Any] = dict(self.counts)
+            out["by_status"] = dict(self.by_status)
+            out["map_version"] = self.grid.version if self.grid is not None else -1
+            out["plan_ms_last"] = self.plan_ms_last
+            out["goal_id"] = self.goal["id"] if self.goal is not None else None
+            out["path_status"] = self.path["status"] if self.path is not None else None
+        return out
+
+    # ---- map loader ------------------------------------------------------------------------
+    def _need_map(self) -> bool:
+        return self.grid is None or self.version_seen > self.grid.version
+
+    def loader(self) -> None:
+        waiting_logged = 0.0
+        while self.ctx.running():
+            with self.wake:
+                self.wake.wait_for(lambda: self._need_map() or self.ctx.stop.is_set(), 0.2)
+                if not self._need_map() or self.ctx.stop.is_set():
+                    continue
+                have = self.grid.version if self.grid is not None else -1
+            try:
+                grid = fetch_map(self.bus, self.cfg)
+            except MapUnavailable as e:
+                if self.ctx.stop.is_set():
+                    break
+                now = time.monotonic()
+                if now - waiting_logged >= 10.0:  # not every retry
+                    waiting_logged = now
+                    self.log.info("waiting for the map of site %s (%s)", self.cfg.site, e)
+                self.ctx.wait(self.cfg.map_retry_s)
+                continue
+            if grid.version <= have:  # the store has not caught up with the announcement yet
+                self.ctx.wait(min(self.cfg.map_retry_s, 0.2))
+                continue
+            try:
+                prepare(grid, self.cfg.options())
+            except Exception as e:  # noqa: BLE001 - a bad map must not end the loader
+                self.bus.counters.error("planner map loader", e)
+                self.ctx.wait(self.cfg.map_retry_s)
+                continue
+            with self.wake:
+                self.grid = grid
+                self.version_seen = max(self.version_seen, grid.version)
+                self.map_changed = True
+                self.counts["map_loads"] += 1
+                self.wake.notify_all()
+            h, w = grid.shape
+            self.log.info("map version %d loaded (%d x %d cells of %.3f m)", grid.version, w, h,
+                          grid.resolution_m)  # fmt: skip
+
+    # ---- worker ----------------------------------------------------------------------------
+    def worker(self) -> None:
+        try:
+            while self.ctx.running():
+                with self.wake:
+                    self.wake.wait_for(
+                        lambda: bool(self.queries) or self.pending_goal is not None
+                        or self.map_changed or self.ctx.stop.is_set(),
+                        timeout=0.2,
+                    )  # fmt: skip
+                    query = self.queries.popleft() if self.queries else None
+                    goal = self.pending_goal if query is None else None
+                    changed = self.map_changed and query is None and goal is None
+                    if goal is not None:
+                        self.pending_goal = None
+                    if changed:
+                        self.map_changed = False
+                try:
+                    if query is not None:
+                        self._answer(*query)
+                    elif goal is not None:
+                        self._on_goal(goal)
+                    elif changed:
+                        self._on_new_map()
+                except Exception as e:  # noqa: BLE001 - one bad plan must not end the worker
+                    self.bus.counters.error("planner worker", e)
+        finally:
+            with self.lock:
+                left = list(self.queries)
+                self.queries.clear()
+            for _, fut in left:
+                fut.set_exception(BusError("planner stopping"))
+
+    def _plan(
+        self, grid: GridMap, start: tuple[float, float], goal: tuple[float, float],
+        opts: PlanOptions, goal_id: str,
+    ) -> dict[str, Any]:  # fmt: skip
+        t0 = time.perf_counter_ns()
+        try:
+            fields = plan(grid, start, goal, opts).to_dict()
+        except PlanError as e:
+            fields = error_dict(e, grid.version, (time.perf_counter_ns() - t0) / 1e6)
+        with self.lock:
+            self.counts["plans"] += 1
+            self.counts["plans_ok" if fields["status"] == "OK" else "plans_failed"] += 1
+            self.by_status[fields["status"]] = self.by_status.get(fields["status"], 0) + 1
+            self.plan_ms_last = float(fields["time_ms"])
+        return {"stamp_ns": time.time_ns(), "goal_id": goal_id, **fields}
+
+    def _answer(self, req: dict[str, Any], fut: Future[dict[str, Any]]) -> None:
+        with self.lock:
+            grid = self.grid
+        goal_id = str(req.get("goal_id", ""))
+        if grid is None:
+            fut.set_result(_failed(goal_id, "NO_MAP", self._no_map_message()))
+            return
+        try:
+            opts = PlanOptions(
+                robot_radius_m=req["robot_radius_m"],
+                clearance_weight=req["clearance_weight"],
+                clearance_range_m=self.cfg.clearance_range_m,
+                heuristic=req["heuristic"],
+                smoother=req["smoother"],
+                snap_tolerance_m=req["snap_tolerance_m"],
+            )
+        except ValueError as e:
+            fut.set_exception(MessageError(f"PlanRequest: {e}"))
+            return
+        start = (float(req["start"][0]), float(req["start"][1]))
+        goal = (float(req["goal"][0]), float(req["goal"][1]))
+        fut.set_result(self._plan(grid, start, goal, opts, goal_id))
+
+    def _on_goal(self, goal: dict[str, Any]) -> None:
+        with self.lock:
+            grid, pose = self.grid, self.pose
+            self.goal, self.path, self.wait_pose = goal, None, False
+        if grid is None:
+            self._publish(goal, _failed(goal["id"], "NO_MAP", self._no_map_message()))
+            return
+        if pose is None:
+            pose = self._ask_pose()
+        if pose is None:
+            with self.lock:
+                self.wait_pose = True
+            msg = f"no pose estimate on {self.bus.key('pose')} yet; planning once one arrives"
+            self._publish(goal, _failed(goal["id"], "NO_POSE", msg, grid.version))
+            return
+        opts = self.cfg.options(float(goal["tolerance_m"]))
+        out = self._plan(grid, (pose["x"], pose["y"]), (goal["x"], goal["y"]), opts, goal["id"])
+        self._publish(goal, out)
+
+    def _on_new_map(self) -> None:
+        with self.lock:
+            grid, pose, goal, path = self.grid, self.pose, self.goal, self.path
+        if grid is None or goal is None or path is None:
+            return
+        if path["status"] != "OK":
+            if path["status"] != "NO_POSE":  # a map change may make a failed goal plannable
+                self._on_goal(goal)
+            return
+        if pose is None:
+            return
+        if math.hypot(pose["x"] - goal["x"], pose["y"] - goal["y"]) <= goal["tolerance_m"]:
+            with self.lock:
+                self.counts["goals_reached"] += 1
+                if self.goal is goal:
+                    self.goal = self.path = None
+            return
+        nav = grid.navigable(self.cfg.robot_radius_m)
+        where = first_blocked(grid, nav, np.asarray(path["waypoints"]), (pose["x"], pose["y"]))
+        if where is None:
+            with self.lock:
+                self.counts["paths_still_clear"] += 1
+            return
+        self.log.info("map version %d blocks the path to goal %r near (%.2f, %.2f): re-planning",
+                      grid.version, goal["id"], *where)  # fmt: skip
+        with self.lock:
+            self.counts["replans"] += 1
+        self._on_goal(goal)
+
+    def _ask_pose(self) -> dict[str, Any] | None:
+        """The localiser's latest pose from its queryable (it may predate our subscription)."""
+        try:
+            replies = self.bus.get(self.bus.key("pose"), "PoseEstimate",
+                                   timeout_s=self.cfg.pose_query_timeout_s)  # fmt: skip
+        except BusError:
+            return None
+        poses = [r.msg for r in replies if r.msg is not None]
+        if not poses:
+            return None
+        best = max(poses, key=lambda m: int(m["stamp_ns"]))
+        with self.lock:
+            if self.pose is None or self.pose["stamp_ns"] < best["stamp_ns"]:
+                self.pose = best
+            return self.pose
+
+    def _publish(self, goal: dict[str, Any], path: dict[str, Any]) -> None:
+        with self.lock:
+            if self.goal is not goal:  # a newer goal took over while this one was planned
+                return
+            self.path = path
+        self.pub.put(path)
+        self.log.info("path for goal %r: %s, %.2f m, %d waypoints, %.1f ms (map version %d)%s",
+                      path["goal_id"], path["status"], path["length_m"], len(path["waypoints"]),
+                      path["time_ms"], path["map_version"],
+                      f": {path['message']}" if path["message"] else "")  # fmt: skip
+
+    def _no_map_message(self) -> str:
+        return f"no map of site {self.cfg.site!r} yet (kinbot/site/{self.cfg.site}/map does not answer)"
+
+
+def _failed(goal_id: str, status: str, message: str, map_version: int = 0) -> dict[str, Any]:
+    return {"stamp_ns": time.time_ns(), "goal_id": goal_id, "status": status,
+            "message": message, "waypoints": [], "raw_length_m": 0.0, "length_m": 0.0,
+            "map_version": int(map_version), "time_ms": 0.0}  # fmt: skip
+
+
+def run(cfg: PlannerConfig, ctx: Context) -> None:
+    warm_up()  # compiled code loaded before the first goal, not during it
+    node = PlannerNode(cfg, ctx)
+    bus = ctx.bus
+    bus.subscribe(bus.key("goal"), "Goal", node.on_goal)
+    bus.subscribe(bus.key("pose"), "PoseEstimate", node.on_pose)
+    bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", node.on_version)
+    bus.queryable(f"kinbot/site/{cfg.site}/plan", "Path", node.on_query,
+                  request_schema="PlanRequest")  # fmt: skip
+    ctx.extra_stats = node.stats
+    threads = [threading.Thread(target=node.worker, name="planner-worker", daemon=True),
+               threading.Thread(target=node.loader, name="planner-map", daemon=True)]  # fmt: skip
+    for t in threads:
+        t.start()
+    ctx.log.info("planning for site %s (robot radius %.2f m)", cfg.site, cfg.robot_radius_m)
+    ctx.wait()
+    with node.wake:
+        node.wake.notify_all()
+    deadline = time.monotonic() + 1.2  # the runner closes the bus after us: a map query in
+    for t in threads:  # flight then fails and the loader ends on its own
+        t.join(max(0.0, deadline - time.monotonic()))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service.main("planner", PlannerConfig, run, argv)
