@@ -6,3 +6,95 @@ recorder:
   flush_interval_s: 1.0
   chunk_size_bytes: 4194304
   compression: zstd
+
+localiser:
+  site: lab
+  seed: 0
+  pose_rate_hz: 12.0
+  idle_after_s: 1.0
+  odom_max_gap_s: 0.25
+  odom_wait_s: 0.1
+  stale_scan_s: 0.5
+  odom_jump_m: 0.5
+  blind_after_s: 3.0
+  map_timeout_s: 2.0
+  map_retry_s: 1.0
+  filter:
+    max_range_m: 5.5
+    robot_radius_m: 0.27
+
+obstacle_watch:
+  site: lab
+  robot_width_m: 0.40
+  width_margin_m: 0.03
+  robot_height_m: 0.28
+  height_margin_m: 0.05
+  floor_margin_m: 0.03
+  range_m: 5.5
+  no_path_lookahead_m: 1.0
+  stop_distance_m: 0.8
+  min_points: 20
+  depth_window_m: 0.3
+  static_after_s: 3.0
+  clear_after_s: 0.3
+  dynamic_hold_s: 0.5
+  stale_after_s: 0.5
+  pause_repeat_s: 0.25
+  pixel_stride: 1
+  cluster_tolerance_m: 0.05
+  cluster_max_extent_m: 1.5
+  patch_margin_m: 0.05
+  event_rate_hz: 10.0
+  patch_timeout_s: 5.0
+
+map_store:
+  site: lab
+  robot_radius_m: 0.27
+  snapshot_every: 64
+  max_patch_area_m2: 4.0
+  max_patch_points: 200000
+  announce_period_s: 1.0
+
+planner:
+  site: lab
+  robot_radius_m: 0.27
+  clearance_weight: 1.0
+  clearance_range_m: 0.5
+  heuristic: octile
+  smoother: los
+  start_snap_tolerance_m: 0.25
+  goal_snap_from_tolerance: true
+  map_timeout_s: 1.0
+  map_retry_s: 1.0
+  query_timeout_s: 5.0
+  pose_query_timeout_s: 0.3
+
+navigator:
+  site: lab
+  heading_tolerance_deg: 2.0
+  max_turns_per_segment: 2
+  min_forward_cm: 2
+  max_offpath_m: 0.30
+  pose_settle_s: 0.3
+  pose_wait_s: 2.0
+  localise_wait_s: 3.0
+  localise_turn_deg: 360
+  localise_drive_cm: 30
+  localise_attempts: 3
+  plan_timeout_s: 10.0
+  plan_retries: 2
+  robot_radius_m: 0.27
+  map_wait_s: 5.0
+  pause_timeout_s: 30.0
+  ack_timeout_s: 3.0
+  goal_corrections: 2
+  max_replans: 5
+  state_rate_hz: 4.0
+  tick_s: 0.05
+  plan_query_timeout_s: 8.0
+
+depth_capture:
+  driver: sim
+  publish_scan: true
+  scan_band_m: 0.06
+  sim_queue_frames: 4
