@@ -14,4 +14,7 @@ Algorithm modules (no bus, no zenoh):
 - `synthmap`    a synthetic ~80 m² rooms-and-corridor map
 - `logs`        CARMEN log reader/writer and the MCAP message-stream interface
 - `evaluate`    offline replay of a log against ground truth; `scenarios` for seeded experiments
+- `odombuf`     odometry poses by time (interpolation at a scan stamp), carrying a pose forward
+
+The service (`main`, `python -m services.localiser serve`) wraps the filter on the bus.
 """

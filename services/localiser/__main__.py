@@ -1,7 +1,8 @@
 """`python -m services.localiser <command>`: argparse dispatcher.
 
-Commands: `evaluate` (offline replay of a log against ground truth). Further commands (e.g.
-`serve`) register themselves in `COMMANDS` with an `add_<name>(subparsers)` function.
+Commands: `serve` (the bus service, see `main.py`) and `evaluate` (offline replay of a log
+against ground truth). Each command registers itself in `COMMANDS` with an
+`add_<name>(subparsers)` function.
 """
 
 from __future__ import annotations
@@ -13,19 +14,18 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from common import service
+from common.codec import decode
 from common.gridmap import MapFormatError, load_map_server
 from services.localiser.evaluate import evaluate, format_text
 from services.localiser.logs import LogFormatError, ScanEvent, read_carmen, read_mcap
+from services.localiser.main import LocaliserServiceConfig, run
 from services.localiser.mcl import LocaliserConfig
 
 
 def _events(args: argparse.Namespace) -> Iterator[ScanEvent]:
     path = Path(args.log)
     if path.suffix == ".mcap":
-        try:
-            from common.codec import decode  # type: ignore[import-not-found, attr-defined]
-        except ImportError:
-            raise LogFormatError(f"{path}: reading MCAP needs common.codec.decode") from None
         return read_mcap(path, decode, args.robot)
     return read_carmen(path, max_range_m=args.max_range, fov=math.radians(args.fov_deg))
 
@@ -54,7 +54,7 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--max-range", type=float, default=8.0, help="sensor max range, m")
     p.add_argument("--fov-deg", type=float, default=180.0, help="CARMEN FLASER field of view")
-    p.add_argument("--robot", default="robot1", help="robot name in MCAP keys")
+    p.add_argument("--robot", default="r1", help="robot name in MCAP keys kinbot/<robot>/...")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--every", type=float, default=1.0, help="error sample period, s")
     p.add_argument(
@@ -69,7 +69,17 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     p.set_defaults(func=cmd_evaluate)
 
 
-COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_evaluate]  # type: ignore[type-arg]
+def cmd_serve(args: argparse.Namespace) -> int:
+    return service.run_service("localiser", LocaliserServiceConfig, run, args)
+
+
+def add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("serve", help="run the localiser on the bus (odom + scan + map -> pose)")
+    service.add_service_args(p)
+    p.set_defaults(func=cmd_serve)
+
+
+COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_serve, add_evaluate]  # type: ignore[type-arg]
 
 
 def main(argv: list[str] | None = None) -> int:

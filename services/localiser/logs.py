@@ -5,21 +5,26 @@
   line is ground truth (or the reference the log's author trusts), odom_* the odometry at the
   scan. FLASER covers 180°, beam i at -90° + i * 180° / (n - 1). Other message types are
   skipped.
-- Our MCAP recordings: `events_from_messages` takes decoded messages per key
-  (`kinbot/<robot>/odom`, `kinbot/<robot>/scan`, `kinbot/sim/<robot>/truth`); `read_mcap` feeds
-  it from a file given the codec's `decode`.
+- Our MCAP recordings: decoded messages per key (`kinbot/<robot>/odom`, `kinbot/<robot>/scan`,
+  `kinbot/sim/<robot>/truth`). `events_at_stamps` pairs each scan with odometry and truth
+  interpolated at its stamp, as the service does; `read_mcap` feeds it from a recording
+  (`services.recorder.mcapfile.iter_recording`) given the codec's `decode`.
+  `events_from_messages` is the simpler pairing with the latest odometry / truth before a scan.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from services.localiser.odombuf import OdomBuffer
 
 
 class LogFormatError(ValueError):
@@ -124,21 +129,89 @@ def events_from_messages(
             raise LogFormatError(f"{key}: bad message field: {e!r}") from None
 
 
-def read_mcap(
-    path: str | os.PathLike[str], decode: Callable[[bytes], dict[str, Any]], robot: str = "robot1"
+def events_at_stamps(
+    messages: Iterable[tuple[str, dict[str, Any]]], robot: str = "r1", max_gap_s: float = 0.25
 ) -> Iterator[ScanEvent]:
-    """Scan events of an MCAP recording; `decode` turns a message payload into a dict."""
-    from mcap.reader import make_reader
+    """Scan events from decoded bus messages (key, message) in log-time order, paired the way
+    the service pairs them: odometry and truth interpolated at each scan's stamp (the closest
+    sample within max_gap_s when the stamp is not bracketed).
 
-    topics = [f"kinbot/{robot}/odom", f"kinbot/{robot}/scan", f"kinbot/sim/{robot}/truth"]
+    A scan is held until odometry (and truth, once the log has some) at or after its stamp has
+    been read, or until any message is 2 * max_gap_s newer than it; a scan with no odometry
+    within max_gap_s is skipped.
+    """
+    odom_key, scan_key = f"kinbot/{robot}/odom", f"kinbot/{robot}/scan"
+    truth_key = f"kinbot/sim/{robot}/truth"
+    gap = round(max_gap_s * 1e9)
+    odom, truth = OdomBuffer(), OdomBuffer()
+    pending: deque[tuple[int, dict[str, Any]]] = deque()
+    horizon = 0  # newest stamp of any message
+
+    def release(final: bool) -> Iterator[ScanEvent]:
+        while pending:
+            stamp, scan = pending[0]
+            o, t = odom.newest(), truth.newest()
+            have = o is not None and o[0] >= stamp and (t is None or t[0] >= stamp)
+            if not (final or have or horizon - stamp > 2 * gap):
+                return
+            pending.popleft()
+            pose = odom.at(stamp, gap)
+            if pose is not None:
+                yield ScanEvent(stamp * 1e-9, scan, pose, truth.at(stamp, gap))
+
+    for key, msg in messages:
+        if key not in (odom_key, scan_key, truth_key):
+            continue
+        try:
+            stamp = int(msg["stamp_ns"])
+            if key == scan_key:
+                pending.append((stamp, msg))
+            else:
+                pose = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))
+                (odom if key == odom_key else truth).add(stamp, pose)
+        except (KeyError, TypeError, ValueError) as e:
+            raise LogFormatError(f"{key}: bad message field: {e!r}") from None
+        horizon = max(horizon, stamp)
+        yield from release(False)
+    yield from release(True)
+
+
+def read_mcap(
+    path: str | os.PathLike[str], decode: Callable[[bytes], dict[str, Any]], robot: str = "r1"
+) -> Iterator[ScanEvent]:
+    """Scan events of an MCAP recording (`services.recorder`), in log-time order; `decode` turns
+    a message payload into a dict (`common.codec.decode`). A payload that does not decode, or a
+    recording without any scan or odometry of `robot`, raises LogFormatError."""
+    from services.recorder.mcapfile import RecordingError, iter_recording
+
+    path = Path(path)
+    topics = {f"kinbot/{robot}/odom", f"kinbot/{robot}/scan", f"kinbot/sim/{robot}/truth"}
+    seen: dict[str, int] = dict.fromkeys(topics, 0)
+
+    def stream() -> Iterator[tuple[str, dict[str, Any]]]:
+        try:
+            for rec in iter_recording(path):
+                if rec.key not in topics:
+                    continue
+                try:
+                    msg = decode(rec.payload)
+                except ValueError as e:  # CodecError is a ValueError
+                    raise LogFormatError(
+                        f"{path}: message on {rec.key} at log time {rec.log_time_ns} ns "
+                        f"does not decode: {e}"
+                    ) from None
+                seen[rec.key] += 1
+                yield rec.key, msg
+        except RecordingError as e:
+            raise LogFormatError(str(e)) from None
+
     try:
-        f = open(path, "rb")
-    except FileNotFoundError:
-        raise LogFormatError(f"{path}: no such recording") from None
-    with f:
-        reader = make_reader(f)
-        stream = (
-            (channel.topic, decode(message.data))
-            for _, channel, message in reader.iter_messages(topics=topics, log_time_order=True)
-        )
-        yield from events_from_messages(stream, robot)
+        yield from events_at_stamps(stream(), robot)
+    except LogFormatError as e:
+        if str(e).startswith(str(path)):
+            raise
+        raise LogFormatError(f"{path}: {e}") from None
+    for key in (f"kinbot/{robot}/scan", f"kinbot/{robot}/odom"):
+        if not seen[key]:
+            found = ", ".join(sorted(k for k, n in seen.items() if n)) or "none of them"
+            raise LogFormatError(f"{path}: no message on {key} (of {sorted(topics)}: {found})")

@@ -158,7 +158,34 @@ class Localiser:
         self.logw = np.zeros(n)
         self.mode = "hint"
         self.searched = True
+        self.updates = 0  # weigh the next scan even if the robot has not moved since
         self._reset_health()
+
+    def adopt(self, other: Localiser) -> None:
+        """Continue from `other`'s state (particles, mode, health, sweep, odometry reference):
+        for a new version of the same site's map, so that nothing is lost; the next measurement
+        update weighs the particles against this filter's map."""
+        self.particles = other.particles.copy()
+        self.logw = other.logw.copy()
+        self.mode = other.mode
+        self.searched = other.searched
+        self.converged = other.converged
+        self.fit = other.fit
+        self.w_slow, self.w_fast = other.w_slow, other.w_fast
+        self.lost_count = other.lost_count
+        self.updates = other.updates
+        self.stamp_ns = other.stamp_ns
+        self._odom = None if other._odom is None else other._odom.copy()
+        self._moved_trans, self._moved_rot = other._moved_trans, other._moved_rot
+        self._stats = other._stats
+        self.sweep = other.sweep
+
+    def rebase_odometry(self) -> None:
+        """The odometry frame was reset (e.g. the motor gateway restarted): the next scan's
+        odometry pose becomes the reference, with no motion applied. The sweep is in the old
+        odom frame, so it is dropped."""
+        self._odom = None
+        self.sweep.clear()
 
     def _reset_health(self) -> None:
         self.converged = False

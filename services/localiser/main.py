@@ -1,0 +1,470 @@
+"""The localiser service: the particle filter (`mcl.Localiser`) on the bus.
+
+Threads (zenoh callbacks only store the message and wake the worker):
+- the worker runs the filter on the *latest* scan, with the odometry pose at the scan's stamp
+  (interpolated); a scan replaced before the worker got to it is dropped and counted;
+- the ticker publishes the last estimate carried forward with the odometry since, whenever no
+  pose went out for 1 / pose_rate_hz, so consumers get a fresh pose between scans;
+- the map loader fetches a new map version and builds the next filter off the worker; the
+  worker swaps it in, continuing from the old filter's particles (`Localiser.adopt`).
+
+An odometry reset (the sequence number going back, or a jump of more than `odom_jump_m` between
+two samples: the motor gateway restarted) clears the odometry buffer and rebases the filter and
+the published pose on the new odom frame.
+
+Every published PoseEstimate is the filter's estimate carried to the newest odometry sample, and
+stamped with that sample's time (never going back), so poses from the worker and the ticker
+form one monotonic stream.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from common import service
+from common.bus import Bus
+from common.errors import BusError, ConfigError
+from common.gridmap import GridMap
+from common.service import Context
+from services.localiser.mcl import Localiser, LocaliserConfig
+from services.localiser.odombuf import OdomBuffer, Pose, carry
+
+
+@dataclass(frozen=True)
+class LocaliserServiceConfig:
+    """The `localiser:` block of deploy/params.yaml."""
+
+    site: str = "lab"
+    seed: int = 0  # random seed of the filter
+    pose_rate_hz: float = 12.0  # at least this many poses per second while data arrives
+    idle_after_s: float = 1.0  # no odometry or scan for this long: stop the between-scan poses
+    odom_max_gap_s: float = 0.25  # furthest odometry sample used for a scan's pose
+    odom_wait_s: float = 0.1  # wait this long for odometry at or after a scan's stamp
+    stale_scan_s: float = 0.5  # drop a scan this much older than the newest odometry
+    map_timeout_s: float = 2.0  # one map query
+    map_retry_s: float = 1.0  # pause between map queries while the map store does not answer
+    odom_jump_m: float = 0.5  # a jump this large between two odometry samples is a reset
+    blind_after_s: float = 3.0  # no scan filtered for this long: poses say converged=false
+    min_hint_std_xy_m: float = 0.02  # a PoseHint spread is raised to at least this
+    min_hint_std_deg: float = 1.0
+    filter: LocaliserConfig = field(default_factory=LocaliserConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("pose_rate_hz", "idle_after_s", "odom_max_gap_s", "map_timeout_s",
+                     "odom_jump_m", "blind_after_s"):  # fmt: skip
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.odom_wait_s < 0 or self.stale_scan_s <= 0 or self.map_retry_s < 0:
+            raise ValueError("odom_wait_s and map_retry_s must be >= 0, stale_scan_s > 0")
+
+
+class MapUnavailable(Exception):
+    """The map store gave no usable map this time (the message says why)."""
+
+
+def grid_from_map(msg: dict[str, Any]) -> GridMap:
+    """A GridMap from a Map message (needs the `occ` layer)."""
+    site = msg.get("site", "?")
+    occ = msg.get("occ")
+    if occ is None:
+        raise MapUnavailable(f"map of site {site!r}: reply has no 'occ' layer")
+    occ = np.asarray(occ)
+    if occ.shape != (msg["height"], msg["width"]):
+        raise MapUnavailable(
+            f"map of site {site!r}: occ has shape {occ.shape}, height x width is "
+            f"{msg['height']} x {msg['width']}"
+        )
+    ox, oy = (float(v) for v in msg["origin"])
+    return GridMap(np.array(occ, dtype=np.int8), float(msg["resolution_m"]), (ox, oy),
+                   version=int(msg["version"]))  # fmt: skip
+
+
+def fetch_map(bus: Bus, cfg: LocaliserServiceConfig) -> GridMap:
+    key = f"kinbot/site/{cfg.site}/map"
+    request = {"robot_radius_m": cfg.filter.robot_radius_m, "layers": ["occ"]}
+    try:
+        replies = bus.get(key, "Map", request, "MapRequest", timeout_s=cfg.map_timeout_s)
+    except BusError as e:
+        raise MapUnavailable(f"{key}: {e}") from None
+    if not replies:
+        raise MapUnavailable(f"{key}: no reply")
+    errors = []
+    for r in replies:
+        if r.msg is not None:
+            try:
+                return grid_from_map(r.msg)
+            except ValueError as e:  # GridMap refuses the grid
+                errors.append(f"{r.key}: {e}")
+        else:
+            errors.append(f"{r.key}: {r.error}")
+    raise MapUnavailable("; ".join(errors))
+
+
+class LocaliserNode:
+    """State shared by the callbacks, the worker, the ticker and the map loader."""
+
+    def __init__(self, cfg: LocaliserServiceConfig, ctx: Context) -> None:
+        self.cfg = cfg
+        self.ctx = ctx
+        self.bus = ctx.bus
+        self.log = ctx.log
+        self.lock = threading.Lock()  # guards everything below up to `pub_lock`
+        self.wake = threading.Condition(self.lock)
+        self.odom = OdomBuffer()
+        self.scan: dict[str, Any] | None = None  # latest scan not yet taken by the worker
+        self.hint: dict[str, Any] | None = None
+        self.next_loc: Localiser | None = None  # built by the map loader, swapped in by the worker
+        self.rebase = False  # odometry was reset: the worker rebases the filter
+        self.last_odom: dict[str, Any] | None = None
+        # odom frames: `epoch` counts resets; the last pose of the previous frame and the first
+        # of the current one join them
+        self.epoch = 0
+        self.joint: tuple[Pose, Pose] | None = None
+        self.last_data_s = -math.inf  # monotonic time of the last odometry or scan
+        self.map_version = -1
+        self.version_seen = -1  # newest version announced on map/version
+        self.reload = threading.Event()
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("scans_in", "scans_filtered", "scans_superseded", "scans_stale", "scans_no_odom",
+             "scans_failed", "odom_in", "odom_out_of_order", "odom_resets", "hints", "map_reloads",
+             "poses_filtered", "poses_carried", "poses_blind"), 0)  # fmt: skip
+        self.filter_ms_last = 0.0
+        self.filter_ms_total = 0.0
+        self._logged: set[str] = set()
+        # the filter; only the worker touches it once threads run
+        self.loc: Localiser | None = None
+        # publishing: the estimate and the odometry pose it refers to
+        self.pub_lock = threading.Lock()
+        self.base: tuple[dict[str, Any], Pose | None, int] | None = None  # + odom epoch of ref
+        self.latest: dict[str, Any] | None = None  # last published PoseEstimate
+        self.last_pub_s = -math.inf
+        self.last_filter_s = time.monotonic()  # last filter step, hint or swap
+        self.pub = self.bus.publisher(self.bus.key("pose"), "PoseEstimate")
+
+    # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
+    def on_odom(self, msg: dict[str, Any], _key: str) -> None:
+        pose = (msg["x"], msg["y"], msg["theta"])
+        with self.wake:
+            prev = self.last_odom
+            if prev is not None and (
+                msg["seq"] < prev["seq"]
+                or math.hypot(msg["x"] - prev["x"], msg["y"] - prev["y"]) > self.cfg.odom_jump_m
+            ):
+                self.counts["odom_resets"] += 1
+                self.odom = OdomBuffer()
+                self.rebase = True
+                self.epoch += 1
+                self.joint = ((prev["x"], prev["y"], prev["theta"]), pose)
+                self.log.warning("odometry reset (seq %d -> %d); rebasing", prev["seq"], msg["seq"])
+            ok = self.odom.add(int(msg["stamp_ns"]), pose)
+            self.counts["odom_in" if ok else "odom_out_of_order"] += 1
+            if ok:
+                self.last_odom = msg
+            self.last_data_s = time.monotonic()
+            self.wake.notify_all()
+
+    def on_scan(self, msg: dict[str, Any], _key: str) -> None:
+        with self.wake:
+            self.counts["scans_in"] += 1
+            if self.scan is not None:
+                self.counts["scans_superseded"] += 1
+            self.scan = msg
+            self.last_data_s = time.monotonic()
+            self.wake.notify_all()
+
+    def on_hint(self, msg: dict[str, Any], _key: str) -> None:
+        with self.wake:
+            self.hint = msg
+            self.wake.notify_all()
+
+    def on_version(self, msg: dict[str, Any], _key: str) -> None:
+        with self.lock:
+            self.version_seen = max(self.version_seen, int(msg["version"]))
+            newer = self.version_seen > self.map_version >= 0
+        if newer:
+            self.reload.set()
+
+    def answer_pose(self, _req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any] | None:
+        with self.pub_lock:
+            return dict(self.latest) if self.latest is not None else None  # no pose yet: no reply
+
+    def stats(self) -> dict[str, Any]:
+        with self.lock:
+            out: dict[str, Any] = dict(self.counts)
+            out["map_version"] = self.map_version
+            out["filter_ms_last"] = self.filter_ms_last
+            n = self.counts["scans_filtered"]
+            out["filter_ms_mean"] = self.filter_ms_total / n if n else 0.0
+        with self.pub_lock:
+            if self.latest is not None:
+                out["mode"] = self.latest["mode"]
+                out["converged"] = self.latest["converged"]
+                out["particles"] = self.latest["particles"]
+        return out
+
+    def _once(self, what: str, msg: str, *args: Any) -> None:
+        if what not in self._logged:
+            self._logged.add(what)
+            self.log.warning(msg, *args)
+
+    # ---- publishing ------------------------------------------------------------------------
+    def publish(
+        self,
+        est: dict[str, Any] | None,
+        ref: Pose | None = None,
+        epoch: int = 0,
+        from_filter: bool = True,
+    ) -> None:
+        """Publish `est` (or the current base when None), whose odometry pose is `ref` in odom
+        frame `epoch`, carried to the newest odometry."""
+        with self.pub_lock:  # lock order: pub_lock, then lock
+            with self.lock:
+                newest = self.odom.newest()
+                now_epoch, joint = self.epoch, self.joint
+            if est is not None:
+                self.base = (est, ref, epoch)
+            if self.base is None:
+                return
+            base, ref, epoch = self.base
+            if ref is not None and epoch != now_epoch and joint is not None:
+                # odometry was reset since: carry to the end of the old frame, go on in the new
+                p = carry((base["x"], base["y"], base["theta"]), ref, joint[0])
+                base = {**base, "x": p[0], "y": p[1], "theta": p[2]}
+                ref = joint[1] if epoch == now_epoch - 1 else None
+                self.base = (base, ref, now_epoch)
+            out = dict(base)
+            stamp = int(base["stamp_ns"])
+            if newest is not None and ref is not None:
+                x, y, th = carry((base["x"], base["y"], base["theta"]), ref, newest[1])
+                out.update(x=x, y=y, theta=th)
+                stamp = max(stamp, newest[0])
+            if self.latest is not None:
+                stamp = max(stamp, int(self.latest["stamp_ns"]))
+            out["stamp_ns"] = stamp
+            now = time.monotonic()
+            if from_filter:
+                self.last_filter_s = now
+            blind = now - self.last_filter_s > self.cfg.blind_after_s
+            if blind:  # odometry only: fine to carry, not to be trusted as localised
+                out.update(converged=False, confidence=0.0)
+            self.pub.put(out)
+            self.latest = out
+            self.last_pub_s = now
+        with self.lock:
+            self.counts["poses_filtered" if from_filter else "poses_carried"] += 1
+            self.counts["poses_blind"] += int(blind)
+
+    # ---- worker ----------------------------------------------------------------------------
+    def worker(self) -> None:
+        while self.ctx.running():
+            with self.wake:
+                self.wake.wait_for(
+                    lambda: self.scan is not None or self.hint is not None
+                    or self.next_loc is not None or self.rebase or self.ctx.stop.is_set(),
+                    timeout=0.2,
+                )  # fmt: skip
+                scan, hint, nxt, rebase = self.scan, self.hint, self.next_loc, self.rebase
+                self.scan = self.hint = self.next_loc = None
+                self.rebase = False
+            try:
+                if rebase:
+                    self._rebase()
+                if nxt is not None:
+                    self._swap(nxt)
+                if hint is not None:
+                    self._hint(hint)
+                if scan is not None:
+                    self._filter(scan)
+            except Exception as e:  # noqa: BLE001 - a bug must not stop localising: counted, logged
+                self.ctx.bus.counters.error("localiser worker", e)
+
+    def _filter(self, scan: dict[str, Any]) -> None:
+        cfg = self.cfg
+        stamp = int(scan["stamp_ns"])
+        with self.wake:
+            # odometry usually lags the scan a little: wait briefly for a sample at/after it
+            self.wake.wait_for(
+                lambda: ((n := self.odom.newest()) is not None and n[0] >= stamp)
+                or self.ctx.stop.is_set(),
+                timeout=cfg.odom_wait_s,
+            )  # fmt: skip
+            newest = self.odom.newest()
+            epoch = self.epoch
+            pose = self.odom.at(stamp, round(cfg.odom_max_gap_s * 1e9))
+            if newest is not None and newest[0] - stamp > cfg.stale_scan_s * 1e9:
+                self.counts["scans_stale"] += 1
+                return
+            if pose is None:
+                self.counts["scans_no_odom"] += 1
+                self._once("no_odom", "scan at %d ns has no odometry within %.2f s; dropped",
+                           stamp, cfg.odom_max_gap_s)  # fmt: skip
+                return
+        assert self.loc is not None
+        t0 = time.perf_counter()
+        try:
+            est = self.loc.on_scan(scan, pose)
+        except (ValueError, KeyError, TypeError) as e:
+            with self.lock:
+                self.counts["scans_failed"] += 1
+            self._once(f"scan_{type(e).__name__}", "scan %d not usable: %s", scan.get("seq", -1), e)
+            return
+        ms = (time.perf_counter() - t0) * 1e3
+        with self.lock:
+            self.counts["scans_filtered"] += 1
+            self.filter_ms_last = ms
+            self.filter_ms_total += ms
+        self.publish(est, pose, epoch)
+
+    def _hint(self, hint: dict[str, Any]) -> None:
+        assert self.loc is not None
+        cfg = self.cfg
+        self.loc.set_pose_hint(
+            float(hint["x"]),
+            float(hint["y"]),
+            float(hint["theta"]),
+            max(float(hint["sigma_xy_m"]), cfg.min_hint_std_xy_m),
+            max(float(hint["sigma_theta_rad"]), math.radians(cfg.min_hint_std_deg)),
+        )
+        with self.lock:
+            self.counts["hints"] += 1
+            newest = self.odom.newest()
+            epoch = self.epoch
+        self.log.info("pose hint x=%.2f y=%.2f theta=%.1f deg", hint["x"], hint["y"],
+                      math.degrees(hint["theta"]))  # fmt: skip
+        # the hint is "now": it refers to the newest odometry pose
+        self.publish(self.loc.estimate(), newest[1] if newest else None, epoch)
+
+    def _swap(self, nxt: Localiser) -> None:
+        """Use the filter built on a new map version, continuing from the current one."""
+        assert self.loc is not None
+        nxt.adopt(self.loc)
+        self.loc = nxt
+        with self.lock:
+            self.map_version = nxt.grid.version
+            self.counts["map_reloads"] += 1
+        self.log.info("map version %d loaded (%s, %d particles kept)", nxt.grid.version,
+                      nxt.mode, nxt.particles.shape[0])  # fmt: skip
+
+    def _rebase(self) -> None:
+        """New odom frame: the filter takes the next scan's odometry as its reference (the
+        published pose follows the frames itself, see `publish`)."""
+        assert self.loc is not None
+        self.loc.rebase_odometry()
+
+    # ---- ticker ----------------------------------------------------------------------------
+    def ticker(self) -> None:
+        period = 1.0 / self.cfg.pose_rate_hz
+        while self.ctx.running():
+            with self.pub_lock:
+                due = self.last_pub_s + period
+            now = time.monotonic()
+            if now < due:
+                self.ctx.wait(due - now)
+                continue
+            with self.lock:
+                active = now - self.last_data_s <= self.cfg.idle_after_s
+            if active:
+                try:
+                    self.publish(None, from_filter=False)
+                except Exception as e:  # noqa: BLE001 - keep ticking; counted and logged
+                    self.ctx.bus.counters.error("localiser ticker", e)
+                    self.ctx.wait(period)
+            else:
+                self.ctx.wait(period)
+
+    # ---- map loader ------------------------------------------------------------------------
+    def build(self, grid: GridMap) -> Localiser:
+        return Localiser(grid, self.cfg.filter, self.cfg.seed)
+
+    def wait_for_map(self) -> GridMap | None:
+        """Query until the map store answers (None once stopped)."""
+        key = f"kinbot/site/{self.cfg.site}/map"
+        tries = 0
+        last_log = -math.inf
+        while self.ctx.running():
+            tries += 1
+            try:
+                return fetch_map(self.bus, self.cfg)
+            except MapUnavailable as e:
+                if time.monotonic() - last_log >= 5.0:
+                    self.log.info("waiting for the map on %s (%s; try %d)", key, e, tries)
+                    last_log = time.monotonic()
+            self.ctx.wait(self.cfg.map_retry_s)
+        return None
+
+    def map_loader(self) -> None:
+        while self.ctx.running():
+            if not self.reload.wait(0.2):
+                continue
+            self.reload.clear()
+            try:
+                self._load()
+            except Exception as e:  # noqa: BLE001 - keep the loader; counted and logged
+                self.ctx.bus.counters.error("localiser map loader", e)
+
+    def _load(self) -> None:
+        """Fetch the announced map and hand the worker a filter built on it."""
+        grid = self.wait_for_map()
+        if grid is None:
+            return
+        with self.lock:
+            current = self.map_version
+        if grid.version == current:
+            return  # the store still serves this one; a later announcement retriggers
+        try:
+            loc = self.build(grid)
+        except ValueError as e:
+            self.log.error("map version %d not usable: %s", grid.version, e)
+            return
+        with self.wake:
+            self.next_loc = loc
+            self.wake.notify_all()
+
+
+def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
+    bus = ctx.bus
+    node = LocaliserNode(cfg, ctx)
+    ctx.extra_stats = node.stats
+    bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", node.on_version)
+    grid = node.wait_for_map()
+    if grid is None:
+        return
+    try:
+        node.loc = node.build(grid)
+    except ValueError as e:
+        raise ConfigError(f"map of site {cfg.site!r} not usable: {e}") from None
+    ctx.log.info("map version %d loaded (%d x %d cells, %.3f m)", grid.version, grid.shape[1],
+                 grid.shape[0], grid.resolution_m)  # fmt: skip
+    threads = [
+        threading.Thread(target=node.worker, name="localiser-worker", daemon=True),
+        threading.Thread(target=node.ticker, name="localiser-ticker", daemon=True),
+        threading.Thread(target=node.map_loader, name="localiser-map", daemon=True),
+    ]
+    for t in threads:
+        t.start()
+    bus.queryable(bus.key("pose"), "PoseEstimate", node.answer_pose)
+    bus.subscribe(bus.key("odom"), "Odometry", node.on_odom)
+    bus.subscribe(bus.key("scan"), "RangeScan", node.on_scan)
+    bus.subscribe(bus.key("pose/hint"), "PoseHint", node.on_hint)
+    with node.lock:  # from here on the stats show the map: everything is declared
+        node.map_version = grid.version
+        newer = node.version_seen > grid.version
+    if newer:
+        node.reload.set()
+    ctx.log.info("localising (site %s)", cfg.site)
+    ctx.wait()
+    with node.wake:
+        node.wake.notify_all()
+    deadline = time.monotonic() + 1.2
+    for t in threads:
+        t.join(max(0.0, deadline - time.monotonic()))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service.main("localiser", LocaliserServiceConfig, run, argv)
