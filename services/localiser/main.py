@@ -25,12 +25,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from common import service
-from common.bus import Bus
-from common.errors import BusError, ConfigError
+from common.errors import ConfigError
 from common.gridmap import GridMap
+from common.mapclient import MapUnavailable, fetch_map
 from common.service import Context
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.odombuf import OdomBuffer, Pose, carry
@@ -62,48 +60,6 @@ class LocaliserServiceConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.odom_wait_s < 0 or self.stale_scan_s <= 0 or self.map_retry_s < 0:
             raise ValueError("odom_wait_s and map_retry_s must be >= 0, stale_scan_s > 0")
-
-
-class MapUnavailable(Exception):
-    """The map store gave no usable map this time (the message says why)."""
-
-
-def grid_from_map(msg: dict[str, Any]) -> GridMap:
-    """A GridMap from a Map message (needs the `occ` layer)."""
-    site = msg.get("site", "?")
-    occ = msg.get("occ")
-    if occ is None:
-        raise MapUnavailable(f"map of site {site!r}: reply has no 'occ' layer")
-    occ = np.asarray(occ)
-    if occ.shape != (msg["height"], msg["width"]):
-        raise MapUnavailable(
-            f"map of site {site!r}: occ has shape {occ.shape}, height x width is "
-            f"{msg['height']} x {msg['width']}"
-        )
-    ox, oy = (float(v) for v in msg["origin"])
-    return GridMap(np.array(occ, dtype=np.int8), float(msg["resolution_m"]), (ox, oy),
-                   version=int(msg["version"]))  # fmt: skip
-
-
-def fetch_map(bus: Bus, cfg: LocaliserServiceConfig) -> GridMap:
-    key = f"kinbot/site/{cfg.site}/map"
-    request = {"robot_radius_m": cfg.filter.robot_radius_m, "layers": ["occ"]}
-    try:
-        replies = bus.get(key, "Map", request, "MapRequest", timeout_s=cfg.map_timeout_s)
-    except BusError as e:
-        raise MapUnavailable(f"{key}: {e}") from None
-    if not replies:
-        raise MapUnavailable(f"{key}: no reply")
-    errors = []
-    for r in replies:
-        if r.msg is not None:
-            try:
-                return grid_from_map(r.msg)
-            except ValueError as e:  # GridMap refuses the grid
-                errors.append(f"{r.key}: {e}")
-        else:
-            errors.append(f"{r.key}: {r.error}")
-    raise MapUnavailable("; ".join(errors))
 
 
 class LocaliserNode:
@@ -390,7 +346,9 @@ class LocaliserNode:
         while self.ctx.running():
             tries += 1
             try:
-                return fetch_map(self.bus, self.cfg)
+                return fetch_map(
+                    self.bus, self.cfg.site, self.cfg.filter.robot_radius_m, self.cfg.map_timeout_s
+                )
             except MapUnavailable as e:
                 if time.monotonic() - last_log >= 5.0:
                     self.log.info("waiting for the map on %s (%s; try %d)", key, e, tries)

@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from common import service
-from common.bus import Bus
 from common.errors import BusError, MessageError
 from common.gridmap import GridMap
+from common.mapclient import MapUnavailable, fetch_map
 from common.service import Context
 
 from .errors import PlanError
@@ -79,54 +79,6 @@ class PlannerConfig:
             snap_tolerance_m=self.start_snap_tolerance_m,
             goal_snap_tolerance_m=goal_tolerance_m if self.goal_snap_from_tolerance else 0.0,
         )
-
-
-class MapUnavailable(Exception):
-    """The map store gave no usable map this time (the message says why)."""
-
-
-def grid_from_map(msg: dict[str, Any]) -> GridMap:
-    """A GridMap from a Map message (needs the `occ` layer)."""
-    site = msg.get("site", "?")
-    occ = msg.get("occ")
-    if occ is None:
-        raise MapUnavailable(f"map of site {site!r}: reply has no 'occ' layer")
-    occ = np.asarray(occ)
-    if occ.shape != (msg["height"], msg["width"]):
-        raise MapUnavailable(
-            f"map of site {site!r}: occ has shape {occ.shape}, height x width is "
-            f"{msg['height']} x {msg['width']}"
-        )
-    ox, oy = (float(v) for v in msg["origin"])
-    try:
-        return GridMap(np.array(occ, dtype=np.int8), float(msg["resolution_m"]), (ox, oy),
-                       version=int(msg["version"]))  # fmt: skip
-    except ValueError as e:
-        raise MapUnavailable(f"map of site {site!r}: {e}") from None
-
-
-def fetch_map(bus: Bus, cfg: PlannerConfig) -> GridMap:
-    """The newest map any map store answers with."""
-    key = f"kinbot/site/{cfg.site}/map"
-    request = {"robot_radius_m": cfg.robot_radius_m, "layers": ["occ"]}
-    try:
-        replies = bus.get(key, "Map", request, "MapRequest", timeout_s=cfg.map_timeout_s)
-    except BusError as e:
-        raise MapUnavailable(f"{key}: {e}") from None
-    if not replies:
-        raise MapUnavailable(f"{key}: no reply")
-    grids, problems = [], []
-    for r in replies:
-        if r.msg is None:
-            problems.append(f"{r.key}: {r.error}")
-            continue
-        try:
-            grids.append(grid_from_map(r.msg))
-        except MapUnavailable as e:
-            problems.append(str(e))
-    if not grids:
-        raise MapUnavailable("; ".join(problems))
-    return max(grids, key=lambda g: g.version)
 
 
 class PlannerNode:
@@ -214,7 +166,9 @@ class PlannerNode:
                     continue
                 have = self.grid.version if self.grid is not None else -1
             try:
-                grid = fetch_map(self.bus, self.cfg)
+                grid = fetch_map(
+                    self.bus, self.cfg.site, self.cfg.robot_radius_m, self.cfg.map_timeout_s
+                )
             except MapUnavailable as e:
                 if self.ctx.stop.is_set():
                     break

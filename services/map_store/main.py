@@ -1,0 +1,151 @@
+"""`serve`: the map store service.
+
+    python -m services.map_store serve --map maps/NAME [--state DIR] [bus flags] [--set site=lab]
+
+Inputs → outputs:
+- queryable `kinbot/site/<site>/map` (MapRequest → Map): grid, resolution, origin, version and
+  the navigable layer for the requested robot radius;
+- queryable `kinbot/site/<site>/map/patch` (MapPatch → PatchReply): applies a static obstacle (or
+  a reset) and replies only once it is durable; a refused patch gets ok=false with code + reason;
+- `kinbot/site/<site>/map/version` (MapVersion): on every change and every `announce_period_s`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from common import service
+from common.gridmap import GridMap
+from common.service import Context
+from services.map_store.store import MapStore, PatchError, StoreConfig, StoreError
+
+
+@dataclass(frozen=True)
+class MapStoreConfig:
+    site: str = "lab"
+    robot_radius_m: float = 0.27
+    snapshot_every: int = 64
+    max_patch_area_m2: float = 4.0
+    max_patch_points: int = 200_000
+    announce_period_s: float = 1.0
+
+
+class MapService:
+    """Adapts a MapStore to the bus (no zenoh here: the Bus may be in memory)."""
+
+    def __init__(self, store: MapStore, cfg: MapStoreConfig, ctx: Context) -> None:
+        self.store, self.cfg, self.ctx = store, cfg, ctx
+        self._grid = store.grid()
+        self._lock = threading.Lock()
+        self.patches = 0
+        self.refused = 0
+        site = f"kinbot/site/{cfg.site}"
+        self._version_pub = ctx.bus.publisher(f"{site}/map/version", "MapVersion")
+        ctx.bus.queryable(f"{site}/map", "Map", self.on_map, request_schema="MapRequest")
+        ctx.bus.queryable(
+            f"{site}/map/patch", "PatchReply", self.on_patch, request_schema="MapPatch"
+        )
+
+    def current(self) -> GridMap:
+        with self._lock:
+            return self._grid
+
+    def announce(self, reason: str = "") -> None:
+        g = self.current()
+        self._version_pub.put({"stamp_ns": time.time_ns(), "site": self.cfg.site,
+                               "version": g.version, "reason": reason})  # fmt: skip
+
+    def on_map(
+        self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
+    ) -> dict[str, Any]:
+        assert req is not None
+        g = self.current()
+        h, w = g.shape
+        out: dict[str, Any] = {
+            "stamp_ns": time.time_ns(), "site": self.cfg.site, "version": g.version,
+            "resolution_m": g.resolution_m, "origin": list(g.origin_xy_m), "width": w, "height": h,
+            "robot_radius_m": req["robot_radius_m"],
+        }  # fmt: skip
+        if "occ" in req["layers"]:
+            out["occ"] = g.occ
+        if "navigable" in req["layers"]:
+            out["navigable"] = g.navigable(req["robot_radius_m"]).astype(np.uint8)
+        return out
+
+    def on_patch(
+        self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
+    ) -> dict[str, Any]:
+        assert req is not None
+        try:
+            if req["op"] == "reset":
+                version = self.store.reset(req.get("robot", ""), req.get("reason") or "reset")
+                why = f"reset by {req.get('robot') or 'a user'}"
+            else:
+                version = self.store.apply(req)
+                why = f"patch from {req.get('robot')}: {req.get('reason', '')}"
+        except PatchError as e:
+            self.refused += 1
+            self.ctx.log.warning("refused patch from %s: %s", req.get("robot"), e)
+            return {"stamp_ns": time.time_ns(), "ok": False, "version": self.store.version,
+                    "code": e.code, "reason": e.message}  # fmt: skip
+        with self._lock:
+            self._grid = self.store.grid()
+        self.patches += 1
+        self.ctx.log.info("map version %d (%s)", version, why)
+        self.announce(why)
+        return {
+            "stamp_ns": time.time_ns(),
+            "ok": True,
+            "version": version,
+            "code": "OK",
+            "reason": "",
+        }
+
+
+def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> None:
+    scfg = StoreConfig(robot_radius_m=cfg.robot_radius_m, snapshot_every=cfg.snapshot_every,
+                       max_patch_area_m2=cfg.max_patch_area_m2,
+                       max_patch_points=cfg.max_patch_points)  # fmt: skip
+    store = MapStore.open(map_path, state_dir, scfg)
+    try:
+        svc = MapService(store, cfg, ctx)
+        g = svc.current()
+        ctx.extra_stats = lambda: {"version": svc.current().version, "patches": svc.patches,
+                                   "refused": svc.refused}  # fmt: skip
+        ctx.log.info("serving %s (%dx%d at %.3f m, version %d) for site %s from %s",
+                     map_path, g.shape[1], g.shape[0], g.resolution_m, g.version, cfg.site,
+                     state_dir)  # fmt: skip
+        svc.announce("start")
+        while not ctx.wait(cfg.announce_period_s):
+            svc.announce()
+    finally:
+        store.close()
+
+
+def add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("serve", help="serve a map, apply patches durably")
+    p.add_argument("--map", type=Path, required=True, help="map folder or map_server YAML")
+    p.add_argument("--state", type=Path, help="journal + snapshots (default: MAP/state)")
+    service.add_service_args(p)
+    p.set_defaults(func=_serve)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    map_path: Path = args.map
+    state = args.state or (map_path if map_path.is_dir() else map_path.parent) / "state"
+
+    def go(cfg: MapStoreConfig, ctx: Context) -> None:
+        try:
+            run(cfg, ctx, map_path, state)
+        except StoreError as e:
+            ctx.log.error("%s", e)
+            raise SystemExit(2) from None
+
+    return service.run_service("map_store", MapStoreConfig, go, args)
