@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import os
 import tempfile
@@ -148,6 +149,65 @@ def bench_scan(n_points: int) -> None:
     print(f"  (scan written to {out})")
 
 
+def bench_publish_rate(duration_s: float) -> None:
+    """Simulator + depth capture as real processes: frames reaching a subscriber of
+    kinbot/<robot>/depth, 320x240 at 30 Hz, over `duration_s`."""
+    import tempfile
+    import threading
+    import time
+
+    from tests.support import PY, Proc, free_port, open_bus
+
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        ep = f"tcp/127.0.0.1:{free_port()}"
+        procs = [Proc([PY, "-m", "common.router", "--listen", ep], tmp / "router.log")]
+        try:
+            procs[0].wait_for("router listening")
+            procs.append(Proc([PY, "-m", "services.sim", "run", "--connect", ep, "--set", "camera_width=320",
+                               "--set", f"link_path={tmp / 'uart'}"], tmp / "sim.log"))  # fmt: skip
+            procs.append(
+                Proc([PY, "-m", "services.depth_capture", "--connect", ep], tmp / "dc.log")
+            )
+            procs[1].wait_for("firmware UART")
+            procs[2].wait_for("publishing sim frames")
+            bus = open_bus(ep)
+            stamps: list[float] = []
+            seqs: list[int] = []
+            lock = threading.Lock()
+
+            def on(m: dict, _k: str) -> None:
+                with lock:
+                    stamps.append(time.monotonic())
+                    seqs.append(m["seq"])
+
+            bus.subscribe("kinbot/r1/depth", "DepthFrame", on)
+            time.sleep(2.0)
+            with lock:
+                stamps.clear()
+                seqs.clear()
+            time.sleep(duration_s)
+            with lock:
+                n, span = len(stamps), stamps[-1] - stamps[0] if stamps else 0.0
+                gaps = int(sum(max(0, b - a - 1) for a, b in itertools.pairwise(seqs)))
+            (st,) = bus.get("kinbot/r1/depth_capture/stats", "Stats")
+            bus.close()
+        finally:
+            for pr in reversed(procs):
+                pr.stop()
+    rate = (n - 1) / span if span > 0 else 0.0
+    record(
+        "sim.publish_rate_320x240_hz", rate, "Hz", f"target 30 Hz sustained for {duration_s:.0f} s"
+    )
+    record("sim.publish_frames_lost", gaps, "frames", f"of {n} received; 0 expected (seq gaps)")
+    record(
+        "sim.depth_capture_dropped",
+        st.msg["extra"]["dropped"] if st.msg else -1,
+        "frames",
+        "0 expected",
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer frames, 300k-point scan")
@@ -165,6 +225,8 @@ def main(argv: list[str] | None = None) -> None:
     bench_ground_truth()
     section("raw 3D scan (default world)")
     bench_scan(300_000 if args.quick else 3_000_000)
+    section("sustained depth publishing (sim + depth_capture processes)")
+    bench_publish_rate(10.0 if args.quick else 60.0)
 
 
 if __name__ == "__main__":
