@@ -1,0 +1,457 @@
+"""The navigator's executive: the seed's flow chart (thesis fig. 4-34) as a state machine.
+
+    idle ─goal─▶ localising ─converged─▶ planning ─Path OK─▶ turning ⇄ driving ─last─▶ arrived
+                     │ turn 360°, drive,        │ status != OK          │ ▲
+                     │ ... up to a limit        ▼                       ▼ │ dynamic / clear
+                     └──────────────────────▶ failed ◀── motor fault  paused
+                                                                        │ static (+ map version)
+                                              replanning ◀──────────────┘ or off the path
+
+It is a plain object driven by messages and a clock (`now`, seconds of any monotonic clock)
+and knows nothing of the bus: inputs are `on_goal`, `on_pose`, `on_path`, `on_plan_failed`,
+`on_obstacle`, `on_motor`, `on_map_version` and `tick`; outputs are collected and drained with
+`take()`: MotionCommands, plan requests (the service asks the planner's queryable and feeds
+the reply back through `on_path(..., token=)`), and paths to republish so that the obstacle
+watch watches the path being driven. `nav_state()` is the NavState message.
+
+A path is executed segment by segment as turn-in-place + straight drive, like the seed. Before
+each motion the heading and distance are recomputed from the localiser's latest pose (waiting
+up to `pose_wait_s` after a motion for a pose that saw its end), so errors do not accumulate
+along the path. Who stops and who resumes: the obstacle watch pauses the motor itself; the
+navigator follows the motor into `paused` and decides: "dynamic"/"clear" → resume; "static" →
+stop the paused motion, wait for the patched map's new version, re-plan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+STATES = ("idle", "localising", "planning", "turning", "driving", "paused", "replanning",
+          "arrived", "failed")  # fmt: skip
+MOVING = ("turning", "driving")
+
+
+@dataclass(frozen=True)
+class NavParams:
+    heading_tolerance_deg: float = 2.0  # no turn for a smaller heading error
+    max_turns_per_segment: int = 2  # then drive anyway (turns are not exact)
+    min_forward_cm: int = 2  # a shorter drive is skipped
+    max_offpath_m: float = 0.30  # pose farther than this from the segment: re-plan
+    pose_settle_s: float = 0.3  # after a motion, use a pose received at least this much later
+    pose_wait_s: float = 2.0  # ... or the latest one after this long
+    localise_wait_s: float = 3.0  # wait this long for a converged pose before (each) motion
+    localise_turn_deg: int = 360  # the localiser wants a full turn of scans
+    localise_drive_cm: int = 30  # then a short drive (seed: 30 cm) and try again
+    localise_attempts: int = 3  # turns before giving up
+    plan_timeout_s: float = 10.0
+    plan_retries: int = 2
+    robot_radius_m: float = 0.27  # sent with plan requests
+    map_wait_s: float = 5.0  # after a static obstacle, wait this long for the new map version
+    pause_timeout_s: float = 30.0  # paused this long: re-plan
+    ack_timeout_s: float = 3.0  # the motor gateway must report on a command this soon
+    goal_corrections: int = 2  # extra turn+drive moves when the end pose misses the goal
+    max_replans: int = 5
+
+
+@dataclass
+class Motion:
+    id: int
+    kind: str
+    magnitude: int
+    purpose: str  # turn | drive | final_turn | localise_turn | localise_drive
+    sent_s: float
+    acked: bool = False
+    done_s: float | None = None
+
+
+@dataclass
+class Outputs:
+    commands: list[dict[str, Any]] = field(default_factory=list)
+    plan_requests: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+    paths: list[dict[str, Any]] = field(default_factory=list)  # adopted from a query: republish
+
+
+def wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class Executive:
+    def __init__(self, params: NavParams | None = None, first_id: int = 1) -> None:
+        self.p = params or NavParams()
+        self.state = "idle"
+        self.reason = ""
+        self.goal: dict[str, Any] | None = None
+        self.waypoints: list[tuple[float, float]] = []
+        self.segment = 0
+        self.pose: dict[str, Any] | None = None
+        self.pose_s = -1e18
+        self.motion: Motion | None = None
+        self.obstacle: dict[str, Any] | None = None
+        self.map_version = -1
+        self._next_id = first_id
+        self._out = Outputs()
+        self._since = 0.0  # entered the current state
+        self._resume_to = "driving"
+        self._loc_steps = 0
+        self._plan_token = 0
+        self._plan_tries = 0
+        self._accept_pushed = False
+        self._waiting_map_above: int | None = None
+        self._turns = 0
+        self._corrections = 0
+        self._replans = 0
+        self._stopping = False
+        self._path_version = -1  # map version of the path being driven
+        self.transitions: list[str] = []
+
+    # ================================================================ outputs
+    def take(self) -> Outputs:
+        out, self._out = self._out, Outputs()
+        return out
+
+    def nav_state(self, stamp_ns: int = 0) -> dict[str, Any]:
+        g = self.goal
+        return {"stamp_ns": int(stamp_ns), "state": self.state,
+                "goal": None if g is None else [float(g["x"]), float(g["y"])],
+                "goal_id": "" if g is None else str(g.get("id", "")),
+                "segment": int(self.segment),
+                "segments": max(0, len(self.waypoints) - 1),
+                "progress": self.progress(), "reason": self.reason}  # fmt: skip
+
+    def progress(self) -> float:
+        if self.state == "arrived":
+            return 1.0
+        wp = self.waypoints
+        if len(wp) < 2:
+            return 0.0
+        lengths = [math.dist(wp[k], wp[k + 1]) for k in range(len(wp) - 1)]
+        total = sum(lengths)
+        if total <= 0:
+            return 0.0
+        i = min(self.segment, len(lengths) - 1)
+        done = sum(lengths[:i])
+        if self.pose is not None and lengths[i] > 0:
+            (ax, ay), (bx, by) = wp[i], wp[i + 1]
+            t = ((self.pose["x"] - ax) * (bx - ax) + (self.pose["y"] - ay) * (by - ay)) / lengths[i]
+            done += min(max(t, 0.0), lengths[i])
+        if self.segment >= len(lengths):
+            done = total
+        return float(min(max(done / total, 0.0), 1.0))
+
+    def _enter(self, state: str, now: float, reason: str = "") -> None:
+        if state != self.state:
+            self.transitions.append(state)
+        self.state, self.reason, self._since = state, reason, now
+
+    def _send(self, kind: str, magnitude: int = 0) -> int:
+        ident = self._next_id
+        self._next_id += 1
+        self._out.commands.append({"id": ident, "kind": kind, "magnitude": int(magnitude)})
+        return ident
+
+    def _move(self, kind: str, magnitude: int, purpose: str, now: float) -> None:
+        ident = self._send(kind, magnitude)
+        self.motion = Motion(ident, kind, int(magnitude), purpose, now)
+
+    def _halt(self) -> None:
+        """Stop whatever motion is under way (it is not resumed)."""
+        if self.motion is not None:
+            self._send("stop")
+            self._stopping = True
+        self.motion = None
+
+    def _fail(self, now: float, reason: str) -> None:
+        """Failed, with the robot stopped (a stop is sent even if no motion is known)."""
+        self._send("stop")
+        self._stopping = True
+        self.motion = None
+        self._enter("failed", now, reason)
+
+    # ================================================================ inputs
+    def on_goal(self, goal: dict[str, Any], now: float) -> None:
+        """A new goal cancels the current one (its motion is stopped first)."""
+        self._halt()
+        self.goal = dict(goal)
+        bad = [k for k in ("x", "y", "theta", "tolerance_m")
+               if goal.get(k) is not None and not math.isfinite(float(goal[k]))]  # fmt: skip
+        if bad:
+            self.goal = None
+            self.waypoints, self.segment = [], 0
+            self._fail(now, f"bad goal: {', '.join(bad)} not finite")
+            return
+        self.waypoints, self.segment = [], 0
+        self._loc_steps = self._corrections = self._replans = 0
+        if self._converged():
+            self._plan(now, "planning", accept_pushed=True)
+        else:
+            self._enter("localising", now, "waiting for a converged pose")
+
+    def on_pose(self, pose: dict[str, Any], now: float) -> None:
+        self.pose, self.pose_s = pose, now
+        if self.state == "localising" and self.motion is None and self._converged():
+            self._plan(now, "planning")
+        elif self.state in MOVING and self.motion is not None and self.motion.done_s is not None:
+            if now - self.motion.done_s >= self.p.pose_settle_s:
+                self._after_motion(now)
+        elif self.state == "driving" and self.motion is not None and self._off_path() is not None:
+            off = self._off_path()
+            self._halt()
+            self._replan(now, f"{off:.2f} m off the path")
+
+    def on_path(self, path: dict[str, Any], now: float, token: int | None = None) -> None:
+        """A Path: the reply to plan request `token`, or (token None) one seen on the topic.
+
+        While a path is being driven, the planner's own re-plan of this goal on a newer map
+        (it re-plans when a new map version blocks the path ahead) replaces it."""
+        if self.goal is None:
+            return
+        if (token is None and self.state in (*MOVING, "paused")
+                and path.get("goal_id", "") == str(self.goal.get("id", ""))
+                and int(path.get("map_version", -1)) > self._path_version):  # fmt: skip
+            self._halt()
+            self._enter("replanning", now, f"planner re-planned on map {path['map_version']}")
+            self._accept_pushed, self._waiting_map_above = True, None
+        if self.state not in ("planning", "replanning"):
+            return
+        if path.get("goal_id", "") != str(self.goal.get("id", "")):
+            return
+        if token is None and not self._accept_pushed:
+            return
+        if token is not None and token != self._plan_token:
+            return  # the answer to an older request
+        if self._waiting_map_above is not None and token is None:
+            return  # computed before the patched map
+        self._plan_token += 1  # any later reply to this round is stale
+        if path["status"] != "OK":
+            self._fail(now, f"{path['status']}: {path.get('message', '')}".rstrip(": "))
+            return
+        if token is not None:
+            self._out.paths.append(path)
+        self._path_version = int(path.get("map_version", -1))
+        self.waypoints = [(float(x), float(y)) for x, y in path["waypoints"]]
+        self.segment, self._turns, self._corrections = 0, 0, 0
+        self._next_move(now)
+
+    def on_plan_failed(self, token: int, reason: str, now: float) -> None:
+        if token != self._plan_token or self.state not in ("planning", "replanning"):
+            return
+        self._retry_plan(now, reason)
+
+    def on_obstacle(self, event: dict[str, Any], now: float) -> None:
+        self.obstacle = event
+        st = event["state"]
+        paused_moving = self.state == "paused" and self._resume_to in MOVING
+        if st == "static" and (self.state in MOVING or paused_moving):
+            self._halt()
+            self._waiting_map_above = self.map_version
+            self._replan(now, f"static obstacle {event['distance_m']:.2f} m ahead", wait_map=True)
+        elif self.state == "paused" and st in ("dynamic", "clear"):
+            self._resume(now)
+        elif self.state == "paused" and st == "stale":
+            self.reason = f"depth data stale: {event.get('reason', '')}".strip()
+
+    def on_motor(self, ms: dict[str, Any], now: float) -> None:
+        m = self.motion
+        st = ms["state"]
+        if self._stopping and st in ("stopped", "idle") and (m is None or ms["command_id"] != m.id):
+            self._stopping = False  # the end of a motion we stopped
+            return
+        if m is None:
+            return
+        if ms["command_id"] == m.id and st != "idle":
+            m.acked = True
+        if st == "fault" or not ms.get("link_ok", True):
+            self._fail(now, f"motor: {ms.get('reason') or st}")
+            return
+        if ms["command_id"] != m.id:
+            return
+        if st == "done" and m.done_s is None:
+            m.done_s = now
+            if self.state == "paused":
+                self._enter(self._resume_to, now)
+            if self.state == "localising":
+                self.motion = None
+                self._since = now
+        elif st == "paused" and self.state in (*MOVING, "localising"):
+            self._resume_to = self.state
+            why = (self.obstacle or {}).get("reason") or "paused by the obstacle watch"
+            self._enter("paused", now, why)
+        elif st == "stopped" and not self._stopping:
+            self._fail(now, f"motion stopped: {ms.get('reason', '')}".rstrip(": "))
+
+    def on_map_version(self, msg: dict[str, Any], now: float) -> None:
+        self.map_version = max(self.map_version, int(msg["version"]))
+        if (self.state == "replanning" and self._waiting_map_above is not None
+                and self.map_version > self._waiting_map_above):  # fmt: skip
+            self._waiting_map_above = None
+            self._request_plan(now, accept_pushed=True)
+
+    def tick(self, now: float) -> None:
+        p, m = self.p, self.motion
+        if m is not None and not m.acked and m.done_s is None and now - m.sent_s > p.ack_timeout_s:
+            self.motion = None
+            self._fail(now, f"motor gateway did not report on command {m.id}")
+            return
+        st = self.state
+        if st == "localising" and self.motion is None and now - self._since >= p.localise_wait_s:
+            self._localise_step(now)
+        elif st in MOVING and m is not None and m.done_s is not None:
+            if now - m.done_s >= p.pose_wait_s:
+                self._after_motion(now)
+        elif st in ("planning", "replanning"):
+            if self._waiting_map_above is not None:
+                if now - self._since >= p.map_wait_s:
+                    self._waiting_map_above = None
+                    self._request_plan(now, accept_pushed=False)
+            elif now - self._since >= p.plan_timeout_s:
+                self._retry_plan(now, f"no path within {p.plan_timeout_s:g} s")
+        elif st == "paused" and now - self._since >= p.pause_timeout_s:
+            self._halt()
+            self._replan(now, f"paused for {p.pause_timeout_s:g} s")
+
+    # ================================================================ behaviour
+    def _converged(self) -> bool:
+        return self.pose is not None and bool(self.pose.get("converged"))
+
+    def _localise_step(self, now: float) -> None:
+        if self._loc_steps >= 2 * self.p.localise_attempts:
+            self._fail(now, f"not localised after {self.p.localise_attempts} turns")
+            return
+        if self._loc_steps % 2 == 0:
+            self._move("left", self.p.localise_turn_deg, "localise_turn", now)
+            self.reason = f"turning to localise ({self._loc_steps // 2 + 1})"
+        else:
+            self._move("forward", self.p.localise_drive_cm, "localise_drive", now)
+            self.reason = "driving to localise"
+        self._loc_steps += 1
+
+    def _plan(self, now: float, state: str, accept_pushed: bool = False) -> None:
+        self._plan_tries = 0
+        self._enter(state, now)
+        self._request_plan(now, accept_pushed)
+
+    def _replan(self, now: float, reason: str, wait_map: bool = False) -> None:
+        self._replans += 1
+        if self._replans > self.p.max_replans:
+            self._fail(now, f"gave up after {self.p.max_replans} re-plans ({reason})")
+            return
+        self._plan_tries = 0
+        self._enter("replanning", now, reason)
+        if not wait_map:
+            self._waiting_map_above = None
+            self._request_plan(now, accept_pushed=False)
+
+    def _request_plan(self, now: float, accept_pushed: bool) -> None:
+        assert self.goal is not None
+        if self.pose is None:
+            self._fail(now, "no pose to plan from")
+            return
+        self._plan_token += 1
+        self._accept_pushed = accept_pushed
+        self._since = now
+        req = {"start": [float(self.pose["x"]), float(self.pose["y"])],
+               "goal": [float(self.goal["x"]), float(self.goal["y"])],
+               "robot_radius_m": self.p.robot_radius_m,
+               "goal_id": str(self.goal.get("id", ""))}  # fmt: skip
+        self._out.plan_requests.append((self._plan_token, req))
+
+    def _retry_plan(self, now: float, reason: str) -> None:
+        self._plan_tries += 1
+        if self._plan_tries > self.p.plan_retries:
+            self._fail(now, f"planner: {reason}")
+        else:
+            self._request_plan(now, accept_pushed=False)
+
+    def _resume(self, now: float) -> None:
+        self._send("resume")
+        self._enter(self._resume_to, now)
+
+    def _off_path(self) -> float | None:
+        """Distance of the pose from the current segment when more than max_offpath_m."""
+        if self.pose is None or self.segment + 1 >= len(self.waypoints):
+            return None
+        (ax, ay), (bx, by) = self.waypoints[self.segment], self.waypoints[self.segment + 1]
+        px, py = self.pose["x"], self.pose["y"]
+        L2 = (bx - ax) ** 2 + (by - ay) ** 2
+        t = (
+            0.0
+            if L2 == 0
+            else min(1.0, max(0.0, ((px - ax) * (bx - ax) + (py - ay) * (by - ay)) / L2))
+        )
+        d = math.hypot(ax + t * (bx - ax) - px, ay + t * (by - ay) - py)
+        return d if d > self.p.max_offpath_m else None
+
+    def _after_motion(self, now: float) -> None:
+        m = self.motion
+        self.motion = None
+        if m is None:
+            return
+        if m.purpose == "drive":
+            self.segment += 1
+            self._turns = 0
+        elif m.purpose == "final_turn":
+            self._enter("arrived", now, self._arrival_note())
+            return
+        self._next_move(now)
+
+    def _arrival_note(self) -> str:
+        assert self.goal is not None and self.pose is not None
+        d = math.hypot(self.goal["x"] - self.pose["x"], self.goal["y"] - self.pose["y"])
+        return f"{d:.2f} m from the goal"
+
+    def _next_move(self, now: float) -> None:
+        """Turn towards, or drive to, the end of the current segment from the current pose."""
+        assert self.goal is not None
+        if self.pose is None:
+            self._fail(now, "no pose")
+            return
+        px, py, th = float(self.pose["x"]), float(self.pose["y"]), float(self.pose["theta"])
+        while True:
+            if self.segment + 1 >= len(self.waypoints):
+                self._at_end(now, px, py, th)
+                return
+            off = self._off_path()
+            if off is not None:
+                self._replan(now, f"{off:.2f} m off the path")
+                return
+            tx, ty = self.waypoints[self.segment + 1]
+            dist = math.hypot(tx - px, ty - py)
+            if dist * 100 >= self.p.min_forward_cm:
+                break
+            self.segment += 1
+            self._turns = 0
+        err = wrap(math.atan2(ty - py, tx - px) - th)
+        deg = round(math.degrees(abs(err)))
+        if deg > self.p.heading_tolerance_deg and self._turns < self.p.max_turns_per_segment:
+            self._turns += 1
+            self._enter("turning", now)
+            self._move("left" if err > 0 else "right", deg, "turn", now)
+        else:
+            self._enter("driving", now)
+            self._move("forward", round(dist * 100), "drive", now)
+
+    def _at_end(self, now: float, px: float, py: float, th: float) -> None:
+        assert self.goal is not None
+        g = self.goal
+        d = math.hypot(g["x"] - px, g["y"] - py)
+        if d > float(g.get("tolerance_m", 0.1)):
+            if self._corrections >= self.p.goal_corrections:
+                self._fail(now, f"stopped {d:.2f} m from the goal "
+                                f"(tolerance {float(g.get('tolerance_m', 0.1)):.2f} m)")  # fmt: skip
+                return
+            self._corrections += 1
+            self.waypoints.append((float(g["x"]), float(g["y"])))
+            self.waypoints[-2] = (px, py)  # a short extra segment from where it stands
+            self._turns = 0
+            self._next_move(now)
+            return
+        if "theta" in g and g["theta"] is not None:
+            err = wrap(float(g["theta"]) - th)
+            deg = round(math.degrees(abs(err)))
+            if deg > self.p.heading_tolerance_deg:
+                self._enter("turning", now, "final heading")
+                self._move("left" if err > 0 else "right", deg, "final_turn", now)
+                return
+        self._enter("arrived", now, f"{d:.2f} m from the goal")

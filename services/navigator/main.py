@@ -1,0 +1,166 @@
+"""`python -m services.navigator [bus flags]`: the navigator service around `Executive`.
+
+Inputs: kinbot/<robot>/goal (Goal), pose (PoseEstimate), path (Path), obstacle
+(ObstacleEvent), motor/state (MotorState), kinbot/site/<site>/map/version (MapVersion).
+Outputs: kinbot/<robot>/motor/cmd (MotionCommand), nav/state (NavState, on change and at
+`state_rate_hz`), a queryable kinbot/<robot>/nav/state answering the latest NavState, plan
+queries to kinbot/site/<site>/plan (PlanRequest → Path), and the path adopted from a query
+republished on kinbot/<robot>/path so the obstacle watch watches it.
+
+Every callback only queues its message; one worker thread owns the Executive, so it is never
+entered from two threads. Plan queries run on their own short-lived threads and come back
+through the queue.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from common import service
+from common.service import Context
+
+from .executive import Executive, NavParams
+
+
+@dataclass(frozen=True)
+class NavigatorConfig(NavParams):
+    """The `navigator:` block of deploy/params.yaml (NavParams + the service's own)."""
+
+    site: str = "lab"
+    state_rate_hz: float = 4.0  # NavState is published at least this often
+    tick_s: float = 0.05  # timers of the executive are checked this often
+    plan_query_timeout_s: float = 8.0
+
+
+class NavigatorService:
+    def __init__(self, cfg: NavigatorConfig, ctx: Context) -> None:
+        self.cfg, self.ctx, self.bus = cfg, ctx, ctx.bus
+        # command ids start from the clock so a restart does not reuse the last run's ids
+        self.ex = Executive(cfg, first_id=1 + (time.time_ns() // 1_000_000) % 1_000_000_000)
+        self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
+        self.lock = threading.Lock()
+        self.latest = self.ex.nav_state(time.time_ns())
+        self.plan_queries = 0
+        self.plan_failures = 0
+        self.commands_sent = 0
+        self._last_pub = 0.0
+        self._last_key: tuple[Any, ...] = ()
+        self.cmd = self.bus.publisher(self.bus.key("motor/cmd"), "MotionCommand")
+        self.state_pub = self.bus.publisher(self.bus.key("nav/state"), "NavState")
+        self.path_pub = self.bus.publisher(self.bus.key("path"), "Path")
+
+    def inbound(self, kind: str) -> Any:
+        def cb(msg: dict[str, Any], _key: str) -> None:
+            self.inbox.put((kind, msg, None))
+
+        return cb
+
+    def loop(self) -> None:
+        ex = self.ex
+        while self.ctx.running():
+            try:
+                kind, msg, extra = self.inbox.get(timeout=self.cfg.tick_s)
+            except queue.Empty:
+                kind, msg, extra = "tick", None, None
+            now = time.monotonic()
+            try:
+                if kind == "goal":
+                    self.ctx.log.info(
+                        "goal %s at (%.2f, %.2f)", msg.get("id", ""), msg["x"], msg["y"]
+                    )
+                    ex.on_goal(msg, now)
+                elif kind == "pose":
+                    ex.on_pose(msg, now)
+                elif kind == "path":
+                    ex.on_path(msg, now, token=extra)
+                elif kind == "plan_failed":
+                    ex.on_plan_failed(extra, msg, now)
+                elif kind == "obstacle":
+                    ex.on_obstacle(msg, now)
+                elif kind == "motor":
+                    ex.on_motor(msg, now)
+                elif kind == "map_version":
+                    ex.on_map_version(msg, now)
+                ex.tick(now)
+                self.apply()
+            except Exception as e:  # noqa: BLE001 - one bad step must not end the executive
+                self.bus.counters.error(f"navigator {kind}", e)
+
+    def apply(self) -> None:
+        out = self.ex.take()
+        for c in out.commands:
+            self.cmd.put({"stamp_ns": time.time_ns(), **c})
+            self.commands_sent += 1
+        for p in out.paths:
+            self.path_pub.put(p)
+        for token, req in out.plan_requests:
+            self.plan_queries += 1
+            threading.Thread(target=self.ask_planner, args=(token, req), daemon=True,
+                             name="plan-query").start()  # fmt: skip
+        ns = self.ex.nav_state(time.time_ns())
+        key = (ns["state"], ns["goal"], ns["goal_id"], ns["segment"], ns["segments"],
+               ns["reason"], round(ns["progress"], 2))  # fmt: skip
+        now = time.monotonic()
+        if key != self._last_key or now - self._last_pub >= 1.0 / self.cfg.state_rate_hz:
+            if not self._last_key or ns["state"] != self._last_key[0]:
+                self.ctx.log.info(
+                    "state %s",
+                    ns["state"],
+                    extra={"fields": {"reason": repr(ns["reason"]), "segment": ns["segment"]}},
+                )
+            self.state_pub.put(ns)
+            self._last_key, self._last_pub = key, now
+        with self.lock:
+            self.latest = ns
+
+    def ask_planner(self, token: int, req: dict[str, Any]) -> None:
+        key = f"kinbot/site/{self.cfg.site}/plan"
+        try:
+            replies = self.bus.get(key, "Path", req, "PlanRequest", self.cfg.plan_query_timeout_s)
+        except Exception as e:  # noqa: BLE001 - reported to the executive as a failed plan
+            self.inbox.put(("plan_failed", f"query {key} failed: {e}", token))
+            return
+        for r in replies:
+            if r.msg is not None:
+                self.inbox.put(("path", r.msg, token))
+                return
+        self.plan_failures += 1
+        why = "; ".join(r.error or "" for r in replies) or "no reply"
+        self.inbox.put(("plan_failed", f"{key}: {why}", token))
+
+    def nav_state(self, _req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any]:
+        with self.lock:
+            return dict(self.latest)
+
+    def stats(self) -> dict[str, Any]:
+        with self.lock:
+            state = self.latest["state"]
+        return {"state": state, "commands_sent": self.commands_sent,
+                "plan_queries": self.plan_queries, "plan_failures": self.plan_failures,
+                "inbox": self.inbox.qsize()}  # fmt: skip
+
+
+def run(cfg: NavigatorConfig, ctx: Context) -> None:
+    svc = NavigatorService(cfg, ctx)
+    bus = ctx.bus
+    bus.subscribe(bus.key("goal"), "Goal", svc.inbound("goal"))
+    bus.subscribe(bus.key("pose"), "PoseEstimate", svc.inbound("pose"))
+    bus.subscribe(bus.key("path"), "Path", svc.inbound("path"))
+    bus.subscribe(bus.key("obstacle"), "ObstacleEvent", svc.inbound("obstacle"))
+    bus.subscribe(bus.key("motor/state"), "MotorState", svc.inbound("motor"))
+    bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", svc.inbound("map_version"))
+    bus.queryable(bus.key("nav/state"), "NavState", svc.nav_state)
+    ctx.extra_stats = svc.stats
+    worker = threading.Thread(target=svc.loop, name="navigator", daemon=True)
+    worker.start()
+    ctx.log.info("navigator ready (site %s)", cfg.site)
+    ctx.wait()
+    worker.join(1.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return service.main("navigator", NavigatorConfig, run, argv)

@@ -1,0 +1,118 @@
+"""Depth image → points in the robot frame, keeping only the robot's height band.
+
+Robot frame: x forward, y left, z up from the floor, origin on the floor under the rotation
+centre. Camera optical frame: x right, y down, z forward (depth = z). The camera sits
+`forward_m` ahead of the rotation centre, `height_m` above the floor, pitched down by
+`pitch_rad`.
+
+Per pixel (u, v), a point at depth z (m) lies at
+    x = forward_m + z * fwd(u, v),  y = z * left(u, v),  h = height_m + z * up(u, v)
+with fwd, left, up constants of the intrinsics and pitch. Because h is linear in z, the test
+"floor + z_min_m <= h <= z_max_m and min_range <= z <= max_range" is one depth interval per
+pixel: it is precomputed as two uint16 limits, so a frame costs two comparisons on the raw
+uint16 image before any float work, which is done only on the kept pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CameraGeometry:
+    """Everything the projection depends on (one DepthFrame's intrinsics, mount, ranges)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    height_m: float
+    forward_m: float
+    pitch_rad: float
+    min_range_m: float
+    max_range_m: float
+
+    @classmethod
+    def of_frame(cls, frame: dict[str, Any]) -> CameraGeometry:
+        """The geometry of a DepthFrame dict; a missing field raises ValueError naming it."""
+        try:
+            m = frame["mount"]
+            return cls(int(frame["width"]), int(frame["height"]), float(frame["fx"]),
+                       float(frame["fy"]), float(frame["cx"]), float(frame["cy"]),
+                       float(m["height_m"]), float(m["forward_m"]), float(m["pitch_rad"]),
+                       float(frame["min_range_m"]), float(frame["max_range_m"]))  # fmt: skip
+        except KeyError as e:
+            raise ValueError(f"DepthFrame lacks field {e.args[0]!r}") from None
+
+
+class DepthProjector:
+    """Precomputed rays of one camera geometry; `points()` maps a depth image to the band."""
+
+    def __init__(self, g: CameraGeometry, z_min_m: float, z_max_m: float, stride: int = 1) -> None:
+        if stride < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        if not z_max_m > z_min_m:
+            raise ValueError(f"z_max_m ({z_max_m}) must exceed z_min_m ({z_min_m})")
+        self.g, self.stride = g, stride
+        self.z_min_m, self.z_max_m = z_min_m, z_max_m
+        u, v = np.meshgrid(np.arange(0, g.width, stride, dtype=np.float64),
+                           np.arange(0, g.height, stride, dtype=np.float64))  # fmt: skip
+        a = (u - g.cx) / g.fx
+        b = (v - g.cy) / g.fy
+        cp, sp = math.cos(g.pitch_rad), math.sin(g.pitch_rad)
+        fwd = (cp - b * sp).ravel()
+        left = (-a).ravel()
+        up = (-sp - b * cp).ravel()
+        lo = np.full(up.shape, g.min_range_m)
+        hi = np.full(up.shape, g.max_range_m)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z_at_min = (z_min_m - g.height_m) / up  # depth where the ray crosses each bound
+            z_at_max = (z_max_m - g.height_m) / up
+        rising, falling = up > 1e-12, up < -1e-12
+        # rising rays: above z_min when z >= z_at_min, below z_max when z <= z_at_max
+        lo = np.where(rising, np.maximum(lo, z_at_min), lo)
+        hi = np.where(rising, np.minimum(hi, z_at_max), hi)
+        lo = np.where(falling, np.maximum(lo, z_at_max), lo)
+        hi = np.where(falling, np.minimum(hi, z_at_min), hi)
+        level = ~(rising | falling)
+        outside = level & ((g.height_m < z_min_m) | (g.height_m > z_max_m))
+        lo_mm = np.ceil(np.clip(lo, 0.0, 65.535) * 1000.0)
+        hi_mm = np.floor(np.clip(hi, 0.0, 65.535) * 1000.0)
+        empty = outside | (hi_mm < lo_mm)
+        lo_mm = np.maximum(lo_mm, 1.0)  # 0 = no return
+        self._lo = np.where(empty, 65535, lo_mm).astype(np.uint16)
+        self._hi = np.where(empty, 0, hi_mm).astype(np.uint16)
+        self._fwd = fwd.astype(np.float32)
+        self._left = left.astype(np.float32)
+        self._up = up.astype(np.float32)
+        self.pixels = int(up.size)
+
+    def points(self, depth_mm: np.ndarray) -> np.ndarray:
+        """float32 [N, 3] robot-frame points (x, y, z) of the pixels inside the height band."""
+        g = self.g
+        if depth_mm.shape != (g.height, g.width):
+            raise ValueError(f"depth_mm shape {depth_mm.shape} != ({g.height}, {g.width})")
+        d = depth_mm[:: self.stride, :: self.stride].ravel()
+        idx = np.flatnonzero((d >= self._lo) & (d <= self._hi))
+        z = d[idx].astype(np.float32) * np.float32(0.001)
+        out = np.empty((idx.size, 3), dtype=np.float32)
+        np.multiply(z, self._fwd[idx], out=out[:, 0])
+        out[:, 0] += np.float32(g.forward_m)
+        np.multiply(z, self._left[idx], out=out[:, 1])
+        np.multiply(z, self._up[idx], out=out[:, 2])
+        out[:, 2] += np.float32(g.height_m)
+        return out
+
+
+@lru_cache(maxsize=8)
+def projector_for(
+    g: CameraGeometry, z_min_m: float, z_max_m: float, stride: int = 1
+) -> DepthProjector:
+    return DepthProjector(g, z_min_m, z_max_m, stride)

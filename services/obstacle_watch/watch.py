@@ -1,0 +1,210 @@
+"""The obstacle watch as one object driven by messages and a clock, with no bus.
+
+    watch = ObstacleWatch(WatchParams(), robot="r1")
+    watch.on_path(path); watch.on_pose(pose); watch.on_odom(odom); watch.on_motor(state)
+    step = watch.on_frame(depth_frame, now_s)   # per DepthFrame
+    step = watch.check_stale(now_s)             # between frames (timer)
+    step.event  -> ObstacleEvent dict;  step.pause -> send MotionCommand "pause" now;
+    step.patch  -> MapPatch dict to send to the map store (once per static obstacle)
+
+Who stops, who resumes: the watch only ever pauses (fast stop, no round trip through the
+navigator); the navigator resumes after a "dynamic"/"clear" event, and re-plans after a
+"static" one. `now_s` is any monotonic clock in seconds; stamps in messages are taken from the
+DepthFrame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from . import corridor as cor
+from .classify import ObstacleClassifier
+from .cluster import obstacle_cluster, patch_polygon
+from .points import CameraGeometry, projector_for
+from .pose import PoseTracker, robot_to_map
+
+REFERENCE_PIXELS = 640 * 480  # min_points is given for this resolution
+
+
+@dataclass(frozen=True)
+class WatchParams:
+    robot_width_m: float = 0.40
+    width_margin_m: float = 0.03  # added on each side of the corridor
+    robot_height_m: float = 0.28
+    height_margin_m: float = 0.05  # points up to robot height + this
+    floor_margin_m: float = 0.03  # points below floor + this are floor
+    range_m: float = 5.5  # corridor length along the path (the sensor range)
+    no_path_lookahead_m: float = 1.0  # straight box ahead when there is no path or pose
+    stop_distance_m: float = 0.8  # pause when the obstacle is this close along the path
+    min_points: int = 20  # at 640x480, scaled by the pixel count (noise rejection)
+    depth_window_m: float = 0.3  # min_points must lie within this depth of the first one
+    static_after_s: float = 3.0  # still blocking this long after the robot stopped: static
+    clear_after_s: float = 0.3  # gone this long: cleared
+    dynamic_hold_s: float = 0.5  # "dynamic" is reported this long before "clear"
+    stale_after_s: float = 0.5  # no depth frame for this long while moving: pause
+    pause_repeat_s: float = 0.25  # re-send pause at most this often while still moving
+    pixel_stride: int = 1  # use every n-th pixel in both directions
+    cluster_tolerance_m: float = 0.05
+    cluster_max_extent_m: float = 1.5
+    patch_margin_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("robot_width_m", "robot_height_m", "range_m", "stop_distance_m",
+                     "static_after_s", "stale_after_s", "cluster_tolerance_m"):  # fmt: skip
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.min_points < 1 or self.pixel_stride < 1:
+            raise ValueError("min_points and pixel_stride must be >= 1")
+
+    @property
+    def half_width_m(self) -> float:
+        return self.robot_width_m / 2 + self.width_margin_m
+
+
+@dataclass
+class Step:
+    event: dict[str, Any]
+    pause: bool = False
+    patch: dict[str, Any] | None = None
+    points: np.ndarray | None = None  # band points of the frame (robot frame), for callers
+    hit: cor.Hit | None = None
+
+
+class ObstacleWatch:
+    def __init__(self, params: WatchParams | None = None, robot: str = "r1",
+                 start_s: float = 0.0) -> None:  # fmt: skip
+        self.p = params or WatchParams()
+        self.robot = robot
+        self.classifier = ObstacleClassifier(self.p.static_after_s, self.p.clear_after_s,
+                                             self.p.dynamic_hold_s)  # fmt: skip
+        self.tracker = PoseTracker()
+        self.waypoints: np.ndarray | None = None
+        self.path_id = ""
+        self.segment = 0
+        self.motor_state = "idle"
+        self.odom_moving = False
+        self.last_frame_s: float | None = None
+        self.started_s = start_s
+        self.last_pause_s = -1e18
+        self.patched = False
+        self.stale = False
+        self.frames = 0
+        self.pauses = 0
+        self.patches = 0
+
+    # ------------------------------------------------------------------ inputs
+    def on_path(self, path: dict[str, Any]) -> None:
+        """A new path restarts the watch (segment 0, classifier clear); the same path again
+        (the planner and the navigator may both publish it) changes nothing."""
+        wp = path.get("waypoints") or []
+        new = (
+            None if path.get("status") != "OK" or len(wp) < 2 else np.asarray(wp, dtype=np.float64)
+        )
+        same = (new is None and self.waypoints is None) or (
+            new is not None and self.waypoints is not None
+            and new.shape == self.waypoints.shape and bool(np.all(new == self.waypoints)))  # fmt: skip
+        if same and str(path.get("goal_id", "")) == self.path_id:
+            return
+        self.waypoints = new
+        self.path_id = str(path.get("goal_id", ""))
+        self.segment = 0
+        self.patched = False
+        self.classifier.reset()
+
+    def on_pose(self, pose: dict[str, Any]) -> None:
+        self.tracker.on_pose(pose["x"], pose["y"], pose["theta"])
+
+    def on_odom(self, odom: dict[str, Any]) -> None:
+        self.tracker.on_odom(odom["x"], odom["y"], odom["theta"])
+        self.odom_moving = bool(odom["moving"])
+
+    def on_motor(self, state: dict[str, Any]) -> None:
+        self.motor_state = str(state["state"])
+
+    @property
+    def moving(self) -> bool:
+        return self.motor_state == "moving" or self.odom_moving
+
+    # ------------------------------------------------------------------ per frame
+    def corridor(self) -> cor.Corridor:
+        pose = self.tracker.current()
+        if self.waypoints is None or pose is None:
+            return cor.straight(self.p.no_path_lookahead_m, self.p.half_width_m, self.segment)
+        self.segment = cor.locate(self.waypoints, pose[:2], self.segment)
+        return cor.along_path(self.waypoints, pose, self.segment, self.p.range_m,
+                              self.p.half_width_m)  # fmt: skip
+
+    def min_points_for(self, pixels: int) -> int:
+        return max(3, round(self.p.min_points * pixels / REFERENCE_PIXELS))
+
+    def on_frame(self, frame: dict[str, Any], now_s: float) -> Step:
+        p = self.p
+        g = CameraGeometry.of_frame(frame)
+        proj = projector_for(g, p.floor_margin_m, p.robot_height_m + p.height_margin_m,
+                             p.pixel_stride)  # fmt: skip
+        pts = proj.points(np.asarray(frame["depth_mm"]))
+        xy = pts[:, :2]
+        hit = cor.check(self.corridor(), xy, self.min_points_for(proj.pixels), p.depth_window_m)
+        self.last_frame_s, self.stale = now_s, False
+        self.frames += 1
+        in_stop = hit.blocked and hit.distance_m <= p.stop_distance_m
+        before = self.classifier.state
+        state = self.classifier.update(now_s, hit.blocked, in_stop, self.moving)
+        reason = "within stopping distance" if in_stop else ""
+        patch = None
+        if state == "static" and before != "static" and not self.patched:
+            patch, why = self._patch(xy, hit, int(frame["stamp_ns"]))
+            reason = why
+        pause = (in_stop or state == "static") and hit.blocked and self._pause_due(now_s)
+        event = {
+            "stamp_ns": int(frame["stamp_ns"]),
+            "blocked": bool(hit.blocked),
+            "distance_m": float(max(0.0, hit.distance_m)),
+            "segment": int(hit.segment if hit.blocked else self.segment),
+            "points": int(hit.points),
+            "state": state,
+            "reason": reason,
+        }
+        return Step(event, pause, patch, pts, hit)
+
+    def check_stale(self, now_s: float, stamp_ns: int) -> Step | None:
+        """A "stale" step when no frame came for stale_after_s (pausing if moving), else None."""
+        last = self.last_frame_s if self.last_frame_s is not None else self.started_s
+        age = now_s - last
+        if age < self.p.stale_after_s:
+            return None
+        self.stale = True
+        event = {"stamp_ns": int(stamp_ns), "blocked": True, "distance_m": 0.0,
+                 "segment": int(self.segment), "points": 0, "state": "stale",
+                 "reason": f"no depth frame for {age:.2f} s"}  # fmt: skip
+        return Step(event, self._pause_due(now_s))
+
+    # ------------------------------------------------------------------ helpers
+    def _pause_due(self, now_s: float) -> bool:
+        if not self.moving or now_s - self.last_pause_s < self.p.pause_repeat_s:
+            return False
+        self.last_pause_s = now_s
+        self.pauses += 1
+        return True
+
+    def _patch(
+        self, xy: np.ndarray, hit: cor.Hit, stamp_ns: int
+    ) -> tuple[dict[str, Any] | None, str]:
+        pose = self.tracker.current()
+        if pose is None:
+            return None, "static obstacle, but no pose to place it in the map"
+        idx = obstacle_cluster(xy, hit.mask, self.p.cluster_tolerance_m,
+                               self.p.cluster_max_extent_m)  # fmt: skip
+        if idx.size == 0:
+            return None, "static obstacle, but no cluster"
+        poly = patch_polygon(robot_to_map(xy[idx], pose), self.p.patch_margin_m)
+        self.patched = True
+        self.patches += 1
+        d = hit.distance_m
+        return ({"stamp_ns": stamp_ns, "robot": self.robot, "op": "add",
+                 "reason": f"static obstacle {d:.2f} m ahead on segment {hit.segment}",
+                 "polygon": poly},
+                f"static obstacle: {idx.size} points patched")  # fmt: skip

@@ -1,0 +1,377 @@
+"""Navigator executive: state sequences driven by hand-fed messages and an injected clock."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from services.navigator.executive import Executive, NavParams
+
+
+def path_msg(waypoints: list[list[float]], goal_id: str = "g1", status: str = "OK",
+             map_version: int = 1) -> dict:  # fmt: skip
+    return {"stamp_ns": 1, "goal_id": goal_id, "status": status,
+            "message": "" if status == "OK" else "goal not reachable from start",
+            "waypoints": waypoints if status == "OK" else [], "raw_length_m": 0.0,
+            "length_m": 0.0, "map_version": map_version, "time_ms": 1.0}  # fmt: skip
+
+
+class Robot:
+    """A robot that does what it is told, with optional scale errors, and a clock."""
+
+    def __init__(self, ex: Executive, x: float = 0.0, y: float = 0.0, theta: float = 0.0,
+                 converged: bool = True, drive_scale: float = 1.0,
+                 turn_scale: float = 1.0) -> None:  # fmt: skip
+        self.ex, self.now = ex, 0.0
+        self.x, self.y, self.theta = x, y, theta
+        self.converged = converged
+        self.drive_scale, self.turn_scale = drive_scale, turn_scale
+        self.commands: list[dict[str, Any]] = []
+        self.plans: list[tuple[int, dict[str, Any]]] = []
+        self.republished: list[dict[str, Any]] = []
+
+    def pose(self) -> dict:
+        return {"stamp_ns": 1, "x": self.x, "y": self.y, "theta": self.theta,
+                "cov": [0.0] * 9, "converged": self.converged, "confidence": 0.9,
+                "particles": 100, "mode": "tracking" if self.converged else "global"}  # fmt: skip
+
+    def drain(self) -> list[dict[str, Any]]:
+        out = self.ex.take()
+        self.commands += out.commands
+        self.plans += out.plan_requests
+        self.republished += out.paths
+        return out.commands
+
+    def advance(self, dt: float) -> None:
+        self.now += dt
+        self.ex.tick(self.now)
+        self.drain()
+
+    def feed_pose(self) -> None:
+        self.ex.on_pose(self.pose(), self.now)
+        self.drain()
+
+    def motor(self, ident: int, state: str, reason: str = "", link_ok: bool = True) -> None:
+        self.ex.on_motor({"stamp_ns": 1, "command_id": ident, "state": state, "reason": reason,
+                          "travelled": 0, "target": 0, "link_ok": link_ok}, self.now)  # fmt: skip
+        self.drain()
+
+    def obstacle(self, state: str, distance_m: float = 0.7) -> None:
+        self.ex.on_obstacle({"stamp_ns": 1, "blocked": state in ("blocked", "static", "stale"),
+                             "distance_m": distance_m, "segment": 0, "points": 100,
+                             "state": state, "reason": ""}, self.now)  # fmt: skip
+        self.drain()
+
+    def start(self, cmd: dict[str, Any]) -> None:
+        self.motor(cmd["id"], "moving")
+
+    def finish(self, cmd: dict[str, Any]) -> None:
+        """Carry out a motion command and report it done, then a fresh pose after settling."""
+        k, m = cmd["kind"], cmd["magnitude"]
+        if k == "forward":
+            d = m / 100 * self.drive_scale
+            self.x += d * math.cos(self.theta)
+            self.y += d * math.sin(self.theta)
+        elif k in ("left", "right"):
+            self.theta += math.radians(m) * self.turn_scale * (1 if k == "left" else -1)
+        self.now += 1.0
+        self.motor(cmd["id"], "done")
+        self.now += 0.4
+        self.feed_pose()
+
+    def run(self, cmd: dict[str, Any]) -> None:
+        self.start(cmd)
+        self.finish(cmd)
+
+    def last(self) -> dict[str, Any]:
+        return self.commands[-1]
+
+    def answer_plan(self, waypoints: list[list[float]], status: str = "OK",
+                    goal_id: str = "g1") -> None:  # fmt: skip
+        token, _req = self.plans[-1]
+        self.ex.on_path(path_msg(waypoints, goal_id, status), self.now, token=token)
+        self.drain()
+
+
+def goal(x: float, y: float, gid: str = "g1", **kw: Any) -> dict[str, Any]:
+    return {"stamp_ns": 1, "x": x, "y": y, "tolerance_m": 0.1, "id": gid, **kw}
+
+
+def start(robot: Robot, g: dict[str, Any]) -> None:
+    robot.feed_pose()
+    robot.ex.on_goal(g, robot.now)
+    robot.drain()
+
+
+def test_free_path_turn_and_drive_each_segment_then_arrive():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(2.0, 1.0))
+    assert ex.state == "planning"
+    _token, req = r.plans[-1]
+    assert req["start"] == [0.0, 0.0] and req["goal"] == [2.0, 1.0] and req["goal_id"] == "g1"
+    r.answer_plan([[0, 0], [2, 0], [2, 1]])
+    assert r.republished and r.republished[0]["waypoints"] == [[0, 0], [2, 0], [2, 1]]
+    assert ex.state == "driving" and r.last()["kind"] == "forward" and r.last()["magnitude"] == 200
+    assert ex.nav_state(5)["segments"] == 2
+    r.run(r.last())
+    assert ex.state == "turning" and r.last()["kind"] == "left" and r.last()["magnitude"] == 90
+    assert ex.segment == 1
+    r.run(r.last())
+    assert ex.state == "driving" and r.last()["magnitude"] == 100
+    r.run(r.last())
+    assert ex.state == "arrived" and ex.progress() == 1.0
+    assert ex.transitions == ["planning", "driving", "turning", "driving", "arrived"]
+    assert [c["kind"] for c in r.commands] == ["forward", "left", "forward"]
+    assert len({c["id"] for c in r.commands}) == 3
+    ns = ex.nav_state(7)
+    assert ns["state"] == "arrived" and ns["goal"] == [2.0, 1.0] and ns["goal_id"] == "g1"
+
+
+def test_heading_and_distance_are_corrected_from_the_pose_at_each_segment_end():
+    ex = Executive(NavParams())
+    r = Robot(ex, drive_scale=0.95, turn_scale=1.05)  # drives short, turns long
+    start(r, goal(2.0, 1.0))
+    r.answer_plan([[0, 0], [2, 0], [2, 1]])
+    r.run(r.last())  # forward 200 -> only 1.90 m
+    assert r.x == pytest.approx(1.90)
+    # the next motion aims at (2, 1) from (1.90, 0): not 90 deg
+    expect = round(math.degrees(math.atan2(1.0, 0.10)))
+    assert r.last()["kind"] == "left" and r.last()["magnitude"] == expect
+    r.run(r.last())
+    while ex.state in ("turning", "driving"):
+        r.run(r.last())
+    assert ex.state == "arrived"
+    assert math.hypot(r.x - 2.0, r.y - 1.0) <= 0.1
+
+
+def test_obstacle_pause_then_dynamic_resumes_the_same_motion():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.obstacle("blocked")
+    assert ex.state == "driving"  # the watch pauses the motor, not the navigator
+    r.motor(fwd["id"], "paused")
+    assert ex.state == "paused"
+    r.advance(1.0)
+    r.obstacle("blocked")
+    assert ex.state == "paused" and len(r.commands) == 1
+    r.obstacle("dynamic")
+    assert ex.state == "driving" and r.last()["kind"] == "resume"
+    r.motor(fwd["id"], "moving")
+    r.finish(fwd)
+    assert ex.state == "arrived"
+    assert ex.transitions == ["planning", "driving", "paused", "driving", "arrived"]
+
+
+def test_static_obstacle_stops_waits_for_the_new_map_and_replans_from_the_pose():
+    ex = Executive(NavParams(map_wait_s=5.0))
+    r = Robot(ex)
+    ex.on_map_version({"stamp_ns": 1, "site": "lab", "version": 3, "reason": ""}, 0.0)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.x = 1.2  # got this far
+    r.feed_pose()
+    r.motor(fwd["id"], "paused")
+    r.advance(3.0)
+    r.obstacle("static", 0.7)
+    assert ex.state == "replanning" and r.last()["kind"] == "stop"
+    assert len(r.plans) == 1  # waits for the patched map first
+    r.motor(fwd["id"], "stopped", "stop")
+    assert ex.state == "replanning"  # our own stop is not a failure
+    r.advance(1.0)
+    ex.on_map_version({"stamp_ns": 1, "site": "lab", "version": 4, "reason": "patch"}, r.now)
+    r.drain()
+    assert len(r.plans) == 2 and r.plans[-1][1]["start"] == [1.2, 0.0]
+    r.answer_plan([[1.2, 0], [1.2, 1.0], [3.0, 1.0], [3.0, 0.0]])
+    assert ex.state == "turning" and r.last()["kind"] == "left"
+    while ex.state in ("turning", "driving"):
+        r.run(r.last())
+    assert ex.state == "arrived"
+    assert "replanning" in ex.transitions
+
+
+def test_static_obstacle_replans_anyway_when_no_map_version_comes():
+    ex = Executive(NavParams(map_wait_s=5.0))
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    r.start(r.last())
+    r.motor(r.last()["id"], "paused")
+    r.obstacle("static")
+    r.advance(4.9)
+    assert len(r.plans) == 1
+    r.advance(0.2)
+    assert len(r.plans) == 2
+
+
+def test_unreachable_goal_fails_with_the_planner_reason_and_stops():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(9.0, 9.0))
+    r.answer_plan([], status="NO_PATH")
+    assert ex.state == "failed"
+    assert ex.reason.startswith("NO_PATH") and "not reachable" in ex.reason
+    assert r.last()["kind"] == "stop"
+
+
+def test_a_new_goal_cancels_the_current_motion_first():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    old = r.last()
+    r.start(old)
+    r.x = 1.0
+    r.feed_pose()
+    ex.on_goal(goal(1.0, 2.0, gid="g2"), r.now)
+    cmds = r.drain()
+    assert [c["kind"] for c in cmds] == ["stop"]
+    assert ex.state == "planning" and r.plans[-1][1]["goal_id"] == "g2"
+    r.motor(old["id"], "stopped", "stop")
+    r.motor(old["id"], "done")  # a late report on the cancelled command changes nothing
+    assert ex.state == "planning"
+    # a late path for the old goal is ignored; the new one is driven
+    ex.on_path(path_msg([[0, 0], [3, 0]], "g1"), r.now)
+    assert ex.state == "planning"
+    r.answer_plan([[1, 0], [1, 2]], goal_id="g2")
+    assert ex.state == "turning" and r.last()["kind"] == "left" and r.last()["magnitude"] == 90
+
+
+def test_stale_depth_keeps_the_robot_paused_until_frames_come_back():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.obstacle("stale", 0.0)
+    r.motor(fwd["id"], "paused")  # the watch paused it
+    assert ex.state == "paused"
+    r.advance(2.0)
+    r.obstacle("stale", 0.0)
+    assert ex.state == "paused" and "stale" in ex.reason
+    r.obstacle("clear", 0.0)
+    assert ex.state == "driving" and r.last()["kind"] == "resume"
+
+
+def test_localising_turns_then_drives_then_plans_once_converged():
+    ex = Executive(NavParams(localise_wait_s=2.0))
+    r = Robot(ex, converged=False)
+    start(r, goal(1.0, 0.0))
+    assert ex.state == "localising" and not r.plans
+    r.advance(2.1)
+    turn = r.last()
+    assert turn["kind"] == "left" and turn["magnitude"] == 360
+    r.run(turn)
+    assert ex.state == "localising"
+    r.advance(2.1)
+    assert r.last()["kind"] == "forward" and r.last()["magnitude"] == 30
+    r.start(r.last())
+    r.converged = True
+    r.feed_pose()
+    assert ex.state == "localising"  # not while the drive is under way
+    r.finish(r.last())
+    assert ex.state == "planning" and r.plans[-1][1]["start"] == pytest.approx([0.3, 0.0])
+
+
+def test_localising_gives_up_after_the_limit():
+    ex = Executive(NavParams(localise_wait_s=1.0, localise_attempts=2))
+    r = Robot(ex, converged=False)
+    start(r, goal(1.0, 0.0))
+    for _ in range(4):
+        r.advance(1.1)
+        r.run(r.last())
+    r.advance(1.1)
+    assert ex.state == "failed" and "not localised" in ex.reason
+    assert [c["kind"] for c in r.commands] == ["left", "forward", "left", "forward", "stop"]
+
+
+def test_motor_fault_or_silence_fails_the_mission():
+    ex = Executive(NavParams(ack_timeout_s=3.0))
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    r.advance(3.5)
+    assert ex.state == "failed" and "did not report" in ex.reason
+    ex2 = Executive(NavParams())
+    r2 = Robot(ex2)
+    start(r2, goal(3.0, 0.0))
+    r2.answer_plan([[0, 0], [3, 0]])
+    r2.motor(r2.last()["id"], "fault", "encoder stuck")
+    assert ex2.state == "failed" and "encoder stuck" in ex2.reason
+
+
+def test_pose_far_off_the_path_replans():
+    ex = Executive(NavParams(max_offpath_m=0.3))
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    r.start(r.last())
+    r.x, r.y = 1.0, 0.45
+    r.feed_pose()
+    assert ex.state == "replanning" and "off the path" in ex.reason
+    assert r.last()["kind"] == "stop" and r.plans[-1][1]["start"] == [1.0, 0.45]
+
+
+def test_pushed_path_is_taken_only_when_it_can_be_current():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    ex.on_path(path_msg([[0, 0], [2, 0]]), r.now)  # the planner's answer to the goal itself
+    r.drain()
+    assert ex.state == "driving" and not r.republished
+    token = r.plans[-1][0]
+    ex.on_path(path_msg([[0, 0], [5, 5]]), r.now, token=token)  # the query's late twin
+    assert ex.waypoints == [(0.0, 0.0), (2.0, 0.0)]
+
+
+def test_final_heading_and_nav_state_fields():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(1.0, 0.0, theta=math.pi / 2))
+    r.answer_plan([[0, 0], [1, 0]])
+    r.start(r.last())
+    r.x = 0.5
+    r.feed_pose()
+    ns = ex.nav_state(123)
+    assert ns["state"] == "driving" and ns["progress"] == pytest.approx(0.5)
+    assert ns["segment"] == 0 and ns["segments"] == 1 and ns["stamp_ns"] == 123
+    r.x = 0.0  # finish() carries out the whole 1 m
+    r.finish(r.last())
+    assert r.last()["kind"] == "left" and r.last()["magnitude"] == 90
+    r.run(r.last())
+    assert ex.state == "arrived"
+
+
+def test_a_goal_with_nan_is_refused_naming_the_field():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(float("nan"), 1.0))
+    assert ex.state == "failed" and "x" in ex.reason and not r.plans
+    assert ex.nav_state(1)["goal"] is None
+
+
+def test_the_planners_replan_on_a_newer_map_replaces_the_path_being_driven():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(3.0, 0.0))
+    r.answer_plan([[0, 0], [3, 0]])
+    old = r.last()
+    r.start(old)
+    ex.on_path(path_msg([[0, 0], [3, 0]], map_version=1), r.now)  # same map: nothing
+    assert ex.state == "driving" and len(r.drain()) == 0
+    r.x = 1.0
+    r.feed_pose()
+    ex.on_path(path_msg([[1.0, 0], [1.0, 1.0], [3.0, 1.0], [3.0, 0.0]], map_version=2), r.now)
+    cmds = r.drain()
+    assert [c["kind"] for c in cmds] == ["stop", "left"]
+    assert ex.state == "turning" and ex.waypoints[1] == (1.0, 1.0)
+    assert not r.republished[1:]  # the planner published it already
