@@ -2,6 +2,7 @@
 
     scan WORLD --points N --out FILE.ply [--seed S]     raw 3D scan (map pipeline input)
     render WORLD --pose X Y THETA_DEG [--t T] --out F.png   one virtual Kinect frame as PNG
+    run [--world W] [bus flags]                          the simulator service (the default)
 
 Each command is a `add_<name>(subparsers)` function registering its parser and handler, so a
 new command is one more function in `COMMANDS`.
@@ -139,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:
         add(sub)
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or (argv[0].startswith("-") and argv[0] not in ("-h", "--help")):
+        argv = ["run", *argv]  # `python -m services.sim [bus flags]` runs the simulator
     args = parser.parse_args(argv)
     try:
         rc: int = args.func(args)

@@ -225,7 +225,8 @@ class PlantSim:
             with self._lock:
                 self._advance(now)
                 if self.plant.t_s >= self._next_truth:
-                    self._next_truth = self.plant.t_s + self.truth_period_s
+                    # a fixed schedule: re-arming from "now" would lose a little every period
+                    self._next_truth = max(self._next_truth + self.truth_period_s, self.plant.t_s)
                     x, y, th = self.plant.pose
                     truths.append({"stamp_ns": time.time_ns(), "x": x, "y": y, "theta": th})
                 callbacks = list(self._callbacks)
