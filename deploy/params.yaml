@@ -22,6 +22,9 @@ localiser:
   filter:
     max_range_m: 5.5
     robot_radius_m: 0.27
+    # no random particles while tracking: an unmapped box filling the narrow view must not
+    # pull the estimate to a wall elsewhere; recovery runs only once the robot is lost
+    random_inject_max: 0.0
 
 obstacle_watch:
   site: lab
@@ -44,6 +47,7 @@ obstacle_watch:
   cluster_tolerance_m: 0.05
   cluster_max_extent_m: 1.5
   patch_margin_m: 0.05
+  patch_depth_m: 0.3
   event_rate_hz: 10.0
   patch_timeout_s: 5.0
 
@@ -57,7 +61,9 @@ map_store:
 
 planner:
   site: lab
-  robot_radius_m: 0.27
+  # the map's navigable layer for 0.30 m: half the 0.40 m width plus 0.10 m for lateral drift
+  robot_radius_m: 0.30
+  turn_radius_m: 0.361
   clearance_weight: 1.0
   clearance_range_m: 0.5
   heuristic: octile
@@ -74,6 +80,7 @@ navigator:
   heading_tolerance_deg: 2.0
   max_turns_per_segment: 2
   min_forward_cm: 2
+  max_drive_m: 2.0
   max_offpath_m: 0.30
   pose_settle_s: 0.3
   pose_wait_s: 2.0
@@ -83,7 +90,7 @@ navigator:
   localise_attempts: 3
   plan_timeout_s: 10.0
   plan_retries: 2
-  robot_radius_m: 0.27
+  robot_radius_m: 0.30
   map_wait_s: 5.0
   pause_timeout_s: 30.0
   ack_timeout_s: 3.0

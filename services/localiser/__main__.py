@@ -1,7 +1,7 @@
 """`python -m services.localiser <command>`: argparse dispatcher.
 
-Commands: `serve` (the bus service, see `main.py`) and `evaluate` (offline replay of a log
-against ground truth). Each command registers itself in `COMMANDS` with an
+Commands: `serve` (the bus service, see `main.py`), `evaluate` (offline replay of a log
+against ground truth) and `simeval` (the full simulator with every service, see `simeval.py`). Each command registers itself in `COMMANDS` with an
 `add_<name>(subparsers)` function.
 """
 
@@ -79,7 +79,54 @@ def add_serve(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg
     p.set_defaults(func=cmd_serve)
 
 
-COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_serve, add_evaluate]  # type: ignore[type-arg]
+def cmd_simeval(args: argparse.Namespace) -> int:
+    from services.localiser.simeval import SimEvalSpec, format_text, run_simeval
+
+    if args.starts < 0 or args.kidnaps < 0 or args.scan_points < 10_000:
+        raise ValueError("--starts and --kidnaps must be >= 0, --scan-points >= 10000")
+    spec = SimEvalSpec(
+        world=args.world, starts=args.starts, seed=args.seed, kidnaps=args.kidnaps,
+        tracking=not args.no_tracking, robot=args.robot, site=args.site,
+        scan_points=args.scan_points,
+        sim_args=[a for kv in args.sim_set for a in ("--set", kv)],
+        log=None if args.quiet else sys.stderr,
+    )  # fmt: skip
+    try:
+        res = run_simeval(spec)
+    except RuntimeError as e:  # a service did not come up, a motion never finished, ...
+        print(f"simeval: error: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(res.to_json()) if args.json else format_text(res))
+    return 0
+
+
+def add_simeval(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "simeval", help="global localisation, kidnap and tracking in the full simulator"
+    )
+    p.add_argument(
+        "--world", default="default", help="world name in worlds/ (default, office_loop)"
+    )
+    p.add_argument("--starts", type=int, default=20, help="seeded random start poses")
+    p.add_argument("--seed", type=int, default=0, help="start poses, simulator noise, filter seeds")
+    p.add_argument("--kidnaps", type=int, default=3, help="kidnaps after successful starts")
+    p.add_argument("--no-tracking", action="store_true", help="skip the tracking drive")
+    p.add_argument("--robot", default="r1")
+    p.add_argument("--site", default="lab")
+    p.add_argument("--scan-points", type=int, default=1_000_000,
+                   help="raw scan size of the map (maps/simeval/<world>-<N/1000>k)")  # fmt: skip
+    p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="simulator parameter, e.g. slip_std=0.004 (repeatable)")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(func=cmd_simeval)
+
+
+COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    add_serve,
+    add_evaluate,
+    add_simeval,
+]  # type: ignore[type-arg]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -38,6 +38,9 @@ class NavParams:
     heading_tolerance_deg: float = 2.0  # no turn for a smaller heading error
     max_turns_per_segment: int = 2  # then drive anyway (turns are not exact)
     min_forward_cm: int = 2  # a shorter drive is skipped
+    # a longer straight is driven in parts, re-aimed from the pose after each: a 1 deg heading
+    # error over a 9 m corridor would put the robot 16 cm off the plan, into a wall
+    max_drive_m: float = 2.0
     max_offpath_m: float = 0.30  # pose farther than this from the segment: re-plan
     pose_settle_s: float = 0.3  # after a motion, use a pose received at least this much later
     pose_wait_s: float = 2.0  # ... or the latest one after this long
@@ -60,7 +63,7 @@ class Motion:
     id: int
     kind: str
     magnitude: int
-    purpose: str  # turn | drive | final_turn | localise_turn | localise_drive
+    purpose: str  # turn | drive | drive_part | final_turn | localise_turn | localise_drive
     sent_s: float
     acked: bool = False
     done_s: float | None = None
@@ -391,6 +394,8 @@ class Executive:
         if m.purpose == "drive":
             self.segment += 1
             self._turns = 0
+        elif m.purpose == "drive_part":
+            self._turns = 0  # the rest of the segment is aimed afresh from the new pose
         elif m.purpose == "final_turn":
             self._enter("arrived", now, self._arrival_note())
             return
@@ -428,6 +433,9 @@ class Executive:
             self._turns += 1
             self._enter("turning", now)
             self._move("left" if err > 0 else "right", deg, "turn", now)
+        elif dist > self.p.max_drive_m + 0.5:  # a last part shorter than 0.5 m is not worth a stop
+            self._enter("driving", now)
+            self._move("forward", round(self.p.max_drive_m * 100), "drive_part", now)
         else:
             self._enter("driving", now)
             self._move("forward", round(dist * 100), "drive", now)

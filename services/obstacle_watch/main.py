@@ -1,6 +1,6 @@
 """`python -m services.obstacle_watch [bus flags]`: the obstacle watch service.
 
-Subscribes kinbot/<robot>/depth, path, pose, odom, motor/state; publishes ObstacleEvent on
+Subscribes kinbot/<robot>/depth, path, pose, odom, motor/state, motor/cmd; publishes ObstacleEvent on
 kinbot/<robot>/obstacle for every processed frame (and "stale" events at `event_rate_hz` while
 frames are missing), MotionCommand "pause" on kinbot/<robot>/motor/cmd, and sends MapPatch
 queries to kinbot/site/<site>/map/patch. Frames are processed on one worker thread, newest
@@ -72,6 +72,10 @@ class WatchService:
     def on_motor(self, msg: dict[str, Any], _key: str) -> None:
         with self.lock:
             self.watch.on_motor(msg)
+
+    def on_command(self, msg: dict[str, Any], _key: str) -> None:
+        with self.lock:
+            self.watch.on_command(msg)
 
     # ------------------------------------------------------------ worker
     def loop(self) -> None:
@@ -151,6 +155,7 @@ def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
     bus.subscribe(bus.key("pose"), "PoseEstimate", svc.on_pose)
     bus.subscribe(bus.key("odom"), "Odometry", svc.on_odom)
     bus.subscribe(bus.key("motor/state"), "MotorState", svc.on_motor)
+    bus.subscribe(bus.key("motor/cmd"), "MotionCommand", svc.on_command)
     bus.subscribe(bus.key("depth"), "DepthFrame", svc.on_depth)
     ctx.extra_stats = svc.stats
     worker = threading.Thread(target=svc.loop, name="obstacle-watch", daemon=True)

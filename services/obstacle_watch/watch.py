@@ -50,6 +50,7 @@ class WatchParams:
     cluster_tolerance_m: float = 0.05
     cluster_max_extent_m: float = 1.5
     patch_margin_m: float = 0.05
+    patch_depth_m: float = 0.3  # the unseen depth behind an obstacle's near face
 
     def __post_init__(self) -> None:
         for name in ("robot_width_m", "robot_height_m", "range_m", "stop_distance_m",
@@ -86,6 +87,7 @@ class ObstacleWatch:
         self.segment = 0
         self.motor_state = "idle"
         self.odom_moving = False
+        self.motion_kind = ""  # the last motion commanded: forward, left or right
         self.last_frame_s: float | None = None
         self.started_s = start_s
         self.last_pause_s = -1e18
@@ -123,6 +125,10 @@ class ObstacleWatch:
 
     def on_motor(self, state: dict[str, Any]) -> None:
         self.motor_state = str(state["state"])
+
+    def on_command(self, cmd: dict[str, Any]) -> None:
+        if cmd["kind"] in ("forward", "left", "right"):
+            self.motion_kind = str(cmd["kind"])
 
     @property
     def moving(self) -> bool:
@@ -184,7 +190,9 @@ class ObstacleWatch:
 
     # ------------------------------------------------------------------ helpers
     def _pause_due(self, now_s: float) -> bool:
-        if not self.moving or now_s - self.last_pause_s < self.p.pause_repeat_s:
+        # a turn in place sweeps only the footprint's circle, not the corridor ahead
+        turning = self.motion_kind in ("left", "right")
+        if not self.moving or turning or now_s - self.last_pause_s < self.p.pause_repeat_s:
             return False
         self.last_pause_s = now_s
         self.pauses += 1
@@ -200,7 +208,11 @@ class ObstacleWatch:
                                self.p.cluster_max_extent_m)  # fmt: skip
         if idx.size == 0:
             return None, "static obstacle, but no cluster"
-        poly = patch_polygon(robot_to_map(xy[idx], pose), self.p.patch_margin_m)
+        seen = robot_to_map(xy[idx], pose)
+        # the camera sees only the near face: extend it along the view by the depth an obstacle
+        # is assumed to have, so the re-plan does not squeeze through behind the face
+        ahead = self.p.patch_depth_m * np.array([np.cos(pose[2]), np.sin(pose[2])])
+        poly = patch_polygon(np.vstack([seen, seen + ahead]), self.p.patch_margin_m)
         self.patched = True
         self.patches += 1
         d = hit.distance_m

@@ -103,6 +103,14 @@ def add_plan_command(sub: Any) -> None:
         help=f"robot radius (m), default {defaults.robot_radius_m}",
     )
     p.add_argument(
+        "--turn-radius",
+        type=float,
+        default=defaults.turn_radius_m,
+        metavar="M",
+        help="keep this much room where the path turns in place (the footprint's farthest "
+        f"corner, 0.361 m for kinbot), default {defaults.turn_radius_m}",
+    )
+    p.add_argument(
         "--clearance-weight",
         type=positive,
         default=defaults.clearance_weight,
@@ -155,6 +163,7 @@ def run_plan(args: argparse.Namespace) -> int:
             grid = grid.resampled(args.resolution)
         opts = PlanOptions(
             robot_radius_m=args.radius,
+            turn_radius_m=args.turn_radius,
             clearance_weight=args.clearance_weight,
             heuristic=args.heuristic,
             smoother=args.smoother,

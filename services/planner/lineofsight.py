@@ -191,3 +191,32 @@ def touched_cells(x0: float, y0: float, x1: float, y1: float) -> list[tuple[int,
             iy, tmy = iy + sy, tmy + tdy
         out.append((ix, iy))
     return out
+
+
+def keep_turn_room(
+    nav: np.ndarray, pts: np.ndarray, turnable: np.ndarray, search_cells: int
+) -> np.ndarray:
+    """Move each interior waypoint (float [n, 2], cell units) that lacks room to turn in place
+    to the nearest `turnable` cell centre within `search_cells` from which both of its segments
+    stay navigable; a waypoint with no such cell stays where it is."""
+    out = pts.copy()
+    h, w = nav.shape
+    offsets = [(dx, dy) for dy in range(-search_cells, search_cells + 1)
+               for dx in range(-search_cells, search_cells + 1) if dx * dx + dy * dy <= search_cells**2]  # fmt: skip
+    offsets.sort(key=lambda d: d[0] * d[0] + d[1] * d[1])
+    pen = np.zeros(nav.shape)
+    for i in range(1, len(out) - 1):
+        cx, cy = math.floor(out[i, 0]), math.floor(out[i, 1])
+        if turnable[cy, cx]:
+            continue
+        for dx, dy in offsets:
+            x, y = cx + dx, cy + dy
+            if not (0 <= x < w and 0 <= y < h and turnable[y, x]):
+                continue
+            px, py = x + 0.5, y + 0.5
+            if segment_ok(nav, pen, out[i - 1, 0], out[i - 1, 1], px, py, np.inf) and segment_ok(
+                nav, pen, px, py, out[i + 1, 0], out[i + 1, 1], np.inf
+            ):
+                out[i] = (px, py)
+                break
+    return out

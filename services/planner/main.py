@@ -48,6 +48,9 @@ class PlannerConfig:
 
     site: str = "lab"
     robot_radius_m: float = 0.27  # the map store's default navigable layer
+    # farthest footprint corner from the rotation centre (0.30 m ahead, 0.20 m aside): where
+    # the path turns in place there must be this much room
+    turn_radius_m: float = 0.361
     clearance_weight: float = 1.0
     clearance_range_m: float = 0.5
     heuristic: str = "octile"
@@ -72,6 +75,7 @@ class PlannerConfig:
     def options(self, goal_tolerance_m: float | None = None) -> PlanOptions:
         return PlanOptions(
             robot_radius_m=self.robot_radius_m,
+            turn_radius_m=self.turn_radius_m,
             clearance_weight=self.clearance_weight,
             clearance_range_m=self.clearance_range_m,
             heuristic=self.heuristic,
@@ -256,6 +260,7 @@ class PlannerNode:
         try:
             opts = PlanOptions(
                 robot_radius_m=req["robot_radius_m"],
+                turn_radius_m=self.cfg.turn_radius_m,
                 clearance_weight=req["clearance_weight"],
                 clearance_range_m=self.cfg.clearance_range_m,
                 heuristic=req["heuristic"],

@@ -25,9 +25,9 @@ from common.gridmap import OCCUPIED, GridMap
 
 from . import errors
 from .astar import HEURISTICS, astar
-from .costmap import clearance_penalty
+from .costmap import clearance_m, clearance_penalty
 from .gradient import gradient_smooth
-from .lineofsight import bad_segments, los_smooth, segment_ok, touched_cells
+from .lineofsight import bad_segments, keep_turn_room, los_smooth, segment_ok, touched_cells
 from .reference import astar_reference
 
 SMOOTHERS = ("los", "gradient", "none")
@@ -39,6 +39,9 @@ class PlanOptions:
     """Planner parameters. Lengths in metres."""
 
     robot_radius_m: float = 0.20  # half the robot's 0.40 m width; it turns in place
+    # the footprint's farthest corner from the rotation centre: turning points of the smoothed
+    # path are kept where there is that much room (0 = turn anywhere, as the seed did)
+    turn_radius_m: float = 0.0
     clearance_weight: float = 1.0  # 0 = the seed's pure shortest path
     clearance_range_m: float = 0.5  # clearance beyond which a cell costs nothing extra
     heuristic: str = "octile"  # or "euclidean" (the seed's)
@@ -56,6 +59,7 @@ class PlanOptions:
     def __post_init__(self) -> None:
         for name in (
             "robot_radius_m",
+            "turn_radius_m",
             "clearance_weight",
             "clearance_range_m",
             "snap_tolerance_m",
@@ -268,6 +272,10 @@ def plan(
             float(opts.clearance_slack),
         )
         out_xy = raw_xy[keep]
+        if opts.turn_radius_m > opts.robot_radius_m and len(keep) > 2:
+            turnable = clearance_m(nav, res) >= opts.turn_radius_m - opts.robot_radius_m
+            moved = keep_turn_room(nav, pts[keep], turnable, math.ceil(0.5 / res))
+            out_xy[1:-1] = moved[1:-1] * res + origin
     elif opts.smoother == "gradient":
         q, sweeps = gradient_smooth(
             raw_xy,

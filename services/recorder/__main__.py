@@ -50,6 +50,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    summarise(args.file)  # refuse a missing or unfinished file before connecting
     bus = bus_from_args(args)
     try:
         n = replay(bus, args.file, stop, args.rate, args.loop, args.start, args.keys, rules)

@@ -24,6 +24,7 @@ from typing import Any
 from common import service
 from common.service import Context
 from services.sim.firmware_lib import Mode
+from services.sim.frames import Rigid2D
 from services.sim.kinect import Intrinsics, Mount, NoiseModel, VirtualKinect
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
@@ -49,6 +50,9 @@ class SimConfig:
     seed_protocol: bool = False  # run the firmware in the seed-compatible protocol mode
     link_path: str = ""  # stable symlink to the pty; "" = /tmp/kinbot-<robot>-uart
     time_scale: float = 1.0
+    # a map folder built from this world's raw scan: truth, collisions and teleports are then
+    # in that map's frame (the frame the robot localises in); "" = the world frame
+    map_frame: str = ""
 
 
 class Simulator:
@@ -70,6 +74,7 @@ class Simulator:
                                     Mount(height_m=cfg.camera_height_m, forward_m=cfg.camera_forward_m,
                                           pitch_rad=0.0), NoiseModel(), seed=cfg.seed)  # fmt: skip
         self.collider = CollisionChecker(self.world, Footprint())
+        self.to_map = Rigid2D.world_to_map(cfg.map_frame) if cfg.map_frame else Rigid2D()
         self.actor_t0 = 0.0
         self.frames = 0
         self.collisions = 0
@@ -91,22 +96,22 @@ class Simulator:
     def on_control(self, msg: dict[str, Any], _key: str) -> None:
         if msg["op"] == "teleport":
             self.ctx.log.info("teleport to (%.2f, %.2f, %.2f)", msg["x"], msg["y"], msg["theta"])
-            self.plant.teleport(msg["x"], msg["y"], msg["theta"])
+            self.plant.teleport(*self.to_map.inverse().apply(msg["x"], msg["y"], msg["theta"]))
         elif msg["op"] == "restart_actors":
             self.actor_t0 = self.plant.sim_time()
             self.ctx.log.info("actors restarted")
 
     def on_truth(self, truth: dict[str, Any]) -> None:
-        self.truth_pub.put(truth)
+        """`truth` is in the world frame; what is published is in the output frame."""
+        x, y, th = self.to_map.apply(truth["x"], truth["y"], truth["theta"])
+        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.actor_time())
         if hits:
             now = time.monotonic()
             if now - self._last_collision_s >= 1.0:
                 self._last_collision_s = now
                 self.collisions += 1
-                msg = collision_message(
-                    hits, truth["stamp_ns"], truth["x"], truth["y"], truth["theta"]
-                )
+                msg = collision_message(hits, truth["stamp_ns"], x, y, th)
                 self.ctx.log.warning("collision: %s", msg["what"])
                 self.collision_pub.put(msg)
         else:

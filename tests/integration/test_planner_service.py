@@ -20,6 +20,7 @@ from common.gridmap import FREE, OCCUPIED, GridMap, load_map_server
 from services.planner import PlanOptions, plan
 from services.planner.costmap import clearance_m
 from services.planner.lineofsight import touched_cells
+from services.planner.main import PlannerConfig
 from services.planner.pathcheck import first_blocked, remaining_path
 from tests.support import PY, SHARED_DATA, bus_args, wait_until
 
@@ -213,7 +214,8 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     assert r.msg is not None, r.error
     q = r.msg
     assert q["status"] == "OK" and q["goal_id"] == "q1" and q["map_version"] == 1
-    lib = plan(grid, pts["goal"], pts["start"], PlanOptions(robot_radius_m=0.2, clearance_weight=0))
+    lib = plan(grid, pts["goal"], pts["start"],
+               PlanOptions(robot_radius_m=0.2, clearance_weight=0, turn_radius_m=PlannerConfig().turn_radius_m))  # fmt: skip
     np.testing.assert_allclose(q["waypoints"], lib.waypoints)
     assert q["length_m"] < ok["length_m"]  # no clearance cost: shorter than the robot's path
     (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path",

@@ -150,8 +150,8 @@ def test_heading_and_distance_are_corrected_from_the_pose_at_each_segment_end():
 def test_obstacle_pause_then_dynamic_resumes_the_same_motion():
     ex = Executive(NavParams())
     r = Robot(ex)
-    start(r, goal(3.0, 0.0))
-    r.answer_plan([[0, 0], [3, 0]])
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [2, 0]])
     fwd = r.last()
     r.start(fwd)
     r.obstacle("blocked")
@@ -375,3 +375,21 @@ def test_the_planners_replan_on_a_newer_map_replaces_the_path_being_driven():
     assert [c["kind"] for c in cmds] == ["stop", "left"]
     assert ex.state == "turning" and ex.waypoints[1] == (1.0, 1.0)
     assert not r.republished[1:]  # the planner published it already
+
+
+def test_a_long_straight_is_driven_in_parts_re_aimed_from_the_pose():
+    ex = Executive(NavParams(max_drive_m=2.0))
+    r = Robot(ex)
+    start(r, goal(5.4, 0.0))
+    r.answer_plan([[0, 0], [5.4, 0]])
+    assert r.last()["kind"] == "forward" and r.last()["magnitude"] == 200
+    r.start(r.last())
+    r.theta = math.radians(3.0)  # the drive veered: the rest is aimed afresh from the pose
+    r.finish(r.last())
+    aim = math.degrees(math.atan2(-r.y, 5.4 - r.x)) - 3.0
+    assert r.last()["kind"] == "right" and r.last()["magnitude"] == round(abs(aim))
+    assert ex.segment == 0  # a part does not end the segment
+    while ex.state in ("turning", "driving"):
+        r.run(r.last())
+    assert ex.state == "arrived" and math.hypot(r.x - 5.4, r.y) <= 0.1
+    assert all(c["magnitude"] <= 250 for c in r.commands if c["kind"] == "forward")

@@ -175,8 +175,10 @@ def test_watch_pauses_at_the_stopping_distance_and_patches_a_static_box():
     step = w.on_frame(near, 3.55)
     assert step.event["state"] == "static" and step.patch is not None
     poly = np.array(step.patch["polygon"])
-    # the box's front face at map x = 2.0, y -0.2..0.2, grown by the 5 cm margin
+    # the box's front face at map x = 2.0, y -0.2..0.2, extended 0.3 m back along the view,
+    # grown by the 5 cm margin
     assert poly[:, 0].min() == pytest.approx(1.95, abs=0.01)
+    assert poly[:, 0].max() == pytest.approx(2.35, abs=0.02)
     assert poly[:, 1].min() == pytest.approx(-0.25, abs=0.01)
     assert poly[:, 1].max() == pytest.approx(0.25, abs=0.01)
     assert w.on_frame(near, 3.6).patch is None  # one patch per static obstacle
@@ -308,3 +310,17 @@ def test_rendered_noisy_kinect_frames_see_a_box_on_the_path_and_not_the_one_besi
         step = w2.on_frame(kinect.render(1.0, 0.0, 0.3, t=0.1 * i), 0.1 * i)
         assert step.points is not None and len(step.points) > 1000  # the box is seen
         assert not step.event["blocked"]
+
+
+def test_no_corridor_pause_while_turning_in_place():
+    """A turn in place sweeps only the footprint: a wall ahead must not pause it."""
+    from services.obstacle_watch.synthetic import box_frame
+    from services.obstacle_watch.watch import ObstacleWatch, WatchParams
+
+    w = ObstacleWatch(WatchParams(), "r1", 0.0)
+    frame = box_frame([((0.6, -0.5, 0.0), (0.9, 0.5, 0.5))])  # 0.6 m ahead: inside the stop zone
+    w.on_motor({"state": "moving"})
+    w.on_command({"kind": "left", "magnitude": 90})
+    assert w.on_frame(frame, 1.0).pause is False
+    w.on_command({"kind": "forward", "magnitude": 100})
+    assert w.on_frame(frame, 2.0).pause is True

@@ -533,3 +533,28 @@ def test_willow_corridor_ends_without_crossing_grey_or_black(smoother: str) -> N
         assert r.length_m > math.dist(a, b)
         assert r.length_m <= r.raw_length_m
     assert len(r.waypoints) < len(r.raw_waypoints) / 10 or smoother == "none"
+
+
+def test_turning_points_keep_room_for_the_footprint_corners():
+    """An L-shaped corridor: with a turn radius the corner waypoint moves to where the robot
+    can turn in place, and every interior waypoint has that much clearance."""
+    from services.planner.costmap import clearance_m
+
+    occ = np.full((60, 60), OCCUPIED, np.int8)
+    occ[5:15, 5:55] = FREE  # a 0.5 m wide corridor east-west (0.05 m cells)
+    occ[5:55, 45:55] = FREE  # and one north-south at its east end
+    grid = GridMap(occ, 0.05)
+    start, goal = (0.5, 0.5), (2.5, 2.5)
+    loose = plan(grid, start, goal, PlanOptions(robot_radius_m=0.1, clearance_weight=0.0))
+    tight = plan(
+        grid, start, goal, PlanOptions(robot_radius_m=0.1, clearance_weight=0.0, turn_radius_m=0.2)
+    )
+    clear = clearance_m(grid.navigable(0.1), 0.05) + 0.1
+
+    def room(wp):
+        ix, iy = grid.world_to_cell(*wp)
+        return clear[iy, ix]
+
+    assert min(room(w) for w in loose.waypoints[1:-1]) < 0.2  # the seed's corner hugs the wall
+    assert all(room(w) >= 0.2 - 1e-6 for w in tight.waypoints[1:-1])
+    assert tight.waypoints[0] == list(start) and tight.waypoints[-1] == list(goal)

@@ -1,0 +1,52 @@
+"""`make demo`: one complete mission in the simulator, headless.
+
+    python -m services.demo [--goal X,Y] [--world worlds/mission.yaml] [--out runs/demo]
+
+Builds the map from a raw scan of the default world (once; reused while the world is
+unchanged), runs global localisation, a plan across the site, a person crossing the path and a
+box placed on it, then prints a summary, writes the MCAP recording and a PNG report, and exits
+0 only if the robot reached the goal without a collision.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from services.demo.mission import ROOT, MissionSpec, run_mission
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m services.demo", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--goal", default="10.5,3.6", help="X,Y in the map frame (m)")
+    ap.add_argument("--world", default="worlds/mission.yaml")
+    ap.add_argument("--out", type=Path, default=ROOT / "runs" / "demo")
+    ap.add_argument("--timeout", type=float, default=300.0, help="s")
+    ap.add_argument("--camera-width", type=int, default=320, choices=[320, 640])
+    args = ap.parse_args(argv)
+    gx, gy = (float(v) for v in args.goal.split(","))
+    spec = MissionSpec(world=args.world, goal=(gx, gy), out_dir=args.out, timeout_s=args.timeout,
+                       camera_width=args.camera_width)  # fmt: skip
+    res = run_mission(spec)
+    s = res.score
+    print()
+    print(f"mission: {s.outcome}{' (' + s.reason + ')' if s.reason else ''}")
+    print(f"  time to goal        {s.time_s:8.1f} s")
+    print(f"  planned / driven    {s.path_length_m:8.2f} m / {s.distance_m:.2f} m")
+    print(f"  final goal error    {s.final_error_m * 100:8.1f} cm")
+    print(f"  stops               {s.stops:8d}")
+    print(f"  re-plans            {s.replans:8d}   (map version {s.map_versions})")
+    print(
+        f"  localisation RMS    {s.loc_rms_m * 100:8.1f} cm / {s.loc_rms_deg:.2f} deg ({s.loc_samples} poses)"
+    )
+    print(f"  collisions          {s.collisions:8d}")
+    print(f"  recording           {res.recording}")
+    print(f"  report              {res.report}")
+    print(f"  log                 {res.log}")
+    return 0 if s.ok() else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""The simulator's world frame and a built map's frame.
+
+A map built from the simulator's raw scan has its own frame: the scan was taken under a random
+rigid transform (world → scan, stored in the scan's JSON sidecar) and the map pipeline moved it
+again (scan → map, `transform` in the map's meta.json). `Rigid2D.world_to_map(map_dir)` is the
+composition, reduced to the plane (the floor is z = 0 in both). Evaluators use it to put the
+simulator's truth in the frame in which the robot localises and takes goals.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+class FrameError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Rigid2D:
+    tx: float = 0.0
+    ty: float = 0.0
+    yaw: float = 0.0
+
+    def apply(self, x: float, y: float, theta: float = 0.0) -> tuple[float, float, float]:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return (c * x - s * y + self.tx, s * x + c * y + self.ty,
+                math.remainder(theta + self.yaw, math.tau))  # fmt: skip
+
+    def inverse(self) -> Rigid2D:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        return Rigid2D(-(c * self.tx + s * self.ty), s * self.tx - c * self.ty, -self.yaw)
+
+    @classmethod
+    def world_to_map(cls, map_dir: str | Path) -> Rigid2D:
+        map_dir = Path(map_dir)
+        try:
+            meta = json.loads((map_dir / "meta.json").read_text())
+            m = np.asarray(meta["transform"], float)
+            scan = Path(meta["source"]["path"])
+            sidecar = scan.with_name(scan.name + ".json")
+            s = np.asarray(json.loads(sidecar.read_text())["transform"], float)
+        except (OSError, KeyError, ValueError, TypeError) as e:
+            raise FrameError(
+                f"{map_dir}: cannot relate the map to the simulator's world ({e})"
+            ) from None
+        t = m @ s
+        if abs(t[2, 2] - 1.0) > 1e-3:
+            raise FrameError(
+                f"{map_dir}: world and map floors are not parallel (R33 = {t[2, 2]:.4f})"
+            )
+        return cls(float(t[0, 3]), float(t[1, 3]), math.atan2(t[1, 0], t[0, 0]))
