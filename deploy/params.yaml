@@ -91,6 +91,7 @@ navigator:
   plan_timeout_s: 10.0
   plan_retries: 2
   robot_radius_m: 0.30
+  start_snap_tolerance_m: 0.25
   map_wait_s: 5.0
   pause_timeout_s: 30.0
   ack_timeout_s: 3.0

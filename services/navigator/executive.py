@@ -51,6 +51,9 @@ class NavParams:
     plan_timeout_s: float = 10.0
     plan_retries: int = 2
     robot_radius_m: float = 0.27  # sent with plan requests
+    # a robot stopped a little inside the inflated border (drift, a patch just ahead) still
+    # gets a plan: it starts from the nearest navigable cell this close
+    start_snap_tolerance_m: float = 0.25
     map_wait_s: float = 5.0  # after a static obstacle, wait this long for the new map version
     pause_timeout_s: float = 30.0  # paused this long: re-plan
     ack_timeout_s: float = 3.0  # the motor gateway must report on a command this soon
@@ -357,6 +360,7 @@ class Executive:
         req = {"start": [float(self.pose["x"]), float(self.pose["y"])],
                "goal": [float(self.goal["x"]), float(self.goal["y"])],
                "robot_radius_m": self.p.robot_radius_m,
+               "snap_tolerance_m": self.p.start_snap_tolerance_m,
                "goal_id": str(self.goal.get("id", ""))}  # fmt: skip
         self._out.plan_requests.append((self._plan_token, req))
 
