@@ -46,7 +46,8 @@ class MissionSpec:
     camera_width: int = 320
     seed: int = 0
     sim_args: list[str] = field(default_factory=list)
-    # (seconds after the goal, process name): SIGKILL that process then (fault scenarios)
+    # (seconds of driving, process name): SIGKILL that process once the navigator has been
+    # driving that long (fault scenarios)
     kill: tuple[float, str] | None = None
     quiet: bool = False
 
@@ -206,6 +207,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
                     {"stamp_ns": time.time_ns(), "x": goal_x, "y": goal_y, "id": "demo"})  # fmt: skip
         t_goal = time.monotonic()
         actors_started = spec.actors_at_x is None
+        driving_since: float | None = None
         while time.monotonic() - t_goal < spec.timeout_s:
             time.sleep(0.05)
             tr = watch.truth
@@ -216,7 +218,13 @@ def run_mission(spec: MissionSpec) -> MissionResult:
                 )
                 actors_started = True
                 say(f"actors started at world x = {world_x:.2f} m")
-            if spec.kill and killed_at is None and time.monotonic() - t_goal >= spec.kill[0]:
+            nav = watch.nav
+            if nav is not None and nav["state"] == "driving":
+                driving_since = driving_since or time.monotonic()
+            else:
+                driving_since = None
+            if (spec.kill and killed_at is None and driving_since is not None
+                    and time.monotonic() - driving_since >= spec.kill[0]):  # fmt: skip
                 target = next(c for c in children if c.name == spec.kill[1])
                 target.restart = False
                 if target.proc is not None:
@@ -232,7 +240,6 @@ def run_mission(spec: MissionSpec) -> MissionResult:
                     last_pos, last_move = dict(tr), time.monotonic()
                 elif time.monotonic() - last_move > 1.5:  # still for 1.5 s: it has stopped
                     stopped_after_kill = last_move - killed_at
-            nav = watch.nav
             if (
                 nav is not None
                 and nav["state"] in ("arrived", "failed")

@@ -77,6 +77,8 @@ class MissionScore:
     loc_rms_deg: float
     loc_samples: int
     stop_points: list[tuple[float, float]]
+    # last depth frame -> robot still (s), when the depth stream stopped before the end
+    stop_after_depth_loss_s: float | None = None
 
     def ok(self) -> bool:
         return self.outcome == "arrived" and self.collisions == 0
@@ -134,9 +136,29 @@ def score(rec: Recording) -> MissionScore:
     e = np.array(errs) if errs else np.full((1, 2), math.nan)
     versions = max((v["version"] for _, v in rec.version), default=0)
     return MissionScore(
+        stop_after_depth_loss_s=_stop_after_depth_loss(rec, t_goal, t_end),
         outcome=outcome, reason=reason, time_s=t_end - t_goal,
         path_length_m=ok_paths[0]["length_m"] if ok_paths else 0.0, distance_m=distance,
         final_error_m=err, stops=stops, replans=max(0, len(ok_paths) - 1), map_versions=versions,
         collisions=len(rec.collision), loc_rms_m=float(np.sqrt(np.mean(e[:, 0] ** 2))),
         loc_rms_deg=float(np.sqrt(np.mean(e[:, 1] ** 2))), loc_samples=len(errs), stop_points=points,
     )  # fmt: skip
+
+
+def _stop_after_depth_loss(rec: Recording, t_goal: float, t_end: float) -> float | None:
+    """Seconds from the last depth frame to the last movement of the robot (truth), if the
+    depth stream ended more than 1 s before the recording did."""
+    if not rec.depth or not rec.truth or rec.depth[-1] < t_goal:
+        return None
+    t_lost = rec.depth[-1]
+    if rec.truth[-1][0] - t_lost < 1.0:
+        return None
+    last_move = t_lost
+    prev = truth_at(rec.truth, t_lost)
+    for t, s in rec.truth:
+        if t <= t_lost:
+            continue
+        if prev is not None and math.hypot(s["x"] - prev["x"], s["y"] - prev["y"]) > 1e-3:
+            last_move = t
+        prev = s
+    return last_move - t_lost

@@ -1,0 +1,70 @@
+"""End-to-end scenarios in the simulator: every service as a real process over a loopback
+router, one mission each, scored from the run's MCAP recording (services/demo/score.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from services.demo.mission import MissionSpec, run_mission
+from services.demo.score import load, score
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default world's map, built once from a 1 M-point raw scan."""
+    return tmp_path_factory.mktemp("maps") / "default"
+
+
+def mission(site_map: Path, tmp_path: Path, **kw):  # type: ignore[no-untyped-def]
+    spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
+                       timeout_s=150.0, **kw)  # fmt: skip
+    res = run_mission(spec)
+    sc = score(load(res.recording))  # scores come from the recording alone
+    assert sc.collisions == 0, sc
+    return res, sc
+
+
+def test_free_path_arrives_within_10_cm(site_map, tmp_path):
+    _res, sc = mission(site_map, tmp_path, world="worlds/default.yaml", goal=(5.0, 0.8),
+                       actors_at_x=None)  # fmt: skip
+    assert sc.outcome == "arrived", sc
+    assert sc.final_error_m <= 0.10, sc
+    assert sc.stops == 0 and sc.map_versions == 0
+
+
+def test_a_person_crossing_stops_the_robot_which_resumes_without_a_patch(site_map, tmp_path):
+    _res, sc = mission(site_map, tmp_path, world="worlds/scenario_person.yaml", goal=(8.0, 0.8),
+                       actors_at_x=4.6)  # fmt: skip
+    assert sc.outcome == "arrived", sc
+    assert sc.stops >= 1, sc
+    assert sc.map_versions == 0, sc  # dynamic: nothing burnt into the map
+    assert sc.final_error_m <= 0.10, sc
+
+
+def test_a_box_on_the_path_is_patched_and_driven_around(site_map, tmp_path):
+    _res, sc = mission(site_map, tmp_path, world="worlds/scenario_box.yaml", goal=(8.5, 0.8),
+                       actors_at_x=4.0)  # fmt: skip
+    assert sc.outcome == "arrived", sc
+    assert sc.stops >= 1 and sc.map_versions >= 1 and sc.replans >= 1, sc
+    assert sc.final_error_m <= 0.10, sc
+
+
+def test_an_unreachable_goal_fails_with_the_planners_reason(site_map, tmp_path):
+    _res, sc = mission(
+        site_map, tmp_path, world="worlds/default.yaml", goal=(11.0, 5.5), actors_at_x=None
+    )  # fmt: skip  (inside the bed)
+    assert sc.outcome == "failed", sc
+    assert "GOAL_OCCUPIED" in sc.reason or "NO_PATH" in sc.reason, sc
+    assert sc.distance_m < 0.05, sc  # it never drove off (a localisation turn is on the spot)
+
+
+def test_depth_capture_killed_mid_drive_stops_the_robot_within_0_6_s(site_map, tmp_path):
+    _res, sc = mission(site_map, tmp_path, world="worlds/default.yaml", goal=(9.0, 0.8),
+                      actors_at_x=None, kill=(1.5, "depth_capture"))  # fmt: skip
+    assert sc.stop_after_depth_loss_s is not None, sc
+    assert sc.stop_after_depth_loss_s <= 0.6, sc
+    assert sc.outcome != "arrived"
