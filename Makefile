@@ -3,10 +3,10 @@ SHELL := /bin/bash
 PY := .venv/bin/python
 ROUTER ?= tcp/127.0.0.1:7447
 ROBOT ?= r1
-X ?= 6.0
-Y ?= 3.5
+X ?= 7.9
+Y ?= 2.8
 
-.PHONY: setup test test-firmware test-python lint bench router demo up goal map replay clean
+.PHONY: setup test test-firmware lint bench router demo up goal map replay clean
 
 setup:
 	@./deploy/setup.sh
@@ -37,6 +37,10 @@ up: setup
 
 goal: setup
 	@.venv/bin/zenoh --mode client --connect $(ROUTER) put -k kinbot/$(ROBOT)/goal --encoder msgpack -v '{"x": $(X), "y": $(Y)}'
+
+# the default world's map from a fresh raw scan (make demo and make up build it when missing)
+map: setup
+	@$(PY) -c "from services.demo.mission import MissionSpec, ensure_map; ensure_map(MissionSpec(), print)"
 
 replay: setup
 	@$(PY) -m services.recorder replay $(FILE) --connect $(ROUTER)

@@ -3,9 +3,11 @@
 router: true
 processes:
   - name: sim
-    cmd: [-m, services.sim, run, --world, "{world}", --connect, "{router}", --robot, "{robot}"]
+    cmd: [-m, services.sim, run, --world, "{world}", --connect, "{router}", --robot, "{robot}",
+          --set, "map_frame={map}"]
   - name: map_store
-    cmd: [-m, services.map_store, serve, --map, "{map}", --connect, "{router}", --set, "site={site}"]
+    cmd: [-m, services.map_store, serve, --map, "{map}", --state, "{runs}/mapstate", --connect, "{router}",
+          --set, "site={site}"]
   - name: depth_capture
     cmd: [-m, services.depth_capture, --connect, "{router}", --robot, "{robot}", --set, driver=sim]
   - name: motor_gateway

@@ -51,6 +51,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"no launch profile {profile}", file=sys.stderr)
         return 2
     Path(args.runs).mkdir(parents=True, exist_ok=True)
+    if not (Path(args.map) / "map.yaml").exists() and Path(args.map) == ROOT / "maps" / "default":
+        from services.demo.mission import MissionSpec, ensure_map
+
+        ensure_map(
+            MissionSpec(map_dir=Path(args.map)), lambda text: print(f"{'launch':>14} | {text}")
+        )
     values = {"router": args.router, "robot": args.robot, "site": args.site, "world": args.world,
               "map": args.map, "runs": args.runs, "time": time.strftime("%Y%m%d-%H%M%S")}  # fmt: skip
     children = build_children(profile, values)

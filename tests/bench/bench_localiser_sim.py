@@ -1,7 +1,7 @@
 """The localiser in the full simulator (every service a real process): global localisation over
 seeded random starts, kidnap recovery, tracking during a drive.
 
-Takes ~6 minutes (20 starts on `default`, 10 on `office_loop`, kidnaps and a tracking drive on
+Takes ~5 minutes (20 starts on `default`, 10 on `office_loop`, kidnaps and a tracking drive on
 each, all in real time); run alone with `python -m tests.bench.bench_localiser_sim`.
 """
 
