@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from common import codec
+from common import codec, config
 from common.bus import Bus
 from common.gridmap import FREE, OCCUPIED, GridMap, load_map_server
 from services.planner import PlanOptions, plan
@@ -25,7 +25,8 @@ from services.planner.pathcheck import first_blocked, remaining_path
 from tests.support import PY, SHARED_DATA, bus_args, wait_until
 
 SITE = "lab"
-RADIUS_M = 0.27  # the service's default (deploy/params.yaml)
+SHIPPED = config.load(PlannerConfig, "planner")  # the parameters the service runs with
+RADIUS_M = SHIPPED.robot_radius_m
 WILLOW = SHARED_DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 
@@ -195,7 +196,7 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     assert_valid_path(grid, ok, pts["start"], pts["goal"])
     assert ok["length_m"] > 50.0  # across the building, not a straight line through walls
     # the same plan as the library's with the service's parameters
-    opts = PlanOptions(robot_radius_m=RADIUS_M, snap_tolerance_m=0.25, goal_snap_tolerance_m=0.1)
+    opts = SHIPPED.options(goal_tolerance_m=0.1)
     mine = plan(grid, pts["start"], pts["goal"], opts)
     np.testing.assert_allclose(ok["waypoints"], mine.waypoints)
 
