@@ -203,6 +203,49 @@ def bench_store(tmp: Path) -> None:
     )
 
 
+def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
+    """MapPatch query → PatchReply through a router and the map store service (durable)."""
+    from tests.support import PY, SHARED_DATA, Proc, free_port, open_bus
+
+    section("map store service: patch round trip over the bus (reply after fsync)")
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = Proc([PY, "-m", "common.router", "--listen", ep], tmp / "router.log")
+    store = None
+    try:
+        router.wait_for("router listening")
+        store = Proc([PY, "-m", "services.map_store", "serve", "--map",
+                      str(SHARED_DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"),
+                      "--state", str(tmp / "rt-state"), "--connect", ep], tmp / "store.log")  # fmt: skip
+        store.wait_for("serving")
+        bus = open_bus(ep)
+        lat = []
+        for i in range(n + 10):
+            x, y = 20.0 + (i % 20) * 0.7, 20.0 + (i // 20) * 0.7
+            patch = {"robot": "bench", "reason": "bench",
+                     "polygon": [[x, y], [x + 0.3, y], [x + 0.3, y + 0.3], [x, y + 0.3]]}  # fmt: skip
+            t0 = time.perf_counter()
+            (r,) = bus.get("kinbot/site/lab/map/patch", "PatchReply", patch, "MapPatch", 5.0)
+            if i >= 10 and r.msg is not None and r.msg["ok"]:
+                lat.append((time.perf_counter() - t0) * 1e3)
+        bus.close()
+    finally:
+        if store is not None:
+            store.stop()
+        router.stop()
+    record(
+        "map_store.patch_round_trip_p50",
+        float(np.percentile(lat, 50)),
+        "ms",
+        f"{len(lat)} patches; seed re-plan after 3 s wait",
+    )
+    record(
+        "map_store.patch_round_trip_p99",
+        float(np.percentile(lat, 99)),
+        "ms",
+        "includes journal fsync",
+    )
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory(
         prefix="bench_map_", dir=ROOT / ".bench" if (ROOT / ".bench").is_dir() else None
@@ -210,6 +253,7 @@ def main() -> None:
         bench_synthetic(Path(d))
         bench_simulator(Path(d))
         bench_store(Path(d))
+        bench_patch_round_trip(Path(d))
 
 
 if __name__ == "__main__":
