@@ -122,7 +122,8 @@ def _bus(router: str, robot: str) -> Bus:
 class Watch:
     """What the orchestrator needs to see live: truth, nav state, motor state."""
 
-    def __init__(self, bus: Bus, robot: str) -> None:
+    def __init__(self, bus: Bus, robot: str, quiet: bool = False) -> None:
+        self.quiet = quiet
         self.truth: dict[str, Any] | None = None
         self.nav: dict[str, Any] | None = None
         self.motor: list[tuple[float, dict[str, Any]]] = []
@@ -133,7 +134,7 @@ class Watch:
 
     def _on_nav(self, m: dict[str, Any], _k: str) -> None:
         with self._lock:
-            if self.nav is None or m["state"] != self.nav["state"]:
+            if not self.quiet and (self.nav is None or m["state"] != self.nav["state"]):
                 print(f"{'mission':>14} | nav: {m['state']} {m.get('reason', '')}", flush=True)
             self.nav = m
 
@@ -196,7 +197,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             time.sleep(0.5)
         else:
             raise RuntimeError(f"services not up after 90 s: missing {sorted(want - alive)}")
-        watch = Watch(bus, spec.robot)
+        watch = Watch(bus, spec.robot, spec.quiet)
         while watch.truth is None:
             time.sleep(0.1)
         time.sleep(1.0)  # the recorder sees the goal too
