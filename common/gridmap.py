@@ -20,6 +20,8 @@ import numpy as np
 import yaml
 from scipy import ndimage
 
+from common.files import write_atomic
+
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
@@ -170,7 +172,7 @@ def save_map_server(grid: GridMap, folder: str | os.PathLike[str], name: str = "
     ok, buf = cv2.imencode(".pgm", np.flipud(img))
     if not ok:
         raise OSError(f"could not encode {pgm}")
-    _atomic_write(pgm, buf.tobytes())
+    write_atomic(pgm, buf.tobytes())
     meta = {
         "image": pgm.name,
         "mode": "trinary",
@@ -181,14 +183,5 @@ def save_map_server(grid: GridMap, folder: str | os.PathLike[str], name: str = "
         "free_thresh": 0.196,
     }
     out = folder / f"{name}.yaml"
-    _atomic_write(out, yaml.safe_dump(meta, sort_keys=False).encode())
+    write_atomic(out, yaml.safe_dump(meta, sort_keys=False).encode())
     return out
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)

@@ -24,6 +24,8 @@ from typing import Any
 
 import msgpack
 
+from common.files import write_atomic
+
 JOURNAL_MAGIC = b"KBMJRNL1"
 SNAPSHOT_MAGIC = b"KBMSNAP1"
 _HEAD = struct.Struct(">II")
@@ -37,24 +39,6 @@ class JournalCorrupt(ValueError):
 def _pack(obj: dict[str, Any]) -> bytes:
     payload = msgpack.packb(obj, use_bin_type=True)
     return _HEAD.pack(len(payload), zlib.crc32(payload)) + payload
-
-
-def fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
 
 
 def read_records(path: Path) -> tuple[list[dict[str, Any]], int, int]:

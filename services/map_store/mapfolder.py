@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import cv2
 import numpy as np
 
+from common.files import fsync_dir
 from common.gridmap import FREE, OCCUPIED, GridMap, MapFormatError, load_map_server, save_map_server
 
 if TYPE_CHECKING:  # loading a map must not pull in Open3D
@@ -85,7 +86,7 @@ def write_map_folder(
         if not ok:
             raise OSError(f"could not encode {tmp / 'preview.png'}")
         _write_bytes(tmp / "preview.png", png.tobytes())
-        _fsync_dir(tmp)
+        fsync_dir(tmp)
         _swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -102,7 +103,7 @@ def _swap_into_place(tmp: Path, out: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, out)
-    _fsync_dir(out.parent)
+    fsync_dir(out.parent)
 
 
 def _write_bytes(path: Path, data: bytes) -> None:
@@ -110,14 +111,6 @@ def _write_bytes(path: Path, data: bytes) -> None:
         f.write(data)
         f.flush()
         os.fsync(f.fileno())
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _write_ply(path: Path, pts: np.ndarray) -> None:
