@@ -3,13 +3,21 @@ torn down (by process group)."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from common.bus import Bus
 from tests.support import PY, Proc, free_port, open_bus
+
+# property tests draw the same examples on every run, so CI is reproducible; explore new ones
+# with HYPOTHESIS_PROFILE=explore
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", derandomize=False, max_examples=500)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

@@ -124,12 +124,13 @@ def patch_cells(grid: GridMap, patch: Mapping[str, Any], cfg: StoreConfig) -> np
     return cells
 
 
-def _polygon_cells(fx: np.ndarray, fy: np.ndarray, sub: int = 4) -> tuple[np.ndarray, np.ndarray]:
+def _polygon_cells(fx: np.ndarray, fy: np.ndarray, sub: int = 5) -> tuple[np.ndarray, np.ndarray]:
     """Cells (ix, iy) a polygon overlaps; vertices in cell units (fx, fy).
 
     Tested on a window `sub` times finer than the map: a cell is marked when the polygon covers
-    one of its sub-cell centres; each vertex, nudged inwards, marks its own cell so that a
-    polygon thinner than a sub-cell still marks something.
+    one of its sub-cell centres (`sub` is odd, so the cell's own centre is one of them: a cell
+    whose centre is inside is always marked); each vertex, nudged inwards, marks its own cell
+    so that a polygon thinner than a sub-cell still marks something.
     """
     x0, y0 = int(np.floor(fx.min())), int(np.floor(fy.min()))
     x1, y1 = int(np.floor(fx.max())) + 1, int(np.floor(fy.max())) + 1
