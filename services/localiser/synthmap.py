@@ -11,6 +11,20 @@ import numpy as np
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 
+# a tour of rooms_and_corridor (m): along the corridor, into three rooms and back
+ROUTE = [
+    (0.8, 4.1),
+    (9.0, 4.1),
+    (8.85, 4.1),
+    (8.85, 2.0),
+    (8.85, 4.1),
+    (6.45, 4.1),
+    (6.45, 6.8),
+    (6.45, 4.1),
+    (1.45, 4.1),
+    (1.45, 2.0),
+]
+
 
 def rooms_and_corridor(resolution_m: float = 0.05) -> GridMap:
     w_m, h_m = 10.0, 8.0

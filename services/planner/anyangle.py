@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .astar import DX, DY, heap_pop, heap_push
+from .astar import DX, DY, heap_pop, heap_push, trace_cells
 from .lineofsight import segment_ok
 
 
@@ -91,15 +91,4 @@ def theta_star(
                 size += 1
     if not found:
         return np.empty((0, 2), np.int64), np.inf, expansions
-    count = 1
-    cur = goal
-    while cur != start:
-        cur = parent[cur]
-        count += 1
-    cells = np.empty((count, 2), np.int64)
-    cur = goal
-    for i in range(count - 1, -1, -1):
-        cells[i, 0] = cur % w_cells
-        cells[i, 1] = cur // w_cells
-        cur = parent[cur]
-    return cells, g[goal], expansions
+    return trace_cells(parent, start, goal, w_cells), g[goal], expansions

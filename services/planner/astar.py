@@ -191,6 +191,12 @@ def astar(
                 size += 1
     if not found:
         return np.empty((0, 2), np.int64), np.inf, expansions
+    return trace_cells(parent, start, goal, w_cells), g[goal], expansions
+
+
+@njit(cache=True)
+def trace_cells(parent: np.ndarray, start: int, goal: int, w_cells: int) -> np.ndarray:
+    """The (ix, iy) cells from start to goal, following `parent` (flat indices) back from goal."""
     count = 1
     cur = goal
     while cur != start:
@@ -202,4 +208,4 @@ def astar(
         cells[i, 0] = cur % w_cells
         cells[i, 1] = cur // w_cells
         cur = parent[cur]
-    return cells, g[goal], expansions
+    return cells

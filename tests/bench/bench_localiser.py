@@ -27,23 +27,11 @@ from services.localiser.scan import beams_from_scan
 from services.localiser.scanfit import propose
 from services.localiser.scenarios import global_trial, random_start, route_trial
 from services.localiser.seedmode import SeedConfig, run_seed_localisation
-from services.localiser.synthmap import rooms_and_corridor
+from services.localiser.synthmap import ROUTE, rooms_and_corridor
 from tests.bench.report import record, section
 
 ROOT = Path(__file__).resolve().parents[2]
 WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
-ROUTE = [
-    (0.8, 4.1),
-    (9.0, 4.1),
-    (8.85, 4.1),
-    (8.85, 2.0),
-    (8.85, 4.1),
-    (6.45, 4.1),
-    (6.45, 6.8),
-    (6.45, 4.1),
-    (1.45, 4.1),
-    (1.45, 2.0),
-]
 
 
 def bench_update(grid: GridMap, name: str) -> None:

@@ -11,22 +11,10 @@ import pytest
 from common.gridmap import load_map_server
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.scenarios import World, global_trial, random_start, route_trial
-from services.localiser.synthmap import rooms_and_corridor
+from services.localiser.synthmap import ROUTE, rooms_and_corridor
 
 ROOT = Path(__file__).resolve().parents[2]
 WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
-ROUTE = [
-    (0.8, 4.1),
-    (9.0, 4.1),
-    (8.85, 4.1),
-    (8.85, 2.0),
-    (8.85, 4.1),
-    (6.45, 4.1),
-    (6.45, 6.8),
-    (6.45, 4.1),
-    (1.45, 4.1),
-    (1.45, 2.0),
-]
 
 
 @pytest.fixture(scope="module")
