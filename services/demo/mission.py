@@ -58,7 +58,6 @@ class MissionResult:
     recording: Path
     report: Path | None
     log: Path
-    stopped_after_kill_s: float | None = None
 
 
 def free_port() -> int:
@@ -183,9 +182,6 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         raise
     final_map = None
     killed_at: float | None = None
-    stopped_after_kill: float | None = None  # s from the kill to the last movement
-    last_pos: dict[str, Any] | None = None
-    last_move = 0.0
     try:
         say(f"router {router}; waiting for {len(SERVICES) - 1} services")
         deadline = time.monotonic() + 90
@@ -230,24 +226,16 @@ def run_mission(spec: MissionSpec) -> MissionResult:
                 target.restart = False
                 if target.proc is not None:
                     target.proc.kill()
-                killed_at = last_move = time.monotonic()
-                last_pos = dict(tr) if tr else None
+                killed_at = time.monotonic()
                 say(f"killed {spec.kill[1]}")
-            if killed_at is not None and stopped_after_kill is None and tr is not None:
-                if (
-                    last_pos is None
-                    or math.hypot(tr["x"] - last_pos["x"], tr["y"] - last_pos["y"]) > 1e-3
-                ):
-                    last_pos, last_move = dict(tr), time.monotonic()
-                elif time.monotonic() - last_move > 1.5:  # still for 1.5 s: it has stopped
-                    stopped_after_kill = last_move - killed_at
             if (
                 nav is not None
                 and nav["state"] in ("arrived", "failed")
                 and nav.get("goal_id") == "demo"
             ):
                 break
-            if stopped_after_kill is not None and spec.kill:
+            # the stop after a kill is scored from the recording: a few seconds of it suffice
+            if killed_at is not None and time.monotonic() - killed_at > 4.0:
                 break
         replies = bus.get(
             f"kinbot/site/{spec.site}/map", "Map", {"layers": ["occ"]}, "MapRequest", 3.0
@@ -275,4 +263,4 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     except Exception as e:  # noqa: BLE001 - a report that cannot be drawn must not hide the score
         say(f"no report: {e}")
     (mcap.with_suffix(".json")).write_text(json.dumps(sc.as_dict(), indent=2))
-    return MissionResult(sc, mcap, report, log_path, stopped_after_kill)
+    return MissionResult(sc, mcap, report, log_path)

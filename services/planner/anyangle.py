@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .astar import DX, DY, heap_pop, heap_push, trace_cells
+from .astar import DX, DY, heap_grow, heap_pop, heap_push, trace_cells
 from .lineofsight import segment_ok
 
 
@@ -77,15 +77,8 @@ def theta_star(
             if cost < g[nidx]:
                 g[nidx] = cost
                 parent[nidx] = cand_parent
-                if size == cap:
-                    cap *= 2
-                    hf2 = np.empty(cap)
-                    hh2 = np.empty(cap)
-                    hi2 = np.empty(cap, np.int64)
-                    hf2[:size] = hf[:size]
-                    hh2[:size] = hh[:size]
-                    hi2[:size] = hi[:size]
-                    hf, hh, hi = hf2, hh2, hi2
+                if size == len(hf):
+                    hf, hh, hi = heap_grow(hf, hh, hi, size)
                 h = math.hypot(nx - gx, ny - gy)
                 heap_push(hf, hh, hi, size, cost + h, h, nidx)
                 size += 1

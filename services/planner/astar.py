@@ -52,6 +52,21 @@ def heuristic(x: int, y: int, gx: int, gy: int, kind: int) -> float:
 # write the entry once; inlined, they cost about half of swapping entries level by level.
 
 
+@njit(cache=True)
+def heap_grow(
+    hf: np.ndarray, hh: np.ndarray, hi: np.ndarray, size: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The heap arrays with twice the room, the first `size` entries kept."""
+    cap = 2 * len(hf)
+    hf2 = np.empty(cap)
+    hh2 = np.empty(cap)
+    hi2 = np.empty(cap, np.int64)
+    hf2[:size] = hf[:size]
+    hh2[:size] = hh[:size]
+    hi2[:size] = hi[:size]
+    return hf2, hh2, hi2
+
+
 @njit(cache=True, inline="always")
 def heap_push(
     hf: np.ndarray, hh: np.ndarray, hi: np.ndarray, size: int, f: float, h: float, item: int
@@ -175,17 +190,8 @@ def astar(
             if cost < g[nidx]:
                 g[nidx] = cost
                 parent[nidx] = idx
-                if size == cap:
-                    cap *= 2
-                    hf2 = np.empty(cap)
-                    hh2 = np.empty(cap)
-                    hi2 = np.empty(cap, np.int64)
-                    hf2[:size] = hf[:size]
-                    hh2[:size] = hh[:size]
-                    hi2[:size] = hi[:size]
-                    hf = hf2
-                    hh = hh2
-                    hi = hi2
+                if size == len(hf):
+                    hf, hh, hi = heap_grow(hf, hh, hi, size)
                 h = heuristic(nx, ny, gx, gy, kind)
                 heap_push(hf, hh, hi, size, cost + h, h, nidx)
                 size += 1

@@ -46,7 +46,6 @@ def test_queryable_and_get():
     assert r.error is None and r.msg["resolution_m"] == 0.5 and r.msg["occ"].shape == (1, 2)
     (r,) = bus.get("kinbot/site/lab/map", "Map")  # no payload: request defaults
     assert r.msg["resolution_m"] == 0.27
-    bus.transport.get("kinbot/site/lab/map", msgpack.packb({"robot_radius_m": "x"}), 1)
     (bad,) = bus.transport.get("kinbot/site/lab/map", msgpack.packb({"robot_radius_m": "x"}), 1)
     assert not bad.ok and b"MapRequest" in bad.payload
 
