@@ -73,6 +73,7 @@ planner:
   map_timeout_s: 1.0
   map_retry_s: 1.0
   query_timeout_s: 5.0
+  map_wait_s: 2.0
   pose_query_timeout_s: 0.3
 
 navigator:

@@ -361,7 +361,8 @@ class Executive:
                "goal": [float(self.goal["x"]), float(self.goal["y"])],
                "robot_radius_m": self.p.robot_radius_m,
                "snap_tolerance_m": self.p.start_snap_tolerance_m,
-               "goal_id": str(self.goal.get("id", ""))}  # fmt: skip
+               "goal_id": str(self.goal.get("id", "")),
+               "min_map_version": max(self.map_version, -1)}  # fmt: skip
         self._out.plan_requests.append((self._plan_token, req))
 
     def _retry_plan(self, now: float, reason: str) -> None:

@@ -142,6 +142,7 @@ class WatchService:
         w = self.watch
         return {"frames": w.frames, "frames_dropped": self.dropped, "pauses": w.pauses,
                 "patches": w.patches, "patch_failures": self.patch_failures,
+                "stale_paths": w.stale_paths,
                 "frame_errors": self.errors, "last_frame_ms": self.last_ms,
                 "mean_frame_ms": self.total_ms / w.frames if w.frames else 0.0,
                 "state": w.classifier.state, "stale": w.stale}  # fmt: skip

@@ -84,6 +84,8 @@ class ObstacleWatch:
         self.tracker = PoseTracker()
         self.waypoints: np.ndarray | None = None
         self.path_id = ""
+        self.path_version = -1
+        self.stale_paths = 0
         self.segment = 0
         self.motor_state = "idle"
         self.odom_moving = False
@@ -100,7 +102,13 @@ class ObstacleWatch:
     # ------------------------------------------------------------------ inputs
     def on_path(self, path: dict[str, Any]) -> None:
         """A new path restarts the watch (segment 0, classifier clear); the same path again
-        (the planner and the navigator may both publish it) changes nothing."""
+        (the planner and the navigator may both publish it) changes nothing, and so does a
+        path for the same goal planned on an older map version than the one watched (the two
+        publishers' messages may arrive in either order)."""
+        goal_id, version = str(path.get("goal_id", "")), int(path.get("map_version", -1))
+        if goal_id == self.path_id and version < self.path_version:
+            self.stale_paths += 1
+            return
         wp = path.get("waypoints") or []
         new = (
             None if path.get("status") != "OK" or len(wp) < 2 else np.asarray(wp, dtype=np.float64)
@@ -108,10 +116,10 @@ class ObstacleWatch:
         same = (new is None and self.waypoints is None) or (
             new is not None and self.waypoints is not None
             and new.shape == self.waypoints.shape and bool(np.all(new == self.waypoints)))  # fmt: skip
-        if same and str(path.get("goal_id", "")) == self.path_id:
+        if same and goal_id == self.path_id:
             return
         self.waypoints = new
-        self.path_id = str(path.get("goal_id", ""))
+        self.path_id, self.path_version = goal_id, version
         self.segment = 0
         self.patched = False
         self.classifier.reset()

@@ -62,11 +62,13 @@ class PlannerConfig:
     map_timeout_s: float = 1.0  # one map query
     map_retry_s: float = 1.0  # pause between map queries while the map store does not answer
     query_timeout_s: float = 5.0  # an ad-hoc plan waiting for the worker
+    # a query asking for a newer map version than the loaded one waits this long for the loader
+    map_wait_s: float = 2.0
     pose_query_timeout_s: float = 0.3  # asking the localiser for its pose when none came yet
 
     def __post_init__(self) -> None:
         self.options()  # PlanOptions names the bad field
-        for name in ("map_timeout_s", "query_timeout_s", "pose_query_timeout_s"):
+        for name in ("map_timeout_s", "query_timeout_s", "pose_query_timeout_s", "map_wait_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not self.map_retry_s >= 0:
@@ -250,12 +252,30 @@ class PlannerNode:
             self.plan_ms_last = float(fields["time_ms"])
         return {"stamp_ns": time.time_ns(), "goal_id": goal_id, **fields}
 
+    def _grid_at_least(self, version: int) -> GridMap | None:
+        """The loaded grid, after waiting up to `map_wait_s` for the loader while it is older
+        than `version`: a client that has seen a new version announced must not get a path
+        planned on the map before it (the loader fetches the map when it sees the same
+        announcement)."""
+        deadline = time.monotonic() + self.cfg.map_wait_s
+        with self.wake:
+            while (self.grid.version if self.grid is not None else -1) < version:
+                left = deadline - time.monotonic()
+                if left <= 0 or self.ctx.stop.is_set():
+                    break
+                self.wake.wait(left)
+            return self.grid
+
     def _answer(self, req: dict[str, Any], fut: Future[dict[str, Any]]) -> None:
-        with self.lock:
-            grid = self.grid
+        want = int(req.get("min_map_version", -1))
+        grid = self._grid_at_least(want)
         goal_id = str(req.get("goal_id", ""))
         if grid is None:
             fut.set_result(_failed(goal_id, "NO_MAP", self._no_map_message()))
+            return
+        if grid.version < want:
+            msg = f"map version {want} is not loaded after {self.cfg.map_wait_s:g} s (have {grid.version})"
+            fut.set_result(_failed(goal_id, "NO_MAP", msg, grid.version))
             return
         try:
             opts = PlanOptions(

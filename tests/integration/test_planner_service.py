@@ -37,12 +37,14 @@ class MapServer:
         self.bus = bus
         self.grid = grid
         self.requests: list[dict[str, Any] | None] = []
+        self.delay_s = 0.0  # a slow store
         bus.queryable(f"kinbot/site/{SITE}/map", "Map", self.answer, request_schema="MapRequest")
 
     def answer(
         self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
     ) -> dict[str, Any]:
         self.requests.append(req)
+        time.sleep(self.delay_s)
         g = self.grid
         h, w = g.shape
         return {"stamp_ns": time.time_ns(), "site": SITE, "version": g.version,
@@ -342,6 +344,35 @@ def test_planner_service_replans_when_the_map_blocks_the_path(router, bus, procs
     assert st["extra"]["goal_id"] is None and st["extra"]["replans"] == 1
     assert st["extra"]["map_version"] == 4 and st["errors"] == 0
     assert len(paths.of("r")) == n1 + 1
+
+
+def test_a_plan_query_for_a_newer_map_version_waits_for_it(router, bus, procs):
+    """A client that has seen version 2 announced asks for min_map_version 2: it gets a path on
+    version 2 even when the map store is slow to serve it, never one on version 1; a version
+    that never comes is refused with NO_MAP after map_wait_s."""
+    v1 = ring(1)
+    store = MapServer(bus, v1)
+    p = procs(PY, "-m", "services.planner", "serve", *bus_args(router), "--set", f"site={SITE}",
+              "--set", "map_wait_s=1.5")  # fmt: skip
+    p.wait_for("planning for site", 30)
+    p.wait_for("map version 1 loaded", 20)
+    start, end = (1.2, 3.0), (10.8, 3.0)
+    req = {"start": list(start), "goal": list(end), "goal_id": "q"}
+    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", req, "PlanRequest", timeout_s=5)
+    assert r.msg is not None and r.msg["status"] == "OK" and r.msg["map_version"] == 1, r
+    top = side_of(r.msg)
+
+    store.delay_s = 0.5  # the store takes a while to serve the new version
+    store.publish(blocked(v1, 2, 4.0, 4.4, top))
+    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", {**req, "min_map_version": 2},
+                   "PlanRequest", timeout_s=5)  # fmt: skip
+    assert r.msg is not None and r.msg["status"] == "OK", r
+    assert r.msg["map_version"] == 2 and side_of(r.msg) != top, r.msg
+
+    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", {**req, "min_map_version": 9},
+                   "PlanRequest", timeout_s=5)  # fmt: skip
+    assert r.msg is not None and r.msg["status"] == "NO_MAP", r
+    assert "map version 9" in r.msg["message"] and r.msg["map_version"] == 2, r.msg
 
 
 def test_planner_with_the_map_store_replans_around_a_patched_box(router, bus, procs, tmp_path):

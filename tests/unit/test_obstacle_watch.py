@@ -184,8 +184,11 @@ def test_watch_pauses_at_the_stopping_distance_and_patches_a_static_box():
     assert w.on_frame(near, 3.6).patch is None  # one patch per static obstacle
     w.on_path({"status": "OK", "goal_id": "g", "waypoints": [[0, 0], [3, 0], [3, 3]]})
     assert w.on_frame(near, 3.65).event["state"] == "static"  # the same path again: no reset
-    w.on_path({"status": "OK", "goal_id": "g", "waypoints": [[1.3, 0], [1.3, 2]]})
+    w.on_path({"status": "OK", "goal_id": "g", "map_version": 1, "waypoints": [[1.3, 0], [1.3, 2]]})
     assert w.on_frame(near, 3.7).event["state"] == "clear"  # the new path avoids it
+    # the same goal's path on the map before the patch, arriving late: ignored
+    w.on_path({"status": "OK", "goal_id": "g", "map_version": 0, "waypoints": [[0, 0], [3, 0]]})
+    assert w.on_frame(near, 3.75).event["state"] == "clear" and w.stale_paths == 1
 
 
 def test_without_a_path_the_watch_looks_straight_ahead():
