@@ -1,8 +1,12 @@
 """Virtual laser: a DepthFrame becomes a RangeScan, as depthimage_to_laserscan does.
 
-For every beam (about one per image column), the nearest return whose height lies inside a band of `band_m` (full
-width) centred on the sensor height; range is the horizontal distance from the camera, the
-scan origin being `mount.forward_m` ahead of the rotation centre. Angles are counter-clockwise
+For every beam (about one per image column), the nearest surface whose height lies inside a
+band of `band_m` (full width) centred on the sensor height; range is the horizontal distance
+from the camera, the scan origin being `mount.forward_m` ahead of the rotation centre. A beam
+holds several pixels (the band's rows): its range is the mean of the returns within
+`SURFACE_TOL_M` or `SURFACE_TOL_FRAC` of the nearest one, not the nearest itself, because the
+minimum of a few noisy samples is short by one to two sigma (0.5 cm at 1 m, 2.4 cm at 5 m
+for the Kinect), a bias that shifts a scan-matched pose towards what it sees ahead. Angles are counter-clockwise
 from the robot's +x, so the image's right edge gives `angle_min`. The mount's pitch is taken
 into account exactly: each pixel's horizontal bearing, horizontal range per metre of depth and
 height per metre of depth are constants of the intrinsics and pitch, precomputed once.
@@ -18,6 +22,10 @@ from typing import Any
 import numpy as np
 
 DEFAULT_BAND_M = 0.06  # the seed measures "the first obstacle in a 6 cm band"
+# returns this close behind a beam's nearest one are the same surface (Kinect sigma: 4 cm at
+# 5 m); a leg in front of a wall is a separate, nearer surface
+SURFACE_TOL_M = 0.05
+SURFACE_TOL_FRAC = 0.03
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,7 @@ class VirtualLaser:
         self._pix = cand[order]
         beam = beam[order]
         self._beams_hit, self._starts = np.unique(beam, return_index=True)
+        self._counts = np.diff(np.append(self._starts, beam.size))
         self._k = np.hypot(fwd, left).ravel()[self._pix].astype(np.float32)
         self._up = up.ravel()[self._pix].astype(np.float32)
         self.range_min_m = g.min_range_m
@@ -87,9 +96,13 @@ class VirtualLaser:
         r = z * self._k
         ok = (z > 0) & (np.abs(z * self._up) <= g.band_m / 2) & (r >= g.min_range_m)
         r = np.where(ok, r, np.float32(np.inf))
-        out = np.full(self.beams, np.inf, dtype=np.float32)
-        out[self._beams_hit] = np.minimum.reduceat(r, self._starts)
-        out[~np.isfinite(out)] = np.nan
+        nearest = np.repeat(np.minimum.reduceat(r, self._starts), self._counts)
+        near = ok & (r <= nearest + np.maximum(SURFACE_TOL_M, SURFACE_TOL_FRAC * nearest))
+        total = np.add.reduceat(np.where(near, r, np.float32(0)), self._starts)
+        n = np.add.reduceat(near.astype(np.int32), self._starts)
+        out = np.full(self.beams, np.nan, dtype=np.float32)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[self._beams_hit] = np.where(n > 0, total / np.maximum(n, 1), np.nan)
         return out
 
 

@@ -14,31 +14,43 @@ import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from common import service
+from common import config, service
 from common.codec import decode
 from common.gridmap import MapFormatError, load_map_server
 from services.localiser.evaluate import evaluate, format_text
 from services.localiser.logs import LogFormatError, ScanEvent, read_carmen, read_mcap
 from services.localiser.main import LocaliserServiceConfig, run
-from services.localiser.mcl import LocaliserConfig
+
+CARMEN_MAX_RANGE_M = 8.0  # the classic datasets' lasers, cut where their maps stay reliable
 
 
-def _events(args: argparse.Namespace) -> Iterator[ScanEvent]:
+def _events(args: argparse.Namespace, max_range_m: float) -> Iterator[ScanEvent]:
     path = Path(args.log)
     if path.suffix == ".mcap":
         return read_mcap(path, decode, args.robot)
-    return read_carmen(path, max_range_m=args.max_range, fov=math.radians(args.fov_deg))
+    return read_carmen(path, max_range_m=max_range_m, fov=math.radians(args.fov_deg))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     grid = load_map_server(args.map)
-    cfg = LocaliserConfig(max_range_m=args.max_range)
+    over = config.parse_overrides(args.set)
+    if args.max_range is not None:
+        over["max_range_m"] = args.max_range
+    elif Path(args.log).suffix != ".mcap":
+        over.setdefault("max_range_m", CARMEN_MAX_RANGE_M)
+    path = Path(args.params) if args.params else None
+    cfg = config.load(LocaliserServiceConfig, "localiser", path, {"filter": over}).filter
     hint = None
     if args.hint is not None:
         x, y, th = args.hint
         hint = (x, y, math.radians(th), args.hint_std_m, math.radians(args.hint_std_deg))
     result = evaluate(
-        grid, _events(args), cfg, seed=args.seed, hint=hint, sample_every_s=args.every
+        grid,
+        _events(args, cfg.max_range_m),
+        cfg,
+        seed=args.seed,
+        hint=hint,
+        sample_every_s=args.every,
     )
     if args.json:
         print(json.dumps(result.to_json()))
@@ -52,7 +64,14 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     p.add_argument("--map", required=True, help="map_server YAML")
     p.add_argument("--log", required=True, help="CARMEN log, or an MCAP recording (.mcap)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--max-range", type=float, default=8.0, help="sensor max range, m")
+    p.add_argument("--params", metavar="FILE",
+                   help="the filter as the service runs it: the localiser block's `filter` of this "
+                   "params file (default deploy/params.yaml)")  # fmt: skip
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one filter parameter, e.g. sigma_hit_m=0.05 (repeatable)")  # fmt: skip
+    p.add_argument("--max-range", type=float, default=None,
+                   help=f"sensor max range, m (default: the filter's for MCAP, {CARMEN_MAX_RANGE_M:g} "
+                   "for a CARMEN laser)")  # fmt: skip
     p.add_argument("--fov-deg", type=float, default=180.0, help="CARMEN FLASER field of view")
     p.add_argument("--robot", default="r1", help="robot name in MCAP keys kinbot/<robot>/...")
     p.add_argument("--seed", type=int, default=0)

@@ -17,6 +17,11 @@ map (`table_res_m`): the field is ~zero on a wall's surface and grows on both si
 end point that went through a wall scores low and the estimate has no bias towards or away
 from walls (a plain per-cell field is flat inside the wall and lets the pose slide by up to a
 wall's thickness). The log p table is precomputed once per map; a lookup is one gather.
+
+A cell is occupied when a surface runs through it, so the surface lies on average half a cell
+inside the boundary of the occupied region, not on it. `surface_inset_m` moves the zero of
+the field that far into the obstacles; without it a scan matches at poses where every wall is
+half a cell nearer than it really is (about 2 cm of pose error at 5 cm cells).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ class LikelihoodField:
         unknown_edges: bool = True,
         table_res_m: float = 0.0125,
         max_table_cells: int = 8_000_000,
+        surface_inset_m: float = 0.0,
     ) -> None:
         for name, v in (
             ("sigma_hit_m", sigma_hit_m),
@@ -58,7 +64,8 @@ class LikelihoodField:
         self.max_range_m = max_range_m
         self.max_dist_m = max_dist_m
         self.obstacles = obstacle_mask(grid, unknown_edges)
-        self.dist_m = edge_distance(grid, self.obstacles, max_dist_m, table_res_m, max_table_cells)
+        self.dist_m = edge_distance(grid, self.obstacles, max_dist_m, table_res_m, max_table_cells,
+                                    surface_inset_m)  # fmt: skip
         # lookups use a table finer than the map so that the field is smooth at walls
         self.res = grid.resolution_m * grid.shape[1] / self.dist_m.shape[1]
         self.ox, self.oy = grid.origin_xy_m
@@ -140,12 +147,14 @@ def edge_distance(
     max_dist_m: float,
     table_res_m: float,
     max_table_cells: int = 8_000_000,
+    surface_inset_m: float = 0.0,
 ) -> np.ndarray:
     """|signed distance| (m) to the obstacle boundary on a lattice `k` times finer than the
     map (k = ceil(res / table_res_m), lowered so the table stays within max_table_cells),
     capped at max_dist_m; float32 [H*k, W*k]. Each map cell becomes k x k lattice cells and the
     distance is measured between lattice cell centres, less half a lattice cell, on both
-    sides of the boundary (so a thin wall's middle is as far from free space as it really is)."""
+    sides of the boundary (so a thin wall's middle is as far from free space as it really is),
+    with the zero moved `surface_inset_m` inside the obstacles."""
     res = grid.resolution_m
     k = max(1, math.ceil(res / table_res_m - 1e-9))
     k = max(1, min(k, math.isqrt(max(1, max_table_cells // obstacles.size))))
@@ -156,5 +165,5 @@ def edge_distance(
     fres = res / k
     outside = ndimage.distance_transform_edt(~obs) * fres - 0.5 * fres
     inside = ndimage.distance_transform_edt(obs) * fres - 0.5 * fres
-    d = np.where(obs, inside, outside)
+    d = np.abs(np.where(obs, -inside, outside) + surface_inset_m)
     return np.minimum(d, max_dist_m).astype(np.float32)

@@ -54,6 +54,9 @@ class LocaliserConfig:
     max_range_m: float = 5.5
     max_dist_m: float = 2.0
     unknown_edges: bool = True
+    # the likelihood field's zero this many cells inside the occupied region: a wall crosses its
+    # boundary cells, on average, in their middle (field.py)
+    surface_inset_frac: float = 0.5
     max_beams: int = 30  # beams per scan in the measurement update
     beam_gamma: float = 0.5  # exponent on a scan's likelihood: beams are correlated
     robot_radius_m: float = 0.27
@@ -82,6 +85,8 @@ class LocaliserConfig:
     recovery_keep: float = 0.1  # fraction of the old set kept when recovery particles arrive
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.surface_inset_frac) and 0 <= self.surface_inset_frac <= 1):
+            raise ValueError(f"surface_inset_frac must be in [0, 1], got {self.surface_inset_frac}")
         if not (0 < self.resample_ess_frac <= 1):
             raise ValueError(f"resample_ess_frac must be in (0, 1], got {self.resample_ess_frac}")
         if self.max_beams < 1 or self.sweep_points < 3:
@@ -105,6 +110,7 @@ class Localiser:
             "max_range_m": cfg.max_range_m,
             "max_dist_m": cfg.max_dist_m,
             "unknown_edges": cfg.unknown_edges,
+            "surface_inset_m": cfg.surface_inset_frac * grid.resolution_m,
         }
         self.field = LikelihoodField(grid, sigma_hit_m=sigma, **common)  # type: ignore[arg-type]
         self.coarse = LikelihoodField(

@@ -22,6 +22,9 @@ from services.localiser.raysim import KINECT_LASER, LaserSpec, OdometrySim, cast
 
 POS_TOL_M = 0.2
 THETA_TOL = math.radians(5.0)
+# raysim's world is the grid itself: its walls are the cell boundaries, so the filter's field
+# has no inset (a real map's walls run inside their cells, see field.py)
+GRID_WORLD = LocaliserConfig(surface_inset_frac=0.0)
 
 
 @dataclass
@@ -152,7 +155,7 @@ def global_trial(
     """
     rng = np.random.default_rng(seed)
     world = World(grid, random_start(grid, rng), rng, spec)
-    loc = (make or Localiser)(grid, cfg, seed)
+    loc = (make or Localiser)(grid, cfg or GRID_WORLD, seed)
     samples = []
     for odom, scan in world.turn(2 * math.pi):
         samples.append(_feed(loc, world, scan, odom))
@@ -193,7 +196,7 @@ def route_trial(
     x1, y1 = waypoints[1]
     start = np.array([x0, y0, math.atan2(y1 - y0, x1 - x0)])
     world = World(grid, start, rng, spec, slip=slip)
-    loc = Localiser(grid, cfg, seed)
+    loc = Localiser(grid, cfg or GRID_WORLD, seed)
     loc.set_pose_hint(
         x0 + rng.normal(0, 0.1),
         y0 + rng.normal(0, 0.1),

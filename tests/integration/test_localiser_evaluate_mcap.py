@@ -141,3 +141,18 @@ def test_scans_are_paired_with_odometry_and_truth_interpolated_at_their_stamp():
     assert evs[0].odom == pytest.approx((1.5, 0.0, 0.0))
     assert evs[0].truth == pytest.approx((5.5, 0.0, 0.3))
     assert evs[1].odom == (3.0, 0.0, 0.0) and evs[1].truth is None
+
+
+def test_evaluate_runs_the_services_filter_with_overrides(site):
+    """The filter is the params file's `localiser.filter` block; --set changes one key and a
+    bad key or value is refused naming it."""
+    map_yaml, log, _ = site
+    base = ("--map", str(map_yaml), "--log", str(log), "--robot", "r7", "--json")
+    # the recording's scans are cast on the grid itself: no surface inset is the exact model
+    p = evaluate(*base, "--set", "surface_inset_frac=0")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["summary"]["rms_pos_m"] < 0.1
+    p = evaluate(*base, "--set", "no_such_key=1")
+    assert p.returncode == 2 and "no_such_key" in p.stderr, p.stderr
+    p = evaluate(*base, "--set", "surface_inset_frac=3")
+    assert p.returncode == 2 and "surface_inset_frac" in p.stderr, p.stderr

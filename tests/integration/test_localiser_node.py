@@ -20,7 +20,7 @@ from services.localiser.main import LocaliserServiceConfig, run
 from services.localiser.motion import wrap_angle
 from services.localiser.odombuf import OdomBuffer, carry, interpolate
 from services.localiser.raysim import OdometrySim
-from services.localiser.scenarios import World
+from services.localiser.scenarios import GRID_WORLD, World
 from services.localiser.synthmap import rooms_and_corridor
 from tests.support import wait_until
 
@@ -76,6 +76,7 @@ class Harness:
         self.poses: list[dict[str, Any]] = []
         self.bus.subscribe(self.bus.key("pose"), "PoseEstimate", lambda m, k: self.poses.append(m))
         self.ctx = Context("localiser", self.bus, logging.getLogger("test.localiser"))
+        cfg.setdefault("filter", GRID_WORLD)  # the scans are cast on the grid itself
         self.thread = threading.Thread(target=run, args=(LocaliserServiceConfig(**cfg), self.ctx))
         self.stamp = time.time_ns()
         self.truth_at: dict[int, np.ndarray] = {}

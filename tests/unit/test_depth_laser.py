@@ -127,6 +127,30 @@ def test_height_band_sees_only_obstacles_at_sensor_height():
     assert abs(float(wide[len(wide) // 2]) - 0.9) < 0.01
 
 
+def test_noisy_ranges_are_unbiased_and_a_leg_before_a_wall_is_still_the_range():
+    """A beam's range is its nearest surface's mean, not its minimum: with the Kinect's noise
+    the mean error over a frame stays within a few millimetres where the minimum is short by
+    0.5-2.4 cm; a thin leg in front of the wall still gives the leg's range."""
+    for d in (1.5, 3.0, 4.5):
+        k = VirtualKinect(wall_world(d), Intrinsics.kinect(320), seed=3)
+        errs = []
+        for i in range(4):
+            scan = depth_to_scan(k.render(0.0, 0.0, 0.0, t=float(i)))
+            phi = bearings(scan)
+            good = np.isfinite(scan["ranges_m"])
+            ahead = scan["origin_forward_m"]
+            errs.append(scan["ranges_m"][good] - (d - ahead) / np.cos(phi[good]))
+        e = np.concatenate(errs)
+        sigma = NoiseModel().sigma_m(d)
+        assert abs(float(np.mean(e))) < 0.25 * sigma + 0.002, (d, float(np.mean(e)), sigma)
+    leg = {"type": "cylinder", "center": [1.5, 0.0], "radius": 0.02, "height": 0.7}
+    frame = VirtualKinect(wall_world(3.0, [leg]), Intrinsics.kinect(320), seed=3).render(0, 0, 0)
+    scan = depth_to_scan(frame)
+    centre = scan["ranges_m"][len(scan["ranges_m"]) // 2 - 1 : len(scan["ranges_m"]) // 2 + 2]
+    expect = 1.5 - 0.02 - scan["origin_forward_m"]
+    assert np.nanmin(centre) == pytest.approx(expect, abs=0.02), centre
+
+
 def test_scan_fields_and_bad_frames():
     frame = VirtualKinect(wall_world(2.0), Intrinsics.kinect(320)).render(0, 0, 0, t=2.0)
     scan = depth_to_scan(frame)

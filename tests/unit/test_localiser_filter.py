@@ -10,7 +10,7 @@ import pytest
 
 from common.gridmap import load_map_server
 from services.localiser.mcl import Localiser, LocaliserConfig
-from services.localiser.scenarios import World, global_trial, random_start, route_trial
+from services.localiser.scenarios import GRID_WORLD, World, global_trial, random_start, route_trial
 from services.localiser.synthmap import ROUTE, rooms_and_corridor
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -26,7 +26,7 @@ def test_converges_from_a_wide_prior(synth):
     rng = np.random.default_rng(7)
     start = np.array([2.0, 1.8, 0.4])
     world = World(synth, start, rng)
-    loc = Localiser(synth, seed=7)
+    loc = Localiser(synth, GRID_WORLD, seed=7)
     loc.set_pose_hint(2.5, 1.5, 0.4 + math.radians(25), std_xy_m=0.6, std_theta=math.radians(30))
     assert loc.estimate()["mode"] == "hint" and not loc.estimate()["converged"]
     for odom, scan in world.turn(2 * math.pi):
@@ -55,7 +55,7 @@ def test_converges_from_a_wide_prior(synth):
 def test_not_converged_before_a_sweep(synth):
     rng = np.random.default_rng(2)
     world = World(synth, random_start(synth, rng), rng)
-    loc = Localiser(synth, seed=2)
+    loc = Localiser(synth, GRID_WORLD, seed=2)
     for odom, scan in list(world.turn(math.pi / 2)):
         est = loc.on_scan(scan, (odom["x"], odom["y"], odom["theta"]))
     assert est["mode"] == "global" and not est["converged"] and est["confidence"] == 0.0
@@ -97,7 +97,7 @@ def test_kidnapped_robot_is_detected_and_relocalised(synth):
 
 
 def test_bad_odometry_pose_is_refused(synth):
-    loc = Localiser(synth)
+    loc = Localiser(synth, GRID_WORLD)
     scan = {
         "angle_min": 0.0,
         "angle_increment": 0.01,
