@@ -132,7 +132,7 @@ def add_simeval(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     p.add_argument("--no-tracking", action="store_true", help="skip the tracking drive")
     p.add_argument("--robot", default="r1")
     p.add_argument("--site", default="lab")
-    p.add_argument("--scan-points", type=int, default=1_000_000,
+    p.add_argument("--scan-points", type=int, default=3_000_000,
                    help="raw scan size of the map (maps/simeval/<world>-<N/1000>k)")  # fmt: skip
     p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
                    help="simulator parameter, e.g. slip_std=0.004 (repeatable)")  # fmt: skip

@@ -80,7 +80,9 @@ class SimEvalSpec:
     tracking: bool = True
     robot: str = "r1"
     site: str = "lab"
-    scan_points: int = 1_000_000
+    # the raw scan's size, as `make demo` makes it: at 1 M points an office floor of ~150 m²
+    # keeps unseen holes in its floor where no start can be localised
+    scan_points: int = 3_000_000
     map_root: Path = ROOT / "maps" / "simeval"
     pos_tol_m: float = 0.2
     theta_tol_deg: float = 5.0

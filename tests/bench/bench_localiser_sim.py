@@ -1,8 +1,8 @@
 """The localiser in the full simulator (every service a real process): global localisation over
 seeded random starts, kidnap recovery, tracking during a drive.
 
-Takes ~5 minutes (20 starts on `default`, 10 on `office_loop`, kidnaps and a tracking drive on
-each, all in real time); run alone with `python -m tests.bench.bench_localiser_sim`.
+Takes ~6 minutes (20 starts on `default` and on `office_loop`, kidnaps and a tracking drive on
+each, all in real time, maps from 3 M-point raw scans); run alone with `python -m tests.bench.bench_localiser_sim`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import sys
 from services.localiser.simeval import SimEvalResult, SimEvalSpec, format_text, run_simeval
 from tests.bench.report import record, section
 
-RUNS = [("default", 20), ("office_loop", 10)]
+RUNS = [("default", 20), ("office_loop", 20)]
 SEED = 0
 KIDNAPS = 3
 
