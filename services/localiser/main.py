@@ -75,6 +75,7 @@ class LocaliserNode:
         self.odom = OdomBuffer()
         self.scan: dict[str, Any] | None = None  # latest scan not yet taken by the worker
         self.hint: dict[str, Any] | None = None
+        self.go_global: dict[str, Any] | None = None  # a LocaliseGlobal to act on
         self.next_loc: Localiser | None = None  # built by the map loader, swapped in by the worker
         self.rebase = False  # odometry was reset: the worker rebases the filter
         self.last_odom: dict[str, Any] | None = None
@@ -88,7 +89,7 @@ class LocaliserNode:
         self.reload = threading.Event()
         self.counts: dict[str, int] = dict.fromkeys(
             ("scans_in", "scans_filtered", "scans_superseded", "scans_stale", "scans_no_odom",
-             "scans_failed", "odom_in", "odom_out_of_order", "odom_resets", "hints", "map_reloads",
+             "scans_failed", "odom_in", "odom_out_of_order", "odom_resets", "hints", "global_restarts", "map_reloads",
              "poses_filtered", "poses_carried", "poses_blind"), 0)  # fmt: skip
         self.filter_ms_last = 0.0
         self.filter_ms_total = 0.0
@@ -136,7 +137,12 @@ class LocaliserNode:
 
     def on_hint(self, msg: dict[str, Any], _key: str) -> None:
         with self.wake:
-            self.hint = msg
+            self.hint, self.go_global = msg, None  # the user's latest word wins
+            self.wake.notify_all()
+
+    def on_global(self, msg: dict[str, Any], _key: str) -> None:
+        with self.wake:
+            self.hint, self.go_global = None, msg
             self.wake.notify_all()
 
     def on_version(self, msg: dict[str, Any], _key: str) -> None:
@@ -222,11 +228,13 @@ class LocaliserNode:
             with self.wake:
                 self.wake.wait_for(
                     lambda: self.scan is not None or self.hint is not None
-                    or self.next_loc is not None or self.rebase or self.ctx.stop.is_set(),
+                    or self.go_global is not None or self.next_loc is not None or self.rebase
+                    or self.ctx.stop.is_set(),
                     timeout=0.2,
                 )  # fmt: skip
                 scan, hint, nxt, rebase = self.scan, self.hint, self.next_loc, self.rebase
-                self.scan = self.hint = self.next_loc = None
+                go_global = self.go_global
+                self.scan = self.hint = self.go_global = self.next_loc = None
                 self.rebase = False
             try:
                 if rebase:
@@ -235,6 +243,8 @@ class LocaliserNode:
                     self._swap(nxt)
                 if hint is not None:
                     self._hint(hint)
+                if go_global is not None:
+                    self._global(go_global)
                 if scan is not None:
                     self._filter(scan)
             except Exception as e:  # noqa: BLE001 - a bug must not stop localising: counted, logged
@@ -294,6 +304,18 @@ class LocaliserNode:
         self.log.info("pose hint x=%.2f y=%.2f theta=%.1f deg", hint["x"], hint["y"],
                       math.degrees(hint["theta"]))  # fmt: skip
         # the hint is "now": it refers to the newest odometry pose
+        self.publish(self.loc.estimate(), newest[1] if newest else None, epoch)
+
+    def _global(self, msg: dict[str, Any]) -> None:
+        assert self.loc is not None
+        self.loc.start_global()
+        with self.lock:
+            self.counts["global_restarts"] += 1
+            newest = self.odom.newest()
+            epoch = self.epoch
+        self.log.info(
+            "global localisation restarted%s", f": {msg['reason']}" if msg["reason"] else ""
+        )
         self.publish(self.loc.estimate(), newest[1] if newest else None, epoch)
 
     def _swap(self, nxt: Localiser) -> None:
@@ -410,6 +432,7 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     bus.subscribe(bus.key("odom"), "Odometry", node.on_odom)
     bus.subscribe(bus.key("scan"), "RangeScan", node.on_scan)
     bus.subscribe(bus.key("pose/hint"), "PoseHint", node.on_hint)
+    bus.subscribe(bus.key("pose/global"), "LocaliseGlobal", node.on_global)
     with node.lock:  # from here on the stats show the map: everything is declared
         node.map_version = grid.version
         newer = node.version_seen > grid.version

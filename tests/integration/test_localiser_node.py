@@ -90,6 +90,13 @@ class Harness:
     def stats(self) -> dict[str, Any]:
         return self.ctx.extra_stats()
 
+    def hint_at_start(self) -> None:
+        """Once the map is loaded: a pose hint at START, 0.1 m / 0.08 rad spread."""
+        assert wait_until(lambda: self.stats().get("map_version") == 1)
+        self.bus.publish(self.bus.key("pose/hint"), "PoseHint",
+                         {"x": START[0], "y": START[1], "theta": 0.0, "sigma_xy_m": 0.1,
+                          "sigma_theta_rad": 0.08})  # fmt: skip
+
     def next_stamp(self) -> int:
         self.stamp += 100_000_000
         return self.stamp
@@ -175,10 +182,7 @@ def test_map_reload_keeps_the_estimate_and_uses_the_new_map():
     rng = np.random.default_rng(12)
     world = World(grid, np.array(START), rng)
     with Harness(grid) as h:
-        assert wait_until(lambda: h.stats().get("map_version") == 1)
-        h.bus.publish(h.bus.key("pose/hint"), "PoseHint",
-                      {"x": START[0], "y": START[1], "theta": 0.0, "sigma_xy_m": 0.1,
-                       "sigma_theta_rad": 0.08})  # fmt: skip
+        h.hint_at_start()
         h.play(world.turn(math.radians(30)), world)
         h.play(world.drive(0.4), world)
         before = h.poses[-1]
@@ -230,3 +234,25 @@ def test_scans_without_odometry_stale_or_superseded_are_dropped_not_queued():
         assert st["scans_superseded"] >= 15
         dropped = st["scans_no_odom"] + st["scans_stale"] + st["scans_superseded"]
         assert dropped + st["scans_filtered"] == st["scans_in"], st
+
+
+def test_a_global_restart_forgets_the_pose_and_finds_the_robot_again():
+    grid = rooms_and_corridor()
+    rng = np.random.default_rng(13)
+    world = World(grid, np.array(START), rng)
+    with Harness(grid) as h:
+        h.hint_at_start()
+        h.play(world.turn(math.radians(30)), world)
+        assert h.poses[-1]["converged"] and h.poses[-1]["mode"] == "tracking"
+        h.bus.publish(h.bus.key("pose/global"), "LocaliseGlobal", {"reason": "test"})
+        assert wait_until(lambda: h.poses[-1]["mode"] == "global")
+        assert not h.poses[-1]["converged"] and h.stats()["global_restarts"] == 1
+        # found again the way a start with no pose is: a turn in place, then a short drive
+        h.play(world.turn(2 * math.pi), world)
+        bearing, free = world.freest_bearing()
+        h.play(world.turn(float(wrap_angle(bearing - float(world.truth[2])))), world)
+        h.play(world.drive(max(0.0, min(1.5, free - 0.4))), world)
+        final = h.poses[-1]
+        e_m, e_deg = error(final, world.truth)
+        assert final["converged"] and final["mode"] == "tracking", final
+        assert e_m < 0.2 and e_deg < 5.0, (e_m, e_deg)
