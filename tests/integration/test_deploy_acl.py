@@ -232,6 +232,8 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
     odom = {"stamp_ns": time.time_ns(), "seq": 11, "x": 1.0, "y": 2.0, "theta": 0.5,
             "left_m": 3.0, "right_m": 3.1, "moving": True}  # fmt: skip
     assert arrives(depth_capture, localiser, "kinbot/r1/depth", "DepthFrame", frame, "seq")
+    # arrives() watched its own subscriber; this one's callback may run a moment later
+    assert wait_until(lambda: bool(frames), timeout_s=5.0)
     assert np.array_equal(frames[0]["depth_mm"], depth)
     assert arrives(motor_gateway, localiser, "kinbot/r1/odom", "Odometry", odom, "seq")
 
