@@ -6,10 +6,11 @@ from the camera, the scan origin being `mount.forward_m` ahead of the rotation c
 holds several pixels (the band's rows): its range is the mean of the returns within
 `SURFACE_TOL_M` or `SURFACE_TOL_FRAC` of the nearest one, not the nearest itself, because the
 minimum of a few noisy samples is short by one to two sigma (0.5 cm at 1 m, 2.4 cm at 5 m
-for the Kinect), a bias that shifts a scan-matched pose towards what it sees ahead. Angles are counter-clockwise
-from the robot's +x, so the image's right edge gives `angle_min`. The mount's pitch is taken
-into account exactly: each pixel's horizontal bearing, horizontal range per metre of depth and
-height per metre of depth are constants of the intrinsics and pitch, precomputed once.
+for the Kinect), a bias that shifts a scan-matched pose towards what it sees ahead. Angles
+are counter-clockwise from the robot's +x, so the image's right edge gives `angle_min`. The
+mount's pitch is taken into account exactly: each pixel's horizontal bearing, horizontal range
+per metre of depth and height per metre of depth are constants of the intrinsics and pitch,
+precomputed once.
 """
 
 from __future__ import annotations

@@ -362,7 +362,7 @@ class Executive:
                "robot_radius_m": self.p.robot_radius_m,
                "snap_tolerance_m": self.p.start_snap_tolerance_m,
                "goal_id": str(self.goal.get("id", "")),
-               "min_map_version": max(self.map_version, -1)}  # fmt: skip
+               "min_map_version": self.map_version}  # fmt: skip
         self._out.plan_requests.append((self._plan_token, req))
 
     def _retry_plan(self, now: float, reason: str) -> None:
