@@ -19,7 +19,7 @@ starts router + sim + map_store + depth_capture + motor_gateway once, and then:
   forwards, aimed at each waypoint from the truth) and take the RMS error of every pose
   published during the drive.
 
-Truth is in the world frame; poses are compared in the map frame (`WorldToMap`).
+Truth is in the world frame; poses are compared in the map frame (`Rigid2D`).
 """
 
 from __future__ import annotations
@@ -46,9 +46,8 @@ from common.bus import Bus
 from common.gridmap import FREE, GridMap
 from services.demo.mission import MissionSpec, _bus, ensure_map, free_port
 from services.launch.supervisor import Child, Supervisor
+from services.localiser.odombuf import OdomBuffer
 from services.localiser.simeval_geom import (
-    TruthTrack,
-    WorldToMap,
     best_heading,
     drive_layer,
     pose_error,
@@ -57,6 +56,7 @@ from services.localiser.simeval_geom import (
     signed_error,
     wrap,
 )
+from services.sim.frames import Rigid2D
 
 ROOT = Path(__file__).resolve().parents[2]
 SERVICES = ["sim", "map_store", "depth_capture", "motor_gateway"]
@@ -69,6 +69,10 @@ ROUTES: dict[str, tuple[tuple[float, float, float], list[tuple[float, float]]]] 
     # path of the walker who loops the ring, so that it passes the robot rather than through it
     "office_loop": ((2.2, 4.5, -90.0), [(2.2, 2.0), (11.7, 2.0), (11.7, 5.0)]),
 }
+
+
+# truth (50 Hz) is interpolated across gaps of up to 2 x this, else the closest sample this near
+TRUTH_GAP_NS = 50_000_000
 
 
 @dataclass
@@ -301,11 +305,12 @@ class Stack:
 class Evaluator:
     """Watches truth, poses and motor state; drives the robot; scores one trial at a time."""
 
-    def __init__(self, spec: SimEvalSpec, bus: Bus, w2m: WorldToMap, grid: GridMap) -> None:
+    def __init__(self, spec: SimEvalSpec, bus: Bus, w2m: Rigid2D, grid: GridMap) -> None:
         self.spec, self.bus, self.w2m, self.grid = spec, bus, w2m, grid
+        self.m2w = w2m.inverse()
         self.free = drive_layer(grid)
         self.lock = threading.Lock()
-        self.truth = TruthTrack()
+        self.truth = OdomBuffer(maxlen=20_000)  # truth samples (world frame) by stamp
         self.motor: dict[str, Any] | None = None
         self.cmd_id = int(time.time()) % 100_000 * 1000  # never repeats a gateway's earlier ids
         self.trial: Trial | None = None
@@ -329,7 +334,7 @@ class Evaluator:
     # -- callbacks
     def _on_truth(self, m: dict[str, Any], _k: str) -> None:
         with self.lock:
-            self.truth.add(int(m["stamp_ns"]), m["x"], m["y"], m["theta"])
+            self.truth.add(int(m["stamp_ns"]), (m["x"], m["y"], m["theta"]))
             prev, self._prev_truth = self._prev_truth, (m["x"], m["y"], m["theta"])
             if prev is not None:
                 step = math.hypot(m["x"] - prev[0], m["y"] - prev[1])
@@ -350,10 +355,10 @@ class Evaluator:
             if self.track is not None:
                 self.track.append((stamp, p["x"], p["y"], p["theta"], bool(p["converged"])))
                 return
-            w = self.truth.at(stamp)
+            w = self.truth.at(stamp, TRUTH_GAP_NS)
             if w is None:
                 return
-            e_m, e_th = pose_error((p["x"], p["y"], p["theta"]), self.w2m.to_map(*w))
+            e_m, e_th = pose_error((p["x"], p["y"], p["theta"]), self.w2m.apply(*w))
             if tr is None:
                 return
             t = (stamp - self.t0_ns) / 1e9
@@ -365,7 +370,7 @@ class Evaluator:
             if tr.success:
                 return
             tr.err_m, tr.err_deg = e_m, math.degrees(e_th)
-            tr.est = self.w2m.to_world(p["x"], p["y"], p["theta"])
+            tr.est = self.m2w.apply(p["x"], p["y"], p["theta"])
             if p["converged"]:
                 if math.isnan(tr.first_converged_s):
                     tr.first_converged_s = t
@@ -383,7 +388,7 @@ class Evaluator:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             with self.lock:
-                last = self.truth.latest()
+                last = self.truth.newest()
             if last is not None and time.time_ns() - last[0] < 500_000_000:
                 return last[1]
             time.sleep(0.05)
@@ -484,7 +489,7 @@ class Evaluator:
                 if self.turn(math.tau) == "early":
                     return
             while not self.done() and driven() < spec.drive_budget_m - 0.05:
-                x, y, th = self.w2m.to_map(*self.truth_world())
+                x, y, th = self.w2m.apply(*self.truth_world())
                 h, run = best_heading(self.free, self.grid, x, y, th)
                 step = min(spec.step_m, run - 0.15, spec.drive_budget_m - driven())
                 if step < 0.1:
@@ -569,9 +574,9 @@ class Evaluator:
         out = []
         with self.lock:
             for pose in poses:
-                w = self.truth.at(pose[0] + lag_ns)
+                w = self.truth.at(pose[0] + lag_ns, TRUTH_GAP_NS)
                 if w is not None:
-                    t = self.w2m.to_map(*w)
+                    t = self.w2m.apply(*w)
                     out.append((pose, (*signed_error(pose[1:4], t), t[2])))
         return out
 
@@ -579,13 +584,13 @@ class Evaluator:
 # ---------------------------------------------------------------- the run
 
 
-def prepare_map(spec: SimEvalSpec) -> tuple[Path, WorldToMap]:
+def prepare_map(spec: SimEvalSpec) -> tuple[Path, Rigid2D]:
     map_dir = spec.map_root / f"{spec.world}-{spec.scan_points // 1000}k"
     ms = MissionSpec(map_world=spec.world, map_dir=map_dir, scan_points=spec.scan_points,
                      seed=spec.seed)  # fmt: skip
     ensure_map(ms, lambda s: None if spec.log is None else print(f"simeval | {s}", file=spec.log))
     scan_json = map_dir.parent / f"{map_dir.name}.scan.ply.json"
-    return map_dir, WorldToMap.from_files(map_dir, scan_json)
+    return map_dir, Rigid2D.world_to_map(map_dir, scan_json)
 
 
 Route = tuple[tuple[float, float, float], list[tuple[float, float]]]

@@ -2,17 +2,12 @@
 
 Frames: the simulator's truth is in the world frame; the localiser works in the map frame of a
 map built from the simulator's raw scan, which is the world moved by the scan's random rigid
-transform and then by the map pipeline's floor alignment. `WorldToMap` is that composition,
-reduced to the floor plane.
+transform and then by the map pipeline's floor alignment (`services.sim.frames.Rigid2D`).
 """
 
 from __future__ import annotations
 
-import json
 import math
-from bisect import bisect_left
-from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
@@ -22,47 +17,6 @@ from common.gridmap import FREE, OCCUPIED, GridMap
 
 def wrap(a: float) -> float:
     return math.remainder(a, math.tau)
-
-
-@dataclass(frozen=True)
-class WorldToMap:
-    """Rigid 2D transform from the simulator's world frame to the built map's frame."""
-
-    yaw: float  # rad
-    tx: float  # m
-    ty: float
-
-    @classmethod
-    def from_matrix(cls, t: np.ndarray, where: str = "transform") -> WorldToMap:
-        """From a 4x4 world -> map matrix whose rotation keeps the floor horizontal."""
-        t = np.asarray(t, dtype=np.float64)
-        if t.shape != (4, 4) or not np.all(np.isfinite(t)):
-            raise ValueError(f"{where}: need a finite 4x4 matrix, got shape {t.shape}")
-        if abs(t[2, 2]) < 0.999:  # world up must map to map up, or the floor is tilted
-            raise ValueError(f"{where}: world z is not the map's z (r22 = {t[2, 2]:.4f})")
-        return cls(math.atan2(t[1, 0], t[0, 0]), float(t[0, 3]), float(t[1, 3]))
-
-    @classmethod
-    def from_files(cls, map_dir: Path, scan_json: Path) -> WorldToMap:
-        """From the map folder's `meta.json` (scan -> map) and the scan sidecar (world -> scan)."""
-        try:
-            scan_to_map = np.array(json.loads((map_dir / "meta.json").read_text())["transform"])
-        except (OSError, KeyError, ValueError) as e:
-            raise ValueError(f"{map_dir / 'meta.json'}: no usable 'transform' ({e})") from None
-        try:
-            world_to_scan = np.array(json.loads(scan_json.read_text())["transform"])
-        except (OSError, KeyError, ValueError) as e:
-            raise ValueError(f"{scan_json}: no usable 'transform' ({e})") from None
-        return cls.from_matrix(scan_to_map @ world_to_scan, f"{map_dir} with {scan_json}")
-
-    def to_map(self, x: float, y: float, theta: float) -> tuple[float, float, float]:
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return c * x - s * y + self.tx, s * x + c * y + self.ty, wrap(theta + self.yaw)
-
-    def to_world(self, x: float, y: float, theta: float) -> tuple[float, float, float]:
-        c, s = math.cos(self.yaw), math.sin(self.yaw)
-        dx, dy = x - self.tx, y - self.ty
-        return c * dx + s * dy, -s * dx + c * dy, wrap(theta - self.yaw)
 
 
 def sample_poses(
@@ -139,45 +93,6 @@ def best_heading(
         if key > (round(best[0], 2), -best[1]):
             best = (run, abs(wrap(h - theta)), h)
     return best[2], best[0]
-
-
-class TruthTrack:
-    """Truth samples (world frame) by stamp; `at(stamp_ns)` interpolates."""
-
-    def __init__(self, keep: int = 20_000) -> None:
-        self.keep = keep
-        self.stamps: list[int] = []
-        self.poses: list[tuple[float, float, float]] = []
-
-    def add(self, stamp_ns: int, x: float, y: float, theta: float) -> None:
-        if self.stamps and stamp_ns <= self.stamps[-1]:
-            return
-        self.stamps.append(stamp_ns)
-        self.poses.append((x, y, theta))
-        if len(self.stamps) > self.keep:
-            del self.stamps[: self.keep // 2]
-            del self.poses[: self.keep // 2]
-
-    def latest(self) -> tuple[int, tuple[float, float, float]] | None:
-        return (self.stamps[-1], self.poses[-1]) if self.stamps else None
-
-    def at(self, stamp_ns: int, max_gap_ns: int = 100_000_000) -> tuple[float, float, float] | None:
-        i = bisect_left(self.stamps, stamp_ns)
-        if i == 0 or i == len(self.stamps):
-            j = min(i, len(self.stamps) - 1)
-            if j < 0 or abs(self.stamps[j] - stamp_ns) > max_gap_ns:
-                return None
-            return self.poses[j]
-        t0, t1 = self.stamps[i - 1], self.stamps[i]
-        if t1 - t0 > max_gap_ns:
-            return None
-        f = (stamp_ns - t0) / (t1 - t0)
-        a, b = self.poses[i - 1], self.poses[i]
-        return (
-            a[0] + f * (b[0] - a[0]),
-            a[1] + f * (b[1] - a[1]),
-            wrap(a[2] + f * wrap(b[2] - a[2])),
-        )
 
 
 def signed_error(

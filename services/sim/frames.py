@@ -37,21 +37,32 @@ class Rigid2D:
         return Rigid2D(-(c * self.tx + s * self.ty), s * self.tx - c * self.ty, -self.yaw)
 
     @classmethod
-    def world_to_map(cls, map_dir: str | Path) -> Rigid2D:
+    def from_matrix(cls, t: np.ndarray, where: str = "transform") -> Rigid2D:
+        """From a 4x4 world -> map matrix whose rotation keeps the floor horizontal."""
+        t = np.asarray(t, dtype=np.float64)
+        if t.shape != (4, 4) or not np.all(np.isfinite(t)):
+            raise FrameError(f"{where}: need a finite 4x4 matrix, got shape {t.shape}")
+        if abs(t[2, 2] - 1.0) > 1e-3:
+            raise FrameError(
+                f"{where}: world and map floors are not parallel (R33 = {t[2, 2]:.4f})"
+            )
+        return cls(float(t[0, 3]), float(t[1, 3]), math.atan2(t[1, 0], t[0, 0]))
+
+    @classmethod
+    def world_to_map(cls, map_dir: str | Path, scan_json: str | Path | None = None) -> Rigid2D:
+        """From the map folder's meta.json (scan -> map) and the scan's sidecar (world -> scan):
+        `scan_json`, or the sidecar of the scan meta.json names as its source."""
         map_dir = Path(map_dir)
         try:
             meta = json.loads((map_dir / "meta.json").read_text())
             m = np.asarray(meta["transform"], float)
-            scan = Path(meta["source"]["path"])
-            sidecar = scan.with_name(scan.name + ".json")
-            s = np.asarray(json.loads(sidecar.read_text())["transform"], float)
+            if scan_json is None:
+                scan = Path(meta["source"]["path"])
+                scan_json = scan.with_name(scan.name + ".json")
+            s = np.asarray(json.loads(Path(scan_json).read_text())["transform"], float)
+            t = m @ s
         except (OSError, KeyError, ValueError, TypeError) as e:
             raise FrameError(
                 f"{map_dir}: cannot relate the map to the simulator's world ({e})"
             ) from None
-        t = m @ s
-        if abs(t[2, 2] - 1.0) > 1e-3:
-            raise FrameError(
-                f"{map_dir}: world and map floors are not parallel (R33 = {t[2, 2]:.4f})"
-            )
-        return cls(float(t[0, 3]), float(t[1, 3]), math.atan2(t[1, 0], t[0, 0]))
+        return cls.from_matrix(t, str(map_dir))

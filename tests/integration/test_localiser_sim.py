@@ -53,20 +53,20 @@ def test_global_localisation_kidnap_and_tracking_in_the_simulator(tmp_path):
 def test_world_to_map_round_trip_and_refuses_a_tilted_floor():
     import numpy as np
 
-    from services.localiser.simeval_geom import WorldToMap
+    from services.sim.frames import Rigid2D
 
     yaw = math.radians(30)
     t = np.eye(4)
     t[:2, :2] = [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
     t[:3, 3] = [1.0, -2.0, 0.3]
-    w2m = WorldToMap.from_matrix(t)
-    assert w2m.to_map(0.0, 0.0, 0.0) == pytest.approx((1.0, -2.0, yaw))
-    x, y, th = w2m.to_map(2.0, 1.0, 3.0)
-    assert w2m.to_world(x, y, th) == pytest.approx((2.0, 1.0, 3.0))
+    w2m = Rigid2D.from_matrix(t)
+    assert w2m.apply(0.0, 0.0, 0.0) == pytest.approx((1.0, -2.0, yaw))
+    x, y, th = w2m.apply(2.0, 1.0, 3.0)
+    assert w2m.inverse().apply(x, y, th) == pytest.approx((2.0, 1.0, 3.0))
     tilt = np.eye(4)
     tilt[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # world z onto map -y
-    with pytest.raises(ValueError, match="world z is not the map's z"):
-        WorldToMap.from_matrix(tilt, "m.json")
+    with pytest.raises(ValueError, match="floors are not parallel"):
+        Rigid2D.from_matrix(tilt, "m.json")
 
 
 def test_best_heading_looks_along_a_corridor_and_poses_are_seed_prefixes():
