@@ -6,6 +6,11 @@
     if __name__ == "__main__":
         sys.exit(service.main("planner", PlannerConfig, run))
 
+Readiness: the health liveliness token `kinbot/<robot>/health/<name>` is declared only when the
+service calls `ctx.ready()` (it can do its job: code compiled, map loaded, port open, first frame
+out) and withdrawn by `ctx.not_ready(reason)`; until then `ctx.waiting_for(what)` names what it
+waits for, and the stats reply (`ready`, `waiting_for`) says so to the launcher and to people.
+
 SIGINT/SIGTERM set `ctx.stop`; `run` is expected to return promptly, after which the liveliness
 token is withdrawn and the session closed. If that takes longer than `shutdown_timeout_s` the
 process exits hard (status 3) so that no supervisor waits on a stuck service.
@@ -69,6 +74,40 @@ class Context:
     started_s: float = field(default_factory=time.monotonic)
     # extra figures for the stats reply, e.g. {"frames_gaps": 3}
     extra_stats: Callable[[], dict[str, Any]] = lambda: {}
+    waiting: str = "start-up"  # what the service still waits for ("" once ready)
+    _token: Any = None
+    _ready_lock: threading.Lock = field(default_factory=threading.Lock)
+
+    @property
+    def health_key(self) -> str:
+        return f"kinbot/{self.robot}/health/{self.name}"
+
+    def is_ready(self) -> bool:
+        return self._token is not None
+
+    def waiting_for(self, what: str) -> None:
+        """Name what the service waits for before it can be ready (shown in stats and logs)."""
+        if what != self.waiting:
+            self.log.info("waiting for %s", what)
+        self.waiting = what
+
+    def ready(self) -> None:
+        """Declare the health token: the service can do its job. Idempotent."""
+        with self._ready_lock:
+            if self._token is not None or self.stop.is_set():
+                return
+            self._token = self.bus.token(self.health_key)
+            self.waiting = ""
+        self.log.info("ready")
+
+    def not_ready(self, reason: str) -> None:
+        """Withdraw the health token until `ready()` is called again."""
+        with self._ready_lock:
+            token, self._token = self._token, None
+            self.waiting = reason
+        if token is not None:
+            self.log.warning("not ready: %s", reason)
+            token.undeclare()
 
     @property
     def robot(self) -> str:
@@ -87,6 +126,8 @@ class Context:
             "service": self.name,
             "robot": self.robot,
             "uptime_s": time.monotonic() - self.started_s,
+            "ready": self.is_ready(),
+            "waiting_for": self.waiting,
             **self.bus.counters.snapshot(),
             "extra": self.extra_stats(),
         }
@@ -138,7 +179,6 @@ def run_service(
         return 2
     ctx = Context(name, bus, log)
     install_stop(ctx.stop, log, shutdown_timeout_s)
-    token = bus.token(f"kinbot/{bus.robot}/health/{name}")
     bus.queryable(f"kinbot/{bus.robot}/{name}/stats", "Stats", lambda _r, _k, _p: ctx.stats())
     log.info("started (robot %s)", bus.robot)
     code = 0
@@ -153,7 +193,7 @@ def run_service(
     finally:
         ctx.stop.set()
         try:
-            token.undeclare()
+            ctx.not_ready("stopping")
         finally:
             bus.close()
         log.info("stopped")

@@ -16,7 +16,7 @@ from pathlib import Path
 from common.bus import Bus, ZenohTransport, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = ROOT.parent / "shared" / "data"
+DATA = ROOT / "tests" / "data"  # real recordings (sources and licences in its README)
 PY = sys.executable
 
 

@@ -29,9 +29,10 @@ from services.localiser.scenarios import global_trial, random_start, route_trial
 from services.localiser.seedmode import SeedConfig, run_seed_localisation
 from services.localiser.synthmap import ROUTE, rooms_and_corridor
 from tests.bench.report import record, section
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 
 def bench_update(grid: GridMap, name: str) -> None:

@@ -205,7 +205,7 @@ def bench_store(tmp: Path) -> None:
 
 def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
     """MapPatch query → PatchReply through a router and the map store service (durable)."""
-    from tests.support import PY, SHARED_DATA, Proc, free_port, open_bus
+    from tests.support import PY, DATA, Proc, free_port, open_bus
 
     section("map store service: patch round trip over the bus (reply after fsync)")
     ep = f"tcp/127.0.0.1:{free_port()}"
@@ -214,7 +214,7 @@ def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
     try:
         router.wait_for("router listening")
         store = Proc([PY, "-m", "services.map_store", "serve", "--map",
-                      str(SHARED_DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"),
+                      str(DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"),
                       "--state", str(tmp / "rt-state"), "--connect", ep], tmp / "store.log")  # fmt: skip
         store.wait_for("serving")
         bus = open_bus(ep)

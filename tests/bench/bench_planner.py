@@ -18,8 +18,9 @@ from services.planner.anyangle import theta_star
 from services.planner.planner import nearest_navigable
 from services.planner.reference import dijkstra_costs
 from tests.bench.report import ROOT, record, section
+from tests.support import DATA
 
-WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 SEED_S = {3: 4.0, 6: 10.0, 10: 18.0}  # thesis table 4-2: path length (m) -> planning time (s)
 REPEATS = 15
 

@@ -5,9 +5,9 @@ import threading
 import cv2
 import numpy as np
 
-from tests.support import PY, SHARED_DATA, bus_args, open_bus, sync, wait_until
+from tests.support import PY, DATA, bus_args, open_bus, sync, wait_until
 
-TUM = SHARED_DATA / "tum_pair"
+TUM = DATA / "tum_pair"
 
 
 def _collect(bus, key, schema):

@@ -11,9 +11,10 @@ import pytest
 
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.synthetic import default_room, random_pose, sample_scan, score_map
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-FRAME = ROOT.parent / "shared" / "data" / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
+FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -106,7 +107,6 @@ def test_params_file_overrides_defaults(scan, tmp_path):
     assert m.meta["parameters"]["voxel_m"] == 0.05 and r.stderr == ""
 
 
-@pytest.mark.skipif(not FRAME.exists(), reason="pcl_floor_frame data not present")
 def test_build_real_frame_with_inferred_up(tmp_path):
     r = run("build", str(FRAME), "--out", str(tmp_path / "frame"), "--quiet")
     assert r.returncode == 0, r.stderr

@@ -22,12 +22,12 @@ from services.planner.costmap import clearance_m
 from services.planner.lineofsight import touched_cells
 from services.planner.main import PlannerConfig
 from services.planner.pathcheck import first_blocked, remaining_path
-from tests.support import PY, SHARED_DATA, bus_args, wait_until
+from tests.support import PY, DATA, bus_args, wait_until
 
 SITE = "lab"
 SHIPPED = config.load(PlannerConfig, "planner")  # the parameters the service runs with
 RADIUS_M = SHIPPED.robot_radius_m
-WILLOW = SHARED_DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 
 class MapServer:

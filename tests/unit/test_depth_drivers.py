@@ -15,13 +15,13 @@ from mcap.writer import Writer
 from services.depth_capture.drivers import CameraInfo, DriverError, SimDriver, make_driver
 from services.depth_capture.mcap_source import McapDriver
 from services.depth_capture.tum import TumDriver
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-TUM_PAIR = ROOT.parent / "shared" / "data" / "tum_pair"
+TUM_PAIR = DATA / "tum_pair"
 SLAMBOOK = CameraInfo(fx=520.9, fy=521.0, cx=325.1, cy=249.7)
 
 
-@pytest.mark.skipif(not TUM_PAIR.is_dir(), reason="shared/data/tum_pair not present")
 def test_tum_pair_gives_two_frames_in_metres_of_png_over_5000():
     frames = list(make_driver("tum", folder=TUM_PAIR, camera=SLAMBOOK))
     assert len(frames) == 2
@@ -191,7 +191,6 @@ def test_mcap_driver_with_the_project_codec(tmp_path):
     assert len(got) == 2 and np.array_equal(got[1]["depth_mm"], frames[1]["depth_mm"])
 
 
-@pytest.mark.skipif(not TUM_PAIR.is_dir(), reason="shared/data/tum_pair not present")
 def test_tum_frames_match_the_depth_frame_schema():
     from common import schemas
 

@@ -12,9 +12,10 @@ from common.gridmap import load_map_server
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.scenarios import GRID_WORLD, World, global_trial, random_start, route_trial
 from services.localiser.synthmap import ROUTE, rooms_and_corridor
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +70,6 @@ def test_global_localisation_on_the_synthetic_site(synth, seed):
     assert r.converge_s is not None and r.converge_s < 15.0  # one turn takes 10.5 s
 
 
-@pytest.mark.skipif(not WILLOW.exists(), reason="shared/data not beside the repository")
 @pytest.mark.parametrize("seed", [10, 11])
 def test_global_localisation_on_willow(seed):
     grid = load_map_server(WILLOW)

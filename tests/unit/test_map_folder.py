@@ -13,9 +13,10 @@ from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 from services.map_store.mapfolder import MapFolderError, load_map_folder, write_map_folder
 from services.map_store.pipeline import build_map
 from services.map_store.synthetic import default_room, sample_scan
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +86,6 @@ def test_existing_folder_is_kept_unless_forced_and_failures_leave_nothing(
     assert load_map_folder(out).grid.shape == result.grid.shape
 
 
-@pytest.mark.skipif(not WILLOW.exists(), reason="willow_office data not present")
 def test_loads_a_map_server_map_made_elsewhere():
     m = load_map_folder(WILLOW, robot_radius_m=0.27)
     assert m.grid.shape == (608, 566) and m.grid.resolution_m == pytest.approx(0.10)
@@ -137,7 +137,6 @@ def test_corrupt_folders_are_refused_clearly(result, tmp_path):
         load_map_folder(d)
 
 
-@pytest.mark.skipif(not WILLOW.exists(), reason="willow_office data not present")
 def test_png_map_server_maps_load_the_same(tmp_path):
     import cv2
     import yaml

@@ -13,11 +13,11 @@ from scipy.spatial import cKDTree
 from common.gridmap import OCCUPIED
 from services.map_store.cloud_io import read_cloud
 from services.map_store.pipeline import apply_transform, build_map
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-FRAME = ROOT.parent / "shared" / "data" / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
+FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
-pytestmark = pytest.mark.skipif(not FRAME.exists(), reason=f"{FRAME} not present")
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,11 @@ import pytest
 
 from services.obstacle_watch.cluster import obstacle_cluster
 from services.obstacle_watch.points import CameraGeometry, DepthProjector
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-FRAME = ROOT.parent / "shared" / "data" / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
+FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
-pytestmark = pytest.mark.skipif(not FRAME.exists(), reason=f"{FRAME} not present")
 
 
 @pytest.fixture(scope="module")

@@ -27,9 +27,10 @@ from services.planner.costmap import clearance_m, clearance_penalty
 from services.planner.lineofsight import segment_ok, touched_cells
 from services.planner.planner import nearest_navigable
 from services.planner.reference import astar_reference, dijkstra_costs
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 SQRT2 = math.sqrt(2.0)
 
 PROPERTY = settings(derandomize=True, max_examples=60, deadline=None, database=None)

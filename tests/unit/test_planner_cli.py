@@ -17,9 +17,10 @@ from common.gridmap import FREE, OCCUPIED, GridMap, save_map_server
 from services.planner import PlanOptions, plan
 from services.planner.__main__ import main
 from services.planner.cli import EXIT_BAD_INPUT, EXIT_CODES
+from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
-WILLOW = ROOT.parent / "shared" / "data" / "willow_office" / "willow-2010-02-18-0.10.yaml"
+WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 
 @pytest.fixture()
