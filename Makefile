@@ -40,7 +40,7 @@ goal: setup
 
 # the default world's map from a fresh raw scan (make demo and make up build it when missing)
 map: setup
-	@$(PY) -c "from services.demo.mission import MissionSpec, ensure_map; ensure_map(MissionSpec(), print)"
+	@$(PY) -m services.map_store.default_map
 
 replay: setup
 	@$(PY) -m services.recorder replay $(FILE) --connect $(ROUTER)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import math
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -22,12 +21,12 @@ from typing import Any
 
 from common.bus import Bus, ZenohTransport, zenoh_config
 from services.demo import score as scoring
-from services.launch.supervisor import Child, Supervisor
+from services.launch.bringup import NotReady, Stack
+from services.launch.graph import load_profile
+from services.map_store import default_map
 from services.sim.frames import Rigid2D
 
 ROOT = Path(__file__).resolve().parents[2]
-SERVICES = ["sim", "map_store", "depth_capture", "motor_gateway", "localiser", "planner",
-            "obstacle_watch", "navigator", "recorder"]  # fmt: skip
 
 
 @dataclass
@@ -40,15 +39,19 @@ class MissionSpec:
     scan_points: int = 3_000_000
     # restart the actors' clock once the robot's world x passes this (None: at once)
     actors_at_x: float | None = 4.6
-    timeout_s: float = 300.0
+    timeout_s: float = 300.0  # from the goal to arrival
+    ready_timeout_s: float = 300.0  # from the start to every node ready
     robot: str = "r1"
     site: str = "lab"
     camera_width: int = 320
     seed: int = 0
     sim_args: list[str] = field(default_factory=list)
-    # (seconds of driving, process name): SIGKILL that process once the navigator has been
-    # driving that long (fault scenarios)
-    kill: tuple[float, str] | None = None
+    # (seconds of driving, node name): SIGKILL that node once the navigator has been driving
+    # that long in total; the launcher restarts it, as `make up` does (fault scenarios)
+    kills: list[tuple[float, str]] = field(default_factory=list)
+    # start every node after a random delay in [0, max_delay_s] seeded by this, needs ignored
+    shuffle_seed: int | None = None
+    max_delay_s: float = 10.0
     quiet: bool = False
 
 
@@ -58,6 +61,13 @@ class MissionResult:
     recording: Path
     report: Path | None
     log: Path
+    ready_s: float = 0.0  # start to every node ready
+    # node -> (monotonic s of its kill, s until it was ready again or None)
+    recoveries: dict[str, float | None] = field(default_factory=dict)
+
+
+class MissionError(RuntimeError):
+    """The mission could not run (a node never got ready): the message says which and why."""
 
 
 def free_port() -> int:
@@ -67,48 +77,17 @@ def free_port() -> int:
 
 
 def ensure_map(spec: MissionSpec, say: Callable[[str], None]) -> Path:
-    """The map folder of `map_world`, built from a fresh raw scan unless it is up to date."""
-    world_file = ROOT / "worlds" / f"{spec.map_world}.yaml"
-    meta = spec.map_dir / "meta.json"
-    scan = spec.map_dir.parent / f"{spec.map_dir.name}.scan.ply"
-    stamp = spec.map_dir / "world.sha256"
-    from services.map_store.mapfolder import sha256_file
-
-    want = f"{sha256_file(world_file)} {spec.scan_points}"
-    if meta.exists() and stamp.exists() and stamp.read_text() == want:
-        say(f"map {spec.map_dir} is up to date")
-        return spec.map_dir
-    spec.map_dir.parent.mkdir(parents=True, exist_ok=True)
-    say(f"raw scan of {spec.map_world} ({spec.scan_points} points) -> {scan}")
-    subprocess.run([sys.executable, "-m", "services.sim", "scan", spec.map_world, "--points",
-                    str(spec.scan_points), "--out", str(scan), "--seed", str(spec.seed)], check=True)  # fmt: skip
-    say(f"map pipeline {scan} -> {spec.map_dir}")
-    subprocess.run([sys.executable, "-m", "services.map_store", "build", str(scan), "--out",
-                    str(spec.map_dir), "--force"], check=True)  # fmt: skip
-    stamp.write_text(want)
-    return spec.map_dir
+    return default_map.ensure_map(spec.map_dir, say, spec.map_world, spec.scan_points, spec.seed)
 
 
-def _children(spec: MissionSpec, router: str, mcap: Path, state: Path) -> list[Child]:
-    py = sys.executable
-    bus = ["--connect", router, "--robot", spec.robot]
-    site = ["--set", f"site={spec.site}"]
-    cmds: dict[str, list[str]] = {
-        "router": ["-m", "common.router", "--listen", router],
-        "sim": ["-m", "services.sim", "run", "--world", spec.world, *bus, "--set", f"map_frame={spec.map_dir}",
-                "--set", f"camera_width={spec.camera_width}", "--set", f"seed={spec.seed}", *spec.sim_args],
-        "map_store": ["-m", "services.map_store", "serve", "--map", str(spec.map_dir), "--state", str(state),
-                      *bus, *site],
-        "depth_capture": ["-m", "services.depth_capture", *bus],
-        "motor_gateway": ["-m", "services.motor_gateway", *bus],
-        "localiser": ["-m", "services.localiser", "serve", *bus, *site],
-        "planner": ["-m", "services.planner", "serve", *bus, *site],
-        "obstacle_watch": ["-m", "services.obstacle_watch", *bus, *site],
-        "navigator": ["-m", "services.navigator", *bus, *site],
-        "recorder": ["-m", "services.recorder", "record", "--out", str(mcap), *bus],
-    }  # fmt: skip
-    # the recorder must not be restarted into the same file, and a killed service stays dead
-    return [Child(n, [py, *c], restart=n not in ("recorder",)) for n, c in cmds.items()]
+def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any) -> Stack:
+    """The all-in-one profile of the process graph with the mission's world, map and recording."""
+    values = {"router": router, "robot": spec.robot, "site": spec.site, "world": spec.world,
+              "map": str(spec.map_dir), "state": str(state), "recording": str(mcap)}  # fmt: skip
+    extra = {"sim": ["--set", f"camera_width={spec.camera_width}", "--set", f"seed={spec.seed}",
+                     *spec.sim_args]}  # fmt: skip
+    return Stack(load_profile("all-in-one"), values, out=out, extra=extra,
+                 shuffle_seed=spec.shuffle_seed, max_delay_s=spec.max_delay_s)  # fmt: skip
 
 
 def _bus(router: str, robot: str) -> Bus:
@@ -167,46 +146,36 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         def isatty(self) -> bool:
             return False
 
-    children = _children(spec, router, mcap, state)
-    sup = Supervisor(children, out=Tee())  # type: ignore[arg-type]
-    stop, ready = threading.Event(), threading.Event()
-    runner = threading.Thread(target=sup.run, args=(stop, ready), daemon=True)
-    runner.start()
-    ready.wait(30)
-    try:
-        bus = _bus(router, spec.robot)
-    except BaseException:
-        stop.set()  # never leave the services running
-        runner.join(30)
-        log.close()
-        raise
+    stack = stack_for(spec, router, mcap, state, Tee())
     final_map = None
-    killed_at: float | None = None
+    recoveries: dict[str, float | None] = {}
+    ready_s = 0.0
+    bus: Bus | None = None
     try:
-        say(f"router {router}; waiting for {len(SERVICES) - 1} services")
-        deadline = time.monotonic() + 90
-        want = {f"kinbot/{spec.robot}/health/{n}" for n in SERVICES}
-        while time.monotonic() < deadline:
-            alive = set(bus.alive(f"kinbot/{spec.robot}/health/*", 1.0))
-            if want <= alive:
-                break
-            time.sleep(0.5)
-        else:
-            raise RuntimeError(f"services not up after 90 s: missing {sorted(want - alive)}")
+        stack.start()
+        say(f"router {router}; starting {len(stack.graph.nodes)} nodes in dependency order")
+        try:
+            ready_s = stack.wait_ready(spec.ready_timeout_s)
+        except NotReady as e:
+            raise MissionError(str(e)) from None
+        say(f"every node ready after {ready_s:.1f} s")
+        bus = _bus(router, spec.robot)
         watch = Watch(bus, spec.robot, spec.quiet)
         while watch.truth is None:
             time.sleep(0.1)
-        time.sleep(1.0)  # the recorder sees the goal too
         say(
             f"goal ({goal_x:.2f}, {goal_y:.2f}) in the map frame (world {spec.goal[0]:.2f}, {spec.goal[1]:.2f})"
         )
-        bus.publish(f"kinbot/{spec.robot}/goal", "Goal",
-                    {"stamp_ns": time.time_ns(), "x": goal_x, "y": goal_y, "id": "demo"})  # fmt: skip
+        goal = {"stamp_ns": time.time_ns(), "x": goal_x, "y": goal_y, "id": "demo"}
+        bus.publish(f"kinbot/{spec.robot}/goal", "Goal", goal)
         t_goal = time.monotonic()
         actors_started = spec.actors_at_x is None
-        driving_since: float | None = None
+        driven_s, last_tick = 0.0, time.monotonic()
+        kills = sorted(spec.kills)
+        killed: dict[str, float] = {}
         while time.monotonic() - t_goal < spec.timeout_s:
             time.sleep(0.05)
+            now = time.monotonic()
             tr = watch.truth
             world_x = to_map.inverse().apply(tr["x"], tr["y"])[0] if tr is not None else -math.inf
             if not actors_started and world_x >= (spec.actors_at_x or 0):
@@ -217,26 +186,26 @@ def run_mission(spec: MissionSpec) -> MissionResult:
                 say(f"actors started at world x = {world_x:.2f} m")
             nav = watch.nav
             if nav is not None and nav["state"] == "driving":
-                driving_since = driving_since or time.monotonic()
-            else:
-                driving_since = None
-            if (spec.kill and killed_at is None and driving_since is not None
-                    and time.monotonic() - driving_since >= spec.kill[0]):  # fmt: skip
-                target = next(c for c in children if c.name == spec.kill[1])
-                target.restart = False
-                if target.proc is not None:
-                    target.proc.kill()
-                killed_at = time.monotonic()
-                say(f"killed {spec.kill[1]}")
+                driven_s += now - last_tick
+            last_tick = now
+            if kills and driven_s >= kills[0][0] and not killed.get(kills[0][1]):
+                name = kills.pop(0)[1]
+                _kill(stack, name)
+                killed[name] = now
+                say(f"killed {name} (kill -9) after {driven_s:.1f} s of driving")
+            for name, t_kill in list(killed.items()):
+                c = stack.child(name)
+                if name not in recoveries and c.ready_at is not None and c.ready_at > t_kill:
+                    recoveries[name] = c.ready_at - t_kill
+                    say(f"{name} ready again {recoveries[name]:.1f} s after its kill")
             if (
                 nav is not None
                 and nav["state"] in ("arrived", "failed")
                 and nav.get("goal_id") == "demo"
             ):
                 break
-            # the stop after a kill is scored from the recording: a few seconds of it suffice
-            if killed_at is not None and time.monotonic() - killed_at > 4.0:
-                break
+        for name in killed:
+            recoveries.setdefault(name, None)
         replies = bus.get(
             f"kinbot/site/{spec.site}/map", "Map", {"layers": ["occ"]}, "MapRequest", 3.0
         )
@@ -247,9 +216,9 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             final_map = GridMap(m["occ"], m["resolution_m"], tuple(m["origin"]), m["version"])
         time.sleep(1.0)
     finally:
-        bus.close()
-        stop.set()
-        runner.join(30)
+        if bus is not None:
+            bus.close()
+        stack.close()
         log.close()
     rec = scoring.load(mcap, spec.robot)
     sc = scoring.score(rec)
@@ -263,4 +232,11 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     except Exception as e:  # noqa: BLE001 - a report that cannot be drawn must not hide the score
         say(f"no report: {e}")
     (mcap.with_suffix(".json")).write_text(json.dumps(sc.as_dict(), indent=2))
-    return MissionResult(sc, mcap, report, log_path)
+    return MissionResult(sc, mcap, report, log_path, ready_s, recoveries)
+
+
+def _kill(stack: Stack, name: str) -> None:
+    c = stack.child(name)
+    if c.proc is not None and c.proc.poll() is None:
+        c.proc.kill()
+        c.ready_at = None  # ready again once its restart holds the token

@@ -1,9 +1,12 @@
-"""`make up`: the router, the simulator and every service of a launch profile, in one command.
+"""`make up`: the nodes of a launch profile of the process graph (deploy/graph.yaml), in one command.
 
     python -m services.launch [--profile all-in-one] [--world worlds/default.yaml] [--map maps/default]
+    python -m services.launch --graph            # the nodes, their keys and needs, and exit
 
-Logs are prefixed by process name; a process that crashes is restarted (and the restart logged);
-Ctrl-C stops everything cleanly.
+Each node starts once the nodes it needs are ready (a health token, the router's port); the
+launcher says which node is not ready yet and what it waits for. Logs are prefixed by node name;
+a node that crashes is restarted (and the restart logged); Ctrl-C stops everything in reverse
+order, each node within its stop budget.
 """
 
 from __future__ import annotations
@@ -15,28 +18,26 @@ import threading
 import time
 from pathlib import Path
 
-import yaml
-
-from services.launch.supervisor import Child, Supervisor
-
-ROOT = Path(__file__).resolve().parents[2]
+from common.errors import ConfigError
+from services.launch.bringup import Stack
+from services.launch.graph import ROOT, load_profile
 
 
-def build_children(profile: Path, values: dict[str, str]) -> list[Child]:
-    spec = yaml.safe_load(profile.read_text())
-    children = []
-    if spec.get("router"):
-        children.append(
-            Child("router", [sys.executable, "-m", "common.router", "--listen", values["router"]])
-        )
-    for p in spec["processes"]:
-        argv = [sys.executable, *[str(a).format(**values) for a in p["cmd"]]]
-        children.append(Child(p["name"], argv, restart=p.get("restart", True)))
-    return children
+def describe(profile: str) -> str:
+    g = load_profile(profile)
+    lines = [f"profile {profile}:"]
+    for n in g.start_order():
+        needs = ", ".join(g.local_needs(n)) or "-"
+        lines.append(f"  {n.name:<15} needs {needs}")
+        for kind in ("publishes", "events", "subscribes", "queries", "answers"):
+            for key, schema in n.keys(kind).items():
+                lines.append(f"      {kind:<10} {key}  ({schema})")
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services.launch", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m services.launch", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--profile", default="all-in-one")
     ap.add_argument("--router", default="tcp/127.0.0.1:7447")
     ap.add_argument("--robot", default="r1")
@@ -44,32 +45,46 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--world", default=str(ROOT / "worlds" / "default.yaml"))
     ap.add_argument("--map", default=str(ROOT / "maps" / "default"))
     ap.add_argument("--runs", default=str(ROOT / "runs"))
-    ap.add_argument("--only", nargs="*", help="start only these processes (and the router)")
+    ap.add_argument("--only", nargs="*", help="start only these nodes (and the router)")
+    ap.add_argument("--graph", action="store_true", help="print the profile's graph and exit")
     args = ap.parse_args(argv)
-    profile = ROOT / "deploy" / "launch" / f"{args.profile}.yaml"
-    if not profile.exists():
-        print(f"no launch profile {profile}", file=sys.stderr)
+    try:
+        graph = load_profile(args.profile)
+    except ConfigError as e:
+        print(f"launch: {e}", file=sys.stderr)
         return 2
+    if args.graph:
+        print(describe(args.profile))
+        return 0
     Path(args.runs).mkdir(parents=True, exist_ok=True)
-    if not (Path(args.map) / "map.yaml").exists() and Path(args.map) == ROOT / "maps" / "default":
-        from services.demo.mission import MissionSpec, ensure_map
+    if "map_store" in graph.nodes and not (Path(args.map) / "map.yaml").exists():
+        if Path(args.map) != ROOT / "maps" / "default":
+            print(f"launch: no map at {args.map} (build one with python -m services.map_store build)",
+                  file=sys.stderr)  # fmt: skip
+            return 2
+        from services.map_store.default_map import ensure_map
 
-        ensure_map(
-            MissionSpec(map_dir=Path(args.map)), lambda text: print(f"{'launch':>14} | {text}")
-        )
+        ensure_map(Path(args.map), lambda text: print(f"{'launch':>14} | {text}"))
+    stamp = time.strftime("%Y%m%d-%H%M%S")
     values = {"router": args.router, "robot": args.robot, "site": args.site, "world": args.world,
-              "map": args.map, "runs": args.runs, "time": time.strftime("%Y%m%d-%H%M%S")}  # fmt: skip
-    children = build_children(profile, values)
+              "map": args.map, "state": f"{args.runs}/mapstate", "runs": args.runs,
+              "recording": f"{args.runs}/up-{stamp}.mcap"}  # fmt: skip
     if args.only:
-        children = [c for c in children if c.name in args.only or c.name == "router"]
+        keep = {*args.only, "router"}
+        for name in [n for n in graph.nodes if n not in keep]:
+            del graph.nodes[name]
+    client = "deploy/zenoh/clients/tools.json5" if any(
+        "--config" in n.cmd for n in graph.nodes.values()) else None  # fmt: skip
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    sup = Supervisor(children)
-    sup.say(
-        "launch", f"profile {args.profile}: {', '.join(c.name for c in children)}; Ctrl-C stops all"
-    )
-    sup.run(stop)
+    stack = Stack(graph, values, client_config=client)
+    stack.sup.say("launch", f"profile {args.profile}: {', '.join(graph.nodes)}; Ctrl-C stops all")
+    stack.start()
+    try:
+        stop.wait()
+    finally:
+        stack.close()
     return 0
 
 

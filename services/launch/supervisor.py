@@ -1,9 +1,15 @@
-"""Start a set of processes, prefix their output, restart the ones that crash, stop them all.
+"""Start a set of processes in dependency order, prefix their output, restart the ones that crash,
+stop them all.
 
-Each child runs in its own process group; stopping sends SIGTERM to every group, waits
-`stop_timeout_s`, then SIGKILLs what is left. A child that exits non-zero (or is killed) while the
-supervisor runs is restarted after a back-off that doubles up to `max_backoff_s`, and the restart
-is logged; a child that exits 0 is left stopped.
+A child starts once every child it `needs` is ready (`ready(child)`, supplied by the caller: a
+health token on the bus, a listening port); until then the supervisor says, every
+`report_every_s`, which child waits for which and what that one still waits for (`why(child)`).
+A child may also be given a start delay (`delay_s`, for start-order tests). Each child runs in
+its own process group. A child that exits non-zero (or is killed) while the supervisor runs is
+restarted after a back-off that doubles up to `max_backoff_s`, and the restart is logged; a child
+that exits 0 is left stopped. Stopping goes in reverse start order, in waves of children that do
+not need each other (a `stops_last` child, the recorder, after all but its needs): SIGTERM, up to the child's `stop_s`, then SIGKILL; each stop's duration is
+logged.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO
 
@@ -26,12 +33,19 @@ class Child:
     name: str
     argv: list[str]
     restart: bool = True
+    needs: list[str] = field(default_factory=list)
+    stop_s: float = 5.0
+    delay_s: float = 0.0  # wait this long (after its needs are ready) before the first start
+    stops_last: bool = False  # stop after every child but the ones it needs (the recorder)
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     backoff_s: float = 0.5
     next_start: float = 0.0
     colour: str = ""
     done: bool = False
+    started_once: bool = False
+    started_at: float = 0.0  # monotonic time of the latest start
+    ready_at: float | None = None  # monotonic time it was first seen ready
 
 
 @dataclass
@@ -39,9 +53,13 @@ class Supervisor:
     children: list[Child]
     out: IO[str] = field(default_factory=lambda: sys.stdout)
     max_backoff_s: float = 8.0
-    stop_timeout_s: float = 5.0
     env: dict[str, str] = field(default_factory=dict)
+    ready: Callable[[Child], bool] = lambda c: c.proc is not None and c.proc.poll() is None
+    why: Callable[[Child], str] = lambda c: ""
+    report_every_s: float = 10.0
     _lock: threading.Lock = field(default_factory=threading.Lock)
+    all_ready: threading.Event = field(default_factory=threading.Event)
+    t0: float = field(default_factory=time.monotonic)
 
     def say(self, name: str, text: str, colour: str = "1") -> None:
         tty = self.out.isatty()
@@ -49,6 +67,9 @@ class Supervisor:
         with self._lock:
             self.out.write(f"{tag} {text}\n")
             self.out.flush()
+
+    def child(self, name: str) -> Child:
+        return next(c for c in self.children if c.name == name)
 
     def _pump(self, c: Child, stream: IO[bytes]) -> None:
         for raw in iter(stream.readline, b""):
@@ -59,51 +80,127 @@ class Supervisor:
             c.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
             env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
         )  # fmt: skip
+        c.started_once, c.started_at = True, time.monotonic()
         assert c.proc.stdout is not None
         threading.Thread(target=self._pump, args=(c, c.proc.stdout), daemon=True).start()
 
-    def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
+    def _is_ready(self, c: Child) -> bool:
+        ok = c.proc is not None and c.proc.poll() is None and self.ready(c)
+        if ok and c.ready_at is None:
+            c.ready_at = time.monotonic()
+            if c.restarts:
+                took = c.ready_at - c.started_at
+                self.say(
+                    "launch", f"{c.name} ready again ({took:.1f} s after restart {c.restarts})"
+                )
+            else:
+                self.say("launch", f"{c.name} ready after {c.ready_at - self.t0:.1f} s")
+        return ok
+
+    def pending(self) -> dict[str, list[str]]:
+        """Children not started yet -> the needs they still wait for."""
+        ready = {c.name for c in self.children if c.ready_at is not None}
+        return {c.name: [n for n in c.needs if n not in ready]
+                for c in self.children if not c.started_once}  # fmt: skip
+
+    def not_ready(self) -> list[Child]:
+        return [c for c in self.children if not c.done and c.ready_at is None]
+
+    def _first_starts(self, now: float) -> None:
+        ready = {c.name for c in self.children if c.ready_at is not None}
+        for c in self.children:
+            if c.started_once or any(n not in ready for n in c.needs):
+                continue
+            if not c.next_start:
+                c.next_start = now + c.delay_s
+            if now >= c.next_start:
+                self.start(c)
+
+    def _report(self) -> None:
+        waits = self.pending()
+        for c in self.not_ready():
+            if not c.started_once or time.monotonic() - c.started_at < self.report_every_s / 2:
+                continue
+            what = self.why(c) or "its health token"
+            blocked = [n for n, needs in waits.items() if c.name in needs]
+            by = f" (needed by {', '.join(blocked)})" if blocked else ""
+            since = time.monotonic() - c.started_at
+            self.say("launch", f"{c.name} not ready after {since:.0f} s: waiting for {what}{by}")
+
+    def run(self, stop: threading.Event, started: threading.Event | None = None) -> None:
         for i, c in enumerate(self.children):
             c.colour = COLOURS[i % len(COLOURS)]
-            self.start(c)
-        if ready:
-            ready.set()
-        while not stop.wait(0.2):
+        if started:
+            started.set()
+        next_report = time.monotonic() + self.report_every_s
+        while not stop.is_set():
             now = time.monotonic()
             for c in self.children:
-                if c.done or c.proc is None:
-                    if not c.done and now >= c.next_start:
-                        c.restarts += 1
-                        self.say(c.name, f"restarting (restart {c.restarts})", "1")
-                        self.start(c)
-                    continue
-                rc = c.proc.poll()
-                if rc is None:
-                    continue
-                if rc == 0 or not c.restart:
-                    self.say(c.name, f"exited ({rc})", "1")
-                    c.done = True
-                    continue
-                self.say(c.name, f"crashed (exit {rc}); restarting in {c.backoff_s:.1f} s", "1")
-                c.proc = None
-                c.next_start = now + c.backoff_s
-                c.backoff_s = min(self.max_backoff_s, c.backoff_s * 2)
+                if c.started_once:
+                    self._is_ready(c)
+            self._first_starts(now)
+            if not self.all_ready.is_set() and not self.not_ready():
+                self.all_ready.set()
+                self.say("launch", f"every node ready after {now - self.t0:.1f} s")
+            if now >= next_report:
+                self._report()
+                next_report = now + self.report_every_s
+            self._restarts(now)
+            stop.wait(0.2)
         self.stop_all()
 
+    def _restarts(self, now: float) -> None:
+        for c in self.children:
+            if c.done or not c.started_once:
+                continue
+            if c.proc is None:
+                if now >= c.next_start:
+                    c.restarts += 1
+                    self.say(c.name, f"restarting (restart {c.restarts})", "1")
+                    self.start(c)
+                continue
+            rc = c.proc.poll()
+            if rc is None:
+                continue
+            if rc == 0 or not c.restart:
+                self.say(c.name, f"exited ({rc})", "1")
+                c.done = True
+                continue
+            self.say(c.name, f"crashed (exit {rc}); restarting in {c.backoff_s:.1f} s", "1")
+            c.proc, c.ready_at = None, None
+            c.next_start = now + c.backoff_s
+            c.backoff_s = min(self.max_backoff_s, c.backoff_s * 2)
+
+    def stop_waves(self) -> list[list[Child]]:
+        """Reverse dependency order: a child stops before the children it needs."""
+        left = [c for c in self.children]
+        waves: list[list[Child]] = []
+        while left:
+            needed = {n for c in left for n in c.needs}
+            late = {n for c in left if c.stops_last for n in c.needs}
+            others = [c for c in left if not c.stops_last and c.name not in late]
+            wave = [c for c in left if c.name not in needed and not (c.stops_last and others)]
+            wave = wave or left[:]
+            waves.append(wave)
+            left = [c for c in left if c not in wave]
+        return waves
+
     def stop_all(self) -> None:
-        live = [c for c in self.children if c.proc is not None and c.proc.poll() is None]
-        for c in reversed(live):
-            _killpg(c.proc, signal.SIGTERM)  # type: ignore[arg-type]
-        deadline = time.monotonic() + self.stop_timeout_s
-        for c in live:
-            assert c.proc is not None
-            try:
-                c.proc.wait(max(0.0, deadline - time.monotonic()))
-                self.say(c.name, f"stopped ({c.proc.returncode})", "1")
-            except subprocess.TimeoutExpired:
-                self.say(c.name, "did not stop in time: killed", "1")
-                _killpg(c.proc, signal.SIGKILL)
-                c.proc.wait()
+        for wave in self.stop_waves():
+            live = [c for c in wave if c.proc is not None and c.proc.poll() is None]
+            t0 = time.monotonic()
+            for c in live:
+                _killpg(c.proc, signal.SIGTERM)  # type: ignore[arg-type]
+            for c in live:
+                assert c.proc is not None
+                try:
+                    c.proc.wait(max(0.0, t0 + c.stop_s - time.monotonic()))
+                    took = time.monotonic() - t0
+                    self.say(c.name, f"stopped ({c.proc.returncode}) in {took:.2f} s", "1")
+                except subprocess.TimeoutExpired:
+                    self.say(c.name, f"did not stop within {c.stop_s:.1f} s: killed", "1")
+                    _killpg(c.proc, signal.SIGKILL)
+                    c.proc.wait()
 
 
 def _killpg(p: subprocess.Popen[bytes], sig: int) -> None:

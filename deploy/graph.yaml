@@ -1,0 +1,153 @@
+# The process graph: every node of kinbot, its command, the keys it publishes / subscribes to /
+# queries / answers (key -> schema), and the nodes that must be ready before it starts.
+# Launch profiles (deploy/launch/<profile>.yaml) pick nodes from here and add per-profile
+# arguments; `make up`, `make demo`, the simulator evaluation, the scenario tests and the README's
+# key table all come from this one file (services/launch/graph.py).
+#
+# In commands: {router} {robot} {site} {world} {map} {state} {recording} are filled by the launcher.
+# Keys: {robot} and {site} as above. A node is ready when it holds kinbot/<robot>/health/<name>
+# (`ready: health`, the default) or, for the router, when its port accepts connections.
+# `events:` lists outputs that appear only when something happens (an obstacle, a patch): the
+# recorded-run contract test looks for them in the box scenario, the others in every run.
+# `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
+
+# Keys with more than one producer, on purpose (every other key has exactly one).
+shared:
+  # the planner's plan of a goal (and its re-plan on a new map); the navigator's re-plans
+  kinbot/{robot}/path: [planner, navigator]
+  # the obstacle watch's pause goes straight to the gateway, not through the navigator
+  kinbot/{robot}/motor/cmd: [navigator, obstacle_watch]
+
+nodes:
+  router:
+    cmd: [-m, common.router, --listen, "{router}"]
+    ready: listening
+    stop_s: 3
+
+  recorder:
+    cmd: [-m, services.recorder, record, --out, "{recording}"]
+    needs: [router]
+    subscribes: {"kinbot/**": "*"}
+    stop_s: 12
+    stops_last: true
+
+  sim:
+    cmd: [-m, services.sim, run, --world, "{world}", --set, "map_frame={map}"]
+    needs: [router]
+    publishes:
+      kinbot/sim/{robot}/depth: DepthFrame
+      kinbot/sim/{robot}/truth: Truth
+      kinbot/sim/{robot}/serial: SerialPort
+    events:
+      kinbot/sim/{robot}/collision: Collision
+    answers:
+      kinbot/sim/{robot}/serial: SerialPort
+    subscribes:
+      kinbot/sim/{robot}/control: SimControl
+
+  map_store:
+    cmd: [-m, services.map_store, serve, --map, "{map}", --state, "{state}", --set, "site={site}"]
+    needs: [router]
+    publishes:
+      kinbot/site/{site}/map/version: MapVersion
+    answers:
+      kinbot/site/{site}/map: Map
+      kinbot/site/{site}/map/patch: PatchReply
+
+  depth_capture:
+    cmd: [-m, services.depth_capture, --set, driver=sim]
+    needs: [sim]
+    subscribes:
+      kinbot/sim/{robot}/depth: DepthFrame
+    publishes:
+      kinbot/{robot}/depth: DepthFrame
+      kinbot/{robot}/scan: RangeScan
+
+  motor_gateway:
+    cmd: [-m, services.motor_gateway]
+    needs: [sim]
+    subscribes:
+      kinbot/{robot}/motor/cmd: MotionCommand
+    queries:
+      kinbot/sim/{robot}/serial: SerialPort
+    publishes:
+      kinbot/{robot}/motor/state: MotorState
+      kinbot/{robot}/odom: Odometry
+    answers:
+      kinbot/{robot}/motor/state: MotorState
+
+  localiser:
+    cmd: [-m, services.localiser, serve, --set, "site={site}"]
+    needs: [map_store]
+    queries:
+      kinbot/site/{site}/map: Map
+    subscribes:
+      kinbot/site/{site}/map/version: MapVersion
+      kinbot/{robot}/odom: Odometry
+      kinbot/{robot}/scan: RangeScan
+      kinbot/{robot}/pose/hint: PoseHint
+      kinbot/{robot}/pose/global: LocaliseGlobal
+    publishes:
+      kinbot/{robot}/pose: PoseEstimate
+    answers:
+      kinbot/{robot}/pose: PoseEstimate
+
+  planner:
+    cmd: [-m, services.planner, serve, --set, "site={site}"]
+    needs: [map_store]
+    queries:
+      kinbot/site/{site}/map: Map
+      kinbot/{robot}/pose: PoseEstimate
+    subscribes:
+      kinbot/site/{site}/map/version: MapVersion
+      kinbot/{robot}/goal: Goal
+      kinbot/{robot}/pose: PoseEstimate
+    publishes:
+      kinbot/{robot}/path: Path
+    answers:
+      kinbot/site/{site}/plan: Path
+
+  obstacle_watch:
+    cmd: [-m, services.obstacle_watch, --set, "site={site}"]
+    needs: [depth_capture]
+    subscribes:
+      kinbot/{robot}/depth: DepthFrame
+      kinbot/{robot}/path: Path
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/{robot}/odom: Odometry
+      kinbot/{robot}/motor/state: MotorState
+      kinbot/{robot}/motor/cmd: MotionCommand
+    publishes:
+      kinbot/{robot}/obstacle: ObstacleEvent
+    events:
+      kinbot/{robot}/motor/cmd: MotionCommand
+    queries:
+      kinbot/site/{site}/map/patch: PatchReply
+
+  navigator:
+    cmd: [-m, services.navigator, --set, "site={site}"]
+    needs: [planner, localiser, motor_gateway, obstacle_watch]
+    subscribes:
+      kinbot/{robot}/goal: Goal
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/{robot}/path: Path
+      kinbot/{robot}/obstacle: ObstacleEvent
+      kinbot/{robot}/motor/state: MotorState
+      kinbot/site/{site}/map/version: MapVersion
+    queries:
+      kinbot/site/{site}/plan: Path
+    publishes:
+      kinbot/{robot}/motor/cmd: MotionCommand
+      kinbot/{robot}/nav/state: NavState
+      kinbot/{robot}/path: Path
+    answers:
+      kinbot/{robot}/nav/state: NavState
+
+  # people and their tools (the zenoh CLI, `make goal`, the demo's orchestrator): not started
+  operator:
+    external: true
+    events:
+      kinbot/{robot}/goal: Goal
+      kinbot/{robot}/pose/hint: PoseHint
+      kinbot/{robot}/pose/global: LocaliseGlobal
+      kinbot/sim/{robot}/control: SimControl

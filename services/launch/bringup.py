@@ -1,0 +1,173 @@
+"""Bring a profile of the process graph up: children in dependency order, readiness from the bus.
+
+    stack = Stack(load_profile("all-in-one"), values, out=sys.stdout)
+    stack.start()                      # returns at once; the supervisor runs in a thread
+    stack.wait_ready(deadline_s=180)   # raises NotReady naming each node and what it waits for
+    ...
+    stack.close()                      # every node stopped in reverse order, recording finalised
+
+A node is ready when its port accepts connections (`ready: listening`, the router) or when it
+holds its health token `kinbot/<robot>/health/<name>`. What a node still waits for comes from its
+stats reply (`waiting_for`). The launcher's own bus session opens once the router listens.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import socket
+import sys
+import threading
+import time
+from typing import IO, Any
+
+from common.bus import Bus, ZenohTransport, zenoh_config
+from common.errors import BusError
+from services.launch.graph import Graph
+from services.launch.supervisor import Child, Supervisor
+
+
+class NotReady(RuntimeError):
+    pass
+
+
+def endpoint_port(endpoint: str) -> tuple[str, int]:
+    """("127.0.0.1", 7447) of "tcp/127.0.0.1:7447"."""
+    host, _, port = endpoint.split("/", 1)[-1].rpartition(":")
+    return host.strip("[]") or "127.0.0.1", int(port)
+
+
+def listening(endpoint: str) -> bool:
+    try:
+        with socket.create_connection(endpoint_port(endpoint), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+class Readiness:
+    """Answers `ready(child)` and `why(child)` for the supervisor from one bus session."""
+
+    def __init__(self, graph: Graph, values: dict[str, str], client_config: str | None) -> None:
+        self.graph, self.values, self.client_config = graph, values, client_config
+        self.router = values["router"]
+        self.robot = values["robot"]
+        self._bus: Bus | None = None
+        self._alive: set[str] = set()
+        self._polled = 0.0
+        self._lock = threading.Lock()
+
+    def bus(self) -> Bus | None:
+        if self._bus is None and listening(self.router):
+            ns = argparse.Namespace(config=self.client_config, connect=[self.router],
+                                    listen=None, cfg=[], robot=self.robot)  # fmt: skip
+            try:
+                self._bus = Bus(ZenohTransport(zenoh_config(ns)), self.robot)
+            except BusError:
+                return None
+        return self._bus
+
+    def alive(self) -> set[str]:
+        """Health token names, polled at most every 0.5 s."""
+        with self._lock:
+            if time.monotonic() - self._polled >= 0.5:
+                bus = self.bus()
+                if bus is not None:
+                    keys = bus.alive(f"kinbot/{self.robot}/health/*", 1.0)
+                    self._alive = {k.rsplit("/", 1)[-1] for k in keys}
+                self._polled = time.monotonic()
+            return set(self._alive)
+
+    def ready(self, c: Child) -> bool:
+        node = self.graph.nodes[c.name]
+        if node.ready == "listening":
+            return listening(self.router)
+        return c.name in self.alive()
+
+    def why(self, c: Child) -> str:
+        node = self.graph.nodes[c.name]
+        if node.ready == "listening":
+            return f"a listener on {self.router}"
+        bus = self.bus()
+        if bus is None:
+            return f"the router on {self.router}"
+        try:
+            replies = bus.get(f"kinbot/{self.robot}/{c.name}/stats", "Stats", timeout_s=1.0)
+        except BusError:
+            replies = []
+        for r in replies:
+            if r.msg is not None and r.msg.get("waiting_for"):
+                return str(r.msg["waiting_for"])
+        return "its health token (no stats reply yet: still starting)"
+
+    def close(self) -> None:
+        if self._bus is not None:
+            self._bus.close()
+            self._bus = None
+
+
+def children(graph: Graph, values: dict[str, str], extra: dict[str, list[str]] | None = None,
+             shuffle_seed: int | None = None, max_delay_s: float = 10.0) -> list[Child]:  # fmt: skip
+    """One Child per node. With `shuffle_seed`, the needs are ignored and each node starts after a
+    seeded random delay in [0, max_delay_s] (a start-order test)."""
+    rng = random.Random(shuffle_seed)
+    out = []
+    for node in graph.start_order():
+        argv = [sys.executable, *node.argv(values, (extra or {}).get(node.name))]
+        shuffled = shuffle_seed is not None
+        out.append(Child(node.name, argv, needs=[] if shuffled else graph.local_needs(node),
+                         stop_s=node.stop_s, stops_last=node.stops_last,
+                         delay_s=rng.uniform(0.0, max_delay_s) if shuffled else 0.0))  # fmt: skip
+    if shuffle_seed is not None:
+        rng.shuffle(out)
+    return out
+
+
+class Stack:
+    """A running profile: supervisor thread + readiness. Always `close()` it."""
+
+    def __init__(self, graph: Graph, values: dict[str, str], out: IO[str] | Any = None,
+                 extra: dict[str, list[str]] | None = None, client_config: str | None = None,
+                 shuffle_seed: int | None = None, max_delay_s: float = 10.0) -> None:  # fmt: skip
+        self.graph = graph
+        self.readiness = Readiness(graph, values, client_config)
+        kids = children(graph, values, extra, shuffle_seed, max_delay_s)
+        self.sup = Supervisor(kids, out=out or sys.stdout, ready=self.readiness.ready,
+                              why=self.readiness.why)  # fmt: skip
+        self.stop = threading.Event()
+        self._thread = threading.Thread(target=self.sup.run, args=(self.stop,), daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def child(self, name: str) -> Child:
+        return self.sup.child(name)
+
+    def wait_ready(self, deadline_s: float) -> float:
+        """Seconds until every node was ready; NotReady names the ones that are not."""
+        t0 = time.monotonic()
+        if self.sup.all_ready.wait(deadline_s):
+            return time.monotonic() - t0
+        late = []
+        pending = self.sup.pending()
+        for c in self.sup.not_ready():
+            if c.started_once:
+                late.append(f"{c.name} (waiting for {self.readiness.why(c)})")
+            else:
+                late.append(f"{c.name} (not started: needs {', '.join(pending[c.name])})")
+        raise NotReady(f"not ready after {deadline_s:.0f} s: {'; '.join(late)}")
+
+    def close(self) -> None:
+        self.stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        else:
+            self.sup.stop_all()
+        self.readiness.close()
+
+    def __enter__(self) -> Stack:
+        self.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()

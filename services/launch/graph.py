@@ -1,0 +1,148 @@
+"""The process graph (deploy/graph.yaml) and the launch profiles that pick nodes from it.
+
+    g = load_profile("all-in-one")
+    for node in g.start_order(): node.argv(values)
+
+A `Node` is one process: its command, what it publishes, subscribes to, queries and answers
+(key -> schema name), the nodes it needs ready before it starts, how its readiness shows and its
+stop budget. A profile (deploy/launch/<profile>.yaml) lists nodes and may replace a node's
+command (`cmd:`), add arguments (`args:`) or give every service a client config
+(`client_config:`). Everything that starts the stack reads it from here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from common.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[2]
+GRAPH = ROOT / "deploy" / "graph.yaml"
+PROFILES = ROOT / "deploy" / "launch"
+KINDS = ("publishes", "events", "subscribes", "queries", "answers")
+NODE_KEYS = {*KINDS, "cmd", "needs", "ready", "stop_s", "stops_last", "external"}
+
+
+@dataclass(frozen=True)
+class Node:
+    name: str
+    cmd: tuple[str, ...] = ()
+    needs: tuple[str, ...] = ()
+    ready: str = "health"  # "health": holds kinbot/<robot>/health/<name>; "listening": its port
+    stop_s: float = 5.0  # SIGTERM, then SIGKILL after this long
+    stops_last: bool = False  # stopped after every node but the ones it needs (the recorder)
+    external: bool = False  # people and their tools: declared, never started
+    io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
+
+    def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
+        """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
+        out = self.io.get(kind, {})
+        return {k.format(**values): s for k, s in out.items()} if values else dict(out)
+
+    def outputs(self, values: dict[str, str] | None = None) -> dict[str, str]:
+        return {**self.keys("publishes", values), **self.keys("events", values)}
+
+    def argv(self, values: dict[str, str], extra: list[str] | None = None) -> list[str]:
+        """The command's arguments (after the interpreter), placeholders filled."""
+        try:
+            return [str(a).format(**values) for a in self.cmd] + list(extra or [])
+        except KeyError as e:
+            raise ConfigError(f"node {self.name}: no value for {{{e.args[0]}}}") from None
+
+
+@dataclass(frozen=True)
+class Graph:
+    name: str
+    nodes: dict[str, Node]  # the profile's nodes, in the profile's order
+    catalogue: dict[str, Node]  # every declared node, external ones included
+    shared: dict[str, tuple[str, ...]]  # key -> its producers, where there are several on purpose
+
+    def start_order(self) -> list[Node]:
+        """The profile's nodes, each after the nodes it needs that run in this profile."""
+        done: list[str] = []
+        visiting: set[str] = set()
+
+        def visit(n: str) -> None:
+            if n in done or n not in self.nodes:
+                return
+            if n in visiting:
+                raise ConfigError(f"{self.name}: needs form a cycle through {n}")
+            visiting.add(n)
+            for m in self.nodes[n].needs:
+                visit(m)
+            visiting.discard(n)
+            done.append(n)
+
+        for n in self.nodes:
+            visit(n)
+        return [self.nodes[n] for n in done]
+
+    def local_needs(self, node: Node) -> list[str]:
+        """The needs of `node` that this profile starts (the others run on another machine)."""
+        return [n for n in node.needs if n in self.nodes]
+
+    def producers(self, key: str) -> list[Node]:
+        """Declared nodes (external included) that publish `key` (unfilled form)."""
+        return [n for n in self.catalogue.values() if key in n.outputs()]
+
+    def answerers(self, key: str) -> list[Node]:
+        return [n for n in self.catalogue.values() if key in n.keys("answers")]
+
+
+def _node(name: str, spec: dict[str, Any]) -> Node:
+    unknown = set(spec) - NODE_KEYS
+    if unknown:
+        raise ConfigError(f"graph node {name}: unknown fields {sorted(unknown)}")
+    if not spec.get("external") and not spec.get("cmd"):
+        raise ConfigError(f"graph node {name}: no cmd")
+    io = {k: {str(key): str(s) for key, s in (spec.get(k) or {}).items()} for k in KINDS}
+    return Node(name=name, cmd=tuple(str(a) for a in spec.get("cmd", [])),
+                needs=tuple(spec.get("needs", [])), ready=str(spec.get("ready", "health")),
+                stop_s=float(spec.get("stop_s", 5.0)), stops_last=bool(spec.get("stops_last")),
+                external=bool(spec.get("external")),
+                io=io)  # fmt: skip
+
+
+def load_graph(path: Path = GRAPH) -> tuple[dict[str, Node], dict[str, tuple[str, ...]]]:
+    spec = yaml.safe_load(path.read_text())
+    nodes = {name: _node(name, s or {}) for name, s in spec["nodes"].items()}
+    for n in nodes.values():
+        for m in n.needs:
+            if m not in nodes:
+                raise ConfigError(f"graph node {n.name} needs {m}, which is not declared")
+    shared = {k: tuple(v) for k, v in (spec.get("shared") or {}).items()}
+    return nodes, shared
+
+
+def profile_path(profile: str) -> Path:
+    return PROFILES / f"{profile}.yaml"
+
+
+def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
+    """The nodes of `profile` with its command replacements and extra arguments applied."""
+    path = profile_path(profile)
+    if not path.exists():
+        names = ", ".join(sorted(p.stem for p in PROFILES.glob("*.yaml")))
+        raise ConfigError(f"no launch profile {profile!r} (profiles: {names})")
+    catalogue, shared = load_graph(graph)
+    spec = yaml.safe_load(path.read_text()) or {}
+    client = spec.get("client_config")
+    nodes: dict[str, Node] = {}
+    for name in spec.get("nodes", []):
+        if name not in catalogue or catalogue[name].external:
+            raise ConfigError(f"profile {profile}: {name!r} is not a node of {graph.name}")
+        n = catalogue[name]
+        over = (spec.get("override") or {}).get(name, {})
+        cmd = tuple(str(a) for a in over.get("cmd", n.cmd))
+        if n.ready == "health" and "cmd" not in over:  # every service: the bus flags
+            cmd += ("--connect", "{router}", "--robot", "{robot}")
+        if client and n.ready == "health" and "cmd" not in over:
+            cmd += ("--config", str(client).format(name=name))
+        cmd += tuple(str(a) for a in over.get("args", []))
+        nodes[name] = dataclasses.replace(n, cmd=cmd)
+    return Graph(profile, nodes, catalogue, shared)
