@@ -90,7 +90,10 @@ navigator:
   localise_drive_cm: 30
   localise_attempts: 3
   plan_timeout_s: 10.0
-  plan_retries: 2
+  plan_retry_s: 0.5
+  plan_retry_max_s: 4.0
+  goal_timeout_s: 600.0
+  pose_timeout_s: 1.5
   robot_radius_m: 0.30
   start_snap_tolerance_m: 0.25
   map_wait_s: 5.0
@@ -101,6 +104,7 @@ navigator:
   state_rate_hz: 4.0
   tick_s: 0.05
   plan_query_timeout_s: 8.0
+  state_dir: ""
 
 depth_capture:
   driver: sim

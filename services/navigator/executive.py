@@ -31,6 +31,9 @@ from typing import Any
 STATES = ("idle", "localising", "planning", "turning", "driving", "paused", "replanning",
           "arrived", "failed")  # fmt: skip
 MOVING = ("turning", "driving")
+ACTIVE = ("localising", "planning", "turning", "driving", "paused", "replanning")
+# planner answers that say a peer of the planner is late (map store, localiser): ask again
+WAIT_STATUS = ("NO_MAP", "NO_POSE")
 
 
 @dataclass(frozen=True)
@@ -48,8 +51,14 @@ class NavParams:
     localise_turn_deg: int = 360  # the localiser wants a full turn of scans
     localise_drive_cm: int = 30  # then a short drive (seed: 30 cm) and try again
     localise_attempts: int = 3  # turns before giving up
-    plan_timeout_s: float = 10.0
-    plan_retries: int = 2
+    plan_timeout_s: float = 10.0  # no answer to a plan request this long: ask again
+    # a plan query with no answer (planner absent, restarting) or NO_MAP / NO_POSE is asked
+    # again after this pause, doubled each time up to plan_retry_max_s, until the goal's deadline
+    plan_retry_s: float = 0.5
+    plan_retry_max_s: float = 4.0
+    goal_timeout_s: float = 600.0  # a goal not reached this long after it came fails
+    # no pose this long while the robot moves: pause the motion until a pose comes again
+    pose_timeout_s: float = 1.5
     robot_radius_m: float = 0.27  # sent with plan requests
     # a robot stopped a little inside the inflated border (drift, a patch just ahead) still
     # gets a plan: it starts from the nearest navigable cell this close
@@ -102,7 +111,10 @@ class Executive:
         self._resume_to = "driving"
         self._loc_steps = 0
         self._plan_token = 0
-        self._plan_tries = 0
+        self._plan_next_s: float | None = None  # when to ask the planner again
+        self._plan_backoff_s = self.p.plan_retry_s
+        self._deadline_s = math.inf  # of the current goal
+        self._pose_hold: str | None = None  # paused for want of a pose: "resume" | "next"
         self._accept_pushed = False
         self._waiting_map_above: int | None = None
         self._turns = 0
@@ -149,6 +161,8 @@ class Executive:
     def _enter(self, state: str, now: float, reason: str = "") -> None:
         if state != self.state:
             self.transitions.append(state)
+        if state != "paused":
+            self._pose_hold = None
         self.state, self.reason, self._since = state, reason, now
 
     def _send(self, kind: str, magnitude: int = 0) -> int:
@@ -160,6 +174,10 @@ class Executive:
     def _move(self, kind: str, magnitude: int, purpose: str, now: float) -> None:
         ident = self._send(kind, magnitude)
         self.motion = Motion(ident, kind, int(magnitude), purpose, now)
+
+    def halt(self) -> None:
+        """Stop the motion under way, if any (the navigator is shutting down)."""
+        self._halt()
 
     def _halt(self) -> None:
         """Stop whatever motion is under way (it is not resumed)."""
@@ -176,10 +194,13 @@ class Executive:
         self._enter("failed", now, reason)
 
     # ================================================================ inputs
-    def on_goal(self, goal: dict[str, Any], now: float) -> None:
-        """A new goal cancels the current one (its motion is stopped first)."""
+    def on_goal(self, goal: dict[str, Any], now: float, age_s: float = 0.0) -> None:
+        """A new goal cancels the current one (its motion is stopped first). `age_s`: time
+        already spent on it (a goal resumed after a restart keeps its deadline)."""
         self._halt()
         self.goal = dict(goal)
+        self._deadline_s = now - max(0.0, age_s) + self.p.goal_timeout_s
+        self._pose_hold = None
         bad = [k for k in ("x", "y", "theta", "tolerance_m")
                if goal.get(k) is not None and not math.isfinite(float(goal[k]))]  # fmt: skip
         if bad:
@@ -196,7 +217,9 @@ class Executive:
 
     def on_pose(self, pose: dict[str, Any], now: float) -> None:
         self.pose, self.pose_s = pose, now
-        if self.state == "localising" and self.motion is None and self._converged():
+        if self._pose_hold is not None and self.state == "paused":
+            self._pose_back(now)
+        elif self.state == "localising" and self.motion is None and self._converged():
             self._plan(now, "planning")
         elif self.state in MOVING and self.motion is not None and self.motion.done_s is not None:
             if now - self.motion.done_s >= self.p.pose_settle_s:
@@ -229,6 +252,10 @@ class Executive:
             return  # the answer to an older request
         if self._waiting_map_above is not None and token is None:
             return  # computed before the patched map
+        if path["status"] in WAIT_STATUS:
+            if token is not None:  # the planner is up but its own peers are not: ask again
+                self._wait_planner(now, f"{path['status']}: {path.get('message', '')}")
+            return
         self._plan_token += 1  # any later reply to this round is stale
         if path["status"] != "OK":
             self._fail(now, f"{path['status']}: {path.get('message', '')}".rstrip(": "))
@@ -243,7 +270,7 @@ class Executive:
     def on_plan_failed(self, token: int, reason: str, now: float) -> None:
         if token != self._plan_token or self.state not in ("planning", "replanning"):
             return
-        self._retry_plan(now, reason)
+        self._wait_planner(now, reason)
 
     def on_obstacle(self, event: dict[str, Any], now: float) -> None:
         self.obstacle = event
@@ -253,7 +280,7 @@ class Executive:
             self._halt()
             self._waiting_map_above = self.map_version
             self._replan(now, f"static obstacle {event['distance_m']:.2f} m ahead", wait_map=True)
-        elif self.state == "paused" and st in ("dynamic", "clear"):
+        elif self.state == "paused" and st in ("dynamic", "clear") and self._pose_hold is None:
             self._resume(now)
         elif self.state == "paused" and st == "stale":
             self.reason = f"depth data stale: {event.get('reason', '')}".strip()
@@ -268,6 +295,15 @@ class Executive:
             return
         if ms["command_id"] == m.id and st != "idle":
             m.acked = True
+        elif m.acked and m.done_s is None and st == "idle" and ms["command_id"] < m.id:
+            # a restarted motor gateway knows nothing of our motion (the firmware stopped it)
+            self.motion = None
+            if self.state == "localising":
+                self._since = now
+            else:
+                self._pose_hold = None
+                self._replan(now, "motor gateway restarted: motion lost")
+            return
         if st == "fault" or not ms.get("link_ok", True):
             self._fail(now, f"motor: {ms.get('reason') or st}")
             return
@@ -296,13 +332,24 @@ class Executive:
 
     def tick(self, now: float) -> None:
         p, m = self.p, self.motion
+        if self.state in ACTIVE and now >= self._deadline_s:
+            why = f" ({self.reason})" if self.reason else ""
+            self._fail(now, f"goal not reached within {p.goal_timeout_s:g} s{why}")
+            return
         if m is not None and not m.acked and m.done_s is None and now - m.sent_s > p.ack_timeout_s:
             self.motion = None
             self._fail(now, f"motor gateway did not report on command {m.id}")
             return
         st = self.state
+        if st in MOVING and m is not None and m.done_s is None and self._pose_stale(now):
+            self._send("pause")  # the robot must not drive blind while the localiser is away
+            self._hold_for_pose(now, "resume")
+            return
         if st == "localising" and self.motion is None and now - self._since >= p.localise_wait_s:
-            self._localise_step(now)
+            if self._pose_stale(now):
+                self.reason = "waiting for a pose from the localiser"
+            else:
+                self._localise_step(now)
         elif st in MOVING and m is not None and m.done_s is not None:
             if now - m.done_s >= p.pose_wait_s:
                 self._after_motion(now)
@@ -311,8 +358,13 @@ class Executive:
                 if now - self._since >= p.map_wait_s:
                     self._waiting_map_above = None
                     self._request_plan(now, accept_pushed=False)
+            elif self._plan_next_s is not None:
+                if now >= self._plan_next_s:
+                    self._request_plan(now, accept_pushed=False)
             elif now - self._since >= p.plan_timeout_s:
-                self._retry_plan(now, f"no path within {p.plan_timeout_s:g} s")
+                self._wait_planner(now, f"no path within {p.plan_timeout_s:g} s")
+        elif st == "paused" and self._pose_hold is not None:
+            pass  # waits for a pose until the goal's deadline
         elif st == "paused" and now - self._since >= p.pause_timeout_s:
             self._halt()
             self._replan(now, f"paused for {p.pause_timeout_s:g} s")
@@ -334,7 +386,7 @@ class Executive:
         self._loc_steps += 1
 
     def _plan(self, now: float, state: str, accept_pushed: bool = False) -> None:
-        self._plan_tries = 0
+        self._plan_backoff_s = self.p.plan_retry_s
         self._enter(state, now)
         self._request_plan(now, accept_pushed)
 
@@ -343,7 +395,7 @@ class Executive:
         if self._replans > self.p.max_replans:
             self._fail(now, f"gave up after {self.p.max_replans} re-plans ({reason})")
             return
-        self._plan_tries = 0
+        self._plan_backoff_s = self.p.plan_retry_s
         self._enter("replanning", now, reason)
         if not wait_map:
             self._waiting_map_above = None
@@ -357,6 +409,7 @@ class Executive:
         self._plan_token += 1
         self._accept_pushed = accept_pushed
         self._since = now
+        self._plan_next_s = None
         req = {"start": [float(self.pose["x"]), float(self.pose["y"])],
                "goal": [float(self.goal["x"]), float(self.goal["y"])],
                "robot_radius_m": self.p.robot_radius_m,
@@ -365,12 +418,35 @@ class Executive:
                "min_map_version": self.map_version}  # fmt: skip
         self._out.plan_requests.append((self._plan_token, req))
 
-    def _retry_plan(self, now: float, reason: str) -> None:
-        self._plan_tries += 1
-        if self._plan_tries > self.p.plan_retries:
-            self._fail(now, f"planner: {reason}")
+    def _wait_planner(self, now: float, reason: str) -> None:
+        """No usable answer yet: ask again after a back-off (the goal's deadline ends it)."""
+        self.reason = f"waiting for planner: {reason}".rstrip(": ")
+        self._plan_next_s = now + self._plan_backoff_s
+        self._plan_backoff_s = min(2 * self._plan_backoff_s, self.p.plan_retry_max_s)
+
+    def _pose_stale(self, now: float) -> bool:
+        return self.pose is None or now - self.pose_s > self.p.pose_timeout_s
+
+    def _hold_for_pose(self, now: float, how: str) -> None:
+        """Paused until a pose comes: then `resume` the paused motion or plan the `next` one."""
+        if self.state in MOVING:
+            self._resume_to = self.state
+        self._enter("paused", now, "waiting for a pose from the localiser")
+        self._pose_hold = how
+
+    def _pose_back(self, now: float) -> None:
+        how, self._pose_hold = self._pose_hold, None
+        if not self._converged():  # a localiser restarted from nothing: localise again first
+            self._halt()
+            self._loc_steps = 0
+            self._enter("localising", now, "waiting for a converged pose")
+        elif how == "next":
+            self._next_move(now)
+        elif (self.obstacle or {}).get("state") in ("blocked", "stale"):
+            why = (self.obstacle or {}).get("reason") or "paused by the obstacle watch"
+            self.reason = why  # the obstacle's own clear/dynamic resumes it
         else:
-            self._request_plan(now, accept_pushed=False)
+            self._resume(now)
 
     def _resume(self, now: float) -> None:
         self._send("resume")
@@ -414,9 +490,10 @@ class Executive:
     def _next_move(self, now: float) -> None:
         """Turn towards, or drive to, the end of the current segment from the current pose."""
         assert self.goal is not None
-        if self.pose is None:
-            self._fail(now, "no pose")
+        if self._pose_stale(now):
+            self._hold_for_pose(now, "next")
             return
+        assert self.pose is not None
         px, py, th = float(self.pose["x"]), float(self.pose["y"]), float(self.pose["theta"])
         while True:
             if self.segment + 1 >= len(self.waypoints):

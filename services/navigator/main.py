@@ -21,9 +21,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
+from common.errors import KinbotError
 from common.service import Context
 
-from .executive import Executive, NavParams
+from .executive import ACTIVE, Executive, NavParams
+from .goalfile import GoalFile
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,9 @@ class NavigatorConfig(NavParams):
     state_rate_hz: float = 4.0  # NavState is published at least this often
     tick_s: float = 0.05  # timers of the executive are checked this often
     plan_query_timeout_s: float = 8.0
+    # the active goal is kept in <state_dir>/navigator-<robot>.json and resumed after a crash;
+    # "" keeps nothing
+    state_dir: str = ""
 
 
 class NavigatorService:
@@ -52,6 +57,30 @@ class NavigatorService:
         self.cmd = self.bus.publisher(self.bus.key("motor/cmd"), "MotionCommand")
         self.state_pub = self.bus.publisher(self.bus.key("nav/state"), "NavState")
         self.path_pub = self.bus.publisher(self.bus.key("path"), "Path")
+        self.goal_file = GoalFile(cfg.state_dir, ctx.robot)
+        self.saved = False  # the goal file holds the active goal
+        self.resumed = 0
+
+    def resume(self) -> None:
+        """Take up the goal a crashed navigator was driving to (before the worker starts)."""
+        try:
+            saved = self.goal_file.load()
+        except KinbotError as e:
+            self.ctx.log.warning("saved goal ignored: %s", e)
+            self.goal_file.clear()
+            return
+        if saved is None:
+            return
+        goal, age_s = saved
+        if age_s >= self.cfg.goal_timeout_s:
+            self.ctx.log.info("saved goal %r is %.0f s old: not resumed", goal.get("id", ""), age_s)
+            self.goal_file.clear()
+            return
+        self.ctx.log.info("resuming goal %s at (%.2f, %.2f), %.1f s old", goal.get("id", ""),
+                          goal["x"], goal["y"], age_s)  # fmt: skip
+        self.ex.on_goal(goal, time.monotonic(), age_s=age_s)
+        self.saved, self.resumed = True, 1
+        self.apply()
 
     def inbound(self, kind: str) -> Any:
         def cb(msg: dict[str, Any], _key: str) -> None:
@@ -73,6 +102,9 @@ class NavigatorService:
                         "goal %s at (%.2f, %.2f)", msg.get("id", ""), msg["x"], msg["y"]
                     )
                     ex.on_goal(msg, now)
+                    if ex.state in ACTIVE:
+                        self.goal_file.save(msg)
+                        self.saved = True
                 elif kind == "pose":
                     ex.on_pose(msg, now)
                 elif kind == "path":
@@ -92,6 +124,9 @@ class NavigatorService:
 
     def apply(self) -> None:
         out = self.ex.take()
+        if self.saved and self.ex.state not in ACTIVE:
+            self.goal_file.clear()  # arrived or failed: nothing to resume
+            self.saved = False
         for c in out.commands:
             self.cmd.put({"stamp_ns": time.time_ns(), **c})
             self.commands_sent += 1
@@ -141,7 +176,13 @@ class NavigatorService:
             state = self.latest["state"]
         return {"state": state, "commands_sent": self.commands_sent,
                 "plan_queries": self.plan_queries, "plan_failures": self.plan_failures,
-                "inbox": self.inbox.qsize()}  # fmt: skip
+                "goals_resumed": self.resumed, "inbox": self.inbox.qsize()}  # fmt: skip
+
+    def shutdown(self) -> None:
+        """A clean stop: the robot stops and the goal is not resumed at the next start."""
+        self.ex.halt()
+        self.apply()
+        self.goal_file.clear()
 
 
 def run(cfg: NavigatorConfig, ctx: Context) -> None:
@@ -155,11 +196,14 @@ def run(cfg: NavigatorConfig, ctx: Context) -> None:
     bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", svc.inbound("map_version"))
     bus.queryable(bus.key("nav/state"), "NavState", svc.nav_state)
     ctx.extra_stats = svc.stats
+    svc.resume()
     worker = threading.Thread(target=svc.loop, name="navigator", daemon=True)
     worker.start()
     ctx.log.info("navigator ready (site %s)", cfg.site)
     ctx.wait()
     worker.join(1.0)
+    if not worker.is_alive():  # the executive is ours now
+        svc.shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any
 
@@ -44,8 +45,11 @@ class Robot:
         self.republished += out.paths
         return out.commands
 
-    def advance(self, dt: float) -> None:
+    def advance(self, dt: float, pose: bool = True) -> None:
+        """Time passes; the localiser (unless `pose` is False) keeps publishing meanwhile."""
         self.now += dt
+        if pose:
+            self.ex.on_pose(self.pose(), self.now)
         self.ex.tick(self.now)
         self.drain()
 
@@ -393,3 +397,118 @@ def test_a_long_straight_is_driven_in_parts_re_aimed_from_the_pose():
         r.run(r.last())
     assert ex.state == "arrived" and math.hypot(r.x - 5.4, r.y) <= 0.1
     assert all(c["magnitude"] <= 250 for c in r.commands if c["kind"] == "forward")
+
+
+def test_no_planner_is_waited_for_with_back_off_until_it_answers():
+    ex = Executive(NavParams(plan_retry_s=0.5, plan_retry_max_s=4.0))
+    r = Robot(ex)
+    start(r, goal(1.0, 0.0))
+    asked = []
+    for _ in range(40):  # 20 s of no planner: every query fails at once
+        if len(r.plans) > len(asked):
+            asked.append(r.now)
+            ex.on_plan_failed(r.plans[-1][0], "kinbot/site/lab/plan: no reply", r.now)
+            r.drain()
+            assert ex.state == "planning" and ex.reason.startswith("waiting for planner")
+        r.advance(0.5)
+    gaps = [round(b - a, 1) for a, b in itertools.pairwise(asked)]
+    assert gaps[:4] == [0.5, 1.0, 2.0, 4.0] and set(gaps[4:]) == {4.0}
+    r.advance(4.0)
+    r.answer_plan([[0, 0], [1, 0]])  # the planner is up at last
+    assert ex.state == "driving" and r.last()["kind"] == "forward"
+    assert ex.nav_state()["reason"] == ""
+
+
+def test_no_map_from_the_planner_is_waited_for_but_no_path_fails():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(1.0, 0.0))
+    r.answer_plan([], status="NO_MAP")
+    assert ex.state == "planning" and "NO_MAP" in ex.reason
+    r.advance(0.6)
+    assert len(r.plans) == 2
+    r.answer_plan([], status="NO_PATH")
+    assert ex.state == "failed" and ex.reason.startswith("NO_PATH")
+
+
+def test_the_goal_deadline_ends_the_wait_for_the_planner():
+    ex = Executive(NavParams(goal_timeout_s=30.0))
+    r = Robot(ex)
+    start(r, goal(1.0, 0.0))
+    while ex.state == "planning":
+        if r.plans:
+            ex.on_plan_failed(r.plans[-1][0], "no reply", r.now)
+        r.advance(0.5)
+    assert ex.state == "failed" and r.now == pytest.approx(30.0)
+    assert "within 30 s" in ex.reason and "waiting for planner" in ex.reason
+    assert r.last()["kind"] == "stop"
+
+
+def test_a_resumed_goal_keeps_its_deadline():
+    ex = Executive(NavParams(goal_timeout_s=30.0))
+    r = Robot(ex)
+    r.feed_pose()
+    ex.on_goal(goal(1.0, 0.0), r.now, age_s=29.0)
+    r.advance(1.1)
+    assert ex.state == "failed"
+
+
+def test_no_pose_while_driving_pauses_the_motion_until_one_comes():
+    ex = Executive(NavParams(pose_timeout_s=1.5))
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [2, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.advance(1.0, pose=False)
+    assert ex.state == "driving"
+    r.advance(0.6, pose=False)  # the localiser is gone
+    assert ex.state == "paused" and r.last()["kind"] == "pause"
+    assert "waiting for a pose" in ex.reason
+    r.motor(fwd["id"], "paused")
+    r.advance(60.0, pose=False)  # not re-planned from an old pose while it is away
+    assert ex.state == "paused" and not [c for c in r.commands if c["kind"] == "stop"]
+    r.feed_pose()
+    assert ex.state == "driving" and r.last()["kind"] == "resume"
+    r.finish(fwd)
+    assert ex.state == "arrived"
+
+
+def test_a_pose_that_comes_back_unlocalised_localises_again():
+    ex = Executive(NavParams(pose_timeout_s=1.5))
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [2, 0]])
+    r.start(r.last())
+    r.advance(2.0, pose=False)
+    assert ex.state == "paused"
+    r.converged = False
+    r.feed_pose()
+    assert ex.state == "localising" and r.last()["kind"] == "stop"
+
+
+def test_no_pose_before_a_motion_waits_instead_of_moving():
+    ex = Executive(NavParams(pose_timeout_s=1.5))
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.advance(2.0, pose=False)
+    r.answer_plan([[0, 0], [2, 0]])
+    assert ex.state == "paused" and not r.commands
+    r.feed_pose()
+    assert ex.state == "driving" and r.last()["kind"] == "forward"
+
+
+def test_a_restarted_motor_gateway_loses_the_motion_and_the_goal_is_replanned():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [2, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.x = 0.8
+    r.advance(0.5)
+    r.motor(0, "idle")  # a new gateway: the firmware watchdog stopped the wheels
+    assert ex.state == "replanning" and "motor gateway restarted" in ex.reason
+    assert r.plans[-1][1]["start"] == [0.8, 0.0]
+    r.answer_plan([[0.8, 0], [2, 0]])
+    assert ex.state == "driving" and r.last()["magnitude"] == 120
