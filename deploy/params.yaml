@@ -6,6 +6,7 @@ recorder:
   flush_interval_s: 1.0
   chunk_size_bytes: 4194304
   compression: zstd
+  stop_drain_s: 2.0
 
 localiser:
   site: lab

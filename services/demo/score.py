@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from common import codec
-from services.recorder.mcapfile import iter_recording
+from services.recorder.mcapfile import iter_recording, log
 
 
 @dataclass
@@ -33,6 +33,7 @@ class Recording:
     collision: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     version: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
     depth: list[float] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # parts not read to their end, one line each
 
 
 SUFFIXES = {"nav/state": "nav", "pose": "pose", "path": "path", "goal": "goal", "obstacle": "obstacle",
@@ -40,8 +41,16 @@ SUFFIXES = {"nav/state": "nav", "pose": "pose", "path": "path", "goal": "goal", 
 
 
 def load(path: Path, robot: str = "r1") -> Recording:
+    """The run in `path` and its later parts; an unfinished part counts up to its last complete
+    chunk and is named in `notes` (and logged once). Raises RecordingError if nothing is
+    readable."""
     rec = Recording()
-    for m in iter_recording(path):
+
+    def note(line: str) -> None:
+        rec.notes.append(line)
+        log.warning("%s", line)
+
+    for m in iter_recording(path, on_note=note):
         t = m.log_time_ns / 1e9
         key = m.key
         if key == f"kinbot/{robot}/depth":

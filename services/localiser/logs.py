@@ -179,9 +179,11 @@ def events_at_stamps(
 def read_mcap(
     path: str | os.PathLike[str], decode: Callable[[bytes], dict[str, Any]], robot: str = "r1"
 ) -> Iterator[ScanEvent]:
-    """Scan events of an MCAP recording (`services.recorder`), in log-time order; `decode` turns
-    a message payload into a dict (`common.codec.decode`). A payload that does not decode, or a
-    recording without any scan or odometry of `robot`, raises LogFormatError."""
+    """Scan events of an MCAP recording (`services.recorder`) and its later parts, in log-time
+    order; `decode` turns a message payload into a dict (`common.codec.decode`). A part whose
+    writer did not finish counts up to its last complete chunk (said once, as a warning). A
+    payload that does not decode, a recording with nothing readable, or one without any scan or
+    odometry of `robot`, raises LogFormatError."""
     from services.recorder.mcapfile import RecordingError, iter_recording
 
     path = Path(path)

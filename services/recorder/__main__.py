@@ -13,7 +13,7 @@ from common import service
 from common.bus import add_bus_args, bus_from_args
 from common.errors import KinbotError
 from services.recorder.mcapfile import RecordingError, recover, summarise
-from services.recorder.record import RecorderConfig, record
+from services.recorder.record import SHUTDOWN_TIMEOUT_S, RecorderConfig, record
 from services.recorder.replay import replay
 
 
@@ -22,17 +22,21 @@ def _cmd_record(args: argparse.Namespace) -> int:
         args.set.append(f"keys={args.keys}")
     return service.run_service(
         "recorder", RecorderConfig, lambda cfg, ctx: record(cfg, ctx, args.out), args,
-        shutdown_timeout_s=10.0,
+        shutdown_timeout_s=SHUTDOWN_TIMEOUT_S,
     )  # fmt: skip
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
     s = summarise(args.file)
+    for note in s["notes"]:
+        print(note, file=sys.stderr)
     if args.json:
         print(json.dumps(s))
         return 0
     print(f"{s['file']}: {s['messages']} messages, {s['duration_s']:.2f} s, {s['chunks']} chunks, "
           f"{s['bytes'] / 1e6:.2f} MB, from {s['recorded_at']} UTC")  # fmt: skip
+    if len(s["parts"]) > 1:
+        print(f"parts: {', '.join(s['parts'])}")
     print(f"schemas: {', '.join(s['schemas']) or '-'}")
     print(f"{'key':<40} {'schema':<16} {'messages':>9} {'rate Hz':>9}")
     for c in s["channels"]:
@@ -50,7 +54,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    summarise(args.file)  # refuse a missing or unfinished file before connecting
+    summarise(args.file)  # refuse a missing or unreadable file before connecting
     bus = bus_from_args(args)
     try:
         n = replay(bus, args.file, stop, args.rate, args.loop, args.start, args.keys, rules)

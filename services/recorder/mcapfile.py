@@ -2,24 +2,33 @@
 
 One channel per key, `message_encoding="msgpack"`, the key's JSON Schema from `schemas/`
 (`encoding="jsonschema"`); log_time = receive time, publish_time = the message's `stamp_ns`.
+A recording is `X.mcap` and its later parts `X.1.mcap`, ... (`recording_parts`); readers take
+the first name, read every part, and read an unfinished part up to its last complete chunk.
 """
 
 from __future__ import annotations
 
+import glob
+import itertools
+import logging
+import struct
 import threading
 import time
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
 from common import codec, schemas
+
+log = logging.getLogger("kinbot.recording")
 
 
 class RecordingError(Exception):
@@ -90,20 +99,158 @@ class Recorded:
     publish_time_ns: int
 
 
-def iter_recording(path: Path, keys: str | None = None) -> Iterator[Recorded]:
-    """Messages of a finished recording in log-time order."""
+def _warn(note: str) -> None:
+    log.warning("%s", note)
+
+
+def recording_parts(path: Path) -> list[Path]:
+    """The files of the recording named `path`, in order: `X.mcap`, then `X.1.mcap`,
+    `X.2.mcap`, ... (a recorder restarted on an existing name writes the next part)."""
+    path = Path(path)
+    numbered = []
+    for p in path.parent.glob(f"{glob.escape(path.stem)}.*{glob.escape(path.suffix)}"):
+        n = p.name[len(path.stem) + 1 : len(p.name) - len(path.suffix)]
+        if n.isdigit():
+            numbered.append((int(n), p))
+    return ([path] if path.exists() else []) + [p for _, p in sorted(numbered)]
+
+
+def create_part(path: Path) -> tuple[Path, IO[bytes]]:
+    """Open the first free part of `path` for writing (`X.mcap`, else `X.1.mcap`, ...);
+    never truncates an existing file."""
+    path = Path(path)
+    for n in itertools.count():
+        p = path if n == 0 else path.with_name(f"{path.stem}.{n}{path.suffix}")
+        try:
+            return p, open(p, "xb")
+        except FileExistsError:
+            continue
+    raise AssertionError("unreachable")
+
+
+@dataclass
+class PartRead:
+    """What reading one file of a recording found."""
+
+    path: Path
+    finished: bool = False  # it has a summary
+    messages: int = 0
+    chunks: int = 0
+    first_ns: int = 0
+    last_ns: int = 0
+    problem: str = ""  # why reading stopped before the end of the data ("" if it did not)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)  # messages per channel id
+
+    def _count(self, m: Message) -> None:
+        if not self.messages:
+            self.first_ns = m.log_time
+        self.first_ns = min(self.first_ns, m.log_time)
+        self.last_ns = max(self.last_ns, m.log_time)
+        self.messages += 1
+        self.counts[m.channel_id] = self.counts.get(m.channel_id, 0) + 1
+
+    def note(self) -> str:
+        """One line about a file not read to its end ("" when it was)."""
+        if self.finished and not self.problem:
+            return ""
+        what = "damaged" if self.finished else "unfinished (writer stopped before the summary)"
+        if self.problem and not self.problem.startswith("truncated"):
+            what += f", {self.problem}"
+        at = (self.last_ns - self.first_ns) / 1e9
+        return (f"{self.path}: {what}; read {self.messages} messages up to the last complete "
+                f"chunk at {at:.1f} s")  # fmt: skip
+
+
+def _damage(e: Exception) -> str:
+    if isinstance(e, (EndOfFile, struct.error)):
+        return "truncated"
+    return f"{type(e).__name__}: {e}".rstrip(": ")
+
+
+def _summary(f: IO[bytes]) -> Summary | None:
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            for _schema, channel, msg in reader.iter_messages(log_time_order=True):
-                if keys is None or key_matches(keys, channel.topic):
-                    yield Recorded(channel.topic, msg.data, msg.log_time, msg.publish_time)
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: no such file") from None
-    except (McapError, ValueError, OSError) as e:
-        raise RecordingError(
-            f"{path}: not a readable MCAP recording ({e}); try `recover`"
-        ) from None
+        s = make_reader(f).get_summary()
+    except Exception:  # noqa: BLE001 - no readable summary: the file is read linearly instead
+        return None
+    return s if s is not None and s.statistics is not None and s.chunk_indexes else None
+
+
+def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
+    """Messages of one file; a finished file in log-time order, an unfinished or damaged one in
+    file order (the recorder's receive order) up to its last complete chunk. Fills `part`."""
+    with open(path, "rb") as f:
+        summary = _summary(f)
+        if summary is not None:
+            part.finished = True
+            part.channels, part.schemas = dict(summary.channels), dict(summary.schemas)
+            part.chunks = len(summary.chunk_indexes)
+            f.seek(0)
+            try:
+                for _schema, channel, m in make_reader(f).iter_messages(log_time_order=True):
+                    part._count(m)
+                    yield channel, m
+            except Exception as e:  # noqa: BLE001 - a damaged chunk ends this file's messages
+                part.problem = _damage(e)
+            return
+        f.seek(0)
+        try:
+            for rec in StreamReader(f, skip_magic=False, emit_chunks=True).records:
+                if isinstance(rec, Chunk):
+                    records = breakup_chunk(rec, validate_crc=True)  # whole or nothing
+                    part.chunks += 1
+                else:
+                    records = [rec]
+                for r in records:
+                    if isinstance(r, Schema):
+                        part.schemas[r.id] = r
+                    elif isinstance(r, Channel):
+                        part.channels[r.id] = r
+                    elif isinstance(r, Message) and r.channel_id in part.channels:
+                        part._count(r)
+                        yield part.channels[r.channel_id], r
+        except Exception as e:  # noqa: BLE001 - any damage ends the file, keeping what came before
+            part.problem = _damage(e)
+
+
+def iter_recording(
+    path: Path, keys: str | None = None, on_note: Callable[[str], None] = _warn
+) -> Iterator[Recorded]:
+    """Messages of a recording and its later parts (`recording_parts`), each part in log-time
+    order. A part whose writer did not finish is read up to its last complete chunk and
+    reported once through `on_note`; only a recording with nothing readable raises."""
+    parts = recording_parts(Path(path))
+    if not parts:
+        raise RecordingError(f"{path}: no such file")
+    match: dict[str, bool] = {}
+    empty: list[str] = []
+    total = 0
+    for p in parts:
+        part = PartRead(p)
+        for channel, m in read_part(p, part):
+            if keys is not None and channel.topic not in match:
+                match[channel.topic] = key_matches(keys, channel.topic)
+            if keys is None or match[channel.topic]:
+                yield Recorded(channel.topic, m.data, m.log_time, m.publish_time)
+        total += part.messages
+        if part.messages == 0 and part.problem:
+            empty.append(f"{p}: {_unreadable(part)}")
+        elif part.note():
+            on_note(part.note())
+    if empty and not total:
+        raise RecordingError("; ".join(empty))
+    for e in empty:
+        on_note(e + " (skipped)")
+
+
+def _unreadable(part: PartRead) -> str:
+    size = part.path.stat().st_size
+    if size == 0:
+        return "empty file"
+    if part.problem.startswith("InvalidMagic") or size < 8:
+        return "not an MCAP recording"
+    return "nothing readable (no complete chunk)"
 
 
 def key_matches(expr: str, key: str) -> bool:
@@ -112,81 +259,88 @@ def key_matches(expr: str, key: str) -> bool:
     return bool(zenoh.KeyExpr(expr).intersects(zenoh.KeyExpr(key)))
 
 
-def salvage(path: Path) -> tuple[list[Schema], list[Channel], list[Message], str]:
-    """Every schema, channel and message of complete records, reading until the damage."""
-    found_schemas: list[Schema] = []
-    channels: list[Channel] = []
-    messages: list[Message] = []
-    why = "end of file"
-    with open(path, "rb") as f:
-        try:
-            for rec in StreamReader(f, skip_magic=False).records:
-                if isinstance(rec, Schema):
-                    found_schemas.append(rec)
-                elif isinstance(rec, Channel):
-                    channels.append(rec)
-                elif isinstance(rec, Message):
-                    messages.append(rec)
-        except Exception as e:  # noqa: BLE001 - any damage ends the salvage, keeping what came before
-            why = f"stopped at damage: {type(e).__name__}: {e}"
-    return found_schemas, channels, messages, why
-
-
 def summarise(path: Path) -> dict[str, Any]:
-    """Channels, schemas, counts, rates and duration, from the summary when it exists."""
-    try:
-        with open(path, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except FileNotFoundError:
-        raise RecordingError(f"{path}: no such file") from None
-    except (McapError, ValueError) as e:
-        raise RecordingError(f"{path}: not an MCAP file ({e})") from None
-    if summary is None or summary.statistics is None:
-        raise RecordingError(f"{path}: no summary (the writer did not finish); run `recover`")
-    st = summary.statistics
-    dur_s = max(0.0, (st.message_end_time - st.message_start_time) / 1e9)
-    chans = []
-    for cid, ch in sorted(summary.channels.items()):
-        n = st.channel_message_counts.get(cid, 0)
-        sch = summary.schemas.get(ch.schema_id)
-        chans.append({"key": ch.topic, "schema": sch.name if sch else "", "messages": n,
-                      "rate_hz": n / dur_s if dur_s > 0 else 0.0})  # fmt: skip
+    """Channels, schemas, counts, rates and duration of a recording and its later parts: from
+    the summary of a finished part, by reading an unfinished one up to its last complete chunk.
+    `notes` has one line per part that was not read to its end."""
+    paths = recording_parts(Path(path))
+    if not paths:
+        raise RecordingError(f"{path}: no such file")
+    parts = []
+    for p in paths:
+        part = PartRead(p)
+        with open(p, "rb") as f:
+            summary = _summary(f)
+        if summary is not None and summary.statistics is not None:
+            st = summary.statistics
+            part.finished, part.chunks = True, st.chunk_count
+            part.channels, part.schemas = dict(summary.channels), dict(summary.schemas)
+            part.counts = dict(st.channel_message_counts)
+            part.messages = st.message_count
+            part.first_ns, part.last_ns = st.message_start_time, st.message_end_time
+        else:
+            for _ in read_part(p, part):
+                pass
+        parts.append(part)
+    bad = [q for q in parts if q.problem and not q.messages]
+    good = [q for q in parts if q not in bad]
+    if not good:
+        raise RecordingError("; ".join(f"{q.path}: {_unreadable(q)}" for q in bad))
+    counts: dict[str, int] = {}
+    schema_of: dict[str, str] = {}
+    for q in good:
+        for cid, ch in q.channels.items():
+            counts[ch.topic] = counts.get(ch.topic, 0) + q.counts.get(cid, 0)
+            sch = q.schemas.get(ch.schema_id)
+            schema_of.setdefault(ch.topic, sch.name if sch else "")
+    timed = [q for q in good if q.messages]
+    start_ns = min((q.first_ns for q in timed), default=0)
+    end_ns = max((q.last_ns for q in timed), default=0)
+    dur_s = max(0.0, (end_ns - start_ns) / 1e9)
+    chans = [{"key": k, "schema": schema_of[k], "messages": n,
+              "rate_hz": n / dur_s if dur_s > 0 else 0.0} for k, n in sorted(counts.items())]  # fmt: skip
     return {
         "file": str(path),
-        "messages": st.message_count,
+        "parts": [str(q.path) for q in parts],
+        "notes": [q.note() for q in good if q.note()]
+        + [f"{q.path}: {_unreadable(q)} (skipped)" for q in bad],
+        "messages": sum(q.messages for q in good),
         "channels": chans,
         "schemas": sorted({c["schema"] for c in chans if c["schema"]}),
         "duration_s": dur_s,
-        "start_ns": st.message_start_time,
-        "chunks": st.chunk_count,
-        "bytes": path.stat().st_size,
-        "recorded_at": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(st.message_start_time / 1e9)),
+        "start_ns": start_ns,
+        "chunks": sum(q.chunks for q in good),
+        "bytes": sum(q.path.stat().st_size for q in parts),
+        "recorded_at": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(start_ns / 1e9)),
     }
 
 
 def recover(broken: Path, out: Path) -> dict[str, Any]:
-    """Write every complete record of `broken` into a new, finished file `out`."""
+    """Write every message of the complete chunks of `broken` into a new, finished file `out`."""
     if not broken.exists():
         raise RecordingError(f"{broken}: no such file")
-    if out.resolve() == broken.resolve():
+    if out.exists() and out.resolve() == broken.resolve():
         raise RecordingError("recover writes a new file: OUT must differ from BROKEN")
-    found_schemas, channels, messages, why = salvage(broken)
+    part = PartRead(broken)
     tmp = out.with_name(out.name + ".tmp")
     with open(tmp, "wb") as f:
         w = Writer(f, compression=CompressionType.ZSTD)
         w.start(profile="", library="kinbot recover")
-        sids = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in found_schemas}
-        cids = {
-            c.id: w.register_channel(
-                c.topic, c.message_encoding, sids.get(c.schema_id, 0), c.metadata
-            )
-            for c in channels
-        }
-        kept = 0
-        for m in messages:
-            if m.channel_id in cids:
-                w.add_message(cids[m.channel_id], m.log_time, m.data, m.publish_time, m.sequence)
-                kept += 1
+        sids: dict[int, int] = {}
+        cids: dict[int, int] = {}
+        for c, m in read_part(broken, part):
+            if c.id not in cids:
+                sch = part.schemas.get(c.schema_id)
+                if sch is not None and sch.id not in sids:
+                    sids[sch.id] = w.register_schema(sch.name, sch.encoding, sch.data)
+                cids[c.id] = w.register_channel(
+                    c.topic, c.message_encoding, sids.get(c.schema_id, 0), c.metadata
+                )
+            w.add_message(cids[c.id], m.log_time, m.data, m.publish_time, m.sequence)
         w.finish()
+    if part.problem and not part.messages:
+        tmp.unlink()
+        raise RecordingError(f"{broken}: {_unreadable(part)}")
     tmp.replace(out)
-    return {"messages": kept, "channels": len(cids), "note": why}
+    return {"messages": part.messages, "channels": len(cids),
+            "note": part.note() or "the file was finished; copied"}  # fmt: skip

@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from common.bus import Bus
-from services.recorder.mcapfile import iter_recording
+from services.recorder.mcapfile import iter_recording, log
 
 
 def remap(key: str, rules: list[tuple[str, str]]) -> str:
@@ -31,11 +31,18 @@ def replay(bus: Bus, path: Path, stop: threading.Event, rate: float = 1.0, loop:
     if stop.wait(settle_s):
         return 0
     sent = 0
+    noted: set[str] = set()
+
+    def note_once(note: str) -> None:  # a looping replay reads the same damage every pass
+        if note not in noted:
+            noted.add(note)
+            log.warning("%s", note)
+
     while not stop.is_set():
         t0_rec: int | None = None
         t0_wall = 0.0
         first = None
-        for m in iter_recording(path, keys):
+        for m in iter_recording(path, keys, note_once):
             if first is None:
                 first = m.log_time_ns
             if m.log_time_ns - first < start_s * 1e9:
