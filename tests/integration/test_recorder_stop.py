@@ -11,6 +11,7 @@ import time
 import numpy as np
 
 from common import codec
+from services.demo.score import load
 from services.recorder.mcapfile import RecordingError, iter_recording, recording_parts, summarise
 from tests.support import PY, bus_args, wait_until
 
@@ -122,6 +123,7 @@ def test_a_restarted_recorder_writes_the_next_part_and_readers_read_all_parts(
     assert n_first >= 50
     assert xs == [float(i) for i in range(n_first)] + [float(i) for i in range(100, 150)]
     assert len(notes) == 1 and "mission.mcap: unfinished" in notes[0], notes
+    assert [g["x"] for _, g in load(out).goal] == xs  # a mission is scored over every part
 
     info = procs(PY, "-m", "services.recorder", "info", str(out))
     assert info.p.wait(60) == 0, info.output()
