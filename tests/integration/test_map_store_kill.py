@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from common.gridmap import OCCUPIED, GridMap, save_map_server
-from services.map_store.store import MapStore, StoreConfig
+from services.map_store.store import MapStore, StoreConfig, patch_cells
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -62,24 +62,37 @@ def run_and_kill(base: Path, state: Path, after: int, every: int) -> list[tuple[
     return acked
 
 
+def patch_xy(version: int) -> tuple[float, float]:
+    """Where the child puts the patch that makes `version` (it counts from the store's version)."""
+    i = version - 1
+    return -0.9 + 0.05 * (i % 90), -0.9 + 0.05 * (i // 90 % 70)
+
+
+def assert_holds_exactly_its_versions(st: MapStore) -> None:
+    """The map is the base plus the patches of versions 1..st.version, nothing more or less."""
+    base = st.base()
+    want = base.occ.copy()
+    for v in range(1, st.version + 1):
+        x, y = patch_xy(v)
+        want.ravel()[patch_cells(base, {"points": [[x, y]]}, st.cfg)] = OCCUPIED
+    assert st.patch_count == st.version
+    assert np.array_equal(st.grid().occ, want)
+
+
 @pytest.mark.parametrize("every", [1000, 3])  # journal only; snapshots mixed in
 def test_acknowledged_patches_survive_sigkill(base, tmp_path, every):
     state = tmp_path / "state"
     acked = run_and_kill(base, state, 40, every)
+    assert [(x, y) for v, x, y in acked] == [pytest.approx(patch_xy(v)) for v, _, _ in acked]
     with MapStore.open(base, state, StoreConfig(snapshot_every=every)) as st:
-        # every acknowledged patch is there; one more may have become durable before the kill
-        assert acked[-1][0] <= st.version <= acked[-1][0] + 1
-        g = st.grid()
-        for _, x, y in acked:
-            ix, iy = g.world_to_cell(x, y)
-            assert g.occ[iy, ix] == OCCUPIED
+        # every acknowledged patch is there; patches applied after the last line read may or
+        # may not have become durable before the kill, but the map matches its version
+        assert st.version >= acked[-1][0]
+        assert_holds_exactly_its_versions(st)
         first = st.version
     # a second life continues the versions, and a second kill loses nothing either
     more = run_and_kill(base, state, 25, every)
     assert more[0][0] == first + 1
     with MapStore.open(base, state, StoreConfig(snapshot_every=every)) as st:
         assert st.version >= more[-1][0]
-        g = st.grid()
-        for _, x, y in acked + more:
-            ix, iy = g.world_to_cell(x, y)
-            assert g.occ[iy, ix] == OCCUPIED
+        assert_holds_exactly_its_versions(st)
