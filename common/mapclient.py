@@ -1,10 +1,14 @@
-"""Fetching a site's map from the map store: `fetch_map(bus, site, robot_radius_m)`.
+"""Fetching a site's map from the map store: `fetch_map(bus, site, robot_radius_m)` asks once,
+`wait_for_map(...)` asks again with back-off until the store answers (it may be late, loading or
+restarting) or `stop` is set.
 
 Used by every service that needs the grid (planner, localiser, obstacle watch, navigator).
 """
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -60,3 +64,28 @@ def fetch_map(bus: Bus, site: str, robot_radius_m: float, timeout_s: float = 2.0
     if not grids:
         raise MapUnavailable("; ".join(problems))
     return max(grids, key=lambda g: g.version)
+
+
+def wait_for_map(
+    bus: Bus,
+    site: str,
+    robot_radius_m: float,
+    stop: threading.Event,
+    timeout_s: float = 2.0,
+    retry_s: float = 0.5,
+    retry_max_s: float = 4.0,
+    on_wait: Callable[[int, MapUnavailable], None] | None = None,
+) -> GridMap | None:
+    """`fetch_map` until it gives a map; between tries `on_wait(try, why)` is called and the
+    pause doubles from `retry_s` up to `retry_max_s`. None once `stop` is set."""
+    pause, tries = retry_s, 0
+    while not stop.is_set():
+        tries += 1
+        try:
+            return fetch_map(bus, site, robot_radius_m, timeout_s)
+        except MapUnavailable as e:
+            if on_wait is not None:
+                on_wait(tries, e)
+        stop.wait(pause)
+        pause = min(2 * pause, retry_max_s)
+    return None

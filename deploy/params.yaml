@@ -20,6 +20,11 @@ localiser:
   blind_after_s: 3.0
   map_timeout_s: 2.0
   map_retry_s: 1.0
+  state_dir: ""
+  save_rate_hz: 2.0
+  resume_max_age_s: 60.0
+  resume_std_xy_m: 0.1
+  resume_std_deg: 3.0
   filter:
     max_range_m: 5.5
     robot_radius_m: 0.27

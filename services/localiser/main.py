@@ -28,10 +28,11 @@ from typing import Any
 from common import service
 from common.errors import ConfigError
 from common.gridmap import GridMap
-from common.mapclient import MapUnavailable, fetch_map
+from common.mapclient import MapUnavailable, wait_for_map
 from common.service import Context
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.odombuf import OdomBuffer, Pose, carry
+from services.localiser.savedpose import PoseFile, SavedPose
 
 
 @dataclass(frozen=True)
@@ -46,16 +47,24 @@ class LocaliserServiceConfig:
     odom_wait_s: float = 0.1  # wait this long for odometry at or after a scan's stamp
     stale_scan_s: float = 0.5  # drop a scan this much older than the newest odometry
     map_timeout_s: float = 2.0  # one map query
-    map_retry_s: float = 1.0  # pause between map queries while the map store does not answer
+    map_retry_s: float = 1.0  # longest pause between map queries (back-off from 0.5 s)
     odom_jump_m: float = 0.5  # a jump this large between two odometry samples is a reset
     blind_after_s: float = 3.0  # no scan filtered for this long: poses say converged=false
     min_hint_std_xy_m: float = 0.02  # a PoseHint spread is raised to at least this
     min_hint_std_deg: float = 1.0
+    # the last converged pose is saved to <state_dir>/localiser-<robot>.json at save_rate_hz;
+    # a restart resumes from it if it is at most resume_max_age_s old ("" saves nothing)
+    state_dir: str = ""
+    save_rate_hz: float = 2.0
+    resume_max_age_s: float = 60.0
+    resume_std_xy_m: float = 0.1  # spread of the resumed particles
+    resume_std_deg: float = 3.0
     filter: LocaliserConfig = field(default_factory=LocaliserConfig)
 
     def __post_init__(self) -> None:
         for name in ("pose_rate_hz", "idle_after_s", "odom_max_gap_s", "map_timeout_s",
-                     "odom_jump_m", "blind_after_s"):  # fmt: skip
+                     "odom_jump_m", "blind_after_s", "save_rate_hz", "resume_std_xy_m",
+                     "resume_std_deg"):  # fmt: skip
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.odom_wait_s < 0 or self.stale_scan_s <= 0 or self.map_retry_s < 0:
@@ -90,7 +99,8 @@ class LocaliserNode:
         self.counts: dict[str, int] = dict.fromkeys(
             ("scans_in", "scans_filtered", "scans_superseded", "scans_stale", "scans_no_odom",
              "scans_failed", "odom_in", "odom_out_of_order", "odom_resets", "hints", "global_restarts", "map_reloads",
-             "poses_filtered", "poses_carried", "poses_blind"), 0)  # fmt: skip
+             "poses_filtered", "poses_carried", "poses_blind", "poses_saved", "resumed"),
+            0)  # fmt: skip
         self.filter_ms_last = 0.0
         self.filter_ms_total = 0.0
         self._logged: set[str] = set()
@@ -103,6 +113,9 @@ class LocaliserNode:
         self.last_pub_s = -math.inf
         self.last_filter_s = time.monotonic()  # last filter step, hint or swap
         self.pub = self.bus.publisher(self.bus.key("pose"), "PoseEstimate")
+        self.pose_file = PoseFile(cfg.state_dir, ctx.robot)
+        self.to_save: SavedPose | None = None  # under pub_lock; written by the saver thread
+        self.resume: SavedPose | None = None  # seeds the filter at the first scan (worker only)
 
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
     def on_odom(self, msg: dict[str, Any], _key: str) -> None:
@@ -189,6 +202,8 @@ class LocaliserNode:
             with self.lock:
                 newest = self.odom.newest()
                 now_epoch, joint = self.epoch, self.joint
+                seq = int(self.last_odom["seq"]) if self.last_odom is not None else -1
+                map_version = self.map_version
             if est is not None:
                 self.base = (est, ref, epoch)
             if self.base is None:
@@ -215,6 +230,11 @@ class LocaliserNode:
             blind = now - self.last_filter_s > self.cfg.blind_after_s
             if blind:  # odometry only: fine to carry, not to be trusted as localised
                 out.update(converged=False, confidence=0.0)
+            elif out["converged"]:
+                at = newest[1] if newest is not None and ref is not None else None
+                self.to_save = SavedPose((out["x"], out["y"], out["theta"]), at,
+                                         seq if at is not None else -1, map_version,
+                                         time.time_ns())  # fmt: skip
             self.pub.put(out)
             self.latest = out
             self.last_pub_s = now
@@ -272,6 +292,8 @@ class LocaliserNode:
                            stamp, cfg.odom_max_gap_s)  # fmt: skip
                 return
         assert self.loc is not None
+        if self.resume is not None:
+            self._resume(self.resume, pose)
         t0 = time.perf_counter()
         try:
             est = self.loc.on_scan(scan, pose)
@@ -287,8 +309,23 @@ class LocaliserNode:
             self.filter_ms_total += ms
         self.publish(est, pose, epoch)
 
+    def _resume(self, rec: SavedPose, odom: Pose) -> None:
+        """Seed the filter from the saved pose, carried by the odometry since (same frame)."""
+        assert self.loc is not None
+        self.resume = None
+        with self.lock:
+            seq = int(self.last_odom["seq"]) if self.last_odom is not None else -1
+        x, y, th = rec.now(odom, seq, self.cfg.odom_jump_m)
+        self.loc.set_pose_hint(x, y, th, self.cfg.resume_std_xy_m,
+                               math.radians(self.cfg.resume_std_deg))  # fmt: skip
+        with self.lock:
+            self.counts["resumed"] += 1
+        self.log.info("resuming from the saved pose x=%.2f y=%.2f theta=%.1f deg (%.1f s old)",
+                      x, y, math.degrees(th), rec.age_s())  # fmt: skip
+
     def _hint(self, hint: dict[str, Any]) -> None:
         assert self.loc is not None
+        self.resume = None  # the user's word wins
         cfg = self.cfg
         self.loc.set_pose_hint(
             float(hint["x"]),
@@ -308,6 +345,7 @@ class LocaliserNode:
 
     def _global(self, msg: dict[str, Any]) -> None:
         assert self.loc is not None
+        self.resume = None
         self.loc.start_global()
         with self.lock:
             self.counts["global_restarts"] += 1
@@ -356,27 +394,54 @@ class LocaliserNode:
             else:
                 self.ctx.wait(period)
 
+    # ---- saver -----------------------------------------------------------------------------
+    def saver(self) -> None:
+        """Write the latest converged pose at most save_rate_hz (off the publishing path: an
+        fsync may take a while on a busy disk)."""
+        written: SavedPose | None = None
+        while not self.ctx.wait(1.0 / self.cfg.save_rate_hz):
+            with self.pub_lock:
+                rec = self.to_save
+            if rec is None or rec is written:
+                continue
+            try:
+                self.pose_file.save(rec)
+            except OSError as e:
+                self.ctx.bus.counters.error("localiser pose file", e)
+                continue
+            written = rec
+            with self.lock:
+                self.counts["poses_saved"] += 1
+
+    def load_saved(self) -> None:
+        """Resume from the saved pose if it is recent, else localise globally (as before)."""
+        rec = self.pose_file.load()
+        if rec is None:
+            return
+        if rec.age_s() > self.cfg.resume_max_age_s:
+            self.log.info("saved pose is %.0f s old (over %.0f s): localising globally",
+                          rec.age_s(), self.cfg.resume_max_age_s)  # fmt: skip
+            return
+        self.resume = rec
+
     # ---- map loader ------------------------------------------------------------------------
     def build(self, grid: GridMap) -> Localiser:
         return Localiser(grid, self.cfg.filter, self.cfg.seed)
 
     def wait_for_map(self) -> GridMap | None:
-        """Query until the map store answers (None once stopped)."""
+        """Query until the map store answers, with back-off (None once stopped)."""
         key = f"kinbot/site/{self.cfg.site}/map"
-        tries = 0
         last_log = -math.inf
-        while self.ctx.running():
-            tries += 1
-            try:
-                return fetch_map(
-                    self.bus, self.cfg.site, self.cfg.filter.robot_radius_m, self.cfg.map_timeout_s
-                )
-            except MapUnavailable as e:
-                if time.monotonic() - last_log >= 5.0:
-                    self.log.info("waiting for the map on %s (%s; try %d)", key, e, tries)
-                    last_log = time.monotonic()
-            self.ctx.wait(self.cfg.map_retry_s)
-        return None
+
+        def waiting(tries: int, e: MapUnavailable) -> None:
+            nonlocal last_log
+            if time.monotonic() - last_log >= 5.0:
+                self.log.info("waiting for the map on %s (%s; try %d)", key, e, tries)
+                last_log = time.monotonic()
+
+        return wait_for_map(self.bus, self.cfg.site, self.cfg.filter.robot_radius_m,
+                            self.ctx.stop, self.cfg.map_timeout_s, min(0.5, self.cfg.map_retry_s),
+                            self.cfg.map_retry_s, waiting)  # fmt: skip
 
     def map_loader(self) -> None:
         while self.ctx.running():
@@ -421,11 +486,14 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
         raise ConfigError(f"map of site {cfg.site!r} not usable: {e}") from None
     ctx.log.info("map version %d loaded (%d x %d cells, %.3f m)", grid.version, grid.shape[1],
                  grid.shape[0], grid.resolution_m)  # fmt: skip
+    node.load_saved()
     threads = [
         threading.Thread(target=node.worker, name="localiser-worker", daemon=True),
         threading.Thread(target=node.ticker, name="localiser-ticker", daemon=True),
         threading.Thread(target=node.map_loader, name="localiser-map", daemon=True),
     ]
+    if node.pose_file.path is not None:
+        threads.append(threading.Thread(target=node.saver, name="localiser-save", daemon=True))
     for t in threads:
         t.start()
     bus.queryable(bus.key("pose"), "PoseEstimate", node.answer_pose)
