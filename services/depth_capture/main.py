@@ -44,6 +44,12 @@ class DepthCaptureConfig:
     scan_band_m: float = 0.06
     scan_beams: int = 0  # 0: one beam per central image column
     sim_queue_frames: int = 4
+    # no frame from the driver for this long withdraws the health token until one comes
+    stale_after_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.stale_after_s > 0:
+            raise ValueError(f"stale_after_s must be > 0, got {self.stale_after_s}")
 
     def camera(self) -> CameraInfo:
         return CameraInfo(self.fx, self.fy, self.cx, self.cy, self.min_range_m, self.max_range_m,
@@ -56,6 +62,7 @@ class Counts:
         self.gaps = 0
         self.dropped = 0
         self.last_seq: int | None = None
+        self.last_frame_s = 0.0  # time.monotonic() of the last frame published
 
     def seen(self, seq: int) -> None:
         if self.last_seq is not None and seq > self.last_seq + 1:
@@ -120,6 +127,9 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
                     depth_pub.put(frame)
                     if cfg.publish_scan:
                         scan_pub.put(depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None))
+                    counts.last_frame_s = time.monotonic()
+                    if not ctx.is_ready():
+                        ctx.ready()
         except DriverError as e:
             ctx.log.error("%s", e)
         except Exception as e:  # noqa: BLE001 - report, then stop like a finished source
@@ -127,10 +137,14 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
         ctx.log.info("source ended after %d frames (%d gaps, %d dropped)", counts.frames, counts.gaps,
                      counts.dropped)  # fmt: skip
 
+    source = f"kinbot/sim/{ctx.robot}/depth" if cfg.driver == "sim" else f"the {cfg.driver} driver"
+    ctx.waiting_for(f"first depth frame from {source}")
     worker = threading.Thread(target=pump, name="depth-pump", daemon=True)
     worker.start()
     while worker.is_alive() and not ctx.wait(0.2):
-        pass
+        age_s = time.monotonic() - counts.last_frame_s
+        if ctx.is_ready() and age_s > cfg.stale_after_s:
+            ctx.not_ready(f"no depth frame from {source} for {age_s:.1f} s")
     ctx.stop.set()
     worker.join(1.0)
 

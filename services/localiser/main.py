@@ -477,9 +477,11 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     node = LocaliserNode(cfg, ctx)
     ctx.extra_stats = node.stats
     bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", node.on_version)
+    ctx.waiting_for(f"map from kinbot/site/{cfg.site}/map")
     grid = node.wait_for_map()
     if grid is None:
         return
+    ctx.waiting_for(f"particle filter built on map version {grid.version}")
     try:
         node.loc = node.build(grid)
     except ValueError as e:
@@ -507,6 +509,7 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     if newer:
         node.reload.set()
     ctx.log.info("localising (site %s)", cfg.site)
+    ctx.ready()  # map loaded, filter built, pose queryable and inputs declared
     ctx.wait()
     with node.wake:
         node.wake.notify_all()

@@ -113,6 +113,7 @@ def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> N
     scfg = StoreConfig(robot_radius_m=cfg.robot_radius_m, snapshot_every=cfg.snapshot_every,
                        max_patch_area_m2=cfg.max_patch_area_m2,
                        max_patch_points=cfg.max_patch_points)  # fmt: skip
+    ctx.waiting_for(f"map {map_path} and its journal in {state_dir} loaded")
     store = MapStore.open(map_path, state_dir, scfg)
     try:
         svc = MapService(store, cfg, ctx)
@@ -123,6 +124,7 @@ def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> N
                      map_path, g.shape[1], g.shape[0], g.resolution_m, g.version, cfg.site,
                      state_dir)  # fmt: skip
         svc.announce("start")
+        ctx.ready()  # map loaded, map and patch queryables declared
         while not ctx.wait(cfg.announce_period_s):
             svc.announce()
     finally:

@@ -149,6 +149,7 @@ class WatchService:
 
 
 def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
+    ctx.waiting_for("the corridor check compiled (numba cache)")
     corridor.warm_up()
     svc = WatchService(cfg, ctx)
     bus = ctx.bus
@@ -162,6 +163,7 @@ def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
     worker = threading.Thread(target=svc.loop, name="obstacle-watch", daemon=True)
     worker.start()
     ctx.log.info("watching kinbot/%s/depth", ctx.robot)
+    ctx.ready()  # compiled, subscribed, worker running (it needs no map)
     ctx.wait()
     svc.frame_ready.set()
     worker.join(1.0)

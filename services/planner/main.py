@@ -199,6 +199,7 @@ class PlannerNode:
                 self.map_changed = True
                 self.counts["map_loads"] += 1
                 self.wake.notify_all()
+            self.ctx.ready()  # compiled, plan queryable declared, map loaded
             h, w = grid.shape
             self.log.info("map version %d loaded (%d x %d cells of %.3f m)", grid.version, w, h,
                           grid.resolution_m)  # fmt: skip
@@ -380,7 +381,9 @@ def _failed(goal_id: str, status: str, message: str, map_version: int = 0) -> di
 
 
 def run(cfg: PlannerConfig, ctx: Context) -> None:
-    warm_up()  # compiled code loaded before the first goal, not during it
+    # compiled code loaded before the plan queryable exists, so no query waits on numba
+    ctx.waiting_for("the planner's compiled code (numba cache)")
+    warm_up()
     node = PlannerNode(cfg, ctx)
     bus = ctx.bus
     bus.subscribe(bus.key("goal"), "Goal", node.on_goal)
@@ -391,6 +394,7 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
     ctx.extra_stats = node.stats
     threads = [threading.Thread(target=node.worker, name="planner-worker", daemon=True),
                threading.Thread(target=node.loader, name="planner-map", daemon=True)]  # fmt: skip
+    ctx.waiting_for(f"map from kinbot/site/{cfg.site}/map")  # the loader says ready()
     for t in threads:
         t.start()
     ctx.log.info("planning for site %s (robot radius %.2f m)", cfg.site, cfg.robot_radius_m)

@@ -105,6 +105,8 @@ class Simulator:
         """`truth` is in the world frame; what is published is in the output frame."""
         x, y, th = self.to_map.apply(truth["x"], truth["y"], truth["theta"])
         self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
+        if not self.ctx.is_ready():  # world loaded, pty open, truth flowing
+            self.ctx.ready()
         hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.actor_time())
         if hits:
             now = time.monotonic()
@@ -135,6 +137,7 @@ class Simulator:
                 break
 
     def run(self) -> None:
+        self.ctx.waiting_for("the firmware pty and the first truth sample")
         port = self.plant.start()
         self.plant.add_truth_callback(self.on_truth)
         self.ctx.extra_stats = lambda: {"frames": self.frames, "collisions": self.collisions,
@@ -162,6 +165,7 @@ def add_run(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def _run(args: argparse.Namespace) -> int:
     def go(cfg: SimConfig, ctx: Context) -> None:
+        ctx.waiting_for(f"world {args.world or cfg.world} loaded")
         Simulator(cfg, ctx, args.world or cfg.world).run()
 
     return service.run_service("sim", SimConfig, go, args)

@@ -123,7 +123,9 @@ def test_localiser_service_end_to_end(router, bus, procs):
     store = MapServer(bus, grid)
     loc.wait_for("localising", 30)
     assert store.requests[0] == {"robot_radius_m": 0.27, "layers": ["occ"]}
-    assert bus.alive("kinbot/r1/health/localiser") == ["kinbot/r1/health/localiser"]
+    assert wait_until(
+        lambda: bus.alive("kinbot/r1/health/localiser") == ["kinbot/r1/health/localiser"], 10
+    )
     poses = Poses(bus)
     player = Player(bus)
 
