@@ -117,3 +117,10 @@ depth_capture:
   publish_scan: true
   scan_band_m: 0.06
   sim_queue_frames: 4
+  stale_after_s: 1.0 # no frame for this long: the health token is withdrawn until one comes
+
+motor_gateway:
+  # auto: the simulator's pty, asked for on kinbot/sim/<robot>/serial until a simulator answers
+  # (never a fall-back device). On hardware name the device here or with --set port=/dev/ttyUSB0
+  port: auto
+  lookup_period_s: 1.0

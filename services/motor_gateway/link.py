@@ -136,6 +136,7 @@ class MotorLink:
         on_odom: OdomCallback | None = None,
     ) -> None:
         self.cfg = config or LinkConfig()
+        self._port = self.cfg.port
         self._on_state = on_state
         self._on_odom = on_odom
         self._lock = threading.Lock()
@@ -171,6 +172,17 @@ class MotorLink:
         self._moving = False
 
     # -- public API (any thread) -------------------------------------------------------
+    @property
+    def port(self) -> str:
+        with self._lock:
+            return self._port
+
+    def set_port(self, port: str) -> None:
+        """Open `port` from the next (re)connect on (a simulator restarted on a new pty); an
+        open port is kept until it is lost. "" opens nothing until a port is set."""
+        with self._lock:
+            self._port = port
+
     def start(self) -> None:
         with self._lock:
             if self._running:
@@ -268,10 +280,12 @@ class MotorLink:
 
     # -- serial --------------------------------------------------------------------------
     def _open(self) -> bool:
+        if not self.port:
+            return False
         try:
-            ser = serial.Serial(self.cfg.port, self.cfg.baudrate, timeout=0.005, write_timeout=1.0)
+            ser = serial.Serial(self.port, self.cfg.baudrate, timeout=0.005, write_timeout=1.0)
         except IO_ERRORS as exc:
-            log.debug("open %s failed: %s", self.cfg.port, exc)
+            log.debug("open %s failed: %s", self.port, exc)
             return False
         with contextlib.suppress(*IO_ERRORS):
             ser.reset_input_buffer()

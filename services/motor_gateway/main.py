@@ -5,8 +5,10 @@
 Input: MotionCommand on `kinbot/<robot>/motor/cmd`. Outputs: MotorState on
 `kinbot/<robot>/motor/state` (on change and every `state_period_s`; also a queryable answering
 the latest) and encoder Odometry on `kinbot/<robot>/odom` (each status poll, ≥ 10 Hz).
-With `port: auto` the simulator's pty is found through `kinbot/sim/<robot>/serial`; without a
-simulator answering, `/dev/ttyUSB0` is used.
+With `port: auto` the simulator's pty is asked for on `kinbot/sim/<robot>/serial` until a
+simulator answers, for as long as the gateway runs (there is no fall-back device: a real one is
+named, `--set port=/dev/ttyUSB0`); a link lost with `auto` asks again, so a simulator restarted
+on another pty is found. Ready (health token) while the port is open and the firmware answers.
 """
 
 from __future__ import annotations
@@ -17,14 +19,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
+from common.errors import BusError
 from common.service import Context
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 
 
 @dataclass(frozen=True)
 class GatewayConfig:
-    port: str = "auto"  # a device path, or auto (the simulator's pty, else /dev/ttyUSB0)
-    auto_wait_s: float = 5.0  # how long `auto` asks the simulator before falling back
+    port: str = "auto"  # a device path (/dev/ttyUSB0), or auto: the simulator's pty, only
+    lookup_period_s: float = 1.0  # auto: pause between questions to a simulator not answering
     baudrate: int = 9600
     reply_timeout_s: float = 0.06
     max_retries: int = 5
@@ -38,21 +41,71 @@ class GatewayConfig:
     track_m: float = 0.36
 
 
-def find_port(cfg: GatewayConfig, ctx: Context) -> str:
+def serial_key(ctx: Context) -> str:
+    return f"kinbot/sim/{ctx.robot}/serial"
+
+
+def ask_simulator(ctx: Context) -> str | None:
+    """The simulator's pty path, or None when no simulator answers."""
+    try:
+        replies = ctx.bus.get(serial_key(ctx), "SerialPort", timeout_s=0.5)
+    except BusError:
+        return None
+    for r in replies:
+        if r.msg is not None:
+            return str(r.msg["path"])
+    return None
+
+
+def find_port(cfg: GatewayConfig, ctx: Context) -> str | None:
+    """`port` as given; with `auto` the simulator's pty, asked for until one answers (None
+    once stopped). Never a device path nobody named."""
     if cfg.port != "auto":
         return cfg.port
-    deadline = time.monotonic() + cfg.auto_wait_s
-    while not ctx.stop.is_set() and time.monotonic() < deadline:
-        for r in ctx.bus.get(f"kinbot/sim/{ctx.robot}/serial", "SerialPort", timeout_s=0.5):
-            if r.msg is not None:
-                return str(r.msg["path"])
-        ctx.wait(0.2)
-    ctx.log.info("no simulator answered on kinbot/sim/%s/serial: using /dev/ttyUSB0", ctx.robot)
-    return "/dev/ttyUSB0"
+    ctx.waiting_for(f"simulator pty on {serial_key(ctx)}")
+    while not ctx.stop.is_set():
+        path = ask_simulator(ctx)
+        if path is not None:
+            ctx.log.info("simulator pty %s (from %s)", path, serial_key(ctx))
+            return path
+        ctx.wait(cfg.lookup_period_s)
+    return None
+
+
+def check_link(
+    cfg: GatewayConfig, ctx: Context, link: MotorLink, state: dict[str, Any], lookup: bool
+) -> None:
+    """Health follows the link; with `auto` a lost link asks the simulator for its pty again
+    (when `lookup`: once per `lookup_period_s`)."""
+    if state["link_ok"]:
+        if not ctx.is_ready():
+            ctx.ready()
+        return
+    if ctx.is_ready():
+        ctx.not_ready(f"serial link lost on {link.port}: {state['reason'] or 'no reply'}")
+    if not lookup:
+        return
+    if cfg.port != "auto":
+        ctx.waiting_for(f"firmware answering on {link.port}")
+        return
+    path = ask_simulator(ctx)
+    if path is None:
+        # a killed simulator leaves its pty name behind, and the next pty may reuse the
+        # number: open nothing until a simulator names its pty again
+        link.set_port("")
+        ctx.waiting_for(f"simulator pty on {serial_key(ctx)}")
+        return
+    if path != link.port:
+        ctx.log.info("simulator pty %s (from %s)", path, serial_key(ctx))
+        link.set_port(path)
+    ctx.waiting_for(f"firmware answering on {path}")
 
 
 def run(cfg: GatewayConfig, ctx: Context) -> None:
     port = find_port(cfg, ctx)
+    if port is None:
+        return
+    ctx.waiting_for(f"firmware answering on {port}")
     lcfg = LinkConfig(port=port, baudrate=cfg.baudrate, reply_timeout_s=cfg.reply_timeout_s,
                       max_retries=cfg.max_retries, poll_moving_s=cfg.poll_moving_s,
                       poll_idle_s=cfg.poll_idle_s, heartbeat_s=cfg.heartbeat_s,
@@ -71,12 +124,18 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
 
     bus.subscribe(bus.key("motor/cmd"), "MotionCommand", on_cmd)
     bus.queryable(bus.key("motor/state"), "MotorState", lambda *_: link.state())
-    ctx.extra_stats = lambda: {"port": port, **vars(link.stats)}
+    ctx.extra_stats = lambda: {"port": link.port, **vars(link.stats)}
     ctx.log.info("serial link on %s at %d baud", port, cfg.baudrate)
     link.start()
+    next_check_s = 0.0
     try:
         while not ctx.wait(cfg.state_period_s):
-            state_pub.put(link.state())
+            state = link.state()
+            state_pub.put(state)
+            lookup = time.monotonic() >= next_check_s
+            if lookup and not state["link_ok"]:
+                next_check_s = time.monotonic() + cfg.lookup_period_s
+            check_link(cfg, ctx, link, state, lookup)
     finally:
         link.stop()  # sends a last stop frame
 
