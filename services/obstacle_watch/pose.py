@@ -55,19 +55,38 @@ class PoseTracker:
     """Map pose now = last localiser pose ⊕ (odometry since that pose arrived).
 
     The localiser may publish at a few Hz and lag; between its poses the odometry (≥ 10 Hz)
-    moves the estimate, so the corridor turns with the robot instead of a pose behind it."""
+    moves the estimate, so the corridor turns with the robot instead of a pose behind it.
 
-    def __init__(self) -> None:
+    A new odom frame (the motor gateway restarted: `seq` goes back, or the pose jumps more than
+    `jump_m` between two samples) is a discontinuity, not motion: the current estimate is kept
+    and carried on from the first sample of the new frame."""
+
+    def __init__(self, jump_m: float = 1.0) -> None:
+        self.jump_m = jump_m
         self._pose: Pose2 | None = None
         self._odom_at_pose: Pose2 | None = None
         self._odom: Pose2 | None = None
+        self._seq = -1
+        self.resets = 0
 
     def on_pose(self, x: float, y: float, theta: float) -> None:
         self._pose = (float(x), float(y), float(theta))
         self._odom_at_pose = self._odom
 
-    def on_odom(self, x: float, y: float, theta: float) -> None:
-        self._odom = (float(x), float(y), float(theta))
+    def on_odom(self, x: float, y: float, theta: float, seq: int | None = None) -> None:
+        new = (float(x), float(y), float(theta))
+        old = self._odom
+        reset = old is not None and (
+            (seq is not None and seq < self._seq)
+            or math.hypot(new[0] - old[0], new[1] - old[1]) > self.jump_m
+        )
+        if reset:
+            self.resets += 1
+            self._pose = self.current()  # the estimate at the end of the old frame
+            self._odom_at_pose = new if self._pose is not None else None
+        self._odom = new
+        if seq is not None:
+            self._seq = seq
 
     def current(self) -> Pose2 | None:
         if self._pose is None:

@@ -128,7 +128,7 @@ class ObstacleWatch:
         self.tracker.on_pose(pose["x"], pose["y"], pose["theta"])
 
     def on_odom(self, odom: dict[str, Any]) -> None:
-        self.tracker.on_odom(odom["x"], odom["y"], odom["theta"])
+        self.tracker.on_odom(odom["x"], odom["y"], odom["theta"], odom.get("seq"))
         self.odom_moving = bool(odom["moving"])
 
     def on_motor(self, state: dict[str, Any]) -> None:

@@ -270,6 +270,19 @@ def test_pose_tracker_moves_the_last_pose_by_the_odometry_since():
     assert t.current() == pytest.approx((1.5, 2.0, 0.2))
 
 
+def test_pose_tracker_takes_a_restarted_odometry_as_a_new_frame_not_as_motion():
+    t = PoseTracker()
+    t.on_odom(5.0, 5.0, 1.0, seq=400)
+    t.on_pose(1.0, 2.0, 0.0)
+    t.on_odom(*compose((5.0, 5.0, 1.0), (0.1, 0.0, 0.0)), seq=401)
+    t.on_odom(0.0, 0.0, 0.0, seq=0)  # the motor gateway restarted: odometry from zero
+    assert t.current() == pytest.approx((1.1, 2.0, 0.0)) and t.resets == 1
+    t.on_odom(0.2, 0.0, 0.0, seq=1)  # motion in the new frame still counts
+    assert t.current() == pytest.approx((1.3, 2.0, 0.0))
+    t.on_odom(0.21, 0.0, 0.0, seq=2)
+    assert t.resets == 1
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_corridor_check_agrees_with_the_numpy_reference(seed):
     rng = np.random.default_rng(seed)
