@@ -200,6 +200,7 @@ def run(cfg: NavigatorConfig, ctx: Context) -> None:
     worker = threading.Thread(target=svc.loop, name="navigator", daemon=True)
     worker.start()
     ctx.log.info("navigator ready (site %s)", cfg.site)
+    ctx.ready()  # subscribed, nav/state answered, worker running
     ctx.wait()
     worker.join(1.0)
     if not worker.is_alive():  # the executive is ours now
