@@ -14,7 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from services.demo.mission import ROOT, MissionSpec, run_mission
+from services.demo.mission import ROOT, MissionError, MissionSpec, run_mission
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -29,7 +29,11 @@ def main(argv: list[str] | None = None) -> int:
     gx, gy = (float(v) for v in args.goal.split(","))
     spec = MissionSpec(world=args.world, goal=(gx, gy), out_dir=args.out, timeout_s=args.timeout,
                        camera_width=args.camera_width)  # fmt: skip
-    res = run_mission(spec)
+    try:
+        res = run_mission(spec)
+    except MissionError as e:
+        print(f"\nmission: not started: {e}", file=sys.stderr)
+        return 1
     s = res.score
     print()
     print(f"mission: {s.outcome}{' (' + s.reason + ')' if s.reason else ''}")
@@ -42,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         f"  localisation RMS    {s.loc_rms_m * 100:8.1f} cm / {s.loc_rms_deg:.2f} deg ({s.loc_samples} poses)"
     )
     print(f"  collisions          {s.collisions:8d}")
+    print(f"  every node ready    {res.ready_s:8.1f} s after the start")
     print(f"  recording           {res.recording}")
     print(f"  report              {res.report}")
     print(f"  log                 {res.log}")

@@ -62,8 +62,10 @@ class MissionResult:
     report: Path | None
     log: Path
     ready_s: float = 0.0  # start to every node ready
-    # node -> (monotonic s of its kill, s until it was ready again or None)
-    recoveries: dict[str, float | None] = field(default_factory=dict)
+    recoveries: dict[str, float | None] = field(default_factory=dict)  # node -> s to ready again
+    faults: list[tuple[str, float]] = field(default_factory=list)  # (node, wall time s of its kill)
+    goal_s: float = 0.0  # wall time the goal was sent (s)
+    answered: dict[str, bool] = field(default_factory=dict)  # declared queryable -> it answered
 
 
 class MissionError(RuntimeError):
@@ -149,7 +151,9 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     stack = stack_for(spec, router, mcap, state, Tee())
     final_map = None
     recoveries: dict[str, float | None] = {}
-    ready_s = 0.0
+    faults: list[tuple[str, float]] = []
+    ready_s, goal_s = 0.0, 0.0
+    answered: dict[str, bool] = {}
     bus: Bus | None = None
     try:
         stack.start()
@@ -160,6 +164,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             raise MissionError(str(e)) from None
         say(f"every node ready after {ready_s:.1f} s")
         bus = _bus(router, spec.robot)
+        answered = probe_answers(stack, bus)
         watch = Watch(bus, spec.robot, spec.quiet)
         while watch.truth is None:
             time.sleep(0.1)
@@ -168,7 +173,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         )
         goal = {"stamp_ns": time.time_ns(), "x": goal_x, "y": goal_y, "id": "demo"}
         bus.publish(f"kinbot/{spec.robot}/goal", "Goal", goal)
-        t_goal = time.monotonic()
+        t_goal, goal_s = time.monotonic(), time.time()
         actors_started = spec.actors_at_x is None
         driven_s, last_tick = 0.0, time.monotonic()
         kills = sorted(spec.kills)
@@ -188,10 +193,12 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             if nav is not None and nav["state"] == "driving":
                 driven_s += now - last_tick
             last_tick = now
-            if kills and driven_s >= kills[0][0] and not killed.get(kills[0][1]):
+            recovering = [n for n in killed if n not in recoveries]
+            if kills and driven_s >= kills[0][0] and not recovering:
                 name = kills.pop(0)[1]
                 _kill(stack, name)
                 killed[name] = now
+                faults.append((name, time.time()))
                 say(f"killed {name} (kill -9) after {driven_s:.1f} s of driving")
             for name, t_kill in list(killed.items()):
                 c = stack.child(name)
@@ -232,7 +239,17 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     except Exception as e:  # noqa: BLE001 - a report that cannot be drawn must not hide the score
         say(f"no report: {e}")
     (mcap.with_suffix(".json")).write_text(json.dumps(sc.as_dict(), indent=2))
-    return MissionResult(sc, mcap, report, log_path, ready_s, recoveries)
+    return MissionResult(sc, mcap, report, log_path, ready_s, recoveries, faults, goal_s, answered)
+
+
+def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
+    """Ask every queryable the graph declares, with no request: any reply (an answer or a
+    refusal of the empty request) shows the node declared it."""
+    out = {}
+    for node in stack.graph.nodes.values():
+        for key in node.keys("answers", stack.readiness.values):
+            out[key] = bool(bus.transport.get(key, None, 2.0))
+    return out
 
 
 def _kill(stack: Stack, name: str) -> None:

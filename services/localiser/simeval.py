@@ -44,8 +44,10 @@ import numpy as np
 
 from common.bus import Bus
 from common.gridmap import FREE, GridMap
-from services.demo.mission import MissionSpec, _bus, ensure_map, free_port
-from services.launch.supervisor import Child, Supervisor
+from services.demo.mission import _bus, free_port
+from services.launch.bringup import Stack
+from services.launch.graph import load_profile
+from services.launch.supervisor import Child
 from services.localiser.odombuf import OdomBuffer
 from services.localiser.simeval_geom import (
     best_heading,
@@ -56,10 +58,10 @@ from services.localiser.simeval_geom import (
     signed_error,
     wrap,
 )
+from services.map_store.default_map import ensure_map
 from services.sim.frames import Rigid2D
 
 ROOT = Path(__file__).resolve().parents[2]
-SERVICES = ["sim", "map_store", "depth_capture", "motor_gateway"]
 
 # tracking routes, world frame: start pose (x, y, theta_deg), then waypoints
 ROUTES: dict[str, tuple[tuple[float, float, float], list[tuple[float, float]]]] = {
@@ -241,8 +243,11 @@ def format_text(res: SimEvalResult) -> str:
 # ---------------------------------------------------------------- processes
 
 
-class Stack:
-    """Router + simulator + services under a supervisor; the localiser started per trial."""
+class SimStack:
+    """The simulator and the services the localiser needs, from the process graph's all-in-one
+    profile; the localiser itself is started per trial (its own seed, no resumed pose)."""
+
+    NODES = ("router", "sim", "map_store", "depth_capture", "motor_gateway")
 
     def __init__(self, spec: SimEvalSpec, map_dir: Path, start: tuple[float, float, float],
                  workdir: Path) -> None:  # fmt: skip
@@ -250,34 +255,29 @@ class Stack:
         self.router = f"tcp/127.0.0.1:{free_port()}"
         self.log_path = workdir / "stack.log"
         self._log = open(self.log_path, "w")
-        py = sys.executable
-        bus = ["--connect", self.router, "--robot", spec.robot]
-        site = ["--set", f"site={spec.site}"]
+        graph = load_profile("all-in-one")
+        self.localiser = graph.nodes["localiser"]
+        for name in [n for n in graph.nodes if n not in self.NODES]:
+            del graph.nodes[name]
+        self.values = {"router": self.router, "robot": spec.robot, "site": spec.site,
+                       "world": spec.world, "map": str(map_dir), "state": str(workdir / "mapstate"),
+                       "recording": str(workdir / "unused.mcap")}  # fmt: skip
         x, y, th = start
-        cmds = {
-            "router": ["-m", "common.router", "--listen", self.router],
-            "sim": ["-m", "services.sim", "run", "--world", spec.world, *bus,
-                    "--set", f"seed={spec.seed}", "--set", f"start_x={x}", "--set", f"start_y={y}",
-                    "--set", f"start_theta={th}", "--set", f"link_path={workdir / 'uart'}",
-                    *spec.sim_args],
-            "map_store": ["-m", "services.map_store", "serve", "--map", str(map_dir),
-                          "--state", str(workdir / "mapstate"), *bus, *site],
-            "depth_capture": ["-m", "services.depth_capture", *bus],
-            "motor_gateway": ["-m", "services.motor_gateway", *bus],
-        }  # fmt: skip
-        self.sup = Supervisor([Child(n, [py, *c]) for n, c in cmds.items()], out=self._log)
-        self.loc_argv = [py, "-m", "services.localiser", "serve", *bus, *site]
+        sim = ["--set", f"seed={spec.seed}", "--set", f"start_x={x}", "--set", f"start_y={y}",
+               "--set", f"start_theta={th}", "--set", f"link_path={workdir / 'uart'}",
+               *spec.sim_args]  # fmt: skip
+        self.stack = Stack(graph, self.values, out=self._log, extra={"sim": sim})
+        self.stack.start()
         self.loc: Child | None = None
-        self._stop = threading.Event()
-        ready = threading.Event()
-        self._runner = threading.Thread(target=self.sup.run, args=(self._stop, ready), daemon=True)
-        self._runner.start()
-        ready.wait(30)
+
+    def wait_ready(self, deadline_s: float) -> None:
+        self.stack.wait_ready(deadline_s)
 
     def start_localiser(self, seed: int) -> None:
         self.stop_localiser()
-        self.loc = Child("localiser", [*self.loc_argv, "--set", f"seed={seed}"])
-        self.sup.start(self.loc)
+        argv = self.localiser.argv(self.values, ["--set", f"seed={seed}"])
+        self.loc = Child("localiser", [sys.executable, *argv])
+        self.stack.sup.start(self.loc)
 
     def stop_localiser(self) -> None:
         c, self.loc = self.loc, None
@@ -294,8 +294,7 @@ class Stack:
 
     def close(self) -> None:
         self.stop_localiser()
-        self._stop.set()
-        self._runner.join(30)
+        self.stack.close()
         self._log.close()
 
 
@@ -586,9 +585,8 @@ class Evaluator:
 
 def prepare_map(spec: SimEvalSpec) -> tuple[Path, Rigid2D]:
     map_dir = spec.map_root / f"{spec.world}-{spec.scan_points // 1000}k"
-    ms = MissionSpec(map_world=spec.world, map_dir=map_dir, scan_points=spec.scan_points,
-                     seed=spec.seed)  # fmt: skip
-    ensure_map(ms, lambda s: None if spec.log is None else print(f"simeval | {s}", file=spec.log))
+    ensure_map(map_dir, lambda s: None if spec.log is None else print(f"simeval | {s}", file=spec.log),
+               spec.world, spec.scan_points, spec.seed)  # fmt: skip
     scan_json = map_dir.parent / f"{map_dir.name}.scan.ply.json"
     return map_dir, Rigid2D.world_to_map(map_dir, scan_json)
 
@@ -629,19 +627,18 @@ def run_simeval(spec: SimEvalSpec) -> SimEvalResult:
     workdir = spec.workdir or Path(tempfile.mkdtemp(prefix=f"kinbot-simeval-{spec.world}-"))
     workdir.mkdir(parents=True, exist_ok=True)
     first = starts[0] if starts else (route[0] if route else (1.0, 1.0, 0.0))
-    stack = Stack(spec, map_dir, first, workdir)
-    bus = _bus(stack.router, spec.robot)
+    stack = SimStack(spec, map_dir, first, workdir)
+    try:
+        stack.wait_ready(300)
+        bus = _bus(stack.router, spec.robot)
+    except BaseException:
+        stack.close()
+        raise
     ev = Evaluator(spec, bus, w2m, grid)
     trials: list[Trial] = []
     kidnaps: list[Trial] = []
     tracking: Tracking | None = None
     try:
-        deadline = time.monotonic() + 90
-        want = {f"kinbot/{spec.robot}/health/{n}" for n in SERVICES}
-        while missing := want - set(bus.alive(f"kinbot/{spec.robot}/health/*", 1.0)):
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"services not up after 90 s: missing {sorted(missing)}")
-            time.sleep(0.5)
         ev.truth_world(30)
         ev.say(f"services up; map {map_dir}, world->map yaw {math.degrees(w2m.yaw):.1f}°")
         for i, start in enumerate(starts):

@@ -9,6 +9,8 @@ import pytest
 
 from services.demo.mission import MissionSpec, run_mission
 from services.demo.score import load, score
+from services.launch.graph import load_profile
+from services.recorder.mcapfile import summarise
 
 pytestmark = pytest.mark.slow
 
@@ -46,11 +48,20 @@ def test_a_person_crossing_stops_the_robot_which_resumes_without_a_patch(site_ma
 
 
 def test_a_box_on_the_path_is_patched_and_driven_around(site_map, tmp_path):
-    _res, sc = mission(site_map, tmp_path, world="worlds/scenario_box.yaml", goal=(8.5, 0.8),
-                       actors_at_x=4.0)  # fmt: skip
+    res, sc = mission(site_map, tmp_path, world="worlds/scenario_box.yaml", goal=(8.5, 0.8),
+                      actors_at_x=4.0)  # fmt: skip
     assert sc.outcome == "arrived", sc
     assert sc.stops >= 1 and sc.map_versions >= 1 and sc.replans >= 1, sc
     assert sc.final_error_m <= 0.10, sc
+    # the graph's contract, from this run: every declared output was recorded (the box makes
+    # the obstacle watch pause the motors), every declared queryable answered
+    graph = load_profile("all-in-one")
+    recorded = {c["key"] for c in summarise(res.recording)["channels"]}
+    values = {"robot": "r1", "site": "lab"}
+    declared = {k for n in graph.nodes.values() for k in n.keys("publishes", values)}
+    declared |= set(graph.nodes["obstacle_watch"].keys("events", values))
+    assert declared - recorded == set(), sorted(declared - recorded)
+    assert res.answered and all(res.answered.values()), res.answered
 
 
 def test_an_unreachable_goal_fails_with_the_planners_reason(site_map, tmp_path):
@@ -62,9 +73,13 @@ def test_an_unreachable_goal_fails_with_the_planners_reason(site_map, tmp_path):
     assert sc.distance_m < 0.05, sc  # it never drove off (a localisation turn is on the spot)
 
 
-def test_depth_capture_killed_mid_drive_stops_the_robot_within_0_6_s(site_map, tmp_path):
-    _res, sc = mission(site_map, tmp_path, world="worlds/default.yaml", goal=(9.0, 0.8),
-                      actors_at_x=None, kill=(1.5, "depth_capture"))  # fmt: skip
+def test_depth_capture_killed_mid_drive_stops_the_robot_within_0_6_s_and_it_drives_on(
+    site_map, tmp_path
+):
+    res, sc = mission(site_map, tmp_path, world="worlds/default.yaml", goal=(9.0, 0.8),
+                      actors_at_x=None, kills=[(1.5, "depth_capture")])  # fmt: skip
     assert sc.stop_after_depth_loss_s is not None, sc
-    assert sc.stop_after_depth_loss_s <= 0.6, sc
-    assert sc.outcome != "arrived"
+    assert sc.stop_after_depth_loss_s <= 0.6, sc  # recorded stamps, not the test's clock
+    assert res.recoveries["depth_capture"] is not None, res.recoveries  # restarted, ready again
+    assert sc.outcome == "arrived", sc
+    assert sc.final_error_m <= 0.10, sc

@@ -1,0 +1,73 @@
+"""Faults survived by a whole mission: every node killed in turn (kill -9, restarted by the
+launcher), the router among them, and a shuffled start order with one core kept busy.
+
+Each is one mission of real processes over a loopback router, scored from its MCAP recording;
+what the robot did around each fault comes from the simulator's truth in that recording
+(services/demo/faults.py), so no bound here reads the test's own clock.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.demo.faults import fault_effects
+from services.demo.mission import MissionSpec, run_mission
+from services.demo.score import load, score
+from tests.support import Proc
+
+pytestmark = pytest.mark.slow
+
+# nodes whose loss leaves the robot without eyes, a pose, a driver or a wheel loop: it must stop
+MUST_STOP = {"depth_capture", "obstacle_watch", "localiser", "navigator", "motor_gateway", "router"}
+KILLED = ["localiser", "planner", "map_store", "obstacle_watch", "navigator", "motor_gateway",
+          "recorder", "depth_capture", "router"]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("maps") / "default"
+
+
+def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and_arrives(
+    site_map, tmp_path
+):
+    # one kill every 2.5 s of driving, each once the node killed before it is ready again
+    kills = [(1.5 + 2.5 * i, name) for i, name in enumerate(KILLED)]
+    spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
+                       world="worlds/default.yaml", goal=(10.5, 3.6), actors_at_x=None,
+                       timeout_s=240.0, kills=kills)  # fmt: skip
+    res = run_mission(spec)
+    rec = load(res.recording)
+    sc = score(rec)
+    effects = fault_effects(rec, res.faults, res.goal_s)
+    for e in effects:
+        e.ready_again_s = res.recoveries.get(e.node)
+    report = "\n".join(e.line() for e in effects)
+    (tmp_path / "faults.txt").write_text(report + "\n")
+    print(report)
+    assert [e.node for e in effects] == KILLED, report
+    assert all(e.ready_again_s is not None for e in effects), report
+    for e in effects:
+        if e.node in MUST_STOP and e.moving:
+            assert e.rest_after_s is not None, report
+    assert sc.collisions == 0, sc
+    assert sc.outcome == "arrived", (sc, report)
+    assert sc.final_error_m <= 0.10, sc
+
+
+def test_a_shuffled_start_with_one_core_busy_still_arrives(site_map, tmp_path):
+    busy = Proc([sys.executable, "-c", "while True: pass"], tmp_path / "busy.log")
+    try:
+        spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
+                           world="worlds/default.yaml", goal=(9.0, 0.8), actors_at_x=None,
+                           timeout_s=240.0, shuffle_seed=7, max_delay_s=10.0)  # fmt: skip
+        res = run_mission(spec)
+    finally:
+        busy.stop()
+    sc = score(load(res.recording))
+    assert sc.collisions == 0, sc
+    assert sc.outcome == "arrived", sc
+    assert sc.final_error_m <= 0.10, sc

@@ -1,0 +1,106 @@
+"""The process graph's contract: every consumed key has its declared producer with the same
+schema, the schemas agree with the keys they name, profiles start in dependency order, and the
+README's key table is the one the graph generates."""
+
+from __future__ import annotations
+
+import importlib.util
+
+import pytest
+
+from common import schemas
+from common.errors import ConfigError
+from services.launch import keytable
+from services.launch.graph import GRAPH, PROFILES, load_graph, load_profile
+
+NODES, SHARED = load_graph()
+VALUES = {"robot": "r7", "site": "lab"}
+
+
+def producers(key: str) -> dict[str, str]:
+    return {n.name: s for n in NODES.values() for k, s in n.outputs().items() if k == key}
+
+
+def answerers(key: str) -> dict[str, str]:
+    return {n.name: s for n in NODES.values() for k, s in n.keys("answers").items() if k == key}
+
+
+def consumed() -> list[tuple[str, str, str, str]]:
+    out = []
+    for n in NODES.values():
+        for kind in ("subscribes", "queries"):
+            out += [(n.name, kind, k, s) for k, s in n.keys(kind).items() if s != "*"]
+    return out
+
+
+@pytest.mark.parametrize(("node", "kind", "key", "schema"), consumed())
+def test_every_consumed_key_has_its_declared_producer_with_the_same_schema(node, kind, key, schema):
+    found = producers(key) if kind == "subscribes" else answerers(key)
+    assert found, f"{node} {kind} {key}, which no node declares"
+    assert set(found.values()) == {schema}, f"{node} {kind} {key} as {schema}; declared {found}"
+    if kind == "subscribes" and len(found) > 1:
+        assert key in SHARED, f"{key} has producers {sorted(found)} but is not in `shared`"
+
+
+def test_a_key_has_exactly_one_producer_unless_it_is_declared_shared():
+    keys = {k for n in NODES.values() for k in n.outputs()}
+    for key in keys:
+        prod = sorted(producers(key))
+        if key in SHARED:
+            assert sorted(SHARED[key]) == prod, (key, prod)
+        else:
+            assert len(prod) == 1, (key, prod)
+
+
+def test_every_declared_schema_exists_and_names_the_keys_it_is_sent_on():
+    for n in NODES.values():
+        for kind in ("publishes", "events", "subscribes", "queries"):
+            for key, name in n.keys(kind, VALUES).items():
+                if name == "*":
+                    continue
+                assert schemas.get(name).name == name
+                assert schemas.for_key(key).name == name, (n.name, kind, key)
+
+
+def test_every_profile_starts_each_node_after_the_nodes_it_needs():
+    profiles = sorted(p.stem for p in PROFILES.glob("*.yaml"))
+    assert {"all-in-one", "split-robot", "split-offboard"} <= set(profiles)
+    used = set()
+    for prof in profiles:
+        g = load_profile(prof)
+        order = [n.name for n in g.start_order()]
+        assert order[0] == "router", prof
+        for i, name in enumerate(order):
+            assert all(order.index(m) < i for m in g.local_needs(g.nodes[name])), (prof, name)
+        for node in g.nodes.values():
+            module = node.cmd[node.cmd.index("-m") + 1]
+            assert importlib.util.find_spec(module) is not None, (prof, node.name, module)
+        used |= set(order)
+    assert used == {n for n, node in NODES.items() if not node.external}
+
+
+def test_all_in_one_runs_every_node_once_and_the_split_profiles_share_them_out():
+    everything = set(load_profile("all-in-one").nodes)
+    robot, offboard = (
+        set(load_profile("split-robot").nodes),
+        set(load_profile("split-offboard").nodes),
+    )
+    assert robot & offboard == {"router"}
+    assert (robot | offboard) == everything
+
+
+def test_a_bad_graph_is_refused_with_the_node_named(tmp_path):
+    bad = tmp_path / "graph.yaml"
+    bad.write_text("nodes:\n  a: {cmd: [-m, x], needs: [ghost]}\n")
+    with pytest.raises(ConfigError, match="a needs ghost"):
+        load_graph(bad)
+    bad.write_text("nodes:\n  a: {cmd: [-m, x], publishes: {}, colour: red}\n")
+    with pytest.raises(ConfigError, match="unknown fields"):
+        load_graph(bad)
+    with pytest.raises(ConfigError, match="no launch profile 'nope'"):
+        load_profile("nope", GRAPH)
+
+
+def test_the_readme_key_table_is_the_one_the_graph_generates():
+    table = keytable.readme_table(keytable.README.read_text())
+    assert table == keytable.markdown(), "run: python -m services.launch.keytable --write"
