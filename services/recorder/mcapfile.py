@@ -144,9 +144,7 @@ class PartRead:
     counts: dict[int, int] = field(default_factory=dict)  # messages per channel id
 
     def _count(self, m: Message) -> None:
-        if not self.messages:
-            self.first_ns = m.log_time
-        self.first_ns = min(self.first_ns, m.log_time)
+        self.first_ns = min(self.first_ns, m.log_time) if self.messages else m.log_time
         self.last_ns = max(self.last_ns, m.log_time)
         self.messages += 1
         self.counts[m.channel_id] = self.counts.get(m.channel_id, 0) + 1
@@ -174,7 +172,7 @@ def _summary(f: IO[bytes]) -> Summary | None:
         s = make_reader(f).get_summary()
     except Exception:  # noqa: BLE001 - no readable summary: the file is read linearly instead
         return None
-    return s if s is not None and s.statistics is not None and s.chunk_indexes else None
+    return s if s is not None and s.statistics is not None else None
 
 
 def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:

@@ -214,3 +214,14 @@ def test_a_file_with_nothing_readable_is_refused_without_a_traceback(site, tmp_p
         load(path)
     assert path.read_bytes() == data[content]  # no reader changes the file
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_a_finished_recording_without_messages_is_read_without_a_note(tmp_path):
+    path = tmp_path / "quiet.mcap"
+    with open(path, "wb") as f:
+        KeyWriter(f).finish()  # a recorder stopped before any sample arrived
+    info = run("services.recorder", "info", str(path))
+    assert info.returncode == 0 and info.stdout.startswith(f"{path}: 0 messages,"), info.stderr
+    assert info.stderr == ""
+    rec = load(path)
+    assert rec.notes == [] and rec.goal == []

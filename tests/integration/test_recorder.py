@@ -38,32 +38,47 @@ def _publish_pattern(bus, n=60):
     return sent
 
 
+PROBE = "kinbot/test/probe"  # published until the recorder writes one: its subscription is routed
+
+
+def _written(bus) -> int:
+    replies = bus.get("kinbot/r1/recorder/stats", "Stats", timeout_s=5.0)
+    return max((r.msg["extra"]["written"] for r in replies if r.msg), default=0)
+
+
 def _start_recorder(procs, router, out, bus):
     rec = procs(PY, "-m", "services.recorder", "record", "--out", str(out), *bus_args(router))
-    rec.wait_for("recording")
-    assert wait_until(lambda: bus.alive("kinbot/r1/health/recorder"))
-    time.sleep(0.3)  # the recorder's subscription reaches the router
+    rec.wait_for("recording", 60)
+    assert wait_until(lambda: bus.alive("kinbot/r1/health/recorder"), 60)
+
+    def probed() -> bool:
+        bus.transport.put(PROBE, codec.encode({"stamp_ns": time.time_ns()}))
+        return _written(bus) > 0
+
+    assert wait_until(probed, 60, 0.1)
     return rec
 
 
 def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, procs, tmp_path):
     out = tmp_path / "run.mcap"
     rec = _start_recorder(procs, router, out, bus)
+    probes = _written(bus)
     sent = _publish_pattern(bus)
-    time.sleep(0.3)
+    assert wait_until(lambda: _written(bus) >= probes + len(sent), 60, 0.1)
     assert rec.stop() == 0
-    recorded = list(iter_recording(out))
+    everything = list(iter_recording(out))
+    recorded = [r for r in everything if r.key != PROBE]
     assert [(r.key, r.payload) for r in recorded] == [(k, p) for k, p, _ in sent]
     assert all(r.publish_time_ns == codec.peek_stamp_ns(r.payload) for r in recorded)
 
     info = summarise(out)
-    assert info["messages"] == len(sent)
-    assert {c["key"]: c["schema"] for c in info["channels"]} == {
+    assert info["messages"] == len(everything) and info["notes"] == []
+    assert {c["key"]: c["schema"] for c in info["channels"]} == {PROBE: "",
         "kinbot/r1/depth": "DepthFrame", "kinbot/r1/goal": "Goal", "kinbot/r1/odom": "Odometry"}  # fmt: skip
     with open(out, "rb") as f:
         summary = make_reader(f).get_summary()
     assert {ch.message_encoding for ch in summary.channels.values()} == {"msgpack"}
-    assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
+    assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}  # the probe has none
 
     # replay onto another robot's keys and compare with what was sent
     rx = open_bus(router)
@@ -77,7 +92,7 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
     rx.subscribe_raw("kinbot/r9/**", on)
     sync(bus, rx)
     rp = procs(PY, "-m", "services.recorder", "replay", str(out), "--remap", "kinbot/r1=kinbot/r9",
-               *bus_args(router))  # fmt: skip
+               "--keys", "kinbot/r1/**", *bus_args(router))  # fmt: skip
     assert rp.p.wait(60) == 0, rp.output()
     assert wait_until(lambda: len(got) == len(sent))
     rx.close()
@@ -104,13 +119,17 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(router, bus, procs, 
     r = procs(PY, "-m", "services.recorder", "recover", str(out), str(fixed))
     assert r.p.wait(30) == 0, r.output()
     with open(fixed, "rb") as f:
-        msgs = [codec.decode(m.data)["x"] for _s, _c, m in make_reader(f).iter_messages()]
+        msgs = [
+            codec.decode(m.data)["x"]
+            for _s, _c, m in make_reader(f).iter_messages(["kinbot/r1/goal"])
+        ]
     assert msgs == [float(k) for k in range(len(msgs))]  # a prefix, in order, nothing torn
     # ~100 messages a second: losing at most about a second
     assert len(msgs) >= sent - 130, (len(msgs), sent)
     info = procs(PY, "-m", "services.recorder", "info", "--json", str(fixed))
     assert info.p.wait(30) == 0
-    assert json.loads(info.output().strip().splitlines()[-1])["messages"] == len(msgs)
+    s = json.loads(info.output().strip().splitlines()[-1])
+    assert {c["key"]: c["messages"] for c in s["channels"]}["kinbot/r1/goal"] == len(msgs)
 
 
 def test_corrupt_and_missing_files_are_refused(procs, tmp_path):
