@@ -50,6 +50,7 @@ class Transport(Protocol):
     def get(self, selector: str, payload: bytes | None, timeout_s: float) -> list[RawReply]: ...
     def token(self, key: str) -> Any: ...
     def alive(self, key: str, timeout_s: float) -> list[str]: ...
+    def watch_alive(self, key: str, cb: Callable[[str, bool], None]) -> Any: ...
     def close(self) -> None: ...
 
 
@@ -256,6 +257,11 @@ class Bus:
     def alive(self, key: str, timeout_s: float = 1.0) -> list[str]:
         return self.transport.alive(key, timeout_s)
 
+    def watch_alive(self, key: str, cb: Callable[[str, bool], None]) -> Any:
+        """`cb(token_key, alive)` when a liveliness token matching `key` appears (True, also for
+        those already there) or goes (False: undeclared, or its process died)."""
+        return self.transport.watch_alive(key, cb)
+
     def close(self) -> None:
         self.transport.close()
 
@@ -335,6 +341,12 @@ class ZenohTransport:
             if r.ok
         ]
 
+    def watch_alive(self, key: str, cb: Callable[[str, bool], None]) -> Any:
+        def on_sample(s: zenoh.Sample) -> None:
+            cb(str(s.key_expr), s.kind == zenoh.SampleKind.PUT)
+
+        return self.session.liveliness().declare_subscriber(key, on_sample, history=True)
+
     def close(self) -> None:
         if not self._closed:
             self._closed = True
@@ -356,6 +368,7 @@ class MemoryTransport:
         self._subs: list[tuple[zenoh.KeyExpr, RawCallback]] = []
         self._queryables: list[tuple[zenoh.KeyExpr, RawQueryHandler]] = []
         self._tokens: list[str] = []
+        self._watchers: list[tuple[zenoh.KeyExpr, Callable[[str, bool], None]]] = []
         self._lock = threading.Lock()
 
     def put(self, key: str, payload: bytes, express: bool = True) -> None:
@@ -392,7 +405,24 @@ class MemoryTransport:
     def token(self, key: str) -> Any:
         with self._lock:
             self._tokens.append(key)
+        self._tell(key, True)
         return _MemoryToken(self, key)
+
+    def watch_alive(self, key: str, cb: Callable[[str, bool], None]) -> Any:
+        ke = zenoh.KeyExpr(key)
+        with self._lock:
+            self._watchers.append((ke, cb))
+            now = [t for t in self._tokens if zenoh.KeyExpr(t).intersects(ke)]
+        for t in now:
+            cb(t, True)
+        return (key, cb)
+
+    def _tell(self, key: str, alive: bool) -> None:
+        ke = zenoh.KeyExpr(key)
+        with self._lock:
+            cbs = [cb for k, cb in self._watchers if k.intersects(ke)]
+        for cb in cbs:
+            cb(key, alive)
 
     def alive(self, key: str, timeout_s: float) -> list[str]:
         ke = zenoh.KeyExpr(key)
@@ -411,8 +441,11 @@ class _MemoryToken:
 
     def undeclare(self) -> None:
         with self._t._lock:
-            if self.key in self._t._tokens:
+            gone = self.key in self._t._tokens
+            if gone:
                 self._t._tokens.remove(self.key)
+        if gone:
+            self._t._tell(self.key, False)
 
 
 def memory_bus(robot: str = "r1", transport: MemoryTransport | None = None) -> Bus:

@@ -122,7 +122,14 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
         except CommandError as e:
             ctx.log.warning("refused command %s: %s", msg, e)
 
+    def on_navigator(key: str, alive: bool) -> None:
+        # the navigator died or stopped: no motion it started may go on without it
+        if not alive and link.state()["state"] in ("moving", "paused"):
+            ctx.log.warning("%s gone: stopping the motion under way", key)
+            link.command("stop")
+
     bus.subscribe(bus.key("motor/cmd"), "MotionCommand", on_cmd)
+    bus.watch_alive(bus.key("health/navigator"), on_navigator)
     bus.queryable(bus.key("motor/state"), "MotorState", lambda *_: link.state())
     ctx.extra_stats = lambda: {"port": link.port, **vars(link.stats)}
     ctx.log.info("serial link on %s at %d baud", port, cfg.baudrate)

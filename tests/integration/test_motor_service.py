@@ -1,6 +1,7 @@
 """Simulator + motor gateway as real processes: MotionCommands on the bus move the plant."""
 
 import math
+import signal
 import threading
 import time
 
@@ -80,3 +81,22 @@ def test_pause_stops_and_resume_finishes(bus, robot):
     time.sleep(0.3)
     t1 = seen["truth"][-1]
     assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.5) <= 0.012 * 2
+
+
+def test_a_motion_is_stopped_when_the_navigator_dies(bus, robot, router, procs):
+    seen = robot
+    nav = procs(PY, "-m", "services.navigator", *bus_args(router), "--set", "site=lab")
+    assert wait_until(lambda: bus.alive("kinbot/r1/health/navigator"), 60)
+    t0 = dict(seen["truth"][-1])
+    bus.publish(
+        "kinbot/r1/motor/cmd", "MotionCommand", {"id": 9, "kind": "forward", "magnitude": 300}
+    )
+    assert wait_until(lambda: seen["state"][-1]["state"] == "moving", 10)
+    nav.signal(signal.SIGKILL)  # no clean shutdown: only its session disappears
+    assert wait_until(lambda: seen["state"][-1]["state"] == "stopped", 10), seen["state"][-1]
+    time.sleep(0.5)
+    p1 = dict(seen["truth"][-1])
+    time.sleep(1.0)
+    p2 = dict(seen["truth"][-1])
+    assert math.hypot(p2["x"] - p1["x"], p2["y"] - p1["y"]) < 0.005  # standing
+    assert math.hypot(p2["x"] - t0["x"], p2["y"] - t0["y"]) < 2.9  # far short of the 3 m asked
