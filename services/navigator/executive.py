@@ -321,7 +321,10 @@ class Executive:
             why = (self.obstacle or {}).get("reason") or "paused by the obstacle watch"
             self._enter("paused", now, why)
         elif st == "stopped" and not self._stopping:
-            self._fail(now, f"motion stopped: {ms.get('reason', '')}".rstrip(": "))
+            # not our stop (the gateway stops a motion when it loses sight of the navigator,
+            # e.g. across a router restart): the robot stands, plan again from where it is
+            self.motion = None
+            self._replan(now, f"motion stopped: {ms.get('reason', '')}".rstrip(": "))
 
     def on_map_version(self, msg: dict[str, Any], now: float) -> None:
         self.map_version = max(self.map_version, int(msg["version"]))

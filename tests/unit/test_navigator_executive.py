@@ -512,3 +512,16 @@ def test_a_restarted_motor_gateway_loses_the_motion_and_the_goal_is_replanned():
     assert r.plans[-1][1]["start"] == [0.8, 0.0]
     r.answer_plan([[0.8, 0], [2, 0]])
     assert ex.state == "driving" and r.last()["magnitude"] == 120
+
+
+def test_a_stop_the_navigator_did_not_send_replans_from_where_the_robot_stands():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [2, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.x = 0.5
+    r.feed_pose()
+    r.motor(fwd["id"], "stopped", "stop")
+    assert ex.state == "replanning" and r.plans[-1][1]["start"] == [0.5, 0.0]
