@@ -32,3 +32,7 @@ fi
 if [ -f firmware/Makefile ]; then
   make -s -C firmware lib
 fi
+
+# every numba function compiled into its cache now, so no service compiles at start (a stamp
+# makes this a no-op when no compiled source changed)
+.venv/bin/python -m services.warm
