@@ -5,7 +5,7 @@ import threading
 import cv2
 import numpy as np
 
-from tests.support import PY, DATA, bus_args, open_bus, sync, wait_until
+from tests.support import DATA, PY, bus_args, open_bus, sync, wait_until
 
 TUM = DATA / "tum_pair"
 
@@ -65,3 +65,39 @@ def test_missing_folder_is_a_clear_error(router, procs, tmp_path):
               "--set", f"folder={tmp_path / 'nope'}")  # fmt: skip
     assert p.p.wait(30) == 2
     assert "no such folder" in p.output()
+
+
+def test_sim_driver_health_follows_the_frames(router, bus, procs):
+    """Not ready before the first frame; withdrawn after `stale_after_s` without one; back with
+    the next frame."""
+    import time
+
+    health = "kinbot/r1/health/depth_capture"
+    p = procs(PY, "-m", "services.depth_capture", *bus_args(router),
+              "--set", "stale_after_s=0.5")  # fmt: skip
+
+    def stats():
+        replies = bus.get("kinbot/r1/depth_capture/stats", "Stats", timeout_s=2.0)
+        return next((r.msg for r in replies if r.msg is not None), None)
+
+    first = "first depth frame from kinbot/sim/r1/depth"
+    assert wait_until(lambda: (s := stats()) is not None and s["waiting_for"] == first, 60)
+    assert not stats()["ready"]
+    assert bus.alive(health) == []
+    ex = {"stamp_ns": 1, "frame_id": "cam", "width": 64, "height": 48, "fx": 52.5, "fy": 52.5,
+          "cx": 31.5, "cy": 23.5, "min_range_m": 0.5, "max_range_m": 5.5,
+          "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+    seq = [0]
+
+    def frame() -> bool:
+        seq[0] += 1
+        bus.publish("kinbot/sim/r1/depth", "DepthFrame",
+                    dict(ex, seq=seq[0], depth_mm=np.full((48, 64), 1500, np.uint16)))  # fmt: skip
+        return bus.alive(health, 0.2) == [health]
+
+    assert wait_until(frame, 60, step_s=0.05), p.output()  # frames flowing: ready
+    assert wait_until(lambda: bus.alive(health, 0.2) == [], 60), p.output()  # frames stop
+    st = stats()
+    assert not st["ready"] and "no depth frame from kinbot/sim/r1/depth" in st["waiting_for"], st
+    time.sleep(0.2)
+    assert wait_until(frame, 60, step_s=0.05), p.output()  # frames again: ready again
