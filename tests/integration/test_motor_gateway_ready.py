@@ -41,6 +41,8 @@ def test_gateway_started_before_the_simulator_becomes_ready_and_drives(
     assert not healthy(bus)
 
     start_sim(procs, router, tmp_path / "uart")
+    sim_health = "kinbot/r1/health/sim"  # world loaded, pty open, truth flowing
+    assert wait_until(lambda: bus.alive(sim_health) == [sim_health], 60)
     assert wait_until(lambda: healthy(bus), 60), gw.output()
     st = stats(bus)
     assert st["ready"] and st["waiting_for"] == "" and st["extra"]["port"] == str(tmp_path / "uart")

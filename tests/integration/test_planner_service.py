@@ -22,7 +22,7 @@ from services.planner.costmap import clearance_m
 from services.planner.lineofsight import touched_cells
 from services.planner.main import PlannerConfig
 from services.planner.pathcheck import first_blocked, remaining_path
-from tests.support import PY, DATA, bus_args, wait_until
+from tests.support import DATA, PY, bus_args, wait_until
 
 SITE = "lab"
 SHIPPED = config.load(PlannerConfig, "planner")  # the parameters the service runs with
@@ -174,6 +174,9 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     paths = Paths(bus)
     planner = start_planner(procs, router)
     planner.wait_for("waiting for the map", 20)
+    (st,) = bus.get("kinbot/r1/planner/stats", "Stats")  # compiled, but no map: not ready
+    assert not st.msg["ready"] and st.msg["waiting_for"] == f"map from kinbot/site/{SITE}/map"
+    assert bus.alive("kinbot/r1/health/planner") == []
 
     # no map yet: a goal gets NO_MAP, and so does a query
     no_map = send_goal(bus, paths, goal("g1", *pts["goal"]))
@@ -186,6 +189,7 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     store = MapServer(bus, grid)
     planner.wait_for("map version 1 loaded", 20)
     assert store.requests[0] == {"robot_radius_m": RADIUS_M, "layers": ["occ"]}
+    assert wait_until(lambda: bus.alive("kinbot/r1/health/planner") == ["kinbot/r1/health/planner"])
     assert wait_until(lambda: (p := paths.latest("g1")) is not None and p["status"] == "NO_POSE")
     no_pose = paths.latest("g1")
     assert no_pose is not None and no_pose["map_version"] == 1 and "pose" in no_pose["message"]
