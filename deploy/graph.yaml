@@ -4,7 +4,9 @@
 # arguments; `make up`, `make demo`, the simulator evaluation, the scenario tests and the README's
 # key table all come from this one file (services/launch/graph.py).
 #
-# In commands: {router} {robot} {site} {world} {map} {state} {recording} are filled by the launcher.
+# In commands: {router} {robot} {site} {world} {map} {recording} are filled by the launcher;
+# {state} is the run's state folder (the map store's patches, the localiser's last pose, the
+# navigator's goal).
 # Keys: {robot} and {site} as above. A node is ready when it holds kinbot/<robot>/health/<name>
 # (`ready: health`, the default) or, for the router, when its port accepts connections.
 # `events:` lists outputs that appear only when something happens (an obstacle, a patch): the
@@ -46,7 +48,7 @@ nodes:
       kinbot/sim/{robot}/control: SimControl
 
   map_store:
-    cmd: [-m, services.map_store, serve, --map, "{map}", --state, "{state}", --set, "site={site}"]
+    cmd: [-m, services.map_store, serve, --map, "{map}", --state, "{state}/map", --set, "site={site}"]
     needs: [router]
     publishes:
       kinbot/site/{site}/map/version: MapVersion
@@ -77,7 +79,8 @@ nodes:
       kinbot/{robot}/motor/state: MotorState
 
   localiser:
-    cmd: [-m, services.localiser, serve, --set, "site={site}"]
+    # resumes from its last pose after a crash (state_dir)
+    cmd: [-m, services.localiser, serve, --set, "site={site}", --set, "state_dir={state}/localiser"]
     needs: [map_store]
     queries:
       kinbot/site/{site}/map: Map
@@ -125,7 +128,8 @@ nodes:
       kinbot/site/{site}/map/patch: PatchReply
 
   navigator:
-    cmd: [-m, services.navigator, --set, "site={site}"]
+    # resumes its goal after a crash (state_dir)
+    cmd: [-m, services.navigator, --set, "site={site}", --set, "state_dir={state}/navigator"]
     needs: [planner, localiser, motor_gateway, obstacle_watch]
     subscribes:
       kinbot/{robot}/goal: Goal

@@ -11,6 +11,7 @@ box placed on it, then prints a summary, writes the MCAP recording and a PNG rep
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -29,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     gx, gy = (float(v) for v in args.goal.split(","))
     spec = MissionSpec(world=args.world, goal=(gx, gy), out_dir=args.out, timeout_s=args.timeout,
                        camera_width=args.camera_width)  # fmt: skip
+    # SIGTERM unwinds like Ctrl-C, so every node is stopped and the recording finalised
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         res = run_mission(spec)
     except MissionError as e:

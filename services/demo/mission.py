@@ -131,7 +131,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     router = f"tcp/127.0.0.1:{free_port()}"
     stamp = time.strftime("%Y%m%d-%H%M%S")
     mcap = spec.out_dir / f"mission-{stamp}.mcap"
-    state = spec.out_dir / f"mapstate-{stamp}"
+    state = spec.out_dir / f"state-{stamp}"
     log_path = spec.out_dir / f"mission-{stamp}.log"
     log = open(log_path, "w")
 

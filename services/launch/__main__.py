@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
         ensure_map(Path(args.map), lambda text: print(f"{'launch':>14} | {text}"))
     stamp = time.strftime("%Y%m%d-%H%M%S")
     values = {"router": args.router, "robot": args.robot, "site": args.site, "world": args.world,
-              "map": args.map, "state": f"{args.runs}/mapstate", "runs": args.runs,
+              "map": args.map, "state": f"{args.runs}/state", "runs": args.runs,
               "recording": f"{args.runs}/up-{stamp}.mcap"}  # fmt: skip
     if args.only:
         keep = {*args.only, "router"}

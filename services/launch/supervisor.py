@@ -119,8 +119,8 @@ class Supervisor:
     def _report(self) -> None:
         waits = self.pending()
         for c in self.not_ready():
-            if not c.started_once or time.monotonic() - c.started_at < self.report_every_s / 2:
-                continue
+            if c.proc is None or time.monotonic() - c.started_at < self.report_every_s / 2:
+                continue  # not started, waiting for its restart, or only just started
             what = self.why(c) or "its health token"
             blocked = [n for n, needs in waits.items() if c.name in needs]
             by = f" (needed by {', '.join(blocked)})" if blocked else ""

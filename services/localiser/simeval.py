@@ -260,7 +260,7 @@ class SimStack:
         for name in [n for n in graph.nodes if n not in self.NODES]:
             del graph.nodes[name]
         self.values = {"router": self.router, "robot": spec.robot, "site": spec.site,
-                       "world": spec.world, "map": str(map_dir), "state": str(workdir / "mapstate"),
+                       "world": spec.world, "map": str(map_dir), "state": str(workdir / "state"),
                        "recording": str(workdir / "unused.mcap")}  # fmt: skip
         x, y, th = start
         sim = ["--set", f"seed={spec.seed}", "--set", f"start_x={x}", "--set", f"start_y={y}",
@@ -275,7 +275,8 @@ class SimStack:
 
     def start_localiser(self, seed: int) -> None:
         self.stop_localiser()
-        argv = self.localiser.argv(self.values, ["--set", f"seed={seed}"])
+        # each trial starts from nothing: no pose resumed from the trial before
+        argv = self.localiser.argv(self.values, ["--set", f"seed={seed}", "--set", "state_dir="])
         self.loc = Child("localiser", [sys.executable, *argv])
         self.stack.sup.start(self.loc)
 
@@ -672,7 +673,7 @@ def run_simeval(spec: SimEvalSpec) -> SimEvalResult:
     finally:
         bus.close()
         stack.close()
-        shutil.rmtree(workdir / "mapstate", ignore_errors=True)
+        shutil.rmtree(workdir / "state", ignore_errors=True)
     return SimEvalResult(spec.world, spec.seed, trials, kidnaps, tracking,
                          time.monotonic() - t_start, str(stack.log_path))  # fmt: skip
 

@@ -205,7 +205,7 @@ def bench_store(tmp: Path) -> None:
 
 def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
     """MapPatch query → PatchReply through a router and the map store service (durable)."""
-    from tests.support import PY, DATA, Proc, free_port, open_bus
+    from tests.support import DATA, PY, Proc, free_port, open_bus
 
     section("map store service: patch round trip over the bus (reply after fsync)")
     ep = f"tcp/127.0.0.1:{free_port()}"

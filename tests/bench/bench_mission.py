@@ -15,7 +15,10 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import signal
 import statistics
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -181,21 +184,30 @@ def obstacle_response(trials: int) -> None:
         )
 
 
-def missions(n: int) -> None:
-    times, errs, replans, ratio = [], [], [], []
+def missions(n: int) -> bool:
+    """`make demo`'s mission n times; False if any run did not arrive."""
+    times, errs, replans, ratio, ready = [], [], [], [], []
     for _ in range(n):
         res = run_mission(
             MissionSpec(quiet=True, out_dir=Path(tempfile.mkdtemp(prefix="kinbot-bench-")))
         )
         s = res.score
-        if s.outcome != "arrived":
-            print(f"  mission {s.outcome}: {s.reason}")
+        ready.append(res.ready_s)
+        if not s.ok():
+            print(f"  mission {s.outcome}: {s.reason} (collisions {s.collisions})")
             continue
         times.append(s.time_s)
         errs.append(s.final_error_m)
         replans.append(s.replans)
         ratio.append(s.time_s / (s.path_length_m / CRUISE_MPS))
-    record("mission: arrived", len(times), "runs", f"of {n}")
+    record(
+        "mission: success rate",
+        100.0 * len(times) / n,
+        "%",
+        f"{len(times)} of {n} arrived, target 100 %",
+    )
+    record("mission: start to every node ready (median)", statistics.median(ready), "s",
+           f"max {max(ready):.1f} s over {n} runs")  # fmt: skip
     if times:
         record("mission: time to goal (median)", statistics.median(times), "s",
                f"path length / cruise speed ({CRUISE_MPS} m/s) x {statistics.median(ratio):.2f}")  # fmt: skip
@@ -211,14 +223,62 @@ def missions(n: int) -> None:
             "plans",
             "box on the path: >= 1",
         )
+    return len(times) == n
 
 
-def main() -> None:
+def make_up_ready(runs: int) -> bool:
+    """`make up` (python -m services.launch) to "every node ready", quiet and with one core
+    kept busy, side by side; then Ctrl-C to every node stopped."""
+    quiet, loaded, stops = [], [], []
+    for i in range(2 * runs):
+        busy = i % 2 == 1
+        with tempfile.TemporaryDirectory() as d:
+            tmp = Path(d)
+            hog = Proc([PY, "-c", "while True: pass"], tmp / "hog.log") if busy else None
+            up = Proc([PY, "-m", "services.launch", "--router", f"tcp/127.0.0.1:{free_port()}",
+                       "--runs", str(tmp)], tmp / "up.log")  # fmt: skip
+            try:
+                up.wait_for("every node ready after", 300)
+                line = next(x for x in up.output().splitlines() if "every node ready after" in x)
+                (loaded if busy else quiet).append(float(line.rsplit("after", 1)[1].split()[0]))
+                t0 = time.monotonic()
+                up.signal(signal.SIGINT)
+                up.p.wait(60)
+                stops.append(time.monotonic() - t0)
+            except (AssertionError, subprocess.TimeoutExpired) as e:
+                print(f"  make up did not come up: {e}")
+            finally:
+                up.stop()
+                if hog is not None:
+                    hog.stop()
+    if quiet:
+        ref = (
+            f"one core busy: {statistics.median(loaded):.1f} s"
+            if loaded
+            else "one core busy: never"
+        )
+        record("make up: start to every node ready (median)", statistics.median(quiet), "s", ref)
+    if stops:
+        record(
+            "make up: Ctrl-C to every node stopped (max)",
+            max(stops),
+            "s",
+            "stop budgets: 12 s recorder, 5 s others",
+        )
+    return len(quiet) == runs and len(loaded) == runs
+
+
+def main() -> int:
     section("obstacle response (sim + depth capture + motor gateway + obstacle watch)")
     obstacle_response(int(os.environ.get("KINBOT_BENCH_TRIALS", "20")))
+    section("bring-up (make up)")
+    up_ok = make_up_ready(int(os.environ.get("KINBOT_BENCH_UPS", "2")))
     section("missions (make demo's mission)")
-    missions(int(os.environ.get("KINBOT_BENCH_MISSIONS", "3")))
+    ok = missions(int(os.environ.get("KINBOT_BENCH_MISSIONS", "3")))
+    if not (ok and up_ok):
+        print("some runs failed: see above")
+    return 0 if ok and up_ok else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

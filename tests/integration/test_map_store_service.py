@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED, load_map_server
-from tests.support import PY, DATA, bus_args, wait_until
+from tests.support import DATA, PY, bus_args, wait_until
 
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 BOX = [[20.0, 20.0], [20.6, 20.0], [20.6, 20.6], [20.0, 20.6]]

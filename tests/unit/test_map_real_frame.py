@@ -19,7 +19,6 @@ ROOT = Path(__file__).resolve().parents[2]
 FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
 
-
 @pytest.fixture(scope="module")
 def frame():
     cloud = read_cloud(FRAME)

@@ -18,7 +18,6 @@ ROOT = Path(__file__).resolve().parents[2]
 FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
 
-
 @pytest.fixture(scope="module")
 def leveled():
     """(depth image, geometry, floor inliers): the frame as a depth image of a camera whose
