@@ -53,3 +53,13 @@ def bus(router: str) -> Iterator[Bus]:
     b = open_bus(router)
     yield b
     b.close()
+
+
+@pytest.fixture(scope="session")
+def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The default world's map, built once per session from a 1 M-point raw scan (missions and
+    bring-up tests share it)."""
+    from services.map_store.default_map import ensure_map
+
+    return ensure_map(tmp_path_factory.mktemp("maps") / "default", lambda _s: None,
+                      scan_points=1_000_000)  # fmt: skip

@@ -254,6 +254,8 @@ def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
 
 def _kill(stack: Stack, name: str) -> None:
     c = stack.child(name)
-    if c.proc is not None and c.proc.poll() is None:
-        c.proc.kill()
+    p = c.proc
+    if p is not None and p.poll() is None:
         c.ready_at = None  # ready again once its restart holds the token
+        p.kill()
+        p.wait()

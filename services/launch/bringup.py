@@ -55,6 +55,7 @@ class Readiness:
         self._bus: Bus | None = None
         self._alive: set[str] = set()
         self._polled = 0.0
+        self._asked = 0.0  # when the latest answered poll was asked (monotonic s)
         self._lock = threading.Lock()
 
     def bus(self) -> Bus | None:
@@ -71,10 +72,12 @@ class Readiness:
         """Health token names, polled at most every 0.5 s."""
         with self._lock:
             if time.monotonic() - self._polled >= 0.5:
+                asked = time.monotonic()
                 bus = self.bus()
                 if bus is not None:
                     keys = bus.alive(f"kinbot/{self.robot}/health/*", 1.0)
                     self._alive = {k.rsplit("/", 1)[-1] for k in keys}
+                    self._asked = asked
                 self._polled = time.monotonic()
             return set(self._alive)
 
@@ -82,7 +85,9 @@ class Readiness:
         node = self.graph.nodes[c.name]
         if node.ready == "listening":
             return listening(self.router)
-        return c.name in self.alive()
+        alive = self.alive()
+        # a token seen before this start may be the killed process's, not yet withdrawn
+        return c.name in alive and self._asked > c.started_at
 
     def why(self, c: Child) -> str:
         node = self.graph.nodes[c.name]

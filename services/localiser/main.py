@@ -283,6 +283,11 @@ class LocaliserNode:
             newest = self.odom.newest()
             epoch = self.epoch
             pose = self.odom.at(stamp, round(cfg.odom_max_gap_s * 1e9))
+            # a reset while this scan waited for odometry: `pose` is in the new frame, so the
+            # filter must take it as its new reference, not as motion from the old frame
+            if self.rebase:
+                self.rebase = False
+                self._rebase()
             if newest is not None and newest[0] - stamp > cfg.stale_scan_s * 1e9:
                 self.counts["scans_stale"] += 1
                 return

@@ -9,7 +9,6 @@ what the robot did around each fault comes from the simulator's truth in that re
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import pytest
 
@@ -24,11 +23,6 @@ pytestmark = pytest.mark.slow
 MUST_STOP = {"depth_capture", "obstacle_watch", "localiser", "navigator", "motor_gateway", "router"}
 KILLED = ["localiser", "planner", "map_store", "obstacle_watch", "navigator", "motor_gateway",
           "recorder", "depth_capture", "router"]  # fmt: skip
-
-
-@pytest.fixture(scope="module")
-def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return tmp_path_factory.mktemp("maps") / "default"
 
 
 def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and_arrives(

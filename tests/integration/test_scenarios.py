@@ -15,12 +15,6 @@ from services.recorder.mcapfile import summarise
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The default world's map, built once from a 1 M-point raw scan."""
-    return tmp_path_factory.mktemp("maps") / "default"
-
-
 def mission(site_map: Path, tmp_path: Path, **kw):  # type: ignore[no-untyped-def]
     spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
                        timeout_s=150.0, **kw)  # fmt: skip
