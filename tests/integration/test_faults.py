@@ -21,6 +21,7 @@ pytestmark = pytest.mark.slow
 
 # nodes whose loss leaves the robot without eyes, a pose, a driver or a wheel loop: it must stop
 MUST_STOP = {"depth_capture", "obstacle_watch", "localiser", "navigator", "motor_gateway", "router"}
+STOP_WITHIN_S = 3.5  # the navigator's pose timeout (1.5 s) or a lost link, then braking, with margin
 KILLED = ["localiser", "planner", "map_store", "obstacle_watch", "navigator", "motor_gateway",
           "recorder", "depth_capture", "router"]  # fmt: skip
 
@@ -44,9 +45,9 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
     print(report)
     assert [e.node for e in effects] == KILLED, report
     assert all(e.ready_again_s is not None for e in effects), report
-    for e in effects:
+    for e in effects:  # recorded time: the simulator's truth, not this test's clock
         if e.node in MUST_STOP and e.moving:
-            assert e.rest_after_s is not None, report
+            assert e.rest_after_s is not None and e.rest_after_s <= STOP_WITHIN_S, report
     assert sc.collisions == 0, sc
     assert sc.outcome == "arrived", (sc, report)
     assert sc.final_error_m <= 0.10, sc
