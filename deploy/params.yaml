@@ -100,6 +100,7 @@ navigator:
   plan_retry_max_s: 4.0
   goal_timeout_s: 600.0
   pose_timeout_s: 1.5
+  watch_timeout_s: 1.0
   robot_radius_m: 0.30
   start_snap_tolerance_m: 0.25
   map_wait_s: 5.0

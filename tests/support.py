@@ -39,7 +39,8 @@ class Proc:
         )  # fmt: skip
 
     def output(self) -> str:
-        self._log.flush()
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors="replace")
 
     def wait_for(self, text: str, timeout_s: float = 20.0) -> None:

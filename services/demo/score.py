@@ -155,18 +155,25 @@ def score(rec: Recording) -> MissionScore:
 
 
 def _stop_after_depth_loss(rec: Recording, t_goal: float, t_end: float) -> float | None:
-    """Seconds from the last depth frame to the last movement of the robot (truth), if the
-    depth stream ended more than 1 s before the recording did."""
-    if not rec.depth or not rec.truth or rec.depth[-1] < t_goal:
+    """Seconds from the last depth frame before the first loss of depth (no frame for more than
+    1 s after the goal, or the stream's end) to the robot's last movement (truth) before frames
+    came back."""
+    if not rec.depth or not rec.truth:
         return None
-    t_lost = rec.depth[-1]
-    if rec.truth[-1][0] - t_lost < 1.0:
+    frames = [t for t in rec.depth if t >= t_goal]
+    ends = [*frames[1:], rec.truth[-1][0]]
+    lost = next(((t, t_back) for t, t_back in zip(frames, ends, strict=True) if t_back - t > 1.0),
+                None)  # fmt: skip
+    if lost is None:
         return None
+    t_lost, t_back = lost
     last_move = t_lost
     prev = truth_at(rec.truth, t_lost)
     for t, s in rec.truth:
         if t <= t_lost:
             continue
+        if t >= t_back:
+            break
         if prev is not None and math.hypot(s["x"] - prev["x"], s["y"] - prev["y"]) > 1e-3:
             last_move = t
         prev = s

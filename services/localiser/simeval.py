@@ -263,7 +263,8 @@ class SimStack:
                        "world": spec.world, "map": str(map_dir), "state": str(workdir / "state"),
                        "recording": str(workdir / "unused.mcap")}  # fmt: skip
         x, y, th = start
-        sim = ["--set", f"seed={spec.seed}", "--set", f"start_x={x}", "--set", f"start_y={y}",
+        # truth in the world frame: the evaluator maps it itself (w2m)
+        sim = ["--set", "map_frame=", "--set", f"seed={spec.seed}", "--set", f"start_x={x}", "--set", f"start_y={y}",
                "--set", f"start_theta={th}", "--set", f"link_path={workdir / 'uart'}",
                *spec.sim_args]  # fmt: skip
         self.stack = Stack(graph, self.values, out=self._log, extra={"sim": sim})

@@ -59,6 +59,9 @@ class NavParams:
     goal_timeout_s: float = 600.0  # a goal not reached this long after it came fails
     # no pose this long while the robot moves: pause the motion until a pose comes again
     pose_timeout_s: float = 1.5
+    # no ObstacleEvent this long while the robot moves (the obstacle watch is gone): pause the
+    # motion until the watch reports a clear corridor again
+    watch_timeout_s: float = 1.0
     robot_radius_m: float = 0.27  # sent with plan requests
     # a robot stopped a little inside the inflated border (drift, a patch just ahead) still
     # gets a plan: it starts from the nearest navigable cell this close
@@ -102,6 +105,7 @@ class Executive:
         self.segment = 0
         self.pose: dict[str, Any] | None = None
         self.pose_s = -1e18
+        self.obstacle_s = -1e18  # when the latest ObstacleEvent came
         self.motion: Motion | None = None
         self.obstacle: dict[str, Any] | None = None
         self.map_version = -1
@@ -273,7 +277,7 @@ class Executive:
         self._wait_planner(now, reason)
 
     def on_obstacle(self, event: dict[str, Any], now: float) -> None:
-        self.obstacle = event
+        self.obstacle, self.obstacle_s = event, now
         st = event["state"]
         paused_moving = self.state == "paused" and self._resume_to in MOVING
         if st == "static" and (self.state in MOVING or paused_moving):
@@ -347,6 +351,11 @@ class Executive:
         if st in MOVING and m is not None and m.done_s is None and self._pose_stale(now):
             self._send("pause")  # the robot must not drive blind while the localiser is away
             self._hold_for_pose(now, "resume")
+            return
+        if st in MOVING and m is not None and m.done_s is None and self._watch_stale(now, m.sent_s):
+            self._send("pause")  # nor while nobody watches the corridor
+            self._resume_to = st
+            self._enter("paused", now, "waiting for the obstacle watch")
             return
         if st == "localising" and self.motion is None and now - self._since >= p.localise_wait_s:
             if self._pose_stale(now):
@@ -426,6 +435,9 @@ class Executive:
         self.reason = f"waiting for planner: {reason}".rstrip(": ")
         self._plan_next_s = now + self._plan_backoff_s
         self._plan_backoff_s = min(2 * self._plan_backoff_s, self.p.plan_retry_max_s)
+
+    def _watch_stale(self, now: float, since: float) -> bool:
+        return now - max(self.obstacle_s, since) > self.p.watch_timeout_s
 
     def _pose_stale(self, now: float) -> bool:
         return self.pose is None or now - self.pose_s > self.p.pose_timeout_s

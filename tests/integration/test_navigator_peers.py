@@ -113,7 +113,7 @@ def test_navigator_waits_for_a_late_planner_then_drives(router, procs):
     w = World(router)
     nav = navigator(procs, router)
     goal = {"x": 3.0, "y": 1.0, "tolerance_m": 0.1, "id": "late"}
-    assert w.send_goal_until(goal, lambda: w.last_state()["goal_id"] == "late")
+    assert w.send_goal_until(goal, lambda: w.last_state().get("goal_id") == "late")
     # no planner for a while: the goal is not failed, NavState names what it waits for
     assert wait_until(lambda: "waiting for planner" in w.last_state()["reason"], 30)
     time.sleep(6.0)  # several back-off rounds (0.5 s doubling to 4 s)

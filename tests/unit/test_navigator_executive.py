@@ -32,6 +32,7 @@ class Robot:
         self.commands: list[dict[str, Any]] = []
         self.plans: list[tuple[int, dict[str, Any]]] = []
         self.republished: list[dict[str, Any]] = []
+        self.watch_state = "clear"  # what the obstacle watch keeps reporting
 
     def pose(self) -> dict:
         return {"stamp_ns": 1, "x": self.x, "y": self.y, "theta": self.theta,
@@ -45,11 +46,14 @@ class Robot:
         self.republished += out.paths
         return out.commands
 
-    def advance(self, dt: float, pose: bool = True) -> None:
-        """Time passes; the localiser (unless `pose` is False) keeps publishing meanwhile."""
+    def advance(self, dt: float, pose: bool = True, watch: bool = True) -> None:
+        """Time passes; the localiser (unless `pose` is False) and the obstacle watch (unless
+        `watch` is False, repeating its last state) keep publishing meanwhile."""
         self.now += dt
         if pose:
             self.ex.on_pose(self.pose(), self.now)
+        if watch:
+            self.ex.on_obstacle(self.obstacle_event(self.watch_state), self.now)
         self.ex.tick(self.now)
         self.drain()
 
@@ -62,10 +66,14 @@ class Robot:
                           "travelled": 0, "target": 0, "link_ok": link_ok}, self.now)  # fmt: skip
         self.drain()
 
+    def obstacle_event(self, state: str, distance_m: float = 0.7) -> dict[str, Any]:
+        return {"stamp_ns": 1, "blocked": state in ("blocked", "static", "stale"),
+                "distance_m": distance_m, "segment": 0, "points": 100, "state": state,
+                "reason": ""}  # fmt: skip
+
     def obstacle(self, state: str, distance_m: float = 0.7) -> None:
-        self.ex.on_obstacle({"stamp_ns": 1, "blocked": state in ("blocked", "static", "stale"),
-                             "distance_m": distance_m, "segment": 0, "points": 100,
-                             "state": state, "reason": ""}, self.now)  # fmt: skip
+        self.watch_state = state
+        self.ex.on_obstacle(self.obstacle_event(state, distance_m), self.now)
         self.drain()
 
     def start(self, cmd: dict[str, Any]) -> None:
@@ -469,6 +477,27 @@ def test_no_pose_while_driving_pauses_the_motion_until_one_comes():
     r.advance(60.0, pose=False)  # not re-planned from an old pose while it is away
     assert ex.state == "paused" and not [c for c in r.commands if c["kind"] == "stop"]
     r.feed_pose()
+    assert ex.state == "driving" and r.last()["kind"] == "resume"
+    r.finish(fwd)
+    assert ex.state == "arrived"
+
+
+def test_no_obstacle_event_while_driving_pauses_the_motion_until_the_watch_is_back():
+    ex = Executive(NavParams(watch_timeout_s=1.0))
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [2, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.advance(0.9, watch=False)
+    assert ex.state == "driving"
+    r.advance(0.2, watch=False)  # the obstacle watch is gone: nobody watches the corridor
+    assert ex.state == "paused" and r.last()["kind"] == "pause"
+    assert "waiting for the obstacle watch" in ex.reason
+    r.motor(fwd["id"], "paused")
+    r.advance(5.0, watch=False)
+    assert ex.state == "paused" and r.last()["kind"] == "pause"
+    r.obstacle("clear")  # a restarted watch reports the corridor clear
     assert ex.state == "driving" and r.last()["kind"] == "resume"
     r.finish(fwd)
     assert ex.state == "arrived"
