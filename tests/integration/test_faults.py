@@ -21,7 +21,8 @@ pytestmark = pytest.mark.slow
 
 # nodes whose loss leaves the robot without eyes, a pose, a driver or a wheel loop: it must stop
 MUST_STOP = {"depth_capture", "obstacle_watch", "localiser", "navigator", "motor_gateway", "router"}
-STOP_WITHIN_S = 3.5  # the navigator's pose timeout (1.5 s) or a lost link, then braking, with margin
+# the navigator's pose timeout (1.5 s), its watch timeout (1.0 s) or a lost link, then braking
+STOP_WITHIN_S = 3.5
 KILLED = ["localiser", "planner", "map_store", "obstacle_watch", "navigator", "motor_gateway",
           "recorder", "depth_capture", "router"]  # fmt: skip
 
