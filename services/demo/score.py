@@ -154,15 +154,18 @@ def score(rec: Recording) -> MissionScore:
     )  # fmt: skip
 
 
+LOSS_S = 0.5  # no depth frame this long is a loss (the obstacle watch's own staleness bound)
+
+
 def _stop_after_depth_loss(rec: Recording, t_goal: float, t_end: float) -> float | None:
     """Seconds from the last depth frame before the first loss of depth (no frame for more than
-    1 s after the goal, or the stream's end) to the robot's last movement (truth) before frames
+    LOSS_S after the goal, or the stream's end) to the robot's last movement (truth) before frames
     came back."""
     if not rec.depth or not rec.truth:
         return None
     frames = [t for t in rec.depth if t >= t_goal]
     ends = [*frames[1:], rec.truth[-1][0]]
-    lost = next(((t, t_back) for t, t_back in zip(frames, ends, strict=True) if t_back - t > 1.0),
+    lost = next(((t, t_back) for t, t_back in zip(frames, ends, strict=True) if t_back - t > LOSS_S),
                 None)  # fmt: skip
     if lost is None:
         return None

@@ -42,8 +42,8 @@ def test_make_up_starts_every_node_after_its_needs_and_stops_them_all_cleanly(si
             assert at(f"launch | {need} ready after") < ready, (node.name, need)
         assert any(f"{node.name:>14} | stopped (0) in" in line for line in lines), node.name
     # stopped in reverse order: the navigator first, the recorder last before the router
-    assert at("     navigator | stopped") < at("   motor_gateway | stopped")
-    assert at("      recorder | stopped") > max(at(f"{n:>14} | stopped") for n in graph.nodes
+    assert at(f"{'navigator':>14} | stopped") < at(f"{'motor_gateway':>14} | stopped")
+    assert at(f"{'recorder':>14} | stopped") > max(at(f"{n:>14} | stopped") for n in graph.nodes
                                                   if n not in ("recorder", "router"))  # fmt: skip
     (recording,) = runs.glob("up-*.mcap")
     info = summarise(recording)
