@@ -314,9 +314,9 @@ class Executive:
         if ms["command_id"] != m.id:
             return
         if st == "done" and m.done_s is None:
+            # done while paused (the target was reached while braking): the gateway still holds
+            # every further motion until a resume, so stay paused; the resume moves on
             m.done_s = now
-            if self.state == "paused":
-                self._enter(self._resume_to, now)
             if self.state == "localising":
                 self.motion = None
                 self._since = now

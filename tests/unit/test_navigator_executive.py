@@ -274,6 +274,26 @@ def test_stale_depth_keeps_the_robot_paused_until_frames_come_back():
     assert ex.state == "driving" and r.last()["kind"] == "resume"
 
 
+def test_a_motion_done_while_paused_waits_for_the_watch_before_the_next_one():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(2.0, 0.0))
+    r.answer_plan([[0, 0], [1, 0], [2, 0]])
+    fwd = r.last()
+    r.start(fwd)
+    r.obstacle("blocked", 0.6)
+    r.motor(fwd["id"], "paused")  # the watch paused it just as the segment ends
+    r.x += fwd["magnitude"] / 100
+    r.motor(fwd["id"], "done")
+    r.advance(2.0)
+    # the gateway holds every motion until a resume: none may be sent (its ack would never come)
+    assert ex.state == "paused" and r.commands == [fwd], r.commands
+    r.obstacle("clear", 0.0)
+    assert r.last()["kind"] == "resume"
+    r.advance(1.0)
+    assert ex.state in ("turning", "driving") and r.last()["kind"] in ("forward", "left", "right")
+
+
 def test_localising_turns_then_drives_then_plans_once_converged():
     ex = Executive(NavParams(localise_wait_s=2.0))
     r = Robot(ex, converged=False)
