@@ -481,43 +481,32 @@ def test_a_resumed_goal_keeps_its_deadline():
     assert ex.state == "failed"
 
 
-def test_no_pose_while_driving_pauses_the_motion_until_one_comes():
-    ex = Executive(NavParams(pose_timeout_s=1.5))
+@pytest.mark.parametrize(("silent", "after_s", "why", "away_s"), [
+    ("pose", 1.5, "waiting for a pose", 60.0),  # no re-plan from an old pose while it is away
+    ("watch", 1.0, "waiting for the obstacle watch", 5.0),
+])  # fmt: skip
+def test_a_silent_peer_while_driving_pauses_the_motion_until_it_is_back(
+    silent, after_s, why, away_s
+):
+    ex = Executive(NavParams(pose_timeout_s=1.5, watch_timeout_s=1.0))
     r = Robot(ex)
     start(r, goal(2.0, 0.0))
     r.answer_plan([[0, 0], [2, 0]])
     fwd = r.last()
     r.start(fwd)
-    r.advance(1.0, pose=False)
+    quiet = {silent: False}  # the localiser or the obstacle watch is gone
+    r.advance(after_s - 0.1, **quiet)
     assert ex.state == "driving"
-    r.advance(0.6, pose=False)  # the localiser is gone
+    r.advance(0.2, **quiet)
     assert ex.state == "paused" and r.last()["kind"] == "pause"
-    assert "waiting for a pose" in ex.reason
+    assert why in ex.reason
     r.motor(fwd["id"], "paused")
-    r.advance(60.0, pose=False)  # not re-planned from an old pose while it is away
+    r.advance(away_s, **quiet)
     assert ex.state == "paused" and not [c for c in r.commands if c["kind"] == "stop"]
-    r.feed_pose()
-    assert ex.state == "driving" and r.last()["kind"] == "resume"
-    r.finish(fwd)
-    assert ex.state == "arrived"
-
-
-def test_no_obstacle_event_while_driving_pauses_the_motion_until_the_watch_is_back():
-    ex = Executive(NavParams(watch_timeout_s=1.0))
-    r = Robot(ex)
-    start(r, goal(2.0, 0.0))
-    r.answer_plan([[0, 0], [2, 0]])
-    fwd = r.last()
-    r.start(fwd)
-    r.advance(0.9, watch=False)
-    assert ex.state == "driving"
-    r.advance(0.2, watch=False)  # the obstacle watch is gone: nobody watches the corridor
-    assert ex.state == "paused" and r.last()["kind"] == "pause"
-    assert "waiting for the obstacle watch" in ex.reason
-    r.motor(fwd["id"], "paused")
-    r.advance(5.0, watch=False)
-    assert ex.state == "paused" and r.last()["kind"] == "pause"
-    r.obstacle("clear")  # a restarted watch reports the corridor clear
+    if silent == "pose":
+        r.feed_pose()
+    else:
+        r.obstacle("clear")  # a restarted watch reports the corridor clear
     assert ex.state == "driving" and r.last()["kind"] == "resume"
     r.finish(fwd)
     assert ex.state == "arrived"
