@@ -169,10 +169,3 @@ class Stack:
         else:
             self.sup.stop_all()
         self.readiness.close()
-
-    def __enter__(self) -> Stack:
-        self.start()
-        return self
-
-    def __exit__(self, *_exc: object) -> None:
-        self.close()
