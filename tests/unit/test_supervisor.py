@@ -34,3 +34,32 @@ def test_prefixes_restarts_crashes_and_stops_everything():
     assert "        steady | up" in text and "        steady | stopped" in text
     assert once.restarts == 0 and "          once | exited (0)" in text
     assert steady.proc.poll() is not None
+
+
+def test_a_child_starts_once_its_needs_are_ready_and_a_late_one_is_reported_by_name():
+    out = io.StringIO()
+    sleeper = [sys.executable, "-c", "import time\ntime.sleep(60)"]
+    ready = {"map_store": False}
+    store = Child("map_store", sleeper)
+    planner = Child("planner", sleeper, needs=["map_store"])
+    sup = Supervisor([store, planner], out=out, ready=lambda c: ready.get(c.name, True),
+                     why=lambda c: "map from kinbot/site/lab/map", report_every_s=0.4)  # fmt: skip
+    stop = threading.Event()
+    t = threading.Thread(target=sup.run, args=(stop,))
+    t.start()
+    try:
+        deadline = time.monotonic() + 30
+        while "map_store not ready after" not in out.getvalue() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        text = out.getvalue()
+        assert "waiting for map from kinbot/site/lab/map (needed by planner)" in text, text
+        assert planner.proc is None and not sup.all_ready.is_set()  # not started before its need
+        ready["map_store"] = True
+        assert sup.all_ready.wait(30), out.getvalue()
+        assert planner.proc is not None and "planner ready after" in out.getvalue()
+    finally:
+        stop.set()
+        t.join(30)
+    waves = out.getvalue().splitlines()
+    stopped = [line.split("|")[0].strip() for line in waves if "| stopped" in line]
+    assert stopped == ["planner", "map_store"]  # reverse order: the dependent first
