@@ -179,7 +179,7 @@ class _Steps:
             unit="pt",
             unit_scale=True,
             file=sys.stderr,
-            disable=not self.progress,
+            disable=True if not self.progress else None,  # None: no bars into a log (not a tty)
             leave=True,
             dynamic_ncols=True,
         )

@@ -28,7 +28,10 @@ def _cmd_scan(args: argparse.Namespace) -> int:
     world = load_world(args.world)
     cfg = ScanConfig(n_points=args.points, seed=args.seed, width=args.width)
     t0 = time.perf_counter()
-    with tqdm(desc=f"scanning {world.name}", unit="view", disable=args.quiet) as bar:
+    # disable=None: no bar when stderr is not a terminal (a log file, the launcher)
+    with tqdm(
+        desc=f"scanning {world.name}", unit="view", disable=True if args.quiet else None
+    ) as bar:
 
         def progress(i: int, total: int) -> None:
             bar.total = max(total, i)
