@@ -61,7 +61,7 @@ def test_build_from_ply_with_stored_gravity(scan, tmp_path):
     assert "gravity (ply header)" in r.stdout
     for step in ("voxel", "outliers", "plane", "cluster", "total"):
         assert step in r.stdout  # the table of steps
-    assert "voxel" in r.stderr and "%" in r.stderr  # progress bars on stderr
+    assert "%|" not in r.stderr  # no progress bars when stderr is not a terminal (a log)
     m = load_map_folder(out)
     t = np.array(m.meta["transform"]) @ pose
     s = score_map(m.grid, room.truth_grid(), t)
