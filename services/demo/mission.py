@@ -196,8 +196,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             recovering = [n for n in killed if n not in recoveries]
             if kills and driven_s >= kills[0][0] and not recovering:
                 name = kills.pop(0)[1]
-                _kill(stack, name)
-                killed[name] = now
+                killed[name] = _kill(stack, name)
                 faults.append((name, time.time()))
                 say(f"killed {name} (kill -9) after {driven_s:.1f} s of driving")
             for name, t_kill in list(killed.items()):
@@ -252,10 +251,13 @@ def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
     return out
 
 
-def _kill(stack: Stack, name: str) -> None:
+def _kill(stack: Stack, name: str) -> float:
+    """SIGKILL `name` and wait for its death; the monotonic time of death (s)."""
     c = stack.child(name)
     p = c.proc
     if p is not None and p.poll() is None:
-        c.ready_at = None  # ready again once its restart holds the token
         p.kill()
         p.wait()
+    # only now: while it lived, the supervisor could still see it ready
+    c.ready_at = None  # ready again once its restart holds the token
+    return time.monotonic()

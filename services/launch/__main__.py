@@ -73,8 +73,8 @@ def main(argv: list[str] | None = None) -> int:
         keep = {*args.only, "router"}
         for name in [n for n in graph.nodes if n not in keep]:
             del graph.nodes[name]
-    client = "deploy/zenoh/clients/tools.json5" if any(
-        "--config" in n.cmd for n in graph.nodes.values()) else None  # fmt: skip
+    # the launcher's own session (readiness) logs in as "tools" where the profile has logins
+    client = graph.client_config.format(name="tools") if graph.client_config else None
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -61,6 +61,7 @@ class Graph:
     nodes: dict[str, Node]  # the profile's nodes, in the profile's order
     catalogue: dict[str, Node]  # every declared node, external ones included
     shared: dict[str, tuple[str, ...]]  # key -> its producers, where there are several on purpose
+    client_config: str | None = None  # the profile's login per user ("{name}" in the path)
 
     def start_order(self) -> list[Node]:
         """The profile's nodes, each after the nodes it needs that run in this profile."""
@@ -145,4 +146,4 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
             cmd += ("--config", str(client).format(name=name))
         cmd += tuple(str(a) for a in over.get("args", []))
         nodes[name] = dataclasses.replace(n, cmd=cmd)
-    return Graph(profile, nodes, catalogue, shared)
+    return Graph(profile, nodes, catalogue, shared, client)

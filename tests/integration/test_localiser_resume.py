@@ -60,11 +60,11 @@ def test_a_killed_localiser_resumes_from_its_saved_pose(router, bus, procs, tmp_
         poses.got.clear()
     loc2 = localiser(procs, router, tmp_path)
 
-    def resumed() -> bool:
+    def a_pose() -> bool:  # the last sample again, until the new localiser answers
         player.play([drive[-1]])
         return bool(poses.got)
 
-    assert wait_until(resumed, 30)
+    assert wait_until(a_pose, 30)
     with poses.lock:
         first = poses.got[0][1]
     truth = player.truth_at[player.last_stamp]
@@ -80,11 +80,7 @@ def test_a_killed_localiser_resumes_from_its_saved_pose(router, bus, procs, tmp_
         poses.got.clear()
     loc3 = localiser(procs, router, tmp_path, "--set", "resume_max_age_s=0.001")
 
-    def any_pose() -> bool:
-        player.play([drive[-1]])
-        return bool(poses.got)
-
-    assert wait_until(any_pose, 30)
+    assert wait_until(a_pose, 30)
     with poses.lock:
         first = poses.got[0][1]
     assert not first["converged"] and first["mode"] == "global", first

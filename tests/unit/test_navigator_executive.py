@@ -117,6 +117,15 @@ def start(robot: Robot, g: dict[str, Any]) -> None:
     robot.drain()
 
 
+def driving(r: Robot, g: dict[str, Any], waypoints: list[list[float]]) -> dict[str, Any]:
+    """Send goal `g`, answer its plan with `waypoints`, start the first forward: that command."""
+    start(r, g)
+    r.answer_plan(waypoints)
+    fwd = r.last()
+    r.start(fwd)
+    return fwd
+
+
 def test_free_path_turn_and_drive_each_segment_then_arrive():
     ex = Executive(NavParams())
     r = Robot(ex)
@@ -162,10 +171,7 @@ def test_heading_and_distance_are_corrected_from_the_pose_at_each_segment_end():
 def test_obstacle_pause_then_dynamic_resumes_the_same_motion():
     ex = Executive(NavParams())
     r = Robot(ex)
-    start(r, goal(2.0, 0.0))
-    r.answer_plan([[0, 0], [2, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    fwd = driving(r, goal(2.0, 0.0), [[0, 0], [2, 0]])
     r.obstacle("blocked")
     assert ex.state == "driving"  # the watch pauses the motor, not the navigator
     r.motor(fwd["id"], "paused")
@@ -185,10 +191,7 @@ def test_static_obstacle_stops_waits_for_the_new_map_and_replans_from_the_pose()
     ex = Executive(NavParams(map_wait_s=5.0))
     r = Robot(ex)
     ex.on_map_version({"stamp_ns": 1, "site": "lab", "version": 3, "reason": ""}, 0.0)
-    start(r, goal(3.0, 0.0))
-    r.answer_plan([[0, 0], [3, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    fwd = driving(r, goal(3.0, 0.0), [[0, 0], [3, 0]])
     r.x = 1.2  # got this far
     r.feed_pose()
     r.motor(fwd["id"], "paused")
@@ -260,10 +263,7 @@ def test_a_new_goal_cancels_the_current_motion_first():
 def test_stale_depth_keeps_the_robot_paused_until_frames_come_back():
     ex = Executive(NavParams())
     r = Robot(ex)
-    start(r, goal(3.0, 0.0))
-    r.answer_plan([[0, 0], [3, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    fwd = driving(r, goal(3.0, 0.0), [[0, 0], [3, 0]])
     r.obstacle("stale", 0.0)
     r.motor(fwd["id"], "paused")  # the watch paused it
     assert ex.state == "paused"
@@ -277,10 +277,7 @@ def test_stale_depth_keeps_the_robot_paused_until_frames_come_back():
 def test_a_motion_done_while_paused_waits_for_the_watch_before_the_next_one():
     ex = Executive(NavParams())
     r = Robot(ex)
-    start(r, goal(2.0, 0.0))
-    r.answer_plan([[0, 0], [1, 0], [2, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    fwd = driving(r, goal(2.0, 0.0), [[0, 0], [1, 0], [2, 0]])
     r.obstacle("blocked", 0.6)
     r.motor(fwd["id"], "paused")  # the watch paused it just as the segment ends
     r.x += fwd["magnitude"] / 100
@@ -490,10 +487,7 @@ def test_a_silent_peer_while_driving_pauses_the_motion_until_it_is_back(
 ):
     ex = Executive(NavParams(pose_timeout_s=1.5, watch_timeout_s=1.0))
     r = Robot(ex)
-    start(r, goal(2.0, 0.0))
-    r.answer_plan([[0, 0], [2, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    fwd = driving(r, goal(2.0, 0.0), [[0, 0], [2, 0]])
     quiet = {silent: False}  # the localiser or the obstacle watch is gone
     r.advance(after_s - 0.1, **quiet)
     assert ex.state == "driving"
@@ -539,10 +533,7 @@ def test_no_pose_before_a_motion_waits_instead_of_moving():
 def test_a_restarted_motor_gateway_loses_the_motion_and_the_goal_is_replanned():
     ex = Executive(NavParams())
     r = Robot(ex)
-    start(r, goal(2.0, 0.0))
-    r.answer_plan([[0, 0], [2, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    driving(r, goal(2.0, 0.0), [[0, 0], [2, 0]])
     r.x = 0.8
     r.advance(0.5)
     r.motor(0, "idle")  # a new gateway: the firmware watchdog stopped the wheels
@@ -555,10 +546,7 @@ def test_a_restarted_motor_gateway_loses_the_motion_and_the_goal_is_replanned():
 def test_a_stop_the_navigator_did_not_send_replans_from_where_the_robot_stands():
     ex = Executive(NavParams())
     r = Robot(ex)
-    start(r, goal(2.0, 0.0))
-    r.answer_plan([[0, 0], [2, 0]])
-    fwd = r.last()
-    r.start(fwd)
+    fwd = driving(r, goal(2.0, 0.0), [[0, 0], [2, 0]])
     r.x = 0.5
     r.feed_pose()
     r.motor(fwd["id"], "stopped", "stop")
