@@ -2,8 +2,11 @@
 
 Every message is a dict validated against a schema from `schemas/` (by name) and packed with
 `common.codec`. Incoming payloads that fail to decode or validate are counted per reason, logged
-once per (key, reason), and dropped; the subscriber keeps running. Exceptions raised by user
-callbacks are counted as errors and logged, never propagated into the transport.
+once per (key, reason), and dropped; the subscriber keeps running. The schemas bound every value
+(coordinates, sizes, stamps); on top of them a stamp more than `STAMP_AHEAD_MAX_S` ahead of this
+machine's clock is refused (`stamp_ahead`): it would make every later message look old. Exceptions
+raised by user callbacks are counted as errors (by where and kind) and logged once per kind,
+never propagated into the transport.
 
 A `Transport` is the one small boundary: raw bytes in and out. `ZenohTransport` maps zenoh's
 errors to `BusError`; `MemoryTransport` dispatches in-process for unit tests.
@@ -24,12 +27,14 @@ from typing import Any, Protocol
 import zenoh
 
 from common import codec, schemas
-from common.errors import BusError, MessageError
+from common.errors import BusError, MessageError, ValidationError
 
 log = logging.getLogger("kinbot.bus")
 
 DEPLOY_ZENOH = Path(__file__).resolve().parent.parent / "deploy" / "zenoh"
 DEFAULT_CONFIG = DEPLOY_ZENOH / "client.json5"
+
+STAMP_AHEAD_MAX_S = 24 * 3600.0  # clocks of robot and PC may differ, not by a day
 
 RawCallback = Callable[[str, bytes], None]
 # a queryable handler gets (key, payload or None, selector parameters) and returns replies
@@ -64,6 +69,7 @@ class Counters:
     rejected: int = 0
     errors: int = 0
     rejected_by_reason: dict[str, int] = field(default_factory=dict)
+    errors_by_kind: dict[str, int] = field(default_factory=dict)  # "<where>: <exception type>"
     last_latency_ms: float = 0.0
     _logged: set[tuple[str, str]] = field(default_factory=set, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
@@ -89,8 +95,11 @@ class Counters:
             log.warning("dropped bad message on %s (%s): %s", key, reason, err)
 
     def error(self, where: str, exc: BaseException) -> None:
+        """An exception while handling one message: counted by kind, logged once per kind."""
+        kind = f"{where}: {type(exc).__name__}"
         with self._lock:
             self.errors += 1
+            self.errors_by_kind[kind] = self.errors_by_kind.get(kind, 0) + 1
             first = (where, type(exc).__name__) not in self._logged
             self._logged.add((where, type(exc).__name__))
         if first:
@@ -104,6 +113,7 @@ class Counters:
                 "rejected": self.rejected,
                 "errors": self.errors,
                 "rejected_by_reason": dict(self.rejected_by_reason),
+                "errors_by_kind": dict(self.errors_by_kind),
                 "last_latency_ms": self.last_latency_ms,
             }
 
@@ -154,10 +164,12 @@ class Bus:
     def decode(self, key: str, payload: bytes, schema: schemas.Schema) -> dict[str, Any] | None:
         """Decode + validate, or count the rejection and return None."""
         try:
-            return schema.validate(codec.decode(payload))
+            msg = schema.validate(codec.decode(payload))
+            _check_stamp(msg, schema.name)
         except MessageError as e:
             self.counters.reject(key, e)
             return None
+        return msg
 
     def subscribe(
         self, key: str, schema: str, callback: Callable[[dict[str, Any], str], None]
@@ -264,6 +276,16 @@ class Bus:
 
     def close(self) -> None:
         self.transport.close()
+
+
+def _check_stamp(msg: dict[str, Any], schema: str) -> None:
+    stamp = msg.get("stamp_ns")
+    if isinstance(stamp, int) and stamp > time.time_ns() + STAMP_AHEAD_MAX_S * 1e9:
+        ahead_h = (stamp - time.time_ns()) / 3.6e12
+        raise ValidationError(
+            f"{schema}: stamp_ns {stamp} is {ahead_h:.0f} h ahead of this machine's clock",
+            "stamp_ahead",
+        )
 
 
 # ---------------------------------------------------------------- zenoh

@@ -4,6 +4,9 @@ Conventions on top of JSON Schema draft-07:
 - `x-ndarray: {dtype: [...], ndim: N, max_dim: M}` marks a numpy array field. Before validation
   each array is replaced by `{"dtype": ..., "shape": [...]}` and checked against that.
 - Scalar floats must be finite everywhere (JSON Schema cannot say so); arrays may hold NaN.
+- Every field states its physical range: numbers a minimum and a maximum (coordinates within
+  ±1e5 m, stamps before 2100, counts below 2**53), strings a maxLength, lists a maxItems (a test
+  checks), so a receiver never sees a value its arithmetic cannot take.
 - `x-keys` lists the key expressions whose samples/replies carry this message, `x-query-keys`
   those whose query payloads do.
 - `examples` hold at least one valid message; `{"$ndarray": {dtype, shape, fill}}` stands for an

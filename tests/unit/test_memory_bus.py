@@ -56,3 +56,27 @@ def test_liveliness_tokens():
     assert bus.alive("kinbot/r1/health/*") == ["kinbot/r1/health/planner"]
     t.undeclare()
     assert bus.alive("kinbot/r1/health/*") == []
+
+
+def test_a_stamp_far_ahead_of_the_clock_is_refused():
+    import time
+
+    bus = memory_bus()
+    got = []
+    bus.subscribe("kinbot/r1/goal", "Goal", lambda m, k: got.append(m["stamp_ns"]))
+    now = time.time_ns()
+    year = 365 * 24 * 3600 * 10**9
+    for stamp in (now, now + year, 1):  # now, a year ahead, long ago (a replayed log)
+        bus.transport.put("kinbot/r1/goal", codec.encode({"x": 1.0, "y": 2.0, "stamp_ns": stamp}))
+    assert got == [now, 1]
+    assert bus.counters.snapshot()["rejected_by_reason"] == {"stamp_ahead": 1}
+
+
+def test_callback_errors_are_counted_by_kind():
+    bus = memory_bus()
+    bus.subscribe("kinbot/r1/goal", "Goal", lambda m, k: 1 / 0 if m["x"] else {}["y"])
+    for x in (1.0, 0.0, 1.0):
+        bus.publish("kinbot/r1/goal", "Goal", {"x": x, "y": 2.0})
+    kinds = bus.counters.snapshot()["errors_by_kind"]
+    assert kinds == {"subscriber kinbot/r1/goal: ZeroDivisionError": 2,
+                     "subscriber kinbot/r1/goal: KeyError": 1}  # fmt: skip

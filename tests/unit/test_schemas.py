@@ -78,3 +78,52 @@ def test_keys_find_their_schema():
     assert schemas.for_key("kinbot/site/lab/map/patch", query=True).name == "MapPatch"
     assert schemas.for_key("kinbot/sim/r1/truth").name == "Truth"
     assert schemas.for_key("kinbot/r1/unknown/thing/here") is None
+
+
+def _unbounded(node, where):
+    """Fields of a schema without a physical bound: numbers, strings, lists, maps."""
+    if isinstance(node, list):
+        return [u for i, v in enumerate(node) for u in _unbounded(v, f"{where}[{i}]")]
+    if not isinstance(node, dict):
+        return []
+    out = []
+    t = node.get("type")
+    if t in ("number", "integer"):
+        if not {"minimum", "exclusiveMinimum"} & set(node):
+            out.append(f"{where}: no minimum")
+        if not {"maximum", "exclusiveMaximum"} & set(node):
+            out.append(f"{where}: no maximum")
+    if t == "string" and "enum" not in node and "maxLength" not in node:
+        out.append(f"{where}: no maxLength")
+    if t == "array" and "maxItems" not in node:
+        out.append(f"{where}: no maxItems")
+    if isinstance(node.get("additionalProperties"), dict) and "maxProperties" not in node:
+        out.append(f"{where}: no maxProperties")
+    for k, v in node.items():
+        if k == "properties":
+            out += [u for pk, pv in v.items() for u in _unbounded(pv, f"{where}.{pk}")]
+        elif k in ("items", "oneOf", "anyOf", "additionalProperties"):
+            out += _unbounded(v, where)
+    return out
+
+
+@pytest.mark.parametrize("name", [n for n in schemas.names() if n != "world"])
+def test_every_message_field_states_its_physical_range(name):
+    assert _unbounded(schemas.get(name).raw, name) == []
+
+
+@pytest.mark.parametrize(
+    "msg, what",
+    [
+        ({"x": 1e308, "y": -1e308}, "x"),
+        ({"x": 1e5 + 1, "y": 0.0}, "x"),
+        ({"x": 1.0, "y": 1.0, "stamp_ns": -1}, "stamp_ns"),
+        ({"x": 1.0, "y": 1.0, "stamp_ns": 2**64 - 1}, "stamp_ns"),
+        ({"x": 1.0, "y": 1.0, "tolerance_m": 1e9}, "tolerance_m"),
+        ({"x": 1.0, "y": 1.0, "id": "g" * 10_000}, "id"),
+    ],
+)
+def test_values_outside_the_physical_range_are_refused(msg, what):
+    with pytest.raises(ValidationError, match=what) as e:
+        schemas.get("Goal").validate(msg)
+    assert e.value.reason == "schema"
