@@ -25,6 +25,7 @@ from common.files import write_atomic
 FREE = 0
 OCCUPIED = 100
 UNKNOWN = -1
+_NAV_CACHE_SIZE = 8  # navigable layers kept per map (one per robot radius asked for)
 
 
 class MapFormatError(ValueError):
@@ -67,7 +68,7 @@ class GridMap:
         Unknown counts as not navigable. Cached per radius; call `invalidate()` after editing occ.
         """
         key = round(float(robot_radius_m), 6)
-        nav = self._nav_cache.get(key)
+        nav = self._nav_cache.pop(key, None)  # re-inserted below: most recently used last
         if nav is None:
             free = self.free()
             if robot_radius_m <= 0:
@@ -78,17 +79,22 @@ class GridMap:
                 dist_m = ndimage.distance_transform_edt(free) * self.resolution_m
                 nav = free & (dist_m - 0.5 * self.resolution_m >= robot_radius_m)
             nav.setflags(write=False)
-            self._nav_cache[key] = nav
+            while len(self._nav_cache) >= _NAV_CACHE_SIZE:  # requests may name any radius
+                self._nav_cache.pop(next(iter(self._nav_cache)))
+        self._nav_cache[key] = nav
         return nav
 
     def invalidate(self) -> None:
         self._nav_cache.clear()
 
     def world_to_cell(self, x_m: float, y_m: float) -> tuple[int, int]:
-        """(ix, iy) of the cell containing the point; may be outside the grid."""
-        ix = math.floor((x_m - self.origin_xy_m[0]) / self.resolution_m)
-        iy = math.floor((y_m - self.origin_xy_m[1]) / self.resolution_m)
-        return ix, iy
+        """(ix, iy) of the cell containing the point; may be outside the grid. Any finite
+        coordinate works (a huge one gives a cell index far outside, +-2**62 at most); NaN is
+        a ValueError."""
+        return (
+            _cell_index((x_m - self.origin_xy_m[0]) / self.resolution_m),
+            _cell_index((y_m - self.origin_xy_m[1]) / self.resolution_m),
+        )
 
     def cell_to_world(self, ix: float, iy: float) -> tuple[float, float]:
         """Centre of cell (ix, iy) in metres."""
@@ -116,6 +122,16 @@ class GridMap:
         out[~nonfree_any] = FREE
         out[occ_any] = OCCUPIED
         return GridMap(out, resolution_m, self.origin_xy_m, self.version)
+
+
+_FAR_CELLS = 2**62  # beyond any grid; int64-safe for numpy and numba
+
+
+def _cell_index(cells: float) -> int:
+    """floor(cells), clamped to +-_FAR_CELLS (x - origin can overflow to inf for huge x)."""
+    if math.isnan(cells):
+        raise ValueError("a NaN coordinate has no cell")
+    return math.floor(min(max(cells, -_FAR_CELLS), _FAR_CELLS))
 
 
 def load_map_server(yaml_path: str | os.PathLike[str]) -> GridMap:

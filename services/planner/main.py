@@ -25,7 +25,8 @@ import math
 import threading
 import time
 from collections import deque
-from concurrent.futures import Future
+from concurrent.futures import Future, InvalidStateError
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from typing import Any
 
@@ -146,8 +147,14 @@ class PlannerNode:
         with self.wake:
             self.counts["queries"] += 1
             self.queries.append((req, fut))
+            queued = len(self.queries)
             self.wake.notify_all()
-        return fut.result(timeout=self.cfg.query_timeout_s)
+        try:
+            return fut.result(timeout=self.cfg.query_timeout_s)
+        except FutureTimeout:
+            fut.cancel()  # the worker skips it
+            raise BusError(f"no plan within {self.cfg.query_timeout_s:g} s: the planner's worker "
+                           f"is busy ({queued} queries were queued)") from None  # fmt: skip
 
     def stats(self) -> dict[str, Any]:
         with self.lock:
@@ -165,6 +172,7 @@ class PlannerNode:
 
     def loader(self) -> None:
         waiting_logged = 0.0
+        stale_since = 0.0  # since when the store answers older than the announced version
         while self.ctx.running():
             with self.wake:
                 self.wake.wait_for(lambda: self._need_map() or self.ctx.stop.is_set(), 0.2)
@@ -185,8 +193,19 @@ class PlannerNode:
                 self.ctx.wait(self.cfg.map_retry_s)
                 continue
             if grid.version <= have:  # the store has not caught up with the announcement yet
+                stale_since = stale_since or time.monotonic()
+                if time.monotonic() - stale_since >= self.cfg.map_wait_s:
+                    # an announcement the store never serves (a bad MapVersion message): forget
+                    # it rather than ask for the map forever
+                    with self.wake:
+                        self.log.warning("map version %d was announced but the store serves %d: "
+                                         "ignored", self.version_seen, grid.version)  # fmt: skip
+                        self.version_seen = have
+                    stale_since = 0.0
+                    continue
                 self.ctx.wait(min(self.cfg.map_retry_s, 0.2))
                 continue
+            stale_since = 0.0
             try:
                 prepare(grid, self.cfg.options())
             except Exception as e:  # noqa: BLE001 - a bad map must not end the loader
@@ -223,19 +242,42 @@ class PlannerNode:
                         self.map_changed = False
                 try:
                     if query is not None:
-                        self._answer(*query)
+                        if not query[1].cancelled():  # its caller gave up waiting
+                            self._answer(*query)
                     elif goal is not None:
                         self._on_goal(goal)
                     elif changed:
                         self._on_new_map()
                 except Exception as e:  # noqa: BLE001 - one bad plan must not end the worker
-                    self.bus.counters.error("planner worker", e)
+                    self._plan_error(e, query, goal)
         finally:
             with self.lock:
                 left = list(self.queries)
                 self.queries.clear()
             for _, fut in left:
-                fut.set_exception(BusError("planner stopping"))
+                _settle(fut, error=BusError("planner stopping"))
+
+    def _plan_error(
+        self, e: Exception, query: tuple[dict[str, Any], Future[dict[str, Any]]] | None,
+        goal: dict[str, Any] | None,
+    ) -> None:  # fmt: skip
+        """Count the exception and answer what raised it with a PLAN_ERROR Path at once."""
+        what = "plan query" if query is not None else "goal" if goal is not None else "map check"
+        self.bus.counters.error(f"planner {what}", e)
+        with self.lock:
+            self.counts["plans_failed"] += 1
+            self.by_status["PLAN_ERROR"] = self.by_status.get("PLAN_ERROR", 0) + 1
+            grid = self.grid
+        version = grid.version if grid is not None else 0
+        msg = f"internal error while planning: {type(e).__name__}: {e}"
+        if query is not None:
+            req, fut = query
+            _settle(fut, _failed(str(req.get("goal_id", "")), "PLAN_ERROR", msg, version))
+        elif goal is not None:
+            try:
+                self._publish(goal, _failed(str(goal.get("id", "")), "PLAN_ERROR", msg, version))
+            except Exception as e2:  # noqa: BLE001 - nothing more to tell anyone
+                self.bus.counters.error("planner error reply", e2)
 
     def _plan(
         self, grid: GridMap, start: tuple[float, float], goal: tuple[float, float],
@@ -251,20 +293,28 @@ class PlannerNode:
             self.counts["plans_ok" if fields["status"] == "OK" else "plans_failed"] += 1
             self.by_status[fields["status"]] = self.by_status.get(fields["status"], 0) + 1
             self.plan_ms_last = float(fields["time_ms"])
-        return {"stamp_ns": time.time_ns(), "goal_id": goal_id, **fields}
+        fields["message"] = _clip(fields["message"])
+        return {"stamp_ns": time.time_ns(), "goal_id": goal_id[:MAX_ID], **fields}
 
     def _grid_at_least(self, version: int) -> GridMap | None:
         """The loaded grid, after waiting up to `map_wait_s` for the loader while it is older
         than `version`: a client that has seen a new version announced must not get a path
         planned on the map before it (the loader fetches the map when it sees the same
         announcement)."""
-        deadline = time.monotonic() + self.cfg.map_wait_s
+        now = time.monotonic()
+        deadline = now + self.cfg.map_wait_s
+        # a version nobody announced (a client's bad number) gets only a moment for the
+        # announcement to arrive, so it cannot hold the worker for map_wait_s
+        unannounced = now + min(self.cfg.map_wait_s, ANNOUNCE_WAIT_S)
         with self.wake:
             while (self.grid.version if self.grid is not None else -1) < version:
-                left = deadline - time.monotonic()
+                now = time.monotonic()
+                if self.version_seen < version and now >= unannounced:
+                    break
+                left = deadline - now
                 if left <= 0 or self.ctx.stop.is_set():
                     break
-                self.wake.wait(left)
+                self.wake.wait(min(left, 0.05))
             return self.grid
 
     def _answer(self, req: dict[str, Any], fut: Future[dict[str, Any]]) -> None:
@@ -272,11 +322,15 @@ class PlannerNode:
         grid = self._grid_at_least(want)
         goal_id = str(req.get("goal_id", ""))
         if grid is None:
-            fut.set_result(_failed(goal_id, "NO_MAP", self._no_map_message()))
+            _settle(fut, _failed(goal_id, "NO_MAP", self._no_map_message()))
             return
         if grid.version < want:
-            msg = f"map version {want} is not loaded after {self.cfg.map_wait_s:g} s (have {grid.version})"
-            fut.set_result(_failed(goal_id, "NO_MAP", msg, grid.version))
+            with self.lock:
+                seen = self.version_seen
+            msg = (f"map version {want} is not loaded after {self.cfg.map_wait_s:g} s (have {grid.version})"
+                   if want <= seen else
+                   f"map version {want} was never announced (newest {seen}, have {grid.version})")  # fmt: skip
+            _settle(fut, _failed(goal_id, "NO_MAP", msg, grid.version))
             return
         try:
             opts = PlanOptions(
@@ -289,11 +343,11 @@ class PlannerNode:
                 snap_tolerance_m=req["snap_tolerance_m"],
             )
         except ValueError as e:
-            fut.set_exception(MessageError(f"PlanRequest: {e}"))
+            _settle(fut, error=MessageError(f"PlanRequest: {e}"))
             return
         start = (float(req["start"][0]), float(req["start"][1]))
         goal = (float(req["goal"][0]), float(req["goal"][1]))
-        fut.set_result(self._plan(grid, start, goal, opts, goal_id))
+        _settle(fut, self._plan(grid, start, goal, opts, goal_id))
 
     def _on_goal(self, goal: dict[str, Any]) -> None:
         with self.lock:
@@ -375,9 +429,34 @@ class PlannerNode:
 
 
 def _failed(goal_id: str, status: str, message: str, map_version: int = 0) -> dict[str, Any]:
-    return {"stamp_ns": time.time_ns(), "goal_id": goal_id, "status": status,
-            "message": message, "waypoints": [], "raw_length_m": 0.0, "length_m": 0.0,
+    return {"stamp_ns": time.time_ns(), "goal_id": goal_id[:MAX_ID], "status": status,
+            "message": _clip(message), "waypoints": [], "raw_length_m": 0.0, "length_m": 0.0,
             "map_version": int(map_version), "time_ms": 0.0}  # fmt: skip
+
+
+ANNOUNCE_WAIT_S = 0.3  # a query for a version not announced yet waits this long for it
+MAX_ID = 128  # Path.goal_id
+MAX_MESSAGE = 2000  # Path.message
+
+
+def _clip(text: str, limit: int = MAX_MESSAGE) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _settle(
+    fut: Future[dict[str, Any]], result: dict[str, Any] | None = None,
+    error: BaseException | None = None,
+) -> None:  # fmt: skip
+    """Answer a waiting query unless its caller gave up (a cancelled future takes nothing)."""
+    if fut.done():
+        return
+    try:
+        if error is not None:
+            fut.set_exception(error)
+        else:
+            fut.set_result(result)  # type: ignore[arg-type]
+    except InvalidStateError:  # cancelled between the check and the set
+        pass
 
 
 def run(cfg: PlannerConfig, ctx: Context) -> None:

@@ -32,6 +32,7 @@ from .reference import astar_reference
 
 SMOOTHERS = ("los", "gradient", "none")
 SEARCHES = ("fast", "reference")
+SNAP_CANDIDATES = 2000  # cells a snap tries, nearest first
 
 
 @dataclass(frozen=True)
@@ -307,10 +308,17 @@ def _cell_of(grid: GridMap, xy: tuple[float, float], what: str) -> tuple[int, in
     if not grid.in_bounds(ix, iy):
         ox, oy = grid.origin_xy_m
         raise errors.OutOfMap(
-            f"{what} ({x:.2f}, {y:.2f}) is outside the map, which spans x {ox:.2f}..."
-            f"{ox + grid.width_m:.2f} m, y {oy:.2f}...{oy + grid.height_m:.2f} m"
+            f"{what} ({metres(x)}, {metres(y)}) is outside the map, which spans x "
+            f"{metres(ox)}...{metres(ox + grid.width_m)} m, y {metres(oy)}..."
+            f"{metres(oy + grid.height_m)} m"
         )
     return ix, iy
+
+
+def metres(v: float) -> str:
+    """A coordinate for a message: 2 decimals, or 3 significant digits when huge (1e308 m
+    written out in full would be 300 digits)."""
+    return f"{v:.2f}" if abs(v) < 1e6 else f"{v:.3g}"
 
 
 def _check_or_snap(
@@ -363,6 +371,7 @@ def nearest_navigable(
         return None
     res = grid.resolution_m
     ix, iy = grid.world_to_cell(xy[0], xy[1])
+    tolerance_m = min(tolerance_m, math.hypot(grid.width_m, grid.height_m))  # no farther cell
     r = math.ceil(tolerance_m / res) + 1
     x0, x1 = max(ix - r, 0), min(ix + r + 1, nav.shape[1])
     y0, y1 = max(iy - r, 0), min(iy + r + 1, nav.shape[0])
@@ -376,7 +385,9 @@ def nearest_navigable(
     )
     px = (xy[0] - grid.origin_xy_m[0]) / res
     py = (xy[1] - grid.origin_xy_m[1]) / res
-    for k in np.argsort(d, kind="stable"):
+    # a point walled in would try every cell of the map: the nearest few are enough to find
+    # the way out of the obstacle it is in
+    for k in np.argsort(d, kind="stable")[:SNAP_CANDIDATES]:
         if d[k] > tolerance_m:
             break
         if _reachable(grid, px, py, int(cx[k]), int(cy[k])):
