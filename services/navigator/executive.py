@@ -34,6 +34,12 @@ MOVING = ("turning", "driving")
 ACTIVE = ("localising", "planning", "turning", "driving", "paused", "replanning")
 # planner answers that say a peer of the planner is late (map store, localiser): ask again
 WAIT_STATUS = ("NO_MAP", "NO_POSE")
+MAX_ID = 128  # NavState.goal_id, PlanRequest.goal_id
+MAX_REASON = 2000  # NavState.reason
+
+
+def clip(text: str, limit: int = MAX_REASON) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 @dataclass(frozen=True)
@@ -126,6 +132,9 @@ class Executive:
         self._replans = 0
         self._stopping = False
         self._path_version = -1  # map version of the path being driven
+        self._asked_version = -1  # min_map_version of the latest plan request
+        self._len_key: tuple[Any, ...] = ()
+        self._len_val: tuple[list[float], float] = ([], 0.0)
         self.transitions: list[str] = []
 
     # ================================================================ outputs
@@ -135,12 +144,20 @@ class Executive:
 
     def nav_state(self, stamp_ns: int = 0) -> dict[str, Any]:
         g = self.goal
+        reason = self.reason or self._what_now()
         return {"stamp_ns": int(stamp_ns), "state": self.state,
                 "goal": None if g is None else [float(g["x"]), float(g["y"])],
-                "goal_id": "" if g is None else str(g.get("id", "")),
+                "goal_id": "" if g is None else str(g.get("id", ""))[:MAX_ID],
                 "segment": int(self.segment),
                 "segments": max(0, len(self.waypoints) - 1),
-                "progress": self.progress(), "reason": self.reason}  # fmt: skip
+                "progress": self.progress(), "reason": clip(reason)}  # fmt: skip
+
+    def _what_now(self) -> str:
+        """A reason for a state entered without one: NavState never says nothing."""
+        n = max(0, len(self.waypoints) - 1)
+        k = min(self.segment + 1, n)
+        return {"idle": "no goal", "turning": f"turning towards waypoint {k} of {n}",
+                "driving": f"driving to waypoint {k} of {n}"}.get(self.state, self.state)  # fmt: skip
 
     def progress(self) -> float:
         if self.state == "arrived":
@@ -148,9 +165,8 @@ class Executive:
         wp = self.waypoints
         if len(wp) < 2:
             return 0.0
-        lengths = [math.dist(wp[k], wp[k + 1]) for k in range(len(wp) - 1)]
-        total = sum(lengths)
-        if total <= 0:
+        lengths, total = self._lengths()
+        if not (0 < total < math.inf):
             return 0.0
         i = min(self.segment, len(lengths) - 1)
         done = sum(lengths[:i])
@@ -160,7 +176,18 @@ class Executive:
             done += min(max(t, 0.0), lengths[i])
         if self.segment >= len(lengths):
             done = total
-        return float(min(max(done / total, 0.0), 1.0))
+        frac = done / total
+        return float(min(max(frac, 0.0), 1.0)) if math.isfinite(frac) else 0.0
+
+    def _lengths(self) -> tuple[list[float], float]:
+        """Segment lengths (m) and their sum, cached: NavState asks many times a second and a
+        path may have 100000 points."""
+        wp = self.waypoints
+        key = (id(wp), len(wp), wp[-2], wp[-1])  # _at_end appends and moves the last but one
+        if self._len_key != key:
+            lengths = [math.dist(wp[k], wp[k + 1]) for k in range(len(wp) - 1)]
+            self._len_key, self._len_val = key, (lengths, sum(lengths))
+        return self._len_val
 
     def _enter(self, state: str, now: float, reason: str = "") -> None:
         if state != self.state:
@@ -258,7 +285,16 @@ class Executive:
             return  # computed before the patched map
         if path["status"] in WAIT_STATUS:
             if token is not None:  # the planner is up but its own peers are not: ask again
+                have = int(path.get("map_version", 0))
+                if path["status"] == "NO_MAP" and 0 < have < self._asked_version:
+                    # the version we asked for did not come (a patch that never got served, a
+                    # bad announcement): the next request takes the map the planner has
+                    self.map_version = have
                 self._wait_planner(now, f"{path['status']}: {path.get('message', '')}")
+            return
+        if path["status"] == "OK" and not path["waypoints"]:
+            if token is not None:  # an answer we cannot drive: ask again
+                self._wait_planner(now, "the planner's path has no waypoints")
             return
         self._plan_token += 1  # any later reply to this round is stale
         if path["status"] != "OK":
@@ -271,8 +307,13 @@ class Executive:
         self.segment, self._turns, self._corrections = 0, 0, 0
         self._next_move(now)
 
-    def on_plan_failed(self, token: int, reason: str, now: float) -> None:
+    def on_plan_failed(self, token: int, reason: str, now: float, final: bool = False) -> None:
+        """No answer to request `token`; `final`: it can never get one (the request itself was
+        refused), so the goal fails instead of asking again."""
         if token != self._plan_token or self.state not in ("planning", "replanning"):
+            return
+        if final:
+            self._fail(now, f"cannot ask the planner: {reason}")
             return
         self._wait_planner(now, reason)
 
@@ -399,7 +440,7 @@ class Executive:
 
     def _plan(self, now: float, state: str, accept_pushed: bool = False) -> None:
         self._plan_backoff_s = self.p.plan_retry_s
-        self._enter(state, now)
+        self._enter(state, now, "asking the planner for a path")
         self._request_plan(now, accept_pushed)
 
     def _replan(self, now: float, reason: str, wait_map: bool = False) -> None:
@@ -426,8 +467,9 @@ class Executive:
                "goal": [float(self.goal["x"]), float(self.goal["y"])],
                "robot_radius_m": self.p.robot_radius_m,
                "snap_tolerance_m": self.p.start_snap_tolerance_m,
-               "goal_id": str(self.goal.get("id", "")),
+               "goal_id": str(self.goal.get("id", ""))[:MAX_ID],
                "min_map_version": self.map_version}  # fmt: skip
+        self._asked_version = self.map_version
         self._out.plan_requests.append((self._plan_token, req))
 
     def _wait_planner(self, now: float, reason: str) -> None:

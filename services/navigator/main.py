@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
-from common.errors import KinbotError
+from common.errors import KinbotError, MessageError
 from common.service import Context
 
 from .executive import ACTIVE, Executive, NavParams
@@ -111,6 +111,8 @@ class NavigatorService:
                     ex.on_path(msg, now, token=extra)
                 elif kind == "plan_failed":
                     ex.on_plan_failed(extra, msg, now)
+                elif kind == "plan_refused":
+                    ex.on_plan_failed(extra, msg, now, final=True)
                 elif kind == "obstacle":
                     ex.on_obstacle(msg, now)
                 elif kind == "motor":
@@ -156,6 +158,10 @@ class NavigatorService:
         key = f"kinbot/site/{self.cfg.site}/plan"
         try:
             replies = self.bus.get(key, "Path", req, "PlanRequest", self.cfg.plan_query_timeout_s)
+        except MessageError as e:  # our request breaks its schema (a goal or pose out of
+            self.plan_failures += 1  # range): asking again would not help
+            self.inbox.put(("plan_refused", f"PlanRequest: {e}", token))
+            return
         except Exception as e:  # noqa: BLE001 - reported to the executive as a failed plan
             self.inbox.put(("plan_failed", f"query {key} failed: {e}", token))
             return

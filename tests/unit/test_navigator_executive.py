@@ -441,7 +441,7 @@ def test_no_planner_is_waited_for_with_back_off_until_it_answers():
     r.advance(4.0)
     r.answer_plan([[0, 0], [1, 0]])  # the planner is up at last
     assert ex.state == "driving" and r.last()["kind"] == "forward"
-    assert ex.nav_state()["reason"] == ""
+    assert ex.nav_state()["reason"] == "driving to waypoint 1 of 1"
 
 
 def test_no_map_from_the_planner_is_waited_for_but_no_path_fails():
