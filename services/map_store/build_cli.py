@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 import time
 from pathlib import Path
@@ -68,6 +69,7 @@ def run_build(args: argparse.Namespace) -> int:
     from .mapfolder import write_map_folder
     from .pipeline import BuildError, build_map
 
+    signal.signal(signal.SIGTERM, _interrupt)  # unwinds, so the temporary folder is removed
     try:
         if args.out.exists() and not args.force:
             raise FileExistsError(f"{args.out}: already exists (use --force to replace it)")
@@ -97,12 +99,22 @@ def run_build(args: argparse.Namespace) -> int:
     except (CloudReadError, FloorNotFound, BuildError, ValueError, FileExistsError, OSError) as e:
         print(f"map_store build: error: {e}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print(f"map_store build: error: {args.scan}: not enough memory", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"map_store build: interrupted; {args.out} not written", file=sys.stderr)
+        return 130
     print(step_table(result, read_s, cloud.n_raw, len(cloud.points)))
     print(
         f"wrote {args.out}/ (map.yaml, map.pgm, floor.ply, obstacles.ply, meta.json, "
         f"preview.png); up: {src}"
     )
     return 0
+
+
+def _interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def step_table(

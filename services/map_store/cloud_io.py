@@ -16,7 +16,10 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
+from .cloud_header import HeaderError, check_body, parse_pcd, parse_ply
+
 SUFFIXES = (".ply", ".pcd", ".xyz", ".xyzn", ".xyzrgb", ".pts")
+MAX_COORD_M = 1e5  # farther than this is wrong units or corrupt data, not a building
 
 
 class CloudReadError(ValueError):
@@ -37,21 +40,24 @@ class Cloud:
 
 def read_cloud(path: str | os.PathLike[str]) -> Cloud:
     path = Path(path)
-    if not path.is_file():
+    if path.is_dir():
+        raise CloudReadError(f"{path}: is a directory, not a scan file")
+    if not path.exists():
         raise CloudReadError(f"{path}: no such scan file")
+    if not path.is_file():
+        raise CloudReadError(f"{path}: not a regular file")
     suffix = path.suffix.lower()
     if suffix not in SUFFIXES:
         raise CloudReadError(f"{path}: unsupported scan format '{suffix}' (use one of {SUFFIXES})")
-    header = _read_header(path) if suffix in (".ply", ".pcd") else []
-    if suffix == ".pcd" and not any(line.startswith("FIELDS") for line in header):
-        raise CloudReadError(f"{path}: not a PCD file (no FIELDS line in the header)")
-    if suffix == ".ply" and (not header or header[0] != "ply"):
-        raise CloudReadError(f"{path}: not a PLY file (missing 'ply' magic)")
-    _check_binary_size(path, header, suffix)
+    try:
+        if path.stat().st_size == 0:
+            raise CloudReadError(f"{path}: the file is empty")
+        header, declared = _check_header(path, suffix)
+    except OSError as e:
+        raise CloudReadError(f"{path}: cannot read: {e.strerror or e}") from None
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         pcd = o3d.io.read_point_cloud(path, remove_nan_points=False, remove_infinite_points=False)
     pts = np.asarray(pcd.points, dtype=np.float64)
-    declared = _declared_count(header, suffix)
     if pts.shape[0] == 0:
         if declared == 0:
             raise CloudReadError(f"{path}: the scan holds no points")
@@ -70,6 +76,12 @@ def read_cloud(path: str | os.PathLike[str]) -> Cloud:
     )
     if cloud.points.shape[0] == 0:
         raise CloudReadError(f"{path}: all {n_raw} points are NaN or infinite")
+    far = float(np.abs(cloud.points).max())
+    if far > MAX_COORD_M:
+        raise CloudReadError(
+            f"{path}: coordinates reach {far:.3g} m, beyond +-{MAX_COORD_M:.0e} m "
+            "(wrong units or corrupt data)"
+        )
     if suffix == ".pcd":
         cloud.organised, cloud.viewpoint = _pcd_layout(header, n_raw)
     g, src = _gravity_from_header(header, path)
@@ -79,85 +91,16 @@ def read_cloud(path: str | os.PathLike[str]) -> Cloud:
     return cloud
 
 
-def _read_header(path: Path, max_bytes: int = 65536) -> list[str]:
-    with open(path, "rb") as f:
-        head = f.read(max_bytes)
-    lines: list[str] = []
-    for raw in head.split(b"\n"):
-        line = raw.decode("ascii", errors="replace").strip()
-        lines.append(line)
-        if line == "end_header" or line.startswith("DATA"):
-            break
-    return lines
-
-
-_PLY_SIZES = {
-    "char": 1,
-    "uchar": 1,
-    "int8": 1,
-    "uint8": 1,
-    "short": 2,
-    "ushort": 2,
-    "int16": 2,
-    "uint16": 2,
-    "int": 4,
-    "uint": 4,
-    "int32": 4,
-    "uint32": 4,
-    "float": 4,
-    "float32": 4,
-    "double": 8,
-    "float64": 8,
-}
-
-
-def _check_binary_size(path: Path, header: list[str], suffix: str) -> None:
-    """Binary data shorter than the header promises is a truncated file (Open3D pads it)."""
-    size = path.stat().st_size
-    head_len = len(("\n".join(header) + "\n").encode())
-    need: int | None = None
+def _check_header(path: Path, suffix: str) -> tuple[list[str], int | None]:
+    """Header lines and declared point count of a PLY / PCD whose body matches its header."""
+    if suffix not in (".ply", ".pcd"):
+        return [], None
     try:
-        if suffix == ".ply" and any(h.startswith("format binary") for h in header):
-            n, vsize, in_vertex = 0, 0, False
-            for line in header:
-                parts = line.split()
-                if parts[:1] == ["element"]:
-                    in_vertex = parts[1] == "vertex"
-                    if in_vertex:
-                        n = int(parts[2])
-                elif in_vertex and parts[:1] == ["property"]:
-                    if parts[1] == "list":
-                        return  # variable size: cannot check
-                    vsize += _PLY_SIZES[parts[1]]
-            need = head_len + n * vsize
-        elif suffix == ".pcd":
-            f = {p[0]: p[1:] for p in (h.split() for h in header) if p}
-            data = f.get("DATA", [""])[0]
-            if data == "binary":
-                sizes = [int(v) for v in f["SIZE"]]
-                counts = [int(v) for v in f.get("COUNT", ["1"] * len(sizes))]
-                need = head_len + int(f["POINTS"][0]) * sum(
-                    s * c for s, c in zip(sizes, counts, strict=True)
-                )
-            elif data == "binary_compressed":
-                with open(path, "rb") as fh:
-                    fh.seek(head_len)
-                    comp = int.from_bytes(fh.read(4), "little")
-                need = head_len + 8 + comp
-    except (KeyError, ValueError, IndexError) as e:
-        raise CloudReadError(f"{path}: malformed header: {e}") from None
-    if need is not None and size < need:
-        raise CloudReadError(f"{path}: truncated: {size} bytes, the header needs {need}")
-
-
-def _declared_count(header: list[str], suffix: str) -> int | None:
-    for line in header:
-        parts = line.split()
-        if suffix == ".pcd" and parts[:1] == ["POINTS"] and len(parts) == 2:
-            return int(parts[1])
-        if suffix == ".ply" and parts[:2] == ["element", "vertex"] and len(parts) == 3:
-            return int(parts[2])
-    return None
+        lay = parse_ply(path) if suffix == ".ply" else parse_pcd(path)
+        check_body(path, lay)
+    except HeaderError as e:
+        raise CloudReadError(f"{path}: {e}") from None
+    return lay.header, lay.n_points
 
 
 def _pcd_layout(header: list[str], n: int) -> tuple[tuple[int, int] | None, np.ndarray | None]:

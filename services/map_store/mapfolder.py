@@ -24,6 +24,8 @@ import numpy as np
 from common.files import fsync_dir
 from common.gridmap import FREE, OCCUPIED, GridMap, MapFormatError, load_map_server, save_map_server
 
+from .mapfile_check import check_map_yaml
+
 if TYPE_CHECKING:  # loading a map must not pull in Open3D
     from .pipeline import BuildResult
 
@@ -162,19 +164,24 @@ def load_map_folder(
     else:
         raise MapFolderError(f"{path}: no such map folder or YAML file")
     try:
+        check_map_yaml(yaml_path)
         grid = load_map_server(yaml_path)
     except MapFormatError as e:
         raise MapFolderError(str(e)) from None
+    except (ValueError, TypeError, OSError, cv2.error) as e:  # a decoder's own refusal
+        raise MapFolderError(f"{yaml_path}: cannot load the map: {e}") from None
     meta: dict[str, Any] = {}
     meta_path = yaml_path.parent / "meta.json"
     if path.is_dir() and meta_path.exists():
         try:
-            meta = json.loads(meta_path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            meta = json.loads(meta_path.read_bytes())
+        except (json.JSONDecodeError, UnicodeDecodeError, OSError) as e:
             raise MapFolderError(f"{meta_path}: not valid JSON: {e}") from None
         if not isinstance(meta, dict):
             raise MapFolderError(f"{meta_path}: expected a JSON object")
         shape = meta.get("shape")
+        if shape is not None and not (isinstance(shape, list) and len(shape) == 2):
+            raise MapFolderError(f"{meta_path}: field 'shape' must be [height, width]")
         if shape is not None and list(shape) != list(grid.shape):
             raise MapFolderError(
                 f"{yaml_path}: image is {list(grid.shape)} cells but {meta_path.name} says "
