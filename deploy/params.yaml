@@ -7,6 +7,8 @@ recorder:
   chunk_size_bytes: 4194304
   compression: zstd
   stop_drain_s: 2.0
+  max_queued_bytes: 268435456
+  max_keys: 4096
 
 localiser:
   site: lab

@@ -1,7 +1,8 @@
 """MCAP writing and reading for kinbot messages (no bus).
 
 One channel per key, `message_encoding="msgpack"`, the key's JSON Schema from `schemas/`
-(`encoding="jsonschema"`); log_time = receive time, publish_time = the message's `stamp_ns`.
+(`encoding="jsonschema"`); log_time = publish_time = receive time (a message's own `stamp_ns`
+is never trusted for a record; it stays in the payload, `Recorded.stamp_ns`).
 A recording is `X.mcap` and its later parts `X.1.mcap`, ... (`recording_parts`); readers take
 the first name, read every part, and read an unfinished part up to its last complete chunk.
 """
@@ -35,11 +36,26 @@ class RecordingError(Exception):
     """A recording that cannot be read; the message names the file and what is wrong."""
 
 
+U64 = 1 << 64
+
+
+class Refused(Exception):
+    """A sample the writer will not record; `reason` is a short kind for stats."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.reason = reason
+
+
 class KeyWriter:
-    """Thread-safe MCAP writer that registers a channel (and its schema) per key on first use."""
+    """Thread-safe MCAP writer that registers a channel (and its schema) per key on first use.
+
+    Nothing a sample carries reaches the MCAP records but its key and bytes: log_time and
+    publish_time are the receive time given by the caller. A sample that cannot be recorded
+    raises `Refused` before the writer is touched, so the file stays valid."""
 
     def __init__(self, stream: IO[bytes], chunk_size: int = 4 << 20, compression: str = "zstd",
-                 metadata: dict[str, str] | None = None) -> None:  # fmt: skip
+                 metadata: dict[str, str] | None = None, max_keys: int = 4096) -> None:  # fmt: skip
         self._w = Writer(
             stream, chunk_size=chunk_size, compression=CompressionType[compression.upper()]
         )
@@ -50,12 +66,19 @@ class KeyWriter:
         self._schemas: dict[str, int] = {}
         self._seq: dict[int, int] = {}
         self._lock = threading.Lock()
+        self.max_keys = min(max_keys, 0xFFFF)  # MCAP channel ids are 16 bits
         self.messages = 0
         self.bytes_in = 0
 
     def _channel(self, key: str) -> int:
         cid = self._channels.get(key)
         if cid is None:
+            if len(self._channels) >= self.max_keys:
+                raise Refused("too many keys", f"{key}: already {self.max_keys} keys in this file")
+            try:
+                key.encode()
+            except UnicodeError:
+                raise Refused("bad key", f"{key!r}: not UTF-8") from None
             sch = schemas.for_key(key)
             sid = 0
             if sch is not None:
@@ -68,16 +91,18 @@ class KeyWriter:
             self._seq[cid] = 0
         return cid
 
-    def add(
-        self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None
-    ) -> None:
-        if publish_time_ns is None:
-            publish_time_ns = codec.peek_stamp_ns(payload) or log_time_ns
+    def add(self, key: str, payload: bytes, log_time_ns: int) -> None:
+        """Append one sample received at `log_time_ns` (ns since the epoch), which is also its
+        publish_time; the message's own `stamp_ns` stays inside the payload."""
+        if not isinstance(log_time_ns, int) or not 0 <= log_time_ns < U64:
+            raise Refused("bad receive time", f"{key}: receive time {log_time_ns!r} ns")
+        if not isinstance(payload, bytes):
+            raise Refused("bad payload", f"{key}: payload is {type(payload).__name__}, not bytes")
         with self._lock:
             cid = self._channel(key)
             self._w.add_message(cid, log_time=log_time_ns, data=payload,
-                                publish_time=publish_time_ns, sequence=self._seq[cid])  # fmt: skip
-            self._seq[cid] += 1
+                                publish_time=log_time_ns, sequence=self._seq[cid])  # fmt: skip
+            self._seq[cid] = (self._seq[cid] + 1) % (1 << 32)
             self.messages += 1
             self.bytes_in += len(payload)
 
@@ -95,8 +120,13 @@ class KeyWriter:
 class Recorded:
     key: str
     payload: bytes
-    log_time_ns: int
-    publish_time_ns: int
+    log_time_ns: int  # receive time
+    publish_time_ns: int  # the receive time too (older recordings: the message's stamp)
+
+    @property
+    def stamp_ns(self) -> int | None:
+        """The message's own `stamp_ns` from its payload; None if it has none or is garbage."""
+        return codec.peek_stamp_ns(self.payload)
 
 
 def _warn(note: str) -> None:

@@ -3,15 +3,19 @@ finished within a fixed budget on SIGTERM."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
-from common.errors import ConfigError
+from common.errors import ConfigError, ValidationError
 from common.service import Context
-from services.recorder.mcapfile import KeyWriter, create_part
+from services.recorder.mcapfile import KeyWriter, Refused, create_part
 
 SHUTDOWN_TIMEOUT_S = 4.5  # after SIGTERM the process exits hard; below the launcher's 5 s
 FINISH_RESERVE_S = 1.5  # of it kept for the summary, the last chunk and closing the session
@@ -24,77 +28,202 @@ class RecorderConfig:
     chunk_size_bytes: int = 4 << 20
     compression: str = "zstd"
     stop_drain_s: float = 2.0  # after SIGTERM: longest time spent writing what is still queued
+    max_queued_bytes: int = 256 << 20  # samples arriving beyond it are dropped (memory bound)
+    max_keys: int = 4096  # distinct keys per part; samples on further keys are refused
+
+
+Item = tuple[str, bytes, int]  # key, payload, receive time (ns since the epoch)
+
+
+class Parts:
+    """The recording's current part and its writer. A writer that raised (disk full, a bug) is
+    left with what it flushed (readers read it up to its last complete chunk) and the next
+    sample opens a new part, at most once per `REOPEN_S`."""
+
+    REOPEN_S = 5.0
+
+    def __init__(self, out: Path, cfg: RecorderConfig, metadata: dict[str, str]) -> None:
+        self.out, self.cfg, self.metadata = out, cfg, metadata
+        self.messages = self.bytes_in = 0  # of the abandoned parts
+        self._w: KeyWriter | None = None
+        self._f: IO[bytes] | None = None
+        self._next_open = 0.0
+        self.path = self._open()
+
+    def _open(self) -> Path:
+        self._next_open = time.monotonic() + self.REOPEN_S
+        path, f = create_part(self.out)
+        try:
+            self._w = KeyWriter(f, self.cfg.chunk_size_bytes, self.cfg.compression,
+                                self.metadata, self.cfg.max_keys)  # fmt: skip
+        except BaseException:
+            f.close()
+            raise
+        self._f, self.path = f, path
+        return path
+
+    def _writer(self) -> KeyWriter:
+        if self._w is None:
+            if time.monotonic() < self._next_open:
+                raise OSError("no part open (the last one failed); retrying shortly")
+            self._open()
+        assert self._w is not None
+        return self._w
+
+    @property
+    def written(self) -> int:
+        return self.messages + (self._w.messages if self._w else 0)
+
+    @property
+    def written_bytes(self) -> int:
+        return self.bytes_in + (self._w.bytes_in if self._w else 0)
+
+    def add(self, key: str, payload: bytes, t_ns: int) -> None:
+        self._guard(lambda w: w.add(key, payload, t_ns))
+
+    def flush(self) -> None:
+        if self._w is not None:
+            self._guard(KeyWriter.flush)
+
+    def _guard(self, op: Callable[[KeyWriter], None]) -> None:
+        w = self._writer()
+        try:
+            op(w)
+        except Refused:
+            raise
+        except BaseException:
+            self.abandon()
+            raise
+
+    def abandon(self) -> None:
+        """Stop writing the current part without its summary: its state is no longer known."""
+        if self._w is not None:
+            self.messages += self._w.messages
+            self.bytes_in += self._w.bytes_in
+            self._w = None
+        if self._f is not None:
+            with contextlib.suppress(OSError):
+                self._f.close()  # what the OS has is complete chunks and possibly a torn tail
+            self._f = None
+
+    def finish(self) -> None:
+        if self._w is None or self._f is None:
+            return
+        try:
+            self._w.finish()
+            self._f.close()
+        finally:
+            self.abandon()
 
 
 def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     """Record until ctx.stop, then write what is queued for at most `stop_drain_s`, drop (and
     count) the rest and finish the file (index + summary). An existing `out` is never
-    overwritten: the recording goes on in its next part (`X.1.mcap`, ...)."""
+    overwritten: the recording goes on in its next part (`X.1.mcap`, ...). No sample can stop
+    the loop: one that cannot be written is counted, logged once per kind and dropped."""
     if not 0.0 <= cfg.stop_drain_s <= SHUTDOWN_TIMEOUT_S - FINISH_RESERVE_S:
         raise ConfigError(
             f"recorder.stop_drain_s={cfg.stop_drain_s}: must be within 0..{SHUTDOWN_TIMEOUT_S - FINISH_RESERVE_S} s "
             f"(the file is finished after it, before the {SHUTDOWN_TIMEOUT_S} s shutdown limit)"
         )
+    if cfg.max_queued_bytes <= 0 or not 1 <= cfg.max_keys <= 0xFFFF:
+        raise ConfigError("recorder.max_queued_bytes must be > 0 and max_keys within 1..65535")
     out.parent.mkdir(parents=True, exist_ok=True)
-    q: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
-    path, f = create_part(out)
+    q: queue.SimpleQueue[Item] = queue.SimpleQueue()
+    queued_bytes = [0]  # payload bytes in q
+    qlock = threading.Lock()
     dropped = [0, 0]  # messages, bytes left in the queue when the drain budget ran out
-    with f:
-        w = KeyWriter(f, cfg.chunk_size_bytes, cfg.compression,
-                      {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename})  # fmt: skip
-        ctx.extra_stats = lambda: {
-            "written": w.messages,
-            "bytes_in": w.bytes_in,
-            "queued": q.qsize(),
-            "dropped_at_stop": dropped[0],
-        }
+    full = [0]  # samples dropped because the queue held max_queued_bytes
+    parts = Parts(out, cfg, {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename})
+    ctx.extra_stats = lambda: {
+        "written": parts.written,
+        "bytes_in": parts.written_bytes,
+        "queued": q.qsize(),
+        "queued_bytes": queued_bytes[0],
+        "dropped_at_stop": dropped[0],
+        "dropped_queue_full": full[0],
+        "part": str(parts.path),
+    }
 
-        def on_sample(key: str, payload: bytes) -> None:
-            # only enqueue: writing and compression stay off zenoh's thread; none once stopping
-            if not ctx.stop.is_set():
+    def on_sample(key: str, payload: bytes) -> None:
+        # only enqueue: writing and compression stay off zenoh's thread; none once stopping
+        if ctx.stop.is_set():
+            return
+        n = len(payload)
+        with qlock:
+            if queued_bytes[0] + n > cfg.max_queued_bytes:
+                full[0] += 1
+                first = full[0] == 1
+            else:
+                queued_bytes[0] += n
                 q.put((key, payload, time.time_ns()))
+                return
+        if first:
+            ctx.log.warning("queue full (%d MB waiting): dropped a %d B sample on %s; further "
+                            "drops are counted in dropped_queue_full",
+                            queued_bytes[0] >> 20, n, key)  # fmt: skip
 
-        ctx.bus.subscribe_raw(cfg.keys, on_sample)
-        if path != out:
-            ctx.log.warning("%s exists: recording to its next part %s", out, path)
-        ctx.log.info("recording %s to %s", cfg.keys, path)
-        ctx.ready()  # file open and subscribed
+    def take(block_s: float | None) -> Item | None:
+        try:
+            item = q.get(timeout=block_s) if block_s else q.get_nowait()
+        except queue.Empty:
+            return None
+        with qlock:
+            queued_bytes[0] -= len(item[1])
+        return item
+
+    def write(item: Item) -> None:
+        key, payload, t_ns = item
+        try:
+            parts.add(key, payload, t_ns)
+            ctx.bus.counters.got(None)
+        except Refused as e:
+            ctx.bus.counters.reject(key, ValidationError(str(e), e.reason))
+        except Exception as e:  # noqa: BLE001 - one sample must never stop the recording
+            ctx.bus.counters.error("recorder write", e)
+
+    ctx.bus.subscribe_raw(cfg.keys, on_sample)
+    if parts.path != out:
+        ctx.log.warning("%s exists: recording to its next part %s", out, parts.path)
+    ctx.log.info("recording %s to %s", cfg.keys, parts.path)
+    ctx.ready()  # file open and subscribed
+    try:
         next_flush = time.monotonic() + cfg.flush_interval_s
         while not ctx.stop.is_set():
-            try:
-                key, payload, t_ns = q.get(timeout=0.05)
-                w.add(key, payload, t_ns)
-                ctx.bus.counters.got(None)
-            except queue.Empty:
-                pass
+            item = take(0.05)
+            if item is not None:
+                write(item)
             if time.monotonic() >= next_flush:
-                w.flush()
+                try:
+                    parts.flush()
+                except Exception as e:  # noqa: BLE001 - e.g. disk full: the next sample retries
+                    ctx.bus.counters.error("recorder flush", e)
                 next_flush = time.monotonic() + cfg.flush_interval_s
         queued = q.qsize()
-        dropped[:] = drain(q, w, cfg.stop_drain_s)
+        dropped[:] = drain(take, write, cfg.stop_drain_s)
         if dropped[0]:
             ctx.log.warning("dropped %d of %d messages queued at stop (%.1f MB): the file is "
                             "finished within stop_drain_s=%.1f s", dropped[0], queued,
                             dropped[1] / 1e6, cfg.stop_drain_s)  # fmt: skip
-        w.finish()
-    ctx.log.info("wrote %d messages to %s", w.messages, path)
+        parts.finish()
+    finally:
+        parts.abandon()  # an exception above: close what is open, never truncate it
+    ctx.log.info("wrote %d messages to %s", parts.written, parts.path)
 
 
-def drain(q: queue.SimpleQueue[tuple[str, bytes, int]], w: KeyWriter, budget_s: float) -> list[int]:
+def drain(
+    take: Callable[[float | None], Item | None], write: Callable[[Item], None], budget_s: float
+) -> list[int]:
     """Write queued messages until the queue is empty or `budget_s` is spent, then empty the
     queue without writing; returns [messages, bytes] dropped."""
     deadline = time.monotonic() + budget_s
     while time.monotonic() < deadline:
-        try:
-            key, payload, t_ns = q.get_nowait()
-        except queue.Empty:
+        item = take(None)
+        if item is None:
             return [0, 0]
-        w.add(key, payload, t_ns)
+        write(item)
     n = nbytes = 0
-    while True:
-        try:
-            _key, payload, _t = q.get_nowait()
-        except queue.Empty:
-            return [n, nbytes]
+    while (item := take(None)) is not None:
         n += 1
-        nbytes += len(payload)
+        nbytes += len(item[1])
+    return [n, nbytes]

@@ -69,7 +69,9 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
     everything = list(iter_recording(out))
     recorded = [r for r in everything if r.key != PROBE]
     assert [(r.key, r.payload) for r in recorded] == [(k, p) for k, p, _ in sent]
-    assert all(r.publish_time_ns == codec.peek_stamp_ns(r.payload) for r in recorded)
+    # records carry the receive time; the message's own stamp stays in the payload
+    assert all(r.publish_time_ns == r.log_time_ns for r in everything)
+    assert [r.stamp_ns for r in recorded] == [codec.decode(p)["stamp_ns"] for _, p, _ in sent]
 
     info = summarise(out)
     assert info["messages"] == len(everything) and info["notes"] == []
