@@ -15,12 +15,12 @@ import argparse
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from common.errors import ConfigError
 from services.launch.bringup import Stack
 from services.launch.graph import ROOT, load_profile
+from services.launch.naming import fresh_recording
 
 
 def describe(profile: str) -> str:
@@ -65,10 +65,9 @@ def main(argv: list[str] | None = None) -> int:
         from services.map_store.default_map import ensure_map
 
         ensure_map(Path(args.map), lambda text: print(f"{'launch':>14} | {text}"))
-    stamp = time.strftime("%Y%m%d-%H%M%S")
     values = {"router": args.router, "robot": args.robot, "site": args.site, "world": args.world,
               "map": args.map, "state": f"{args.runs}/state", "runs": args.runs,
-              "recording": f"{args.runs}/up-{stamp}.mcap"}  # fmt: skip
+              "recording": str(fresh_recording(Path(args.runs)))}  # fmt: skip
     if args.only:
         keep = {*args.only, "router"}
         for name in [n for n in graph.nodes if n not in keep]:

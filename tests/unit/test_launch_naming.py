@@ -1,0 +1,30 @@
+"""The launcher never gives two launches, or a launch and an old recording, the same name."""
+
+from __future__ import annotations
+
+import subprocess
+
+from services.launch.naming import fresh_recording
+from tests.support import PY, ROOT
+
+PICK = "import sys; from services.launch.naming import fresh_recording; print(fresh_recording(sys.argv[1]))"
+
+
+def test_two_launches_at_once_get_different_names(tmp_path):
+    kids = [subprocess.Popen([PY, "-c", PICK, str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,
+                             text=True, start_new_session=True) for _ in range(4)]  # fmt: skip
+    names = [k.communicate(timeout=120)[0].strip() for k in kids]
+    assert all(k.returncode == 0 for k in kids)
+    assert len(set(names)) == 4, names
+    assert all(n.startswith(f"{tmp_path}/up-") and n.endswith(".mcap") for n in names), names
+
+
+def test_a_name_with_a_file_of_any_part_is_never_reused(tmp_path):
+    first = fresh_recording(tmp_path)
+    first.write_bytes(b"")  # what a recorder creates first
+    second = fresh_recording(tmp_path)
+    assert second != first and not second.exists()
+    first.unlink()
+    first.with_name(first.stem + ".1.mcap").write_bytes(b"")  # only a later part is left
+    third = fresh_recording(tmp_path)
+    assert third != first and not list(tmp_path.glob(f"{third.stem}.*"))
