@@ -13,6 +13,7 @@ Inputs → outputs:
 from __future__ import annotations
 
 import argparse
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ class MapService:
         self._lock = threading.Lock()
         self.patches = 0
         self.refused = 0
+        self._logged: set[str] = set()  # refusal codes already logged as warnings
         site = f"kinbot/site/{cfg.site}"
         self._version_pub = ctx.bus.publisher(f"{site}/map/version", "MapVersion")
         ctx.bus.queryable(f"{site}/map", "Map", self.on_map, request_schema="MapRequest")
@@ -79,22 +81,37 @@ class MapService:
             out["navigable"] = g.navigable(req["robot_radius_m"]).astype(np.uint8)
         return out
 
+    def _refuse(self, req: Any, code: str, message: str) -> dict[str, Any]:
+        """A PatchReply with ok=false; the first refusal of each code is logged as a warning."""
+        self.refused += 1
+        robot = req.get("robot") if isinstance(req, dict) else None
+        level = logging.DEBUG if code in self._logged else logging.WARNING
+        self._logged.add(code)
+        self.ctx.log.log(level, "refused patch from %r: %s: %s", robot, code, message)
+        return {"stamp_ns": time.time_ns(), "ok": False, "version": self.store.version,
+                "code": code, "reason": message[:2000]}  # fmt: skip
+
     def on_patch(
         self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
     ) -> dict[str, Any]:
-        assert req is not None
         try:
-            if req["op"] == "reset":
+            if not isinstance(req, dict):
+                raise PatchError("BAD_FIELD", "the request must be a MapPatch mapping")
+            if req.get("op", "add") == "reset":
+                if req.get("polygon") is not None or req.get("points") is not None:
+                    raise PatchError("BAD_FIELD", "a reset carries no polygon or points")
                 version = self.store.reset(req.get("robot", ""), req.get("reason") or "reset")
-                why = f"reset by {req.get('robot') or 'a user'}"
+                why = f"reset by {req.get('robot')}"
             else:
                 version = self.store.apply(req)
                 why = f"patch from {req.get('robot')}: {req.get('reason', '')}"
         except PatchError as e:
-            self.refused += 1
-            self.ctx.log.warning("refused patch from %s: %s", req.get("robot"), e)
-            return {"stamp_ns": time.time_ns(), "ok": False, "version": self.store.version,
-                    "code": e.code, "reason": e.message}  # fmt: skip
+            return self._refuse(req, e.code, e.message)
+        except (OSError, StoreError) as e:  # the journal could not be written: nothing changed
+            return self._refuse(req, "STORE_ERROR", f"the patch could not be stored: {e}")
+        except Exception as e:  # one odd request must not stop the service
+            self.ctx.log.exception("patch failed")
+            return self._refuse(req, "INTERNAL", f"{type(e).__name__}: {e}")
         with self._lock:
             self._grid = self.store.grid()
         self.patches += 1
@@ -115,6 +132,9 @@ def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> N
                        max_patch_points=cfg.max_patch_points)  # fmt: skip
     ctx.waiting_for(f"map {map_path} and its journal in {state_dir} loaded")
     store = MapStore.open(map_path, state_dir, scfg)
+    if store.recovered_torn is not None:
+        ctx.log.warning("the journal's last record was torn (a killed writer); kept the valid "
+                        "records, the torn bytes are in %s", store.recovered_torn)  # fmt: skip
     try:
         svc = MapService(store, cfg, ctx)
         g = svc.current()

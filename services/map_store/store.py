@@ -47,8 +47,14 @@ class StoreError(RuntimeError):
     """The store's state directory cannot be opened or written."""
 
 
+BOX_AREA_FACTOR = 25  # a polygon's bounding box may be this many times max_patch_area_m2
+MAX_NAME = 128  # robot name, characters
+MAX_REASON = 2000  # characters
+
+
 class PatchError(ValueError):
-    """A refused patch. `code` is one of BAD_FIELD, EMPTY, NAN, OUT_OF_MAP, TOO_LARGE."""
+    """A refused patch. `code` is one of BAD_FIELD, EMPTY, NAN, OUT_OF_MAP, TOO_LARGE,
+    DEGENERATE, SELF_INTERSECTING."""
 
     def __init__(self, code: str, message: str) -> None:
         super().__init__(f"{code}: {message}")
@@ -62,6 +68,7 @@ class StoreConfig:
     snapshot_every: int = 64  # journal records between snapshots
     max_patch_area_m2: float = 4.0  # a static obstacle bigger than this is a mistake
     max_patch_points: int = 200_000
+    max_polygon_vertices: int = 1000  # an obstacle outline; the crossing check is O(n^2)
 
 
 def grid_digest(grid: GridMap) -> str:
@@ -92,6 +99,8 @@ def patch_cells(grid: GridMap, patch: Mapping[str, Any], cfg: StoreConfig) -> np
         raise PatchError("NAN", f"'{field}' holds NaN or infinite coordinates")
     if has_poly and len(xy) < 3:
         raise PatchError("EMPTY", f"a polygon needs at least 3 vertices, got {len(xy)}")
+    if has_poly:
+        xy = _check_polygon(xy, cfg)
     h, w = grid.shape
     res, (ox, oy) = grid.resolution_m, grid.origin_xy_m
     fx, fy = (xy[:, 0] - ox) / res, (xy[:, 1] - oy) / res
@@ -112,6 +121,13 @@ def patch_cells(grid: GridMap, patch: Mapping[str, Any], cfg: StoreConfig) -> np
                 "TOO_LARGE",
                 f"polygon area {area:.2f} m^2 > max_patch_area_m2 {cfg.max_patch_area_m2}",
             )
+        box_m2 = float(np.ptp(xy[:, 0]) * np.ptp(xy[:, 1]))
+        if box_m2 > BOX_AREA_FACTOR * cfg.max_patch_area_m2:  # bounds the rasterising work
+            raise PatchError(
+                "TOO_LARGE",
+                f"polygon spans {box_m2:.1f} m^2 (bounding box) > {BOX_AREA_FACTOR} x "
+                f"max_patch_area_m2 {cfg.max_patch_area_m2}",
+            )
         ix, iy = _polygon_cells(fx, fy)
     else:
         ix, iy = fx.astype(np.int64), fy.astype(np.int64)
@@ -122,6 +138,54 @@ def patch_cells(grid: GridMap, patch: Mapping[str, Any], cfg: StoreConfig) -> np
             "TOO_LARGE", f"patch covers {area:.2f} m^2 > max_patch_area_m2 {cfg.max_patch_area_m2}"
         )
     return cells
+
+
+def _check_polygon(xy: np.ndarray, cfg: StoreConfig) -> np.ndarray:
+    """Vertices without repeats (consecutive or closing); refuses degenerate and
+    self-intersecting outlines, whose inside is not defined."""
+    if len(xy) > cfg.max_polygon_vertices:
+        raise PatchError(
+            "TOO_LARGE", f"{len(xy)} vertices > max_polygon_vertices {cfg.max_polygon_vertices}"
+        )
+    keep = np.any(xy != np.roll(xy, 1, axis=0), axis=1)
+    xy = xy[keep] if keep.any() else xy[:1]
+    if len(xy) < 3:
+        raise PatchError("DEGENERATE", f"the polygon has {len(xy)} distinct vertices; it needs 3")
+    pair = _crossing_edges(xy)
+    if pair is not None:
+        raise PatchError(
+            "SELF_INTERSECTING",
+            f"edges {pair[0]} and {pair[1]} of the polygon cross or touch; send a simple outline",
+        )
+    area2 = float(np.dot(xy[:, 0], np.roll(xy[:, 1], -1)) - np.dot(xy[:, 1], np.roll(xy[:, 0], -1)))
+    if abs(area2) <= 1e-12 * max(1.0, float(np.abs(xy).max()) ** 2):
+        raise PatchError("DEGENERATE", "the polygon has zero area (its vertices are collinear)")
+    return xy
+
+
+def _crossing_edges(xy: np.ndarray) -> tuple[int, int] | None:
+    """The first pair of non-adjacent edges that cross or touch, or None."""
+    n = len(xy)
+    a, b = xy, np.roll(xy, -1, axis=0)  # edge k runs a[k] -> b[k]
+    i, j = np.triu_indices(n, k=2)
+    ok = ~((i == 0) & (j == n - 1))  # the first and last edges share a vertex
+    i, j = i[ok], j[ok]
+
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return np.sign(
+            (q[:, 0] - p[:, 0]) * (r[:, 1] - p[:, 1]) - (q[:, 1] - p[:, 1]) * (r[:, 0] - p[:, 0])
+        )
+
+    o1, o2 = orient(a[i], b[i], a[j]), orient(a[i], b[i], b[j])
+    o3, o4 = orient(a[j], b[j], a[i]), orient(a[j], b[j], b[i])
+    lo_i, hi_i = np.minimum(a[i], b[i]), np.maximum(a[i], b[i])
+    lo_j, hi_j = np.minimum(a[j], b[j]), np.maximum(a[j], b[j])
+    boxes = np.all((lo_i <= hi_j) & (lo_j <= hi_i), axis=1)  # collinear edges must overlap
+    hit = (o1 * o2 <= 0) & (o3 * o4 <= 0) & boxes
+    if not hit.any():
+        return None
+    k = int(np.argmax(hit))
+    return int(i[k]), int(j[k])
 
 
 def _polygon_cells(fx: np.ndarray, fy: np.ndarray, sub: int = 5) -> tuple[np.ndarray, np.ndarray]:
@@ -151,6 +215,19 @@ def _polygon_cells(fx: np.ndarray, fy: np.ndarray, sub: int = 5) -> tuple[np.nda
     vx = np.floor(fx + 1e-6 * np.sign(cx - fx)).astype(np.int64)
     vy = np.floor(fy + 1e-6 * np.sign(cy - fy)).astype(np.int64)
     return (np.concatenate([sx // sub + x0, vx]), np.concatenate([sy // sub + y0, vy]))
+
+
+def _who(robot: Any, reason: Any) -> tuple[str, str]:
+    """(robot, reason) of a request, checked: a non-empty name and a bounded reason."""
+    if not isinstance(robot, str) or not robot.strip():
+        raise PatchError("BAD_FIELD", "'robot' must name who sends the request")
+    if len(robot) > MAX_NAME:
+        raise PatchError("BAD_FIELD", f"'robot' is {len(robot)} characters; at most {MAX_NAME}")
+    if not isinstance(reason, str):
+        raise PatchError("BAD_FIELD", "'reason' must be a string")
+    if len(reason) > MAX_REASON:
+        raise PatchError("BAD_FIELD", f"'reason' is {len(reason)} characters; at most {MAX_REASON}")
+    return robot, reason
 
 
 class MapStore:
@@ -215,7 +292,9 @@ class MapStore:
                 raise StoreError(str(e)) from None
             self._check_base(snap.get("base"), spath)
             try:
-                occ = np.frombuffer(zlib.decompress(snap["occ"]), np.int8)
+                # at most one byte more than the grid: a larger snapshot is refused unread
+                raw = zlib.decompressobj().decompress(snap["occ"], self._occ.size + 1)
+                occ = np.frombuffer(raw, np.int8)
                 snap_version = self._version = int(snap["version"])
                 self._patches = int(snap.get("patches", 0))
             except (KeyError, TypeError, ValueError, zlib.error) as e:
@@ -323,14 +402,10 @@ class MapStore:
         `patch`: {robot: str, reason: str, stamp_ns: int (optional), and polygon: [[x, y], ...]
         or points: [N, 2] array}, map frame, metres. Raises PatchError (nothing changes).
         """
-        robot, reason = patch.get("robot"), patch.get("reason", "")
-        if not isinstance(robot, str) or not robot:
-            raise PatchError("BAD_FIELD", "'robot' must be a non-empty string")
-        if not isinstance(reason, str):
-            raise PatchError("BAD_FIELD", "'reason' must be a string")
+        robot, reason = _who(patch.get("robot"), patch.get("reason", ""))
         stamp = patch.get("stamp_ns", time.time_ns())
-        if not isinstance(stamp, int) or isinstance(stamp, bool):
-            raise PatchError("BAD_FIELD", "'stamp_ns' must be an integer")
+        if not isinstance(stamp, int) or isinstance(stamp, bool) or not 0 <= stamp < 2**63:
+            raise PatchError("BAD_FIELD", "'stamp_ns' must be an integer in [0, 2^63)")
         cells = patch_cells(self._base, patch, self.cfg)
         field = "polygon" if patch.get("polygon") is not None else "points"
         geom = np.asarray(patch[field], np.float64)
@@ -353,7 +428,9 @@ class MapStore:
             return self._commit(rec, change)
 
     def reset(self, robot: str = "", reason: str = "reset") -> int:
-        """Back to the base map, as a new version (journaled)."""
+        """Back to the base map, as a new version (journaled). It drops every patch, so it
+        must name who asks; raises PatchError otherwise."""
+        robot, reason = _who(robot, reason)
         with self._mutex:
 
             def change() -> None:
