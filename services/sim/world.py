@@ -30,6 +30,7 @@ import open3d as o3d
 import yaml
 from scipy import ndimage
 
+from common.errors import ConfigError
 from common.gridmap import FREE, OCCUPIED, GridMap
 from services.sim.actors import Actor, AppearingBox, Person
 from services.sim.world_geometry import (
@@ -48,9 +49,11 @@ ROBOT_HEIGHT_M = 0.28
 HEIGHT_MARGIN_M = 0.05
 ROBOT_RADIUS_M = 0.27
 LIST_KEYS = ("walls", "doorways", "furniture", "actors")
+MAX_VALUE = 1e5  # any number in a world file (m, s, deg)
+MAX_WORLD_SIZE_M = 200.0  # across the outline and every solid; the truth grids are 5 cm cells
 
 
-class WorldError(ValueError):
+class WorldError(ConfigError):
     """A world file that cannot be used; the message names the file and the line or field."""
 
 
@@ -171,6 +174,14 @@ def _field(path: list[Any]) -> str:
     return out or "(top level)"
 
 
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _schema_error(
     e: fastjsonschema.JsonSchemaValueException, prefix: list[Any]
 ) -> tuple[list[Any], str]:
@@ -185,6 +196,8 @@ def _schema_error(
     msg = e.message
     if e.name and msg.startswith(e.name):
         msg = msg[len(e.name) :].strip()  # fastjsonschema names the field as data.a[0].b
+    if e.rule == "type" and isinstance(e.value, str) and _is_float(e.value):
+        msg += f" (YAML reads {e.value!r} as text; write a dot and a signed exponent, e.g. 1.0e+9)"
     return path, f"{_field(path)} {msg}"
 
 
@@ -212,6 +225,26 @@ def _validate(data: Any, src: Path, root: yaml.Node | None) -> None:
     raise WorldError(f"{_where(src, root, path)}: {msg}") from None
 
 
+def _check_numbers(node: Any, src: Path, root: yaml.Node | None, path: list[Any]) -> None:
+    """Every number finite and within +-MAX_VALUE (the schema lets NaN and 1e300 through)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _check_numbers(v, src, root, [*path, k])
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            _check_numbers(v, src, root, [*path, i])
+    elif isinstance(node, float) and not (math.isfinite(node) and abs(node) <= MAX_VALUE):
+        raise WorldError(
+            f"{_where(src, root, path)}: {_field(path)} must be a finite number within "
+            f"+-{MAX_VALUE:.0e}, got {node}"
+        )
+    elif isinstance(node, int) and not isinstance(node, bool) and abs(node) > MAX_VALUE:
+        raise WorldError(
+            f"{_where(src, root, path)}: {_field(path)} must be within +-{MAX_VALUE:.0e}, "
+            f"got {node}"
+        )
+
+
 def _read_file(path: Path, depth: int = 0) -> dict[str, Any]:
     """Parse, validate and resolve `base:` of one world file into a plain dict."""
     if depth > 8:
@@ -225,6 +258,10 @@ def _read_file(path: Path, depth: int = 0) -> dict[str, Any]:
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
         data = yaml.safe_load(text)
+    except RecursionError:
+        raise WorldError(f"{path}: not valid YAML: nested too deeply") from None
+    except yaml.reader.ReaderError as e:
+        raise WorldError(f"{path}: not valid YAML: {e.reason} at byte {e.position}") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark
         line = mark.line + 1 if mark is not None else "?"
@@ -235,6 +272,7 @@ def _read_file(path: Path, depth: int = 0) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise WorldError(f"{path}:1: a world file must be a mapping with 'floor', 'walls', ...")
     _validate(data, path, root)
+    _check_numbers(data, path, root, [])
     if "base" in data:
         base = _read_file((path.parent / data["base"]).resolve(), depth + 1)
         for k, v in data.items():
@@ -314,7 +352,7 @@ def build_world(data: dict[str, Any], src: Path | None = None) -> World:
                 )
             )
     sp = data.get("start_pose")
-    return World(
+    world = World(
         name=data.get("name", src.stem if src is not None else "world"),
         source=src,
         outline=outline,
@@ -325,6 +363,13 @@ def build_world(data: dict[str, Any], src: Path | None = None) -> World:
         scan_path=np.asarray(data["scan_path"], float) if "scan_path" in data else None,
         start_pose=(float(sp[0]), float(sp[1]), math.radians(sp[2])) if sp else None,
     )
+    xmin, ymin, xmax, ymax = world.bounds()
+    if max(xmax - xmin, ymax - ymin) > MAX_WORLD_SIZE_M:
+        raise WorldError(
+            f"{src_s}: the world spans {xmax - xmin:.0f} x {ymax - ymin:.0f} m; at most "
+            f"{MAX_WORLD_SIZE_M:.0f} m across"
+        )
+    return world
 
 
 def _cut_wall(
