@@ -37,6 +37,18 @@ class MapStoreConfig:
     max_patch_points: int = 200_000
     announce_period_s: float = 1.0
 
+    def __post_init__(self) -> None:  # from_dict names the file and block on ValueError
+        checks = {
+            "robot_radius_m": 0.0 <= self.robot_radius_m <= 5.0,
+            "snapshot_every": self.snapshot_every >= 1,
+            "max_patch_area_m2": self.max_patch_area_m2 > 0,
+            "max_patch_points": self.max_patch_points >= 1,
+            "announce_period_s": 0.0 < self.announce_period_s <= 3600.0,
+        }
+        for key, ok in checks.items():
+            if not ok:
+                raise ValueError(f"{key} = {getattr(self, key)} is out of range")
+
 
 class MapService:
     """Adapts a MapStore to the bus (no zenoh here: the Bus may be in memory)."""
