@@ -1,0 +1,2 @@
+map_store:
+  site: [lab

@@ -1,0 +1,2 @@
+map_store:
+  robot_radius_m: .nan

@@ -1,0 +1,2 @@
+map_store:
+  snapshot_every: -5

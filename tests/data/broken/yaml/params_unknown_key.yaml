@@ -1,0 +1,2 @@
+map_store:
+  colour: 1
