@@ -14,7 +14,7 @@ from common.bus import add_bus_args, bus_from_args
 from common.errors import KinbotError
 from services.recorder.mcapfile import RecordingError, recover, summarise
 from services.recorder.record import SHUTDOWN_TIMEOUT_S, RecorderConfig, record
-from services.recorder.replay import replay
+from services.recorder.replay import ENCODING, Checker, remap, replay
 
 
 def _cmd_record(args: argparse.Namespace) -> int:
@@ -40,7 +40,10 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"schemas: {', '.join(s['schemas']) or '-'}")
     print(f"{'key':<40} {'schema':<16} {'messages':>9} {'rate Hz':>9}")
     for c in s["channels"]:
-        print(f"{c['key']:<40} {c['schema'] or '-':<16} {c['messages']:>9} {c['rate_hz']:>9.2f}")
+        enc = "" if c["encoding"] == ENCODING else f"  (encoded as {c['encoding']}, not {ENCODING})"
+        print(
+            f"{c['key']:<40} {c['schema'] or '-':<16} {c['messages']:>9} {c['rate_hz']:>9.2f}{enc}"
+        )
     return 0
 
 
@@ -54,12 +57,22 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    summarise(args.file)  # refuse a missing or unreadable file before connecting
+    s = summarise(args.file)  # refuse a missing or unreadable file before connecting
+    foreign = [c for c in s["channels"] if c["encoding"] != ENCODING]
+    if s["messages"] and sum(c["messages"] for c in foreign) == s["messages"]:
+        what = ", ".join(sorted({c["encoding"] for c in foreign}))
+        raise RecordingError(f"{args.file}: no kinbot messages to replay: every channel is "
+                             f"encoded as {what}, not {ENCODING}")  # fmt: skip
+    checker = Checker()
+    checker.prepare([remap(c["key"], rules) for c in s["channels"]])
     bus = bus_from_args(args)
     try:
-        n = replay(bus, args.file, stop, args.rate, args.loop, args.start, args.keys, rules)
+        n = replay(bus, args.file, stop, args.rate, args.loop, args.start, args.keys, rules,
+                   checker=checker, publish_invalid=args.publish_invalid)  # fmt: skip
     finally:
         bus.close()
+    if line := checker.summary(args.publish_invalid):
+        print(line, file=sys.stderr)
     print(f"replayed {n} messages", file=sys.stderr)
     return 0
 
@@ -92,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--start", type=float, default=0.0, metavar="SECONDS")
     rp.add_argument("--keys", default=None)
     rp.add_argument("--remap", action="append", default=[], metavar="OLD=NEW")
+    rp.add_argument("--publish-invalid", action="store_true",
+                    help="also publish payloads that do not match the current schema of their key")  # fmt: skip
     add_bus_args(rp)
     rp.set_defaults(fn=_cmd_replay)
     rc = sub.add_parser("recover", help="turn a file whose writer died into a valid one")

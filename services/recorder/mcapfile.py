@@ -122,6 +122,8 @@ class Recorded:
     payload: bytes
     log_time_ns: int  # receive time
     publish_time_ns: int  # the receive time too (older recordings: the message's stamp)
+    encoding: str = "msgpack"  # the channel's message encoding
+    schema: str = ""  # name of the schema the channel was recorded with ("" for none)
 
     @property
     def stamp_ns(self) -> int | None:
@@ -260,7 +262,9 @@ def iter_recording(
             if keys is not None and channel.topic not in match:
                 match[channel.topic] = key_matches(keys, channel.topic)
             if keys is None or match[channel.topic]:
-                yield Recorded(channel.topic, m.data, m.log_time, m.publish_time)
+                sch = part.schemas.get(channel.schema_id)
+                yield Recorded(channel.topic, m.data, m.log_time, m.publish_time,
+                               channel.message_encoding, sch.name if sch else "")  # fmt: skip
         total += part.messages
         if part.messages == 0 and part.problem:
             empty.append(f"{p}: {_unreadable(part)}")
@@ -316,16 +320,18 @@ def summarise(path: Path) -> dict[str, Any]:
         raise RecordingError("; ".join(f"{q.path}: {_unreadable(q)}" for q in bad))
     counts: dict[str, int] = {}
     schema_of: dict[str, str] = {}
+    encoding_of: dict[str, str] = {}
     for q in good:
         for cid, ch in q.channels.items():
             counts[ch.topic] = counts.get(ch.topic, 0) + q.counts.get(cid, 0)
             sch = q.schemas.get(ch.schema_id)
             schema_of.setdefault(ch.topic, sch.name if sch else "")
+            encoding_of.setdefault(ch.topic, ch.message_encoding)
     timed = [q for q in good if q.messages]
     start_ns = min((q.first_ns for q in timed), default=0)
     end_ns = max((q.last_ns for q in timed), default=0)
     dur_s = max(0.0, (end_ns - start_ns) / 1e9)
-    chans = [{"key": k, "schema": schema_of[k], "messages": n,
+    chans = [{"key": k, "schema": schema_of[k], "encoding": encoding_of[k], "messages": n,
               "rate_hz": n / dur_s if dur_s > 0 else 0.0} for k, n in sorted(counts.items())]  # fmt: skip
     return {
         "file": str(path),

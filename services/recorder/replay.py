@@ -1,4 +1,8 @@
-"""`replay`: put a recording back on the bus keeping the original spacing of messages."""
+"""`replay`: put a recording back on the bus keeping the original spacing of messages.
+
+A recording may come from another version of kinbot: a payload that no longer matches the
+current schema of its key (or is not msgpack at all) is not published, only counted per key and
+reason (`Checker`), unless the user asks for it (`publish_invalid`)."""
 
 from __future__ import annotations
 
@@ -6,8 +10,77 @@ import threading
 import time
 from pathlib import Path
 
+from common import codec, schemas
 from common.bus import Bus
-from services.recorder.mcapfile import iter_recording, log
+from common.errors import MessageError
+from services.recorder.mcapfile import Recorded, iter_recording, log
+
+ENCODING = "msgpack"
+
+
+class Checker:
+    """Whether a recorded payload fits the current schema of the key it goes out on; counts
+    the misfits per (key, reason) and notes once per key what differs about its channel."""
+
+    def __init__(self) -> None:
+        self.refused: dict[tuple[str, str], int] = {}
+        self.example: dict[str, str] = {}  # key -> the first refusal's message
+        self.checked = 0
+        self._schema: dict[str, schemas.Schema | None] = {}
+        self._noted: set[str] = set()
+
+    def prepare(self, keys: list[str]) -> None:
+        """Compile the schemas of `keys` now: compiling one mid-replay would delay a message."""
+        for key in keys:
+            if key not in self._schema:
+                self._schema[key] = schemas.for_key(key)
+
+    def _note_once(self, key: str, text: str) -> None:
+        if key not in self._noted:
+            self._noted.add(key)
+            log.warning("%s", text)
+
+    def reason(self, key: str, m: Recorded) -> str | None:
+        """Why `m` must not go out on `key` today (a short kind), or None if it may."""
+        self.checked += 1
+        if m.encoding != ENCODING:
+            self._note_once(key, f"{key}: message encoding {m.encoding!r} is not {ENCODING!r}: "
+                            "not a kinbot message, not replayed")  # fmt: skip
+            return self._refuse(key, f"encoding {m.encoding}"[:40], f"encoding {m.encoding!r}")
+        if key not in self._schema:
+            self._schema[key] = schemas.for_key(key)
+        sch = self._schema[key]
+        if sch is None:
+            return None  # a key without a schema carries anything
+        if m.schema and m.schema != sch.name:
+            self._note_once(key, f"{key}: recorded as {m.schema}, the key now carries "
+                            f"{sch.name}: each message is checked against {sch.name}")  # fmt: skip
+        try:
+            sch.validate(codec.decode(m.payload))
+        except MessageError as e:
+            return self._refuse(key, getattr(e, "reason", "message"), str(e))
+        except Exception as e:  # noqa: BLE001 - a payload this strange is a misfit like any other
+            return self._refuse(key, "codec", f"{type(e).__name__}: {e}")
+        return None
+
+    def _refuse(self, key: str, reason: str, detail: str) -> str:
+        self.refused[(key, reason)] = self.refused.get((key, reason), 0) + 1
+        self.example.setdefault(key, detail[:200])
+        return reason
+
+    def summary(self, published: bool) -> str:
+        """One line on what did not fit ("" when everything did)."""
+        n = sum(self.refused.values())
+        if not n:
+            return ""
+        per_key: dict[str, list[str]] = {}
+        for (key, reason), k in sorted(self.refused.items()):
+            per_key.setdefault(key, []).append(f"{k} {reason}")
+        what = "published anyway" if published else "not published (--publish-invalid sends them)"
+        keys = "; ".join(f"{key}: {', '.join(r)} (first: {self.example[key]})"
+                         for key, r in per_key.items())  # fmt: skip
+        return (f"{n} of {self.checked} messages do not match the current schema of their key, "
+                f"{what}: {keys}")  # fmt: skip
 
 
 def remap(key: str, rules: list[tuple[str, str]]) -> str:
@@ -20,8 +93,11 @@ def remap(key: str, rules: list[tuple[str, str]]) -> str:
 
 def replay(bus: Bus, path: Path, stop: threading.Event, rate: float = 1.0, loop: bool = False,
            start_s: float = 0.0, keys: str | None = None,
-           rules: list[tuple[str, str]] | None = None, settle_s: float = 0.5) -> int:  # fmt: skip
-    """Publish the recording's payloads unchanged; returns the number of messages sent.
+           rules: list[tuple[str, str]] | None = None, settle_s: float = 0.5,
+           checker: Checker | None = None, publish_invalid: bool = False) -> int:  # fmt: skip
+    """Publish the recording's payloads unchanged; returns the number of messages sent. With a
+    `checker`, a payload that does not fit the current schema of its key is counted there and
+    only published with `publish_invalid`.
 
     Waits `settle_s` first: a fresh session's first puts would otherwise race its connection
     set-up and arrive bunched together.
@@ -47,6 +123,9 @@ def replay(bus: Bus, path: Path, stop: threading.Event, rate: float = 1.0, loop:
                 first = m.log_time_ns
             if m.log_time_ns - first < start_s * 1e9:
                 continue
+            key = remap(m.key, rules or [])
+            if checker is not None and checker.reason(key, m) and not publish_invalid:
+                continue  # checked before the wait: its cost does not shift the spacing
             if t0_rec is None:
                 t0_rec, t0_wall = m.log_time_ns, time.perf_counter()
             due = t0_wall + (m.log_time_ns - t0_rec) / 1e9 / rate
@@ -55,7 +134,7 @@ def replay(bus: Bus, path: Path, stop: threading.Event, rate: float = 1.0, loop:
                 return sent
             while time.perf_counter() < due:  # the last ~2 ms: spin for precise spacing
                 pass
-            bus.transport.put(remap(m.key, rules or []), m.payload)
+            bus.transport.put(key, m.payload)
             sent += 1
             if stop.is_set():
                 return sent
