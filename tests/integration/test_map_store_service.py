@@ -124,3 +124,45 @@ def test_corrupt_map_folder_is_refused(router, procs, tmp_path):
     assert p.p.wait(30) == 2, p.output()
     assert "refused" in p.output() or "unreadable" in p.output()
     assert (tmp_path / "map.pgm").read_bytes() == b"P5 garbage"
+
+
+def test_hostile_patches_are_refused_with_a_code_and_never_journaled(router, bus, procs, tmp_path):
+    state = tmp_path / "state"
+    svc = _serve(procs, router, state)
+    key = "kinbot/site/willow/map/patch"
+    circle = [[25 + np.cos(t), 25 + np.sin(t)] for t in np.linspace(0, 6.28, 5000, endpoint=False)]
+    hostile = [
+        ({"polygon": [[1.0, 1.0], [50.0, 1.0], [50.0, 50.0], [1.0, 50.0]]}, "TOO_LARGE"),
+        ({"points": np.random.default_rng(3).uniform(1, 50, (300_000, 2))}, "TOO_LARGE"),
+        ({"polygon": circle}, "TOO_LARGE"),
+        ({"polygon": [[0.5, 0.5], [55.0, 0.5], [55.0, 0.6]]}, "TOO_LARGE"),  # sliver, huge box
+        ({"polygon": []}, "EMPTY"),
+        ({"points": np.zeros((0, 2))}, "EMPTY"),
+        ({"polygon": [[-9e4, -9e4], [-8e4, -9e4], [-8e4, -8e4]]}, "OUT_OF_MAP"),
+        ({"polygon": [[56.0, 20.0], [57.0, 20.0], [57.0, 20.5]]}, "OUT_OF_MAP"),  # partly out
+        (
+            {"polygon": [[20.0, 20.0], [20.5, 20.5], [20.5, 20.0], [20.0, 20.5]]},
+            "SELF_INTERSECTING",
+        ),
+        ({"polygon": [[20.0, 20.0]] * 4}, "DEGENERATE"),
+        ({"polygon": [[20.0, 20.0], [20.2, 20.2], [20.4, 20.4]]}, "DEGENERATE"),
+        ({"op": "reset", "robot": ""}, "BAD_FIELD"),
+        ({"op": "reset", "polygon": BOX}, "BAD_FIELD"),
+        ({"robot": "", "polygon": BOX}, "BAD_FIELD"),
+    ]
+    for patch, code in hostile:
+        (r,) = bus.get(key, "PatchReply", {"robot": "r1", "reason": "t", **patch}, "MapPatch", 10.0)
+        assert r.error is None and r.msg is not None, (code, r.error)
+        assert not r.msg["ok"] and r.msg["code"] == code and r.msg["reason"], (code, r.msg)
+        assert r.msg["version"] == 0
+    # a sensible patch with repeated vertices is accepted; the store kept serving throughout
+    dup = [BOX[0], BOX[0], *BOX[1:], BOX[0]]
+    reply = _patch(bus, dup)
+    assert reply["ok"] and reply["version"] == 1
+    assert (cells(_get_map(bus), BOX) == OCCUPIED).all()
+    assert "refused patch" in svc.output()
+    # the journal holds the one accepted patch only: a restart replays to version 1
+    svc.stop()
+    _serve(procs, router, state)
+    m = _get_map(bus)
+    assert m["version"] == 1 and (cells(m, BOX) == OCCUPIED).all()
