@@ -27,7 +27,7 @@ def _cmd_record(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    s = summarise(args.file)
+    s = summarise(args.file, verify=args.verify)
     for note in s["notes"]:
         print(note, file=sys.stderr)
     if args.json:
@@ -77,8 +77,17 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _interrupted(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
 def _cmd_recover(args: argparse.Namespace) -> int:
-    r = recover(args.broken, args.out)
+    signal.signal(signal.SIGTERM, _interrupted)  # unwind: the temporary file is removed
+    try:
+        r = recover(args.broken, args.out)
+    except KeyboardInterrupt:
+        print(f"recover stopped: {args.out} not written", file=sys.stderr)
+        return 130
     print(f"recovered {r['messages']} messages on {r['channels']} channels into {args.out} "
           f"({r['note']})")  # fmt: skip
     return 0
@@ -97,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     i = sub.add_parser("info", help="channels, schemas, counts, rates, duration")
     i.add_argument("file", type=Path)
     i.add_argument("--json", action="store_true")
+    i.add_argument("--verify", action="store_true",
+                   help="read every chunk and check its CRC (default: trust a finished file's summary)")  # fmt: skip
     i.set_defaults(fn=_cmd_info)
     rp = sub.add_parser("replay", help="publish a recording with its original timing")
     rp.add_argument("file", type=Path)

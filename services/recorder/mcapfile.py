@@ -10,9 +10,12 @@ the first name, read every part, and read an unfinished part up to its last comp
 from __future__ import annotations
 
 import glob
+import io
 import itertools
 import logging
+import os
 import struct
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -20,10 +23,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.exceptions import EndOfFile
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.summary import Summary
 from mcap.writer import CompressionType, Writer
 
@@ -196,21 +199,62 @@ class PartRead:
 def _damage(e: Exception) -> str:
     if isinstance(e, (EndOfFile, struct.error)):
         return "truncated"
-    return f"{type(e).__name__}: {e}".rstrip(": ")
+    if isinstance(e, CRCValidationError):
+        return "a chunk fails its CRC"
+    if isinstance(e, RecordLengthLimitExceeded):
+        return f"{str(e).split(' that ')[0]}, more than the file holds"
+    if isinstance(e, ChunkTooBig):
+        return str(e)
+    return f"{type(e).__name__}: {e}".rstrip(": ")[:200]
+
+
+MAX_CHUNK_BYTES = 2 << 30  # no kinbot chunk comes near (4 MB + one payload of <= 256 MB)
+
+
+class ChunkTooBig(Exception):
+    pass
+
+
+class _Capped(io.BufferedReader):
+    """A file that never reads past its end, however much is asked: a damaged length field
+    claiming terabytes costs nothing instead of an allocation of that size."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(io.FileIO(path, "rb"))
+        self.size = os.fstat(self.fileno()).st_size
+
+    def read(self, n: int | None = -1, /) -> bytes:
+        if n is not None and n > 0:
+            n = min(n, max(0, self.size - self.tell()))
+            if n == 0:
+                return b""
+        return super().read(n)
 
 
 def _summary(f: IO[bytes]) -> Summary | None:
+    """The summary of a finished file, None if it has none (or one that cannot be trusted)."""
     try:
         s = make_reader(f).get_summary()
     except Exception:  # noqa: BLE001 - no readable summary: the file is read linearly instead
         return None
-    return s if s is not None and s.statistics is not None else None
+    if s is None or s.statistics is None:
+        return None
+    if any(c.uncompressed_size > MAX_CHUNK_BYTES for c in s.chunk_indexes):
+        return None  # read linearly: each chunk is checked before it is decompressed
+    return s
+
+
+def _chunk_records(rec: Chunk) -> list[Any]:
+    if rec.uncompressed_size > MAX_CHUNK_BYTES:
+        raise ChunkTooBig(f"a chunk claims {rec.uncompressed_size} bytes uncompressed, more "
+                          f"than {MAX_CHUNK_BYTES >> 30} GiB")  # fmt: skip
+    return list(breakup_chunk(rec, validate_crc=True))  # whole or nothing
 
 
 def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
     """Messages of one file; a finished file in log-time order, an unfinished or damaged one in
     file order (the recorder's receive order) up to its last complete chunk. Fills `part`."""
-    with open(path, "rb") as f:
+    with _Capped(path) as f:
         summary = _summary(f)
         if summary is not None:
             part.finished = True
@@ -218,7 +262,8 @@ def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
             part.chunks = len(summary.chunk_indexes)
             f.seek(0)
             try:
-                for _schema, channel, m in make_reader(f).iter_messages(log_time_order=True):
+                reader = make_reader(f, validate_crcs=True)
+                for _schema, channel, m in reader.iter_messages(log_time_order=True):
                     part._count(m)
                     yield channel, m
             except Exception as e:  # noqa: BLE001 - a damaged chunk ends this file's messages
@@ -226,9 +271,11 @@ def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
             return
         f.seek(0)
         try:
-            for rec in StreamReader(f, skip_magic=False, emit_chunks=True).records:
+            records_of = StreamReader(f, skip_magic=False, emit_chunks=True,
+                                      record_size_limit=max(f.size, 1)).records  # fmt: skip
+            for rec in records_of:
                 if isinstance(rec, Chunk):
-                    records = breakup_chunk(rec, validate_crc=True)  # whole or nothing
+                    records = _chunk_records(rec)
                     part.chunks += 1
                 else:
                     records = [rec]
@@ -291,18 +338,19 @@ def key_matches(expr: str, key: str) -> bool:
     return bool(zenoh.KeyExpr(expr).intersects(zenoh.KeyExpr(key)))
 
 
-def summarise(path: Path) -> dict[str, Any]:
+def summarise(path: Path, verify: bool = False) -> dict[str, Any]:
     """Channels, schemas, counts, rates and duration of a recording and its later parts: from
-    the summary of a finished part, by reading an unfinished one up to its last complete chunk.
-    `notes` has one line per part that was not read to its end."""
+    the summary of a finished part (with `verify`, by reading it and checking every chunk's
+    CRC), by reading an unfinished one up to its last complete chunk. `notes` has one line per
+    part that was not read to its end."""
     paths = recording_parts(Path(path))
     if not paths:
         raise RecordingError(f"{path}: no such file")
     parts = []
     for p in paths:
         part = PartRead(p)
-        with open(p, "rb") as f:
-            summary = _summary(f)
+        with _Capped(p) as f:
+            summary = None if verify else _summary(f)
         if summary is not None and summary.statistics is not None:
             st = summary.statistics
             part.finished, part.chunks = True, st.chunk_count
@@ -350,31 +398,46 @@ def summarise(path: Path) -> dict[str, Any]:
 
 
 def recover(broken: Path, out: Path) -> dict[str, Any]:
-    """Write every message of the complete chunks of `broken` into a new, finished file `out`."""
+    """Write every message of the complete chunks of `broken` into a new, finished file `out`.
+    `out` appears whole or not at all: it is written under a temporary name, linked to `out`
+    only if nothing is there (never overwritten) and the temporary file is always removed."""
     if not broken.exists():
         raise RecordingError(f"{broken}: no such file")
-    if out.exists() and out.resolve() == broken.resolve():
-        raise RecordingError("recover writes a new file: OUT must differ from BROKEN")
+    if out.exists():
+        raise RecordingError(f"{out} exists: recover writes a new file, give another OUT")
     part = PartRead(broken)
-    tmp = out.with_name(out.name + ".tmp")
-    with open(tmp, "wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="", library="kinbot recover")
-        sids: dict[int, int] = {}
-        cids: dict[int, int] = {}
-        for c, m in read_part(broken, part):
-            if c.id not in cids:
-                sch = part.schemas.get(c.schema_id)
-                if sch is not None and sch.id not in sids:
-                    sids[sch.id] = w.register_schema(sch.name, sch.encoding, sch.data)
-                cids[c.id] = w.register_channel(
-                    c.topic, c.message_encoding, sids.get(c.schema_id, 0), c.metadata
-                )
-            w.add_message(cids[c.id], m.log_time, m.data, m.publish_time, m.sequence)
-        w.finish()
-    if part.problem and not part.messages:
-        tmp.unlink()
-        raise RecordingError(f"{broken}: {_unreadable(part)}")
-    tmp.replace(out)
+    cids: dict[int, int] = {}
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    tmp = Path(tmp_name)
+    try:
+        with open(fd, "wb") as f:
+            w = Writer(f, compression=CompressionType.ZSTD)
+            w.start(profile="", library="kinbot recover")
+            sids: dict[int, int] = {}
+            for c, m in read_part(broken, part):
+                if c.id not in cids:
+                    sch = part.schemas.get(c.schema_id)
+                    if sch is not None and sch.id not in sids:
+                        sids[sch.id] = w.register_schema(sch.name, sch.encoding, sch.data)
+                    cids[c.id] = w.register_channel(
+                        c.topic, c.message_encoding, sids.get(c.schema_id, 0), c.metadata
+                    )
+                w.add_message(cids[c.id], m.log_time, m.data, m.publish_time, m.sequence)
+            w.finish()
+            f.flush()
+            os.fsync(f.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # the mode of any new file, not mkstemp's 0600
+        if part.problem and not part.messages:
+            raise RecordingError(f"{broken}: {_unreadable(part)}")
+        try:
+            os.link(tmp, out)  # fails if `out` appeared meanwhile: never replaced
+        except FileExistsError:
+            raise RecordingError(
+                f"{out} exists: recover writes a new file, give another OUT"
+            ) from None
+    finally:
+        tmp.unlink(missing_ok=True)
     return {"messages": part.messages, "channels": len(cids),
             "note": part.note() or "the file was finished; copied"}  # fmt: skip
