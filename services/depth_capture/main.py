@@ -18,8 +18,15 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import codec, service
+from common.errors import ValidationError
 from common.service import Context
-from services.depth_capture.drivers import CameraInfo, DepthDriver, DriverError, make_driver
+from services.depth_capture.drivers import (
+    CameraInfo,
+    DepthDriver,
+    DriverError,
+    check_frame,
+    make_driver,
+)
 from services.depth_capture.laser import depth_to_scan
 
 
@@ -75,7 +82,12 @@ def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthD
     if cfg.driver == "sim":
         q: queue.Queue[dict[str, Any]] = queue.Queue(cfg.sim_queue_frames)
 
-        def on_frame(frame: dict[str, Any], _key: str) -> None:
+        def on_frame(frame: dict[str, Any], key: str) -> None:
+            try:  # a frame whose array does not match its size is anyone's bug: refuse it here
+                check_frame(frame, key)
+            except DriverError as e:
+                ctx.bus.counters.reject(key, ValidationError(str(e), "depth_frame"))
+                return
             try:
                 q.put_nowait(frame)
             except queue.Full:
@@ -115,21 +127,27 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
     scan_pub = ctx.bus.publisher(ctx.bus.key("scan"), "RangeScan")
     ctx.log.info("publishing %s frames on %s", cfg.driver, depth_pub.key)
 
+    def publish(frame: dict[str, Any]) -> None:
+        if cfg.restamp and cfg.driver != "sim":
+            frame["stamp_ns"] = time.time_ns()
+        counts.seen(int(frame["seq"]))
+        depth_pub.put(frame)
+        if cfg.publish_scan:
+            scan_pub.put(depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None))
+        counts.last_frame_s = time.monotonic()
+        if not ctx.is_ready():
+            ctx.ready()
+
     def pump() -> None:
         try:
             with driver:
                 for frame in driver:
                     if ctx.stop.is_set():
                         break
-                    if cfg.restamp and cfg.driver != "sim":
-                        frame["stamp_ns"] = time.time_ns()
-                    counts.seen(int(frame["seq"]))
-                    depth_pub.put(frame)
-                    if cfg.publish_scan:
-                        scan_pub.put(depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None))
-                    counts.last_frame_s = time.monotonic()
-                    if not ctx.is_ready():
-                        ctx.ready()
+                    try:  # one frame that cannot be turned into a scan is counted and skipped
+                        publish(frame)
+                    except Exception as e:  # noqa: BLE001
+                        ctx.bus.counters.error("depth frame", e)
         except DriverError as e:
             ctx.log.error("%s", e)
         except Exception as e:  # noqa: BLE001 - report, then stop like a finished source

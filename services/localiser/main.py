@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from common import service
-from common.errors import ConfigError
+from common.errors import ConfigError, ValidationError
 from common.gridmap import GridMap
 from common.mapclient import MapUnavailable, wait_for_map
 from common.service import Context
@@ -49,6 +49,9 @@ class LocaliserServiceConfig:
     map_timeout_s: float = 2.0  # one map query
     map_retry_s: float = 1.0  # longest pause between map queries (back-off from 0.5 s)
     odom_jump_m: float = 0.5  # a jump this large between two odometry samples is a reset
+    # odometry stamped further ahead of this clock is refused: the buffer takes samples in
+    # stamp order, so one from the future would hold back every real one until its time came
+    odom_ahead_max_s: float = 5.0
     blind_after_s: float = 3.0  # no scan filtered for this long: poses say converged=false
     min_hint_std_xy_m: float = 0.02  # a PoseHint spread is raised to at least this
     min_hint_std_deg: float = 1.0
@@ -118,8 +121,13 @@ class LocaliserNode:
         self.resume: SavedPose | None = None  # seeds the filter at the first scan (worker only)
 
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
-    def on_odom(self, msg: dict[str, Any], _key: str) -> None:
+    def on_odom(self, msg: dict[str, Any], key: str) -> None:
         pose = (msg["x"], msg["y"], msg["theta"])
+        ahead_s = (int(msg["stamp_ns"]) - time.time_ns()) / 1e9
+        if ahead_s > self.cfg.odom_ahead_max_s:
+            why = f"odometry stamped {ahead_s:.0f} s ahead of this clock"
+            self.bus.counters.reject(key, ValidationError(why, "odom_ahead"))
+            return
         with self.wake:
             prev = self.last_odom
             if prev is not None and (
@@ -148,7 +156,12 @@ class LocaliserNode:
             self.last_data_s = time.monotonic()
             self.wake.notify_all()
 
-    def on_hint(self, msg: dict[str, Any], _key: str) -> None:
+    def on_hint(self, msg: dict[str, Any], key: str) -> None:
+        grid = self.loc.grid if self.loc is not None else None
+        if grid is not None and not grid.in_bounds(*grid.world_to_cell(msg["x"], msg["y"])):
+            why = f"pose hint ({msg['x']:.2f}, {msg['y']:.2f}) is outside the map"
+            self.bus.counters.reject(key, ValidationError(why, "hint_off_map"))
+            return
         with self.wake:
             self.hint, self.go_global = msg, None  # the user's latest word wins
             self.wake.notify_all()

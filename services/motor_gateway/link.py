@@ -48,6 +48,7 @@ OdomCallback = Callable[[dict], None]
 
 KINDS = {"forward": P.T.FORWARD, "left": P.T.LEFT, "right": P.T.RIGHT}
 COMMAND_KINDS = ("forward", "left", "right", "pause", "resume", "stop")
+MAX_QUEUED = 64  # motions waiting their turn; the navigator sends one at a time
 STATE_NAMES = {s.value: s.name.lower() for s in P.State}
 REASONS = {
     P.Reason.NONE: "",
@@ -126,6 +127,7 @@ class LinkStats:
     faults: int = 0
     reconnects: int = 0
     commands: int = 0
+    errors: int = 0  # exceptions survived by the I/O thread
 
 
 class MotorLink:
@@ -142,6 +144,7 @@ class MotorLink:
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._queue: deque[_Command] = deque()
+        self._logged: set[type] = set()  # exception types already logged by the I/O thread
         self._pause_requested = False
         self._running = False
         self._thread: threading.Thread | None = None
@@ -218,6 +221,8 @@ class MotorLink:
                 self._pause_requested = True
                 self._queue.appendleft(cmd)
             else:
+                if len(self._queue) >= MAX_QUEUED:
+                    raise CommandError(f"{MAX_QUEUED} commands already queued: {kind} refused")
                 if kind == "resume":
                     self._pause_requested = False
                 self._queue.append(cmd)
@@ -618,6 +623,11 @@ class MotorLink:
             except _Lost as exc:
                 log.warning("serial device lost: %s", exc)
                 self._on_lost(str(exc))
+            except Exception as exc:  # one bad command must not end the link
+                self.stats.errors += 1
+                if type(exc) not in self._logged:
+                    self._logged.add(type(exc))
+                    log.exception("motor link: %s on %s; going on", type(exc).__name__, action)
         if self._ser is not None:
             with contextlib.suppress(_Lost):
                 self._confirmed(P.Frame(P.T.STOP, self._next_seq()))

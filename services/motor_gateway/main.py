@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
-from common.errors import BusError
+from common.errors import BusError, ValidationError
 from common.service import Context
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 
@@ -116,11 +116,11 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
     odom_pub = bus.publisher(bus.key("odom"), "Odometry")
     link = MotorLink(lcfg, on_state=state_pub.put, on_odom=odom_pub.put)
 
-    def on_cmd(msg: dict[str, Any], _key: str) -> None:
+    def on_cmd(msg: dict[str, Any], key: str) -> None:
         try:
             link.command(msg["kind"], msg["magnitude"], msg["id"])
-        except CommandError as e:
-            ctx.log.warning("refused command %s: %s", msg, e)
+        except CommandError as e:  # counted by reason, logged once
+            ctx.bus.counters.reject(key, ValidationError(str(e), "command"))
 
     def on_navigator(key: str, alive: bool) -> None:
         # the navigator died or stopped: no motion it started may go on without it

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
+from common.errors import ValidationError
 from common.service import Context
 
 from . import corridor
@@ -50,7 +51,12 @@ class WatchService:
         self.motor = self.bus.publisher(self.bus.key("motor/cmd"), "MotionCommand")
 
     # ------------------------------------------------------------ zenoh threads: keep short
-    def on_depth(self, msg: dict[str, Any], _key: str) -> None:
+    def on_depth(self, msg: dict[str, Any], key: str) -> None:
+        shape = msg["depth_mm"].shape
+        if shape != (msg["height"], msg["width"]):  # the schema cannot say so
+            why = f"depth_mm shape {shape} != (height, width) ({msg['height']}, {msg['width']})"
+            self.bus.counters.reject(key, ValidationError(why, "depth_frame"))
+            return
         with self.lock:
             if self._frame is not None:
                 self.dropped += 1

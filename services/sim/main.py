@@ -21,7 +21,10 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from common import service
+from common.errors import ValidationError
 from common.service import Context
 from services.sim.firmware_lib import Mode
 from services.sim.frames import Rigid2D
@@ -30,6 +33,7 @@ from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 from services.sim.world import load_world
 from services.sim.world_collision import CollisionChecker, Footprint, collision_message
+from services.sim.world_geometry import points_in_polygon
 
 
 @dataclass(frozen=True)
@@ -93,13 +97,30 @@ class Simulator:
     def serial_msg(self) -> dict[str, Any]:
         return {"stamp_ns": time.time_ns(), "path": self.plant.port}
 
-    def on_control(self, msg: dict[str, Any], _key: str) -> None:
+    def on_control(self, msg: dict[str, Any], key: str) -> None:
         if msg["op"] == "teleport":
+            try:
+                pose = self.teleport_pose(msg)
+            except ValidationError as e:
+                self.ctx.bus.counters.reject(key, e)
+                return
             self.ctx.log.info("teleport to (%.2f, %.2f, %.2f)", msg["x"], msg["y"], msg["theta"])
-            self.plant.teleport(*self.to_map.inverse().apply(msg["x"], msg["y"], msg["theta"]))
+            self.plant.teleport(*pose)
         elif msg["op"] == "restart_actors":
             self.actor_t0 = self.plant.sim_time()
             self.ctx.log.info("actors restarted")
+
+    def teleport_pose(self, msg: dict[str, Any]) -> tuple[float, float, float]:
+        """The world-frame pose of a teleport; refused without x, y and theta or off the floor
+        (nothing is rendered or driven there)."""
+        missing = [k for k in ("x", "y", "theta") if k not in msg]
+        if missing:
+            raise ValidationError(f"teleport without {', '.join(missing)}", "teleport")
+        x, y, th = self.to_map.inverse().apply(msg["x"], msg["y"], msg["theta"])
+        if not points_in_polygon(np.array([[x, y]]), self.world.outline)[0]:
+            raise ValidationError(f"teleport to ({msg['x']:.2f}, {msg['y']:.2f}) is off the floor",
+                                  "teleport")  # fmt: skip
+        return x, y, math.remainder(th, math.tau)
 
     def on_truth(self, truth: dict[str, Any]) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""
