@@ -4,6 +4,7 @@ finished within a fixed budget on SIGTERM."""
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import queue
 import threading
@@ -40,10 +41,11 @@ class Parts:
     left with what it flushed (readers read it up to its last complete chunk) and the next
     sample opens a new part, at most once per `REOPEN_S`."""
 
-    REOPEN_S = 5.0
+    REOPEN_S = 1.0
 
-    def __init__(self, out: Path, cfg: RecorderConfig, metadata: dict[str, str]) -> None:
-        self.out, self.cfg, self.metadata = out, cfg, metadata
+    def __init__(self, out: Path, cfg: RecorderConfig, metadata: dict[str, str],
+                 log: logging.Logger) -> None:  # fmt: skip
+        self.out, self.cfg, self.metadata, self.log = out, cfg, metadata, log
         self.messages = self.bytes_in = 0  # of the abandoned parts
         self._w: KeyWriter | None = None
         self._f: IO[bytes] | None = None
@@ -66,7 +68,11 @@ class Parts:
         if self._w is None:
             if time.monotonic() < self._next_open:
                 raise OSError("no part open (the last one failed); retrying shortly")
+            left = self.path
             self._open()
+            self.log.warning(
+                "recording goes on in %s (%s stopped at a write error)", self.path, left
+            )
         assert self._w is not None
         return self._w
 
@@ -134,7 +140,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     qlock = threading.Lock()
     dropped = [0, 0]  # messages, bytes left in the queue when the drain budget ran out
     full = [0]  # samples dropped because the queue held max_queued_bytes
-    parts = Parts(out, cfg, {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename})
+    meta = {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename}
+    parts = Parts(out, cfg, meta, ctx.log)
     ctx.extra_stats = lambda: {
         "written": parts.written,
         "bytes_in": parts.written_bytes,

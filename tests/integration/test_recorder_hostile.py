@@ -142,3 +142,42 @@ def test_a_restart_after_sigkill_keeps_the_first_part_and_writes_the_next(
     assert "kinbot/r1/goal" in text and "Traceback" not in text, text
     goal = next(c for c in summarise(out)["channels"] if c["key"] == "kinbot/r1/goal")
     assert goal["messages"] == 80
+
+
+def test_a_part_the_disk_refuses_is_left_readable_and_the_recording_goes_on(
+    router, bus, procs, tmp_path
+):
+    """A file size limit (as a full disk does) makes a write fail inside the MCAP writer."""
+    out = tmp_path / "small.mcap"
+    rec = procs("prlimit", "--fsize=200000", PY, "-m", "services.recorder", "record", "--out",
+                str(out), *bus_args(router), "--set", "flush_interval_s=0.2")  # fmt: skip
+    rec.wait_for("recording", 60)
+    assert wait_until(lambda: bus.alive("kinbot/r1/health/recorder"), 60)
+    rng = np.random.default_rng(5)
+    i = 0
+
+    def blob() -> None:  # 20 kB that zstd cannot shrink, numbered
+        nonlocal i
+        bus.transport.put("kinbot/test/blob", i.to_bytes(4, "big") + rng.bytes(20_000))
+        i += 1
+        time.sleep(0.05)
+
+    while len(recording_parts(out)) < 3:  # each part fills up to the limit and is left
+        assert rec.p.poll() is None and i < 2000, rec.output()
+        blob()
+    last = i
+    for _ in range(3):
+        blob()
+    assert wait_until(lambda: _written(bus) >= 3 + 5, 60, 0.2)
+    st = _stats(bus)
+    assert st["errors"] > 0 and any("OSError" in k for k in st.get("errors_by_kind", {})), st
+    assert rec.stop() == 0, rec.output()
+    log = rec.output()
+    assert log.count("error in recorder write: OSError") <= 1, log  # logged once per kind
+    assert f"recording goes on in {tmp_path / 'small.1.mcap'}" in log, log
+
+    notes: list[str] = []
+    got = [int.from_bytes(r.payload[:4], "big") for r in iter_recording(out, on_note=notes.append)]
+    assert got == sorted(got) and got[-3:] == [last, last + 1, last + 2], got
+    assert notes and all("unfinished" in n for n in notes), notes  # the parts left behind
+    assert summarise(recording_parts(out)[-1])["notes"] == []  # the last part was finished
