@@ -23,6 +23,7 @@ from common.bus import Bus, ZenohTransport, zenoh_config
 from services.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
 from services.launch.graph import load_profile
+from services.launch.naming import fresh_recording
 from services.map_store import default_map
 from services.sim.frames import Rigid2D
 
@@ -129,10 +130,10 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     to_map = Rigid2D.world_to_map(spec.map_dir)  # truth and goals are in the map's frame
     goal_x, goal_y, _ = to_map.apply(*spec.goal)
     router = f"tcp/127.0.0.1:{free_port()}"
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    mcap = spec.out_dir / f"mission-{stamp}.mcap"
+    mcap = fresh_recording(spec.out_dir, "mission")  # never another run's name
+    stamp = mcap.stem.removeprefix("mission-")
     state = spec.out_dir / f"state-{stamp}"
-    log_path = spec.out_dir / f"mission-{stamp}.log"
+    log_path = mcap.with_suffix(".log")
     log = open(log_path, "w")
 
     class Tee:
