@@ -78,7 +78,9 @@ class Counters:
         with self._lock:
             self.messages_in += 1
             if isinstance(stamp_ns, int) and stamp_ns > 0:
-                self.last_latency_ms = (time.time_ns() - stamp_ns) / 1e6
+                latency_ms = (time.time_ns() - stamp_ns) / 1e6
+                if abs(latency_ms) < STAMP_AHEAD_MAX_S * 1e3:  # not a replayed or made-up stamp
+                    self.last_latency_ms = latency_ms
 
     def sent(self) -> None:
         with self._lock:
@@ -132,12 +134,12 @@ class Publisher:
     def __init__(self, bus: Bus, key: str, schema: str, express: bool) -> None:
         self.key = key
         self._bus = bus
-        self._schema = schemas.get(schema)
+        self.schema = schemas.get(schema)
         self._express = express
 
     def put(self, msg: dict[str, Any]) -> None:
         """Validate (a bug here is ours: raises ValidationError) and publish."""
-        self._schema.validate(msg)
+        self.schema.validate(msg)
         self._bus.transport.put(self.key, codec.encode(msg), self._express)
         self._bus.counters.sent()
 

@@ -26,7 +26,6 @@ import numpy as np
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import seed as hypothesis_seed
 from hypothesis import strategies as st
-from hypothesis.internal.conjecture import utils as _cu
 from hypothesis_jsonschema import from_schema
 
 from common import codec, schemas
@@ -37,33 +36,6 @@ ARRAY_BUDGET_BYTES = 8 * 1024 * 1024  # largest array drawn (a 2048 x 2048 depth
 WIRE_DTYPES = ["|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8", "<f2", "<f4", "<f8"]
 INT_MIN, UINT_MAX = -(2**63), 2**64 - 1  # what msgpack can carry
 JUNK: list[Any] = [None, True, "x", [], {}, [[[[{"a": [1, {"b": None}]}]]]], {"k": {"k": {"k": 1}}}]
-
-
-class _OldMany:
-    """`cu.many(data, min_size, max_size, average_size)` with `.more()`, which
-    hypothesis-jsonschema 0.23 calls and newer Hypothesis only offers as `lowlevel.many`."""
-
-    def __init__(self, data: Any, min_size: int, max_size: float, average_size: float) -> None:
-        from hypothesis.lowlevel import many
-
-        limit = None if max_size == float("inf") else int(max_size)
-        self._many = many(min_size=min_size, max_size=limit, average_size=average_size,
-                          _data=data)  # fmt: skip
-        self._many.__enter__()
-        self._it = iter(self._many)
-
-    def more(self) -> bool:
-        if next(self._it, StopIteration) is StopIteration:
-            self._many.__exit__(None)
-            return False
-        return True
-
-    def reject(self, why: str | None = None) -> None:
-        self._many.reject(why)
-
-
-if not hasattr(_cu, "many"):
-    _cu.many = _OldMany  # type: ignore[attr-defined]
 
 
 def _array_fields(raw: dict[str, Any]) -> dict[str, dict[str, Any]]:

@@ -131,9 +131,16 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
         if cfg.restamp and cfg.driver != "sim":
             frame["stamp_ns"] = time.time_ns()
         counts.seen(int(frame["seq"]))
+        scan = (
+            depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None)
+            if cfg.publish_scan
+            else None
+        )
+        if scan is not None:
+            scan_pub.schema.validate(scan)  # before anything goes out: a frame is sent whole or not
         depth_pub.put(frame)
-        if cfg.publish_scan:
-            scan_pub.put(depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None))
+        if scan is not None:
+            scan_pub.put(scan)
         counts.last_frame_s = time.monotonic()
         if not ctx.is_ready():
             ctx.ready()
@@ -144,8 +151,12 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
                 for frame in driver:
                     if ctx.stop.is_set():
                         break
-                    try:  # one frame that cannot be turned into a scan is counted and skipped
+                    try:  # one frame that cannot be turned into a scan is refused and skipped
                         publish(frame)
+                    except (ValidationError, ValueError) as e:
+                        ctx.bus.counters.reject(
+                            source, ValidationError(f"no valid scan: {e}", "no_scan")
+                        )
                     except Exception as e:  # noqa: BLE001
                         ctx.bus.counters.error("depth frame", e)
         except DriverError as e:

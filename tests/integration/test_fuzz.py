@@ -180,6 +180,9 @@ def test_every_node_survives_the_fuzzing_and_counts_what_it_refused(fuzzed):
         assert stats(f.bus, name) is not None, f"{name} no longer answers its stats"
     for name, want in f.expected.items():
         assert rejected(f, name) >= want, (name, f.after[name])
+    for name in f.before:  # a message is refused with a reason, never met with an exception
+        a, b = f.after.get(name, {}), f.before[name]
+        assert a.get("errors", 0) == b.get("errors", 0), (name, a.get("errors_by_kind"))
 
 
 class Latest:
