@@ -135,29 +135,17 @@ def _cell_index(cells: float) -> int:
 
 
 def load_map_server(yaml_path: str | os.PathLike[str]) -> GridMap:
-    """Read a ROS map_server map (YAML + PGM/PNG, trinary interpretation)."""
+    """Read a ROS map_server map (YAML + PGM/PNG, trinary interpretation). The YAML and the
+    image's header are checked before the image is decoded (`common.mapcheck`)."""
+    from common.mapcheck import check_map_yaml  # imports MapFormatError from here
+
     yaml_path = Path(yaml_path)
-    try:
-        meta = yaml.safe_load(yaml_path.read_text())
-    except FileNotFoundError:
-        raise MapFormatError(f"{yaml_path}: no such map file") from None
-    except yaml.YAMLError as e:
-        raise MapFormatError(f"{yaml_path}: not valid YAML: {e}") from None
-    if not isinstance(meta, dict):
-        raise MapFormatError(f"{yaml_path}: expected a mapping with image, resolution, origin")
-    for key in ("image", "resolution", "origin"):
-        if key not in meta:
-            raise MapFormatError(f"{yaml_path}: missing field '{key}'")
-    try:
-        res = float(meta["resolution"])
-        origin = [float(v) for v in meta["origin"]]
-        negate = int(meta.get("negate", 0))
-        occ_t = float(meta.get("occupied_thresh", 0.65))
-        free_t = float(meta.get("free_thresh", 0.196))
-    except (TypeError, ValueError) as e:
-        raise MapFormatError(f"{yaml_path}: bad numeric field: {e}") from None
-    if len(origin) < 2 or not all(math.isfinite(v) for v in origin) or res <= 0:
-        raise MapFormatError(f"{yaml_path}: 'origin' must be [x, y, yaw] and resolution > 0")
+    meta = check_map_yaml(yaml_path)
+    res = float(meta["resolution"])
+    origin = [float(v) for v in meta["origin"]]
+    negate = int(float(meta.get("negate", 0)))
+    occ_t = float(meta.get("occupied_thresh", 0.65))
+    free_t = float(meta.get("free_thresh", 0.196))
     if len(origin) >= 3 and abs(origin[2]) > 1e-9:
         raise MapFormatError(f"{yaml_path}: rotated maps (origin yaw {origin[2]}) unsupported")
     img_path = Path(meta["image"])

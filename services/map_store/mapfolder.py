@@ -24,8 +24,6 @@ import numpy as np
 from common.files import fsync_dir
 from common.gridmap import FREE, OCCUPIED, GridMap, MapFormatError, load_map_server, save_map_server
 
-from .mapfile_check import check_map_yaml
-
 if TYPE_CHECKING:  # loading a map must not pull in Open3D
     from .pipeline import BuildResult
 
@@ -164,7 +162,6 @@ def load_map_folder(
     else:
         raise MapFolderError(f"{path}: no such map folder or YAML file")
     try:
-        check_map_yaml(yaml_path)
         grid = load_map_server(yaml_path)
     except MapFormatError as e:
         raise MapFolderError(str(e)) from None

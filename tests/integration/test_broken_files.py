@@ -45,8 +45,9 @@ def cases(prefix: str) -> list[str]:
 
 def test_the_committed_corpus_is_what_the_script_writes(tmp_path):
     corpus.write(tmp_path)
+    ours = ("ply/", "pcd/", "pgm/", "yaml/")  # mcap/ has its own script and test
     assert tree_digest(tmp_path) == {
-        k: v for k, v in tree_digest(BROKEN).items() if not k.endswith(".py")
+        k: v for k, v in tree_digest(BROKEN).items() if k.startswith(ours) and not k.endswith(".py")
     }
 
 

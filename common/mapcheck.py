@@ -140,8 +140,8 @@ def image_size(img_path: Path) -> tuple[int, int] | None:
     return None
 
 
-def check_map_yaml(yaml_path: Path) -> None:
-    """Refuse a map whose YAML or image header is nonsense (raises MapFormatError)."""
+def check_map_yaml(yaml_path: Path) -> dict[str, Any]:
+    """The map's YAML fields; raises MapFormatError for a YAML or image header that is nonsense."""
     meta = read_map_yaml(yaml_path)
     img = Path(meta["image"])
     if not img.is_absolute():
@@ -153,7 +153,7 @@ def check_map_yaml(yaml_path: Path) -> None:
     except OSError as e:
         raise MapFormatError(f"{img}: cannot read: {e.strerror or e}") from None
     if wh is None:
-        return
+        return meta
     w, h = wh
     if w == 0 or h == 0:
         raise MapFormatError(f"{img}: the image is empty ({w} x {h})")
@@ -165,3 +165,4 @@ def check_map_yaml(yaml_path: Path) -> None:
     for i, n in ((0, w), (1, h)):
         if abs(float(meta["origin"][i]) + n * res) > MAX_COORD_M:
             raise MapFormatError(f"{yaml_path}: the map reaches beyond +-{MAX_COORD_M:.0e} m")
+    return meta
