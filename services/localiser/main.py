@@ -49,9 +49,11 @@ class LocaliserServiceConfig:
     map_timeout_s: float = 2.0  # one map query
     map_retry_s: float = 1.0  # longest pause between map queries (back-off from 0.5 s)
     odom_jump_m: float = 0.5  # a jump this large between two odometry samples is a reset
-    # odometry stamped further ahead of this clock is refused: the buffer takes samples in
-    # stamp order, so one from the future would hold back every real one until its time came
-    odom_ahead_max_s: float = 5.0
+    # a stamp this far behind the newest sample is an odometry reset, not a late sample: the
+    # buffer takes samples in stamp order, so one stamped in the future (a clock jump, a bad
+    # message) would otherwise hold back every real one until its time came. Compared with the
+    # odometry's own stamps, never with this machine's clock (robot and PC clocks may differ)
+    odom_back_reset_s: float = 1.0
     blind_after_s: float = 3.0  # no scan filtered for this long: poses say converged=false
     min_hint_std_xy_m: float = 0.02  # a PoseHint spread is raised to at least this
     min_hint_std_deg: float = 1.0
@@ -123,16 +125,12 @@ class LocaliserNode:
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
     def on_odom(self, msg: dict[str, Any], key: str) -> None:
         pose = (msg["x"], msg["y"], msg["theta"])
-        ahead_s = (int(msg["stamp_ns"]) - time.time_ns()) / 1e9
-        if ahead_s > self.cfg.odom_ahead_max_s:
-            why = f"odometry stamped {ahead_s:.0f} s ahead of this clock"
-            self.bus.counters.reject(key, ValidationError(why, "odom_ahead"))
-            return
         with self.wake:
             prev = self.last_odom
             if prev is not None and (
                 msg["seq"] < prev["seq"]
                 or math.hypot(msg["x"] - prev["x"], msg["y"] - prev["y"]) > self.cfg.odom_jump_m
+                or prev["stamp_ns"] - msg["stamp_ns"] > self.cfg.odom_back_reset_s * 1e9
             ):
                 self.counts["odom_resets"] += 1
                 self.odom = OdomBuffer()

@@ -177,6 +177,23 @@ def test_hint_then_drive_through_an_odometry_reset():
         assert stamps == sorted(stamps)
 
 
+def test_one_odometry_sample_stamped_in_the_future_costs_one_reset_not_the_tracking():
+    grid = rooms_and_corridor()
+    rng = np.random.default_rng(12)
+    world = World(grid, np.array(START), rng)
+    with Harness(grid) as h:
+        h.hint_at_start()
+        h.play(world.drive(0.3), world)
+        last = world.odom.step(world.truth, world.truth, h.stamp)
+        hour_ns = 3600 * 10**9  # a bad clock or message: later samples look an hour old
+        h.bus.publish(h.bus.key("odom"), "Odometry", {**last, "stamp_ns": h.stamp + hour_ns})
+        h.play(world.drive(0.5), world)
+        final = h.poses[-1]
+        e_m, _ = error(final, world.truth)
+        assert final["converged"] and e_m < 0.2, (final, e_m)
+        assert h.stats()["odom_resets"] == 1
+
+
 def test_map_reload_keeps_the_estimate_and_uses_the_new_map():
     grid = rooms_and_corridor()
     rng = np.random.default_rng(12)
