@@ -13,7 +13,7 @@ import numpy as np
 import psutil
 
 from common import codec
-from services.recorder.mcapfile import summarise
+from services.recorder.mcapfile import iter_recording, summarise
 from tests.bench.report import record, section
 from tests.support import PY, Proc, free_port, open_bus, sync
 
@@ -132,6 +132,40 @@ def recorder_load(endpoint: str, tmp: Path, duration_s: float) -> None:
     )
 
 
+def replay_spacing(endpoint: str, tmp: Path, n: int = 300) -> None:
+    """Goals 5-40 ms apart recorded, replayed by the real `replay` command: how far each replayed
+    gap is from the recorded one (the recording holds receive times)."""
+    out = tmp / "spacing.mcap"
+    rec = Proc([PY, "-m", "services.recorder", "record", "--out", str(out), "--keys",
+                "kinbot/r1/goal", "--connect", endpoint], tmp / "rec-spacing.log")  # fmt: skip
+    rec.wait_for('msg="ready"')
+    tx = open_bus(endpoint)
+    time.sleep(0.5)  # the recorder's subscription reaches the router
+    rng = np.random.default_rng(3)
+    for i in range(n):
+        tx.publish("kinbot/r1/goal", "Goal", {"stamp_ns": time.time_ns(), "x": float(i), "y": 0.0})
+        time.sleep(float(rng.uniform(0.005, 0.04)))
+    time.sleep(1.5)  # one flush interval
+    rec.stop()
+    recorded = np.array([r.log_time_ns / 1e9 for r in iter_recording(out)])
+    got: list[float] = []
+    rx = open_bus(endpoint)
+    rx.subscribe_raw("kinbot/r9/goal", lambda _k, _p: got.append(time.perf_counter()))
+    sync(tx, rx)
+    rp = Proc([PY, "-m", "services.recorder", "replay", str(out), "--remap",
+               "kinbot/r1=kinbot/r9", "--connect", endpoint], tmp / "replay.log")  # fmt: skip
+    rp.p.wait(120)
+    time.sleep(0.5)
+    tx.close()
+    rx.close()
+    if len(got) != len(recorded):
+        record("replay: messages lost", len(recorded) - len(got), "msgs", f"of {len(recorded)}")
+        return
+    err_ms = 1e3 * np.abs(np.diff(got) - np.diff(recorded))
+    record("replay spacing error p50", float(np.percentile(err_ms, 50)), "ms", "target ≤ 2 ms")
+    record("replay spacing error p90", float(np.percentile(err_ms, 90)), "ms", "target ≤ 10 ms")
+
+
 def validation() -> None:
     from common import schemas
 
@@ -184,6 +218,8 @@ def main() -> None:
                 "ms",
                 "target ≤ 2 ms",
             )
+            section("replay: the recorded spacing of 300 goals")
+            replay_spacing(endpoint, tmp)
             section(f"recorder: 30 Hz DepthFrames + 1 kHz odometry for {duration_s:.0f} s")
             recorder_load(endpoint, tmp, duration_s)
         finally:
