@@ -89,13 +89,19 @@ def run_build(args: argparse.Namespace) -> int:
         )
         extra = {
             "read": {
-                "seconds": read_s,
                 "points_in_file": cloud.n_raw,
                 "nonfinite_dropped": cloud.n_nonfinite,
                 "organised": list(cloud.organised) if cloud.organised else None,
             }
         }
-        write_map_folder(result, args.out, source=args.scan, force=args.force, extra_meta=extra)
+        write_map_folder(
+            result,
+            args.out,
+            source=args.scan,
+            force=args.force,
+            extra_meta=extra,
+            extra_timings={"read_s": read_s},
+        )
     except (CloudReadError, FloorNotFound, BuildError, ValueError, FileExistsError, OSError) as e:
         print(f"map_store build: error: {e}", file=sys.stderr)
         return 2
@@ -108,7 +114,7 @@ def run_build(args: argparse.Namespace) -> int:
     print(step_table(result, read_s, cloud.n_raw, len(cloud.points)))
     print(
         f"wrote {args.out}/ (map.yaml, map.pgm, floor.ply, obstacles.ply, meta.json, "
-        f"preview.png); up: {src}"
+        f"timings.json, preview.png); up: {src}"
     )
     return 0
 

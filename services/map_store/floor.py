@@ -55,25 +55,62 @@ def find_planes(
     iterations: int,
     seed: int,
 ) -> list[Plane]:
-    """Sequential RANSAC: the largest planes, each fitted on what the previous ones left."""
-    o3d.utility.random.seed(seed)
+    """Sequential RANSAC: the largest planes, each fitted on what the previous ones left.
+
+    Deterministic for a given seed: the samples come from one numpy generator (Open3D's
+    multi-threaded RANSAC stops early at a thread-timing dependent iteration).
+    """
+    o3d.utility.random.seed(seed)  # Open3D's own state, for any later Open3D sampling
+    rng = np.random.default_rng(seed)
     rest = pts
     planes: list[Plane] = []
     min_inliers = max(3, int(min_fraction * len(pts)))
     while len(planes) < max_planes and len(rest) >= min_inliers:
-        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest))
-        model, idx = pc.segment_plane(distance_m, 3, iterations)
-        if len(idx) < min_inliers:
+        inl_mask = ransac_plane(rest, distance_m, iterations, rng)
+        if inl_mask is None or int(inl_mask.sum()) < min_inliers:
             break
-        n = np.asarray(model[:3], dtype=np.float64)
-        norm = float(np.linalg.norm(n))
-        inl = rest[np.asarray(idx)]
-        normal, offset = _refit(inl, n / norm, float(model[3]) / norm)
-        planes.append(Plane(normal, offset, len(idx)))
-        keep = np.ones(len(rest), bool)
-        keep[np.asarray(idx)] = False
-        rest = rest[keep]
+        inl = rest[inl_mask]
+        normal, offset = _refit(inl, np.array([0.0, 0.0, 1.0]), 0.0)  # side is chosen later
+        planes.append(Plane(normal, offset, len(inl)))
+        rest = rest[~inl_mask]
     return planes
+
+
+def ransac_plane(
+    pts: np.ndarray,
+    distance_m: float,
+    iterations: int,
+    rng: np.random.Generator,
+    score_points: int = 4096,
+    finalists: int = 16,
+) -> np.ndarray | None:
+    """Inlier mask of the best 3-point plane hypothesis, or None if every sample is degenerate.
+
+    Hypotheses are scored on a random subset of `score_points` points; the `finalists` best are
+    counted on every point (preemptive RANSAC: the same answer as a full count, far fewer
+    distance evaluations).
+    """
+    n = len(pts)
+    if n < 3:
+        return None
+    idx = rng.integers(0, n, size=(iterations, 3))
+    a, b, c = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
+    nrm = np.cross(b - a, c - a)
+    norm = np.linalg.norm(nrm, axis=1)
+    ok = norm > 1e-12
+    if not ok.any():
+        return None
+    nrm = nrm[ok] / norm[ok, None]
+    off = -np.einsum("ij,ij->i", nrm, a[ok])
+    sub = pts if n <= score_points else pts[rng.choice(n, score_points, replace=False)]
+    score = np.zeros(len(nrm), np.int64)
+    for k in range(0, len(nrm), 256):  # bounded memory: 256 hypotheses at a time
+        d = sub @ nrm[k : k + 256].T + off[k : k + 256]
+        score[k : k + 256] = np.count_nonzero(np.abs(d) <= distance_m, axis=0)
+    top = np.argsort(-score, kind="stable")[:finalists]
+    full = np.count_nonzero(np.abs(pts @ nrm[top].T + off[top]) <= distance_m, axis=0)
+    best = int(top[int(np.argmax(full))])
+    return np.abs(pts @ nrm[best] + off[best]) <= distance_m
 
 
 def _refit(inl: np.ndarray, n0: np.ndarray, d0: float) -> tuple[np.ndarray, float]:

@@ -1,8 +1,8 @@
 """Map folders on disk: writing a build's output atomically and loading any map_server map.
 
 A folder of ours holds `map.yaml` + `map.pgm` (ROS map_server, trinary), `floor.ply` (the seed's
-navigable floor), `obstacles.ply`, `meta.json` (parameters, per-step counts and seconds, the 4x4
-transform applied, the source's sha256) and `preview.png`. A build writes everything into a
+navigable floor), `obstacles.ply`, `meta.json` (parameters, per-step counts, the 4x4
+transform applied, the source's sha256), `timings.json` (seconds per step) and `preview.png`. A build writes everything into a
 temporary sibling folder and renames it into place, so a failed build leaves nothing half-written
 and an existing map is replaced only by a complete one.
 """
@@ -58,8 +58,11 @@ def write_map_folder(
     source: str | os.PathLike[str] | None = None,
     force: bool = False,
     extra_meta: dict[str, Any] | None = None,
+    extra_timings: dict[str, float] | None = None,
 ) -> Path:
-    """Write the build into folder `out` atomically; refuses to replace it unless `force`."""
+    """Write the build into folder `out` atomically; refuses to replace it unless `force`.
+
+    Every file but `timings.json` (seconds) depends only on the scan and the parameters."""
     out = Path(out)
     if out.exists() and not force:
         raise FileExistsError(f"{out}: already exists (use --force to replace it)")
@@ -80,6 +83,9 @@ def write_map_folder(
             "obstacle_points": len(result.obstacles),
         }
         _write_bytes(tmp / "meta.json", json.dumps(meta, indent=2).encode())
+        timings = result.timings()
+        timings.update(extra_timings or {})
+        _write_bytes(tmp / "timings.json", json.dumps(timings, indent=2).encode())
         ok, png = cv2.imencode(
             ".png", preview_image(result.grid, result.obstacles, result.config.overlap_radius_m)
         )

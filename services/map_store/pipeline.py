@@ -148,11 +148,18 @@ class BuildResult:
     def step(self, name: str) -> StepStat:
         return next(s for s in self.steps if s.name == name)
 
+    def timings(self) -> dict[str, Any]:
+        """Seconds per step (these differ from run to run, so they are kept out of `meta`)."""
+        return {
+            "steps": {s.name: s.seconds for s in self.steps},
+            "total_s": sum(s.seconds for s in self.steps),
+        }
+
     def meta(self) -> dict[str, Any]:
+        """What the build made, without timings: the same scan and parameters give the same."""
         return {
             "parameters": asdict(self.config),
-            "steps": [asdict(s) for s in self.steps],
-            "total_s": sum(s.seconds for s in self.steps),
+            "steps": [{k: v for k, v in asdict(s).items() if k != "seconds"} for s in self.steps],
             "transform": self.transform.tolist(),
             "up": self.floor.up.tolist(),
             "up_source": self.floor.up_source,

@@ -94,9 +94,11 @@ def bench_synthetic(tmp: Path) -> None:
     wall, peak_gb, meta = build(scan, tmp / "site")
     record("map.build.total_wall_s", wall, "s", "target <= 15 s (incl. start-up, read, write)")
     record("map.build.peak_rss_gb", peak_gb, "GB", "target <= 2.5 GB")
-    record("map.build.read_s", meta["read"]["seconds"], "s", "part of the 15 s")
+    timings = json.loads((tmp / "site" / "timings.json").read_text())
+    record("map.build.read_s", timings["read_s"], "s", "part of the 15 s")
     for s in meta["steps"]:
-        record(f"map.build.step.{s['name']}_s", s["seconds"], "s", f"{s['n_in']} -> {s['n_out']}")
+        sec = timings["steps"][s["name"]]
+        record(f"map.build.step.{s['name']}_s", sec, "s", f"{s['n_in']} -> {s['n_out']}")
     steps = {s["name"]: s for s in meta["steps"]}
     record(
         "map.build.voxel_out_points",

@@ -11,7 +11,7 @@ import pytest
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 from services.map_store.mapfolder import MapFolderError, load_map_folder, write_map_folder
-from services.map_store.pipeline import build_map
+from services.map_store.pipeline import BuildConfig, build_map
 from services.map_store.synthetic import default_room, sample_scan
 from tests.support import DATA
 
@@ -34,6 +34,7 @@ def test_round_trip_gives_the_same_grid(result, tmp_path):
         "floor.ply",
         "obstacles.ply",
         "meta.json",
+        "timings.json",
         "preview.png",
     }
     m = load_map_folder(out)
@@ -57,10 +58,27 @@ def test_meta_records_source_hash_counts_and_transform(result, tmp_path):
     assert meta["source"]["sha256"] == hashlib.sha256(b"raw scan bytes").hexdigest()
     assert len(meta["transform"]) == 4 and meta["counts"]["occupied_cells"] > 0
     assert {s["name"] for s in meta["steps"]} >= {"voxel", "outliers", "plane", "cluster"}
-    assert all(
-        (s["seconds"] >= 0 and s["n_out"] <= s["n_in"]) or s["name"] == "upsample"
-        for s in meta["steps"]
-    )
+    assert all(s["n_out"] <= s["n_in"] or s["name"] == "upsample" for s in meta["steps"])
+    timings = json.loads((out / "timings.json").read_text())
+    assert set(timings["steps"]) == {s["name"] for s in meta["steps"]}
+    assert all(v >= 0 for v in timings["steps"].values())
+
+
+def test_same_cloud_and_parameters_give_a_byte_identical_folder(tmp_path):
+    rng = np.random.default_rng(3)
+    pts = sample_scan(default_room(), 60_000, rng)
+    up = np.array([0, 0, 1.0])
+    cfg = BuildConfig(seed=5)
+    a = write_map_folder(build_map(pts, cfg, up=up), tmp_path / "a")
+    b = write_map_folder(build_map(pts.copy(), cfg, up=up), tmp_path / "b")
+    files = sorted(p.name for p in a.iterdir())
+    assert files == sorted(p.name for p in b.iterdir())
+    for name in files:
+        if name != "timings.json":  # seconds, the one thing that may differ
+            assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    # another seed draws other RANSAC samples and still finds the floor
+    other = build_map(pts, BuildConfig(seed=6), up=up)
+    assert other.floor.plane.normal[2] > 0.999  # still the floor
 
 
 def test_existing_folder_is_kept_unless_forced_and_failures_leave_nothing(
