@@ -17,18 +17,37 @@ from pathlib import Path
 from common import config, service
 from common.codec import decode
 from common.gridmap import MapFormatError, load_map_server
-from services.localiser.evaluate import evaluate, format_text
-from services.localiser.logs import LogFormatError, ScanEvent, read_carmen, read_mcap
+from services.localiser.carmen import read_carmen_log
+from services.localiser.evaluate import evaluate, evaluate_seeds, format_seeds, format_text
+from services.localiser.logs import LogFormatError, ScanEvent, read_mcap
 from services.localiser.main import LocaliserServiceConfig, run
 
 CARMEN_MAX_RANGE_M = 8.0  # the classic datasets' lasers, cut where their maps stay reliable
 
 
-def _events(args: argparse.Namespace, max_range_m: float) -> Iterator[ScanEvent]:
+def _events(
+    args: argparse.Namespace, max_range_m: float
+) -> tuple[Iterator[ScanEvent] | list[ScanEvent], dict[str, object]]:
+    """The log's scan events and, for CARMEN, how they were paired (said on stderr too)."""
     path = Path(args.log)
     if path.suffix == ".mcap":
-        return read_mcap(path, decode, args.robot)
-    return read_carmen(path, max_range_m=max_range_m, fov=math.radians(args.fov_deg))
+        if args.seeds > 1:
+            return list(read_mcap(path, decode, args.robot)), {"odometry": "mcap"}
+        return read_mcap(path, decode, args.robot), {"odometry": "mcap"}
+    r = read_carmen_log(
+        path, max_range_m=max_range_m, fov=math.radians(args.fov_deg), odometry=args.odometry
+    )
+    for w in r.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    rep = r.report()
+    print(
+        f"{path.name}: motion from {'ODOM lines' if r.odometry == 'raw' else 'FLASER odom fields'}; "
+        f"{rep['scans_used']} of {rep['scans_in']} scans paired, {rep['scans_dropped']} dropped; "
+        f"{rep['odom_lines']} ODOM lines, {rep['odom_reordered']} reordered, "
+        f"{rep['odom_frames']} odometry frames",
+        file=sys.stderr,
+    )
+    return r.events, rep
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -44,16 +63,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.hint is not None:
         x, y, th = args.hint
         hint = (x, y, math.radians(th), args.hint_std_m, math.radians(args.hint_std_deg))
+    if args.seeds < 1:
+        raise ValueError("--seeds must be >= 1")
+    events, rep = _events(args, cfg.max_range_m)
+    per_scan = bool(rep.get("coarse_stamps", False))
+    if args.seeds > 1:
+        seeds = range(args.seed, args.seed + args.seeds)
+        res = evaluate_seeds(grid, list(events), cfg, seeds, hint=hint, per_scan=per_scan)
+        print(json.dumps({"log": rep, **res}) if args.json else format_seeds(res))
+        return 0
     result = evaluate(
-        grid,
-        _events(args, cfg.max_range_m),
-        cfg,
-        seed=args.seed,
-        hint=hint,
-        sample_every_s=args.every,
+        grid, events, cfg, seed=args.seed, hint=hint, sample_every_s=args.every, per_scan=per_scan
     )
     if args.json:
-        print(json.dumps(result.to_json()))
+        print(json.dumps({"log": rep, **result.to_json()}))
     else:
         print(format_text(result))
     return 0
@@ -74,8 +97,14 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
                    "for a CARMEN laser)")  # fmt: skip
     p.add_argument("--fov-deg", type=float, default=180.0, help="CARMEN FLASER field of view")
     p.add_argument("--robot", default="r1", help="robot name in MCAP keys kinbot/<robot>/...")
+    p.add_argument("--odometry", choices=("raw", "flaser"), default="raw",
+                   help="CARMEN motion: raw ODOM lines (default) or the FLASER odom fields "
+                   "(perfect odometry in corrected logs)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--every", type=float, default=1.0, help="error sample period, s")
+    p.add_argument("--seeds", type=int, default=1,
+                   help="run this many filter seeds from --seed on; print each and the aggregate")  # fmt: skip
+    p.add_argument("--every", type=float, default=1.0,
+                   help="error sample period, s (scans when the stamps are coarse)")  # fmt: skip
     p.add_argument(
         "--hint",
         type=float,

@@ -1,10 +1,8 @@
 """Logs of odometry + range scans with ground truth, as one stream of events.
 
-- CARMEN text logs: `ODOM x y theta tv rv accel ts host logger_ts` and
-  `FLASER n r1..rn x y theta odom_x odom_y odom_theta ts host logger_ts`; the pose in a FLASER
-  line is ground truth (or the reference the log's author trusts), odom_* the odometry at the
-  scan. FLASER covers 180°, beam i at -90° + i * 180° / (n - 1). Other message types are
-  skipped.
+- CARMEN text logs (`carmen.py`): motion from the raw ODOM lines paired with the scans by
+  time, the FLASER pose as ground truth. FLASER covers 180°, beam i at -90° + i * 180° /
+  (n - 1). Other message types are skipped.
 - Our MCAP recordings: decoded messages per key (`kinbot/<robot>/odom`, `kinbot/<robot>/scan`,
   `kinbot/sim/<robot>/truth`). `events_at_stamps` pairs each scan with odometry and truth
   interpolated at its stamp, as the service does; `read_mcap` feeds it from a recording
@@ -40,46 +38,17 @@ class ScanEvent:
 
 
 def read_carmen(
-    path: str | os.PathLike[str], max_range_m: float = 8.0, fov: float = math.pi
+    path: str | os.PathLike[str],
+    max_range_m: float = 8.0,
+    fov: float = math.pi,
+    odometry: str = "raw",
 ) -> Iterator[ScanEvent]:
-    """Scan events of a CARMEN log, in file order. Readings >= max_range_m mean no return."""
-    path = Path(path)
-    try:
-        f = open(path, encoding="utf-8", errors="replace")
-    except FileNotFoundError:
-        raise LogFormatError(f"{path}: no such log file") from None
-    seq = 0
-    with f:
-        for lineno, line in enumerate(f, 1):
-            parts = line.split()
-            if not parts or parts[0].startswith("#") or parts[0] != "FLASER":
-                continue
-            where = f"{path}:{lineno}"
-            try:
-                n = int(parts[1])
-            except (IndexError, ValueError):
-                raise LogFormatError(f"{where}: FLASER needs the beam count n") from None
-            if n < 2 or len(parts) < 2 + n + 7:
-                raise LogFormatError(f"{where}: FLASER with n={n} needs {n + 9} fields or more")
-            try:
-                ranges = np.array(parts[2 : 2 + n], dtype=np.float64)
-                x, y, th, ox, oy, oth, ts = (float(v) for v in parts[2 + n : 2 + n + 7])
-            except ValueError as e:
-                raise LogFormatError(f"{where}: bad number in FLASER: {e}") from None
-            ranges[~np.isfinite(ranges) | (ranges >= max_range_m) | (ranges <= 0)] = np.nan
-            seq += 1
-            scan = {
-                "stamp_ns": round(ts * 1e9),
-                "seq": seq,
-                "frame_id": "front_laser",
-                "angle_min": -fov / 2,
-                "angle_increment": fov / (n - 1),
-                "range_min_m": 0.0,
-                "range_max_m": max_range_m,
-                "ranges_m": ranges.astype(np.float32),
-                "origin_forward_m": 0.0,
-            }
-            yield ScanEvent(ts, scan, (ox, oy, oth), (x, y, th))
+    """Scan events of a CARMEN log (`services.localiser.carmen`: motion from the ODOM lines,
+    or from the FLASER odom fields with odometry="flaser"). Readings >= max_range_m mean no
+    return."""
+    from services.localiser.carmen import read_carmen_log
+
+    yield from read_carmen_log(path, max_range_m, fov, odometry).events
 
 
 def write_carmen(
