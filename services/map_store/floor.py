@@ -132,6 +132,31 @@ def refit(pts: np.ndarray, plane: Plane, band_m: float) -> Plane:
     return Plane(n, d, len(inl))
 
 
+def refine(
+    pts: np.ndarray, plane: Plane, band_m: float, min_band_m: float = 0.01, rounds: int = 8
+) -> Plane:
+    """The plane refitted on its inliers with a band that shrinks to the sensor's noise level.
+
+    Each round fits least squares on the points within the band, then sets the band to 3 robust
+    standard deviations (1.4826 MAD) of their residuals, never below `min_band_m`: objects
+    standing on the floor and the slope a wide band lets in fall out, the floor's noise stays.
+    """
+    for _ in range(rounds):
+        r = plane.signed_distance(pts)
+        inl = np.abs(r) <= band_m
+        if np.count_nonzero(inl) < 3:
+            break
+        n, d = _refit(pts[inl], plane.normal, plane.offset)
+        plane = Plane(n, d, int(np.count_nonzero(inl)))
+        r = plane.signed_distance(pts[inl])
+        sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        new_band = max(min_band_m, 3.0 * sigma)
+        if abs(new_band - band_m) < 1e-4:
+            break
+        band_m = min(band_m, new_band)
+    return plane
+
+
 def below_fraction(plane: Plane, pts: np.ndarray, tol_m: float) -> float:
     return float(np.mean(plane.signed_distance(pts) < -tol_m))
 

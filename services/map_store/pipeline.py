@@ -41,7 +41,7 @@ from tqdm import tqdm
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 
-from .floor import FloorChoice, choose_floor, find_planes, floor_transform, refit
+from .floor import FloorChoice, choose_floor, find_planes, floor_transform, refine, refit
 
 
 class BuildError(ValueError):
@@ -62,6 +62,9 @@ class BuildConfig:
     max_below_fraction: float = 0.05  # share of the cloud allowed below the floor (noise)
     ambiguity_ratio: float = 1.5  # inferred up: best candidate must outscore a rival by this
     floor_band_m: float = 0.05  # |z| within this after the transform = floor (refitted plane)
+    # the floor plane is refined down to 3 sigma of its own noise, but never on a band thinner
+    # than this (a Kinect's depth noise at 1-2 m is a few mm)
+    floor_refine_min_m: float = 0.01
     obstacle_max_z_m: float = 0.45  # robot height 0.28 m plus tolerance
     # an obstacle point needs this many other obstacle points within outlier_radius_m: stray
     # points just above the floor pass the first outlier filter thanks to the floor around them
@@ -503,9 +506,9 @@ def build_map(
             viewpoint=viewpoint,
             stand_m=cfg.obstacle_max_z_m,
         )
-        # refit on every point: first the RANSAC band, then the tighter floor band
+        # refit on every point: the RANSAC band first, then shrinking to the floor's noise
         plane = refit(pts, choice.plane, cfg.plane_distance_m)
-        plane = refit(pts, plane, cfg.floor_band_m)
+        plane = refine(pts, plane, cfg.floor_band_m, cfg.floor_refine_min_m)
         choice = replace(choice, plane=plane)
         s.n_out = int(np.count_nonzero(np.abs(plane.signed_distance(pts)) <= cfg.plane_distance_m))
         s.note = f"{len(planes)} planes, floor normal {np.round(choice.plane.normal, 3).tolist()}"

@@ -110,3 +110,33 @@ def test_laptop_and_box_are_obstacles_and_the_floor_near_them_is_cleared(frame):
     d, _ = cKDTree(obst[:, :2]).query(res.navigable_floor[:, :2])
     assert d.min() > 0.26
     assert len(res.navigable_floor) > 1000
+
+
+def _reference_floor(pts: np.ndarray) -> tuple[np.ndarray, float]:
+    """The floor of the raw frame fitted independently of the pipeline: Open3D's RANSAC (3 cm)
+    on every raw point, then least squares on the points within 3, 2 and 1 cm."""
+    o3d.utility.random.seed(0)
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    model, _ = pc.segment_plane(0.03, 3, 1000)
+    n = np.asarray(model[:3]) / np.linalg.norm(model[:3])
+    d = float(model[3]) / np.linalg.norm(model[:3])
+    for band in (0.03, 0.02, 0.01, 0.01):
+        inl = pts[np.abs(pts @ n + d) <= band]
+        c = inl.mean(axis=0)
+        m = np.linalg.svd(inl - c, full_matrices=False)[2][2]
+        n = m if m @ n > 0 else -m
+        d = float(-n @ c)
+    return (n, d) if d > 0 else (-n, -d)  # normal towards the camera at the origin
+
+
+def test_floor_is_levelled_within_1_cm_and_0_3_deg_of_a_plain_fit_on_the_raw_frame(frame):
+    cloud, res = frame
+    n_ref, d_ref = _reference_floor(cloud.points)
+    p = res.floor.plane
+    angle = np.degrees(np.arccos(min(1.0, float(p.normal @ n_ref))))
+    assert angle < 0.3
+    assert abs(p.offset - d_ref) < 0.01  # the camera's height above the floor
+    # and over the whole seen floor, the two planes are never 1 cm apart
+    floor = cloud.points[np.abs(cloud.points @ n_ref + d_ref) <= 0.03]
+    gap = np.abs(floor @ p.normal + p.offset - (floor @ n_ref + d_ref))
+    assert gap.max() < 0.01
