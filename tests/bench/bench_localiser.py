@@ -1,6 +1,7 @@
 """Localiser benchmark: update time per frame, global localisation, tracking, kidnapping, seed mode.
 
-Run: .venv/bin/python -m tests.bench.bench_localiser   (about 1.5 minutes on 2 cores)
+Run: .venv/bin/python -m tests.bench.bench_localiser   (about 1.5 minutes on 2 cores, plus about
+2.5 minutes for the Freiburg 079 CARMEN log when ../shared/data/carmen_fr079 is present)
 """
 
 from __future__ import annotations
@@ -8,12 +9,17 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from common import config
 from common.gridmap import GridMap, load_map_server
+from services.localiser.carmen import read_carmen_log
 from services.localiser.estimate import pose_stats
+from services.localiser.evaluate import evaluate_seeds
+from services.localiser.main import LocaliserServiceConfig
 from services.localiser.mcl import Localiser
 from services.localiser.motion import sample_motion
 from services.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
@@ -33,6 +39,8 @@ from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
+FR079 = ROOT.parent / "shared" / "data" / "carmen_fr079"  # GPL: used in place, never copied
+CARMEN_MAX_RANGE_M = 8.0
 
 
 def bench_update(grid: GridMap, name: str) -> None:
@@ -169,6 +177,53 @@ def bench_seed(grid: GridMap, starts: int = 10) -> None:
     )
 
 
+def bench_carmen(folder: Path, name: str, seeds: int = 5) -> None:
+    """Global localisation + tracking on a real CARMEN log: motion from the raw ODOM lines,
+    the corrected FLASER poses as truth, `seeds` filter seeds (the service's filter, 8 m)."""
+    logs = sorted(folder.glob("*.log.gz")) + sorted(folder.glob("*.log"))
+    maps = sorted(folder.glob("*.yaml"))
+    if not logs or not maps:
+        print(f"  skipped: no CARMEN log and map in {folder}", flush=True)
+        return
+    cfg = config.load(LocaliserServiceConfig, "localiser", None, {}).filter
+    cfg = replace(cfg, max_range_m=CARMEN_MAX_RANGE_M)
+    grid = load_map_server(maps[0])
+    r = read_carmen_log(logs[0], max_range_m=CARMEN_MAX_RANGE_M)
+    res = evaluate_seeds(grid, r.events, cfg, range(seeds))
+    a = res["aggregate"]
+    p = f"localiser.{name}"
+    nan = math.nan
+
+    def v(key: str, scale: float = 1.0) -> float:
+        return nan if a[key] is None else scale * float(a[key])
+
+    record(f"{p}.scans_dropped", float(r.scans_dropped), "scans",
+           f"of {r.scans_in}; ODOM {r.odom_lines} lines, {r.odom_reordered} reordered")  # fmt: skip
+    record(f"{p}.global_success", float(a["success"]), "runs",
+           f"of {a['runs']} seeds, global start, raw ODOM odometry; target all")  # fmt: skip
+    record(
+        f"{p}.converge_max_s",
+        v("max_converge_s"),
+        "s",
+        "slowest seed to converge within 0.2 m / 5°",
+    )
+    record(f"{p}.converge_max_m", v("max_converge_m"), "m", "distance driven by then")
+    record(
+        f"{p}.rms_pos_worst_cm", v("worst_rms_pos_m", 100), "cm", "after convergence, worst seed"
+    )
+    record(
+        f"{p}.rms_theta_worst_deg", v("worst_rms_theta_deg"), "deg", "after convergence, worst seed"
+    )
+    record(f"{p}.max_pos_m", v("max_pos_m"), "m", "largest error after convergence, any seed")
+    record(
+        f"{p}.max_theta_deg", v("max_theta_deg"), "deg", "largest heading error after convergence"
+    )
+    record(f"{p}.within_0.3m_10deg_min_pct", v("min_within_frac", 100), "%",
+           "worst seed; target >= 99 % of scans after convergence")  # fmt: skip
+    record(f"{p}.false_confidence_scans", float(a["false_conf"]), "scans",
+           "reported converged while > 0.5 m or 10° off, all seeds; target 0")  # fmt: skip
+
+
 def main() -> None:
     synth = rooms_and_corridor()
     section("localiser: update time per frame (30 beams, synthetic site)")
@@ -187,6 +242,8 @@ def main() -> None:
     bench_tracking_and_kidnap(synth)
     section("localiser: seed 6-heading filter (synthetic site)")
     bench_seed(synth)
+    section("localiser: Freiburg 079 CARMEN log, raw odometry, 5 seeds, global start")
+    bench_carmen(FR079, "fr079")
 
 
 if __name__ == "__main__":
