@@ -40,7 +40,12 @@ obstacle_watch:
   width_margin_m: 0.03
   robot_height_m: 0.28
   height_margin_m: 0.05
-  floor_margin_m: 0.03
+  floor_margin_m: 0.02
+  floor_noise_per_m2: 0.0015
+  floor_residual_sigmas: 3.0
+  floor_refit: true
+  floor_refit_tolerance_m: 0.005
+  persist_frames: 3
   range_m: 5.5
   no_path_lookahead_m: 1.0
   stop_distance_m: 0.8

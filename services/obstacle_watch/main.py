@@ -151,7 +151,9 @@ class WatchService:
                 "stale_paths": w.stale_paths,
                 "frame_errors": self.errors, "last_frame_ms": self.last_ms,
                 "mean_frame_ms": self.total_ms / w.frames if w.frames else 0.0,
-                "state": w.classifier.state, "stale": w.stale}  # fmt: skip
+                "state": w.classifier.state, "stale": w.stale, "floor_refits": w.floor_refits,
+                "floor": dict(zip("abc", w.floor, strict=True)),
+                "floor_fit": (w.floor_fit.reason or "ok") if w.floor_fit else ""}  # fmt: skip
 
 
 def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:

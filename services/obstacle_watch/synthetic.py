@@ -1,5 +1,6 @@
 """Exact depth frames of a flat floor and axis-aligned boxes (robot frame), for tests and the
-benchmark: every pixel's depth is the nearest ray hit, so expected points are known exactly."""
+benchmark: every pixel's depth is the nearest ray hit, so expected points are known exactly.
+Optionally the floor is a plane off the calibration and the depth carries Kinect-like noise."""
 
 from __future__ import annotations
 
@@ -22,8 +23,11 @@ def kinect_intrinsics(width: int = 640) -> dict[str, float]:
 def box_frame(boxes: Sequence[Box], width: int = 640, height_m: float = 0.25,
               forward_m: float = 0.0, pitch_rad: float = 0.0, stamp_ns: int = 1,
               seq: int = 0, min_range_m: float = 0.5, max_range_m: float = 5.5,
-              floor: bool = True) -> dict[str, Any]:  # fmt: skip
-    """A DepthFrame dict of the boxes (in the robot frame) and the floor z = 0."""
+              floor: bool = True, floor_plane: tuple[float, float, float] = (0.0, 0.0, 0.0),
+              noise_per_m2: float = 0.0, seed: int = 0) -> dict[str, Any]:  # fmt: skip
+    """A DepthFrame dict of the boxes (in the robot frame) and the floor z = a x + b y + c
+    (`floor_plane`, m; z = 0 is the calibrated floor the mount describes), with Gaussian depth
+    noise of standard deviation `noise_per_m2` * depth^2 (m) drawn from `seed`."""
     k = kinect_intrinsics(width)
     w, h = int(k["width"]), int(k["height"])
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
@@ -34,7 +38,8 @@ def box_frame(boxes: Sequence[Box], width: int = 640, height_m: float = 0.25,
     t = np.full((h, w), np.inf)
     if floor:
         with np.errstate(divide="ignore", invalid="ignore"):
-            tf = -height_m / d[..., 2]
+            fa, fb, fc = floor_plane
+            tf = (fa * forward_m + fc - height_m) / (d[..., 2] - fa * d[..., 0] - fb * d[..., 1])
         t = np.where(tf > 0, tf, t)
     for lo, hi in boxes:
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -44,6 +49,11 @@ def box_frame(boxes: Sequence[Box], width: int = 640, height_m: float = 0.25,
         tx = np.nanmin(np.maximum(t1, t2), axis=-1)
         hit = (tn <= tx) & (tx > 0) & np.isfinite(tn)
         t = np.where(hit & (tn < t), np.maximum(tn, 0.0), t)
+    if noise_per_m2 > 0:
+        rng = np.random.default_rng(seed)
+        t = t + rng.standard_normal(t.shape) * noise_per_m2 * np.square(
+            np.where(np.isfinite(t), t, 0)
+        )
     ok = np.isfinite(t) & (t >= min_range_m) & (t <= max_range_m)
     depth = np.where(ok, np.rint(np.where(ok, t, 0) * 1000.0), 0).astype(np.uint16)
     return {"stamp_ns": int(stamp_ns), "seq": int(seq), "frame_id": "camera_depth",

@@ -15,6 +15,7 @@ DepthFrame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,6 +24,7 @@ import numpy as np
 from . import corridor as cor
 from .classify import ObstacleClassifier
 from .cluster import obstacle_cluster, patch_polygon
+from .floorfit import CALIBRATED, FloorFit, deviation_m, fit_floor
 from .points import CameraGeometry, projector_for
 from .pose import PoseTracker, robot_to_map
 
@@ -35,7 +37,12 @@ class WatchParams:
     width_margin_m: float = 0.03  # added on each side of the corridor
     robot_height_m: float = 0.28
     height_margin_m: float = 0.05  # points up to robot height + this
-    floor_margin_m: float = 0.03  # points below floor + this are floor
+    floor_margin_m: float = 0.02  # band floor at zero range, above the (refitted) floor
+    floor_noise_per_m2: float = 0.0015  # + this x depth^2 (Kinect depth noise, m per m^2)
+    floor_residual_sigmas: float = 3.0  # + this x the refit's residual
+    floor_refit: bool = True  # refit the floor plane per frame where enough floor is seen
+    floor_refit_tolerance_m: float = 0.005  # keep the band while the fit moves less than this
+    persist_frames: int = 3  # frames an obstacle beyond stop_distance_m must persist
     range_m: float = 5.5  # corridor length along the path (the sensor range)
     no_path_lookahead_m: float = 1.0  # straight box ahead when there is no path or pose
     stop_distance_m: float = 0.8  # pause when the obstacle is this close along the path
@@ -57,8 +64,11 @@ class WatchParams:
                      "static_after_s", "stale_after_s", "cluster_tolerance_m"):  # fmt: skip
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if self.min_points < 1 or self.pixel_stride < 1:
-            raise ValueError("min_points and pixel_stride must be >= 1")
+        if self.min_points < 1 or self.pixel_stride < 1 or self.persist_frames < 1:
+            raise ValueError("min_points, pixel_stride and persist_frames must be >= 1")
+        for name in ("floor_noise_per_m2", "floor_residual_sigmas", "floor_refit_tolerance_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     @property
     def half_width_m(self) -> float:
@@ -98,6 +108,11 @@ class ObstacleWatch:
         self.frames = 0
         self.pauses = 0
         self.patches = 0
+        self.seen_frames = 0  # consecutive frames the corridor was blocked
+        self.floor = CALIBRATED  # the floor plane the band is measured from
+        self.floor_sigma_m = 0.0
+        self.floor_fit: FloorFit | None = None
+        self.floor_refits = 0
 
     # ------------------------------------------------------------------ inputs
     def on_path(self, path: dict[str, Any]) -> None:
@@ -157,27 +172,33 @@ class ObstacleWatch:
     def on_frame(self, frame: dict[str, Any], now_s: float) -> Step:
         p = self.p
         g = CameraGeometry.of_frame(frame)
-        proj = projector_for(g, p.floor_margin_m, p.robot_height_m + p.height_margin_m,
-                             p.pixel_stride)  # fmt: skip
-        pts = proj.points(np.asarray(frame["depth_mm"]))
+        depth = np.asarray(frame["depth_mm"])
+        if p.floor_refit:
+            self._refit_floor(depth, g)
+        proj = projector_for(g, self.band_floor_m, p.robot_height_m + p.height_margin_m,
+                             p.pixel_stride, self.floor, p.floor_noise_per_m2)  # fmt: skip
+        pts = proj.points(depth)
         xy = pts[:, :2]
         hit = cor.check(self.corridor(), xy, self.min_points_for(proj.pixels), p.depth_window_m)
         self.last_frame_s, self.stale = now_s, False
         self.frames += 1
+        # something close stops on its first frame; farther, noise must not: it must persist
+        self.seen_frames = self.seen_frames + 1 if hit.blocked else 0
         in_stop = hit.blocked and hit.distance_m <= p.stop_distance_m
+        blocked = in_stop or (hit.blocked and self.seen_frames >= p.persist_frames)
         before = self.classifier.state
-        state = self.classifier.update(now_s, hit.blocked, in_stop, self.moving)
+        state = self.classifier.update(now_s, blocked, in_stop, self.moving)
         reason = "within stopping distance" if in_stop else ""
         patch = None
         if state == "static" and before != "static" and not self.patched:
             patch, why = self._patch(xy, hit, int(frame["stamp_ns"]))
             reason = why
-        pause = (in_stop or state == "static") and hit.blocked and self._pause_due(now_s)
+        pause = (in_stop or state == "static") and blocked and self._pause_due(now_s)
         event = {
             "stamp_ns": int(frame["stamp_ns"]),
-            "blocked": bool(hit.blocked),
-            "distance_m": float(max(0.0, hit.distance_m)),
-            "segment": int(hit.segment if hit.blocked else self.segment),
+            "blocked": bool(blocked),
+            "distance_m": float(max(0.0, hit.distance_m)) if blocked else 0.0,
+            "segment": int(hit.segment if blocked else self.segment),
             "points": int(hit.points),
             "state": state,
             "reason": reason,
@@ -197,6 +218,25 @@ class ObstacleWatch:
         return Step(event, self._pause_due(now_s))
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def band_floor_m(self) -> float:
+        """Bottom of the band at zero range, above the floor plane in use (m)."""
+        p = self.p
+        tol = p.floor_refit_tolerance_m if p.floor_refit else 0.0
+        return p.floor_margin_m + tol + p.floor_residual_sigmas * self.floor_sigma_m
+
+    def _refit_floor(self, depth: np.ndarray, g: CameraGeometry) -> None:
+        """Follow the frame's floor, changing the band (a new projector) only when the fit
+        moved by more than the tolerance the band allows for."""
+        fit = fit_floor(depth, g, max_range_m=min(self.p.range_m, 4.5))
+        self.floor_fit = fit
+        plane = fit.plane if fit.ok else CALIBRATED
+        sigma = math.ceil(fit.residual_m * 1000.0) / 1000.0 if fit.ok else 0.0  # whole mm
+        moved = deviation_m(plane, self.floor, self.p.range_m) > self.p.floor_refit_tolerance_m
+        if moved or abs(sigma - self.floor_sigma_m) >= 0.002:
+            self.floor, self.floor_sigma_m = plane, sigma
+            self.floor_refits += 1
+
     def _pause_due(self, now_s: float) -> bool:
         # a turn in place sweeps only the footprint's circle, not the corridor ahead
         turning = self.motion_kind in ("left", "right")

@@ -161,7 +161,12 @@ def test_watch_pauses_at_the_stopping_distance_and_patches_a_static_box():
     w.on_path({"status": "OK", "goal_id": "g", "waypoints": [[0, 0], [3, 0], [3, 3]]})
     w.on_pose({"x": 0.5, "y": 0.0, "theta": 0.0})
     w.on_motor({"state": "moving"})
-    far = w.on_frame(box_frame([((1.5, -0.2, 0.0), (1.8, 0.2, 0.5))]), 0.0)
+    far_frame = box_frame([((1.5, -0.2, 0.0), (1.8, 0.2, 0.5))])
+    for _ in range(p.persist_frames - 1):  # beyond the stopping distance: it must persist
+        first = w.on_frame(far_frame, 0.0)
+        assert first.hit is not None and first.hit.blocked
+        assert first.event["state"] == "clear" and not first.event["blocked"]
+    far = w.on_frame(far_frame, 0.0)
     assert far.event["state"] == "blocked" and far.event["blocked"] and not far.pause
     assert far.event["distance_m"] == pytest.approx(1.5, abs=0.01)
     w.on_pose({"x": 1.3, "y": 0.0, "theta": 0.0})
@@ -315,9 +320,10 @@ def test_rendered_noisy_kinect_frames_see_a_box_on_the_path_and_not_the_one_besi
     w.on_path({"status": "OK", "goal_id": "g", "waypoints": [[0, 0], [6, 0]]})
     w.on_pose({"x": 1.0, "y": 0.0, "theta": 0.0})
     for i in range(3):
-        ev = w.on_frame(kinect.render(1.0, 0.0, 0.0, t=0.1 * i), 0.1 * i).event
-        assert ev["blocked"] and ev["segment"] == 0
-        assert ev["distance_m"] == pytest.approx(2.0, abs=0.05)  # front face at x = 3.0
+        step = w.on_frame(kinect.render(1.0, 0.0, 0.0, t=0.1 * i), 0.1 * i)
+        assert step.hit is not None and step.hit.blocked and step.hit.segment == 0
+        assert step.hit.distance_m == pytest.approx(2.0, abs=0.05)  # front face at x = 3.0
+    assert step.event["blocked"] and step.event["segment"] == 0  # persisted over 3 frames
     # turned towards the box beside the path: it is in view but not in the corridor
     w2 = ObstacleWatch(WatchParams())
     w2.on_path({"status": "OK", "goal_id": "g", "waypoints": [[0, 0], [2.6, 0]]})
