@@ -84,8 +84,16 @@ def run_build(args: argparse.Namespace) -> int:
         else:
             up, src = None, "inferred"
         viewpoint = cloud.viewpoint if cloud.organised else None
+        # an organised frame is in the camera's frame, image y down (PCL / OpenNI)
+        camera_up = np.array([0.0, -1.0, 0.0]) if cloud.organised else None
         result = build_map(
-            cloud.points, cfg, up=up, up_source=src, viewpoint=viewpoint, progress=not args.quiet
+            cloud.points,
+            cfg,
+            up=up,
+            up_source=src,
+            viewpoint=viewpoint,
+            camera_up=camera_up,
+            progress=not args.quiet,
         )
         extra = {
             "read": {

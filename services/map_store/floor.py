@@ -173,9 +173,23 @@ def choose_floor(
     ambiguity_ratio: float,
     viewpoint: np.ndarray | None = None,
     stand_m: float = 0.45,
+    min_camera_height_m: float = 0.3,
+    camera_up: np.ndarray | None = None,
+    max_camera_tilt_deg: float = 70.0,
 ) -> FloorChoice:
+    """The floor among `planes`, or FloorNotFound saying that no floor was found and why.
+
+    `viewpoint` (the sensor's position, when known) must be at least `min_camera_height_m` above
+    the floor: a table top is close below a hand-held or robot-mounted camera, a floor is not.
+    `camera_up` (the image's up direction of a single camera frame) must be within
+    `max_camera_tilt_deg` of an inferred up: a camera looking at a wall does not see it as the
+    ground below it.
+    """
     if not planes:
-        raise FloorNotFound("no plane found in the cloud (too few points or no flat surface)")
+        raise FloorNotFound(
+            "no floor found: no plane in the cloud (too few points or no flat surface)"
+        )
+    checks = _Checks(viewpoint, min_camera_height_m, camera_up, max_camera_tilt_deg)
     if up is not None:
         return _choose_with_up(
             pts,
@@ -185,6 +199,7 @@ def choose_floor(
             max_tilt_deg,
             below_tol_m,
             max_below_fraction,
+            checks,
         )
     return _infer(
         pts,
@@ -193,12 +208,43 @@ def choose_floor(
         below_tol_m,
         max_below_fraction,
         ambiguity_ratio,
-        viewpoint,
+        checks,
         stand_m,
     )
 
 
-def _choose_with_up(pts, planes, up, up_source, max_tilt_deg, below_tol_m, max_below):
+@dataclass(frozen=True)
+class _Checks:
+    """What the camera tells about a candidate floor (normal oriented up)."""
+
+    viewpoint: np.ndarray | None
+    min_height_m: float
+    camera_up: np.ndarray | None
+    max_tilt_deg: float
+
+    def refusal(self, q: Plane, inferred: bool) -> str | None:
+        """Why `q` cannot be the floor, or None."""
+        if self.viewpoint is not None:
+            h = float(q.signed_distance(np.asarray(self.viewpoint, float)[None])[0])
+            if h < 0:
+                return f"{q.inliers} pts with the camera {-h:.2f} m below it"
+            if h < self.min_height_m:
+                return (
+                    f"{q.inliers} pts only {h:.2f} m below the camera: a table or a shelf, "
+                    f"not a floor (a floor is at least {self.min_height_m:g} m below)"
+                )
+        if inferred and self.camera_up is not None:
+            cu = self.camera_up / np.linalg.norm(self.camera_up)
+            tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(q.normal @ cu)))))
+            if tilt > self.max_tilt_deg:
+                return (
+                    f"{q.inliers} pts facing {tilt:.0f} deg away from the camera's up: a wall, "
+                    "not a floor"
+                )
+        return None
+
+
+def _choose_with_up(pts, planes, up, up_source, max_tilt_deg, below_tol_m, max_below, checks):
     cos_tilt = math.cos(math.radians(max_tilt_deg))
     rejected = []
     best: tuple[Plane, float] | None = None
@@ -212,17 +258,21 @@ def _choose_with_up(pts, planes, up, up_source, max_tilt_deg, below_tol_m, max_b
         if bf > max_below:
             rejected.append(f"{q.inliers} pts with {100 * bf:.0f}% of the cloud below it")
             continue
+        why = checks.refusal(q, inferred=False)
+        if why is not None:
+            rejected.append(why)
+            continue
         if best is None or q.inliers > best[0].inliers:
             best = (q, bf)
     if best is None:
         raise FloorNotFound(
-            f"no plane within {max_tilt_deg:g} deg of up {np.round(up, 3).tolist()} with at most "
+            f"no floor found: no plane within {max_tilt_deg:g} deg of up {np.round(up, 3).tolist()} with at most "
             f"{100 * max_below:g}% of the cloud below it; candidates: {'; '.join(rejected)}"
         )
     return FloorChoice(best[0], up, up_source, best[1], len(planes))
 
 
-def _infer(pts, planes, max_tilt_deg, below_tol_m, max_below, ratio, viewpoint, stand_m):
+def _infer(pts, planes, max_tilt_deg, below_tol_m, max_below, ratio, checks, stand_m):
     cos_tilt = math.cos(math.radians(max_tilt_deg))
     sin_perp = math.sin(math.radians(max_tilt_deg))
     in_plane = np.zeros(len(pts), bool)
@@ -230,13 +280,17 @@ def _infer(pts, planes, max_tilt_deg, below_tol_m, max_below, ratio, viewpoint, 
         in_plane |= np.abs(p.signed_distance(pts)) <= below_tol_m
     loose = pts[~in_plane]
     scored: list[tuple[float, Plane, float]] = []
+    refused: list[str] = []
     for p in planes:
         for q in (p, p.flipped()):
             bf = below_fraction(q, pts, below_tol_m)
             if bf > max_below:
                 continue
-            if viewpoint is not None and q.signed_distance(viewpoint[None])[0] < 0:
-                continue  # a single frame's camera cannot be below the floor
+            why = checks.refusal(q, inferred=True)
+            if why is not None:
+                if not why.startswith(f"{q.inliers} pts with the camera"):
+                    refused.append(why)
+                continue
             perp = sum(
                 o.inliers for o in planes if o is not p and abs(o.normal @ q.normal) < sin_perp
             )
@@ -244,15 +298,18 @@ def _infer(pts, planes, max_tilt_deg, below_tol_m, max_below, ratio, viewpoint, 
             standing = int(np.count_nonzero((h > below_tol_m) & (h <= stand_m)))
             scored.append((q.inliers + perp + standing, q, bf))
     if not scored:
+        if refused:
+            raise FloorNotFound("no floor found: " + "; ".join(refused))
         raise FloorNotFound(
-            "cannot infer up: no plane has the scene on one side of it; pass --up X,Y,Z"
+            "no floor found: cannot infer up, no plane has the scene on one side of it; "
+            "pass --up X,Y,Z"
         )
     scored.sort(key=lambda s: -s[0])
     best = scored[0]
     rival = next((s for s in scored[1:] if s[1].normal @ best[1].normal < cos_tilt), None)
     if rival is not None and best[0] < ratio * rival[0]:
         raise FloorNotFound(
-            "cannot tell the floor apart: planes with normals "
+            "no floor found: cannot tell the floor apart, planes with normals "
             f"{np.round(best[1].normal, 2).tolist()} and {np.round(rival[1].normal, 2).tolist()} "
             "both have the scene on one side; pass --up X,Y,Z or store gravity with the scan"
         )

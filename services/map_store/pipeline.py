@@ -65,6 +65,7 @@ class BuildConfig:
     # the floor plane is refined down to 3 sigma of its own noise, but never on a band thinner
     # than this (a Kinect's depth noise at 1-2 m is a few mm)
     floor_refine_min_m: float = 0.01
+    min_camera_height_m: float = 0.3  # a known camera position is at least this above a floor
     obstacle_max_z_m: float = 0.45  # robot height 0.28 m plus tolerance
     # an obstacle point needs this many other obstacle points within outlier_radius_m: stray
     # points just above the floor pass the first outlier filter thanks to the floor around them
@@ -449,12 +450,14 @@ def build_map(
     up: np.ndarray | None = None,
     up_source: str = "given",
     viewpoint: np.ndarray | None = None,
+    camera_up: np.ndarray | None = None,
     progress: bool = False,
 ) -> BuildResult:
     """Run the whole pipeline on scan points (float [N, 3], scan frame, metres).
 
     `up` (scan frame) is the expected floor normal; None infers it (see `floor`). `viewpoint` is
-    the sensor origin of a single organised frame, used only to pick the side when inferring.
+    the sensor's position when known (a floor is at least `min_camera_height_m` below it);
+    `camera_up` the image's up direction of a single camera frame (used when inferring up).
     Raises BuildError / FloorNotFound with the step and reason.
     """
     cfg = cfg or BuildConfig()
@@ -505,6 +508,8 @@ def build_map(
             ambiguity_ratio=cfg.ambiguity_ratio,
             viewpoint=viewpoint,
             stand_m=cfg.obstacle_max_z_m,
+            min_camera_height_m=cfg.min_camera_height_m,
+            camera_up=camera_up,
         )
         # refit on every point: the RANSAC band first, then shrinking to the floor's noise
         plane = refit(pts, choice.plane, cfg.plane_distance_m)
