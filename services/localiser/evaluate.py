@@ -209,7 +209,10 @@ def evaluate_seeds(
     time, scan and distance of those; worst rms / max errors and lowest within_frac over them;
     false_conf summed over every run and the worst false_conf_frac."""
     runs = [
-        asdict(evaluate(grid, events, cfg, seed=k, hint=hint, per_scan=per_scan).summary)
+        {
+            "seed": k,
+            **asdict(evaluate(grid, events, cfg, seed=k, hint=hint, per_scan=per_scan).summary),
+        }
         for k in seeds
     ]
     ok = [r for r in runs if r["converge_scan"] is not None]
@@ -267,8 +270,8 @@ def format_seeds(res: dict[str, Any]) -> str:
         return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))
 
     lines = ["seed " + " ".join(f"{k:>13}" for k in keys)]
-    for k, r in enumerate(res["seeds"]):
-        lines.append(f"{k:>4} " + " ".join(f"{f(r[key]):>13}" for key in keys))
+    for r in res["seeds"]:
+        lines.append(f"{r['seed']:>4} " + " ".join(f"{f(r[key]):>13}" for key in keys))
     lines.append("")
     for k, v in res["aggregate"].items():
         lines.append(f"{k:<22} {f(v)}")
