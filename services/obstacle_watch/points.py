@@ -107,6 +107,12 @@ class DepthProjector:
         self._h0 = h0
         self.pixels = int(up.size)
 
+    def mask(self, depth_mm: np.ndarray) -> np.ndarray:
+        """bool [rows, cols] over the strided pixel grid: the pixels `points()` keeps (in the
+        same row-major order as its points)."""
+        d = depth_mm[:: self.stride, :: self.stride]
+        return (d >= self._lo.reshape(d.shape)) & (d <= self._hi.reshape(d.shape))
+
     def points(self, depth_mm: np.ndarray) -> np.ndarray:
         """float32 [N, 3] robot-frame points (x, y, height above the floor) in the band."""
         g = self.g

@@ -25,7 +25,7 @@ from . import corridor as cor
 from .classify import ObstacleClassifier
 from .cluster import obstacle_cluster, patch_polygon
 from .floorfit import CALIBRATED, FloorFit, deviation_m, fit_floor
-from .points import CameraGeometry, projector_for
+from .points import CameraGeometry, Floor, projector_for
 from .pose import PoseTracker, robot_to_map
 
 REFERENCE_PIXELS = 640 * 480  # min_points is given for this resolution
@@ -86,8 +86,11 @@ class Step:
 
 class ObstacleWatch:
     def __init__(self, params: WatchParams | None = None, robot: str = "r1",
-                 start_s: float = 0.0) -> None:  # fmt: skip
+                 start_s: float = 0.0, calibrated: Floor = CALIBRATED) -> None:  # fmt: skip
+        """`calibrated`: the floor the mount implies (z = 0; a sideways slope for a rolled
+        camera, whose mount has no roll), kept when the frame's floor cannot be fitted."""
         self.p = params or WatchParams()
+        self.calibrated = calibrated
         self.robot = robot
         self.classifier = ObstacleClassifier(self.p.static_after_s, self.p.clear_after_s,
                                              self.p.dynamic_hold_s)  # fmt: skip
@@ -109,7 +112,7 @@ class ObstacleWatch:
         self.pauses = 0
         self.patches = 0
         self.seen_frames = 0  # consecutive frames the corridor was blocked
-        self.floor = CALIBRATED  # the floor plane the band is measured from
+        self.floor = calibrated  # the floor plane the band is measured from
         self.floor_sigma_m = 0.0
         self.floor_fit: FloorFit | None = None
         self.floor_refits = 0
@@ -228,9 +231,9 @@ class ObstacleWatch:
     def _refit_floor(self, depth: np.ndarray, g: CameraGeometry) -> None:
         """Follow the frame's floor, changing the band (a new projector) only when the fit
         moved by more than the tolerance the band allows for."""
-        fit = fit_floor(depth, g, max_range_m=min(self.p.range_m, 4.5))
+        fit = fit_floor(depth, g, max_range_m=min(self.p.range_m, 4.5), calibrated=self.calibrated)
         self.floor_fit = fit
-        plane = fit.plane if fit.ok else CALIBRATED
+        plane = fit.plane if fit.ok else self.calibrated
         sigma = math.ceil(fit.residual_m * 1000.0) / 1000.0 if fit.ok else 0.0  # whole mm
         moved = deviation_m(plane, self.floor, self.p.range_m) > self.p.floor_refit_tolerance_m
         if moved or abs(sigma - self.floor_sigma_m) >= 0.002:
