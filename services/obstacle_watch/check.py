@@ -12,6 +12,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -269,5 +270,8 @@ def main(argv: list[str] | None = None) -> int:
     except (BadInput, DepthFileError, NoFloor, ConfigError, ValueError, OSError) as e:
         print(f"check: {e}", file=sys.stderr)
         return 2
-    print(json.dumps(report) if a.json else text(report))
+    try:
+        print(json.dumps(report) if a.json else text(report), flush=True)
+    except BrokenPipeError:  # the reader (e.g. `head`) stopped early; no error at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
