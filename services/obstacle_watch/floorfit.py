@@ -15,12 +15,14 @@ import numpy as np
 from .points import CameraGeometry, Floor, projector_for
 
 CALIBRATED: Floor = (0.0, 0.0, 0.0)
+NEAR_SIGMA_M = 0.002  # depth noise floor of a near point (m)
+NOISE_PER_M2 = 0.0015  # and its growth with range: sigma = 1.5 mm x z^2 (Khoshelham 2012)
 
 
 @dataclass(frozen=True)
 class FloorFit:
     plane: Floor  # (a, b, c): floor height z_f = a x + b y + c in the robot frame, m
-    residual_m: float  # robust standard deviation of the floor points about the plane
+    residual_m: float  # robust std of the floor about the plane, at the nearest points' noise
     points: int  # floor points the plane rests on
     ok: bool  # False: too little floor or an implausible plane; `plane` is the calibration
     reason: str = ""
@@ -65,20 +67,25 @@ def _fit_above(depth_mm: np.ndarray, g: CameraGeometry, search_m: float, max_ran
     wide = 2.56 * float(y.std()) >= 0.3
     cols = [x, y, np.ones_like(x)] if wide else [x, np.ones_like(x)]
     design = np.stack(cols, axis=1)
+    # depth noise grows with range squared: weigh each point by 1 / its variance, so the
+    # far floor (noisy, quantised) cannot tilt the plane fitted to the near floor
+    rng_m = np.hypot(x, y)
+    w = 1.0 / (NEAR_SIGMA_M**2 + (NOISE_PER_M2 * rng_m**2) ** 2)
     keep = np.ones(len(z), dtype=bool)
     coef = np.zeros(design.shape[1])
     sigma = search_m
     for _ in range(3):  # least squares, then again on the points near it (objects' feet out)
         if keep.sum() < need:
             return FloorFit(CALIBRATED, 0.0, int(keep.sum()), False, "too few floor inliers")
-        dk = design[keep]
+        dk, wk = design[keep], w[keep]
         try:
-            coef = np.linalg.solve(dk.T @ dk, dk.T @ z[keep])  # normal equations: 3 x 3
+            coef = np.linalg.solve(dk.T @ (dk * wk[:, None]), dk.T @ (wk * z[keep]))  # 3 x 3
         except np.linalg.LinAlgError:
             return FloorFit(CALIBRATED, 0.0, int(keep.sum()), False, "degenerate floor points")
         res = z - design @ coef
-        sigma = 1.4826 * float(np.median(np.abs(res[keep])))
-        keep = np.abs(res) <= max(3.0 * sigma, 0.005)
+        scale = np.sqrt(w / w.max())  # residuals in units of the nearest points' noise
+        sigma = 1.4826 * float(np.median(np.abs(res[keep] * scale[keep])))
+        keep = np.abs(res) * scale <= max(3.0 * sigma, 0.005)
     a, b, c = (coef[0], coef[1], coef[2]) if wide else (coef[0], 0.0, coef[1])
     plane = (float(a), float(b), float(c))
     fit = FloorFit(plane, sigma, int(keep.sum()), True)
