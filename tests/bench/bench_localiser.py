@@ -1,7 +1,7 @@
 """Localiser benchmark: update time per frame, global localisation, tracking, kidnapping, seed mode.
 
 Run: .venv/bin/python -m tests.bench.bench_localiser   (about 1.5 minutes on 2 cores, plus about
-2.5 minutes for the Freiburg 079 CARMEN log when ../shared/data/carmen_fr079 is present)
+4 minutes for the Freiburg 079 CARMEN log when ../shared/data/carmen_fr079 is present)
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 FR079 = ROOT.parent / "shared" / "data" / "carmen_fr079"  # GPL: used in place, never copied
 CARMEN_MAX_RANGE_M = 8.0
+CARMEN_PARAMS = ROOT / "deploy" / "localiser" / "carmen.yaml"  # the CARMEN robot's filter
 
 
 def bench_update(grid: GridMap, name: str) -> None:
@@ -179,13 +180,14 @@ def bench_seed(grid: GridMap, starts: int = 10) -> None:
 
 def bench_carmen(folder: Path, name: str, seeds: int = 5) -> None:
     """Global localisation + tracking on a real CARMEN log: motion from the raw ODOM lines,
-    the corrected FLASER poses as truth, `seeds` filter seeds (the service's filter, 8 m)."""
+    the corrected FLASER poses as truth, `seeds` filter seeds; the filter of the CARMEN robot
+    profile (CARMEN_PARAMS: the service's filter with that robot's odometry noise, 8 m)."""
     logs = sorted(folder.glob("*.log.gz")) + sorted(folder.glob("*.log"))
     maps = sorted(folder.glob("*.yaml"))
     if not logs or not maps:
         print(f"  skipped: no CARMEN log and map in {folder}", flush=True)
         return
-    cfg = config.load(LocaliserServiceConfig, "localiser", None, {}).filter
+    cfg = config.load(LocaliserServiceConfig, "localiser", CARMEN_PARAMS, {}).filter
     cfg = replace(cfg, max_range_m=CARMEN_MAX_RANGE_M)
     grid = load_map_server(maps[0])
     r = read_carmen_log(logs[0], max_range_m=CARMEN_MAX_RANGE_M)
@@ -200,7 +202,8 @@ def bench_carmen(folder: Path, name: str, seeds: int = 5) -> None:
     record(f"{p}.scans_dropped", float(r.scans_dropped), "scans",
            f"of {r.scans_in}; ODOM {r.odom_lines} lines, {r.odom_reordered} reordered")  # fmt: skip
     record(f"{p}.global_success", float(a["success"]), "runs",
-           f"of {a['runs']} seeds, global start, raw ODOM odometry; target all")  # fmt: skip
+           f"of {a['runs']} seeds, global start, raw ODOM odometry, {CARMEN_PARAMS.name}; "
+           "target all")  # fmt: skip
     record(
         f"{p}.converge_max_s",
         v("max_converge_s"),

@@ -109,3 +109,25 @@ def test_bus_messages_pair_scans_with_latest_odometry_and_truth():
     assert len(evs) == 1
     assert evs[0].odom == (1.0, 2.0, 0.5) and evs[0].truth == (1.1, 2.1, 0.6)
     assert evs[0].t_s == pytest.approx(2.0)
+
+
+def test_carmen_profile_changes_only_that_robot_s_filter():
+    """deploy/localiser/carmen.yaml (`evaluate --params`) loads as the service's filter with
+    the CARMEN robot's odometry noise and 8 m laser; the simulated robot's defaults stay."""
+    from common import config
+    from services.localiser.main import LocaliserServiceConfig
+
+    root = Path(__file__).resolve().parents[2]
+    prof = config.load(
+        LocaliserServiceConfig, "localiser", root / "deploy" / "localiser" / "carmen.yaml"
+    ).filter
+    sim = config.load(LocaliserServiceConfig, "localiser").filter
+    assert prof.max_range_m == 8.0 and prof.kld.min_particles == 1000
+    assert (prof.noise.alpha1, prof.noise.alpha2, prof.noise.alpha3, prof.noise.alpha4) == (
+        0.2,
+        0.05,
+        0.6,
+        0.02,
+    )
+    assert prof.random_inject_max == sim.random_inject_max == 0.0
+    assert sim.noise.alpha3 < prof.noise.alpha3
