@@ -137,9 +137,11 @@ class Publisher:
         self.schema = schemas.get(schema)
         self._express = express
 
-    def put(self, msg: dict[str, Any]) -> None:
-        """Validate (a bug here is ours: raises ValidationError) and publish."""
-        self.schema.validate(msg)
+    def put(self, msg: dict[str, Any], validated: bool = False) -> None:
+        """Validate (a bug here is ours: raises ValidationError; `validated`: the caller already
+        did, with `self.schema`) and publish."""
+        if not validated:
+            self.schema.validate(msg)
         self._bus.transport.put(self.key, codec.encode(msg), self._express)
         self._bus.counters.sent()
 

@@ -88,6 +88,38 @@ def wait_until(pred, timeout_s: float = 10.0, step_s: float = 0.02) -> bool:  # 
     return bool(pred())
 
 
+class Heard:
+    """Every (key, payload) on some key expressions, through its own session, in arrival order;
+    the subscriptions are routed once the constructor returns. `close()` ends the session."""
+
+    def __init__(self, endpoint: str, *keys: str) -> None:
+        self.bus = open_bus(endpoint)
+        self._got: list[tuple[str, bytes]] = []
+        self._lock = threading.Lock()
+        for key in keys:
+            self.bus.subscribe_raw(key, self._on)
+        probe = open_bus(endpoint)
+        try:
+            sync(probe, self.bus)
+        finally:
+            probe.close()
+
+    def _on(self, key: str, payload: bytes) -> None:
+        with self._lock:
+            self._got.append((key, payload))
+
+    def got(self) -> list[tuple[str, bytes]]:
+        with self._lock:
+            return list(self._got)
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._got)
+
+    def close(self) -> None:
+        self.bus.close()
+
+
 def sync(tx: Bus, rx: Bus, timeout_s: float = 10.0) -> None:
     """Return once samples from `tx` reach subscriptions `rx` declared before this call.
 

@@ -140,7 +140,7 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
             scan_pub.schema.validate(scan)  # before anything goes out: a frame is sent whole or not
         depth_pub.put(frame)
         if scan is not None:
-            scan_pub.put(scan)
+            scan_pub.put(scan, validated=True)
         counts.last_frame_s = time.monotonic()
         if not ctx.is_ready():
             ctx.ready()

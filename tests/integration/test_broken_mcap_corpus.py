@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import importlib.util
 import subprocess
-import threading
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
-from tests.support import DATA, PY, ROOT, bus_args, open_bus, sync, wait_until
+from tests.support import DATA, PY, ROOT, Heard, bus_args, wait_until
 
 CORPUS = DATA / "broken" / "mcap"
 
@@ -100,28 +99,17 @@ def test_recover_never_replaces_an_existing_file(tmp_path):
 
 
 def _replay(router: str, path: Path) -> tuple[subprocess.CompletedProcess[str], list[str]]:
-    rx = open_bus(router)
-    got: list[str] = []
-    lock = threading.Lock()
-
-    def on(k: str, _p: bytes) -> None:
-        with lock:
-            got.append(k)
-
-    rx.subscribe_raw("kinbot/r9/**", on)
-    probe = open_bus(router)
-    sync(probe, rx)
-    probe.close()
+    heard = Heard(router, "kinbot/r9/**")
     try:
         rp = run("replay", str(path), "--rate", "20", "--remap", "kinbot/r1=kinbot/r9",
                  *bus_args(router))  # fmt: skip
         sent = (
             int(rp.stderr.rsplit("replayed ", 1)[-1].split()[0]) if "replayed " in rp.stderr else -1
         )
-        assert wait_until(lambda: len(got) >= sent, 60)
+        assert wait_until(lambda: len(heard) >= sent, 60)
     finally:
-        rx.close()
-    return rp, got
+        heard.close()
+    return rp, [k for k, _ in heard.got()]
 
 
 def test_replay_of_a_damaged_file_sends_what_comes_before_the_damage(router):

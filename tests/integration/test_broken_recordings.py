@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import textwrap
-import threading
 from pathlib import Path
 
 import pytest
@@ -21,7 +20,7 @@ from services.demo.score import load
 from services.localiser.synthmap import rooms_and_corridor
 from services.recorder.mcapfile import KeyWriter, RecordingError
 from tests.integration.test_localiser_evaluate_mcap import Record, recording
-from tests.support import PY, ROOT, bus_args, open_bus, sync, wait_until
+from tests.support import PY, ROOT, Heard, bus_args, wait_until
 
 EVERY = 37  # messages per chunk: the writer flushes after each EVERY messages
 
@@ -164,18 +163,7 @@ def test_every_reader_reads_a_broken_file_up_to_its_last_complete_chunk(site, br
 def test_replay_of_a_cut_file_puts_the_complete_chunks_on_the_bus(site, router, tmp_path):
     path, n = cut(site, tmp_path, "inside a chunk")
     recs = site[3]
-    rx = open_bus(router)
-    got: list[tuple[str, bytes]] = []
-    lock = threading.Lock()
-
-    def on(k: str, p: bytes) -> None:
-        with lock:
-            got.append((k, p))
-
-    rx.subscribe_raw("kinbot/r9/**", on)
-    probe = open_bus(router)
-    sync(probe, rx)  # the replay's session joins the same router as the probe
-    probe.close()
+    heard = Heard(router, "kinbot/r9/**")
     try:
         rp = run("services.recorder", "replay", str(path), "--rate", "20",
                  "--remap", "kinbot/r7=kinbot/r9", *bus_args(router))  # fmt: skip
@@ -183,12 +171,11 @@ def test_replay_of_a_cut_file_puts_the_complete_chunks_on_the_bus(site, router, 
         assert rp.returncode == 0, rp.stderr
         assert f"replayed {n} messages" in rp.stderr and rp.stderr.count("unfinished") == 1
         assert wait_until(
-            lambda: len(got) == sum(1 for k, _, _ in recs[:n] if k.startswith("kinbot/r7/")), 60
+            lambda: len(heard) == sum(1 for k, _, _ in recs[:n] if k.startswith("kinbot/r7/")), 60
         )
     finally:
-        rx.close()
-    with lock:
-        sent = [(k.replace("/r9/", "/r7/"), p) for k, p in got]
+        heard.close()
+    sent = [(k.replace("/r9/", "/r7/"), p) for k, p in heard.got()]
     assert sent == [(k, codec.encode(m)) for k, m, _ in recs[:n] if k.startswith("kinbot/r7/")]
 
 

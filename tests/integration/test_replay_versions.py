@@ -5,13 +5,12 @@ recording of foreign encodings is refused with a clear message. Real processes, 
 from __future__ import annotations
 
 import subprocess
-import threading
 from pathlib import Path
 
 import msgpack
 from mcap.writer import CompressionType, Writer
 
-from tests.support import PY, ROOT, bus_args, open_bus, sync, wait_until
+from tests.support import PY, ROOT, Heard, bus_args, wait_until
 
 T0 = 1_700_000_000_000_000_000
 
@@ -62,29 +61,16 @@ def run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def _replay_and_collect(router: str, path: Path, *extra: str, expect: int):
-    rx = open_bus(router)
-    got: list[tuple[str, bytes]] = []
-    lock = threading.Lock()
-
-    def on(k: str, p: bytes) -> None:
-        with lock:
-            got.append((k, p))
-
-    rx.subscribe_raw("kinbot/r9/**", on)
-    rx.subscribe_raw("kinbot/test/free", on)
-    probe = open_bus(router)
-    sync(probe, rx)
-    probe.close()
+    heard = Heard(router, "kinbot/r9/**", "kinbot/test/free")
     try:
         rp = run("replay", str(path), "--rate", "10", "--remap", "kinbot/r1=kinbot/r9",
                  *extra, *bus_args(router))  # fmt: skip
         assert rp.returncode == 0 and "Traceback" not in rp.stderr, rp.stderr
         # the last recorded message fits: once it is in, anything sent before it is too
-        assert wait_until(lambda: len(got) >= expect, 60)
+        assert wait_until(lambda: len(heard) >= expect, 60)
     finally:
-        rx.close()
-    with lock:
-        return rp, [(k.replace("/r9/", "/r1/"), p) for k, p in got]
+        heard.close()
+    return rp, [(k.replace("/r9/", "/r1/"), p) for k, p in heard.got()]
 
 
 def test_replay_of_an_older_recording_publishes_only_what_fits_today(router, tmp_path):
