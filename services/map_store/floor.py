@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
+from common.plane import lsq_plane, ransac_plane
+
 
 class FloorNotFound(ValueError):
     """No plane in the cloud qualifies as the floor (or several do equally well)."""
@@ -70,57 +72,10 @@ def find_planes(
         if inl_mask is None or int(inl_mask.sum()) < min_inliers:
             break
         inl = rest[inl_mask]
-        normal, offset = _refit(inl, np.array([0.0, 0.0, 1.0]), 0.0)  # side is chosen later
+        normal, offset = lsq_plane(inl, np.array([0.0, 0.0, 1.0]), 0.0)  # side is chosen later
         planes.append(Plane(normal, offset, len(inl)))
         rest = rest[~inl_mask]
     return planes
-
-
-def ransac_plane(
-    pts: np.ndarray,
-    distance_m: float,
-    iterations: int,
-    rng: np.random.Generator,
-    score_points: int = 4096,
-    finalists: int = 16,
-) -> np.ndarray | None:
-    """Inlier mask of the best 3-point plane hypothesis, or None if every sample is degenerate.
-
-    Hypotheses are scored on a random subset of `score_points` points; the `finalists` best are
-    counted on every point (preemptive RANSAC: the same answer as a full count, far fewer
-    distance evaluations).
-    """
-    n = len(pts)
-    if n < 3:
-        return None
-    idx = rng.integers(0, n, size=(iterations, 3))
-    a, b, c = pts[idx[:, 0]], pts[idx[:, 1]], pts[idx[:, 2]]
-    nrm = np.cross(b - a, c - a)
-    norm = np.linalg.norm(nrm, axis=1)
-    ok = norm > 1e-12
-    if not ok.any():
-        return None
-    nrm = nrm[ok] / norm[ok, None]
-    off = -np.einsum("ij,ij->i", nrm, a[ok])
-    sub = pts if n <= score_points else pts[rng.choice(n, score_points, replace=False)]
-    score = np.zeros(len(nrm), np.int64)
-    for k in range(0, len(nrm), 256):  # bounded memory: 256 hypotheses at a time
-        d = sub @ nrm[k : k + 256].T + off[k : k + 256]
-        score[k : k + 256] = np.count_nonzero(np.abs(d) <= distance_m, axis=0)
-    top = np.argsort(-score, kind="stable")[:finalists]
-    full = np.count_nonzero(np.abs(pts @ nrm[top].T + off[top]) <= distance_m, axis=0)
-    best = int(top[int(np.argmax(full))])
-    return np.abs(pts @ nrm[best] + off[best]) <= distance_m
-
-
-def _refit(inl: np.ndarray, n0: np.ndarray, d0: float) -> tuple[np.ndarray, float]:
-    """Least-squares plane through the inliers (RANSAC's 3-point model can be tilted)."""
-    c = inl.mean(axis=0)
-    _, _, vt = np.linalg.svd(inl - c, full_matrices=False)
-    n = vt[2]
-    if n @ n0 < 0:
-        n = -n
-    return n, float(-n @ c)
 
 
 def refit(pts: np.ndarray, plane: Plane, band_m: float) -> Plane:
@@ -128,7 +83,7 @@ def refit(pts: np.ndarray, plane: Plane, band_m: float) -> Plane:
     inl = pts[np.abs(plane.signed_distance(pts)) <= band_m]
     if len(inl) < 3:
         return plane
-    n, d = _refit(inl, plane.normal, plane.offset)
+    n, d = lsq_plane(inl, plane.normal, plane.offset)
     return Plane(n, d, len(inl))
 
 
@@ -146,7 +101,7 @@ def refine(
         inl = np.abs(r) <= band_m
         if np.count_nonzero(inl) < 3:
             break
-        n, d = _refit(pts[inl], plane.normal, plane.offset)
+        n, d = lsq_plane(pts[inl], plane.normal, plane.offset)
         plane = Plane(n, d, int(np.count_nonzero(inl)))
         r = plane.signed_distance(pts[inl])
         sigma = 1.4826 * float(np.median(np.abs(r - np.median(r))))

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.plane import lsq_plane, ransac_plane
+
 from .points import Floor
 
 
@@ -55,9 +57,13 @@ def _mount_of(n: np.ndarray, d: float) -> tuple[float, float, float]:
     return d, math.degrees(pitch), math.degrees(roll)
 
 
-def _plausible(n: np.ndarray, d: float) -> bool:
-    h, pitch, roll = _mount_of(n, d)
-    return h >= 0.05 and -30.0 <= pitch <= 90.0 and abs(roll) <= 30.0
+def _plausible(normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Which planes n.p + d = 0 could be the floor under a mounted camera (either side)."""
+    up = np.where(offsets[:, None] < 0, -normals, normals)  # the normal on the camera's side
+    h = np.abs(offsets)
+    roll = np.degrees(np.arcsin(np.clip(-up[:, 0], -1.0, 1.0)))
+    pitch = np.degrees(np.arctan2(-up[:, 2], -up[:, 1]))
+    return (h >= 0.05) & (pitch >= -30.0) & (pitch <= 90.0) & (np.abs(roll) <= 30.0)
 
 
 def fit_mount(pts: np.ndarray, seed: int = 0, iterations: int = 300,
@@ -68,32 +74,14 @@ def fit_mount(pts: np.ndarray, seed: int = 0, iterations: int = 300,
     need = max(min_points, n_pts // 10)
     if n_pts < need or n_pts < 3:
         raise NoFloor(f"only {n_pts} pixels with depth, {need} needed for a floor")
-    rng = np.random.default_rng(seed)
-    best_n, best_d, best_count = np.zeros(3), 0.0, 0
-    for _ in range(iterations):
-        a, b, c = pts[rng.choice(n_pts, 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = float(np.linalg.norm(n))
-        if norm < 1e-9:
-            continue
-        n /= norm
-        d = -float(n @ a)  # plane n.p + d = 0; the camera (origin) is d along n
-        if d < 0:
-            n, d = -n, -d  # the normal pointing to the camera's side is up
-        if not _plausible(n, d):
-            continue
-        count = int(np.count_nonzero(np.abs(pts @ n + d) <= threshold_m))
-        if count > best_count:
-            best_n, best_d, best_count = n, d, count
-    if best_count < need:
+    inl_mask = ransac_plane(pts, threshold_m, iterations, np.random.default_rng(seed),
+                            accept=_plausible)  # fmt: skip
+    best_count = 0 if inl_mask is None else int(np.count_nonzero(inl_mask))
+    if inl_mask is None or best_count < need:
         why = f"best plane holds {best_count} points" if best_count else "no plane found"
         raise NoFloor(f"no floor under the camera: {why}, {need} needed")
-    inl = pts[np.abs(pts @ best_n + best_d) <= threshold_m]
-    centre = inl.mean(axis=0)
-    n = np.linalg.svd(inl - centre, full_matrices=False)[2][2]
-    if n @ best_n < 0:
-        n = -n
-    d = -float(n @ centre)
+    inl = pts[inl_mask]
+    n, d = lsq_plane(inl, -inl.mean(axis=0))  # the normal on the camera's (the origin's) side
     res = float(np.sqrt(np.mean(np.square(inl @ n + d))))
     h, pitch, roll = _mount_of(n, d)
     return Mount(h, pitch, roll, len(inl), res)
