@@ -51,7 +51,9 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
             assert e.rest_after_s is not None and e.rest_after_s <= STOP_WITHIN_S, report
     assert sc.collisions == 0, sc
     assert sc.outcome == "arrived", (sc, report)
-    assert sc.final_error_m <= 0.10, sc
+    # arrival is judged on the estimate (0.10 m goal tolerance); after the localiser's restart
+    # from its saved pose the estimate may be off by up to the 5 cm tracking target
+    assert sc.final_error_m <= 0.10 + 0.05, sc
 
 
 def test_a_shuffled_start_with_one_core_busy_still_arrives(site_map, tmp_path):
