@@ -18,8 +18,8 @@ test-firmware:
 	@$(MAKE) -s -C firmware test
 
 lint: setup
-	@$(PY) -m ruff check common services tests
-	@$(PY) -m ruff format --check common services tests
+	@$(PY) -m ruff check common services evaluation tests
+	@$(PY) -m ruff format --check common services evaluation tests
 	@$(PY) -m mypy
 
 bench: setup
@@ -30,7 +30,7 @@ router: setup
 
 # the main job: a whole mission in the simulator (see README)
 demo: setup
-	@$(PY) -m services.demo
+	@$(PY) -m evaluation.demo
 
 up: setup
 	@$(PY) -m services.launch

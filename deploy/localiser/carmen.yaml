@@ -1,5 +1,5 @@
 # Filter profile of the CARMEN robots (Pioneer-class, SICK laser) for
-# `python -m services.localiser evaluate --params deploy/localiser/carmen.yaml`: their raw wheel
+# `python -m evaluation.localiser evaluate --params deploy/localiser/carmen.yaml`: their raw wheel
 # odometry is much noisier than the simulated robot's (deploy/params.yaml). On Freiburg 079 the
 # ODOM increments never go backwards: where the robot reverses (168 scans) they say it drove
 # forwards as far, 0.2-0.25 m of error in one scan interval, for up to 20 scans in a row.

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
 import sys
 import threading
 from pathlib import Path
@@ -62,9 +63,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"launch: no map at {args.map} (build one with python -m services.map_store build)",
                   file=sys.stderr)  # fmt: skip
             return 2
-        from services.map_store.default_map import ensure_map
-
-        ensure_map(Path(args.map), lambda text: print(f"{'launch':>14} | {text}"))
+        # the map store's own command builds it (the launcher only starts processes)
+        build = [sys.executable, "-m", "services.map_store.default_map", "--map", args.map]
+        if subprocess.run(build, cwd=ROOT).returncode != 0:
+            print("launch: building the default map failed", file=sys.stderr)
+            return 1
     values = {"router": args.router, "robot": args.robot, "site": args.site, "world": args.world,
               "map": args.map, "state": f"{args.runs}/state", "runs": args.runs,
               "recording": str(fresh_recording(Path(args.runs)))}  # fmt: skip

@@ -7,7 +7,7 @@ import os
 import time
 from pathlib import Path
 
-from services.recorder.mcapfile import recording_parts
+from common.recording import recording_parts
 
 
 def fresh_recording(runs: Path, prefix: str = "up") -> Path:

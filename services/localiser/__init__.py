@@ -9,12 +9,8 @@ Algorithm modules (no bus, no zenoh):
 - `estimate`    weighted pose statistics (circular heading), best cluster, confidence
 - `scanfit`     sweep buffer and the scan-fit proposal used for global localisation / recovery
 - `mcl`         the filter (`Localiser`): global, hint, tracking, lost, recovery; PoseEstimate
-- `seedmode`    the seed thesis' 6-heading particle filter, over a turn/measure/move robot
-- `raysim`      small 2D ray-cast simulator: scans, odometry with slip, a simulated robot
-- `synthmap`    a synthetic ~80 m² rooms-and-corridor map
-- `logs`        CARMEN log reader/writer and the MCAP message-stream interface
-- `evaluate`    offline replay of a log against ground truth; `scenarios` for seeded experiments
 - `odombuf`     odometry poses by time (interpolation at a scan stamp), carrying a pose forward
 
-The service (`main`, `python -m services.localiser serve`) wraps the filter on the bus.
+The service (`main`, `python -m services.localiser serve`) wraps the filter on the bus. Its
+evaluations (offline logs, synthetic maps, the full simulator) are in `evaluation/localiser/`.
 """

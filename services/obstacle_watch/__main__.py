@@ -1,10 +1,8 @@
 import sys
 
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["check"]:  # what the watch sees in one depth frame
-        from .check import main as check
-
-        sys.exit(check(sys.argv[2:]))
+    if sys.argv[1:2] == ["check"]:
+        sys.exit("the check command moved: python -m evaluation.obstacle_check DEPTH ...")
     from .main import main
 
     sys.exit(main())

@@ -12,7 +12,7 @@ from pathlib import Path
 from common import service
 from common.bus import add_bus_args, bus_from_args
 from common.errors import KinbotError
-from services.recorder.mcapfile import RecordingError, recover, summarise
+from common.recording import RecordingError, recover, summarise
 from services.recorder.record import SHUTDOWN_TIMEOUT_S, RecorderConfig, record
 from services.recorder.replay import ENCODING, Checker, remap, replay
 

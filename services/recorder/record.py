@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import IO
 
 from common.errors import ConfigError, ValidationError
+from common.recording import KeyWriter, Refused, create_part
 from common.service import Context
-from services.recorder.mcapfile import KeyWriter, Refused, create_part
 
 SHUTDOWN_TIMEOUT_S = 4.5  # after SIGTERM the process exits hard; below the launcher's 5 s
 FINISH_RESERVE_S = 1.5  # of it kept for the summary, the last chunk and closing the session

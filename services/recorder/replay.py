@@ -13,7 +13,7 @@ from pathlib import Path
 from common import codec, schemas
 from common.bus import Bus
 from common.errors import MessageError
-from services.recorder.mcapfile import Recorded, iter_recording, log
+from common.recording import Recorded, iter_recording, log
 
 ENCODING = "msgpack"
 

@@ -13,7 +13,7 @@ import numpy as np
 import psutil
 
 from common import codec
-from services.recorder.mcapfile import iter_recording, summarise
+from common.recording import iter_recording, summarise
 from tests.bench.report import record, section
 from tests.support import PY, Proc, free_port, open_bus, sync
 

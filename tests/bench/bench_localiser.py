@@ -16,13 +16,16 @@ import numpy as np
 
 from common import config
 from common.gridmap import GridMap, load_map_server
-from services.localiser.carmen import read_carmen_log
+from evaluation.localiser.carmen import read_carmen_log
+from evaluation.localiser.evaluate import evaluate_seeds
+from evaluation.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
+from evaluation.localiser.scenarios import global_trial, random_start, route_trial
+from evaluation.localiser.synthmap import ROUTE, rooms_and_corridor
+from evaluation.localiser.thesis_filter import SeedConfig, run_seed_localisation
 from services.localiser.estimate import pose_stats
-from services.localiser.evaluate import evaluate_seeds
 from services.localiser.main import LocaliserServiceConfig
 from services.localiser.mcl import Localiser
 from services.localiser.motion import sample_motion
-from services.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
 from services.localiser.sampling import (
     KldConfig,
     kld_count,
@@ -31,9 +34,6 @@ from services.localiser.sampling import (
 )
 from services.localiser.scan import beams_from_scan
 from services.localiser.scanfit import propose
-from services.localiser.scenarios import global_trial, random_start, route_trial
-from services.localiser.seedmode import SeedConfig, run_seed_localisation
-from services.localiser.synthmap import ROUTE, rooms_and_corridor
 from tests.bench.report import record, section
 from tests.support import DATA
 

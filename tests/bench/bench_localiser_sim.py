@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 
-from services.localiser.simeval import SimEvalResult, SimEvalSpec, format_text, run_simeval
+from evaluation.localiser.simeval import SimEvalResult, SimEvalSpec, format_text, run_simeval
 from tests.bench.report import record, section
 
 RUNS = [("default", 20), ("office_loop", 20)]

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.demo.mission import MissionSpec, run_mission
+from evaluation.demo.mission import MissionSpec, run_mission
 from tests.bench.report import record, section
 from tests.support import PY, Proc, free_port, open_bus
 

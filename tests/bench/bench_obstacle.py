@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from evaluation.synthetic.depth_scene import box_frame
 from services.obstacle_watch import corridor as cor
 from services.obstacle_watch.points import CameraGeometry
-from services.obstacle_watch.synthetic import box_frame
 from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 from services.sim.kinect import Intrinsics, VirtualKinect
 from services.sim.world import load_world

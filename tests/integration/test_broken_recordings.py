@@ -16,9 +16,9 @@ from mcap.reader import make_reader
 
 from common import codec
 from common.gridmap import save_map_server
-from services.demo.score import load
-from services.localiser.synthmap import rooms_and_corridor
-from services.recorder.mcapfile import KeyWriter, RecordingError
+from common.recording import KeyWriter, RecordingError
+from evaluation.demo.score import load
+from evaluation.localiser.synthmap import rooms_and_corridor
 from tests.integration.test_localiser_evaluate_mcap import Record, recording
 from tests.support import PY, ROOT, Heard, bus_args, wait_until
 
@@ -143,7 +143,7 @@ def test_every_reader_reads_a_broken_file_up_to_its_last_complete_chunk(site, br
     assert [m for _, m in rec.goal] == [m for k, m, _ in prefix if k == "kinbot/r7/goal"]
     assert len(rec.notes) == 1 and f"{path}: unfinished" in rec.notes[0], rec.notes
 
-    ev = run("services.localiser", "evaluate", "--map", str(map_yaml), "--log", str(path),
+    ev = run("evaluation.localiser", "evaluate", "--map", str(map_yaml), "--log", str(path),
              "--robot", "r7", "--json")  # fmt: skip
     _clean(ev)
     assert ev.returncode == 0, ev.stderr
@@ -189,7 +189,7 @@ def test_a_file_with_nothing_readable_is_refused_without_a_traceback(site, tmp_p
         ("services.recorder", "info", str(path)),
         ("services.recorder", "replay", str(path), "--connect", "tcp/127.0.0.1:1"),
         ("services.recorder", "recover", str(path), str(tmp_path / "out.mcap")),
-        ("services.localiser", "evaluate", "--map", str(map_yaml), "--log", str(path)),
+        ("evaluation.localiser", "evaluate", "--map", str(map_yaml), "--log", str(path)),
     ):
         p = run(*args)
         _clean(p)

@@ -3,7 +3,7 @@ launcher), the router among them, and a shuffled start order with one core kept 
 
 Each is one mission of real processes over a loopback router, scored from its MCAP recording;
 what the robot did around each fault comes from the simulator's truth in that recording
-(services/demo/faults.py), so no bound here reads the test's own clock.
+(evaluation/demo/faults.py), so no bound here reads the test's own clock.
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import sys
 
 import pytest
 
-from services.demo.faults import fault_effects
-from services.demo.mission import MissionSpec, run_mission
-from services.demo.score import load, score
+from evaluation.demo.faults import fault_effects
+from evaluation.demo.mission import MissionSpec, run_mission
+from evaluation.demo.score import load, score
 from tests.support import Proc
 
 pytestmark = pytest.mark.slow

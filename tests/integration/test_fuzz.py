@@ -25,9 +25,9 @@ import pytest
 from common import codec, schemas
 from common.bus import Bus
 from common.errors import MessageError
-from services.demo.mission import MissionSpec, stack_for
+from common.recording import iter_recording
+from evaluation.demo.mission import MissionSpec, stack_for
 from services.launch.bringup import Stack
-from services.recorder.mcapfile import iter_recording
 from services.sim.frames import Rigid2D
 from tests import fuzz
 from tests.support import free_port, open_bus, wait_until

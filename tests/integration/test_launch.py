@@ -9,8 +9,8 @@ import subprocess
 
 import pytest
 
+from common.recording import summarise
 from services.launch.graph import load_profile
-from services.recorder.mcapfile import summarise
 from tests.support import PY, Proc, free_port
 
 pytestmark = pytest.mark.slow

@@ -1,4 +1,4 @@
-"""`python -m services.localiser evaluate` on MCAP recordings written like the recorder writes them."""
+"""`python -m evaluation.localiser evaluate` on MCAP recordings written like the recorder writes them."""
 
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ import pytest
 
 from common import codec
 from common.gridmap import save_map_server
-from services.localiser.logs import events_at_stamps
+from common.recording import KeyWriter
+from evaluation.localiser.logs import events_at_stamps
+from evaluation.localiser.scenarios import World, random_start
+from evaluation.localiser.synthmap import rooms_and_corridor
 from services.localiser.motion import wrap_angle
-from services.localiser.scenarios import World, random_start
-from services.localiser.synthmap import rooms_and_corridor
-from services.recorder.mcapfile import KeyWriter
 from tests.support import PY, ROOT
 
 T0_NS = 1_700_000_000_000_000_000
@@ -25,7 +25,7 @@ Record = tuple[str, dict[str, Any], int]  # key, message, log time
 
 
 def evaluate(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([PY, "-m", "services.localiser", "evaluate", *args], cwd=ROOT,
+    return subprocess.run([PY, "-m", "evaluation.localiser", "evaluate", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)  # fmt: skip
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from services.localiser.synthmap import rooms_and_corridor
+from evaluation.localiser.synthmap import rooms_and_corridor
 from tests.integration.test_localiser_service import (
     SITE,
     MapServer,

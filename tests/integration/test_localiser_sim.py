@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from services.localiser.simeval import SimEvalSpec, format_text, run_simeval
+from evaluation.localiser.simeval import SimEvalSpec, format_text, run_simeval
 
 pytest.importorskip("open3d")
 
@@ -73,7 +73,7 @@ def test_best_heading_looks_along_a_corridor_and_poses_are_seed_prefixes():
     import numpy as np
 
     from common.gridmap import FREE, OCCUPIED, GridMap
-    from services.localiser.simeval_geom import best_heading, free_run_m, sample_poses
+    from evaluation.localiser.simeval_geom import best_heading, free_run_m, sample_poses
 
     occ = np.full((20, 100), OCCUPIED, np.int8)
     occ[8:12, 5:95] = FREE  # a 0.2 m x 4.5 m corridor along +x, cells of 0.05 m
@@ -91,11 +91,11 @@ def test_best_heading_looks_along_a_corridor_and_poses_are_seed_prefixes():
 
 
 def test_simeval_refuses_bad_arguments_before_starting_anything(capsys):
-    from services.localiser.__main__ import main
+    from evaluation.localiser.__main__ import main
 
     assert main(["simeval", "--starts", "-1"]) == 2
     assert "--starts" in capsys.readouterr().err
-    from services.localiser.simeval import route_of
+    from evaluation.localiser.simeval import route_of
     from services.sim.world import ground_truth_map, load_world
 
     truth = ground_truth_map(load_world("default"))

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from evaluation.synthetic.site_map import default_room, random_pose, sample_scan, score_map
 from services.map_store.mapfolder import load_map_folder
-from services.map_store.synthetic import default_room, random_pose, sample_scan, score_map
 from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from evaluation.synthetic.site_map import score_map
 from services.map_store.__main__ import main
 from services.map_store.floor import FloorNotFound
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.pipeline import build_map
-from services.map_store.synthetic import score_map
 
 scan_mod = pytest.importorskip("services.sim.scan")
 world_mod = pytest.importorskip("services.sim.world")

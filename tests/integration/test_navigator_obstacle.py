@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from services.obstacle_watch.synthetic import box_frame
+from evaluation.synthetic.depth_scene import box_frame
 from tests.support import PY, bus_args, open_bus, wait_until
 
 SPEED_M_S = 1.0

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from services.obstacle_watch.synthetic import box_frame
+from evaluation.synthetic.depth_scene import box_frame
 from tests.support import PY, bus_args, open_bus, wait_until
 
 BOX_AHEAD = ((0.7, -0.2, 0.0), (1.0, 0.2, 0.5))  # 0.7 m ahead of the robot, in the corridor

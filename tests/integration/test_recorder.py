@@ -9,7 +9,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from common import codec
-from services.recorder.mcapfile import iter_recording, summarise
+from common.recording import iter_recording, summarise
 from tests.support import PY, bus_args, open_bus, sync, wait_until
 
 

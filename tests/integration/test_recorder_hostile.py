@@ -11,7 +11,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from common import codec
-from services.recorder.mcapfile import (
+from common.recording import (
     RecordingError,
     iter_recording,
     recording_parts,

@@ -11,8 +11,8 @@ import time
 import numpy as np
 
 from common import codec
-from services.demo.score import load
-from services.recorder.mcapfile import RecordingError, iter_recording, recording_parts, summarise
+from common.recording import RecordingError, iter_recording, recording_parts, summarise
+from evaluation.demo.score import load
 from tests.support import PY, bus_args, wait_until
 
 

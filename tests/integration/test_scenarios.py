@@ -1,5 +1,5 @@
 """End-to-end scenarios in the simulator: every service as a real process over a loopback
-router, one mission each, scored from the run's MCAP recording (services/demo/score.py)."""
+router, one mission each, scored from the run's MCAP recording (evaluation/demo/score.py)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from services.demo.mission import MissionSpec, run_mission
-from services.demo.score import load, score
+from common.recording import summarise
+from evaluation.demo.mission import MissionSpec, run_mission
+from evaluation.demo.score import load, score
 from services.launch.graph import load_profile
-from services.recorder.mcapfile import summarise
 
 pytestmark = pytest.mark.slow
 

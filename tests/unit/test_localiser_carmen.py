@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from common.gridmap import save_map_server
-from services.localiser.__main__ import main
-from services.localiser.carmen import read_carmen_log
-from services.localiser.logs import ScanEvent
+from evaluation.localiser.__main__ import main
+from evaluation.localiser.carmen import read_carmen_log
+from evaluation.localiser.logs import ScanEvent
+from evaluation.localiser.raysim import CARMEN_LASER
+from evaluation.localiser.scenarios import sim_log_events
+from evaluation.localiser.synthmap import rooms_and_corridor
 from services.localiser.odombuf import Pose, carry
-from services.localiser.raysim import CARMEN_LASER
-from services.localiser.scenarios import sim_log_events
-from services.localiser.synthmap import rooms_and_corridor
 
 SCALE = 1.06  # raw odometry overstates every distance by 6 %
 YAW_BIAS = 0.01  # rad of heading drift per scan

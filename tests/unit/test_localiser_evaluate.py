@@ -1,4 +1,4 @@
-"""`python -m services.localiser evaluate` on short generated CARMEN logs."""
+"""`python -m evaluation.localiser evaluate` on short generated CARMEN logs."""
 
 from __future__ import annotations
 
@@ -12,11 +12,16 @@ import numpy as np
 import pytest
 
 from common.gridmap import save_map_server
-from services.localiser.__main__ import main
-from services.localiser.logs import LogFormatError, events_from_messages, read_carmen, write_carmen
-from services.localiser.raysim import CARMEN_LASER
-from services.localiser.scenarios import sim_log_events
-from services.localiser.synthmap import rooms_and_corridor
+from evaluation.localiser.__main__ import main
+from evaluation.localiser.logs import (
+    LogFormatError,
+    events_from_messages,
+    read_carmen,
+    write_carmen,
+)
+from evaluation.localiser.raysim import CARMEN_LASER
+from evaluation.localiser.scenarios import sim_log_events
+from evaluation.localiser.synthmap import rooms_and_corridor
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -59,7 +64,7 @@ def test_evaluate_text_as_a_process(site):
         [
             sys.executable,
             "-m",
-            "services.localiser",
+            "evaluation.localiser",
             "evaluate",
             "--map",
             str(map_yaml),

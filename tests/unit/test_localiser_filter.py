@@ -9,9 +9,15 @@ import numpy as np
 import pytest
 
 from common.gridmap import load_map_server
+from evaluation.localiser.scenarios import (
+    GRID_WORLD,
+    World,
+    global_trial,
+    random_start,
+    route_trial,
+)
+from evaluation.localiser.synthmap import ROUTE, rooms_and_corridor
 from services.localiser.mcl import Localiser, LocaliserConfig
-from services.localiser.scenarios import GRID_WORLD, World, global_trial, random_start, route_trial
-from services.localiser.synthmap import ROUTE, rooms_and_corridor
 from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]

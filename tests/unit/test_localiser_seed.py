@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED, GridMap
-from services.localiser.raysim import SimRobot
-from services.localiser.seedmode import SeedConfig, gaussian_eq41, run_seed_localisation
+from evaluation.localiser.raysim import SimRobot
+from evaluation.localiser.thesis_filter import SeedConfig, gaussian_eq41, run_seed_localisation
 
 
 def tiny_room() -> GridMap:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED
+from evaluation.synthetic.site_map import default_room, random_pose, sample_scan, score_map
 from services.map_store.floor import FloorNotFound
 from services.map_store.pipeline import BuildConfig, BuildError, build_map
-from services.map_store.synthetic import default_room, random_pose, sample_scan, score_map
 
 
 @pytest.fixture(scope="module")

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
+from evaluation.synthetic.site_map import default_room, sample_scan
 from services.map_store.mapfolder import MapFolderError, load_map_folder, write_map_folder
 from services.map_store.pipeline import BuildConfig, build_map
-from services.map_store.synthetic import default_room, sample_scan
 from tests.support import DATA
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -8,6 +8,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
+from evaluation.synthetic.site_map import Box, Room, sample_scan
 from services.map_store.floor import (
     FloorNotFound,
     Plane,
@@ -28,7 +29,6 @@ from services.map_store.pipeline import (
     upsample_floor,
     voxel_filter,
 )
-from services.map_store.synthetic import Box, Room, sample_scan
 
 
 def test_voxel_filter_keeps_one_centroid_per_voxel():

@@ -1,4 +1,4 @@
-"""`python -m services.obstacle_watch check` as a real process: real frames (PCL's organised
+"""`python -m evaluation.obstacle_check` as a real process: real frames (PCL's organised
 Kinect frame, the TUM pair's 16-bit PNG), exact synthetic frames and bad input."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from common import codec
-from services.obstacle_watch.synthetic import box_frame
-from services.recorder.mcapfile import KeyWriter
+from common.recording import KeyWriter
+from evaluation.synthetic.depth_scene import box_frame
 from tests.support import DATA, PY, ROOT
 
 PCD = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
@@ -23,7 +23,7 @@ BOX_AHEAD = ((2.0, -0.15, 0.0), (2.3, 0.15, 0.2))  # robot frame, m: 2.0 m strai
 
 
 def check(*args: str | Path) -> subprocess.CompletedProcess[str]:
-    cmd = [PY, "-m", "services.obstacle_watch", "check", *map(str, args)]
+    cmd = [PY, "-m", "evaluation.obstacle_check", *map(str, args)]
     return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
 
 

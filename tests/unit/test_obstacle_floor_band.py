@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from services.obstacle_watch.synthetic import box_frame
+from evaluation.synthetic.depth_scene import box_frame
 from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 
 TILT = math.tan(math.radians(1.0))

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from evaluation.synthetic.depth_scene import box_frame
 from services.obstacle_watch import corridor as cor
 from services.obstacle_watch.classify import ObstacleClassifier
 from services.obstacle_watch.cluster import obstacle_cluster, patch_polygon
@@ -18,7 +19,6 @@ from services.obstacle_watch.pose import (
     robot_to_map,
     thesis_obstacle_transform,
 )
-from services.obstacle_watch.synthetic import box_frame
 from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 
 BOX = ((2.0, -0.2, 0.0), (2.3, 0.2, 0.5))  # 30 cm deep, 40 cm wide, 50 cm tall, 2 m ahead
@@ -336,7 +336,7 @@ def test_rendered_noisy_kinect_frames_see_a_box_on_the_path_and_not_the_one_besi
 
 def test_no_corridor_pause_while_turning_in_place():
     """A turn in place sweeps only the footprint: a wall ahead must not pause it."""
-    from services.obstacle_watch.synthetic import box_frame
+    from evaluation.synthetic.depth_scene import box_frame
     from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 
     w = ObstacleWatch(WatchParams(), "r1", 0.0)

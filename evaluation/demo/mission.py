@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, ZenohTransport, zenoh_config
-from services.demo import score as scoring
+from evaluation.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
@@ -231,7 +231,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     sc = scoring.score(rec)
     report = None
     try:
-        from services.demo.report import draw
+        from evaluation.demo.report import draw
         from services.map_store.mapfolder import load_map_folder
 
         base = load_map_folder(spec.map_dir).grid

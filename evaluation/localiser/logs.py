@@ -6,7 +6,7 @@
 - Our MCAP recordings: decoded messages per key (`kinbot/<robot>/odom`, `kinbot/<robot>/scan`,
   `kinbot/sim/<robot>/truth`). `events_at_stamps` pairs each scan with odometry and truth
   interpolated at its stamp, as the service does; `read_mcap` feeds it from a recording
-  (`services.recorder.mcapfile.iter_recording`) given the codec's `decode`.
+  (`common.recording.iter_recording`) given the codec's `decode`.
   `events_from_messages` is the simpler pairing with the latest odometry / truth before a scan.
 """
 
@@ -43,10 +43,10 @@ def read_carmen(
     fov: float = math.pi,
     odometry: str = "raw",
 ) -> Iterator[ScanEvent]:
-    """Scan events of a CARMEN log (`services.localiser.carmen`: motion from the ODOM lines,
+    """Scan events of a CARMEN log (`evaluation.localiser.carmen`: motion from the ODOM lines,
     or from the FLASER odom fields with odometry="flaser"). Readings >= max_range_m mean no
     return."""
-    from services.localiser.carmen import read_carmen_log
+    from evaluation.localiser.carmen import read_carmen_log
 
     yield from read_carmen_log(path, max_range_m, fov, odometry).events
 
@@ -56,7 +56,7 @@ def write_carmen(
 ) -> None:
     """Write ODOM + FLASER lines (no-return beams as max_range_m); for tests and experiments."""
     lines = [
-        "# CARMEN log written by services.localiser.logs",
+        "# CARMEN log written by evaluation.localiser.logs",
         "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp",
     ]
     for ev in events:
@@ -153,7 +153,7 @@ def read_mcap(
     writer did not finish counts up to its last complete chunk (said once, as a warning). A
     payload that does not decode, a recording with nothing readable, or one without any scan or
     odometry of `robot`, raises LogFormatError."""
-    from services.recorder.mcapfile import RecordingError, iter_recording
+    from common.recording import RecordingError, iter_recording
 
     path = Path(path)
     topics = {f"kinbot/{robot}/odom", f"kinbot/{robot}/scan", f"kinbot/sim/{robot}/truth"}

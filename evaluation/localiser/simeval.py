@@ -44,12 +44,8 @@ import numpy as np
 
 from common.bus import Bus
 from common.gridmap import FREE, GridMap
-from services.demo.mission import _bus, free_port
-from services.launch.bringup import Stack
-from services.launch.graph import load_profile
-from services.launch.supervisor import Child
-from services.localiser.odombuf import OdomBuffer
-from services.localiser.simeval_geom import (
+from evaluation.demo.mission import _bus, free_port
+from evaluation.localiser.simeval_geom import (
     best_heading,
     drive_layer,
     pose_error,
@@ -58,6 +54,10 @@ from services.localiser.simeval_geom import (
     signed_error,
     wrap,
 )
+from services.launch.bringup import Stack
+from services.launch.graph import load_profile
+from services.launch.supervisor import Child
+from services.localiser.odombuf import OdomBuffer
 from services.map_store.default_map import ensure_map
 from services.sim.frames import Rigid2D
 

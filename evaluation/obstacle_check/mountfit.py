@@ -17,8 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.plane import lsq_plane, ransac_plane
-
-from .points import Floor
+from services.obstacle_watch.points import Floor
 
 
 class NoFloor(ValueError):

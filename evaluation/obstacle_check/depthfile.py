@@ -89,7 +89,7 @@ def read_mcap(path: Path, at_s: float, robot: str = "") -> Depth:
     """The first DepthFrame on `kinbot/<robot>/depth` (any robot when "") logged `at_s`
     seconds or more after the recording's first message."""
     from common import codec
-    from services.recorder.mcapfile import RecordingError, iter_recording
+    from common.recording import RecordingError, iter_recording
 
     first: int | None = None
     notes: list[str] = []

@@ -15,10 +15,16 @@ from typing import Any
 import numpy as np
 
 from common.gridmap import GridMap
-from services.localiser.logs import ScanEvent
+from evaluation.localiser.logs import ScanEvent
+from evaluation.localiser.raysim import (
+    KINECT_LASER,
+    LaserSpec,
+    OdometrySim,
+    cast_rays,
+    simulate_scan,
+)
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.motion import wrap_angle
-from services.localiser.raysim import KINECT_LASER, LaserSpec, OdometrySim, cast_rays, simulate_scan
 
 POS_TOL_M = 0.2
 THETA_TOL = math.radians(5.0)

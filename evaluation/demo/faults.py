@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from services.demo.score import Recording
+from evaluation.demo.score import Recording
 
 MOVING_M_S = 0.02  # faster than this counts as moving
 TURNING_RAD_S = 0.1  # or turning faster than this

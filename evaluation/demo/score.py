@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from common import codec
-from services.recorder.mcapfile import iter_recording, log
+from common.recording import iter_recording, log
 
 
 @dataclass

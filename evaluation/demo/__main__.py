@@ -1,6 +1,6 @@
 """`make demo`: one complete mission in the simulator, headless.
 
-    python -m services.demo [--goal X,Y] [--world worlds/mission.yaml] [--out runs/demo]
+    python -m evaluation.demo [--goal X,Y] [--world worlds/mission.yaml] [--out runs/demo]
 
 Builds the map from a raw scan of the default world (once; reused while the world is
 unchanged), runs global localisation, a plan across the site, a person crossing the path and a
@@ -15,11 +15,11 @@ import signal
 import sys
 from pathlib import Path
 
-from services.demo.mission import ROOT, MissionError, MissionSpec, run_mission
+from evaluation.demo.mission import ROOT, MissionError, MissionSpec, run_mission
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services.demo", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m evaluation.demo", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     ap.add_argument("--goal", default="10.5,3.6", help="X,Y in the map frame (m)")
     ap.add_argument("--world", default="worlds/mission.yaml")

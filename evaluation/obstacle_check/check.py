@@ -1,4 +1,4 @@
-"""`python -m services.obstacle_watch check DEPTH ...`: what the watch sees in one depth frame.
+"""`python -m evaluation.obstacle_check DEPTH ...`: what the watch sees in one depth frame.
 
 For each corridor heading (deg, robot frame, a straight corridor of `range_m` from the rotation
 centre) it runs the watch's own floor refit, height band and corridor check on the frame and
@@ -22,13 +22,12 @@ import numpy as np
 
 from common import config
 from common.errors import ConfigError
-
-from .depthfile import Depth, DepthFileError, read_mcap, read_pcd, read_png
-from .mountfit import Mount, NoFloor, camera_points, fit_mount
-from .points import CameraGeometry, projector_for
+from evaluation.obstacle_check.depthfile import Depth, DepthFileError, read_mcap, read_pcd, read_png
+from evaluation.obstacle_check.mountfit import Mount, NoFloor, camera_points, fit_mount
+from services.obstacle_watch.points import CameraGeometry, projector_for
 
 if TYPE_CHECKING:
-    from .watch import ObstacleWatch, WatchParams
+    from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 
 T = TypeVar("T")
 
@@ -79,7 +78,7 @@ def join_values(argv: list[str]) -> list[str]:
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-    p = Parser(prog="python -m services.obstacle_watch check", description=__doc__)
+    p = Parser(prog="python -m evaluation.obstacle_check", description=__doc__)
     p.add_argument("depth", nargs="?", type=Path, help="16-bit PNG (mm) or organised PCD")
     p.add_argument("--mcap", type=Path, help="a recording: its DepthFrame at --at")
     p.add_argument("--at", type=float, default=0.0, help="seconds after the recording's start")
@@ -187,8 +186,8 @@ def floor_report(watch: ObstacleWatch, g: CameraGeometry) -> dict[str, Any]:
 
 
 def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]:
-    from . import corridor as cor
-    from .watch import ObstacleWatch, WatchParams
+    from services.obstacle_watch import corridor as cor
+    from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 
     p = params_of(WatchParams, "obstacle_watch", a.params)
     g = cam.g
@@ -228,7 +227,7 @@ def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]
 
 def write_overlay(out: Path, depth_mm: np.ndarray, watch: ObstacleWatch, band: Any,
                   hits: np.ndarray, p: WatchParams) -> None:  # fmt: skip
-    from .overlay import draw, full_size
+    from evaluation.obstacle_check.overlay import draw, full_size
 
     g, s, shape = band.g, p.pixel_stride, depth_mm.shape
     below = projector_for(g, -0.05, watch.band_floor_m, s, watch.floor)

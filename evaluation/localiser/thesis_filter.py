@@ -23,8 +23,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from common.gridmap import GridMap
+from evaluation.localiser.raysim import first_obstacle_in_band
 from services.localiser.motion import wrap_angle
-from services.localiser.raysim import first_obstacle_in_band
 from services.localiser.sampling import low_variance_indices
 
 

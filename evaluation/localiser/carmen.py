@@ -32,7 +32,7 @@ from typing import IO
 
 import numpy as np
 
-from services.localiser.logs import LogFormatError, ScanEvent
+from evaluation.localiser.logs import LogFormatError, ScanEvent
 from services.localiser.odombuf import OdomBuffer, Pose, carry
 
 COARSE_SHARED_FRAC = 0.5  # this share of scan intervals with no stamp change: coarse stamps

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from common.gridmap import FREE, OCCUPIED, GridMap
-from services.demo.score import MissionScore, Recording
+from evaluation.demo.score import MissionScore, Recording
 
 SCALE = 4  # pixels per cell
 

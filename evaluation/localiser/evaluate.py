@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from common.gridmap import GridMap
-from services.localiser.logs import ScanEvent
+from evaluation.localiser.logs import ScanEvent
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.motion import wrap_angle
 
