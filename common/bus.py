@@ -487,8 +487,13 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--config", type=Path, help=f"zenoh JSON5 config (default {DEFAULT_CONFIG})")
     g.add_argument("--connect", action="append", metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     g.add_argument("--listen", action="append", metavar="ENDPOINT")
-    g.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE",
-                   help="zenoh config override, e.g. 'scouting/multicast/enabled:false'")  # fmt: skip
+    g.add_argument(
+        "--cfg",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="zenoh config override, e.g. 'scouting/multicast/enabled:false'",
+    )
     g.add_argument("--robot", default="r1", help="robot name in kinbot/<robot>/... keys")
 
 

@@ -54,8 +54,11 @@ def _summary(obj: Any) -> Any:
         if obj.size and obj.dtype.kind in "iufb":
             finite = obj[np.isfinite(obj)] if obj.dtype.kind == "f" else obj
             if finite.size:
-                out |= {"min": finite.min().item(), "max": finite.max().item(),
-                        "mean": round(float(finite.mean()), 4)}  # fmt: skip
+                out |= {
+                    "min": finite.min().item(),
+                    "max": finite.max().item(),
+                    "mean": round(float(finite.mean()), 4),
+                }
         return {"ndarray": out}
     if isinstance(obj, dict):
         return {k: _summary(v) for k, v in obj.items()}

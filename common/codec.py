@@ -24,8 +24,19 @@ MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
 MAX_ARRAY_BYTES = 32 * 1024 * 1024
 MAX_NDIM = 4
 _DTYPES = {
-    "|b1", "|i1", "|u1", "<i2", "<u2", "<i4", "<u4", "<i8", "<u8", "<f2", "<f4", "<f8",
-}  # fmt: skip
+    "|b1",
+    "|i1",
+    "|u1",
+    "<i2",
+    "<u2",
+    "<i4",
+    "<u4",
+    "<i8",
+    "<u8",
+    "<f2",
+    "<f4",
+    "<f8",
+}
 
 
 def _default(obj: Any) -> Any:

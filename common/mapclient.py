@@ -36,8 +36,12 @@ def grid_from_map(msg: dict[str, Any]) -> GridMap:
         )
     ox, oy = (float(v) for v in msg["origin"])
     try:
-        return GridMap(np.array(occ, dtype=np.int8), float(msg["resolution_m"]), (ox, oy),
-                       version=int(msg["version"]))  # fmt: skip
+        return GridMap(
+            np.array(occ, dtype=np.int8),
+            float(msg["resolution_m"]),
+            (ox, oy),
+            version=int(msg["version"]),
+        )
     except ValueError as e:
         raise MapUnavailable(f"map of site {site!r}: {e}") from None
 

@@ -57,8 +57,14 @@ class KeyWriter:
     publish_time are the receive time given by the caller. A sample that cannot be recorded
     raises `Refused` before the writer is touched, so the file stays valid."""
 
-    def __init__(self, stream: IO[bytes], chunk_size: int = 4 << 20, compression: str = "zstd",
-                 metadata: dict[str, str] | None = None, max_keys: int = 4096) -> None:  # fmt: skip
+    def __init__(
+        self,
+        stream: IO[bytes],
+        chunk_size: int = 4 << 20,
+        compression: str = "zstd",
+        metadata: dict[str, str] | None = None,
+        max_keys: int = 4096,
+    ) -> None:
         self._w = Writer(
             stream, chunk_size=chunk_size, compression=CompressionType[compression.upper()]
         )
@@ -103,8 +109,13 @@ class KeyWriter:
             raise Refused("bad payload", f"{key}: payload is {type(payload).__name__}, not bytes")
         with self._lock:
             cid = self._channel(key)
-            self._w.add_message(cid, log_time=log_time_ns, data=payload,
-                                publish_time=log_time_ns, sequence=self._seq[cid])  # fmt: skip
+            self._w.add_message(
+                cid,
+                log_time=log_time_ns,
+                data=payload,
+                publish_time=log_time_ns,
+                sequence=self._seq[cid],
+            )
             self._seq[cid] = (self._seq[cid] + 1) % (1 << 32)
             self.messages += 1
             self.bytes_in += len(payload)
@@ -192,8 +203,10 @@ class PartRead:
         if self.problem and not self.problem.startswith("truncated"):
             what += f", {self.problem}"
         at = (self.last_ns - self.first_ns) / 1e9
-        return (f"{self.path}: {what}; read {self.messages} messages up to the last complete "
-                f"chunk at {at:.1f} s")  # fmt: skip
+        return (
+            f"{self.path}: {what}; read {self.messages} messages up to the last complete "
+            f"chunk at {at:.1f} s"
+        )
 
 
 def _damage(e: Exception) -> str:
@@ -246,8 +259,10 @@ def _summary(f: IO[bytes]) -> Summary | None:
 
 def _chunk_records(rec: Chunk) -> list[Any]:
     if rec.uncompressed_size > MAX_CHUNK_BYTES:
-        raise ChunkTooBig(f"a chunk claims {rec.uncompressed_size} bytes uncompressed, more "
-                          f"than {MAX_CHUNK_BYTES >> 30} GiB")  # fmt: skip
+        raise ChunkTooBig(
+            f"a chunk claims {rec.uncompressed_size} bytes uncompressed, more "
+            f"than {MAX_CHUNK_BYTES >> 30} GiB"
+        )
     return list(breakup_chunk(rec, validate_crc=True))  # whole or nothing
 
 
@@ -271,8 +286,9 @@ def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
             return
         f.seek(0)
         try:
-            records_of = StreamReader(f, skip_magic=False, emit_chunks=True,
-                                      record_size_limit=max(f.size, 1)).records  # fmt: skip
+            records_of = StreamReader(
+                f, skip_magic=False, emit_chunks=True, record_size_limit=max(f.size, 1)
+            ).records
             for rec in records_of:
                 if isinstance(rec, Chunk):
                     records = _chunk_records(rec)
@@ -310,8 +326,14 @@ def iter_recording(
                 match[channel.topic] = key_matches(keys, channel.topic)
             if keys is None or match[channel.topic]:
                 sch = part.schemas.get(channel.schema_id)
-                yield Recorded(channel.topic, m.data, m.log_time, m.publish_time,
-                               channel.message_encoding, sch.name if sch else "")  # fmt: skip
+                yield Recorded(
+                    channel.topic,
+                    m.data,
+                    m.log_time,
+                    m.publish_time,
+                    channel.message_encoding,
+                    sch.name if sch else "",
+                )
         total += part.messages
         if part.messages == 0 and part.problem:
             empty.append(f"{p}: {_unreadable(part)}")
@@ -379,8 +401,16 @@ def summarise(path: Path, verify: bool = False) -> dict[str, Any]:
     start_ns = min((q.first_ns for q in timed), default=0)
     end_ns = max((q.last_ns for q in timed), default=0)
     dur_s = max(0.0, (end_ns - start_ns) / 1e9)
-    chans = [{"key": k, "schema": schema_of[k], "encoding": encoding_of[k], "messages": n,
-              "rate_hz": n / dur_s if dur_s > 0 else 0.0} for k, n in sorted(counts.items())]  # fmt: skip
+    chans = [
+        {
+            "key": k,
+            "schema": schema_of[k],
+            "encoding": encoding_of[k],
+            "messages": n,
+            "rate_hz": n / dur_s if dur_s > 0 else 0.0,
+        }
+        for k, n in sorted(counts.items())
+    ]
     return {
         "file": str(path),
         "parts": [str(q.path) for q in parts],
@@ -439,5 +469,8 @@ def recover(broken: Path, out: Path) -> dict[str, Any]:
             ) from None
     finally:
         tmp.unlink(missing_ok=True)
-    return {"messages": part.messages, "channels": len(cids),
-            "note": part.note() or "the file was finished; copied"}  # fmt: skip
+    return {
+        "messages": part.messages,
+        "channels": len(cids),
+        "note": part.note() or "the file was finished; copied",
+    }

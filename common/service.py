@@ -137,8 +137,13 @@ def add_service_args(parser: argparse.ArgumentParser) -> None:
     add_bus_args(parser)
     g = parser.add_argument_group("service")
     g.add_argument("--params", type=Path, help=f"parameter file (default {config.PARAMS})")
-    g.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one parameter of this service")  # fmt: skip
+    g.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one parameter of this service",
+    )
     g.add_argument("--log-level", default=os.environ.get("KINBOT_LOG_LEVEL", "INFO"))
 
 

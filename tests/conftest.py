@@ -61,5 +61,6 @@ def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
     bring-up tests share it)."""
     from services.map_store.default_map import ensure_map
 
-    return ensure_map(tmp_path_factory.mktemp("maps") / "default", lambda _s: None,
-                      scan_points=1_000_000)  # fmt: skip
+    return ensure_map(
+        tmp_path_factory.mktemp("maps") / "default", lambda _s: None, scan_points=1_000_000
+    )

@@ -55,8 +55,13 @@ def _draw(strategy: st.SearchStrategy[Any], n: int, seed: int) -> list[Any]:
     """Up to `n` examples of `strategy`, the same ones for the same seed."""
     out: list[Any] = []
 
-    @settings(max_examples=n, database=None, deadline=None, phases=[Phase.generate],
-              suppress_health_check=list(HealthCheck))  # fmt: skip
+    @settings(
+        max_examples=n,
+        database=None,
+        deadline=None,
+        phases=[Phase.generate],
+        suppress_health_check=list(HealthCheck),
+    )
     @hypothesis_seed(seed)
     @given(strategy)
     def collect(x: Any) -> None:
@@ -66,8 +71,9 @@ def _draw(strategy: st.SearchStrategy[Any], n: int, seed: int) -> list[Any]:
     return out[:n]
 
 
-def array(spec: dict[str, Any], rng: np.random.Generator, pick: random.Random,
-          full: bool = False) -> np.ndarray:  # fmt: skip
+def array(
+    spec: dict[str, Any], rng: np.random.Generator, pick: random.Random, full: bool = False
+) -> np.ndarray:
     """An array of one allowed dtype and shape: empty, small, one axis at max_dim, or (`full`)
     every axis at max_dim if that fits ARRAY_BUDGET_BYTES."""
     dtype = np.dtype(pick.choice(spec["dtype"]))
@@ -84,15 +90,25 @@ def array(spec: dict[str, Any], rng: np.random.Generator, pick: random.Random,
     fill = pick.choice(["random", "zero", "max", "min", "nan", "inf"])
     if dtype.kind == "f":
         info_f = np.finfo(dtype)
-        values = {"random": rng.normal(0, 10, shape), "zero": 0, "max": info_f.max,
-                  "min": info_f.min, "nan": np.nan, "inf": pick.choice([np.inf, -np.inf])}  # fmt: skip
+        values = {
+            "random": rng.normal(0, 10, shape),
+            "zero": 0,
+            "max": info_f.max,
+            "min": info_f.min,
+            "nan": np.nan,
+            "inf": pick.choice([np.inf, -np.inf]),
+        }
         v = values[fill]
     elif dtype.kind == "b":
         v = rng.integers(0, 2, shape).astype(bool) if fill == "random" else fill in ("max", "inf")
     else:
         info_i = np.iinfo(dtype)
-        big = {"random": rng.integers(info_i.min, info_i.max, shape, dtype=dtype, endpoint=True),
-               "max": info_i.max, "inf": info_i.max, "min": info_i.min}  # fmt: skip
+        big = {
+            "random": rng.integers(info_i.min, info_i.max, shape, dtype=dtype, endpoint=True),
+            "max": info_i.max,
+            "inf": info_i.max,
+            "min": info_i.min,
+        }
         v = big.get(fill, 0)
     return np.broadcast_to(np.asarray(v, dtype=dtype), shape).copy()
 
@@ -180,8 +196,11 @@ def _breaks(prop: dict[str, Any], pick: random.Random) -> list[tuple[str, Any]]:
     wrong: list[Any] = [*JUNK, 1.5, 7, UINT_MAX, INT_MIN, "y" * 10_000, np.zeros(3, "<f8")]
     if "enum" in types:
         allowed = prop.get("enum", [prop.get("const")])
-        out += [("not in enum", v) for v in wrong
-                if all(not isinstance(v, type(a)) or v != a for a in allowed)]  # fmt: skip
+        out += [
+            ("not in enum", v)
+            for v in wrong
+            if all(not isinstance(v, type(a)) or v != a for a in allowed)
+        ]
         out.append(("not in enum", "z" * 10_000))
     else:
         out += [(f"wrong type {_of_type(v)}", v) for v in wrong if not _accepts_type(types, v)]
@@ -205,17 +224,22 @@ def _breaks(prop: dict[str, Any], pick: random.Random) -> list[tuple[str, Any]]:
         spec = prop["x-ndarray"]
         bad_dt = [d for d in WIRE_DTYPES if d not in spec["dtype"]]
         nd = spec["ndim"]
-        out += [("wrong dtype", np.zeros([1] * nd, pick.choice(bad_dt))),
-                ("wrong ndim", np.zeros([1] * (nd + 1), spec["dtype"][0])),
-                ("dim past max_dim", np.zeros([spec["max_dim"] + 1] + [0] * (nd - 1),
-                                               spec["dtype"][0]))]  # fmt: skip
+        out += [
+            ("wrong dtype", np.zeros([1] * nd, pick.choice(bad_dt))),
+            ("wrong ndim", np.zeros([1] * (nd + 1), spec["dtype"][0])),
+            (
+                "dim past max_dim",
+                np.zeros([spec["max_dim"] + 1] + [0] * (nd - 1), spec["dtype"][0]),
+            ),
+        ]
         if nd > 1:
             out.append(("wrong ndim", np.zeros(2, spec["dtype"][0])))
     return out
 
 
-def _mutations(raw: dict[str, Any], msg: dict[str, Any], pick: random.Random,
-               where: str = "") -> list[tuple[str, Any]]:  # fmt: skip
+def _mutations(
+    raw: dict[str, Any], msg: dict[str, Any], pick: random.Random, where: str = ""
+) -> list[tuple[str, Any]]:
     """Every single-edit way to break `msg` against the object schema `raw`, as callables."""
     props = raw.get("properties", {})
     out: list[tuple[str, Any]] = []

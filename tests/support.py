@@ -34,9 +34,13 @@ class Proc:
         self.log_path = log
         self._log = open(log, "wb")
         self.p = subprocess.Popen(
-            args, cwd=ROOT, stdout=self._log, stderr=subprocess.STDOUT, start_new_session=True,
+            args,
+            cwd=ROOT,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
             env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
-        )  # fmt: skip
+        )
 
     def output(self) -> str:
         if not self._log.closed:

@@ -19,8 +19,11 @@ from evaluation.demo.mission import ROOT, MissionError, MissionSpec, run_mission
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m evaluation.demo", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m evaluation.demo",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--goal", default="10.5,3.6", help="X,Y in the map frame (m)")
     ap.add_argument("--world", default="worlds/mission.yaml")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "demo")
@@ -28,8 +31,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--camera-width", type=int, default=320, choices=[320, 640])
     args = ap.parse_args(argv)
     gx, gy = (float(v) for v in args.goal.split(","))
-    spec = MissionSpec(world=args.world, goal=(gx, gy), out_dir=args.out, timeout_s=args.timeout,
-                       camera_width=args.camera_width)  # fmt: skip
+    spec = MissionSpec(
+        world=args.world,
+        goal=(gx, gy),
+        out_dir=args.out,
+        timeout_s=args.timeout,
+        camera_width=args.camera_width,
+    )
     # SIGTERM unwinds like Ctrl-C, so every node is stopped and the recording finalised
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:

@@ -70,10 +70,14 @@ def fault_effects(
         drive = next(
             (t for t, v in after if rest is not None and t > rest and v > MOVING_M_S), None
         )
-        effects.append(FaultEffect(
-            node=node, at_s=t_f - t_goal, moving=moving,
-            rest_after_s=(rest - t_f) if (moving and rest is not None) else None,
-            gap_s=(drive - rest) if (rest is not None and drive is not None) else 0.0,
-            drove_on=drive is not None or (moving and rest is None),
-        ))  # fmt: skip
+        effects.append(
+            FaultEffect(
+                node=node,
+                at_s=t_f - t_goal,
+                moving=moving,
+                rest_after_s=(rest - t_f) if (moving and rest is not None) else None,
+                gap_s=(drive - rest) if (rest is not None and drive is not None) else 0.0,
+                drove_on=drive is not None or (moving and rest is None),
+            )
+        )
     return effects

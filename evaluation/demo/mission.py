@@ -85,12 +85,32 @@ def ensure_map(spec: MissionSpec, say: Callable[[str], None]) -> Path:
 
 def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any) -> Stack:
     """The all-in-one profile of the process graph with the mission's world, map and recording."""
-    values = {"router": router, "robot": spec.robot, "site": spec.site, "world": spec.world,
-              "map": str(spec.map_dir), "state": str(state), "recording": str(mcap)}  # fmt: skip
-    extra = {"sim": ["--set", f"camera_width={spec.camera_width}", "--set", f"seed={spec.seed}",
-                     *spec.sim_args]}  # fmt: skip
-    return Stack(load_profile("all-in-one"), values, out=out, extra=extra,
-                 shuffle_seed=spec.shuffle_seed, max_delay_s=spec.max_delay_s)  # fmt: skip
+    values = {
+        "router": router,
+        "robot": spec.robot,
+        "site": spec.site,
+        "world": spec.world,
+        "map": str(spec.map_dir),
+        "state": str(state),
+        "recording": str(mcap),
+    }
+    extra = {
+        "sim": [
+            "--set",
+            f"camera_width={spec.camera_width}",
+            "--set",
+            f"seed={spec.seed}",
+            *spec.sim_args,
+        ]
+    }
+    return Stack(
+        load_profile("all-in-one"),
+        values,
+        out=out,
+        extra=extra,
+        shuffle_seed=spec.shuffle_seed,
+        max_delay_s=spec.max_delay_s,
+    )
 
 
 def _bus(router: str, robot: str) -> Bus:

@@ -50,7 +50,7 @@ def draw(base: GridMap, final: GridMap | None, rec: Recording, sc: MissionScore,
         f"stops {sc.stops}, re-plans {sc.replans}, map version {sc.map_versions}, collisions {sc.collisions}, "
         f"localisation RMS {sc.loc_rms_m * 100:.1f} cm / {sc.loc_rms_deg:.1f} deg",
         "blue: plan, orange: re-plans, green: driven, magenta x: stops, red cells: patches",
-    ]  # fmt: skip
+    ]
     for note in rec.notes:  # "<path>: unfinished ...": the file name is enough on the image
         file, _, why = note.partition(": ")
         lines.append(f"recording {Path(file).name}: {why}")

@@ -36,8 +36,15 @@ class Recording:
     notes: list[str] = field(default_factory=list)  # parts not read to their end, one line each
 
 
-SUFFIXES = {"nav/state": "nav", "pose": "pose", "path": "path", "goal": "goal", "obstacle": "obstacle",
-            "motor/state": "motor", "motor/cmd": "cmd"}  # fmt: skip
+SUFFIXES = {
+    "nav/state": "nav",
+    "pose": "pose",
+    "path": "path",
+    "goal": "goal",
+    "obstacle": "obstacle",
+    "motor/state": "motor",
+    "motor/cmd": "cmd",
+}
 
 
 def load(path: Path, robot: str = "r1") -> Recording:
@@ -109,8 +116,22 @@ def truth_at(truth: list[tuple[float, dict[str, Any]]], t: float) -> dict[str, A
 
 def score(rec: Recording) -> MissionScore:
     if not rec.goal:
-        return MissionScore("no goal", "no goal was sent", 0, 0, 0, math.nan, 0, 0, 0, len(rec.collision),
-                            math.nan, math.nan, 0, [])  # fmt: skip
+        return MissionScore(
+            "no goal",
+            "no goal was sent",
+            0,
+            0,
+            0,
+            math.nan,
+            0,
+            0,
+            0,
+            len(rec.collision),
+            math.nan,
+            math.nan,
+            0,
+            [],
+        )
     t_goal, goal = rec.goal[-1]
     end = [(t, n) for t, n in rec.nav if t >= t_goal and n["state"] in ("arrived", "failed")]
     outcome, reason, t_end = (
@@ -140,18 +161,31 @@ def score(rec: Recording) -> MissionScore:
         if p["converged"] and t_goal <= t <= t_end:
             s = truth_at(rec.truth, t)
             if s is not None:
-                errs.append((math.hypot(p["x"] - s["x"], p["y"] - s["y"]),
-                             math.degrees(abs(math.remainder(p["theta"] - s["theta"], math.tau)))))  # fmt: skip
+                errs.append(
+                    (
+                        math.hypot(p["x"] - s["x"], p["y"] - s["y"]),
+                        math.degrees(abs(math.remainder(p["theta"] - s["theta"], math.tau))),
+                    )
+                )
     e = np.array(errs) if errs else np.full((1, 2), math.nan)
     versions = max((v["version"] for _, v in rec.version), default=0)
     return MissionScore(
         stop_after_depth_loss_s=_stop_after_depth_loss(rec, t_goal, t_end),
-        outcome=outcome, reason=reason, time_s=t_end - t_goal,
-        path_length_m=ok_paths[0]["length_m"] if ok_paths else 0.0, distance_m=distance,
-        final_error_m=err, stops=stops, replans=max(0, len(ok_paths) - 1), map_versions=versions,
-        collisions=len(rec.collision), loc_rms_m=float(np.sqrt(np.mean(e[:, 0] ** 2))),
-        loc_rms_deg=float(np.sqrt(np.mean(e[:, 1] ** 2))), loc_samples=len(errs), stop_points=points,
-    )  # fmt: skip
+        outcome=outcome,
+        reason=reason,
+        time_s=t_end - t_goal,
+        path_length_m=ok_paths[0]["length_m"] if ok_paths else 0.0,
+        distance_m=distance,
+        final_error_m=err,
+        stops=stops,
+        replans=max(0, len(ok_paths) - 1),
+        map_versions=versions,
+        collisions=len(rec.collision),
+        loc_rms_m=float(np.sqrt(np.mean(e[:, 0] ** 2))),
+        loc_rms_deg=float(np.sqrt(np.mean(e[:, 1] ** 2))),
+        loc_samples=len(errs),
+        stop_points=points,
+    )
 
 
 LOSS_S = 0.5  # no depth frame this long is a loss (the obstacle watch's own staleness bound)
@@ -165,8 +199,9 @@ def _stop_after_depth_loss(rec: Recording, t_goal: float, t_end: float) -> float
         return None
     frames = [t for t in rec.depth if t >= t_goal]
     ends = [*frames[1:], rec.truth[-1][0]]
-    lost = next(((t, t_back) for t, t_back in zip(frames, ends, strict=True) if t_back - t > LOSS_S),
-                None)  # fmt: skip
+    lost = next(
+        ((t, t_back) for t, t_back in zip(frames, ends, strict=True) if t_back - t > LOSS_S), None
+    )
     if lost is None:
         return None
     t_lost, t_back = lost

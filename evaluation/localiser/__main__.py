@@ -86,24 +86,48 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     p.add_argument("--map", required=True, help="map_server YAML")
     p.add_argument("--log", required=True, help="CARMEN log, or an MCAP recording (.mcap)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--params", metavar="FILE",
-                   help="the filter as the service runs it: the localiser block's `filter` of this "
-                   "params file (default deploy/params.yaml)")  # fmt: skip
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one filter parameter, e.g. sigma_hit_m=0.05 (repeatable)")  # fmt: skip
-    p.add_argument("--max-range", type=float, default=None,
-                   help=f"sensor max range, m (default: the filter's for MCAP, {CARMEN_MAX_RANGE_M:g} "
-                   "for a CARMEN laser)")  # fmt: skip
+    p.add_argument(
+        "--params",
+        metavar="FILE",
+        help="the filter as the service runs it: the localiser block's `filter` of this "
+        "params file (default deploy/params.yaml)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one filter parameter, e.g. sigma_hit_m=0.05 (repeatable)",
+    )
+    p.add_argument(
+        "--max-range",
+        type=float,
+        default=None,
+        help=f"sensor max range, m (default: the filter's for MCAP, {CARMEN_MAX_RANGE_M:g} "
+        "for a CARMEN laser)",
+    )
     p.add_argument("--fov-deg", type=float, default=180.0, help="CARMEN FLASER field of view")
     p.add_argument("--robot", default="r1", help="robot name in MCAP keys kinbot/<robot>/...")
-    p.add_argument("--odometry", choices=("raw", "flaser"), default="raw",
-                   help="CARMEN motion: raw ODOM lines (default) or the FLASER odom fields "
-                   "(perfect odometry in corrected logs)")  # fmt: skip
+    p.add_argument(
+        "--odometry",
+        choices=("raw", "flaser"),
+        default="raw",
+        help="CARMEN motion: raw ODOM lines (default) or the FLASER odom fields "
+        "(perfect odometry in corrected logs)",
+    )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--seeds", type=int, default=1,
-                   help="run this many filter seeds from --seed on; print each and the aggregate")  # fmt: skip
-    p.add_argument("--every", type=float, default=1.0,
-                   help="error sample period, s (scans when the stamps are coarse)")  # fmt: skip
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="run this many filter seeds from --seed on; print each and the aggregate",
+    )
+    p.add_argument(
+        "--every",
+        type=float,
+        default=1.0,
+        help="error sample period, s (scans when the stamps are coarse)",
+    )
     p.add_argument(
         "--hint",
         type=float,
@@ -122,12 +146,17 @@ def cmd_simeval(args: argparse.Namespace) -> int:
     if args.starts < 0 or args.kidnaps < 0 or args.scan_points < 10_000:
         raise ValueError("--starts and --kidnaps must be >= 0, --scan-points >= 10000")
     spec = SimEvalSpec(
-        world=args.world, starts=args.starts, seed=args.seed, kidnaps=args.kidnaps,
-        tracking=not args.no_tracking, robot=args.robot, site=args.site,
+        world=args.world,
+        starts=args.starts,
+        seed=args.seed,
+        kidnaps=args.kidnaps,
+        tracking=not args.no_tracking,
+        robot=args.robot,
+        site=args.site,
         scan_points=args.scan_points,
         sim_args=[a for kv in args.sim_set for a in ("--set", kv)],
         log=None if args.quiet else sys.stderr,
-    )  # fmt: skip
+    )
     try:
         res = run_simeval(spec)
     except RuntimeError as e:  # a service did not come up, a motion never finished, ...
@@ -150,10 +179,19 @@ def add_simeval(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     p.add_argument("--no-tracking", action="store_true", help="skip the tracking drive")
     p.add_argument("--robot", default="r1")
     p.add_argument("--site", default="lab")
-    p.add_argument("--scan-points", type=int, default=3_000_000,
-                   help="raw scan size of the map (maps/simeval/<world>-<N/1000>k)")  # fmt: skip
-    p.add_argument("--sim-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="simulator parameter, e.g. slip_std=0.004 (repeatable)")  # fmt: skip
+    p.add_argument(
+        "--scan-points",
+        type=int,
+        default=3_000_000,
+        help="raw scan size of the map (maps/simeval/<world>-<N/1000>k)",
+    )
+    p.add_argument(
+        "--sim-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="simulator parameter, e.g. slip_std=0.004 (repeatable)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=cmd_simeval)

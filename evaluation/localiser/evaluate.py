@@ -263,8 +263,18 @@ def format_text(ev: Evaluation) -> str:
 
 def format_seeds(res: dict[str, Any]) -> str:
     """One line per seed and the aggregate, for `evaluate --seeds N`."""
-    keys = ("converge_s", "converge_scan", "converge_m", "rms_pos_m", "max_pos_m",
-            "rms_theta_deg", "max_theta_deg", "within_frac", "false_conf", "final_mode")  # fmt: skip
+    keys = (
+        "converge_s",
+        "converge_scan",
+        "converge_m",
+        "rms_pos_m",
+        "max_pos_m",
+        "rms_theta_deg",
+        "max_theta_deg",
+        "within_frac",
+        "false_conf",
+        "final_mode",
+    )
 
     def f(v: Any) -> str:
         return "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v))

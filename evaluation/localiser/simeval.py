@@ -178,9 +178,13 @@ class SimEvalResult:
         }
         if self.tracking is not None:
             tr = self.tracking
-            out.update(tracking_rms_m=tr.rms_m, tracking_rms_deg=tr.rms_deg,
-                       tracking_driven_m=tr.driven_m, tracking_poses=tr.poses,
-                       tracking_unconverged=tr.unconverged)  # fmt: skip
+            out.update(
+                tracking_rms_m=tr.rms_m,
+                tracking_rms_deg=tr.rms_deg,
+                tracking_driven_m=tr.driven_m,
+                tracking_poses=tr.poses,
+                tracking_unconverged=tr.unconverged,
+            )
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -202,8 +206,10 @@ def format_text(res: SimEvalResult) -> str:
     lines = [
         f"world {res.world}, seed {res.seed}: global localisation from {len(res.trials)} starts"
     ]
-    head = (f"{'#':>3} {'start x':>7} {'y':>6} {'deg':>5} {'ok':>3} {'conv s':>7} {'err m':>6} "
-            f"{'err°':>5} {'drive m':>7} {'turn°':>6} {'wrong':>5}  note")  # fmt: skip
+    head = (
+        f"{'#':>3} {'start x':>7} {'y':>6} {'deg':>5} {'ok':>3} {'conv s':>7} {'err m':>6} "
+        f"{'err°':>5} {'drive m':>7} {'turn°':>6} {'wrong':>5}  note"
+    )
     lines.append(head)
     for t in [*res.trials, *res.kidnaps]:
         tag = "k" if any(t is k for k in res.kidnaps) else ""
@@ -249,8 +255,9 @@ class SimStack:
 
     NODES = ("router", "sim", "map_store", "depth_capture", "motor_gateway")
 
-    def __init__(self, spec: SimEvalSpec, map_dir: Path, start: tuple[float, float, float],
-                 workdir: Path) -> None:  # fmt: skip
+    def __init__(
+        self, spec: SimEvalSpec, map_dir: Path, start: tuple[float, float, float], workdir: Path
+    ) -> None:
         self.spec = spec
         self.router = f"tcp/127.0.0.1:{free_port()}"
         self.log_path = workdir / "stack.log"
@@ -259,14 +266,32 @@ class SimStack:
         self.localiser = graph.nodes["localiser"]
         for name in [n for n in graph.nodes if n not in self.NODES]:
             del graph.nodes[name]
-        self.values = {"router": self.router, "robot": spec.robot, "site": spec.site,
-                       "world": spec.world, "map": str(map_dir), "state": str(workdir / "state"),
-                       "recording": str(workdir / "unused.mcap")}  # fmt: skip
+        self.values = {
+            "router": self.router,
+            "robot": spec.robot,
+            "site": spec.site,
+            "world": spec.world,
+            "map": str(map_dir),
+            "state": str(workdir / "state"),
+            "recording": str(workdir / "unused.mcap"),
+        }
         x, y, th = start
         # truth in the world frame: the evaluator maps it itself (w2m)
-        sim = ["--set", "map_frame=", "--set", f"seed={spec.seed}", "--set", f"start_x={x}", "--set", f"start_y={y}",
-               "--set", f"start_theta={th}", "--set", f"link_path={workdir / 'uart'}",
-               *spec.sim_args]  # fmt: skip
+        sim = [
+            "--set",
+            "map_frame=",
+            "--set",
+            f"seed={spec.seed}",
+            "--set",
+            f"start_x={x}",
+            "--set",
+            f"start_y={y}",
+            "--set",
+            f"start_theta={th}",
+            "--set",
+            f"link_path={workdir / 'uart'}",
+            *spec.sim_args,
+        ]
         self.stack = Stack(graph, self.values, out=self._log, extra={"sim": sim})
         self.stack.start()
         self.loc: Child | None = None
@@ -407,8 +432,15 @@ class Evaluator:
         raise RuntimeError(f"no pose from the localiser within {timeout_s:.0f} s")
 
     def teleport(self, pose: tuple[float, float, float]) -> None:
-        self.control.put({"stamp_ns": time.time_ns(), "op": "teleport",
-                          "x": pose[0], "y": pose[1], "theta": pose[2]})  # fmt: skip
+        self.control.put(
+            {
+                "stamp_ns": time.time_ns(),
+                "op": "teleport",
+                "x": pose[0],
+                "y": pose[1],
+                "theta": pose[2],
+            }
+        )
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
             x, y, _ = self.truth_world()
@@ -433,13 +465,17 @@ class Evaluator:
         while time.monotonic() < deadline:
             with self.lock:
                 st = self.motor
-            if st is not None and st["command_id"] == cid and st["state"] in ("done", "stopped",
-                                                                              "fault"):  # fmt: skip
+            if (
+                st is not None
+                and st["command_id"] == cid
+                and st["state"] in ("done", "stopped", "fault")
+            ):
                 return str(st["state"])
             if stop_when_done and self.done():
                 self.cmd_id += 1
-                self.cmd.put({"stamp_ns": time.time_ns(), "id": self.cmd_id, "kind": "stop",
-                              "magnitude": 0})  # fmt: skip
+                self.cmd.put(
+                    {"stamp_ns": time.time_ns(), "id": self.cmd_id, "kind": "stop", "magnitude": 0}
+                )
                 self._wait_still()
                 return "early"
             time.sleep(0.02)
@@ -510,9 +546,11 @@ class Evaluator:
             tr.driven_m, tr.turn_deg = m1 - m0, math.degrees(r1 - r0)
             if not tr.success:
                 e = tr.est
-                why = "not converged" if math.isnan(tr.first_converged_s) else (
-                    f"wrong pose ({e[0]:.2f}, {e[1]:.2f}, {math.degrees(e[2]):.0f}°)"
-                )  # fmt: skip
+                why = (
+                    "not converged"
+                    if math.isnan(tr.first_converged_s)
+                    else (f"wrong pose ({e[0]:.2f}, {e[1]:.2f}, {math.degrees(e[2]):.0f}°)")
+                )
                 tr.note = f"{why}; {tr.note}" if tr.note else why
 
     def drive_route(self, waypoints: list[tuple[float, float]], out: Tracking) -> None:
@@ -541,8 +579,16 @@ class Evaluator:
         out.unconverged = sum(1 for p in poses if not p[4])
         scored = self.track_errors(poses, 0)
         out.scored = len(scored)
-        out.series = [[round((p[0] - self.t0_ns) / 1e9, 3), round(e[0], 4), round(e[1], 4),
-                       round(math.degrees(e[2]), 3), float(p[4])] for p, e in scored]  # fmt: skip
+        out.series = [
+            [
+                round((p[0] - self.t0_ns) / 1e9, 3),
+                round(e[0], 4),
+                round(e[1], 4),
+                round(math.degrees(e[2]), 3),
+                float(p[4]),
+            ]
+            for p, e in scored
+        ]
         errs = [e for _, e in scored]
         if errs:
             arr = np.array(errs)
@@ -587,8 +633,13 @@ class Evaluator:
 
 def prepare_map(spec: SimEvalSpec) -> tuple[Path, Rigid2D]:
     map_dir = spec.map_root / f"{spec.world}-{spec.scan_points // 1000}k"
-    ensure_map(map_dir, lambda s: None if spec.log is None else print(f"simeval | {s}", file=spec.log),
-               spec.world, spec.scan_points, spec.seed)  # fmt: skip
+    ensure_map(
+        map_dir,
+        lambda s: None if spec.log is None else print(f"simeval | {s}", file=spec.log),
+        spec.world,
+        spec.scan_points,
+        spec.seed,
+    )
     scan_json = map_dir.parent / f"{map_dir.name}.scan.ply.json"
     return map_dir, Rigid2D.world_to_map(map_dir, scan_json)
 
@@ -608,8 +659,10 @@ def route_of(world: str, truth: GridMap, route: Route | None = None) -> Route:
         for f in np.linspace(0, 1, max(2, int(math.hypot(bx - ax, by - ay) / 0.025))):
             i, j = truth.world_to_cell(ax + f * (bx - ax), ay + f * (by - ay))
             if not (0 <= j < truth.shape[0] and 0 <= i < truth.shape[1]) or truth.occ[j, i] != FREE:
-                raise ValueError(f"route of {world!r}: segment ({ax}, {ay}) -> ({bx}, {by}) leaves "
-                                 "the navigable area")  # fmt: skip
+                raise ValueError(
+                    f"route of {world!r}: segment ({ax}, {ay}) -> ({bx}, {by}) leaves "
+                    "the navigable area"
+                )
     return (sx, sy, math.radians(sdeg)), wps
 
 
@@ -651,9 +704,11 @@ def run_simeval(spec: SimEvalSpec) -> SimEvalResult:
             ev.wait_poses()
             ev.localise(tr)
             trials.append(tr)
-            ev.say(f"start {i}: ({start[0]:.2f}, {start[1]:.2f}, {math.degrees(start[2]):.0f}°) "
-                   f"{'ok' if tr.success else 'FAIL'} {tr.converge_s:.1f} s err {tr.err_m:.3f} m "
-                   f"{tr.err_deg:.1f}° drive {tr.driven_m:.2f} m {tr.note}")  # fmt: skip
+            ev.say(
+                f"start {i}: ({start[0]:.2f}, {start[1]:.2f}, {math.degrees(start[2]):.0f}°) "
+                f"{'ok' if tr.success else 'FAIL'} {tr.converge_s:.1f} s err {tr.err_m:.3f} m "
+                f"{tr.err_deg:.1f}° drive {tr.driven_m:.2f} m {tr.note}"
+            )
             if tr.success and len(kidnaps) < spec.kidnaps:
                 kidnaps.append(kidnap(ev, spec, kid_rng, truth_map, i))
         if route is not None:
@@ -667,20 +722,30 @@ def run_simeval(spec: SimEvalSpec) -> SimEvalResult:
             tracking.localise = tr
             if tr.success:
                 ev.drive_route(route[1], tracking)
-                ev.say(f"tracking: {tracking.driven_m:.1f} m, RMS {tracking.rms_m * 100:.1f} cm "
-                       f"{tracking.rms_deg:.2f}°")  # fmt: skip
+                ev.say(
+                    f"tracking: {tracking.driven_m:.1f} m, RMS {tracking.rms_m * 100:.1f} cm "
+                    f"{tracking.rms_deg:.2f}°"
+                )
             else:
                 ev.say("tracking: global localisation at the route start failed; no drive")
     finally:
         bus.close()
         stack.close()
         shutil.rmtree(workdir / "state", ignore_errors=True)
-    return SimEvalResult(spec.world, spec.seed, trials, kidnaps, tracking,
-                         time.monotonic() - t_start, str(stack.log_path))  # fmt: skip
+    return SimEvalResult(
+        spec.world,
+        spec.seed,
+        trials,
+        kidnaps,
+        tracking,
+        time.monotonic() - t_start,
+        str(stack.log_path),
+    )
 
 
-def kidnap(ev: Evaluator, spec: SimEvalSpec, rng: np.random.Generator, truth_map: GridMap,
-           after: int) -> Trial:  # fmt: skip
+def kidnap(
+    ev: Evaluator, spec: SimEvalSpec, rng: np.random.Generator, truth_map: GridMap, after: int
+) -> Trial:
     here = ev.truth_world()
     for _ in range(100):
         pose = sample_poses(truth_map, 1, rng)[0]
@@ -692,9 +757,11 @@ def kidnap(ev: Evaluator, spec: SimEvalSpec, rng: np.random.Generator, truth_map
     ev.localise(tr, turns=2)
     lost = f"lost after {tr.lost_s:.1f} s (mode lost {tr.lost_mode_s:.1f} s)"
     tr.note = f"{lost}; {tr.note}" if tr.note else lost
-    ev.say(f"kidnap after start {after} to ({pose[0]:.2f}, {pose[1]:.2f}): lost after "
-           f"{tr.lost_s:.1f} s, {'recovered' if tr.success else 'NOT recovered'} "
-           f"{tr.converge_s:.1f} s")  # fmt: skip
+    ev.say(
+        f"kidnap after start {after} to ({pose[0]:.2f}, {pose[1]:.2f}): lost after "
+        f"{tr.lost_s:.1f} s, {'recovered' if tr.success else 'NOT recovered'} "
+        f"{tr.converge_s:.1f} s"
+    )
     return tr
 
 

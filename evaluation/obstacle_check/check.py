@@ -167,8 +167,9 @@ def camera(a: argparse.Namespace, depth: Depth) -> Camera:
     elif a.mount == "auto":
         mount = fit_mount(camera_points(depth.depth_mm, fx, fy, cx, cy), seed=0)
         source = "auto: the floor in this frame"
-    g = CameraGeometry(w, h, fx, fy, cx, cy, mount.height_m, forward,
-                       math.radians(mount.pitch_deg), lo, hi)  # fmt: skip
+    g = CameraGeometry(
+        w, h, fx, fy, cx, cy, mount.height_m, forward, math.radians(mount.pitch_deg), lo, hi
+    )
     return Camera(g, mount, source)
 
 
@@ -178,11 +179,14 @@ def floor_report(watch: ObstacleWatch, g: CameraGeometry) -> dict[str, Any]:
     fit = watch.floor_fit
     fitted = bool(fit is not None and fit.ok)
     height = (g.height_m - a * g.forward_m - c) / math.sqrt(1 + a * a + b * b)
-    return {"height_m": round(height, 4),
-            "pitch_deg": round(math.degrees(g.pitch_rad + math.atan(a)), 2),
-            "roll_deg": round(-math.degrees(math.atan(b)), 2),
-            "residual_m": round(fit.residual_m, 4) if fitted and fit else 0.0,
-            "fitted": fitted, "reason": "" if fitted or fit is None else fit.reason}  # fmt: skip
+    return {
+        "height_m": round(height, 4),
+        "pitch_deg": round(math.degrees(g.pitch_rad + math.atan(a)), 2),
+        "roll_deg": round(-math.degrees(math.atan(b)), 2),
+        "residual_m": round(fit.residual_m, 4) if fitted and fit else 0.0,
+        "fitted": fitted,
+        "reason": "" if fitted or fit is None else fit.reason,
+    }
 
 
 def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]:
@@ -191,16 +195,31 @@ def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]
 
     p = params_of(WatchParams, "obstacle_watch", a.params)
     g = cam.g
-    frame = {"stamp_ns": 1, "seq": 0, "width": g.width, "height": g.height, "fx": g.fx,
-             "fy": g.fy, "cx": g.cx, "cy": g.cy, "depth_mm": depth.depth_mm,
-             "min_range_m": g.min_range_m, "max_range_m": g.max_range_m,
-             "mount": {"height_m": g.height_m, "forward_m": g.forward_m,
-                       "pitch_rad": g.pitch_rad}}  # fmt: skip
+    frame = {
+        "stamp_ns": 1,
+        "seq": 0,
+        "width": g.width,
+        "height": g.height,
+        "fx": g.fx,
+        "fy": g.fy,
+        "cx": g.cx,
+        "cy": g.cy,
+        "depth_mm": depth.depth_mm,
+        "min_range_m": g.min_range_m,
+        "max_range_m": g.max_range_m,
+        "mount": {"height_m": g.height_m, "forward_m": g.forward_m, "pitch_rad": g.pitch_rad},
+    }
     watch = ObstacleWatch(p, calibrated=cam.mount.floor())
     step = watch.on_frame(frame, 0.0)
     xy = step.points[:, :2] if step.points is not None else np.zeros((0, 2), np.float32)
-    proj = projector_for(g, watch.band_floor_m, p.robot_height_m + p.height_margin_m,
-                         p.pixel_stride, watch.floor, p.floor_noise_per_m2)  # fmt: skip
+    proj = projector_for(
+        g,
+        watch.band_floor_m,
+        p.robot_height_m + p.height_margin_m,
+        p.pixel_stride,
+        watch.floor,
+        p.floor_noise_per_m2,
+    )
     need = watch.min_points_for(proj.pixels)
     rows, hit_any = [], np.zeros(len(xy), dtype=bool)
     for deg in a.heading_list:
@@ -209,24 +228,47 @@ def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]
         corridor = cor.along_path(path, (0.0, 0.0, 0.0), 0, p.range_m, p.half_width_m)
         hit = cor.check(corridor, xy, need, p.depth_window_m)
         hit_any |= hit.mask
-        rows.append({"deg": round(deg, 3), "blocked": bool(hit.blocked),
-                     "distance_m": round(hit.distance_m, 3) if hit.blocked else None,
-                     "points": int(hit.points)})  # fmt: skip
+        rows.append(
+            {
+                "deg": round(deg, 3),
+                "blocked": bool(hit.blocked),
+                "distance_m": round(hit.distance_m, 3) if hit.blocked else None,
+                "points": int(hit.points),
+            }
+        )
     m = cam.mount
-    report = {"headings": rows, "floor": floor_report(watch, g),
-              "mount": {"height_m": round(m.height_m, 4), "pitch_deg": round(m.pitch_deg, 2),
-                        "roll_deg": round(m.roll_deg, 2), "source": cam.source,
-                        "points": m.points, "residual_m": round(m.residual_m, 4)},
-              "frame": {"width": g.width, "height": g.height,
-                        "intrinsics": [round(v, 2) for v in (g.fx, g.fy, g.cx, g.cy)]},
-              "band_points": len(xy), "min_points": need}  # fmt: skip
+    report = {
+        "headings": rows,
+        "floor": floor_report(watch, g),
+        "mount": {
+            "height_m": round(m.height_m, 4),
+            "pitch_deg": round(m.pitch_deg, 2),
+            "roll_deg": round(m.roll_deg, 2),
+            "source": cam.source,
+            "points": m.points,
+            "residual_m": round(m.residual_m, 4),
+        },
+        "frame": {
+            "width": g.width,
+            "height": g.height,
+            "intrinsics": [round(v, 2) for v in (g.fx, g.fy, g.cx, g.cy)],
+        },
+        "band_points": len(xy),
+        "min_points": need,
+    }
     if a.png is not None:
         write_overlay(a.png, depth.depth_mm, watch, proj, hit_any, p)
     return report
 
 
-def write_overlay(out: Path, depth_mm: np.ndarray, watch: ObstacleWatch, band: Any,
-                  hits: np.ndarray, p: WatchParams) -> None:  # fmt: skip
+def write_overlay(
+    out: Path,
+    depth_mm: np.ndarray,
+    watch: ObstacleWatch,
+    band: Any,
+    hits: np.ndarray,
+    p: WatchParams,
+) -> None:
     from evaluation.obstacle_check.overlay import draw, full_size
 
     g, s, shape = band.g, p.pixel_stride, depth_mm.shape
@@ -234,8 +276,14 @@ def write_overlay(out: Path, depth_mm: np.ndarray, watch: ObstacleWatch, band: A
     band_mask = band.mask(depth_mm)
     hit_mask = np.zeros(band_mask.size, dtype=bool)
     hit_mask[np.flatnonzero(band_mask)[hits]] = True
-    draw(depth_mm, full_size(below.mask(depth_mm), s, shape), full_size(band_mask, s, shape),
-         full_size(hit_mask.reshape(band_mask.shape), s, shape), out, g.max_range_m)  # fmt: skip
+    draw(
+        depth_mm,
+        full_size(below.mask(depth_mm), s, shape),
+        full_size(band_mask, s, shape),
+        full_size(hit_mask.reshape(band_mask.shape), s, shape),
+        out,
+        g.max_range_m,
+    )
 
 
 def text(r: dict[str, Any]) -> str:

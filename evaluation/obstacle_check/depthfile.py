@@ -69,8 +69,7 @@ def read_pcd(path: Path) -> Depth:
     import open3d as o3d
 
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        pc = o3d.io.read_point_cloud(path, remove_nan_points=False,
-                                     remove_infinite_points=False)  # fmt: skip
+        pc = o3d.io.read_point_cloud(path, remove_nan_points=False, remove_infinite_points=False)
     pts = np.asarray(pc.points, dtype=np.float64)
     if pts.shape != (width * height, 3):
         raise DepthFileError(f"{path}: {len(pts)} points read, {width * height} declared")

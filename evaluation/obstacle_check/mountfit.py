@@ -39,8 +39,9 @@ class Mount:
         return (0.0, -math.tan(r), self.height_m * (1.0 - 1.0 / math.cos(r)))
 
 
-def camera_points(depth_mm: np.ndarray, fx: float, fy: float, cx: float, cy: float,
-                  stride: int = 4) -> np.ndarray:  # fmt: skip
+def camera_points(
+    depth_mm: np.ndarray, fx: float, fy: float, cx: float, cy: float, stride: int = 4
+) -> np.ndarray:
     """float64 [N, 3] camera-frame points (m) of every `stride`-th pixel with a return."""
     v, u = np.mgrid[0 : depth_mm.shape[0] : stride, 0 : depth_mm.shape[1] : stride]
     z = depth_mm[::stride, ::stride].astype(np.float64) * 0.001
@@ -65,16 +66,22 @@ def _plausible(normals: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     return (h >= 0.05) & (pitch >= -30.0) & (pitch <= 90.0) & (np.abs(roll) <= 30.0)
 
 
-def fit_mount(pts: np.ndarray, seed: int = 0, iterations: int = 300,
-              threshold_m: float = 0.02, min_points: int = 500) -> Mount:  # fmt: skip
+def fit_mount(
+    pts: np.ndarray,
+    seed: int = 0,
+    iterations: int = 300,
+    threshold_m: float = 0.02,
+    min_points: int = 500,
+) -> Mount:
     """The mount from camera-frame points `pts` [N, 3]; raises NoFloor when no plausible plane
     holds `min_points` points and 10 % of the frame."""
     n_pts = len(pts)
     need = max(min_points, n_pts // 10)
     if n_pts < need or n_pts < 3:
         raise NoFloor(f"only {n_pts} pixels with depth, {need} needed for a floor")
-    inl_mask = ransac_plane(pts, threshold_m, iterations, np.random.default_rng(seed),
-                            accept=_plausible)  # fmt: skip
+    inl_mask = ransac_plane(
+        pts, threshold_m, iterations, np.random.default_rng(seed), accept=_plausible
+    )
     best_count = 0 if inl_mask is None else int(np.count_nonzero(inl_mask))
     if inl_mask is None or best_count < need:
         why = f"best plane holds {best_count} points" if best_count else "no plane found"

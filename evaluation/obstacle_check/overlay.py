@@ -18,8 +18,14 @@ def full_size(mask: np.ndarray, stride: int, shape: tuple[int, int]) -> np.ndarr
     return big[: shape[0], : shape[1]]
 
 
-def draw(depth_mm: np.ndarray, floor: np.ndarray, band: np.ndarray, hits: np.ndarray,
-         out: Path, max_range_m: float = 5.5) -> None:  # fmt: skip
+def draw(
+    depth_mm: np.ndarray,
+    floor: np.ndarray,
+    band: np.ndarray,
+    hits: np.ndarray,
+    out: Path,
+    max_range_m: float = 5.5,
+) -> None:
     """Write a PNG of the depth image (grey, near is bright) with the full-size bool masks
     `floor`, `band` and `hits` tinted over it; raises OSError when it cannot be written."""
     import cv2

@@ -16,15 +16,31 @@ Box = tuple[tuple[float, float, float], tuple[float, float, float]]  # (min xyz,
 def kinect_intrinsics(width: int = 640) -> dict[str, float]:
     """Kinect v1 depth intrinsics (fx = fy = 525 px at 640x480, scaled with the width)."""
     s = width / 640
-    return {"width": width, "height": width * 3 // 4, "fx": 525.0 * s, "fy": 525.0 * s,
-            "cx": (640 * s - 1) / 2, "cy": (480 * s - 1) / 2}  # fmt: skip
+    return {
+        "width": width,
+        "height": width * 3 // 4,
+        "fx": 525.0 * s,
+        "fy": 525.0 * s,
+        "cx": (640 * s - 1) / 2,
+        "cy": (480 * s - 1) / 2,
+    }
 
 
-def box_frame(boxes: Sequence[Box], width: int = 640, height_m: float = 0.25,
-              forward_m: float = 0.0, pitch_rad: float = 0.0, stamp_ns: int = 1,
-              seq: int = 0, min_range_m: float = 0.5, max_range_m: float = 5.5,
-              floor: bool = True, floor_plane: tuple[float, float, float] = (0.0, 0.0, 0.0),
-              noise_per_m2: float = 0.0, seed: int = 0) -> dict[str, Any]:  # fmt: skip
+def box_frame(
+    boxes: Sequence[Box],
+    width: int = 640,
+    height_m: float = 0.25,
+    forward_m: float = 0.0,
+    pitch_rad: float = 0.0,
+    stamp_ns: int = 1,
+    seq: int = 0,
+    min_range_m: float = 0.5,
+    max_range_m: float = 5.5,
+    floor: bool = True,
+    floor_plane: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    noise_per_m2: float = 0.0,
+    seed: int = 0,
+) -> dict[str, Any]:
     """A DepthFrame dict of the boxes (in the robot frame) and the floor z = a x + b y + c
     (`floor_plane`, m; z = 0 is the calibrated floor the mount describes), with Gaussian depth
     noise of standard deviation `noise_per_m2` * depth^2 (m) drawn from `seed`."""
@@ -56,6 +72,13 @@ def box_frame(boxes: Sequence[Box], width: int = 640, height_m: float = 0.25,
         )
     ok = np.isfinite(t) & (t >= min_range_m) & (t <= max_range_m)
     depth = np.where(ok, np.rint(np.where(ok, t, 0) * 1000.0), 0).astype(np.uint16)
-    return {"stamp_ns": int(stamp_ns), "seq": int(seq), "frame_id": "camera_depth",
-            **k, "depth_mm": depth, "min_range_m": min_range_m, "max_range_m": max_range_m,
-            "mount": {"height_m": height_m, "forward_m": forward_m, "pitch_rad": pitch_rad}}  # fmt: skip
+    return {
+        "stamp_ns": int(stamp_ns),
+        "seq": int(seq),
+        "frame_id": "camera_depth",
+        **k,
+        "depth_mm": depth,
+        "min_range_m": min_range_m,
+        "max_range_m": max_range_m,
+        "mount": {"height_m": height_m, "forward_m": forward_m, "pitch_rad": pitch_rad},
+    }

@@ -59,8 +59,17 @@ class DepthCaptureConfig:
             raise ValueError(f"stale_after_s must be > 0, got {self.stale_after_s}")
 
     def camera(self) -> CameraInfo:
-        return CameraInfo(self.fx, self.fy, self.cx, self.cy, self.min_range_m, self.max_range_m,
-                          self.height_m, self.forward_m, self.pitch_rad)  # fmt: skip
+        return CameraInfo(
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            self.min_range_m,
+            self.max_range_m,
+            self.height_m,
+            self.forward_m,
+            self.pitch_rad,
+        )
 
 
 class Counts:
@@ -105,8 +114,14 @@ def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthD
 
         return make_driver("sim", source=source)
     if cfg.driver == "tum":
-        return make_driver("tum", folder=cfg.folder, camera=cfg.camera(), rate_hz=cfg.rate_hz,
-                           loop=cfg.loop, pace=True)  # fmt: skip
+        return make_driver(
+            "tum",
+            folder=cfg.folder,
+            camera=cfg.camera(),
+            rate_hz=cfg.rate_hz,
+            loop=cfg.loop,
+            pace=True,
+        )
     if cfg.driver == "mcap":
         return make_driver("mcap", path=cfg.recording, decode=codec.decode)
     if cfg.driver == "freenect":
@@ -116,8 +131,12 @@ def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthD
 
 def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
     counts = Counts()
-    ctx.extra_stats = lambda: {"frames": counts.frames, "gaps": counts.gaps, "dropped": counts.dropped,
-                               "driver": cfg.driver}  # fmt: skip
+    ctx.extra_stats = lambda: {
+        "frames": counts.frames,
+        "gaps": counts.gaps,
+        "dropped": counts.dropped,
+        "driver": cfg.driver,
+    }
     try:
         driver = open_driver(cfg, ctx, counts)
     except DriverError as e:
@@ -163,8 +182,12 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
             ctx.log.error("%s", e)
         except Exception as e:  # noqa: BLE001 - report, then stop like a finished source
             ctx.bus.counters.error("depth pump", e)
-        ctx.log.info("source ended after %d frames (%d gaps, %d dropped)", counts.frames, counts.gaps,
-                     counts.dropped)  # fmt: skip
+        ctx.log.info(
+            "source ended after %d frames (%d gaps, %d dropped)",
+            counts.frames,
+            counts.gaps,
+            counts.dropped,
+        )
 
     source = f"kinbot/sim/{ctx.robot}/depth" if cfg.driver == "sim" else f"the {cfg.driver} driver"
     ctx.waiting_for(f"first depth frame from {source}")

@@ -37,8 +37,11 @@ def describe(profile: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services.launch", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m services.launch",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--profile", default="all-in-one")
     ap.add_argument("--router", default="tcp/127.0.0.1:7447")
     ap.add_argument("--robot", default="r1")
@@ -60,17 +63,26 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.runs).mkdir(parents=True, exist_ok=True)
     if "map_store" in graph.nodes and not (Path(args.map) / "map.yaml").exists():
         if Path(args.map) != ROOT / "maps" / "default":
-            print(f"launch: no map at {args.map} (build one with python -m services.map_store build)",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"launch: no map at {args.map} (build one with python -m services.map_store build)",
+                file=sys.stderr,
+            )
             return 2
         # the map store's own command builds it (the launcher only starts processes)
         build = [sys.executable, "-m", "services.map_store.default_map", "--map", args.map]
         if subprocess.run(build, cwd=ROOT).returncode != 0:
             print("launch: building the default map failed", file=sys.stderr)
             return 1
-    values = {"router": args.router, "robot": args.robot, "site": args.site, "world": args.world,
-              "map": args.map, "state": f"{args.runs}/state", "runs": args.runs,
-              "recording": str(fresh_recording(Path(args.runs)))}  # fmt: skip
+    values = {
+        "router": args.router,
+        "robot": args.robot,
+        "site": args.site,
+        "world": args.world,
+        "map": args.map,
+        "state": f"{args.runs}/state",
+        "runs": args.runs,
+        "recording": str(fresh_recording(Path(args.runs))),
+    }
     if args.only:
         keep = {*args.only, "router"}
         for name in [n for n in graph.nodes if n not in keep]:

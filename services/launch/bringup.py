@@ -60,8 +60,13 @@ class Readiness:
 
     def bus(self) -> Bus | None:
         if self._bus is None and listening(self.router):
-            ns = argparse.Namespace(config=self.client_config, connect=[self.router],
-                                    listen=None, cfg=[], robot=self.robot)  # fmt: skip
+            ns = argparse.Namespace(
+                config=self.client_config,
+                connect=[self.router],
+                listen=None,
+                cfg=[],
+                robot=self.robot,
+            )
             try:
                 self._bus = Bus(ZenohTransport(zenoh_config(ns)), self.robot)
             except BusError:
@@ -111,8 +116,13 @@ class Readiness:
             self._bus = None
 
 
-def children(graph: Graph, values: dict[str, str], extra: dict[str, list[str]] | None = None,
-             shuffle_seed: int | None = None, max_delay_s: float = 10.0) -> list[Child]:  # fmt: skip
+def children(
+    graph: Graph,
+    values: dict[str, str],
+    extra: dict[str, list[str]] | None = None,
+    shuffle_seed: int | None = None,
+    max_delay_s: float = 10.0,
+) -> list[Child]:
     """One Child per node. With `shuffle_seed`, the needs are ignored and each node starts after a
     seeded random delay in [0, max_delay_s] (a start-order test)."""
     rng = random.Random(shuffle_seed)
@@ -120,9 +130,16 @@ def children(graph: Graph, values: dict[str, str], extra: dict[str, list[str]] |
     for node in graph.start_order():
         argv = [sys.executable, *node.argv(values, (extra or {}).get(node.name))]
         shuffled = shuffle_seed is not None
-        out.append(Child(node.name, argv, needs=[] if shuffled else graph.local_needs(node),
-                         stop_s=node.stop_s, stops_last=node.stops_last,
-                         delay_s=rng.uniform(0.0, max_delay_s) if shuffled else 0.0))  # fmt: skip
+        out.append(
+            Child(
+                node.name,
+                argv,
+                needs=[] if shuffled else graph.local_needs(node),
+                stop_s=node.stop_s,
+                stops_last=node.stops_last,
+                delay_s=rng.uniform(0.0, max_delay_s) if shuffled else 0.0,
+            )
+        )
     if shuffle_seed is not None:
         rng.shuffle(out)
     return out
@@ -131,14 +148,22 @@ def children(graph: Graph, values: dict[str, str], extra: dict[str, list[str]] |
 class Stack:
     """A running profile: supervisor thread + readiness. Always `close()` it."""
 
-    def __init__(self, graph: Graph, values: dict[str, str], out: IO[str] | Any = None,
-                 extra: dict[str, list[str]] | None = None, client_config: str | None = None,
-                 shuffle_seed: int | None = None, max_delay_s: float = 10.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        graph: Graph,
+        values: dict[str, str],
+        out: IO[str] | Any = None,
+        extra: dict[str, list[str]] | None = None,
+        client_config: str | None = None,
+        shuffle_seed: int | None = None,
+        max_delay_s: float = 10.0,
+    ) -> None:
         self.graph = graph
         self.readiness = Readiness(graph, values, client_config)
         kids = children(graph, values, extra, shuffle_seed, max_delay_s)
-        self.sup = Supervisor(kids, out=out or sys.stdout, ready=self.readiness.ready,
-                              why=self.readiness.why)  # fmt: skip
+        self.sup = Supervisor(
+            kids, out=out or sys.stdout, ready=self.readiness.ready, why=self.readiness.why
+        )
         self.stop = threading.Event()
         self._thread = threading.Thread(target=self.sup.run, args=(self.stop,), daemon=True)
 

@@ -102,11 +102,16 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
     if not spec.get("external") and not spec.get("cmd"):
         raise ConfigError(f"graph node {name}: no cmd")
     io = {k: {str(key): str(s) for key, s in (spec.get(k) or {}).items()} for k in KINDS}
-    return Node(name=name, cmd=tuple(str(a) for a in spec.get("cmd", [])),
-                needs=tuple(spec.get("needs", [])), ready=str(spec.get("ready", "health")),
-                stop_s=float(spec.get("stop_s", 5.0)), stops_last=bool(spec.get("stops_last")),
-                external=bool(spec.get("external")),
-                io=io)  # fmt: skip
+    return Node(
+        name=name,
+        cmd=tuple(str(a) for a in spec.get("cmd", [])),
+        needs=tuple(spec.get("needs", [])),
+        ready=str(spec.get("ready", "health")),
+        stop_s=float(spec.get("stop_s", 5.0)),
+        stops_last=bool(spec.get("stops_last")),
+        external=bool(spec.get("external")),
+        io=io,
+    )
 
 
 def load_graph(path: Path = GRAPH) -> tuple[dict[str, Node], dict[str, tuple[str, ...]]]:

@@ -77,9 +77,12 @@ class Supervisor:
 
     def start(self, c: Child) -> None:
         c.proc = subprocess.Popen(
-            c.argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True,
+            c.argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
             env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
-        )  # fmt: skip
+        )
         c.started_once, c.started_at = True, time.monotonic()
         assert c.proc.stdout is not None
         threading.Thread(target=self._pump, args=(c, c.proc.stdout), daemon=True).start()
@@ -100,8 +103,11 @@ class Supervisor:
     def pending(self) -> dict[str, list[str]]:
         """Children not started yet -> the needs they still wait for."""
         ready = {c.name for c in self.children if c.ready_at is not None}
-        return {c.name: [n for n in c.needs if n not in ready]
-                for c in self.children if not c.started_once}  # fmt: skip
+        return {
+            c.name: [n for n in c.needs if n not in ready]
+            for c in self.children
+            if not c.started_once
+        }
 
     def not_ready(self) -> list[Child]:
         return [c for c in self.children if not c.done and c.ready_at is None]

@@ -17,8 +17,10 @@ MOVED = {"evaluate", "simeval"}
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] and argv[0] in MOVED:
-        print(f"the {argv[0]} command moved: python -m evaluation.localiser {argv[0]} ...",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"the {argv[0]} command moved: python -m evaluation.localiser {argv[0]} ...",
+            file=sys.stderr,
+        )
         return 2
     parser = argparse.ArgumentParser(prog="python -m services.localiser")
     sub = parser.add_subparsers(dest="command", required=True)

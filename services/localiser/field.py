@@ -64,8 +64,9 @@ class LikelihoodField:
         self.max_range_m = max_range_m
         self.max_dist_m = max_dist_m
         self.obstacles = obstacle_mask(grid, unknown_edges)
-        self.dist_m = edge_distance(grid, self.obstacles, max_dist_m, table_res_m, max_table_cells,
-                                    surface_inset_m)  # fmt: skip
+        self.dist_m = edge_distance(
+            grid, self.obstacles, max_dist_m, table_res_m, max_table_cells, surface_inset_m
+        )
         # lookups use a table finer than the map so that the field is smooth at walls
         self.res = grid.resolution_m * grid.shape[1] / self.dist_m.shape[1]
         self.ox, self.oy = grid.origin_xy_m

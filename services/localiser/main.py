@@ -67,9 +67,17 @@ class LocaliserServiceConfig:
     filter: LocaliserConfig = field(default_factory=LocaliserConfig)
 
     def __post_init__(self) -> None:
-        for name in ("pose_rate_hz", "idle_after_s", "odom_max_gap_s", "map_timeout_s",
-                     "odom_jump_m", "blind_after_s", "save_rate_hz", "resume_std_xy_m",
-                     "resume_std_deg"):  # fmt: skip
+        for name in (
+            "pose_rate_hz",
+            "idle_after_s",
+            "odom_max_gap_s",
+            "map_timeout_s",
+            "odom_jump_m",
+            "blind_after_s",
+            "save_rate_hz",
+            "resume_std_xy_m",
+            "resume_std_deg",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.odom_wait_s < 0 or self.stale_scan_s <= 0 or self.map_retry_s < 0:
@@ -102,10 +110,27 @@ class LocaliserNode:
         self.version_seen = -1  # newest version announced on map/version
         self.reload = threading.Event()
         self.counts: dict[str, int] = dict.fromkeys(
-            ("scans_in", "scans_filtered", "scans_superseded", "scans_stale", "scans_no_odom",
-             "scans_failed", "odom_in", "odom_out_of_order", "odom_resets", "hints", "global_restarts", "map_reloads",
-             "poses_filtered", "poses_carried", "poses_blind", "poses_saved", "resumed"),
-            0)  # fmt: skip
+            (
+                "scans_in",
+                "scans_filtered",
+                "scans_superseded",
+                "scans_stale",
+                "scans_no_odom",
+                "scans_failed",
+                "odom_in",
+                "odom_out_of_order",
+                "odom_resets",
+                "hints",
+                "global_restarts",
+                "map_reloads",
+                "poses_filtered",
+                "poses_carried",
+                "poses_blind",
+                "poses_saved",
+                "resumed",
+            ),
+            0,
+        )
         self.filter_ms_last = 0.0
         self.filter_ms_total = 0.0
         self._logged: set[str] = set()
@@ -243,9 +268,13 @@ class LocaliserNode:
                 out.update(converged=False, confidence=0.0)
             elif out["converged"]:
                 at = newest[1] if newest is not None and ref is not None else None
-                self.to_save = SavedPose((out["x"], out["y"], out["theta"]), at,
-                                         seq if at is not None else -1, map_version,
-                                         time.time_ns())  # fmt: skip
+                self.to_save = SavedPose(
+                    (out["x"], out["y"], out["theta"]),
+                    at,
+                    seq if at is not None else -1,
+                    map_version,
+                    time.time_ns(),
+                )
             self.pub.put(out)
             self.latest = out
             self.last_pub_s = now
@@ -258,11 +287,16 @@ class LocaliserNode:
         while self.ctx.running():
             with self.wake:
                 self.wake.wait_for(
-                    lambda: self.scan is not None or self.hint is not None
-                    or self.go_global is not None or self.next_loc is not None or self.rebase
-                    or self.ctx.stop.is_set(),
+                    lambda: (
+                        self.scan is not None
+                        or self.hint is not None
+                        or self.go_global is not None
+                        or self.next_loc is not None
+                        or self.rebase
+                        or self.ctx.stop.is_set()
+                    ),
                     timeout=0.2,
-                )  # fmt: skip
+                )
                 scan, hint, nxt, rebase = self.scan, self.hint, self.next_loc, self.rebase
                 go_global = self.go_global
                 self.scan = self.hint = self.go_global = self.next_loc = None
@@ -287,10 +321,12 @@ class LocaliserNode:
         with self.wake:
             # odometry usually lags the scan a little: wait briefly for a sample at/after it
             self.wake.wait_for(
-                lambda: ((n := self.odom.newest()) is not None and n[0] >= stamp)
-                or self.ctx.stop.is_set(),
+                lambda: (
+                    ((n := self.odom.newest()) is not None and n[0] >= stamp)
+                    or self.ctx.stop.is_set()
+                ),
                 timeout=cfg.odom_wait_s,
-            )  # fmt: skip
+            )
             newest = self.odom.newest()
             epoch = self.epoch
             pose = self.odom.at(stamp, round(cfg.odom_max_gap_s * 1e9))
@@ -304,8 +340,12 @@ class LocaliserNode:
                 return
             if pose is None:
                 self.counts["scans_no_odom"] += 1
-                self._once("no_odom", "scan at %d ns has no odometry within %.2f s; dropped",
-                           stamp, cfg.odom_max_gap_s)  # fmt: skip
+                self._once(
+                    "no_odom",
+                    "scan at %d ns has no odometry within %.2f s; dropped",
+                    stamp,
+                    cfg.odom_max_gap_s,
+                )
                 return
         assert self.loc is not None
         if self.resume is not None:
@@ -332,12 +372,18 @@ class LocaliserNode:
         with self.lock:
             seq = int(self.last_odom["seq"]) if self.last_odom is not None else -1
         x, y, th = rec.now(odom, seq, self.cfg.odom_jump_m)
-        self.loc.set_pose_hint(x, y, th, self.cfg.resume_std_xy_m,
-                               math.radians(self.cfg.resume_std_deg))  # fmt: skip
+        self.loc.set_pose_hint(
+            x, y, th, self.cfg.resume_std_xy_m, math.radians(self.cfg.resume_std_deg)
+        )
         with self.lock:
             self.counts["resumed"] += 1
-        self.log.info("resuming from the saved pose x=%.2f y=%.2f theta=%.1f deg (%.1f s old)",
-                      x, y, math.degrees(th), rec.age_s())  # fmt: skip
+        self.log.info(
+            "resuming from the saved pose x=%.2f y=%.2f theta=%.1f deg (%.1f s old)",
+            x,
+            y,
+            math.degrees(th),
+            rec.age_s(),
+        )
 
     def _hint(self, hint: dict[str, Any]) -> None:
         assert self.loc is not None
@@ -354,8 +400,12 @@ class LocaliserNode:
             self.counts["hints"] += 1
             newest = self.odom.newest()
             epoch = self.epoch
-        self.log.info("pose hint x=%.2f y=%.2f theta=%.1f deg", hint["x"], hint["y"],
-                      math.degrees(hint["theta"]))  # fmt: skip
+        self.log.info(
+            "pose hint x=%.2f y=%.2f theta=%.1f deg",
+            hint["x"],
+            hint["y"],
+            math.degrees(hint["theta"]),
+        )
         # the hint is "now": it refers to the newest odometry pose
         self.publish(self.loc.estimate(), newest[1] if newest else None, epoch)
 
@@ -380,8 +430,12 @@ class LocaliserNode:
         with self.lock:
             self.map_version = nxt.grid.version
             self.counts["map_reloads"] += 1
-        self.log.info("map version %d loaded (%s, %d particles kept)", nxt.grid.version,
-                      nxt.mode, nxt.particles.shape[0])  # fmt: skip
+        self.log.info(
+            "map version %d loaded (%s, %d particles kept)",
+            nxt.grid.version,
+            nxt.mode,
+            nxt.particles.shape[0],
+        )
 
     def _rebase(self) -> None:
         """New odom frame: the filter takes the next scan's odometry as its reference (the
@@ -435,8 +489,11 @@ class LocaliserNode:
         if rec is None:
             return
         if rec.age_s() > self.cfg.resume_max_age_s:
-            self.log.info("saved pose is %.0f s old (over %.0f s): localising globally",
-                          rec.age_s(), self.cfg.resume_max_age_s)  # fmt: skip
+            self.log.info(
+                "saved pose is %.0f s old (over %.0f s): localising globally",
+                rec.age_s(),
+                self.cfg.resume_max_age_s,
+            )
             return
         self.resume = rec
 
@@ -455,9 +512,16 @@ class LocaliserNode:
                 self.log.info("waiting for the map on %s (%s; try %d)", key, e, tries)
                 last_log = time.monotonic()
 
-        return wait_for_map(self.bus, self.cfg.site, self.cfg.filter.robot_radius_m,
-                            self.ctx.stop, self.cfg.map_timeout_s, min(0.5, self.cfg.map_retry_s),
-                            self.cfg.map_retry_s, waiting)  # fmt: skip
+        return wait_for_map(
+            self.bus,
+            self.cfg.site,
+            self.cfg.filter.robot_radius_m,
+            self.ctx.stop,
+            self.cfg.map_timeout_s,
+            min(0.5, self.cfg.map_retry_s),
+            self.cfg.map_retry_s,
+            waiting,
+        )
 
     def map_loader(self) -> None:
         while self.ctx.running():
@@ -502,8 +566,13 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
         node.loc = node.build(grid)
     except ValueError as e:
         raise ConfigError(f"map of site {cfg.site!r} not usable: {e}") from None
-    ctx.log.info("map version %d loaded (%d x %d cells, %.3f m)", grid.version, grid.shape[1],
-                 grid.shape[0], grid.resolution_m)  # fmt: skip
+    ctx.log.info(
+        "map version %d loaded (%d x %d cells, %.3f m)",
+        grid.version,
+        grid.shape[1],
+        grid.shape[0],
+        grid.resolution_m,
+    )
     node.load_saved()
     threads = [
         threading.Thread(target=node.worker, name="localiser-worker", daemon=True),

@@ -60,8 +60,13 @@ class PoseFile:
             d = json.loads(self.path.read_text())
             pose = tuple(float(v) for v in d["pose"])
             odom = None if d["odom"] is None else tuple(float(v) for v in d["odom"])
-            rec = SavedPose(pose, odom, int(d["odom_seq"]), int(d["map_version"]),  # type: ignore[arg-type]
-                            int(d["saved_ns"]))  # fmt: skip
+            rec = SavedPose(
+                pose,
+                odom,
+                int(d["odom_seq"]),
+                int(d["map_version"]),  # type: ignore[arg-type]
+                int(d["saved_ns"]),
+            )
         except (OSError, ValueError, KeyError, TypeError):
             return None
         if len(rec.pose) != 3 or (rec.odom is not None and len(rec.odom) != 3):

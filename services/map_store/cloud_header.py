@@ -19,11 +19,23 @@ MAX_HEADER_BYTES = 65536
 LZF_MAX_RATIO = 100  # LZF expands at most ~88x (a 3-byte back-reference copies 264 bytes)
 
 PLY_SIZES = {
-    "char": 1, "uchar": 1, "int8": 1, "uint8": 1,
-    "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
-    "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4,
-    "double": 8, "float64": 8,
-}  # fmt: skip
+    "char": 1,
+    "uchar": 1,
+    "int8": 1,
+    "uint8": 1,
+    "short": 2,
+    "ushort": 2,
+    "int16": 2,
+    "uint16": 2,
+    "int": 4,
+    "uint": 4,
+    "int32": 4,
+    "uint32": 4,
+    "float": 4,
+    "float32": 4,
+    "double": 8,
+    "float64": 8,
+}
 PCD_SIZES = {"I": (1, 2, 4, 8), "U": (1, 2, 4, 8), "F": (4, 8)}
 
 
@@ -158,7 +170,9 @@ def parse_pcd(path: Path) -> Layout:
     data = (f.get("DATA") or [""])[0]
     if data not in ("ascii", "binary", "binary_compressed"):
         raise HeaderError(f"DATA must be ascii, binary or binary_compressed, got '{data}'")
-    return Layout(data, off, points, point_size, values, [Element("vertex", points, names, point_size)], lines)  # fmt: skip
+    return Layout(
+        data, off, points, point_size, values, [Element("vertex", points, names, point_size)], lines
+    )
 
 
 def check_body(path: Path, lay: Layout) -> None:

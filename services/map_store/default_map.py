@@ -20,8 +20,13 @@ from services.map_store.mapfolder import sha256_file
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def ensure_map(map_dir: Path, say: Callable[[str], None], world: str = "default",
-               scan_points: int = 3_000_000, seed: int = 0) -> Path:  # fmt: skip
+def ensure_map(
+    map_dir: Path,
+    say: Callable[[str], None],
+    world: str = "default",
+    scan_points: int = 3_000_000,
+    seed: int = 0,
+) -> Path:
     """The map folder of `worlds/<world>.yaml` at `map_dir`, (re)built when out of date."""
     world_file = ROOT / "worlds" / f"{world}.yaml"
     scan = map_dir.parent / f"{map_dir.name}.scan.ply"
@@ -32,18 +37,46 @@ def ensure_map(map_dir: Path, say: Callable[[str], None], world: str = "default"
         return map_dir
     map_dir.parent.mkdir(parents=True, exist_ok=True)
     say(f"raw scan of {world} ({scan_points} points) -> {scan}")
-    subprocess.run([sys.executable, "-m", "services.sim", "scan", world, "--points",
-                    str(scan_points), "--out", str(scan), "--seed", str(seed)], check=True)  # fmt: skip
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.sim",
+            "scan",
+            world,
+            "--points",
+            str(scan_points),
+            "--out",
+            str(scan),
+            "--seed",
+            str(seed),
+        ],
+        check=True,
+    )
     say(f"map pipeline {scan} -> {map_dir}")
-    subprocess.run([sys.executable, "-m", "services.map_store", "build", str(scan), "--out",
-                    str(map_dir), "--force"], check=True)  # fmt: skip
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.map_store",
+            "build",
+            str(scan),
+            "--out",
+            str(map_dir),
+            "--force",
+        ],
+        check=True,
+    )
     stamp.write_text(want)
     return map_dir
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services.map_store.default_map", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap = argparse.ArgumentParser(
+        prog="python -m services.map_store.default_map",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--world", default="default")
     ap.add_argument("--map", type=Path, default=ROOT / "maps" / "default")
     ap.add_argument("--points", type=int, default=3_000_000)

@@ -73,8 +73,14 @@ class MapService:
 
     def announce(self, reason: str = "") -> None:
         g = self.current()
-        self._version_pub.put({"stamp_ns": time.time_ns(), "site": self.cfg.site,
-                               "version": g.version, "reason": reason})  # fmt: skip
+        self._version_pub.put(
+            {
+                "stamp_ns": time.time_ns(),
+                "site": self.cfg.site,
+                "version": g.version,
+                "reason": reason,
+            }
+        )
 
     def on_map(
         self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
@@ -83,10 +89,15 @@ class MapService:
         g = self.current()
         h, w = g.shape
         out: dict[str, Any] = {
-            "stamp_ns": time.time_ns(), "site": self.cfg.site, "version": g.version,
-            "resolution_m": g.resolution_m, "origin": list(g.origin_xy_m), "width": w, "height": h,
+            "stamp_ns": time.time_ns(),
+            "site": self.cfg.site,
+            "version": g.version,
+            "resolution_m": g.resolution_m,
+            "origin": list(g.origin_xy_m),
+            "width": w,
+            "height": h,
             "robot_radius_m": req["robot_radius_m"],
-        }  # fmt: skip
+        }
         if "occ" in req["layers"]:
             out["occ"] = g.occ
         if "navigable" in req["layers"]:
@@ -100,8 +111,13 @@ class MapService:
         level = logging.DEBUG if code in self._logged else logging.WARNING
         self._logged.add(code)
         self.ctx.log.log(level, "refused patch from %r: %s: %s", robot, code, message)
-        return {"stamp_ns": time.time_ns(), "ok": False, "version": self.store.version,
-                "code": code, "reason": message[:2000]}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "ok": False,
+            "version": self.store.version,
+            "code": code,
+            "reason": message[:2000],
+        }
 
     def on_patch(
         self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
@@ -139,22 +155,38 @@ class MapService:
 
 
 def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> None:
-    scfg = StoreConfig(robot_radius_m=cfg.robot_radius_m, snapshot_every=cfg.snapshot_every,
-                       max_patch_area_m2=cfg.max_patch_area_m2,
-                       max_patch_points=cfg.max_patch_points)  # fmt: skip
+    scfg = StoreConfig(
+        robot_radius_m=cfg.robot_radius_m,
+        snapshot_every=cfg.snapshot_every,
+        max_patch_area_m2=cfg.max_patch_area_m2,
+        max_patch_points=cfg.max_patch_points,
+    )
     ctx.waiting_for(f"map {map_path} and its journal in {state_dir} loaded")
     store = MapStore.open(map_path, state_dir, scfg)
     if store.recovered_torn is not None:
-        ctx.log.warning("the journal's last record was torn (a killed writer); kept the valid "
-                        "records, the torn bytes are in %s", store.recovered_torn)  # fmt: skip
+        ctx.log.warning(
+            "the journal's last record was torn (a killed writer); kept the valid "
+            "records, the torn bytes are in %s",
+            store.recovered_torn,
+        )
     try:
         svc = MapService(store, cfg, ctx)
         g = svc.current()
-        ctx.extra_stats = lambda: {"version": svc.current().version, "patches": svc.patches,
-                                   "refused": svc.refused}  # fmt: skip
-        ctx.log.info("serving %s (%dx%d at %.3f m, version %d) for site %s from %s",
-                     map_path, g.shape[1], g.shape[0], g.resolution_m, g.version, cfg.site,
-                     state_dir)  # fmt: skip
+        ctx.extra_stats = lambda: {
+            "version": svc.current().version,
+            "patches": svc.patches,
+            "refused": svc.refused,
+        }
+        ctx.log.info(
+            "serving %s (%dx%d at %.3f m, version %d) for site %s from %s",
+            map_path,
+            g.shape[1],
+            g.shape[0],
+            g.resolution_m,
+            g.version,
+            cfg.site,
+            state_dir,
+        )
         svc.announce("start")
         ctx.ready()  # map loaded, map and patch queryables declared
         while not ctx.wait(cfg.announce_period_s):

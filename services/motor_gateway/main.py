@@ -106,11 +106,19 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
     if port is None:
         return
     ctx.waiting_for(f"firmware answering on {port}")
-    lcfg = LinkConfig(port=port, baudrate=cfg.baudrate, reply_timeout_s=cfg.reply_timeout_s,
-                      max_retries=cfg.max_retries, poll_moving_s=cfg.poll_moving_s,
-                      poll_idle_s=cfg.poll_idle_s, heartbeat_s=cfg.heartbeat_s,
-                      reconnect_s=cfg.reconnect_s, wheel_circumference_m=cfg.wheel_circumference_m,
-                      counts_per_rev=cfg.counts_per_rev, track_m=cfg.track_m)  # fmt: skip
+    lcfg = LinkConfig(
+        port=port,
+        baudrate=cfg.baudrate,
+        reply_timeout_s=cfg.reply_timeout_s,
+        max_retries=cfg.max_retries,
+        poll_moving_s=cfg.poll_moving_s,
+        poll_idle_s=cfg.poll_idle_s,
+        heartbeat_s=cfg.heartbeat_s,
+        reconnect_s=cfg.reconnect_s,
+        wheel_circumference_m=cfg.wheel_circumference_m,
+        counts_per_rev=cfg.counts_per_rev,
+        track_m=cfg.track_m,
+    )
     bus = ctx.bus
     state_pub = bus.publisher(bus.key("motor/state"), "MotorState")
     odom_pub = bus.publisher(bus.key("odom"), "Odometry")

@@ -28,8 +28,17 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-STATES = ("idle", "localising", "planning", "turning", "driving", "paused", "replanning",
-          "arrived", "failed")  # fmt: skip
+STATES = (
+    "idle",
+    "localising",
+    "planning",
+    "turning",
+    "driving",
+    "paused",
+    "replanning",
+    "arrived",
+    "failed",
+)
 MOVING = ("turning", "driving")
 ACTIVE = ("localising", "planning", "turning", "driving", "paused", "replanning")
 # planner answers that say a peer of the planner is late (map store, localiser): ask again
@@ -145,19 +154,26 @@ class Executive:
     def nav_state(self, stamp_ns: int = 0) -> dict[str, Any]:
         g = self.goal
         reason = self.reason or self._what_now()
-        return {"stamp_ns": int(stamp_ns), "state": self.state,
-                "goal": None if g is None else [float(g["x"]), float(g["y"])],
-                "goal_id": "" if g is None else str(g.get("id", ""))[:MAX_ID],
-                "segment": int(self.segment),
-                "segments": max(0, len(self.waypoints) - 1),
-                "progress": self.progress(), "reason": clip(reason)}  # fmt: skip
+        return {
+            "stamp_ns": int(stamp_ns),
+            "state": self.state,
+            "goal": None if g is None else [float(g["x"]), float(g["y"])],
+            "goal_id": "" if g is None else str(g.get("id", ""))[:MAX_ID],
+            "segment": int(self.segment),
+            "segments": max(0, len(self.waypoints) - 1),
+            "progress": self.progress(),
+            "reason": clip(reason),
+        }
 
     def _what_now(self) -> str:
         """A reason for a state entered without one: NavState never says nothing."""
         n = max(0, len(self.waypoints) - 1)
         k = min(self.segment + 1, n)
-        return {"idle": "no goal", "turning": f"turning towards waypoint {k} of {n}",
-                "driving": f"driving to waypoint {k} of {n}"}.get(self.state, self.state)  # fmt: skip
+        return {
+            "idle": "no goal",
+            "turning": f"turning towards waypoint {k} of {n}",
+            "driving": f"driving to waypoint {k} of {n}",
+        }.get(self.state, self.state)
 
     def progress(self) -> float:
         if self.state == "arrived":
@@ -232,8 +248,11 @@ class Executive:
         self.goal = dict(goal)
         self._deadline_s = now - max(0.0, age_s) + self.p.goal_timeout_s
         self._pose_hold = None
-        bad = [k for k in ("x", "y", "theta", "tolerance_m")
-               if goal.get(k) is not None and not math.isfinite(float(goal[k]))]  # fmt: skip
+        bad = [
+            k
+            for k in ("x", "y", "theta", "tolerance_m")
+            if goal.get(k) is not None and not math.isfinite(float(goal[k]))
+        ]
         if bad:
             self.goal = None
             self.waypoints, self.segment = [], 0
@@ -267,9 +286,12 @@ class Executive:
         (it re-plans when a new map version blocks the path ahead) replaces it."""
         if self.goal is None:
             return
-        if (token is None and self.state in (*MOVING, "paused")
-                and path.get("goal_id", "") == str(self.goal.get("id", ""))
-                and int(path.get("map_version", -1)) > self._path_version):  # fmt: skip
+        if (
+            token is None
+            and self.state in (*MOVING, "paused")
+            and path.get("goal_id", "") == str(self.goal.get("id", ""))
+            and int(path.get("map_version", -1)) > self._path_version
+        ):
             self._halt()
             self._enter("replanning", now, f"planner re-planned on map {path['map_version']}")
             self._accept_pushed, self._waiting_map_above = True, None
@@ -373,8 +395,11 @@ class Executive:
 
     def on_map_version(self, msg: dict[str, Any], now: float) -> None:
         self.map_version = max(self.map_version, int(msg["version"]))
-        if (self.state == "replanning" and self._waiting_map_above is not None
-                and self.map_version > self._waiting_map_above):  # fmt: skip
+        if (
+            self.state == "replanning"
+            and self._waiting_map_above is not None
+            and self.map_version > self._waiting_map_above
+        ):
             self._waiting_map_above = None
             self._request_plan(now, accept_pushed=True)
 
@@ -463,12 +488,14 @@ class Executive:
         self._accept_pushed = accept_pushed
         self._since = now
         self._plan_next_s = None
-        req = {"start": [float(self.pose["x"]), float(self.pose["y"])],
-               "goal": [float(self.goal["x"]), float(self.goal["y"])],
-               "robot_radius_m": self.p.robot_radius_m,
-               "snap_tolerance_m": self.p.start_snap_tolerance_m,
-               "goal_id": str(self.goal.get("id", ""))[:MAX_ID],
-               "min_map_version": self.map_version}  # fmt: skip
+        req = {
+            "start": [float(self.pose["x"]), float(self.pose["y"])],
+            "goal": [float(self.goal["x"]), float(self.goal["y"])],
+            "robot_radius_m": self.p.robot_radius_m,
+            "snap_tolerance_m": self.p.start_snap_tolerance_m,
+            "goal_id": str(self.goal.get("id", ""))[:MAX_ID],
+            "min_map_version": self.map_version,
+        }
         self._asked_version = self.map_version
         self._out.plan_requests.append((self._plan_token, req))
 
@@ -585,8 +612,11 @@ class Executive:
         d = math.hypot(g["x"] - px, g["y"] - py)
         if d > float(g.get("tolerance_m", 0.1)):
             if self._corrections >= self.p.goal_corrections:
-                self._fail(now, f"stopped {d:.2f} m from the goal "
-                                f"(tolerance {float(g.get('tolerance_m', 0.1)):.2f} m)")  # fmt: skip
+                self._fail(
+                    now,
+                    f"stopped {d:.2f} m from the goal "
+                    f"(tolerance {float(g.get('tolerance_m', 0.1)):.2f} m)",
+                )
                 return
             self._corrections += 1
             self.waypoints.append((float(g["x"]), float(g["y"])))

@@ -76,8 +76,13 @@ class NavigatorService:
             self.ctx.log.info("saved goal %r is %.0f s old: not resumed", goal.get("id", ""), age_s)
             self.goal_file.clear()
             return
-        self.ctx.log.info("resuming goal %s at (%.2f, %.2f), %.1f s old", goal.get("id", ""),
-                          goal["x"], goal["y"], age_s)  # fmt: skip
+        self.ctx.log.info(
+            "resuming goal %s at (%.2f, %.2f), %.1f s old",
+            goal.get("id", ""),
+            goal["x"],
+            goal["y"],
+            age_s,
+        )
         self.ex.on_goal(goal, time.monotonic(), age_s=age_s)
         self.saved, self.resumed = True, 1
         self.apply()
@@ -136,11 +141,19 @@ class NavigatorService:
             self.path_pub.put(p)
         for token, req in out.plan_requests:
             self.plan_queries += 1
-            threading.Thread(target=self.ask_planner, args=(token, req), daemon=True,
-                             name="plan-query").start()  # fmt: skip
+            threading.Thread(
+                target=self.ask_planner, args=(token, req), daemon=True, name="plan-query"
+            ).start()
         ns = self.ex.nav_state(time.time_ns())
-        key = (ns["state"], ns["goal"], ns["goal_id"], ns["segment"], ns["segments"],
-               ns["reason"], round(ns["progress"], 2))  # fmt: skip
+        key = (
+            ns["state"],
+            ns["goal"],
+            ns["goal_id"],
+            ns["segment"],
+            ns["segments"],
+            ns["reason"],
+            round(ns["progress"], 2),
+        )
         now = time.monotonic()
         if key != self._last_key or now - self._last_pub >= 1.0 / self.cfg.state_rate_hz:
             if not self._last_key or ns["state"] != self._last_key[0]:
@@ -180,9 +193,14 @@ class NavigatorService:
     def stats(self) -> dict[str, Any]:
         with self.lock:
             state = self.latest["state"]
-        return {"state": state, "commands_sent": self.commands_sent,
-                "plan_queries": self.plan_queries, "plan_failures": self.plan_failures,
-                "goals_resumed": self.resumed, "inbox": self.inbox.qsize()}  # fmt: skip
+        return {
+            "state": state,
+            "commands_sent": self.commands_sent,
+            "plan_queries": self.plan_queries,
+            "plan_failures": self.plan_failures,
+            "goals_resumed": self.resumed,
+            "inbox": self.inbox.qsize(),
+        }
 
     def shutdown(self) -> None:
         """A clean stop: the robot stops and the goal is not resumed at the next start."""

@@ -19,8 +19,9 @@ STATES = ("clear", "blocked", "dynamic", "static")
 
 
 class ObstacleClassifier:
-    def __init__(self, static_after_s: float = 3.0, clear_after_s: float = 0.3,
-                 dynamic_hold_s: float = 0.5) -> None:  # fmt: skip
+    def __init__(
+        self, static_after_s: float = 3.0, clear_after_s: float = 0.3, dynamic_hold_s: float = 0.5
+    ) -> None:
         self.static_after_s = static_after_s
         self.clear_after_s = clear_after_s
         self.dynamic_hold_s = dynamic_hold_s

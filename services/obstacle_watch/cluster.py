@@ -14,8 +14,13 @@ from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
 
 
-def obstacle_cluster(xy: np.ndarray, blocking: np.ndarray, tolerance_m: float = 0.05,
-                     max_extent_m: float = 1.5, min_points: int = 1) -> np.ndarray:  # fmt: skip
+def obstacle_cluster(
+    xy: np.ndarray,
+    blocking: np.ndarray,
+    tolerance_m: float = 0.05,
+    max_extent_m: float = 1.5,
+    min_points: int = 1,
+) -> np.ndarray:
     """Indices into `xy` [N, 2] of the clusters that hold blocking points (`blocking`: bool [N]).
 
     Only points within `max_extent_m` of the blocking points' bounding box are considered, so a

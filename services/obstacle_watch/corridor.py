@@ -59,8 +59,14 @@ class Hit:
 
 def straight(length_m: float, half_width_m: float, segment: int = 0) -> Corridor:
     """One box straight ahead (no path known: the robot can only go where it faces)."""
-    return Corridor(np.zeros((1, 2)), np.array([[1.0, 0.0]]), np.array([float(length_m)]),
-                    np.zeros(1), np.array([segment]), half_width_m)  # fmt: skip
+    return Corridor(
+        np.zeros((1, 2)),
+        np.array([[1.0, 0.0]]),
+        np.array([float(length_m)]),
+        np.zeros(1),
+        np.array([segment]),
+        half_width_m,
+    )
 
 
 def locate(waypoints: np.ndarray, xy: Sequence[float], first: int = 0, window: int = 3) -> int:
@@ -82,8 +88,9 @@ def locate(waypoints: np.ndarray, xy: Sequence[float], first: int = 0, window: i
     return best
 
 
-def along_path(waypoints: np.ndarray, pose: Pose2, segment: int, range_m: float,
-               half_width_m: float) -> Corridor:  # fmt: skip
+def along_path(
+    waypoints: np.ndarray, pose: Pose2, segment: int, range_m: float, half_width_m: float
+) -> Corridor:
     """Boxes from the robot (map pose) through waypoints segment+1, segment+2, ... up to
     `range_m` of path length, in the robot frame."""
     x, y, th = pose
@@ -108,14 +115,27 @@ def along_path(waypoints: np.ndarray, pose: Pose2, segment: int, range_m: float,
         index.append(segs[k])
         done += L
     if not starts:  # at the end of the path: nothing ahead to watch
-        return Corridor(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0),
-                        np.zeros(0, dtype=np.int64), half_width_m)  # fmt: skip
-    return Corridor(np.array(starts), np.array(dirs), np.array(lengths), np.array(offsets),
-                    np.array(index), half_width_m)  # fmt: skip
+        return Corridor(
+            np.zeros((0, 2)),
+            np.zeros((0, 2)),
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros(0, dtype=np.int64),
+            half_width_m,
+        )
+    return Corridor(
+        np.array(starts),
+        np.array(dirs),
+        np.array(lengths),
+        np.array(offsets),
+        np.array(index),
+        half_width_m,
+    )
 
 
-def check_numpy(corridor: Corridor, xy: np.ndarray, min_points: int, depth_window_m: float,
-                bin_m: float = 0.01) -> Hit:  # fmt: skip
+def check_numpy(
+    corridor: Corridor, xy: np.ndarray, min_points: int, depth_window_m: float, bin_m: float = 0.01
+) -> Hit:
     """The same as `check`, in numpy array operations: the reference it is tested against.
 
     Which of the robot-frame points `xy` [N, 2] lie in the corridor, and where is the first
@@ -143,8 +163,14 @@ def check_numpy(corridor: Corridor, xy: np.ndarray, min_points: int, depth_windo
     px, py = x[near], y[near]
     d_near = np.full(near.size, np.inf, dtype=np.float32)
     s_near = np.zeros(near.size, dtype=np.int64)
-    for a, u, L, off, k in zip(corridor.starts, corridor.dirs, corridor.lengths,
-                               corridor.offsets, corridor.segments, strict=True):  # fmt: skip
+    for a, u, L, off, k in zip(
+        corridor.starts,
+        corridor.dirs,
+        corridor.lengths,
+        corridor.offsets,
+        corridor.segments,
+        strict=True,
+    ):
         qx, qy = px - np.float32(a[0]), py - np.float32(a[1])
         ux, uy = np.float32(u[0]), np.float32(u[1])
         along = qx * ux + qy * uy
@@ -175,8 +201,9 @@ def check_numpy(corridor: Corridor, xy: np.ndarray, min_points: int, depth_windo
     return Hit(True, float(d[first]), int(s_near[hit][first]), count, mask)
 
 
-def check(corridor: Corridor, xy: np.ndarray, min_points: int, depth_window_m: float,
-          bin_m: float = 0.01) -> Hit:  # fmt: skip
+def check(
+    corridor: Corridor, xy: np.ndarray, min_points: int, depth_window_m: float, bin_m: float = 0.01
+) -> Hit:
     """Which of the robot-frame points `xy` [N, 2] lie in the corridor, and where is the first
     obstacle: the nearest path distance d such that at least `min_points` blocking points lie
     within [d, d + depth_window_m] (isolated noise points never make an obstacle).
@@ -199,11 +226,27 @@ def check(corridor: Corridor, xy: np.ndarray, min_points: int, depth_window_m: f
     smin = np.zeros(nbins, dtype=np.int64)
     st = np.ascontiguousarray(corridor.starts, dtype=np.float64)
     di = np.ascontiguousarray(corridor.dirs, dtype=np.float64)
-    total = _scan(xy[:, 0], xy[:, 1], st[:, 0].copy(), st[:, 1].copy(), di[:, 0].copy(),
-                  di[:, 1].copy(), corridor.lengths.astype(np.float64),
-                  corridor.offsets.astype(np.float64), corridor.segments.astype(np.int64), hw,
-                  float(cmin[0]), float(cmax[0]), float(cmin[1]), float(cmax[1]), 1.0 / bin_m,
-                  mask, counts, dmin, smin)  # fmt: skip
+    total = _scan(
+        xy[:, 0],
+        xy[:, 1],
+        st[:, 0].copy(),
+        st[:, 1].copy(),
+        di[:, 0].copy(),
+        di[:, 1].copy(),
+        corridor.lengths.astype(np.float64),
+        corridor.offsets.astype(np.float64),
+        corridor.segments.astype(np.int64),
+        hw,
+        float(cmin[0]),
+        float(cmax[0]),
+        float(cmin[1]),
+        float(cmax[1]),
+        1.0 / bin_m,
+        mask,
+        counts,
+        dmin,
+        smin,
+    )
     if total < min_points or total == 0:
         return Hit(False, 0.0, 0, int(total), mask)
     w = max(1, round(depth_window_m / bin_m))
@@ -223,8 +266,9 @@ def warm_up() -> None:
 
 
 @njit(cache=True)
-def _scan(x, y, ax, ay, ux, uy, length, off, seg, hw, x0, x1, y0, y1, inv_bin,
-          mask, counts, dmin, smin):  # type: ignore[no-untyped-def]  # fmt: skip
+def _scan(
+    x, y, ax, ay, ux, uy, length, off, seg, hw, x0, x1, y0, y1, inv_bin, mask, counts, dmin, smin
+):  # type: ignore[no-untyped-def]
     """Mark points inside any box; histogram their path distance (count, nearest, segment)."""
     total = 0
     nb = counts.size

@@ -32,26 +32,53 @@ class FloorFit:
         return math.degrees(math.atan(math.hypot(self.plane[0], self.plane[1])))
 
 
-def fit_floor(depth_mm: np.ndarray, g: CameraGeometry, search_m: float = 0.10,
-              max_range_m: float = 4.5, stride: int = 8, min_fraction: float = 0.05,
-              max_tilt_deg: float = 3.0, max_offset_m: float = 0.06, min_depth_m: float = 0.5,
-              calibrated: Floor = CALIBRATED) -> FloorFit:  # fmt: skip
+def fit_floor(
+    depth_mm: np.ndarray,
+    g: CameraGeometry,
+    search_m: float = 0.10,
+    max_range_m: float = 4.5,
+    stride: int = 8,
+    min_fraction: float = 0.05,
+    max_tilt_deg: float = 3.0,
+    max_offset_m: float = 0.06,
+    min_depth_m: float = 0.5,
+    calibrated: Floor = CALIBRATED,
+) -> FloorFit:
     """Fit the floor on every `stride`-th pixel within +-`search_m` of the calibrated floor and
     `max_range_m` ahead; refused (calibration kept) when fewer than `min_fraction` of the
     sampled pixels are floor, the floor spans less than `min_depth_m` ahead (10-90 %), or the
     plane is more than `max_tilt_deg` / `max_offset_m` off. `calibrated` is the floor the mount
     implies (z = 0, or a sideways slope for a rolled camera); a refusal returns it."""
-    fit = _fit_above(depth_mm, g, search_m, max_range_m, stride, min_fraction, max_tilt_deg,
-                     max_offset_m, min_depth_m, calibrated)  # fmt: skip
+    fit = _fit_above(
+        depth_mm,
+        g,
+        search_m,
+        max_range_m,
+        stride,
+        min_fraction,
+        max_tilt_deg,
+        max_offset_m,
+        min_depth_m,
+        calibrated,
+    )
     if fit.ok:  # heights were measured above the calibrated floor: add it back
         plane = tuple(float(p + q) for p, q in zip(fit.plane, calibrated, strict=True))
         return FloorFit(plane, fit.residual_m, fit.points, True)  # type: ignore[arg-type]
     return FloorFit(calibrated, fit.residual_m, fit.points, False, fit.reason)
 
 
-def _fit_above(depth_mm: np.ndarray, g: CameraGeometry, search_m: float, max_range_m: float,
-               stride: int, min_fraction: float, max_tilt_deg: float, max_offset_m: float,
-               min_depth_m: float, calibrated: Floor) -> FloorFit:  # fmt: skip
+def _fit_above(
+    depth_mm: np.ndarray,
+    g: CameraGeometry,
+    search_m: float,
+    max_range_m: float,
+    stride: int,
+    min_fraction: float,
+    max_tilt_deg: float,
+    max_offset_m: float,
+    min_depth_m: float,
+    calibrated: Floor,
+) -> FloorFit:
     """`fit_floor` in heights above the calibrated floor: the plane is its offset from it."""
     proj = projector_for(g, -search_m, search_m, stride, calibrated)
     pts = proj.points(depth_mm)

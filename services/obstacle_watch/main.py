@@ -126,8 +126,9 @@ class WatchService:
             )
             self.last_state = state
         if step.patch is not None:
-            threading.Thread(target=self.send_patch, args=(step.patch,), daemon=True,
-                             name="patch").start()  # fmt: skip
+            threading.Thread(
+                target=self.send_patch, args=(step.patch,), daemon=True, name="patch"
+            ).start()
 
     def send_patch(self, patch: dict[str, Any]) -> None:
         key = f"kinbot/site/{self.cfg.site}/map/patch"
@@ -146,14 +147,22 @@ class WatchService:
 
     def stats(self) -> dict[str, Any]:
         w = self.watch
-        return {"frames": w.frames, "frames_dropped": self.dropped, "pauses": w.pauses,
-                "patches": w.patches, "patch_failures": self.patch_failures,
-                "stale_paths": w.stale_paths,
-                "frame_errors": self.errors, "last_frame_ms": self.last_ms,
-                "mean_frame_ms": self.total_ms / w.frames if w.frames else 0.0,
-                "state": w.classifier.state, "stale": w.stale, "floor_refits": w.floor_refits,
-                "floor": dict(zip("abc", w.floor, strict=True)),
-                "floor_fit": (w.floor_fit.reason or "ok") if w.floor_fit else ""}  # fmt: skip
+        return {
+            "frames": w.frames,
+            "frames_dropped": self.dropped,
+            "pauses": w.pauses,
+            "patches": w.patches,
+            "patch_failures": self.patch_failures,
+            "stale_paths": w.stale_paths,
+            "frame_errors": self.errors,
+            "last_frame_ms": self.last_ms,
+            "mean_frame_ms": self.total_ms / w.frames if w.frames else 0.0,
+            "state": w.classifier.state,
+            "stale": w.stale,
+            "floor_refits": w.floor_refits,
+            "floor": dict(zip("abc", w.floor, strict=True)),
+            "floor_fit": (w.floor_fit.reason or "ok") if w.floor_fit else "",
+        }
 
 
 def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:

@@ -49,10 +49,19 @@ class CameraGeometry:
         """The geometry of a DepthFrame dict; a missing field raises ValueError naming it."""
         try:
             m = frame["mount"]
-            return cls(int(frame["width"]), int(frame["height"]), float(frame["fx"]),
-                       float(frame["fy"]), float(frame["cx"]), float(frame["cy"]),
-                       float(m["height_m"]), float(m["forward_m"]), float(m["pitch_rad"]),
-                       float(frame["min_range_m"]), float(frame["max_range_m"]))  # fmt: skip
+            return cls(
+                int(frame["width"]),
+                int(frame["height"]),
+                float(frame["fx"]),
+                float(frame["fy"]),
+                float(frame["cx"]),
+                float(frame["cy"]),
+                float(m["height_m"]),
+                float(m["forward_m"]),
+                float(m["pitch_rad"]),
+                float(frame["min_range_m"]),
+                float(frame["max_range_m"]),
+            )
         except KeyError as e:
             raise ValueError(f"DepthFrame lacks field {e.args[0]!r}") from None
 
@@ -64,8 +73,15 @@ class DepthProjector:
     """Precomputed rays of one camera geometry; `points()` maps a depth image to the band
     z_min_m + z_min_per_m2 * depth^2 <= height above `floor` <= z_max_m."""
 
-    def __init__(self, g: CameraGeometry, z_min_m: float, z_max_m: float, stride: int = 1,
-                 floor: Floor = (0.0, 0.0, 0.0), z_min_per_m2: float = 0.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        g: CameraGeometry,
+        z_min_m: float,
+        z_max_m: float,
+        stride: int = 1,
+        floor: Floor = (0.0, 0.0, 0.0),
+        z_min_per_m2: float = 0.0,
+    ) -> None:
         if stride < 1:
             raise ValueError(f"stride must be >= 1, got {stride}")
         if not z_max_m > z_min_m:
@@ -74,8 +90,10 @@ class DepthProjector:
             raise ValueError(f"z_min_per_m2 must be >= 0, got {z_min_per_m2}")
         self.g, self.stride = g, stride
         self.z_min_m, self.z_max_m = z_min_m, z_max_m
-        u, v = np.meshgrid(np.arange(0, g.width, stride, dtype=np.float64),
-                           np.arange(0, g.height, stride, dtype=np.float64))  # fmt: skip
+        u, v = np.meshgrid(
+            np.arange(0, g.width, stride, dtype=np.float64),
+            np.arange(0, g.height, stride, dtype=np.float64),
+        )
         a = (u - g.cx) / g.fx
         b = (v - g.cy) / g.fy
         cp, sp = math.cos(g.pitch_rad), math.sin(g.pitch_rad)
@@ -156,6 +174,12 @@ def _above_floor(
 
 
 @lru_cache(maxsize=8)
-def projector_for(g: CameraGeometry, z_min_m: float, z_max_m: float, stride: int = 1,
-                  floor: Floor = (0.0, 0.0, 0.0), z_min_per_m2: float = 0.0) -> DepthProjector:  # fmt: skip
+def projector_for(
+    g: CameraGeometry,
+    z_min_m: float,
+    z_max_m: float,
+    stride: int = 1,
+    floor: Floor = (0.0, 0.0, 0.0),
+    z_min_per_m2: float = 0.0,
+) -> DepthProjector:
     return DepthProjector(g, z_min_m, z_max_m, stride, floor, z_min_per_m2)

@@ -34,8 +34,9 @@ def robot_to_map(xy: np.ndarray, pose: Pose2) -> np.ndarray:
     `heading - 90°` about Z is our `heading` because its forward axis is then +y, ours +x."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
     p = np.asarray(xy, dtype=np.float64)
-    return np.stack([pose[0] + c * p[:, 0] - s * p[:, 1], pose[1] + s * p[:, 0] + c * p[:, 1]],
-                    axis=1)  # fmt: skip
+    return np.stack(
+        [pose[0] + c * p[:, 0] - s * p[:, 1], pose[1] + s * p[:, 0] + c * p[:, 1]], axis=1
+    )
 
 
 def thesis_obstacle_transform(robot_x: float, robot_y: float, heading: float) -> np.ndarray:

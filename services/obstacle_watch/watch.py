@@ -60,8 +60,15 @@ class WatchParams:
     patch_depth_m: float = 0.3  # the unseen depth behind an obstacle's near face
 
     def __post_init__(self) -> None:
-        for name in ("robot_width_m", "robot_height_m", "range_m", "stop_distance_m",
-                     "static_after_s", "stale_after_s", "cluster_tolerance_m"):  # fmt: skip
+        for name in (
+            "robot_width_m",
+            "robot_height_m",
+            "range_m",
+            "stop_distance_m",
+            "static_after_s",
+            "stale_after_s",
+            "cluster_tolerance_m",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.min_points < 1 or self.pixel_stride < 1 or self.persist_frames < 1:
@@ -85,15 +92,21 @@ class Step:
 
 
 class ObstacleWatch:
-    def __init__(self, params: WatchParams | None = None, robot: str = "r1",
-                 start_s: float = 0.0, calibrated: Floor = CALIBRATED) -> None:  # fmt: skip
+    def __init__(
+        self,
+        params: WatchParams | None = None,
+        robot: str = "r1",
+        start_s: float = 0.0,
+        calibrated: Floor = CALIBRATED,
+    ) -> None:
         """`calibrated`: the floor the mount implies (z = 0; a sideways slope for a rolled
         camera, whose mount has no roll), kept when the frame's floor cannot be fitted."""
         self.p = params or WatchParams()
         self.calibrated = calibrated
         self.robot = robot
-        self.classifier = ObstacleClassifier(self.p.static_after_s, self.p.clear_after_s,
-                                             self.p.dynamic_hold_s)  # fmt: skip
+        self.classifier = ObstacleClassifier(
+            self.p.static_after_s, self.p.clear_after_s, self.p.dynamic_hold_s
+        )
         self.tracker = PoseTracker()
         self.waypoints: np.ndarray | None = None
         self.path_id = ""
@@ -132,8 +145,11 @@ class ObstacleWatch:
             None if path.get("status") != "OK" or len(wp) < 2 else np.asarray(wp, dtype=np.float64)
         )
         same = (new is None and self.waypoints is None) or (
-            new is not None and self.waypoints is not None
-            and new.shape == self.waypoints.shape and bool(np.all(new == self.waypoints)))  # fmt: skip
+            new is not None
+            and self.waypoints is not None
+            and new.shape == self.waypoints.shape
+            and bool(np.all(new == self.waypoints))
+        )
         if same and goal_id == self.path_id:
             return
         self.waypoints = new
@@ -166,8 +182,9 @@ class ObstacleWatch:
         if self.waypoints is None or pose is None:
             return cor.straight(self.p.no_path_lookahead_m, self.p.half_width_m, self.segment)
         self.segment = cor.locate(self.waypoints, pose[:2], self.segment)
-        return cor.along_path(self.waypoints, pose, self.segment, self.p.range_m,
-                              self.p.half_width_m)  # fmt: skip
+        return cor.along_path(
+            self.waypoints, pose, self.segment, self.p.range_m, self.p.half_width_m
+        )
 
     def min_points_for(self, pixels: int) -> int:
         return max(3, round(self.p.min_points * pixels / REFERENCE_PIXELS))
@@ -178,8 +195,14 @@ class ObstacleWatch:
         depth = np.asarray(frame["depth_mm"])
         if p.floor_refit:
             self._refit_floor(depth, g)
-        proj = projector_for(g, self.band_floor_m, p.robot_height_m + p.height_margin_m,
-                             p.pixel_stride, self.floor, p.floor_noise_per_m2)  # fmt: skip
+        proj = projector_for(
+            g,
+            self.band_floor_m,
+            p.robot_height_m + p.height_margin_m,
+            p.pixel_stride,
+            self.floor,
+            p.floor_noise_per_m2,
+        )
         pts = proj.points(depth)
         xy = pts[:, :2]
         hit = cor.check(self.corridor(), xy, self.min_points_for(proj.pixels), p.depth_window_m)
@@ -215,9 +238,15 @@ class ObstacleWatch:
         if age < self.p.stale_after_s:
             return None
         self.stale = True
-        event = {"stamp_ns": int(stamp_ns), "blocked": True, "distance_m": 0.0,
-                 "segment": int(self.segment), "points": 0, "state": "stale",
-                 "reason": f"no depth frame for {age:.2f} s"}  # fmt: skip
+        event = {
+            "stamp_ns": int(stamp_ns),
+            "blocked": True,
+            "distance_m": 0.0,
+            "segment": int(self.segment),
+            "points": 0,
+            "state": "stale",
+            "reason": f"no depth frame for {age:.2f} s",
+        }
         return Step(event, self._pause_due(now_s))
 
     # ------------------------------------------------------------------ helpers
@@ -255,8 +284,9 @@ class ObstacleWatch:
         pose = self.tracker.current()
         if pose is None:
             return None, "static obstacle, but no pose to place it in the map"
-        idx = obstacle_cluster(xy, hit.mask, self.p.cluster_tolerance_m,
-                               self.p.cluster_max_extent_m)  # fmt: skip
+        idx = obstacle_cluster(
+            xy, hit.mask, self.p.cluster_tolerance_m, self.p.cluster_max_extent_m
+        )
         if idx.size == 0:
             return None, "static obstacle, but no cluster"
         seen = robot_to_map(xy[idx], pose)
@@ -267,7 +297,13 @@ class ObstacleWatch:
         self.patched = True
         self.patches += 1
         d = hit.distance_m
-        return ({"stamp_ns": stamp_ns, "robot": self.robot, "op": "add",
-                 "reason": f"static obstacle {d:.2f} m ahead on segment {hit.segment}",
-                 "polygon": poly},
-                f"static obstacle: {idx.size} points patched")  # fmt: skip
+        return (
+            {
+                "stamp_ns": stamp_ns,
+                "robot": self.robot,
+                "op": "add",
+                "reason": f"static obstacle {d:.2f} m ahead on segment {hit.segment}",
+                "polygon": poly,
+            },
+            f"static obstacle: {idx.size} points patched",
+        )

@@ -201,8 +201,12 @@ def keep_turn_room(
     stay navigable; a waypoint with no such cell stays where it is."""
     out = pts.copy()
     h, w = nav.shape
-    offsets = [(dx, dy) for dy in range(-search_cells, search_cells + 1)
-               for dx in range(-search_cells, search_cells + 1) if dx * dx + dy * dy <= search_cells**2]  # fmt: skip
+    offsets = [
+        (dx, dy)
+        for dy in range(-search_cells, search_cells + 1)
+        for dx in range(-search_cells, search_cells + 1)
+        if dx * dx + dy * dy <= search_cells**2
+    ]
     offsets.sort(key=lambda d: d[0] * d[0] + d[1] * d[1])
     pen = np.zeros(nav.shape)
     for i in range(1, len(out) - 1):

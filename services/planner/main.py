@@ -108,8 +108,21 @@ class PlannerNode:
         self.map_changed = False  # a new grid to check the active path against
         self.queries: deque[tuple[dict[str, Any], Future[dict[str, Any]]]] = deque()
         self.counts: dict[str, int] = dict.fromkeys(
-            ("goals", "goals_superseded", "poses", "goals_reached", "plans", "plans_ok", "plans_failed",
-             "replans", "paths_still_clear", "queries", "map_loads"), 0)  # fmt: skip
+            (
+                "goals",
+                "goals_superseded",
+                "poses",
+                "goals_reached",
+                "plans",
+                "plans_ok",
+                "plans_failed",
+                "replans",
+                "paths_still_clear",
+                "queries",
+                "map_loads",
+            ),
+            0,
+        )
         self.by_status: dict[str, int] = {}
         self.plan_ms_last = 0.0
         self.pub = self.bus.publisher(self.bus.key("path"), "Path")
@@ -153,8 +166,10 @@ class PlannerNode:
             return fut.result(timeout=self.cfg.query_timeout_s)
         except FutureTimeout:
             fut.cancel()  # the worker skips it
-            raise BusError(f"no plan within {self.cfg.query_timeout_s:g} s: the planner's worker "
-                           f"is busy ({queued} queries were queued)") from None  # fmt: skip
+            raise BusError(
+                f"no plan within {self.cfg.query_timeout_s:g} s: the planner's worker "
+                f"is busy ({queued} queries were queued)"
+            ) from None
 
     def stats(self) -> dict[str, Any]:
         with self.lock:
@@ -198,8 +213,11 @@ class PlannerNode:
                     # an announcement the store never serves (a bad MapVersion message): forget
                     # it rather than ask for the map forever
                     with self.wake:
-                        self.log.warning("map version %d was announced but the store serves %d: "
-                                         "ignored", self.version_seen, grid.version)  # fmt: skip
+                        self.log.warning(
+                            "map version %d was announced but the store serves %d: ignored",
+                            self.version_seen,
+                            grid.version,
+                        )
                         self.version_seen = have
                     stale_since = 0.0
                     continue
@@ -220,8 +238,13 @@ class PlannerNode:
                 self.wake.notify_all()
             self.ctx.ready()  # compiled, plan queryable declared, map loaded
             h, w = grid.shape
-            self.log.info("map version %d loaded (%d x %d cells of %.3f m)", grid.version, w, h,
-                          grid.resolution_m)  # fmt: skip
+            self.log.info(
+                "map version %d loaded (%d x %d cells of %.3f m)",
+                grid.version,
+                w,
+                h,
+                grid.resolution_m,
+            )
 
     # ---- worker ----------------------------------------------------------------------------
     def worker(self) -> None:
@@ -229,10 +252,14 @@ class PlannerNode:
             while self.ctx.running():
                 with self.wake:
                     self.wake.wait_for(
-                        lambda: bool(self.queries) or self.pending_goal is not None
-                        or self.map_changed or self.ctx.stop.is_set(),
+                        lambda: (
+                            bool(self.queries)
+                            or self.pending_goal is not None
+                            or self.map_changed
+                            or self.ctx.stop.is_set()
+                        ),
                         timeout=0.2,
-                    )  # fmt: skip
+                    )
                     query = self.queries.popleft() if self.queries else None
                     goal = self.pending_goal if query is None else None
                     changed = self.map_changed and query is None and goal is None
@@ -258,9 +285,11 @@ class PlannerNode:
                 _settle(fut, error=BusError("planner stopping"))
 
     def _plan_error(
-        self, e: Exception, query: tuple[dict[str, Any], Future[dict[str, Any]]] | None,
+        self,
+        e: Exception,
+        query: tuple[dict[str, Any], Future[dict[str, Any]]] | None,
         goal: dict[str, Any] | None,
-    ) -> None:  # fmt: skip
+    ) -> None:
         """Count the exception and answer what raised it with a PLAN_ERROR Path at once."""
         what = "plan query" if query is not None else "goal" if goal is not None else "map check"
         self.bus.counters.error(f"planner {what}", e)
@@ -280,9 +309,13 @@ class PlannerNode:
                 self.bus.counters.error("planner error reply", e2)
 
     def _plan(
-        self, grid: GridMap, start: tuple[float, float], goal: tuple[float, float],
-        opts: PlanOptions, goal_id: str,
-    ) -> dict[str, Any]:  # fmt: skip
+        self,
+        grid: GridMap,
+        start: tuple[float, float],
+        goal: tuple[float, float],
+        opts: PlanOptions,
+        goal_id: str,
+    ) -> dict[str, Any]:
         t0 = time.perf_counter_ns()
         try:
             fields = plan(grid, start, goal, opts).to_dict()
@@ -327,9 +360,11 @@ class PlannerNode:
         if grid.version < want:
             with self.lock:
                 seen = self.version_seen
-            msg = (f"map version {want} is not loaded after {self.cfg.map_wait_s:g} s (have {grid.version})"
-                   if want <= seen else
-                   f"map version {want} was never announced (newest {seen}, have {grid.version})")  # fmt: skip
+            msg = (
+                f"map version {want} is not loaded after {self.cfg.map_wait_s:g} s (have {grid.version})"
+                if want <= seen
+                else f"map version {want} was never announced (newest {seen}, have {grid.version})"
+            )
             _settle(fut, _failed(goal_id, "NO_MAP", msg, grid.version))
             return
         try:
@@ -391,8 +426,12 @@ class PlannerNode:
             with self.lock:
                 self.counts["paths_still_clear"] += 1
             return
-        self.log.info("map version %d blocks the path to goal %r near (%.2f, %.2f): re-planning",
-                      grid.version, goal["id"], *where)  # fmt: skip
+        self.log.info(
+            "map version %d blocks the path to goal %r near (%.2f, %.2f): re-planning",
+            grid.version,
+            goal["id"],
+            *where,
+        )
         with self.lock:
             self.counts["replans"] += 1
         self._on_goal(goal)
@@ -400,8 +439,9 @@ class PlannerNode:
     def _ask_pose(self) -> dict[str, Any] | None:
         """The localiser's latest pose from its queryable (it may predate our subscription)."""
         try:
-            replies = self.bus.get(self.bus.key("pose"), "PoseEstimate",
-                                   timeout_s=self.cfg.pose_query_timeout_s)  # fmt: skip
+            replies = self.bus.get(
+                self.bus.key("pose"), "PoseEstimate", timeout_s=self.cfg.pose_query_timeout_s
+            )
         except BusError:
             return None
         poses = [r.msg for r in replies if r.msg is not None]
@@ -419,19 +459,33 @@ class PlannerNode:
                 return
             self.path = path
         self.pub.put(path)
-        self.log.info("path for goal %r: %s, %.2f m, %d waypoints, %.1f ms (map version %d)%s",
-                      path["goal_id"], path["status"], path["length_m"], len(path["waypoints"]),
-                      path["time_ms"], path["map_version"],
-                      f": {path['message']}" if path["message"] else "")  # fmt: skip
+        self.log.info(
+            "path for goal %r: %s, %.2f m, %d waypoints, %.1f ms (map version %d)%s",
+            path["goal_id"],
+            path["status"],
+            path["length_m"],
+            len(path["waypoints"]),
+            path["time_ms"],
+            path["map_version"],
+            f": {path['message']}" if path["message"] else "",
+        )
 
     def _no_map_message(self) -> str:
         return f"no map of site {self.cfg.site!r} yet (kinbot/site/{self.cfg.site}/map does not answer)"
 
 
 def _failed(goal_id: str, status: str, message: str, map_version: int = 0) -> dict[str, Any]:
-    return {"stamp_ns": time.time_ns(), "goal_id": goal_id[:MAX_ID], "status": status,
-            "message": _clip(message), "waypoints": [], "raw_length_m": 0.0, "length_m": 0.0,
-            "map_version": int(map_version), "time_ms": 0.0}  # fmt: skip
+    return {
+        "stamp_ns": time.time_ns(),
+        "goal_id": goal_id[:MAX_ID],
+        "status": status,
+        "message": _clip(message),
+        "waypoints": [],
+        "raw_length_m": 0.0,
+        "length_m": 0.0,
+        "map_version": int(map_version),
+        "time_ms": 0.0,
+    }
 
 
 ANNOUNCE_WAIT_S = 0.3  # a query for a version not announced yet waits this long for it
@@ -444,9 +498,10 @@ def _clip(text: str, limit: int = MAX_MESSAGE) -> str:
 
 
 def _settle(
-    fut: Future[dict[str, Any]], result: dict[str, Any] | None = None,
+    fut: Future[dict[str, Any]],
+    result: dict[str, Any] | None = None,
     error: BaseException | None = None,
-) -> None:  # fmt: skip
+) -> None:
     """Answer a waiting query unless its caller gave up (a cancelled future takes nothing)."""
     if fut.done():
         return
@@ -468,11 +523,14 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
     bus.subscribe(bus.key("goal"), "Goal", node.on_goal)
     bus.subscribe(bus.key("pose"), "PoseEstimate", node.on_pose)
     bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", node.on_version)
-    bus.queryable(f"kinbot/site/{cfg.site}/plan", "Path", node.on_query,
-                  request_schema="PlanRequest")  # fmt: skip
+    bus.queryable(
+        f"kinbot/site/{cfg.site}/plan", "Path", node.on_query, request_schema="PlanRequest"
+    )
     ctx.extra_stats = node.stats
-    threads = [threading.Thread(target=node.worker, name="planner-worker", daemon=True),
-               threading.Thread(target=node.loader, name="planner-map", daemon=True)]  # fmt: skip
+    threads = [
+        threading.Thread(target=node.worker, name="planner-worker", daemon=True),
+        threading.Thread(target=node.loader, name="planner-map", daemon=True),
+    ]
     ctx.waiting_for(f"map from kinbot/site/{cfg.site}/map")  # the loader says ready()
     for t in threads:
         t.start()

@@ -21,9 +21,12 @@ def _cmd_record(args: argparse.Namespace) -> int:
     if args.keys:
         args.set.append(f"keys={args.keys}")
     return service.run_service(
-        "recorder", RecorderConfig, lambda cfg, ctx: record(cfg, ctx, args.out), args,
+        "recorder",
+        RecorderConfig,
+        lambda cfg, ctx: record(cfg, ctx, args.out),
+        args,
         shutdown_timeout_s=SHUTDOWN_TIMEOUT_S,
-    )  # fmt: skip
+    )
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -33,8 +36,10 @@ def _cmd_info(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(s))
         return 0
-    print(f"{s['file']}: {s['messages']} messages, {s['duration_s']:.2f} s, {s['chunks']} chunks, "
-          f"{s['bytes'] / 1e6:.2f} MB, from {s['recorded_at']} UTC")  # fmt: skip
+    print(
+        f"{s['file']}: {s['messages']} messages, {s['duration_s']:.2f} s, {s['chunks']} chunks, "
+        f"{s['bytes'] / 1e6:.2f} MB, from {s['recorded_at']} UTC"
+    )
     if len(s["parts"]) > 1:
         print(f"parts: {', '.join(s['parts'])}")
     print(f"schemas: {', '.join(s['schemas']) or '-'}")
@@ -61,14 +66,26 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     foreign = [c for c in s["channels"] if c["encoding"] != ENCODING]
     if s["messages"] and sum(c["messages"] for c in foreign) == s["messages"]:
         what = ", ".join(sorted({c["encoding"] for c in foreign}))
-        raise RecordingError(f"{args.file}: no kinbot messages to replay: every channel is "
-                             f"encoded as {what}, not {ENCODING}")  # fmt: skip
+        raise RecordingError(
+            f"{args.file}: no kinbot messages to replay: every channel is "
+            f"encoded as {what}, not {ENCODING}"
+        )
     checker = Checker()
     checker.prepare([remap(c["key"], rules) for c in s["channels"]])
     bus = bus_from_args(args)
     try:
-        n = replay(bus, args.file, stop, args.rate, args.loop, args.start, args.keys, rules,
-                   checker=checker, publish_invalid=args.publish_invalid)  # fmt: skip
+        n = replay(
+            bus,
+            args.file,
+            stop,
+            args.rate,
+            args.loop,
+            args.start,
+            args.keys,
+            rules,
+            checker=checker,
+            publish_invalid=args.publish_invalid,
+        )
     finally:
         bus.close()
     if line := checker.summary(args.publish_invalid):
@@ -88,8 +105,10 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         print(f"recover stopped: {args.out} not written", file=sys.stderr)
         return 130
-    print(f"recovered {r['messages']} messages on {r['channels']} channels into {args.out} "
-          f"({r['note']})")  # fmt: skip
+    print(
+        f"recovered {r['messages']} messages on {r['channels']} channels into {args.out} "
+        f"({r['note']})"
+    )
     return 0
 
 
@@ -106,8 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     i = sub.add_parser("info", help="channels, schemas, counts, rates, duration")
     i.add_argument("file", type=Path)
     i.add_argument("--json", action="store_true")
-    i.add_argument("--verify", action="store_true",
-                   help="read every chunk and check its CRC (default: trust a finished file's summary)")  # fmt: skip
+    i.add_argument(
+        "--verify",
+        action="store_true",
+        help="read every chunk and check its CRC (default: trust a finished file's summary)",
+    )
     i.set_defaults(fn=_cmd_info)
     rp = sub.add_parser("replay", help="publish a recording with its original timing")
     rp.add_argument("file", type=Path)
@@ -116,8 +138,11 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--start", type=float, default=0.0, metavar="SECONDS")
     rp.add_argument("--keys", default=None)
     rp.add_argument("--remap", action="append", default=[], metavar="OLD=NEW")
-    rp.add_argument("--publish-invalid", action="store_true",
-                    help="also publish payloads that do not match the current schema of their key")  # fmt: skip
+    rp.add_argument(
+        "--publish-invalid",
+        action="store_true",
+        help="also publish payloads that do not match the current schema of their key",
+    )
     add_bus_args(rp)
     rp.set_defaults(fn=_cmd_replay)
     rc = sub.add_parser("recover", help="turn a file whose writer died into a valid one")

@@ -43,8 +43,9 @@ class Parts:
 
     REOPEN_S = 1.0
 
-    def __init__(self, out: Path, cfg: RecorderConfig, metadata: dict[str, str],
-                 log: logging.Logger) -> None:  # fmt: skip
+    def __init__(
+        self, out: Path, cfg: RecorderConfig, metadata: dict[str, str], log: logging.Logger
+    ) -> None:
         self.out, self.cfg, self.metadata, self.log = out, cfg, metadata, log
         self.messages = self.bytes_in = 0  # of the abandoned parts
         self._w: KeyWriter | None = None
@@ -56,8 +57,9 @@ class Parts:
         self._next_open = time.monotonic() + self.REOPEN_S
         path, f = create_part(self.out)
         try:
-            self._w = KeyWriter(f, self.cfg.chunk_size_bytes, self.cfg.compression,
-                                self.metadata, self.cfg.max_keys)  # fmt: skip
+            self._w = KeyWriter(
+                f, self.cfg.chunk_size_bytes, self.cfg.compression, self.metadata, self.cfg.max_keys
+            )
         except BaseException:
             f.close()
             raise
@@ -166,9 +168,13 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
                 q.put((key, payload, time.time_ns()))
                 return
         if first:
-            ctx.log.warning("queue full (%d MB waiting): dropped a %d B sample on %s; further "
-                            "drops are counted in dropped_queue_full",
-                            queued_bytes[0] >> 20, n, key)  # fmt: skip
+            ctx.log.warning(
+                "queue full (%d MB waiting): dropped a %d B sample on %s; further "
+                "drops are counted in dropped_queue_full",
+                queued_bytes[0] >> 20,
+                n,
+                key,
+            )
 
     def take(block_s: float | None) -> Item | None:
         try:
@@ -209,9 +215,14 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         queued = q.qsize()
         dropped[:] = drain(take, write, cfg.stop_drain_s)
         if dropped[0]:
-            ctx.log.warning("dropped %d of %d messages queued at stop (%.1f MB): the file is "
-                            "finished within stop_drain_s=%.1f s", dropped[0], queued,
-                            dropped[1] / 1e6, cfg.stop_drain_s)  # fmt: skip
+            ctx.log.warning(
+                "dropped %d of %d messages queued at stop (%.1f MB): the file is "
+                "finished within stop_drain_s=%.1f s",
+                dropped[0],
+                queued,
+                dropped[1] / 1e6,
+                cfg.stop_drain_s,
+            )
         parts.finish()
     finally:
         parts.abandon()  # an exception above: close what is open, never truncate it

@@ -44,8 +44,11 @@ class Checker:
         """Why `m` must not go out on `key` today (a short kind), or None if it may."""
         self.checked += 1
         if m.encoding != ENCODING:
-            self._note_once(key, f"{key}: message encoding {m.encoding!r} is not {ENCODING!r}: "
-                            "not a kinbot message, not replayed")  # fmt: skip
+            self._note_once(
+                key,
+                f"{key}: message encoding {m.encoding!r} is not {ENCODING!r}: "
+                "not a kinbot message, not replayed",
+            )
             return self._refuse(key, f"encoding {m.encoding}"[:40], f"encoding {m.encoding!r}")
         if key not in self._schema:
             self._schema[key] = schemas.for_key(key)
@@ -53,8 +56,11 @@ class Checker:
         if sch is None:
             return None  # a key without a schema carries anything
         if m.schema and m.schema != sch.name:
-            self._note_once(key, f"{key}: recorded as {m.schema}, the key now carries "
-                            f"{sch.name}: each message is checked against {sch.name}")  # fmt: skip
+            self._note_once(
+                key,
+                f"{key}: recorded as {m.schema}, the key now carries "
+                f"{sch.name}: each message is checked against {sch.name}",
+            )
         try:
             sch.validate(codec.decode(m.payload))
         except MessageError as e:
@@ -77,10 +83,13 @@ class Checker:
         for (key, reason), k in sorted(self.refused.items()):
             per_key.setdefault(key, []).append(f"{k} {reason}")
         what = "published anyway" if published else "not published (--publish-invalid sends them)"
-        keys = "; ".join(f"{key}: {', '.join(r)} (first: {self.example[key]})"
-                         for key, r in per_key.items())  # fmt: skip
-        return (f"{n} of {self.checked} messages do not match the current schema of their key, "
-                f"{what}: {keys}")  # fmt: skip
+        keys = "; ".join(
+            f"{key}: {', '.join(r)} (first: {self.example[key]})" for key, r in per_key.items()
+        )
+        return (
+            f"{n} of {self.checked} messages do not match the current schema of their key, "
+            f"{what}: {keys}"
+        )
 
 
 def remap(key: str, rules: list[tuple[str, str]]) -> str:
@@ -91,10 +100,19 @@ def remap(key: str, rules: list[tuple[str, str]]) -> str:
     return key
 
 
-def replay(bus: Bus, path: Path, stop: threading.Event, rate: float = 1.0, loop: bool = False,
-           start_s: float = 0.0, keys: str | None = None,
-           rules: list[tuple[str, str]] | None = None, settle_s: float = 0.5,
-           checker: Checker | None = None, publish_invalid: bool = False) -> int:  # fmt: skip
+def replay(
+    bus: Bus,
+    path: Path,
+    stop: threading.Event,
+    rate: float = 1.0,
+    loop: bool = False,
+    start_s: float = 0.0,
+    keys: str | None = None,
+    rules: list[tuple[str, str]] | None = None,
+    settle_s: float = 0.5,
+    checker: Checker | None = None,
+    publish_invalid: bool = False,
+) -> int:
     """Publish the recording's payloads unchanged; returns the number of messages sent. With a
     `checker`, a payload that does not fit the current schema of its key is counted there and
     only published with `publish_invalid`.

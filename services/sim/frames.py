@@ -29,8 +29,11 @@ class Rigid2D:
 
     def apply(self, x: float, y: float, theta: float = 0.0) -> tuple[float, float, float]:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return (c * x - s * y + self.tx, s * x + c * y + self.ty,
-                math.remainder(theta + self.yaw, math.tau))  # fmt: skip
+        return (
+            c * x - s * y + self.tx,
+            s * x + c * y + self.ty,
+            math.remainder(theta + self.yaw, math.tau),
+        )
 
     def inverse(self) -> Rigid2D:
         c, s = math.cos(self.yaw), math.sin(self.yaw)

@@ -69,14 +69,22 @@ class Simulator:
             sy if math.isnan(cfg.start_y) else cfg.start_y,
             st if math.isnan(cfg.start_theta) else cfg.start_theta,
         )
-        pcfg = PlantConfig(slip_std=cfg.slip_std, speed_noise_std=cfg.speed_noise_std,
-                           motor_mismatch_std=cfg.motor_mismatch_std, seed=cfg.seed,
-                           mode=Mode.SEED if cfg.seed_protocol else Mode.SAFE)  # fmt: skip
+        pcfg = PlantConfig(
+            slip_std=cfg.slip_std,
+            speed_noise_std=cfg.speed_noise_std,
+            motor_mismatch_std=cfg.motor_mismatch_std,
+            seed=cfg.seed,
+            mode=Mode.SEED if cfg.seed_protocol else Mode.SAFE,
+        )
         link = cfg.link_path or f"/tmp/kinbot-{ctx.robot}-uart"
         self.plant = PlantSim(pcfg, pose, link, cfg.time_scale, cfg.truth_hz)
-        self.kinect = VirtualKinect(self.world, Intrinsics.kinect(cfg.camera_width),
-                                    Mount(height_m=cfg.camera_height_m, forward_m=cfg.camera_forward_m,
-                                          pitch_rad=0.0), NoiseModel(), seed=cfg.seed)  # fmt: skip
+        self.kinect = VirtualKinect(
+            self.world,
+            Intrinsics.kinect(cfg.camera_width),
+            Mount(height_m=cfg.camera_height_m, forward_m=cfg.camera_forward_m, pitch_rad=0.0),
+            NoiseModel(),
+            seed=cfg.seed,
+        )
         self.collider = CollisionChecker(self.world, Footprint())
         self.to_map = Rigid2D.world_to_map(cfg.map_frame) if cfg.map_frame else Rigid2D()
         self.actor_t0 = 0.0
@@ -118,8 +126,9 @@ class Simulator:
             raise ValidationError(f"teleport without {', '.join(missing)}", "teleport")
         x, y, th = self.to_map.inverse().apply(msg["x"], msg["y"], msg["theta"])
         if not points_in_polygon(np.array([[x, y]]), self.world.outline)[0]:
-            raise ValidationError(f"teleport to ({msg['x']:.2f}, {msg['y']:.2f}) is off the floor",
-                                  "teleport")  # fmt: skip
+            raise ValidationError(
+                f"teleport to ({msg['x']:.2f}, {msg['y']:.2f}) is off the floor", "teleport"
+            )
         return x, y, math.remainder(th, math.tau)
 
     def on_truth(self, truth: dict[str, Any]) -> None:
@@ -161,11 +170,20 @@ class Simulator:
         self.ctx.waiting_for("the firmware pty and the first truth sample")
         port = self.plant.start()
         self.plant.add_truth_callback(self.on_truth)
-        self.ctx.extra_stats = lambda: {"frames": self.frames, "collisions": self.collisions,
-                                        "plant_overruns": self.plant.overruns, "port": self.plant.port}  # fmt: skip
-        self.ctx.log.info("world %s; firmware UART on %s; camera %dx%d at %.0f Hz", self.world.name,
-                          port, self.kinect.intrinsics.width, self.kinect.intrinsics.height,
-                          self.cfg.depth_rate_hz)  # fmt: skip
+        self.ctx.extra_stats = lambda: {
+            "frames": self.frames,
+            "collisions": self.collisions,
+            "plant_overruns": self.plant.overruns,
+            "port": self.plant.port,
+        }
+        self.ctx.log.info(
+            "world %s; firmware UART on %s; camera %dx%d at %.0f Hz",
+            self.world.name,
+            port,
+            self.kinect.intrinsics.width,
+            self.kinect.intrinsics.height,
+            self.cfg.depth_rate_hz,
+        )
         self.serial_pub.put(self.serial_msg())
         renderer = threading.Thread(target=self.render_loop, name="kinect", daemon=True)
         renderer.start()

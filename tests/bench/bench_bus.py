@@ -28,10 +28,21 @@ def _router(tmp: Path) -> tuple[Proc, str]:
 def depth_frame(seq: int, w: int = 640, h: int = 480) -> dict:
     yy, xx = np.mgrid[0:h, 0:w]
     depth = (1500 + 3 * xx + yy + (seq % 7)).astype(np.uint16)
-    return {"stamp_ns": time.time_ns(), "seq": seq, "frame_id": "camera", "width": w, "height": h,
-            "fx": 525.0, "fy": 525.0, "cx": w / 2 - 0.5, "cy": h / 2 - 0.5, "depth_mm": depth,
-            "min_range_m": 0.5, "max_range_m": 5.5,
-            "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+    return {
+        "stamp_ns": time.time_ns(),
+        "seq": seq,
+        "frame_id": "camera",
+        "width": w,
+        "height": h,
+        "fx": 525.0,
+        "fy": 525.0,
+        "cx": w / 2 - 0.5,
+        "cy": h / 2 - 0.5,
+        "depth_mm": depth,
+        "min_range_m": 0.5,
+        "max_range_m": 5.5,
+        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
+    }
 
 
 def latency(endpoint: str, key: str, schema: str, make, n: int, period_s: float) -> np.ndarray:
@@ -62,8 +73,10 @@ def latency(endpoint: str, key: str, schema: str, make, n: int, period_s: float)
 
 def recorder_load(endpoint: str, tmp: Path, duration_s: float) -> None:
     out = tmp / "load.mcap"
-    rec = Proc([PY, "-m", "services.recorder", "record", "--out", str(out), "--connect", endpoint],
-               tmp / "recorder.log")  # fmt: skip
+    rec = Proc(
+        [PY, "-m", "services.recorder", "record", "--out", str(out), "--connect", endpoint],
+        tmp / "recorder.log",
+    )
     rec.wait_for("recording")
     tx = open_bus(endpoint)
     time.sleep(0.5)
@@ -86,8 +99,21 @@ def recorder_load(endpoint: str, tmp: Path, duration_s: float) -> None:
         nxt = time.monotonic()
         i = 0
         while not stop.is_set():
-            tx.transport.put("kinbot/r1/odom", codec.encode({"stamp_ns": time.time_ns(), "seq": i, "x": 0.0,
-                             "y": 0.0, "theta": 0.0, "left_m": 0.0, "right_m": 0.0, "moving": True}))  # fmt: skip
+            tx.transport.put(
+                "kinbot/r1/odom",
+                codec.encode(
+                    {
+                        "stamp_ns": time.time_ns(),
+                        "seq": i,
+                        "x": 0.0,
+                        "y": 0.0,
+                        "theta": 0.0,
+                        "left_m": 0.0,
+                        "right_m": 0.0,
+                        "moving": True,
+                    }
+                ),
+            )
             sent["odom"] += 1
             i += 1
             nxt += 1 / 1000
@@ -136,8 +162,21 @@ def replay_spacing(endpoint: str, tmp: Path, n: int = 300) -> None:
     """Goals 5-40 ms apart recorded, replayed by the real `replay` command: how far each replayed
     gap is from the recorded one (the recording holds receive times)."""
     out = tmp / "spacing.mcap"
-    rec = Proc([PY, "-m", "services.recorder", "record", "--out", str(out), "--keys",
-                "kinbot/r1/goal", "--connect", endpoint], tmp / "rec-spacing.log")  # fmt: skip
+    rec = Proc(
+        [
+            PY,
+            "-m",
+            "services.recorder",
+            "record",
+            "--out",
+            str(out),
+            "--keys",
+            "kinbot/r1/goal",
+            "--connect",
+            endpoint,
+        ],
+        tmp / "rec-spacing.log",
+    )
     rec.wait_for('msg="ready"')
     tx = open_bus(endpoint)
     time.sleep(0.5)  # the recorder's subscription reaches the router
@@ -152,8 +191,20 @@ def replay_spacing(endpoint: str, tmp: Path, n: int = 300) -> None:
     rx = open_bus(endpoint)
     rx.subscribe_raw("kinbot/r9/goal", lambda _k, _p: got.append(time.perf_counter()))
     sync(tx, rx)
-    rp = Proc([PY, "-m", "services.recorder", "replay", str(out), "--remap",
-               "kinbot/r1=kinbot/r9", "--connect", endpoint], tmp / "replay.log")  # fmt: skip
+    rp = Proc(
+        [
+            PY,
+            "-m",
+            "services.recorder",
+            "replay",
+            str(out),
+            "--remap",
+            "kinbot/r1=kinbot/r9",
+            "--connect",
+            endpoint,
+        ],
+        tmp / "replay.log",
+    )
     rp.p.wait(120)
     time.sleep(0.5)
     tx.close()

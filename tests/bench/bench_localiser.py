@@ -199,11 +199,18 @@ def bench_carmen(folder: Path, name: str, seeds: int = 5) -> None:
     def v(key: str, scale: float = 1.0) -> float:
         return nan if a[key] is None else scale * float(a[key])
 
-    record(f"{p}.scans_dropped", float(r.scans_dropped), "scans",
-           f"of {r.scans_in}; ODOM {r.odom_lines} lines, {r.odom_reordered} reordered")  # fmt: skip
-    record(f"{p}.global_success", float(a["success"]), "runs",
-           f"of {a['runs']} seeds, global start, raw ODOM odometry, {CARMEN_PARAMS.name}; "
-           "target all")  # fmt: skip
+    record(
+        f"{p}.scans_dropped",
+        float(r.scans_dropped),
+        "scans",
+        f"of {r.scans_in}; ODOM {r.odom_lines} lines, {r.odom_reordered} reordered",
+    )
+    record(
+        f"{p}.global_success",
+        float(a["success"]),
+        "runs",
+        f"of {a['runs']} seeds, global start, raw ODOM odometry, {CARMEN_PARAMS.name}; target all",
+    )
     record(
         f"{p}.converge_max_s",
         v("max_converge_s"),
@@ -221,10 +228,18 @@ def bench_carmen(folder: Path, name: str, seeds: int = 5) -> None:
     record(
         f"{p}.max_theta_deg", v("max_theta_deg"), "deg", "largest heading error after convergence"
     )
-    record(f"{p}.within_0.3m_10deg_min_pct", v("min_within_frac", 100), "%",
-           "worst seed; target >= 99 % of scans after convergence")  # fmt: skip
-    record(f"{p}.false_confidence_scans", float(a["false_conf"]), "scans",
-           "reported converged while > 0.5 m or 10° off, all seeds; target 0")  # fmt: skip
+    record(
+        f"{p}.within_0.3m_10deg_min_pct",
+        v("min_within_frac", 100),
+        "%",
+        "worst seed; target >= 99 % of scans after convergence",
+    )
+    record(
+        f"{p}.false_confidence_scans",
+        float(a["false_conf"]),
+        "scans",
+        "reported converged while > 0.5 m or 10° off, all seeds; target 0",
+    )
 
 
 def main() -> None:

@@ -21,15 +21,27 @@ def report(res: SimEvalResult) -> None:
     s = res.summary()
     w, n = res.world, s["starts"]
     p = f"localiser_sim.{w}"
-    record(f"{p}.global_success", 100 * s["success_rate"], "%",
-           f"seed 20 %; target >= 95 % ({n} starts, seed {SEED}, 1 turn + <= 2 m)")  # fmt: skip
+    record(
+        f"{p}.global_success",
+        100 * s["success_rate"],
+        "%",
+        f"seed 20 %; target >= 95 % ({n} starts, seed {SEED}, 1 turn + <= 2 m)",
+    )
     record(f"{p}.global_median_converge_s", s["median_converge_s"], "s", "seed 110-150 s")
     record(f"{p}.global_max_converge_s", s["max_converge_s"], "s", "seed 110-150 s (median)")
-    record(f"{p}.global_wrong_converged_trials", s["wrong_converged_trials"], "trials",
-           "target 0 (converged reported at a wrong pose)")  # fmt: skip
+    record(
+        f"{p}.global_wrong_converged_trials",
+        s["wrong_converged_trials"],
+        "trials",
+        "target 0 (converged reported at a wrong pose)",
+    )
     if res.kidnaps:
-        record(f"{p}.kidnap_recovered", s["kidnap_recovered"], f"of {s['kidnaps']}",
-               f"target {s['kidnaps']} of {s['kidnaps']}")  # fmt: skip
+        record(
+            f"{p}.kidnap_recovered",
+            s["kidnap_recovered"],
+            f"of {s['kidnaps']}",
+            f"target {s['kidnaps']} of {s['kidnaps']}",
+        )
         record(f"{p}.kidnap_lost_median_s", s["kidnap_median_lost_s"], "s", "target <= 30 s")
         record(f"{p}.kidnap_recover_max_s", s["kidnap_max_recover_s"], "s", "target <= 30 s")
     tr = res.tracking
@@ -38,8 +50,12 @@ def report(res: SimEvalResult) -> None:
         record(f"{p}.tracking_rms_cm", 100 * tr.rms_m, "cm", ref)
         record(f"{p}.tracking_rms_deg", tr.rms_deg, "deg", "target <= 2 deg")
         record(f"{p}.tracking_max_cm", 100 * tr.max_m, "cm", "global success tolerance 20 cm")
-        record(f"{p}.tracking_rms_cm_best_lag", 100 * tr.rms_m_best_lag, "cm",
-               f"tracking_rms_cm, truth {tr.best_lag_ms:+d} ms off the pose stamps")  # fmt: skip
+        record(
+            f"{p}.tracking_rms_cm_best_lag",
+            100 * tr.rms_m_best_lag,
+            "cm",
+            f"tracking_rms_cm, truth {tr.best_lag_ms:+d} ms off the pose stamps",
+        )
     record(f"{p}.wall_s", res.wall_s, "s", "under ~15 min for 20 starts")
 
 

@@ -215,16 +215,31 @@ def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
     store = None
     try:
         router.wait_for("router listening")
-        store = Proc([PY, "-m", "services.map_store", "serve", "--map",
-                      str(DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"),
-                      "--state", str(tmp / "rt-state"), "--connect", ep], tmp / "store.log")  # fmt: skip
+        store = Proc(
+            [
+                PY,
+                "-m",
+                "services.map_store",
+                "serve",
+                "--map",
+                str(DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"),
+                "--state",
+                str(tmp / "rt-state"),
+                "--connect",
+                ep,
+            ],
+            tmp / "store.log",
+        )
         store.wait_for("serving")
         bus = open_bus(ep)
         lat = []
         for i in range(n + 10):
             x, y = 20.0 + (i % 20) * 0.7, 20.0 + (i // 20) * 0.7
-            patch = {"robot": "bench", "reason": "bench",
-                     "polygon": [[x, y], [x + 0.3, y], [x + 0.3, y + 0.3], [x, y + 0.3]]}  # fmt: skip
+            patch = {
+                "robot": "bench",
+                "reason": "bench",
+                "polygon": [[x, y], [x + 0.3, y], [x + 0.3, y + 0.3], [x, y + 0.3]],
+            }
             t0 = time.perf_counter()
             (r,) = bus.get("kinbot/site/lab/map/patch", "PatchReply", patch, "MapPatch", 5.0)
             if i >= 10 and r.msg is not None and r.msg["ok"]:

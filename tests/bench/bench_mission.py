@@ -67,12 +67,25 @@ def obstacle_response(trials: int) -> None:
             "motor_mismatch_std=0",
         ]
         procs += [
-            Proc([PY, "-m", "services.sim", "run", "--world", str(_world(tmp)), *bus_flags, *exact,
-                  "--set", f"link_path={tmp / 'uart'}"], tmp / "sim.log"),
+            Proc(
+                [
+                    PY,
+                    "-m",
+                    "services.sim",
+                    "run",
+                    "--world",
+                    str(_world(tmp)),
+                    *bus_flags,
+                    *exact,
+                    "--set",
+                    f"link_path={tmp / 'uart'}",
+                ],
+                tmp / "sim.log",
+            ),
             Proc([PY, "-m", "services.depth_capture", *bus_flags], tmp / "dc.log"),
             Proc([PY, "-m", "services.motor_gateway", *bus_flags], tmp / "gw.log"),
             Proc([PY, "-m", "services.obstacle_watch", *bus_flags], tmp / "ow.log"),
-        ]  # fmt: skip
+        ]
         bus = open_bus(ep)
         lock = threading.Lock()
         truth: list[tuple[int, float, float]] = []
@@ -83,10 +96,21 @@ def obstacle_response(trials: int) -> None:
         def on_truth(m: dict, _k: str) -> None:
             with lock:
                 truth.append((m["stamp_ns"], m["x"], m["y"]))
-            bus.publish("kinbot/r1/pose", "PoseEstimate", {
-                "stamp_ns": m["stamp_ns"], "x": m["x"], "y": m["y"], "theta": m["theta"],
-                "cov": [1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-4], "converged": True,
-                "confidence": 1.0, "particles": 0, "mode": "tracking"})  # fmt: skip
+            bus.publish(
+                "kinbot/r1/pose",
+                "PoseEstimate",
+                {
+                    "stamp_ns": m["stamp_ns"],
+                    "x": m["x"],
+                    "y": m["y"],
+                    "theta": m["theta"],
+                    "cov": [1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-4],
+                    "converged": True,
+                    "confidence": 1.0,
+                    "particles": 0,
+                    "mode": "tracking",
+                },
+            )
 
         def on_event(m: dict, _k: str) -> None:
             with lock:
@@ -115,10 +139,21 @@ def obstacle_response(trials: int) -> None:
                     {"op": "teleport", "x": 1.0, "y": 0.8, "theta": 0.0},
                 )
                 time.sleep(0.3)
-                bus.publish("kinbot/r1/path", "Path", {
-                    "stamp_ns": time.time_ns(), "goal_id": f"t{trial}", "status": "OK", "message": "",
-                    "waypoints": [[1.0, 0.8], [5.0, 0.8]], "raw_length_m": 4.0, "length_m": 4.0,
-                    "map_version": 0, "time_ms": 0.0})  # fmt: skip
+                bus.publish(
+                    "kinbot/r1/path",
+                    "Path",
+                    {
+                        "stamp_ns": time.time_ns(),
+                        "goal_id": f"t{trial}",
+                        "status": "OK",
+                        "message": "",
+                        "waypoints": [[1.0, 0.8], [5.0, 0.8]],
+                        "raw_length_m": 4.0,
+                        "length_m": 4.0,
+                        "map_version": 0,
+                        "time_ms": 0.0,
+                    },
+                )
                 time.sleep(0.2)
                 with lock:
                     events.clear()
@@ -162,13 +197,25 @@ def obstacle_response(trials: int) -> None:
     period_ms = 1000 / 30
     record("obstacle: trials measured", n, "trials", f"of {trials}")
     if n:
-        record("obstacle: first frame -> pause on the bus p50", float(np.percentile(to_pause, 50)), "ms",
-               f"floor one frame {period_ms:.0f} ms; seed 500-1000 ms (table 4-3)")  # fmt: skip
-        record("obstacle: first frame -> pause on the bus p95", float(np.percentile(to_pause, 95)), "ms",
-               "target p95 <= 60 ms (to the motor command)")  # fmt: skip
+        record(
+            "obstacle: first frame -> pause on the bus p50",
+            float(np.percentile(to_pause, 50)),
+            "ms",
+            f"floor one frame {period_ms:.0f} ms; seed 500-1000 ms (table 4-3)",
+        )
+        record(
+            "obstacle: first frame -> pause on the bus p95",
+            float(np.percentile(to_pause, 95)),
+            "ms",
+            "target p95 <= 60 ms (to the motor command)",
+        )
     if to_rest:
-        record("obstacle: first frame -> robot at rest p50", float(np.percentile(to_rest, 50)), "ms",
-               "includes the serial pause (~7 ms) and braking (~180 ms)")  # fmt: skip
+        record(
+            "obstacle: first frame -> robot at rest p50",
+            float(np.percentile(to_rest, 50)),
+            "ms",
+            "includes the serial pause (~7 ms) and braking (~180 ms)",
+        )
         record(
             "obstacle: first frame -> robot at rest p95",
             float(np.percentile(to_rest, 95)),
@@ -206,11 +253,19 @@ def missions(n: int) -> bool:
         "%",
         f"{len(times)} of {n} arrived, target 100 %",
     )
-    record("mission: start to every node ready (median)", statistics.median(ready), "s",
-           f"max {max(ready):.1f} s over {n} runs")  # fmt: skip
+    record(
+        "mission: start to every node ready (median)",
+        statistics.median(ready),
+        "s",
+        f"max {max(ready):.1f} s over {n} runs",
+    )
     if times:
-        record("mission: time to goal (median)", statistics.median(times), "s",
-               f"path length / cruise speed ({CRUISE_MPS} m/s) x {statistics.median(ratio):.2f}")  # fmt: skip
+        record(
+            "mission: time to goal (median)",
+            statistics.median(times),
+            "s",
+            f"path length / cruise speed ({CRUISE_MPS} m/s) x {statistics.median(ratio):.2f}",
+        )
         record(
             "mission: final goal error (median)",
             statistics.median(errs) * 100,
@@ -235,8 +290,18 @@ def make_up_ready(runs: int) -> bool:
         with tempfile.TemporaryDirectory() as d:
             tmp = Path(d)
             hog = Proc([PY, "-c", "while True: pass"], tmp / "hog.log") if busy else None
-            up = Proc([PY, "-m", "services.launch", "--router", f"tcp/127.0.0.1:{free_port()}",
-                       "--runs", str(tmp)], tmp / "up.log")  # fmt: skip
+            up = Proc(
+                [
+                    PY,
+                    "-m",
+                    "services.launch",
+                    "--router",
+                    f"tcp/127.0.0.1:{free_port()}",
+                    "--runs",
+                    str(tmp),
+                ],
+                tmp / "up.log",
+            )
             try:
                 up.wait_for("every node ready after", 300)
                 line = next(x for x in up.output().splitlines() if "every node ready after" in x)

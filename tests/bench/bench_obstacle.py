@@ -74,9 +74,13 @@ def time_frames(width: int, repeats: int = 12) -> None:
     record(
         f"{tag} per frame median", float(np.median(t)), "ms", f"target <= {TARGET_MS[width]:g} ms"
     )
-    record(f"{tag} per frame p95", float(np.percentile(t, 95)), "ms",
-           f"target <= {TARGET_MS[width]:g} ms; {np.mean(npts):.0f} band points/frame, "
-           f"{blocked}/{len(t)} frames blocked")  # fmt: skip
+    record(
+        f"{tag} per frame p95",
+        float(np.percentile(t, 95)),
+        "ms",
+        f"target <= {TARGET_MS[width]:g} ms; {np.mean(npts):.0f} band points/frame, "
+        f"{blocked}/{len(t)} frames blocked",
+    )
     # same-run baseline: the plain float pipeline for the points alone
     params = WatchParams()
     zmax = params.robot_height_m + params.height_margin_m
@@ -129,8 +133,11 @@ def turning_points() -> None:
             t0 = time.perf_counter()
             w.on_frame(frame, 0.01 * i)
             t.append((time.perf_counter() - t0) * 1e3)
-        ref = {3: "seed 3 turns, 3 m: 500 ms", 6: "seed 6 turns, 3 m: 800 ms",
-               8: "seed 8 turns, 5 m: 1000 ms"}[turns]  # fmt: skip
+        ref = {
+            3: "seed 3 turns, 3 m: 500 ms",
+            6: "seed 6 turns, 3 m: 800 ms",
+            8: "seed 8 turns, 5 m: 1000 ms",
+        }[turns]
         record(
             f"obstacle 640x480 {turns} turning points median",
             float(np.median(t)),
@@ -146,20 +153,35 @@ def service_response(n: int = 12) -> None:
         watch = None
         try:
             router.wait_for("router listening")
-            watch = Proc([PY, "-m", "services.obstacle_watch", *bus_args(endpoint)],
-                         Path(tmp) / "watch.log")  # fmt: skip
+            watch = Proc(
+                [PY, "-m", "services.obstacle_watch", *bus_args(endpoint)], Path(tmp) / "watch.log"
+            )
             watch.wait_for("watching kinbot/r1/depth", 30)
             bus = open_bus(endpoint)
             got = threading.Event()
-            bus.subscribe("kinbot/r1/motor/cmd", "MotionCommand",
-                          lambda m, _k: got.set() if m["kind"] == "pause" else None)  # fmt: skip
+            bus.subscribe(
+                "kinbot/r1/motor/cmd",
+                "MotionCommand",
+                lambda m, _k: got.set() if m["kind"] == "pause" else None,
+            )
             clear = box_frame([])
             near = box_frame([((0.7, -0.2, 0.0), (1.0, 0.2, 0.5))])
 
             def context() -> None:
-                bus.publish("kinbot/r1/odom", "Odometry", {
-                    "stamp_ns": time.time_ns(), "seq": 0, "x": 0.0, "y": 0.0, "theta": 0.0,
-                    "left_m": 0.0, "right_m": 0.0, "moving": True})  # fmt: skip
+                bus.publish(
+                    "kinbot/r1/odom",
+                    "Odometry",
+                    {
+                        "stamp_ns": time.time_ns(),
+                        "seq": 0,
+                        "x": 0.0,
+                        "y": 0.0,
+                        "theta": 0.0,
+                        "left_m": 0.0,
+                        "right_m": 0.0,
+                        "moving": True,
+                    },
+                )
 
             lat: list[float] = []
             deadline = time.monotonic() + 60

@@ -164,8 +164,23 @@ def bench_publish_rate(duration_s: float) -> None:
         procs = [Proc([PY, "-m", "common.router", "--listen", ep], tmp / "router.log")]
         try:
             procs[0].wait_for("router listening")
-            procs.append(Proc([PY, "-m", "services.sim", "run", "--connect", ep, "--set", "camera_width=320",
-                               "--set", f"link_path={tmp / 'uart'}"], tmp / "sim.log"))  # fmt: skip
+            procs.append(
+                Proc(
+                    [
+                        PY,
+                        "-m",
+                        "services.sim",
+                        "run",
+                        "--connect",
+                        ep,
+                        "--set",
+                        "camera_width=320",
+                        "--set",
+                        f"link_path={tmp / 'uart'}",
+                    ],
+                    tmp / "sim.log",
+                )
+            )
             procs.append(
                 Proc([PY, "-m", "services.depth_capture", "--connect", ep], tmp / "dc.log")
             )

@@ -78,8 +78,11 @@ def test_500M_points_in_1KB_is_refused_from_the_header_by_the_command(tmp_path):
     assert scan.stat().st_size < 1024
     r = subprocess.run(
         [PY, "-m", "services.map_store", "build", str(scan), "--out", str(tmp_path / "m")],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 2, r.stderr
     assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr, r.stderr
     assert "declares 500000000 points" in r.stderr
@@ -102,8 +105,10 @@ def test_serve_refuses_a_map_declaring_1e10_cells_with_one_line(router, tmp_path
     folder = tmp_path / "map"
     shutil.copytree(BROKEN / "pgm" / "huge_declared", folder)
     before = tree_digest(folder)
-    p = Proc([PY, "-m", "services.map_store", "serve", "--map", str(folder), *bus_args(router)],
-             tmp_path / "serve.log")  # fmt: skip
+    p = Proc(
+        [PY, "-m", "services.map_store", "serve", "--map", str(folder), *bus_args(router)],
+        tmp_path / "serve.log",
+    )
     try:
         assert p.p.wait(60) == 2, p.output()
     finally:
@@ -124,10 +129,20 @@ def test_broken_world_file_names_the_file_and_the_field(name):
 
 def test_simulator_command_refuses_a_broken_world_with_exit_2():
     r = subprocess.run(
-        [PY, "-m", "services.sim", "render", str(BROKEN / "yaml" / "world_nan.yaml"),
-         "--out", "/nonexistent/f.png"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            PY,
+            "-m",
+            "services.sim",
+            "render",
+            str(BROKEN / "yaml" / "world_nan.yaml"),
+            "--out",
+            "/nonexistent/f.png",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "world_nan.yaml:3: floor.outline[2][0]" in r.stderr
 
@@ -143,10 +158,25 @@ def test_broken_parameter_file_names_the_file_and_the_field(name):
 def test_service_refuses_a_broken_parameter_file_with_exit_2(tmp_path):
     params = BROKEN / "yaml" / "params_out_of_range.yaml"
     r = subprocess.run(
-        [PY, "-m", "services.map_store", "serve", "--map", str(WILLOW), "--state",
-         str(tmp_path / "state"), "--params", str(params), "--connect", "tcp/127.0.0.1:1"],
-        cwd=ROOT, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+        [
+            PY,
+            "-m",
+            "services.map_store",
+            "serve",
+            "--map",
+            str(WILLOW),
+            "--state",
+            str(tmp_path / "state"),
+            "--params",
+            str(params),
+            "--connect",
+            "tcp/127.0.0.1:1",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 2, r.stderr
     out = (r.stdout + r.stderr).strip().splitlines()
     assert len(out) == 1 and "snapshot_every = -5 is out of range" in out[0], out

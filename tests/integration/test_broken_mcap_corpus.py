@@ -29,8 +29,14 @@ DAMAGED = {  # file -> (messages read, what the note says)
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([PY, "-m", "services.recorder", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600, start_new_session=True)  # fmt: skip
+    return subprocess.run(
+        [PY, "-m", "services.recorder", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        start_new_session=True,
+    )
 
 
 def _lines(text: str) -> list[str]:
@@ -53,9 +59,12 @@ def test_a_file_with_nothing_readable_is_refused_in_one_line(name, tmp_path):
     path = CORPUS / name
     before = path.read_bytes()
     out = tmp_path / "out.mcap"
-    for args in (("info", str(path)), ("info", "--verify", str(path)),
-                 ("replay", str(path), "--connect", "tcp/127.0.0.1:1"),
-                 ("recover", str(path), str(out))):  # fmt: skip
+    for args in (
+        ("info", str(path)),
+        ("info", "--verify", str(path)),
+        ("replay", str(path), "--connect", "tcp/127.0.0.1:1"),
+        ("recover", str(path), str(out)),
+    ):
         p = run(*args)
         assert p.returncode == 2, (args, p.stderr)
         assert _lines(p.stderr) == [f"error: {path}: {REFUSED[name]}"], (args, p.stderr)
@@ -101,8 +110,9 @@ def test_recover_never_replaces_an_existing_file(tmp_path):
 def _replay(router: str, path: Path) -> tuple[subprocess.CompletedProcess[str], list[str]]:
     heard = Heard(router, "kinbot/r9/**")
     try:
-        rp = run("replay", str(path), "--rate", "20", "--remap", "kinbot/r1=kinbot/r9",
-                 *bus_args(router))  # fmt: skip
+        rp = run(
+            "replay", str(path), "--rate", "20", "--remap", "kinbot/r1=kinbot/r9", *bus_args(router)
+        )
         sent = (
             int(rp.stderr.rsplit("replayed ", 1)[-1].split()[0]) if "replayed " in rp.stderr else -1
         )

@@ -60,8 +60,14 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, list[int
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([PY, "-m", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=600, start_new_session=True)  # fmt: skip
+    return subprocess.run(
+        [PY, "-m", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        start_new_session=True,
+    )
 
 
 def cut(site, tmp_path: Path, where: str) -> tuple[Path, int]:
@@ -104,8 +110,13 @@ def killed_writer(site, tmp_path: Path) -> tuple[Path, int]:
     recs = site[3]
     n = (len(recs) // 2 // EVERY) * EVERY + 5  # the last 5 messages are only in its memory
     out = tmp_path / "killed.mcap"
-    p = subprocess.Popen([PY, "-c", KILL_CHILD, str(out), str(n)], cwd=ROOT,
-                         stdout=subprocess.PIPE, text=True, start_new_session=True)  # fmt: skip
+    p = subprocess.Popen(
+        [PY, "-c", KILL_CHILD, str(out), str(n)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         assert p.stdout is not None and p.stdout.readline() == "written\n"
     finally:
@@ -143,8 +154,17 @@ def test_every_reader_reads_a_broken_file_up_to_its_last_complete_chunk(site, br
     assert [m for _, m in rec.goal] == [m for k, m, _ in prefix if k == "kinbot/r7/goal"]
     assert len(rec.notes) == 1 and f"{path}: unfinished" in rec.notes[0], rec.notes
 
-    ev = run("evaluation.localiser", "evaluate", "--map", str(map_yaml), "--log", str(path),
-             "--robot", "r7", "--json")  # fmt: skip
+    ev = run(
+        "evaluation.localiser",
+        "evaluate",
+        "--map",
+        str(map_yaml),
+        "--log",
+        str(path),
+        "--robot",
+        "r7",
+        "--json",
+    )
     _clean(ev)
     assert ev.returncode == 0, ev.stderr
     assert ev.stderr.count("unfinished") == 1, ev.stderr
@@ -165,8 +185,16 @@ def test_replay_of_a_cut_file_puts_the_complete_chunks_on_the_bus(site, router, 
     recs = site[3]
     heard = Heard(router, "kinbot/r9/**")
     try:
-        rp = run("services.recorder", "replay", str(path), "--rate", "20",
-                 "--remap", "kinbot/r7=kinbot/r9", *bus_args(router))  # fmt: skip
+        rp = run(
+            "services.recorder",
+            "replay",
+            str(path),
+            "--rate",
+            "20",
+            "--remap",
+            "kinbot/r7=kinbot/r9",
+            *bus_args(router),
+        )
         _clean(rp)
         assert rp.returncode == 0, rp.stderr
         assert f"replayed {n} messages" in rp.stderr and rp.stderr.count("unfinished") == 1

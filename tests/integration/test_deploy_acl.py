@@ -69,12 +69,36 @@ def split(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Split]:
     robot, lan, off = (f"tcp/127.0.0.1:{free_port()}" for _ in range(3))
     started: list[Proc] = []
     try:
-        r = Proc([PY, "-m", "common.router", "--config", str(DEPLOY_ZENOH / "robot.json5"),
-                  "--listen", robot, "--listen", lan], logs / "robot.log")  # fmt: skip
+        r = Proc(
+            [
+                PY,
+                "-m",
+                "common.router",
+                "--config",
+                str(DEPLOY_ZENOH / "robot.json5"),
+                "--listen",
+                robot,
+                "--listen",
+                lan,
+            ],
+            logs / "robot.log",
+        )
         started.append(r)
         r.wait_for("router listening", 20)
-        o = Proc([PY, "-m", "common.router", "--config", str(DEPLOY_ZENOH / "offboard.json5"),
-                  "--listen", off, "--connect", lan], logs / "offboard.log")  # fmt: skip
+        o = Proc(
+            [
+                PY,
+                "-m",
+                "common.router",
+                "--config",
+                str(DEPLOY_ZENOH / "offboard.json5"),
+                "--listen",
+                off,
+                "--connect",
+                lan,
+            ],
+            logs / "offboard.log",
+        )
         started.append(o)
         o.wait_for("router listening", 20)
         yield Split(robot, lan, off)
@@ -160,16 +184,20 @@ def test_every_zenoh_config_opens(split: Split, router: str) -> None:
             targets = [router]
         else:
             password = json.loads(conf.get_json("transport/auth/usrpwd/password"))
-            targets = [ep for ep, users in ((split.robot, robot_users), (split.offboard, offboard_users))
-                       if users.get(user) == password]  # fmt: skip
+            targets = [
+                ep
+                for ep, users in ((split.robot, robot_users), (split.offboard, offboard_users))
+                if users.get(user) == password
+            ]
             assert targets, f"{f}: {user}'s password is in no dictionary"
         for ep in targets:
             conf.insert_json5("connect/endpoints", json.dumps([ep]))
             zenoh.open(conf).close()
 
 
-@pytest.mark.parametrize("name, users", [("robot.json5", ROBOT_USERS),
-                                         ("offboard.json5", OFFBOARD_USERS)])  # fmt: skip
+@pytest.mark.parametrize(
+    "name, users", [("robot.json5", ROBOT_USERS), ("offboard.json5", OFFBOARD_USERS)]
+)
 def test_every_user_has_exactly_one_acl_subject(name: str, users: Path) -> None:
     # a user in no subject could do nothing (default deny); in two, it would get the union
     conf = zenoh.Config.from_file(str(DEPLOY_ZENOH / name))
@@ -193,8 +221,12 @@ def test_refuses_unknown_users_and_wrong_passwords(
         with pytest.raises(BusError):
             logins("operator", ep, GIVE_UP, "transport/auth/usrpwd/user:intruder")
         # the documented --cfg scheme logs in from the plain client config
-        logins(None, ep, "transport/auth/usrpwd/user:operator",
-               "transport/auth/usrpwd/password:demo-operator-not-secret")  # fmt: skip
+        logins(
+            None,
+            ep,
+            "transport/auth/usrpwd/user:operator",
+            "transport/auth/usrpwd/password:demo-operator-not-secret",
+        )
     with pytest.raises(BusError):
         logins("navigator", split.robot, GIVE_UP)  # an offboard user is not known to the robot
 
@@ -202,9 +234,13 @@ def test_refuses_unknown_users_and_wrong_passwords(
 def test_robot_router_refuses_offboard_router_with_wrong_password(split: Split) -> None:
     # the offboard router's own login (offboard.json5), opened as a client so a refusal is an error
     def offboard_login(*cfg: str) -> Bus:
-        ns = argparse.Namespace(config=DEPLOY_ZENOH / "offboard.json5", connect=[split.robot_lan],
-                                listen=None, robot="r1",
-                                cfg=['mode:"client"', "listen/endpoints:[]", *cfg])  # fmt: skip
+        ns = argparse.Namespace(
+            config=DEPLOY_ZENOH / "offboard.json5",
+            connect=[split.robot_lan],
+            listen=None,
+            robot="r1",
+            cfg=['mode:"client"', "listen/endpoints:[]", *cfg],
+        )
         return Bus(ZenohTransport(zenoh_config(ns)))
 
     offboard_login().close()
@@ -223,28 +259,65 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
     tools = logins("tools", split.offboard)
 
     depth = np.random.default_rng(9).integers(0, 6000, (240, 320), dtype=np.uint16)
-    frame = {"stamp_ns": time.time_ns(), "seq": 4, "frame_id": "kinect", "width": 320,
-             "height": 240, "fx": 262.5, "fy": 262.5, "cx": 160.0, "cy": 120.0, "depth_mm": depth,
-             "min_range_m": 0.5, "max_range_m": 5.5,
-             "mount": {"height_m": 0.25, "forward_m": 0.1, "pitch_rad": 0.0}}  # fmt: skip
+    frame = {
+        "stamp_ns": time.time_ns(),
+        "seq": 4,
+        "frame_id": "kinect",
+        "width": 320,
+        "height": 240,
+        "fx": 262.5,
+        "fy": 262.5,
+        "cx": 160.0,
+        "cy": 120.0,
+        "depth_mm": depth,
+        "min_range_m": 0.5,
+        "max_range_m": 5.5,
+        "mount": {"height_m": 0.25, "forward_m": 0.1, "pitch_rad": 0.0},
+    }
     frames: list[dict[str, Any]] = []
     localiser.subscribe("kinbot/r1/depth", "DepthFrame", lambda m, _k: frames.append(m))
-    odom = {"stamp_ns": time.time_ns(), "seq": 11, "x": 1.0, "y": 2.0, "theta": 0.5,
-            "left_m": 3.0, "right_m": 3.1, "moving": True}  # fmt: skip
+    odom = {
+        "stamp_ns": time.time_ns(),
+        "seq": 11,
+        "x": 1.0,
+        "y": 2.0,
+        "theta": 0.5,
+        "left_m": 3.0,
+        "right_m": 3.1,
+        "moving": True,
+    }
     assert arrives(depth_capture, localiser, "kinbot/r1/depth", "DepthFrame", frame, "seq")
     # arrives() watched its own subscriber; this one's callback may run a moment later
     assert wait_until(lambda: bool(frames), timeout_s=5.0)
     assert np.array_equal(frames[0]["depth_mm"], depth)
     assert arrives(motor_gateway, localiser, "kinbot/r1/odom", "Odometry", odom, "seq")
 
-    pose = {"stamp_ns": time.time_ns(), "x": 1.0, "y": 2.0, "theta": 0.5, "cov": [0.0] * 9,
-            "converged": True, "confidence": 0.9, "particles": 500, "mode": "tracking"}  # fmt: skip
+    pose = {
+        "stamp_ns": time.time_ns(),
+        "x": 1.0,
+        "y": 2.0,
+        "theta": 0.5,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 500,
+        "mode": "tracking",
+    }
     assert arrives(localiser, obstacle_watch, "kinbot/r1/pose", "PoseEstimate", pose, "particles")
 
     # a robot service's stats queryable and liveliness token, seen from the offboard PC
-    stats = {"stamp_ns": time.time_ns(), "service": "motor_gateway", "robot": "r1",
-             "uptime_s": 1.0, "messages_in": 3, "messages_out": 2, "rejected": 0, "errors": 0,
-             "rejected_by_reason": {}, "last_latency_ms": 0.5}  # fmt: skip
+    stats = {
+        "stamp_ns": time.time_ns(),
+        "service": "motor_gateway",
+        "robot": "r1",
+        "uptime_s": 1.0,
+        "messages_in": 3,
+        "messages_out": 2,
+        "rejected": 0,
+        "errors": 0,
+        "rejected_by_reason": {},
+        "last_latency_ms": 0.5,
+    }
     motor_gateway.queryable("kinbot/r1/motor_gateway/stats", "Stats", lambda _r, _k, _p: stats)
     token = motor_gateway.token("kinbot/r1/health/motor_gateway")
     _marker(motor_gateway, tools)  # the queryable's declaration has crossed the link

@@ -27,9 +27,24 @@ def test_tum_driver_publishes_frames_in_metres_and_scans(router, bus, procs):
     probe = open_bus(router)
     sync(probe, bus)
     probe.close()
-    p = procs(PY, "-m", "services.depth_capture", *bus_args(router), "--set", "driver=tum",
-              "--set", f"folder={TUM}", "--set", "fx=520.9", "--set", "fy=521.0",
-              "--set", "cx=325.1", "--set", "cy=249.7")  # fmt: skip
+    p = procs(
+        PY,
+        "-m",
+        "services.depth_capture",
+        *bus_args(router),
+        "--set",
+        "driver=tum",
+        "--set",
+        f"folder={TUM}",
+        "--set",
+        "fx=520.9",
+        "--set",
+        "fy=521.0",
+        "--set",
+        "cx=325.1",
+        "--set",
+        "cy=249.7",
+    )
     assert wait_until(lambda: len(frames) >= 2 and len(scans) >= 2, 30), p.output()
     for i, f in enumerate(frames[:2], start=1):
         png = cv2.imread(str(TUM / f"{i}_depth.png"), cv2.IMREAD_UNCHANGED)
@@ -47,12 +62,25 @@ def test_sim_driver_republishes_and_counts_gaps(router, bus, procs):
     import time
 
     time.sleep(0.3)
-    ex = {"stamp_ns": 1, "frame_id": "cam", "width": 64, "height": 48, "fx": 52.5, "fy": 52.5,
-          "cx": 31.5, "cy": 23.5, "min_range_m": 0.5, "max_range_m": 5.5,
-          "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+    ex = {
+        "stamp_ns": 1,
+        "frame_id": "cam",
+        "width": 64,
+        "height": 48,
+        "fx": 52.5,
+        "fy": 52.5,
+        "cx": 31.5,
+        "cy": 23.5,
+        "min_range_m": 0.5,
+        "max_range_m": 5.5,
+        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
+    }
     for seq in [0, 1, 2, 5, 6]:  # 3 and 4 never arrive
-        bus.publish("kinbot/sim/r1/depth", "DepthFrame",
-                    dict(ex, seq=seq, depth_mm=np.full((48, 64), 1500, np.uint16)))  # fmt: skip
+        bus.publish(
+            "kinbot/sim/r1/depth",
+            "DepthFrame",
+            dict(ex, seq=seq, depth_mm=np.full((48, 64), 1500, np.uint16)),
+        )
         time.sleep(0.05)
     assert wait_until(lambda: len(frames) == 5)
     assert [f["seq"] for f in frames] == [0, 1, 2, 5, 6]
@@ -61,8 +89,16 @@ def test_sim_driver_republishes_and_counts_gaps(router, bus, procs):
 
 
 def test_missing_folder_is_a_clear_error(router, procs, tmp_path):
-    p = procs(PY, "-m", "services.depth_capture", *bus_args(router), "--set", "driver=tum",
-              "--set", f"folder={tmp_path / 'nope'}")  # fmt: skip
+    p = procs(
+        PY,
+        "-m",
+        "services.depth_capture",
+        *bus_args(router),
+        "--set",
+        "driver=tum",
+        "--set",
+        f"folder={tmp_path / 'nope'}",
+    )
     assert p.p.wait(30) == 2
     assert "no such folder" in p.output()
 
@@ -73,8 +109,7 @@ def test_sim_driver_health_follows_the_frames(router, bus, procs):
     import time
 
     health = "kinbot/r1/health/depth_capture"
-    p = procs(PY, "-m", "services.depth_capture", *bus_args(router),
-              "--set", "stale_after_s=0.5")  # fmt: skip
+    p = procs(PY, "-m", "services.depth_capture", *bus_args(router), "--set", "stale_after_s=0.5")
 
     def stats():
         replies = bus.get("kinbot/r1/depth_capture/stats", "Stats", timeout_s=2.0)
@@ -84,15 +119,28 @@ def test_sim_driver_health_follows_the_frames(router, bus, procs):
     assert wait_until(lambda: (s := stats()) is not None and s["waiting_for"] == first, 60)
     assert not stats()["ready"]
     assert bus.alive(health) == []
-    ex = {"stamp_ns": 1, "frame_id": "cam", "width": 64, "height": 48, "fx": 52.5, "fy": 52.5,
-          "cx": 31.5, "cy": 23.5, "min_range_m": 0.5, "max_range_m": 5.5,
-          "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+    ex = {
+        "stamp_ns": 1,
+        "frame_id": "cam",
+        "width": 64,
+        "height": 48,
+        "fx": 52.5,
+        "fy": 52.5,
+        "cx": 31.5,
+        "cy": 23.5,
+        "min_range_m": 0.5,
+        "max_range_m": 5.5,
+        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
+    }
     seq = [0]
 
     def frame() -> bool:
         seq[0] += 1
-        bus.publish("kinbot/sim/r1/depth", "DepthFrame",
-                    dict(ex, seq=seq[0], depth_mm=np.full((48, 64), 1500, np.uint16)))  # fmt: skip
+        bus.publish(
+            "kinbot/sim/r1/depth",
+            "DepthFrame",
+            dict(ex, seq=seq[0], depth_mm=np.full((48, 64), 1500, np.uint16)),
+        )
         return bus.alive(health, 0.2) == [health]
 
     assert wait_until(frame, 60, step_s=0.05), p.output()  # frames flowing: ready

@@ -23,8 +23,17 @@ pytestmark = pytest.mark.slow
 MUST_STOP = {"depth_capture", "obstacle_watch", "localiser", "navigator", "motor_gateway", "router"}
 # the navigator's pose timeout (1.5 s), its watch timeout (1.0 s) or a lost link, then braking
 STOP_WITHIN_S = 3.5
-KILLED = ["localiser", "planner", "map_store", "obstacle_watch", "navigator", "motor_gateway",
-          "recorder", "depth_capture", "router"]  # fmt: skip
+KILLED = [
+    "localiser",
+    "planner",
+    "map_store",
+    "obstacle_watch",
+    "navigator",
+    "motor_gateway",
+    "recorder",
+    "depth_capture",
+    "router",
+]
 
 
 def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and_arrives(
@@ -32,9 +41,17 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
 ):
     # one kill every 2.5 s of driving, each once the node killed before it is ready again
     kills = [(1.5 + 2.5 * i, name) for i, name in enumerate(KILLED)]
-    spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
-                       world="worlds/default.yaml", goal=(10.5, 3.6), actors_at_x=None,
-                       timeout_s=240.0, kills=kills)  # fmt: skip
+    spec = MissionSpec(
+        map_dir=site_map,
+        scan_points=1_000_000,
+        out_dir=tmp_path,
+        quiet=True,
+        world="worlds/default.yaml",
+        goal=(10.5, 3.6),
+        actors_at_x=None,
+        timeout_s=240.0,
+        kills=kills,
+    )
     res = run_mission(spec)
     rec = load(res.recording)
     sc = score(rec)
@@ -59,9 +76,18 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
 def test_a_shuffled_start_with_one_core_busy_still_arrives(site_map, tmp_path):
     busy = Proc([sys.executable, "-c", "while True: pass"], tmp_path / "busy.log")
     try:
-        spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
-                           world="worlds/default.yaml", goal=(9.0, 0.8), actors_at_x=None,
-                           timeout_s=240.0, shuffle_seed=7, max_delay_s=10.0)  # fmt: skip
+        spec = MissionSpec(
+            map_dir=site_map,
+            scan_points=1_000_000,
+            out_dir=tmp_path,
+            quiet=True,
+            world="worlds/default.yaml",
+            goal=(9.0, 0.8),
+            actors_at_x=None,
+            timeout_s=240.0,
+            shuffle_seed=7,
+            max_delay_s=10.0,
+        )
         res = run_mission(spec)
     finally:
         busy.stop()

@@ -155,16 +155,23 @@ def rejected(f: Fuzzed, node: str) -> int:
 def report(f: Fuzzed) -> None:
     print("\nkey: sent per kind")
     for key, count in f.sent.items():
-        print(f"  {key}: " + ", ".join(f"{k} {v}" for k, v in count.items())
-              + f" ({f.took_s[key]:.1f} s)")  # fmt: skip
+        print(
+            f"  {key}: "
+            + ", ".join(f"{k} {v}" for k, v in count.items())
+            + f" ({f.took_s[key]:.1f} s)"
+        )
     print("node: refused (expected at least), by reason; errors")
     for n in f.before:
         a, b = f.after.get(n, {}), f.before[n]
-        reasons = {r: v - b.get("rejected_by_reason", {}).get(r, 0)
-                   for r, v in a.get("rejected_by_reason", {}).items()}  # fmt: skip
+        reasons = {
+            r: v - b.get("rejected_by_reason", {}).get(r, 0)
+            for r, v in a.get("rejected_by_reason", {}).items()
+        }
         errors = int(a.get("errors", 0)) - int(b.get("errors", 0))
-        print(f"  {n}: {rejected(f, n)} ({f.expected.get(n, 0)}) {reasons}; errors {errors} "
-              f"{a.get('errors_by_kind', '')}")  # fmt: skip
+        print(
+            f"  {n}: {rejected(f, n)} ({f.expected.get(n, 0)}) {reasons}; errors {errors} "
+            f"{a.get('errors_by_kind', '')}"
+        )
 
 
 def test_every_node_survives_the_fuzzing_and_counts_what_it_refused(fuzzed):
@@ -211,23 +218,35 @@ def test_after_the_fuzzing_a_normal_message_of_each_key_still_does_its_job(fuzze
     truth = Latest(bus, f"kinbot/sim/{robot}/truth", "Truth")
     pose = Latest(bus, f"kinbot/{robot}/pose", "PoseEstimate")
     motor = Latest(bus, f"kinbot/{robot}/motor/state", "MotorState")
-    flows = {k: Latest(bus, f"kinbot/{robot}/{k}", s) for k, s in
-             [("odom", "Odometry"), ("scan", "RangeScan"), ("depth", "DepthFrame"),
-              ("obstacle", "ObstacleEvent")]}  # fmt: skip
+    flows = {
+        k: Latest(bus, f"kinbot/{robot}/{k}", s)
+        for k, s in [
+            ("odom", "Odometry"),
+            ("scan", "RangeScan"),
+            ("depth", "DepthFrame"),
+            ("obstacle", "ObstacleEvent"),
+        ]
+    }
     assert wait_until(lambda: truth.msg is not None, 20)
 
     # motor/cmd: a stop drops the fuzzed motions queued; then a command reaches the gateway
     # (its state names the command)
     cmd_id = 4_000_000_000
     bus.publish(f"kinbot/{robot}/motor/cmd", "MotionCommand", {"id": cmd_id - 1, "kind": "stop"})
-    bus.publish(f"kinbot/{robot}/motor/cmd", "MotionCommand",
-                {"id": cmd_id, "kind": "forward", "magnitude": 2})  # fmt: skip
+    bus.publish(
+        f"kinbot/{robot}/motor/cmd",
+        "MotionCommand",
+        {"id": cmd_id, "kind": "forward", "magnitude": 2},
+    )
     assert wait_until(lambda: motor.where(lambda m: m["command_id"] == cmd_id), 20), motor.msg
 
     # sim control: a teleport puts the robot back at the start
     sx, sy, sth = f.to_map.apply(*START_WORLD)
-    bus.publish(f"kinbot/sim/{robot}/control", "SimControl",
-                {"op": "teleport", "x": sx, "y": sy, "theta": sth})  # fmt: skip
+    bus.publish(
+        f"kinbot/sim/{robot}/control",
+        "SimControl",
+        {"op": "teleport", "x": sx, "y": sy, "theta": sth},
+    )
     assert wait_until(
         lambda: (
             truth.msg is not None and math.hypot(truth.msg["x"] - sx, truth.msg["y"] - sy) < 0.05
@@ -238,8 +257,11 @@ def test_after_the_fuzzing_a_normal_message_of_each_key_still_does_its_job(fuzze
     # pose/global, then pose/hint: the localiser forgets, then takes the hint
     bus.publish(f"kinbot/{robot}/pose/global", "LocaliseGlobal", {"reason": "after fuzzing"})
     assert wait_until(lambda: pose.msg is not None and pose.msg["mode"] == "global", 20), pose.msg
-    bus.publish(f"kinbot/{robot}/pose/hint", "PoseHint",
-                {"x": sx, "y": sy, "theta": sth, "sigma_xy_m": 0.1, "sigma_theta_rad": 0.1})  # fmt: skip
+    bus.publish(
+        f"kinbot/{robot}/pose/hint",
+        "PoseHint",
+        {"x": sx, "y": sy, "theta": sth, "sigma_xy_m": 0.1, "sigma_theta_rad": 0.1},
+    )
 
     def near_start() -> bool:
         m = pose.msg
@@ -256,18 +278,30 @@ def test_after_the_fuzzing_a_normal_message_of_each_key_still_does_its_job(fuzze
     assert wait_until(lambda: pose.count > n_pose + 3, 20)
 
     # queryables: a patch reset, a map, a plan, and the latest states
-    (r,) = bus.get(f"kinbot/site/{site}/map/patch", "PatchReply",
-                   {"op": "reset", "robot": robot, "reason": "after fuzzing"}, "MapPatch",
-                   10.0)  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{site}/map/patch",
+        "PatchReply",
+        {"op": "reset", "robot": robot, "reason": "after fuzzing"},
+        "MapPatch",
+        10.0,
+    )
     assert r.msg is not None and r.msg["ok"], r
     (r,) = bus.get(f"kinbot/site/{site}/map", "Map", {"layers": ["occ"]}, "MapRequest", 10.0)
     assert r.msg is not None and r.msg["occ"].size > 0, r
     gx, gy, _ = f.to_map.apply(*GOAL_WORLD, 0.0)
-    (r,) = bus.get(f"kinbot/site/{site}/plan", "Path",
-                   {"start": [sx, sy], "goal": [gx, gy]}, "PlanRequest", 10.0)  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{site}/plan",
+        "Path",
+        {"start": [sx, sy], "goal": [gx, gy]},
+        "PlanRequest",
+        10.0,
+    )
     assert r.msg is not None and r.msg["status"] == "OK", r
-    for key, sch in [("motor/state", "MotorState"), ("pose", "PoseEstimate"),
-                     ("nav/state", "NavState")]:  # fmt: skip
+    for key, sch in [
+        ("motor/state", "MotorState"),
+        ("pose", "PoseEstimate"),
+        ("nav/state", "NavState"),
+    ]:
         replies = bus.get(f"kinbot/{robot}/{key}", sch, timeout_s=5.0)
         assert any(x.msg is not None for x in replies), (key, replies)
 
@@ -279,8 +313,12 @@ def test_after_the_fuzzing_the_robot_drives_to_a_goal_and_the_recording_holds_it
     gx, gy, _ = f.to_map.apply(*GOAL_WORLD, 0.0)
     bus.publish(f"kinbot/{robot}/goal", "Goal", {"x": gx, "y": gy, "id": "after-fuzz"})
     assert wait_until(lambda: path.where(lambda m: m["goal_id"] == "after-fuzz"), 30), path.msg
-    done = lambda: nav.where(lambda m: m["goal_id"] == "after-fuzz"  # noqa: E731
-                             and m["state"] in ("arrived", "failed"))  # fmt: skip
+
+    def done():
+        return nav.where(
+            lambda m: m["goal_id"] == "after-fuzz" and m["state"] in ("arrived", "failed")
+        )
+
     assert wait_until(done, 90, 0.2), nav.msg
     assert done()["state"] == "arrived", done()
     f.stack.close()  # the recording is finalised

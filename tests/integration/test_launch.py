@@ -18,9 +18,22 @@ pytestmark = pytest.mark.slow
 
 def test_make_up_starts_every_node_after_its_needs_and_stops_them_all_cleanly(site_map, tmp_path):
     runs = tmp_path / "runs"
-    up = Proc([PY, "-m", "services.launch", "--router", f"tcp/127.0.0.1:{free_port()}",
-               "--world", "worlds/default.yaml", "--map", str(site_map), "--runs", str(runs)],
-              tmp_path / "up.log")  # fmt: skip
+    up = Proc(
+        [
+            PY,
+            "-m",
+            "services.launch",
+            "--router",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--world",
+            "worlds/default.yaml",
+            "--map",
+            str(site_map),
+            "--runs",
+            str(runs),
+        ],
+        tmp_path / "up.log",
+    )
     try:
         up.wait_for("every node ready after", 300)
         up.signal(signal.SIGINT)
@@ -43,8 +56,9 @@ def test_make_up_starts_every_node_after_its_needs_and_stops_them_all_cleanly(si
         assert any(f"{node.name:>14} | stopped (0) in" in line for line in lines), node.name
     # stopped in reverse order: the navigator first, the recorder last before the router
     assert at(f"{'navigator':>14} | stopped") < at(f"{'motor_gateway':>14} | stopped")
-    assert at(f"{'recorder':>14} | stopped") > max(at(f"{n:>14} | stopped") for n in graph.nodes
-                                                  if n not in ("recorder", "router"))  # fmt: skip
+    assert at(f"{'recorder':>14} | stopped") > max(
+        at(f"{n:>14} | stopped") for n in graph.nodes if n not in ("recorder", "router")
+    )
     (recording,) = runs.glob("up-*.mcap")
     info = summarise(recording)
     assert not info["notes"], info["notes"]  # finalised: read from its summary

@@ -25,8 +25,13 @@ Record = tuple[str, dict[str, Any], int]  # key, message, log time
 
 
 def evaluate(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([PY, "-m", "evaluation.localiser", "evaluate", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    return subprocess.run(
+        [PY, "-m", "evaluation.localiser", "evaluate", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def write(path: Path, records: list[Record]) -> Path:

@@ -83,9 +83,16 @@ class Harness:
 
     def _map(self, req: Any, key: str, params: Any) -> dict[str, Any]:
         h, w = self.grid.shape
-        return {"stamp_ns": time.time_ns(), "site": SITE, "version": self.version,
-                "resolution_m": self.grid.resolution_m, "origin": list(self.grid.origin_xy_m),
-                "width": w, "height": h, "occ": self.grid.occ}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "site": SITE,
+            "version": self.version,
+            "resolution_m": self.grid.resolution_m,
+            "origin": list(self.grid.origin_xy_m),
+            "width": w,
+            "height": h,
+            "occ": self.grid.occ,
+        }
 
     def stats(self) -> dict[str, Any]:
         return self.ctx.extra_stats()
@@ -93,9 +100,17 @@ class Harness:
     def hint_at_start(self) -> None:
         """Once the map is loaded: a pose hint at START, 0.1 m / 0.08 rad spread."""
         assert wait_until(lambda: self.stats().get("map_version") == 1)
-        self.bus.publish(self.bus.key("pose/hint"), "PoseHint",
-                         {"x": START[0], "y": START[1], "theta": 0.0, "sigma_xy_m": 0.1,
-                          "sigma_theta_rad": 0.08})  # fmt: skip
+        self.bus.publish(
+            self.bus.key("pose/hint"),
+            "PoseHint",
+            {
+                "x": START[0],
+                "y": START[1],
+                "theta": 0.0,
+                "sigma_xy_m": 0.1,
+                "sigma_theta_rad": 0.08,
+            },
+        )
 
     def next_stamp(self) -> int:
         self.stamp += 100_000_000
@@ -129,8 +144,10 @@ class Harness:
 
 
 def error(pose: dict[str, Any], truth: np.ndarray) -> tuple[float, float]:
-    return (math.hypot(pose["x"] - truth[0], pose["y"] - truth[1]),
-            math.degrees(abs(float(wrap_angle(pose["theta"] - float(truth[2]))))))  # fmt: skip
+    return (
+        math.hypot(pose["x"] - truth[0], pose["y"] - truth[1]),
+        math.degrees(abs(float(wrap_angle(pose["theta"] - float(truth[2]))))),
+    )
 
 
 def test_hint_then_drive_through_an_odometry_reset():
@@ -139,9 +156,17 @@ def test_hint_then_drive_through_an_odometry_reset():
     world = World(grid, np.array(START), rng)
     with Harness(grid, blind_after_s=0.5) as h:
         assert wait_until(lambda: h.stats().get("map_version") == 1)
-        h.bus.publish(h.bus.key("pose/hint"), "PoseHint",
-                      {"x": START[0] + 0.1, "y": START[1] - 0.05, "theta": 0.05,
-                       "sigma_xy_m": 0.15, "sigma_theta_rad": 0.1})  # fmt: skip
+        h.bus.publish(
+            h.bus.key("pose/hint"),
+            "PoseHint",
+            {
+                "x": START[0] + 0.1,
+                "y": START[1] - 0.05,
+                "theta": 0.05,
+                "sigma_xy_m": 0.15,
+                "sigma_theta_rad": 0.1,
+            },
+        )
         assert wait_until(lambda: h.poses and h.poses[-1]["mode"] == "hint")
         assert h.poses[-1]["x"] == pytest.approx(START[0] + 0.1, abs=0.05)
         h.play(world.turn(math.radians(40)), world)
@@ -158,8 +183,11 @@ def test_hint_then_drive_through_an_odometry_reset():
         e_m, e_deg = error(final, world.truth)
         assert final["converged"] and e_m < 0.2 and e_deg < 5.0, (final, e_m, e_deg)
         # no pose across the reset jumped: each is near the truth of its stamp
-        errs = [error(p, h.truth_at[p["stamp_ns"]]) for p in h.poses[n_mid:]
-                if p["stamp_ns"] in h.truth_at]  # fmt: skip
+        errs = [
+            error(p, h.truth_at[p["stamp_ns"]])
+            for p in h.poses[n_mid:]
+            if p["stamp_ns"] in h.truth_at
+        ]
         assert len(errs) > 20 and max(e for e, _ in errs) < 0.2 and max(d for _, d in errs) < 5.0
         st = h.stats()
         assert st["odom_resets"] == 1 and st["hints"] == 1
@@ -210,8 +238,11 @@ def test_map_reload_keeps_the_estimate_and_uses_the_new_map():
         occ[iy + 60 : iy + 70, ix + 20 : ix + 30] = OCCUPIED
         h.grid = GridMap(occ, grid.resolution_m, grid.origin_xy_m)
         h.version = 2
-        h.bus.publish(f"kinbot/site/{SITE}/map/version", "MapVersion",
-                      {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "box"})  # fmt: skip
+        h.bus.publish(
+            f"kinbot/site/{SITE}/map/version",
+            "MapVersion",
+            {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "box"},
+        )
         assert wait_until(lambda: h.stats()["map_version"] == 2)
         h.play(world.drive(0.2), world)
         after = h.poses[-1]
@@ -220,8 +251,11 @@ def test_map_reload_keeps_the_estimate_and_uses_the_new_map():
         assert e_m < 0.2 and e_deg < 5.0
         assert h.stats()["map_reloads"] == 1
         # an announcement of a version already loaded changes nothing
-        h.bus.publish(f"kinbot/site/{SITE}/map/version", "MapVersion",
-                      {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "again"})  # fmt: skip
+        h.bus.publish(
+            f"kinbot/site/{SITE}/map/version",
+            "MapVersion",
+            {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "again"},
+        )
         time.sleep(0.3)
         assert h.stats()["map_reloads"] == 1
 

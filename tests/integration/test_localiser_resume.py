@@ -23,8 +23,18 @@ from tests.support import PY, bus_args, wait_until
 
 
 def localiser(procs, router: str, state_dir: Path, *extra: str):  # type: ignore[no-untyped-def]
-    p = procs(PY, "-m", "services.localiser", "serve", *bus_args(router), "--set", f"site={SITE}",
-              "--set", f"state_dir={state_dir}", *extra)  # fmt: skip
+    p = procs(
+        PY,
+        "-m",
+        "services.localiser",
+        "serve",
+        *bus_args(router),
+        "--set",
+        f"site={SITE}",
+        "--set",
+        f"state_dir={state_dir}",
+        *extra,
+    )
     p.wait_for("localising", 60)
     return p
 

@@ -31,8 +31,10 @@ def trajectory(grid: GridMap, seed: int) -> tuple[list[Step], list[Step]]:
     world = World(grid, random_start(grid, rng), rng)
     turn = [(o, s, world.truth.copy()) for o, s in world.turn(2 * math.pi)]
     bearing, free = world.freest_bearing()
-    drive = [(o, s, world.truth.copy())
-             for o, s in world.turn(float(wrap_angle(bearing - float(world.truth[2]))))]  # fmt: skip
+    drive = [
+        (o, s, world.truth.copy())
+        for o, s in world.turn(float(wrap_angle(bearing - float(world.truth[2]))))
+    ]
     drive += [(o, s, world.truth.copy()) for o, s in world.drive(max(0.5, min(1.5, free - 0.5)))]
     return turn, drive
 
@@ -51,9 +53,16 @@ class MapServer:
     ) -> dict[str, Any]:
         self.requests.append(req)
         h, w = self.grid.shape
-        return {"stamp_ns": time.time_ns(), "site": SITE, "version": self.version,
-                "resolution_m": self.grid.resolution_m, "origin": list(self.grid.origin_xy_m),
-                "width": w, "height": h, "occ": self.grid.occ}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "site": SITE,
+            "version": self.version,
+            "resolution_m": self.grid.resolution_m,
+            "origin": list(self.grid.origin_xy_m),
+            "width": w,
+            "height": h,
+            "occ": self.grid.occ,
+        }
 
 
 class Player:
@@ -97,8 +106,10 @@ class Poses:
 
 
 def error(pose: dict[str, Any], truth: np.ndarray) -> tuple[float, float]:
-    return (math.hypot(pose["x"] - truth[0], pose["y"] - truth[1]),
-            math.degrees(abs(float(wrap_angle(pose["theta"] - float(truth[2]))))))  # fmt: skip
+    return (
+        math.hypot(pose["x"] - truth[0], pose["y"] - truth[1]),
+        math.degrees(abs(float(wrap_angle(pose["theta"] - float(truth[2]))))),
+    )
 
 
 def stats(bus: Bus) -> dict[str, Any]:
@@ -159,8 +170,11 @@ def test_localiser_service_end_to_end(router, bus, procs):
 
     # a new map version: reloaded, the estimate kept
     store.version = 2
-    bus.publish(f"kinbot/site/{SITE}/map/version", "MapVersion",
-                {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "test"})  # fmt: skip
+    bus.publish(
+        f"kinbot/site/{SITE}/map/version",
+        "MapVersion",
+        {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "test"},
+    )
 
     def reloaded() -> bool:
         player.play([turn[-1]] * 10)  # standing still, data still arriving

@@ -14,8 +14,19 @@ BOX = [[20.0, 20.0], [20.6, 20.0], [20.6, 20.6], [20.0, 20.6]]
 
 
 def _serve(procs, router, state):
-    p = procs(PY, "-m", "services.map_store", "serve", "--map", str(WILLOW), "--state", str(state),
-              "--set", "site=willow", *bus_args(router))  # fmt: skip
+    p = procs(
+        PY,
+        "-m",
+        "services.map_store",
+        "serve",
+        "--map",
+        str(WILLOW),
+        "--state",
+        str(state),
+        "--set",
+        "site=willow",
+        *bus_args(router),
+    )
     p.wait_for("serving")
     return p
 
@@ -33,8 +44,13 @@ def _get_map(bus, radius=0.27):
 
 
 def _patch(bus, polygon, robot="r1"):
-    (r,) = bus.get("kinbot/site/willow/map/patch", "PatchReply",
-                   {"robot": robot, "reason": "static obstacle", "polygon": polygon}, "MapPatch", 5.0)  # fmt: skip
+    (r,) = bus.get(
+        "kinbot/site/willow/map/patch",
+        "PatchReply",
+        {"robot": robot, "reason": "static obstacle", "polygon": polygon},
+        "MapPatch",
+        5.0,
+    )
     assert r.error is None, r.error
     return r.msg
 
@@ -95,9 +111,11 @@ def test_serve_patch_kill9_restart(router, bus, procs, tmp_path):
     assert all((cells(m, p) == OCCUPIED).all() for p in polys)
 
     # bad patches are refused with a reason and change nothing
-    for bad, code in [([[1000.0, 1000.0], [1001.0, 1000.0], [1001.0, 1001.0]], "OUT_OF_MAP"),
-                      ([[1.0, 1.0], [50.0, 1.0], [50.0, 50.0], [1.0, 50.0]], "TOO_LARGE"),
-                      ([], "EMPTY")]:  # fmt: skip
+    for bad, code in [
+        ([[1000.0, 1000.0], [1001.0, 1000.0], [1001.0, 1001.0]], "OUT_OF_MAP"),
+        ([[1.0, 1.0], [50.0, 1.0], [50.0, 50.0], [1.0, 50.0]], "TOO_LARGE"),
+        ([], "EMPTY"),
+    ]:
         r = _patch(bus, bad)
         assert not r["ok"] and r["code"] == code, r
     (r,) = bus.get("kinbot/site/willow/map/patch", "PatchReply", timeout_s=3.0)

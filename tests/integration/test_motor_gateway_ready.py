@@ -20,8 +20,9 @@ def stats(bus):
 
 
 def start_sim(procs, router, link):
-    sim = procs(PY, "-m", "services.sim", "run", *bus_args(router), *EXACT,
-                "--set", f"link_path={link}")  # fmt: skip
+    sim = procs(
+        PY, "-m", "services.sim", "run", *bus_args(router), *EXACT, "--set", f"link_path={link}"
+    )
     sim.wait_for("firmware UART", 120)
     return sim
 
@@ -71,8 +72,9 @@ def test_gateway_started_before_the_simulator_becomes_ready_and_drives(
 
 
 def test_gateway_without_a_simulator_waits_and_opens_no_device(router, bus, procs):
-    gw = procs(PY, "-m", "services.motor_gateway", *bus_args(router),
-               "--set", "lookup_period_s=0.2")  # fmt: skip
+    gw = procs(
+        PY, "-m", "services.motor_gateway", *bus_args(router), "--set", "lookup_period_s=0.2"
+    )
     assert wait_until(lambda: stats(bus) is not None, 60)
     time.sleep(4.0)  # many lookups: none may fall back to a device
     st = stats(bus)
@@ -92,8 +94,9 @@ def test_health_follows_the_link_and_a_restarted_simulator_on_a_new_pty(
 
     sim.signal(signal.SIGKILL)  # the link is lost: the gateway cannot drive any more
     assert wait_until(lambda: not healthy(bus), 60), gw.output()
-    assert wait_until(lambda: (s := stats(bus)) is not None and not s["ready"]
-                      and SERIAL in s["waiting_for"], 60), stats(bus)  # fmt: skip
+    assert wait_until(
+        lambda: (s := stats(bus)) is not None and not s["ready"] and SERIAL in s["waiting_for"], 60
+    ), stats(bus)
 
     start_sim(procs, router, tmp_path / "uart-b")  # back, on another path
     assert wait_until(lambda: healthy(bus), 60), gw.output()

@@ -14,8 +14,16 @@ EXACT = ["--set", "slip_std=0", "--set", "speed_noise_std=0", "--set", "motor_mi
 
 @pytest.fixture
 def robot(router, bus, procs, tmp_path):
-    sim = procs(PY, "-m", "services.sim", "run", *bus_args(router), *EXACT,
-                "--set", f"link_path={tmp_path / 'uart'}")  # fmt: skip
+    sim = procs(
+        PY,
+        "-m",
+        "services.sim",
+        "run",
+        *bus_args(router),
+        *EXACT,
+        "--set",
+        f"link_path={tmp_path / 'uart'}",
+    )
     sim.wait_for("firmware UART")
     gw = procs(PY, "-m", "services.motor_gateway", *bus_args(router))
     gw.wait_for("serial link")

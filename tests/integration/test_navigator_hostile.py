@@ -28,14 +28,16 @@ def test_navigator_says_why_when_the_planner_fails(router, procs):
         return pred
 
     # the plan raises inside the planner: failed with its reason within seconds, not a wait
-    assert w.send_goal_until({"x": RAISES_AT_X, "y": 1.0, "tolerance_m": 0.1, "id": "bad"},
-                             ended("bad"))  # fmt: skip
+    assert w.send_goal_until(
+        {"x": RAISES_AT_X, "y": 1.0, "tolerance_m": 0.1, "id": "bad"}, ended("bad")
+    )
     st = w.last_state()
     assert st["state"] == "failed" and st["reason"].startswith("PLAN_ERROR"), st
     assert "ZeroDivisionError" in st["reason"], st
 
-    assert w.send_goal_until({"x": 99999.0, "y": -99999.0, "tolerance_m": 0.1, "id": "far"},
-                             ended("far"))  # fmt: skip
+    assert w.send_goal_until(
+        {"x": 99999.0, "y": -99999.0, "tolerance_m": 0.1, "id": "far"}, ended("far")
+    )
     st = w.last_state()
     assert st["state"] == "failed" and "OUT_OF_MAP" in st["reason"], st
 

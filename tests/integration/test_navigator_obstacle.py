@@ -39,9 +39,19 @@ class World:
         self.seq = 0
 
     def motor_state(self, ident: int, state: str, reason: str = "") -> None:
-        self.bus.publish("kinbot/r1/motor/state", "MotorState", {
-            "stamp_ns": time.time_ns(), "command_id": ident, "state": state, "reason": reason,
-            "travelled": 0, "target": 0, "link_ok": True})  # fmt: skip
+        self.bus.publish(
+            "kinbot/r1/motor/state",
+            "MotorState",
+            {
+                "stamp_ns": time.time_ns(),
+                "command_id": ident,
+                "state": state,
+                "reason": reason,
+                "travelled": 0,
+                "target": 0,
+                "link_ok": True,
+            },
+        )
 
     def on_cmd(self, msg: dict[str, Any], _key: str) -> None:
         with self.lock:
@@ -76,9 +86,17 @@ class World:
         with self.lock:
             patched = self.map_version > 1
         wp = [[sx, sy], [sx, 0.8], [3.0, 0.8], [gx, gy]] if patched else [[sx, sy], [gx, gy]]
-        return {"stamp_ns": time.time_ns(), "goal_id": req["goal_id"], "status": "OK",
-                "message": "", "waypoints": wp, "raw_length_m": 0.0, "length_m": 0.0,
-                "map_version": self.map_version, "time_ms": 1.0}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "goal_id": req["goal_id"],
+            "status": "OK",
+            "message": "",
+            "waypoints": wp,
+            "raw_length_m": 0.0,
+            "length_m": 0.0,
+            "map_version": self.map_version,
+            "time_ms": 1.0,
+        }
 
     def patch(self, req: dict[str, Any] | None, _key: str, _p: dict[str, str]) -> dict[str, Any]:
         assert req is not None
@@ -100,8 +118,11 @@ class World:
         c, s = math.cos(self.theta), math.sin(self.theta)
         out = []
         for (x0, y0, z0), (x1, y1, z1) in self.boxes:
-            pts = [((x - self.x) * c + (y - self.y) * s, -(x - self.x) * s + (y - self.y) * c)
-                   for x in (x0, x1) for y in (y0, y1)]  # fmt: skip
+            pts = [
+                ((x - self.x) * c + (y - self.y) * s, -(x - self.x) * s + (y - self.y) * c)
+                for x in (x0, x1)
+                for y in (y0, y1)
+            ]
             xs, ys = [p[0] for p in pts], [p[1] for p in pts]
             out.append(((min(xs), min(ys), z0), (max(xs), max(ys), z1)))
         return out
@@ -130,13 +151,27 @@ class World:
         if done is not None:
             self.motor_state(done, "done")
         now = time.time_ns()
-        self.bus.publish("kinbot/r1/odom", "Odometry", {"stamp_ns": now, "seq": seq, **pose,
-                         "left_m": 0.0, "right_m": 0.0, "moving": moving})  # fmt: skip
-        self.bus.publish("kinbot/r1/pose", "PoseEstimate", {
-            "stamp_ns": now, **pose, "cov": [0.0] * 9, "converged": True, "confidence": 0.9,
-            "particles": 100, "mode": "tracking"})  # fmt: skip
-        self.bus.publish("kinbot/r1/depth", "DepthFrame",
-                         box_frame(boxes, width=320, stamp_ns=now, seq=seq))  # fmt: skip
+        self.bus.publish(
+            "kinbot/r1/odom",
+            "Odometry",
+            {"stamp_ns": now, "seq": seq, **pose, "left_m": 0.0, "right_m": 0.0, "moving": moving},
+        )
+        self.bus.publish(
+            "kinbot/r1/pose",
+            "PoseEstimate",
+            {
+                "stamp_ns": now,
+                **pose,
+                "cov": [0.0] * 9,
+                "converged": True,
+                "confidence": 0.9,
+                "particles": 100,
+                "mode": "tracking",
+            },
+        )
+        self.bus.publish(
+            "kinbot/r1/depth", "DepthFrame", box_frame(boxes, width=320, stamp_ns=now, seq=seq)
+        )
 
     def run(self) -> None:
         dt = 1 / 15
@@ -155,10 +190,26 @@ def world(router, procs):
     bus.subscribe("kinbot/r1/nav/state", "NavState", w.on_nav)
     bus.queryable("kinbot/site/lab/plan", "Path", w.plan, request_schema="PlanRequest")
     bus.queryable("kinbot/site/lab/map/patch", "PatchReply", w.patch, request_schema="MapPatch")
-    nav = procs(PY, "-m", "services.navigator", *bus_args(router), "--set", "site=lab",
-                "--set", "pose_settle_s=0.1")  # fmt: skip
-    watch = procs(PY, "-m", "services.obstacle_watch", *bus_args(router), "--set", "site=lab",
-                  "--set", "static_after_s=1.5")  # fmt: skip
+    nav = procs(
+        PY,
+        "-m",
+        "services.navigator",
+        *bus_args(router),
+        "--set",
+        "site=lab",
+        "--set",
+        "pose_settle_s=0.1",
+    )
+    watch = procs(
+        PY,
+        "-m",
+        "services.obstacle_watch",
+        *bus_args(router),
+        "--set",
+        "site=lab",
+        "--set",
+        "static_after_s=1.5",
+    )
     nav.wait_for("navigator ready", 30)
     watch.wait_for("watching kinbot/r1/depth", 30)
     sim = threading.Thread(target=w.run, daemon=True)

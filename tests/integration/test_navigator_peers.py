@@ -42,9 +42,19 @@ class World:
             return self.states[-1] if self.states else {"state": "", "reason": ""}
 
     def motor_state(self, ident: int, state: str) -> None:
-        self.bus.publish("kinbot/r1/motor/state", "MotorState", {
-            "stamp_ns": time.time_ns(), "command_id": ident, "state": state, "reason": "",
-            "travelled": 0, "target": 0, "link_ok": True})  # fmt: skip
+        self.bus.publish(
+            "kinbot/r1/motor/state",
+            "MotorState",
+            {
+                "stamp_ns": time.time_ns(),
+                "command_id": ident,
+                "state": state,
+                "reason": "",
+                "travelled": 0,
+                "target": 0,
+                "link_ok": True,
+            },
+        )
 
     def execute(self, cmd: dict[str, Any]) -> None:
         self.motor_state(cmd["id"], "moving")
@@ -69,9 +79,15 @@ class World:
     def localiser(self) -> None:
         while not self.stop.is_set():
             with self.lock:
-                pose = {"stamp_ns": time.time_ns(), **self.robot, "cov": [0.0] * 9,
-                        "converged": True, "confidence": 0.9, "particles": 100,
-                        "mode": "tracking"}  # fmt: skip
+                pose = {
+                    "stamp_ns": time.time_ns(),
+                    **self.robot,
+                    "cov": [0.0] * 9,
+                    "converged": True,
+                    "confidence": 0.9,
+                    "particles": 100,
+                    "mode": "tracking",
+                }
             self.bus.publish("kinbot/r1/pose", "PoseEstimate", pose)
             self.stop.wait(0.1)
 
@@ -80,9 +96,17 @@ class World:
             assert req is not None
             with self.lock:
                 self.requests.append(req)
-            return {"stamp_ns": time.time_ns(), "goal_id": req["goal_id"], "status": "OK",
-                    "message": "", "waypoints": [req["start"], req["goal"]], "raw_length_m": 1.0,
-                    "length_m": 1.0, "map_version": 1, "time_ms": 1.0}  # fmt: skip
+            return {
+                "stamp_ns": time.time_ns(),
+                "goal_id": req["goal_id"],
+                "status": "OK",
+                "message": "",
+                "waypoints": [req["start"], req["goal"]],
+                "raw_length_m": 1.0,
+                "length_m": 1.0,
+                "map_version": 1,
+                "time_ms": 1.0,
+            }
 
         self.bus.queryable("kinbot/site/lab/plan", "Path", plan, request_schema="PlanRequest")
 
@@ -103,8 +127,17 @@ class World:
 
 
 def navigator(procs: Any, router: str, *extra: str) -> Any:
-    p = procs(PY, "-m", "services.navigator", *bus_args(router), "--set", "site=lab",
-              "--set", "pose_settle_s=0.15", *extra)  # fmt: skip
+    p = procs(
+        PY,
+        "-m",
+        "services.navigator",
+        *bus_args(router),
+        "--set",
+        "site=lab",
+        "--set",
+        "pose_settle_s=0.15",
+        *extra,
+    )
     p.wait_for("navigator ready", 60)
     return p
 

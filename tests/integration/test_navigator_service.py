@@ -25,13 +25,30 @@ def test_navigator_service_drives_a_planned_path_to_the_goal(router, procs):
 
     def pose() -> dict[str, Any]:
         with lock:
-            return {"stamp_ns": time.time_ns(), **robot, "cov": [0.0] * 9, "converged": True,
-                    "confidence": 0.9, "particles": 100, "mode": "tracking"}  # fmt: skip
+            return {
+                "stamp_ns": time.time_ns(),
+                **robot,
+                "cov": [0.0] * 9,
+                "converged": True,
+                "confidence": 0.9,
+                "particles": 100,
+                "mode": "tracking",
+            }
 
     def motor_state(ident: int, state: str) -> None:
-        bus.publish("kinbot/r1/motor/state", "MotorState", {
-            "stamp_ns": time.time_ns(), "command_id": ident, "state": state, "reason": "",
-            "travelled": 0, "target": 0, "link_ok": True})  # fmt: skip
+        bus.publish(
+            "kinbot/r1/motor/state",
+            "MotorState",
+            {
+                "stamp_ns": time.time_ns(),
+                "command_id": ident,
+                "state": state,
+                "reason": "",
+                "travelled": 0,
+                "target": 0,
+                "link_ok": True,
+            },
+        )
 
     def execute(cmd: dict[str, Any]) -> None:
         motor_state(cmd["id"], "moving")
@@ -55,9 +72,17 @@ def test_navigator_service_drives_a_planned_path_to_the_goal(router, procs):
         assert req is not None
         with lock:
             requests.append(req)
-        return {"stamp_ns": time.time_ns(), "goal_id": req["goal_id"], "status": "OK",
-                "message": "", "waypoints": [req["start"], [3.0, 1.0], req["goal"]],
-                "raw_length_m": 3.0, "length_m": 3.0, "map_version": 1, "time_ms": 1.0}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "goal_id": req["goal_id"],
+            "status": "OK",
+            "message": "",
+            "waypoints": [req["start"], [3.0, 1.0], req["goal"]],
+            "raw_length_m": 3.0,
+            "length_m": 3.0,
+            "map_version": 1,
+            "time_ms": 1.0,
+        }
 
     def localiser() -> None:
         while not stop.is_set():
@@ -77,8 +102,16 @@ def test_navigator_service_drives_a_planned_path_to_the_goal(router, procs):
     bus.queryable("kinbot/site/lab/plan", "Path", plan, request_schema="PlanRequest")
     threading.Thread(target=localiser, daemon=True).start()
 
-    proc = procs(PY, "-m", "services.navigator", *bus_args(router), "--set", "site=lab",
-                 "--set", "pose_settle_s=0.15")  # fmt: skip
+    proc = procs(
+        PY,
+        "-m",
+        "services.navigator",
+        *bus_args(router),
+        "--set",
+        "site=lab",
+        "--set",
+        "pose_settle_s=0.15",
+    )
     proc.wait_for("navigator ready", 30)
     # NavState at >= 2 Hz even when idle: its arrival shows our subscriptions are routed
     assert wait_until(lambda: len(states) >= 2, 10)

@@ -40,27 +40,63 @@ def test_obstacle_watch_service_pauses_patches_and_stops_cleanly(router, procs):
     bus.subscribe("kinbot/r1/motor/cmd", "MotionCommand", keep(commands))
     bus.queryable("kinbot/site/lab/map/patch", "PatchReply", store, request_schema="MapPatch")
 
-    proc = procs(PY, "-m", "services.obstacle_watch", *bus_args(router),
-                 "--set", "static_after_s=1.0", "--set", "site=lab")  # fmt: skip
+    proc = procs(
+        PY,
+        "-m",
+        "services.obstacle_watch",
+        *bus_args(router),
+        "--set",
+        "static_after_s=1.0",
+        "--set",
+        "site=lab",
+    )
     proc.wait_for("watching kinbot/r1/depth", 30)
 
-    path = {"stamp_ns": time.time_ns(), "goal_id": "g1", "status": "OK", "message": "",
-            "waypoints": [[1.0, 1.0], [4.0, 1.0], [4.0, 3.0]], "raw_length_m": 5.0,
-            "length_m": 5.0, "map_version": 6, "time_ms": 1.0}  # fmt: skip
-    pose = {"stamp_ns": time.time_ns(), "x": 2.0, "y": 1.0, "theta": 0.0, "cov": [0.0] * 9,
-            "converged": True, "confidence": 0.9, "particles": 100, "mode": "tracking"}  # fmt: skip
+    path = {
+        "stamp_ns": time.time_ns(),
+        "goal_id": "g1",
+        "status": "OK",
+        "message": "",
+        "waypoints": [[1.0, 1.0], [4.0, 1.0], [4.0, 3.0]],
+        "raw_length_m": 5.0,
+        "length_m": 5.0,
+        "map_version": 6,
+        "time_ms": 1.0,
+    }
+    pose = {
+        "stamp_ns": time.time_ns(),
+        "x": 2.0,
+        "y": 1.0,
+        "theta": 0.0,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 100,
+        "mode": "tracking",
+    }
 
     def motor(state: str) -> None:
-        bus.publish("kinbot/r1/motor/state", "MotorState", {
-            "stamp_ns": time.time_ns(), "command_id": 5, "state": state, "reason": "",
-            "travelled": 0, "target": 100, "link_ok": True})  # fmt: skip
+        bus.publish(
+            "kinbot/r1/motor/state",
+            "MotorState",
+            {
+                "stamp_ns": time.time_ns(),
+                "command_id": 5,
+                "state": state,
+                "reason": "",
+                "travelled": 0,
+                "target": 100,
+                "link_ok": True,
+            },
+        )
 
     seq = [0]
 
     def frame(boxes: list) -> None:
         seq[0] += 1
-        bus.publish("kinbot/r1/depth", "DepthFrame",
-                    box_frame(boxes, stamp_ns=time.time_ns(), seq=seq[0]))  # fmt: skip
+        bus.publish(
+            "kinbot/r1/depth", "DepthFrame", box_frame(boxes, stamp_ns=time.time_ns(), seq=seq[0])
+        )
 
     def latest_state() -> str | None:
         with lock:
@@ -74,8 +110,9 @@ def test_obstacle_watch_service_pauses_patches_and_stops_cleanly(router, procs):
         frame([BOX_AHEAD])
         time.sleep(0.05)
         with lock:
-            return (any(e["blocked"] and e["state"] == "blocked" for e in events)
-                    and any(c["kind"] == "pause" for c in commands))  # fmt: skip
+            return any(e["blocked"] and e["state"] == "blocked" for e in events) and any(
+                c["kind"] == "pause" for c in commands
+            )
 
     assert wait_until(blocked_and_paused, 20, step_s=0.05)
     with lock:

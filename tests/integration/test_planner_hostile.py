@@ -17,7 +17,7 @@ from tests.integration.test_planner_service import (
     ring,
     send_goal,
     stats,
-)  # fmt: skip
+)
 from tests.support import PY, bus_args, wait_until
 
 START, END = (1.2, 3.0), (10.8, 3.0)  # the two ends of the ring corridor
@@ -122,9 +122,12 @@ def test_bad_numbers_in_plan_requests_are_answered_promptly(router, bus, procs):
         assert "never announced" in msg["message"], msg
     assert time.monotonic() - t0 < 5 * 2.0  # each would have waited map_wait_s (2 s)
     # radius 0 plans; a huge radius or clearance weight gets an answer, never an exception
-    for extra, status in (({"robot_radius_m": 0.0}, "OK"),
-                          ({"robot_radius_m": 5.0, "snap_tolerance_m": 100.0}, "START_OCCUPIED"),
-                          ({"clearance_weight": 1e4}, "OK"), ({"snap_tolerance_m": 100.0}, "OK")):  # fmt: skip
+    for extra, status in (
+        ({"robot_radius_m": 0.0}, "OK"),
+        ({"robot_radius_m": 5.0, "snap_tolerance_m": 100.0}, "START_OCCUPIED"),
+        ({"clearance_weight": 1e4}, "OK"),
+        ({"snap_tolerance_m": 100.0}, "OK"),
+    ):
         msg, err, _ = query(bus, {**base, **extra})
         assert msg is not None and msg["status"] == status, (extra, msg, err)
     assert stats(bus)["errors"] == 0

@@ -47,15 +47,29 @@ class MapServer:
         time.sleep(self.delay_s)
         g = self.grid
         h, w = g.shape
-        return {"stamp_ns": time.time_ns(), "site": SITE, "version": g.version,
-                "resolution_m": g.resolution_m, "origin": list(g.origin_xy_m),
-                "width": w, "height": h, "occ": g.occ}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "site": SITE,
+            "version": g.version,
+            "resolution_m": g.resolution_m,
+            "origin": list(g.origin_xy_m),
+            "width": w,
+            "height": h,
+            "occ": g.occ,
+        }
 
     def publish(self, grid: GridMap) -> None:
         self.grid = grid
-        self.bus.publish(f"kinbot/site/{SITE}/map/version", "MapVersion",
-                         {"stamp_ns": time.time_ns(), "site": SITE, "version": grid.version,
-                          "reason": "test patch"})  # fmt: skip
+        self.bus.publish(
+            f"kinbot/site/{SITE}/map/version",
+            "MapVersion",
+            {
+                "stamp_ns": time.time_ns(),
+                "site": SITE,
+                "version": grid.version,
+                "reason": "test patch",
+            },
+        )
 
 
 class Paths:
@@ -78,16 +92,30 @@ class Paths:
 
 
 def pose(x: float, y: float) -> dict[str, Any]:
-    return {"stamp_ns": time.time_ns(), "x": x, "y": y, "theta": 0.0, "cov": [0.0] * 9,
-            "converged": True, "confidence": 0.9, "particles": 400, "mode": "tracking"}  # fmt: skip
+    return {
+        "stamp_ns": time.time_ns(),
+        "x": x,
+        "y": y,
+        "theta": 0.0,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 400,
+        "mode": "tracking",
+    }
 
 
 def goal(goal_id: str, x: float, y: float) -> dict[str, Any]:
     return {"stamp_ns": time.time_ns(), "x": x, "y": y, "tolerance_m": 0.1, "id": goal_id}
 
 
-def send_goal(bus: Bus, paths: Paths, msg: dict[str, Any], status: str | None = None,
-              n_before: int | None = None) -> dict[str, Any]:  # fmt: skip
+def send_goal(
+    bus: Bus,
+    paths: Paths,
+    msg: dict[str, Any],
+    status: str | None = None,
+    n_before: int | None = None,
+) -> dict[str, Any]:
     """Publish `msg` until a new Path for it arrives (the first goals may beat the routing)."""
     n0 = len(paths.of(msg["id"])) if n_before is None else n_before
 
@@ -125,13 +153,15 @@ def assert_navigable(grid: GridMap, waypoints: list[list[float]]) -> None:
     nav = grid.navigable(RADIUS_M)
     res, (ox, oy) = grid.resolution_m, grid.origin_xy_m
     for (x0, y0), (x1, y1) in itertools.pairwise(waypoints):
-        for ix, iy in touched_cells((x0 - ox) / res, (y0 - oy) / res, (x1 - ox) / res,
-                                    (y1 - oy) / res):  # fmt: skip
+        for ix, iy in touched_cells(
+            (x0 - ox) / res, (y0 - oy) / res, (x1 - ox) / res, (y1 - oy) / res
+        ):
             assert grid.in_bounds(ix, iy) and nav[iy, ix], ((x0, y0), (x1, y1), (ix, iy))
 
 
-def assert_valid_path(grid: GridMap, path: dict[str, Any], start: tuple[float, float],
-                      end: tuple[float, float]) -> None:  # fmt: skip
+def assert_valid_path(
+    grid: GridMap, path: dict[str, Any], start: tuple[float, float], end: tuple[float, float]
+) -> None:
     assert path["status"] == "OK", path
     wps = path["waypoints"]
     assert len(wps) >= 2
@@ -156,9 +186,12 @@ def willow_points(grid: GridMap) -> dict[str, tuple[float, float]]:
     py, px = np.nonzero(labels == order[1] + 1)
     far = ndimage.distance_transform_edt(~nav) * grid.resolution_m
     wy, wx = np.nonzero((grid.occ == OCCUPIED) & (far > 0.6))
-    return {"start": grid.cell_to_world(ix[a], iy[a]), "goal": grid.cell_to_world(ix[b], iy[b]),
-            "pocket": grid.cell_to_world(px[len(px) // 2], py[len(py) // 2]),
-            "wall": grid.cell_to_world(wx[0], wy[0])}  # fmt: skip
+    return {
+        "start": grid.cell_to_world(ix[a], iy[a]),
+        "goal": grid.cell_to_world(ix[b], iy[b]),
+        "pocket": grid.cell_to_world(px[len(px) // 2], py[len(py) // 2]),
+        "wall": grid.cell_to_world(wx[0], wy[0]),
+    }
 
 
 def start_planner(procs: Any, router: str) -> Any:
@@ -181,8 +214,12 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     # no map yet: a goal gets NO_MAP, and so does a query
     no_map = send_goal(bus, paths, goal("g1", *pts["goal"]))
     assert no_map["status"] == "NO_MAP" and SITE in no_map["message"], no_map
-    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path",
-                   {"start": list(pts["start"]), "goal": list(pts["goal"])}, "PlanRequest")  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{SITE}/plan",
+        "Path",
+        {"start": list(pts["start"]), "goal": list(pts["goal"])},
+        "PlanRequest",
+    )
     assert r.msg is not None and r.msg["status"] == "NO_MAP", r
 
     # the map arrives: the waiting goal is planned again, but there is no pose yet
@@ -215,18 +252,33 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     assert p["status"] == "OUT_OF_MAP" and "outside the map" in p["message"], p
 
     # the ad-hoc queryable: any start, site-scoped, with its own options
-    req = {"start": list(pts["goal"]), "goal": list(pts["start"]), "goal_id": "q1",
-           "robot_radius_m": 0.2, "clearance_weight": 0.0}  # fmt: skip
+    req = {
+        "start": list(pts["goal"]),
+        "goal": list(pts["start"]),
+        "goal_id": "q1",
+        "robot_radius_m": 0.2,
+        "clearance_weight": 0.0,
+    }
     (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", req, "PlanRequest", timeout_s=5)
     assert r.msg is not None, r.error
     q = r.msg
     assert q["status"] == "OK" and q["goal_id"] == "q1" and q["map_version"] == 1
-    lib = plan(grid, pts["goal"], pts["start"],
-               PlanOptions(robot_radius_m=0.2, clearance_weight=0, turn_radius_m=PlannerConfig().turn_radius_m))  # fmt: skip
+    lib = plan(
+        grid,
+        pts["goal"],
+        pts["start"],
+        PlanOptions(
+            robot_radius_m=0.2, clearance_weight=0, turn_radius_m=PlannerConfig().turn_radius_m
+        ),
+    )
     np.testing.assert_allclose(q["waypoints"], lib.waypoints)
     assert q["length_m"] < ok["length_m"]  # no clearance cost: shorter than the robot's path
-    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path",
-                   {"start": list(pts["start"]), "goal": list(pts["pocket"])}, "PlanRequest")  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{SITE}/plan",
+        "Path",
+        {"start": list(pts["start"]), "goal": list(pts["pocket"])},
+        "PlanRequest",
+    )
     assert r.msg is not None and r.msg["status"] == "NO_PATH", r
     # a bad request: an error reply that says why, no Path
     bad = bus.transport.get(f"kinbot/site/{SITE}/plan", codec.encode({"start": [1.0]}), 5)
@@ -356,8 +408,17 @@ def test_a_plan_query_for_a_newer_map_version_waits_for_it(router, bus, procs):
     that never comes is refused with NO_MAP after map_wait_s."""
     v1 = ring(1)
     store = MapServer(bus, v1)
-    p = procs(PY, "-m", "services.planner", "serve", *bus_args(router), "--set", f"site={SITE}",
-              "--set", "map_wait_s=1.5")  # fmt: skip
+    p = procs(
+        PY,
+        "-m",
+        "services.planner",
+        "serve",
+        *bus_args(router),
+        "--set",
+        f"site={SITE}",
+        "--set",
+        "map_wait_s=1.5",
+    )
     p.wait_for("planning for site", 30)
     p.wait_for("map version 1 loaded", 20)
     start, end = (1.2, 3.0), (10.8, 3.0)
@@ -368,13 +429,23 @@ def test_a_plan_query_for_a_newer_map_version_waits_for_it(router, bus, procs):
 
     store.delay_s = 0.5  # the store takes a while to serve the new version
     store.publish(blocked(v1, 2, 4.0, 4.4, top))
-    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", {**req, "min_map_version": 2},
-                   "PlanRequest", timeout_s=5)  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{SITE}/plan",
+        "Path",
+        {**req, "min_map_version": 2},
+        "PlanRequest",
+        timeout_s=5,
+    )
     assert r.msg is not None and r.msg["status"] == "OK", r
     assert r.msg["map_version"] == 2 and side_of(r.msg) != top, r.msg
 
-    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", {**req, "min_map_version": 9},
-                   "PlanRequest", timeout_s=5)  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{SITE}/plan",
+        "Path",
+        {**req, "min_map_version": 9},
+        "PlanRequest",
+        timeout_s=5,
+    )
     assert r.msg is not None and r.msg["status"] == "NO_MAP", r
     assert "map version 9" in r.msg["message"] and r.msg["map_version"] == 2, r.msg
 
@@ -383,8 +454,19 @@ def test_planner_with_the_map_store_replans_around_a_patched_box(router, bus, pr
     """The real chain: the map store serves Willow, a box patched onto the path ahead of the
     robot makes a new version, the planner fetches it and plans around the box."""
     site = "willow"
-    procs(PY, "-m", "services.map_store", "serve", "--map", str(WILLOW), "--state",
-          str(tmp_path / "state"), "--set", f"site={site}", *bus_args(router)).wait_for("serving")  # fmt: skip
+    procs(
+        PY,
+        "-m",
+        "services.map_store",
+        "serve",
+        "--map",
+        str(WILLOW),
+        "--state",
+        str(tmp_path / "state"),
+        "--set",
+        f"site={site}",
+        *bus_args(router),
+    ).wait_for("serving")
     paths = Paths(bus)
     planner = procs(
         PY, "-m", "services.planner", "serve", *bus_args(router), "--set", f"site={site}"
@@ -402,8 +484,13 @@ def test_planner_with_the_map_store_replans_around_a_patched_box(router, bus, pr
     k = int(np.argmax(np.hypot(*np.diff(wps, axis=0).T)))
     cx, cy = (wps[k] + wps[k + 1]) / 2
     box = [[cx - 0.3, cy - 0.3], [cx + 0.3, cy - 0.3], [cx + 0.3, cy + 0.3], [cx - 0.3, cy + 0.3]]
-    (r,) = bus.get(f"kinbot/site/{site}/map/patch", "PatchReply",
-                   {"robot": "r1", "reason": "static obstacle", "polygon": box}, "MapPatch", 5.0)  # fmt: skip
+    (r,) = bus.get(
+        f"kinbot/site/{site}/map/patch",
+        "PatchReply",
+        {"robot": "r1", "reason": "static obstacle", "polygon": box},
+        "MapPatch",
+        5.0,
+    )
     assert r.msg is not None and r.msg["ok"] and r.msg["version"] == 1, r
     assert wait_until(lambda: len(paths.of("w")) >= 2, 20)
     p1 = paths.latest("w")

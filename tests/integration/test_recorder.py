@@ -19,18 +19,39 @@ def _publish_pattern(bus, n=60):
     sent = []
     for i in range(n):
         if i % 10 == 0:
-            key, msg = "kinbot/r1/depth", {"stamp_ns": time.time_ns(), "seq": i, "frame_id": "cam",
-                   "width": 64, "height": 48, "fx": 52.5, "fy": 52.5, "cx": 32.0, "cy": 24.0,
-                   "depth_mm": rng.integers(0, 5000, (48, 64)).astype(np.uint16),
-                   "min_range_m": 0.5, "max_range_m": 5.5,
-                   "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+            key, msg = (
+                "kinbot/r1/depth",
+                {
+                    "stamp_ns": time.time_ns(),
+                    "seq": i,
+                    "frame_id": "cam",
+                    "width": 64,
+                    "height": 48,
+                    "fx": 52.5,
+                    "fy": 52.5,
+                    "cx": 32.0,
+                    "cy": 24.0,
+                    "depth_mm": rng.integers(0, 5000, (48, 64)).astype(np.uint16),
+                    "min_range_m": 0.5,
+                    "max_range_m": 5.5,
+                    "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
+                },
+            )
         elif i % 3 == 0:
             key = "kinbot/r1/goal"
             msg = {"stamp_ns": time.time_ns(), "x": float(i), "y": 1.0}
         else:
             key = "kinbot/r1/odom"
-            msg = {"stamp_ns": time.time_ns(), "seq": i, "x": i * 0.01, "y": 0.0, "theta": 0.0,
-                   "left_m": 0.0, "right_m": 0.0, "moving": True}  # fmt: skip
+            msg = {
+                "stamp_ns": time.time_ns(),
+                "seq": i,
+                "x": i * 0.01,
+                "y": 0.0,
+                "theta": 0.0,
+                "left_m": 0.0,
+                "right_m": 0.0,
+                "moving": True,
+            }
         payload = codec.encode(msg)
         bus.transport.put(key, payload)
         sent.append((key, payload, time.perf_counter()))
@@ -75,8 +96,12 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
 
     info = summarise(out)
     assert info["messages"] == len(everything) and info["notes"] == []
-    assert {c["key"]: c["schema"] for c in info["channels"]} == {PROBE: "",
-        "kinbot/r1/depth": "DepthFrame", "kinbot/r1/goal": "Goal", "kinbot/r1/odom": "Odometry"}  # fmt: skip
+    assert {c["key"]: c["schema"] for c in info["channels"]} == {
+        PROBE: "",
+        "kinbot/r1/depth": "DepthFrame",
+        "kinbot/r1/goal": "Goal",
+        "kinbot/r1/odom": "Odometry",
+    }
     with open(out, "rb") as f:
         summary = make_reader(f).get_summary()
     assert {ch.message_encoding for ch in summary.channels.values()} == {"msgpack"}
@@ -93,8 +118,18 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
 
     rx.subscribe_raw("kinbot/r9/**", on)
     sync(bus, rx)
-    rp = procs(PY, "-m", "services.recorder", "replay", str(out), "--remap", "kinbot/r1=kinbot/r9",
-               "--keys", "kinbot/r1/**", *bus_args(router))  # fmt: skip
+    rp = procs(
+        PY,
+        "-m",
+        "services.recorder",
+        "replay",
+        str(out),
+        "--remap",
+        "kinbot/r1=kinbot/r9",
+        "--keys",
+        "kinbot/r1/**",
+        *bus_args(router),
+    )
     assert rp.p.wait(60) == 0, rp.output()
     assert wait_until(lambda: len(got) == len(sent))
     rx.close()

@@ -47,8 +47,18 @@ def _start(procs, router, out, bus):
 
 def _odom(stamp, seq: int = 0) -> bytes:
     """An Odometry packed with plain msgpack: nothing checks `stamp` on the way."""
-    return msgpack.packb({"stamp_ns": stamp, "seq": seq, "x": 0.0, "y": 0.0, "theta": 0.0,
-                          "left_m": 0.0, "right_m": 0.0, "moving": False})  # fmt: skip
+    return msgpack.packb(
+        {
+            "stamp_ns": stamp,
+            "seq": seq,
+            "x": 0.0,
+            "y": 0.0,
+            "theta": 0.0,
+            "left_m": 0.0,
+            "right_m": 0.0,
+            "moving": False,
+        }
+    )
 
 
 def _goal(i: int) -> bytes:
@@ -130,8 +140,11 @@ def test_a_restart_after_sigkill_keeps_the_first_part_and_writes_the_next(
     assert out.read_bytes() == first  # the first part is untouched
     assert recording_parts(out) == [out, tmp_path / "run.1.mcap"]
     notes: list[str] = []
-    xs = [codec.decode(r.payload)["x"] for r in iter_recording(out, on_note=notes.append)
-          if r.key == "kinbot/r1/goal"]  # fmt: skip
+    xs = [
+        codec.decode(r.payload)["x"]
+        for r in iter_recording(out, on_note=notes.append)
+        if r.key == "kinbot/r1/goal"
+    ]
     assert xs == [float(i) for i in range(80)]
     assert len(notes) == 1 and notes[0].startswith(f"{out}: unfinished"), notes
 
@@ -149,8 +162,19 @@ def test_a_part_the_disk_refuses_is_left_readable_and_the_recording_goes_on(
 ):
     """A file size limit (as a full disk does) makes a write fail inside the MCAP writer."""
     out = tmp_path / "small.mcap"
-    rec = procs("prlimit", "--fsize=200000", PY, "-m", "services.recorder", "record", "--out",
-                str(out), *bus_args(router), "--set", "flush_interval_s=0.2")  # fmt: skip
+    rec = procs(
+        "prlimit",
+        "--fsize=200000",
+        PY,
+        "-m",
+        "services.recorder",
+        "record",
+        "--out",
+        str(out),
+        *bus_args(router),
+        "--set",
+        "flush_interval_s=0.2",
+    )
     rec.wait_for("recording", 60)
     assert wait_until(lambda: bus.alive("kinbot/r1/health/recorder"), 60)
     rng = np.random.default_rng(5)

@@ -37,10 +37,21 @@ def _depth_frames(bus, stop: threading.Event) -> None:
     rng = np.random.default_rng(11)
     yy, xx = np.mgrid[0:480, 0:640]
     depth = (1500 + 3 * xx + 2 * yy + rng.integers(0, 30, (480, 640))).astype(np.uint16)
-    msg = {"stamp_ns": 0, "seq": 0, "frame_id": "cam", "width": 640, "height": 480,
-           "fx": 525.0, "fy": 525.0, "cx": 320.0, "cy": 240.0, "depth_mm": depth,
-           "min_range_m": 0.5, "max_range_m": 5.5,
-           "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0}}  # fmt: skip
+    msg = {
+        "stamp_ns": 0,
+        "seq": 0,
+        "frame_id": "cam",
+        "width": 640,
+        "height": 480,
+        "fx": 525.0,
+        "fy": 525.0,
+        "cx": 320.0,
+        "cy": 240.0,
+        "depth_mm": depth,
+        "min_range_m": 0.5,
+        "max_range_m": 5.5,
+        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
+    }
     seq = 0
     while not stop.is_set():
         bus.transport.put(

@@ -16,8 +16,16 @@ T0 = 1_700_000_000_000_000_000
 
 
 def _odom(i: int, **change) -> bytes:
-    msg = {"stamp_ns": T0 + i, "seq": i, "x": 0.1 * i, "y": 0.0, "theta": 0.0, "left_m": 0.0,
-           "right_m": 0.0, "moving": True}  # fmt: skip
+    msg = {
+        "stamp_ns": T0 + i,
+        "seq": i,
+        "x": 0.1 * i,
+        "y": 0.0,
+        "theta": 0.0,
+        "left_m": 0.0,
+        "right_m": 0.0,
+        "moving": True,
+    }
     msg.update(change)
     return msgpack.packb({k: v for k, v in msg.items() if v is not None})
 
@@ -56,15 +64,29 @@ def old_recording(path: Path) -> list[tuple[str, bytes, bool]]:
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([PY, "-m", "services.recorder", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600, start_new_session=True)  # fmt: skip
+    return subprocess.run(
+        [PY, "-m", "services.recorder", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        start_new_session=True,
+    )
 
 
 def _replay_and_collect(router: str, path: Path, *extra: str, expect: int):
     heard = Heard(router, "kinbot/r9/**", "kinbot/test/free")
     try:
-        rp = run("replay", str(path), "--rate", "10", "--remap", "kinbot/r1=kinbot/r9",
-                 *extra, *bus_args(router))  # fmt: skip
+        rp = run(
+            "replay",
+            str(path),
+            "--rate",
+            "10",
+            "--remap",
+            "kinbot/r1=kinbot/r9",
+            *extra,
+            *bus_args(router),
+        )
         assert rp.returncode == 0 and "Traceback" not in rp.stderr, rp.stderr
         # the last recorded message fits: once it is in, anything sent before it is too
         assert wait_until(lambda: len(heard) >= expect, 60)

@@ -16,8 +16,9 @@ pytestmark = pytest.mark.slow
 
 
 def mission(site_map: Path, tmp_path: Path, **kw):  # type: ignore[no-untyped-def]
-    spec = MissionSpec(map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True,
-                       timeout_s=150.0, **kw)  # fmt: skip
+    spec = MissionSpec(
+        map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True, timeout_s=150.0, **kw
+    )
     res = run_mission(spec)
     sc = score(load(res.recording))  # scores come from the recording alone
     assert sc.collisions == 0, sc
@@ -25,16 +26,18 @@ def mission(site_map: Path, tmp_path: Path, **kw):  # type: ignore[no-untyped-de
 
 
 def test_free_path_arrives_within_10_cm(site_map, tmp_path):
-    _res, sc = mission(site_map, tmp_path, world="worlds/default.yaml", goal=(5.0, 0.8),
-                       actors_at_x=None)  # fmt: skip
+    _res, sc = mission(
+        site_map, tmp_path, world="worlds/default.yaml", goal=(5.0, 0.8), actors_at_x=None
+    )
     assert sc.outcome == "arrived", sc
     assert sc.final_error_m <= 0.10, sc
     assert sc.stops == 0 and sc.map_versions == 0
 
 
 def test_a_person_crossing_stops_the_robot_which_resumes_without_a_patch(site_map, tmp_path):
-    _res, sc = mission(site_map, tmp_path, world="worlds/scenario_person.yaml", goal=(8.0, 0.8),
-                       actors_at_x=4.6)  # fmt: skip
+    _res, sc = mission(
+        site_map, tmp_path, world="worlds/scenario_person.yaml", goal=(8.0, 0.8), actors_at_x=4.6
+    )
     assert sc.outcome == "arrived", sc
     assert sc.stops >= 1, sc
     assert sc.map_versions == 0, sc  # dynamic: nothing burnt into the map
@@ -42,8 +45,9 @@ def test_a_person_crossing_stops_the_robot_which_resumes_without_a_patch(site_ma
 
 
 def test_a_box_on_the_path_is_patched_and_driven_around(site_map, tmp_path):
-    res, sc = mission(site_map, tmp_path, world="worlds/scenario_box.yaml", goal=(8.5, 0.8),
-                      actors_at_x=4.0)  # fmt: skip
+    res, sc = mission(
+        site_map, tmp_path, world="worlds/scenario_box.yaml", goal=(8.5, 0.8), actors_at_x=4.0
+    )
     assert sc.outcome == "arrived", sc
     assert sc.stops >= 1 and sc.map_versions >= 1 and sc.replans >= 1, sc
     assert sc.final_error_m <= 0.10, sc
@@ -61,7 +65,7 @@ def test_a_box_on_the_path_is_patched_and_driven_around(site_map, tmp_path):
 def test_an_unreachable_goal_fails_with_the_planners_reason(site_map, tmp_path):
     _res, sc = mission(
         site_map, tmp_path, world="worlds/default.yaml", goal=(11.0, 5.5), actors_at_x=None
-    )  # fmt: skip  (inside the bed)
+    )  # inside the bed
     assert sc.outcome == "failed", sc
     assert "GOAL_OCCUPIED" in sc.reason or "NO_PATH" in sc.reason, sc
     assert sc.distance_m < 0.05, sc  # it never drove off (a localisation turn is on the spot)
@@ -70,8 +74,14 @@ def test_an_unreachable_goal_fails_with_the_planners_reason(site_map, tmp_path):
 def test_depth_capture_killed_mid_drive_stops_the_robot_within_0_6_s_and_it_drives_on(
     site_map, tmp_path
 ):
-    res, sc = mission(site_map, tmp_path, world="worlds/default.yaml", goal=(9.0, 0.8),
-                      actors_at_x=None, kills=[(1.5, "depth_capture")])  # fmt: skip
+    res, sc = mission(
+        site_map,
+        tmp_path,
+        world="worlds/default.yaml",
+        goal=(9.0, 0.8),
+        actors_at_x=None,
+        kills=[(1.5, "depth_capture")],
+    )
     assert sc.stop_after_depth_loss_s is not None, sc
     assert sc.stop_after_depth_loss_s <= 0.6, sc  # recorded stamps, not the test's clock
     assert res.recoveries["depth_capture"] is not None, res.recoveries  # restarted, ready again

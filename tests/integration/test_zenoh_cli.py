@@ -12,8 +12,12 @@ ZENOH = str(Path(PY).with_name("zenoh"))
 
 
 def cli(router: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([ZENOH, "--mode", "client", "--connect", router, *args],
-                          capture_output=True, text=True, timeout=60)  # fmt: skip
+    return subprocess.run(
+        [ZENOH, "--mode", "client", "--connect", router, *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def test_put_goal_fills_defaults_and_validates(router, bus):
@@ -60,10 +64,23 @@ def test_get_stats_prints_json_lines(router, bus, procs, tmp_path):
         *bus_args(router),
     )
     rec.wait_for("recording")
-    bus.queryable("kinbot/r1/fake/stats", "Stats", lambda *_: {
-        "stamp_ns": 1, "service": "fake", "robot": "r1", "uptime_s": 1.0, "messages_in": 0,
-        "messages_out": 0, "rejected": 0, "errors": 0, "rejected_by_reason": {},
-        "last_latency_ms": 0.0, "extra": {"image": np.zeros((480, 640), np.uint16)}})  # fmt: skip
+    bus.queryable(
+        "kinbot/r1/fake/stats",
+        "Stats",
+        lambda *_: {
+            "stamp_ns": 1,
+            "service": "fake",
+            "robot": "r1",
+            "uptime_s": 1.0,
+            "messages_in": 0,
+            "messages_out": 0,
+            "rejected": 0,
+            "errors": 0,
+            "rejected_by_reason": {},
+            "last_latency_ms": 0.0,
+            "extra": {"image": np.zeros((480, 640), np.uint16)},
+        },
+    )
     assert wait_until(lambda: len(bus.get("kinbot/**/stats", "Stats", timeout_s=1)) == 2)
     r = cli(router, "get", "-s", "kinbot/**/stats", "--decoder", "msgpack")
     assert r.returncode == 0, r.stderr

@@ -13,8 +13,11 @@ from common import codec, schemas
 from common.errors import CodecError, ValidationError
 from tests import fuzz
 
-MESSAGES = [n for n in schemas.names()
-            if schemas.get(n).raw.get("x-keys") or schemas.get(n).raw.get("x-query-keys")]  # fmt: skip
+MESSAGES = [
+    n
+    for n in schemas.names()
+    if schemas.get(n).raw.get("x-keys") or schemas.get(n).raw.get("x-query-keys")
+]
 N = 25
 
 

@@ -11,8 +11,16 @@ PICK = "import sys; from services.launch.naming import fresh_recording; print(fr
 
 
 def test_two_launches_at_once_get_different_names(tmp_path):
-    kids = [subprocess.Popen([PY, "-c", PICK, str(tmp_path)], cwd=ROOT, stdout=subprocess.PIPE,
-                             text=True, start_new_session=True) for _ in range(4)]  # fmt: skip
+    kids = [
+        subprocess.Popen(
+            [PY, "-c", PICK, str(tmp_path)],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        for _ in range(4)
+    ]
     names = [k.communicate(timeout=120)[0].strip() for k in kids]
     assert all(k.returncode == 0 for k in kids)
     assert len(set(names)) == 4, names

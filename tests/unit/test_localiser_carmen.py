@@ -40,9 +40,10 @@ def _flaser(r: np.ndarray, truth: Pose, ts: float) -> str:
     r = np.where(np.isfinite(r), r, 8.0)
     x, y, th = truth
     return (
-        f"FLASER {r.size} " + " ".join(f"{v:.3f}" for v in r)
+        f"FLASER {r.size} "
+        + " ".join(f"{v:.3f}" for v in r)
         + f" {x:.5f} {y:.5f} {th:.6f} {x:.5f} {y:.5f} {th:.6f} {ts:.6f} h {ts:.6f}"
-    )  # fmt: skip
+    )
 
 
 def write_corrected_log(path: Path, events: list[ScanEvent], coarse: bool = False) -> None:

@@ -125,8 +125,9 @@ def test_surface_inset_moves_the_zero_half_a_cell_into_the_wall():
     the field is zero there and half a cell at the boundary, and symmetric about the zero."""
     occ = np.full((20, 20), FREE, np.int8)
     occ[:, 10:12] = OCCUPIED  # wall cells from x = 0.5 to 0.6
-    f = LikelihoodField(GridMap(occ, 0.05), table_res_m=0.0125, max_dist_m=1.0,
-                        surface_inset_m=0.025)  # fmt: skip
+    f = LikelihoodField(
+        GridMap(occ, 0.05), table_res_m=0.0125, max_dist_m=1.0, surface_inset_m=0.025
+    )
     xs = np.array([0.40, 0.475, 0.50, 0.525, 0.55, 0.575, 0.60])
     d = f.distance(xs, np.full(xs.size, 0.5))
     assert d == pytest.approx([0.125, 0.05, 0.025, 0.0, 0.025, 0.0, 0.025], abs=0.0063)

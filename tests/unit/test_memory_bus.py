@@ -37,9 +37,16 @@ def test_queryable_and_get():
     bus = memory_bus()
 
     def handler(req, key, params):
-        return {"stamp_ns": 1, "site": "lab", "version": 3, "resolution_m": req["robot_radius_m"],
-                "origin": [0.0, 0.0], "width": 2, "height": 1,
-                "occ": np.zeros((1, 2), np.int8)}  # fmt: skip
+        return {
+            "stamp_ns": 1,
+            "site": "lab",
+            "version": 3,
+            "resolution_m": req["robot_radius_m"],
+            "origin": [0.0, 0.0],
+            "width": 2,
+            "height": 1,
+            "occ": np.zeros((1, 2), np.int8),
+        }
 
     bus.queryable("kinbot/site/lab/map", "Map", handler, request_schema="MapRequest")
     (r,) = bus.get("kinbot/site/*/map", "Map", {"robot_radius_m": 0.5}, "MapRequest")
@@ -78,5 +85,7 @@ def test_callback_errors_are_counted_by_kind():
     for x in (1.0, 0.0, 1.0):
         bus.publish("kinbot/r1/goal", "Goal", {"x": x, "y": 2.0})
     kinds = bus.counters.snapshot()["errors_by_kind"]
-    assert kinds == {"subscriber kinbot/r1/goal: ZeroDivisionError": 2,
-                     "subscriber kinbot/r1/goal: KeyError": 1}  # fmt: skip
+    assert kinds == {
+        "subscriber kinbot/r1/goal: ZeroDivisionError": 2,
+        "subscriber kinbot/r1/goal: KeyError": 1,
+    }

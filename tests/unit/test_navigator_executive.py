@@ -11,20 +11,35 @@ import pytest
 from services.navigator.executive import Executive, NavParams
 
 
-def path_msg(waypoints: list[list[float]], goal_id: str = "g1", status: str = "OK",
-             map_version: int = 1) -> dict:  # fmt: skip
-    return {"stamp_ns": 1, "goal_id": goal_id, "status": status,
-            "message": "" if status == "OK" else "goal not reachable from start",
-            "waypoints": waypoints if status == "OK" else [], "raw_length_m": 0.0,
-            "length_m": 0.0, "map_version": map_version, "time_ms": 1.0}  # fmt: skip
+def path_msg(
+    waypoints: list[list[float]], goal_id: str = "g1", status: str = "OK", map_version: int = 1
+) -> dict:
+    return {
+        "stamp_ns": 1,
+        "goal_id": goal_id,
+        "status": status,
+        "message": "" if status == "OK" else "goal not reachable from start",
+        "waypoints": waypoints if status == "OK" else [],
+        "raw_length_m": 0.0,
+        "length_m": 0.0,
+        "map_version": map_version,
+        "time_ms": 1.0,
+    }
 
 
 class Robot:
     """A robot that does what it is told, with optional scale errors, and a clock."""
 
-    def __init__(self, ex: Executive, x: float = 0.0, y: float = 0.0, theta: float = 0.0,
-                 converged: bool = True, drive_scale: float = 1.0,
-                 turn_scale: float = 1.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        ex: Executive,
+        x: float = 0.0,
+        y: float = 0.0,
+        theta: float = 0.0,
+        converged: bool = True,
+        drive_scale: float = 1.0,
+        turn_scale: float = 1.0,
+    ) -> None:
         self.ex, self.now = ex, 0.0
         self.x, self.y, self.theta = x, y, theta
         self.converged = converged
@@ -35,9 +50,17 @@ class Robot:
         self.watch_state = "clear"  # what the obstacle watch keeps reporting
 
     def pose(self) -> dict:
-        return {"stamp_ns": 1, "x": self.x, "y": self.y, "theta": self.theta,
-                "cov": [0.0] * 9, "converged": self.converged, "confidence": 0.9,
-                "particles": 100, "mode": "tracking" if self.converged else "global"}  # fmt: skip
+        return {
+            "stamp_ns": 1,
+            "x": self.x,
+            "y": self.y,
+            "theta": self.theta,
+            "cov": [0.0] * 9,
+            "converged": self.converged,
+            "confidence": 0.9,
+            "particles": 100,
+            "mode": "tracking" if self.converged else "global",
+        }
 
     def drain(self) -> list[dict[str, Any]]:
         out = self.ex.take()
@@ -62,14 +85,30 @@ class Robot:
         self.drain()
 
     def motor(self, ident: int, state: str, reason: str = "", link_ok: bool = True) -> None:
-        self.ex.on_motor({"stamp_ns": 1, "command_id": ident, "state": state, "reason": reason,
-                          "travelled": 0, "target": 0, "link_ok": link_ok}, self.now)  # fmt: skip
+        self.ex.on_motor(
+            {
+                "stamp_ns": 1,
+                "command_id": ident,
+                "state": state,
+                "reason": reason,
+                "travelled": 0,
+                "target": 0,
+                "link_ok": link_ok,
+            },
+            self.now,
+        )
         self.drain()
 
     def obstacle_event(self, state: str, distance_m: float = 0.7) -> dict[str, Any]:
-        return {"stamp_ns": 1, "blocked": state in ("blocked", "static", "stale"),
-                "distance_m": distance_m, "segment": 0, "points": 100, "state": state,
-                "reason": ""}  # fmt: skip
+        return {
+            "stamp_ns": 1,
+            "blocked": state in ("blocked", "static", "stale"),
+            "distance_m": distance_m,
+            "segment": 0,
+            "points": 100,
+            "state": state,
+            "reason": "",
+        }
 
     def obstacle(self, state: str, distance_m: float = 0.7) -> None:
         self.watch_state = state
@@ -100,8 +139,9 @@ class Robot:
     def last(self) -> dict[str, Any]:
         return self.commands[-1]
 
-    def answer_plan(self, waypoints: list[list[float]], status: str = "OK",
-                    goal_id: str = "g1") -> None:  # fmt: skip
+    def answer_plan(
+        self, waypoints: list[list[float]], status: str = "OK", goal_id: str = "g1"
+    ) -> None:
         token, _req = self.plans[-1]
         self.ex.on_path(path_msg(waypoints, goal_id, status), self.now, token=token)
         self.drain()
@@ -478,10 +518,13 @@ def test_a_resumed_goal_keeps_its_deadline():
     assert ex.state == "failed"
 
 
-@pytest.mark.parametrize(("silent", "after_s", "why", "away_s"), [
-    ("pose", 1.5, "waiting for a pose", 60.0),  # no re-plan from an old pose while it is away
-    ("watch", 1.0, "waiting for the obstacle watch", 5.0),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("silent", "after_s", "why", "away_s"),
+    [
+        ("pose", 1.5, "waiting for a pose", 60.0),  # no re-plan from an old pose while it is away
+        ("watch", 1.0, "waiting for the obstacle watch", 5.0),
+    ],
+)
 def test_a_silent_peer_while_driving_pauses_the_motion_until_it_is_back(
     silent, after_s, why, away_s
 ):

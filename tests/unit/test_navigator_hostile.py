@@ -42,8 +42,10 @@ def test_a_plan_error_from_the_planner_fails_the_goal_with_its_message():
     r = Robot(ex)
     start(r, goal(1.0, 0.0))
     token, _ = r.plans[-1]
-    err = {**path_msg([], status="PLAN_ERROR"),
-           "message": "internal error while planning: OverflowError: too big"}  # fmt: skip
+    err = {
+        **path_msg([], status="PLAN_ERROR"),
+        "message": "internal error while planning: OverflowError: too big",
+    }
     ex.on_path(err, r.now, token=token)
     r.drain()
     assert ex.state == "failed" and r.last()["kind"] == "stop"
@@ -104,8 +106,9 @@ def test_a_path_of_100000_equal_points_and_far_values_do_not_wedge_it():
     ex2 = Executive(NavParams())
     r2 = Robot(ex2)
     start(r2, goal(9e4, -9e4, tolerance_m=0.0, gid="far"))
-    r2.ex.on_path(path_msg([[0.0, 0.0], [-9e4, 9e4], [9e4, -9e4]], "far"), r2.now,
-                  token=r2.plans[-1][0])  # fmt: skip
+    r2.ex.on_path(
+        path_msg([[0.0, 0.0], [-9e4, 9e4], [9e4, -9e4]], "far"), r2.now, token=r2.plans[-1][0]
+    )
     r2.drain()
     for _ in range(5):
         assert 0.0 <= valid_state(ex2)["progress"] <= 1.0

@@ -58,8 +58,17 @@ def test_pcl_frame_auto_mount_json_and_overlay(tmp_path: Path) -> None:
 
 
 def test_tum_png_text_output() -> None:
-    r = check(TUM, "--depth-scale", "0.0002", "--intrinsics", TUM_K, "--mount", "auto",
-              "--headings", "-20:20:10")  # fmt: skip
+    r = check(
+        TUM,
+        "--depth-scale",
+        "0.0002",
+        "--intrinsics",
+        TUM_K,
+        "--mount",
+        "auto",
+        "--headings",
+        "-20:20:10",
+    )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert lines[0].startswith("frame 640x480, fx fy cx cy 520.9 521 325.1 249.7")
@@ -103,8 +112,9 @@ def test_synthetic_floor_only_is_clear_with_auto_mount(tmp_path: Path) -> None:
     f = box_frame([], height_m=0.4, pitch_rad=np.radians(15.0))
     path = tmp_path / "floor.png"
     assert cv2.imwrite(str(path), f["depth_mm"])
-    r = check_json(path, "--intrinsics", f"{f['fx']},{f['fy']},{f['cx']},{f['cy']}",
-                   "--mount", "auto")  # fmt: skip
+    r = check_json(
+        path, "--intrinsics", f"{f['fx']},{f['fy']},{f['cx']},{f['cy']}", "--mount", "auto"
+    )
     m = r["mount"]
     assert abs(m["height_m"] - 0.4) < 0.01 and abs(m["pitch_deg"] - 15.0) < 0.3
     assert abs(m["roll_deg"]) < 0.3

@@ -34,8 +34,14 @@ def watch_along(heading_deg: float, params: WatchParams | None = None) -> Obstac
 
 def frames(plane, boxes=(), n: int = 4, pitch_rad: float = 0.0):
     for i in range(n):
-        yield box_frame(list(boxes), pitch_rad=pitch_rad, floor_plane=plane, noise_per_m2=NOISE,
-                        seed=i, stamp_ns=i + 1)  # fmt: skip
+        yield box_frame(
+            list(boxes),
+            pitch_rad=pitch_rad,
+            floor_plane=plane,
+            noise_per_m2=NOISE,
+            seed=i,
+            stamp_ns=i + 1,
+        )
 
 
 @pytest.mark.parametrize("floor", FLOORS)

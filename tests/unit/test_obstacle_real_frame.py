@@ -24,8 +24,7 @@ def leveled():
     mount is measured from the floor plane. The DepthFrame mount has no roll, so the small
     roll of the real camera (about 4 deg) is taken out by turning the image about its optical
     axis, which keeps every depth."""
-    pc = o3d.io.read_point_cloud(FRAME, remove_nan_points=False,
-                                 remove_infinite_points=False)  # fmt: skip
+    pc = o3d.io.read_point_cloud(FRAME, remove_nan_points=False, remove_infinite_points=False)
     pts = np.asarray(pc.points)
     assert pts.shape == (480 * 640, 3)
     ok = np.isfinite(pts).all(axis=1) & (pts[:, 2] > 0)
@@ -51,9 +50,19 @@ def leveled():
     inside = inside[np.argsort(-zmm[inside].astype(np.int64), kind="stable")]  # near ones last
     depth = np.zeros((480, 640), np.uint16)
     depth[vv[inside], uu[inside]] = zmm[inside]
-    g = CameraGeometry(640, 480, float(fx), float(fy), float(cx), float(cy), height_m=d,
-                       forward_m=0.0, pitch_rad=math.asin(-up[2]), min_range_m=0.5,
-                       max_range_m=5.5)  # fmt: skip
+    g = CameraGeometry(
+        640,
+        480,
+        float(fx),
+        float(fy),
+        float(cx),
+        float(cy),
+        height_m=d,
+        forward_m=0.0,
+        pitch_rad=math.asin(-up[2]),
+        min_range_m=0.5,
+        max_range_m=5.5,
+    )
     return depth, g, len(inliers), (fx, fy, cx, cy, abs(up[0]))
 
 

@@ -31,10 +31,13 @@ def band_points(frame: dict, z_min: float = 0.03, z_max: float = 0.33) -> np.nda
 # ------------------------------------------------------------------ points
 
 
-@pytest.mark.parametrize(("height_m", "forward_m", "pitch_rad"),
-                         [(0.25, 0.0, 0.0), (0.40, 0.12, 0.30), (0.25, -0.05, -0.05)])  # fmt: skip
-def test_points_of_a_box_lie_on_its_front_face_and_the_floor_is_dropped(height_m, forward_m,
-                                                                         pitch_rad):  # fmt: skip
+@pytest.mark.parametrize(
+    ("height_m", "forward_m", "pitch_rad"),
+    [(0.25, 0.0, 0.0), (0.40, 0.12, 0.30), (0.25, -0.05, -0.05)],
+)
+def test_points_of_a_box_lie_on_its_front_face_and_the_floor_is_dropped(
+    height_m, forward_m, pitch_rad
+):
     frame = box_frame([BOX], height_m=height_m, forward_m=forward_m, pitch_rad=pitch_rad)
     pts = band_points(frame)
     assert len(pts) > 1000
@@ -227,8 +230,9 @@ def test_robot_to_map_matches_hand_computed_values():
     np.testing.assert_allclose(got, [[2.0, 2.0], [1.5, 2.0], [3.0, 1.0]], atol=1e-12)
     pose = (-1.0, 0.5, math.radians(30))
     got = robot_to_map(np.array([[2.0, 0.0]]), pose)
-    np.testing.assert_allclose(got, [[-1.0 + 2 * math.cos(math.radians(30)), 0.5 + 1.0]],
-                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        got, [[-1.0 + 2 * math.cos(math.radians(30)), 0.5 + 1.0]], atol=1e-12
+    )
 
 
 def test_our_pipeline_equals_the_thesis_transform_for_a_level_camera():
@@ -292,8 +296,11 @@ def test_pose_tracker_takes_a_restarted_odometry_as_a_new_frame_not_as_motion():
 def test_compiled_corridor_check_agrees_with_the_numpy_reference(seed):
     rng = np.random.default_rng(seed)
     wp = np.cumsum(rng.uniform(-1.5, 1.5, (5, 2)), axis=0)
-    pose = (float(wp[0, 0] + rng.normal(0, 0.1)), float(wp[0, 1] + rng.normal(0, 0.1)),
-            float(rng.uniform(-math.pi, math.pi)))  # fmt: skip
+    pose = (
+        float(wp[0, 0] + rng.normal(0, 0.1)),
+        float(wp[0, 1] + rng.normal(0, 0.1)),
+        float(rng.uniform(-math.pi, math.pi)),
+    )
     c = cor.along_path(wp, pose, 0, 4.0, HW)
     xy = rng.uniform(-3, 3, (5000, 2)).astype(np.float32)
     xy = np.vstack([xy, blob(1.0, 0.0, n=60, r=0.05, seed=seed).astype(np.float32)])
@@ -308,13 +315,15 @@ def test_rendered_noisy_kinect_frames_see_a_box_on_the_path_and_not_the_one_besi
     from services.sim.kinect import VirtualKinect
     from services.sim.world import build_world
 
-    world = build_world({
-        "floor": {"outline": [[-1, -3], [8, -3], [8, 3], [-1, 3]]},
-        "furniture": [
-            {"type": "box", "center": [2.5, 0.8], "size": [0.3, 0.3, 0.4]},  # beside the path
-            {"type": "box", "center": [3.15, 0.0], "size": [0.3, 0.4, 0.5]},  # on it
-        ],
-    })  # fmt: skip
+    world = build_world(
+        {
+            "floor": {"outline": [[-1, -3], [8, -3], [8, 3], [-1, 3]]},
+            "furniture": [
+                {"type": "box", "center": [2.5, 0.8], "size": [0.3, 0.3, 0.4]},  # beside the path
+                {"type": "box", "center": [3.15, 0.0], "size": [0.3, 0.4, 0.5]},  # on it
+            ],
+        }
+    )
     kinect = VirtualKinect(world, seed=3)
     w = ObstacleWatch(WatchParams())
     w.on_path({"status": "OK", "goal_id": "g", "waypoints": [[0, 0], [6, 0]]})

@@ -31,9 +31,13 @@ def test_world_to_cell_takes_any_finite_coordinate(x):
 
 @pytest.mark.parametrize(
     "start, goal",
-    [((1.2, 3.0), (1e308, -1e308)), ((-1e308, 1e308), (10.8, 3.0)),
-     ((1.2, 3.0), (-5e-324, 3.0)), ((1.2, 3.0), (12.0, 3.0))],
-)  # fmt: skip
+    [
+        ((1.2, 3.0), (1e308, -1e308)),
+        ((-1e308, 1e308), (10.8, 3.0)),
+        ((1.2, 3.0), (-5e-324, 3.0)),
+        ((1.2, 3.0), (12.0, 3.0)),
+    ],
+)
 def test_points_outside_the_map_are_out_of_map_with_a_short_message(start, goal):
     with pytest.raises(PlanError) as e:
         plan(ring(), start, goal, PlanOptions(snap_tolerance_m=1e308))

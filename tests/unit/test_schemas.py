@@ -8,9 +8,21 @@ from common import codec, schemas
 from common.errors import ValidationError
 
 DESIGN_MESSAGES = [
-    "DepthFrame", "RangeScan", "Odometry", "PoseEstimate", "Goal", "Path", "ObstacleEvent",
-    "MotionCommand", "MotorState", "NavState", "MapVersion", "Map", "MapPatch", "Stats",
-]  # fmt: skip
+    "DepthFrame",
+    "RangeScan",
+    "Odometry",
+    "PoseEstimate",
+    "Goal",
+    "Path",
+    "ObstacleEvent",
+    "MotionCommand",
+    "MotorState",
+    "NavState",
+    "MapVersion",
+    "Map",
+    "MapPatch",
+    "Stats",
+]
 
 
 def test_every_design_message_has_a_schema_with_examples():

@@ -42,8 +42,13 @@ def test_a_child_starts_once_its_needs_are_ready_and_a_late_one_is_reported_by_n
     ready = {"map_store": False}
     store = Child("map_store", sleeper)
     planner = Child("planner", sleeper, needs=["map_store"])
-    sup = Supervisor([store, planner], out=out, ready=lambda c: ready.get(c.name, True),
-                     why=lambda c: "map from kinbot/site/lab/map", report_every_s=0.4)  # fmt: skip
+    sup = Supervisor(
+        [store, planner],
+        out=out,
+        ready=lambda c: ready.get(c.name, True),
+        why=lambda c: "map from kinbot/site/lab/map",
+        report_every_s=0.4,
+    )
     stop = threading.Event()
     t = threading.Thread(target=sup.run, args=(stop,))
     t.start()

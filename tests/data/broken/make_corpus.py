@@ -16,8 +16,13 @@ HERE = Path(__file__).resolve().parent
 _P = np.random.default_rng(12).uniform(-2.0, 2.0, (100, 3)).astype("<f4")
 
 
-def _ply(n: object, body: bytes, fmt: str = "binary_little_endian", props: str = "xyz",
-         ptype: str = "float") -> bytes:  # fmt: skip
+def _ply(
+    n: object,
+    body: bytes,
+    fmt: str = "binary_little_endian",
+    props: str = "xyz",
+    ptype: str = "float",
+) -> bytes:
     head = ["ply", f"format {fmt} 1.0", f"element vertex {n}"]
     head += [f"property {ptype} {p}" for p in props] + ["end_header"]
     return ("\n".join(head) + "\n").encode() + body
@@ -27,8 +32,15 @@ def _ascii(pts: np.ndarray) -> bytes:
     return b"".join(f"{a:.4f} {b:.4f} {c:.4f}\n".encode() for a, b, c in pts)
 
 
-def _pcd(n: object, body: bytes, data: str = "binary", fields: str = "x y z",
-         size: str = "4 4 4", typ: str = "F F F", width: object = None) -> bytes:  # fmt: skip
+def _pcd(
+    n: object,
+    body: bytes,
+    data: str = "binary",
+    fields: str = "x y z",
+    size: str = "4 4 4",
+    typ: str = "F F F",
+    width: object = None,
+) -> bytes:
     head = (
         f"# .PCD v0.7\nVERSION 0.7\nFIELDS {fields}\nSIZE {size}\nTYPE {typ}\nCOUNT 1 1 1\n"
         f"WIDTH {n if width is None else width}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
@@ -42,9 +54,9 @@ def _pgm(w: int, h: int, pixels: bytes | None = None) -> bytes:
     return f"P5\n{w} {h}\n255\n".encode() + img
 
 
-YAML = "image: map.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"  # fmt: skip
+YAML = "image: map.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
 GOOD_PGM = _pgm(60, 40)
-WORLD = "name: broken\nfloor:\n  outline: [[0, 0], [4, 0], [4, 3], [0, 3]]\nwalls:\n  - {points: [[0, 0], [4, 0], [4, 3], [0, 3]], closed: true}\n"  # fmt: skip
+WORLD = "name: broken\nfloor:\n  outline: [[0, 0], [4, 0], [4, 3], [0, 3]]\nwalls:\n  - {points: [[0, 0], [4, 0], [4, 3], [0, 3]], closed: true}\n"
 
 CASES: dict[str, bytes] = {
     "ply/truncated.ply": _ply(100, _P.tobytes()[:600]),
@@ -113,8 +125,14 @@ CASES: dict[str, bytes] = {
     "yaml/params_out_of_range.yaml": b"map_store:\n  snapshot_every: -5\n",
     "yaml/params_unknown_key.yaml": b"map_store:\n  colour: 1\n",
 }
-for _d in ("yaml/map_missing_resolution", "yaml/map_negative_resolution", "yaml/map_nan_origin",
-           "yaml/map_far_origin", "yaml/map_not_yaml", "yaml/map_thresholds_swapped"):  # fmt: skip
+for _d in (
+    "yaml/map_missing_resolution",
+    "yaml/map_negative_resolution",
+    "yaml/map_nan_origin",
+    "yaml/map_far_origin",
+    "yaml/map_not_yaml",
+    "yaml/map_thresholds_swapped",
+):
     CASES[f"{_d}/map.pgm"] = GOOD_PGM
 
 EXPECT: dict[str, str] = {

@@ -39,9 +39,24 @@ def _recording(
             data = msgpack.packb({"stamp_ns": t, "x": float(i), "y": 1.0})
             w.add_message(goal, log_time=t, data=data, publish_time=t, sequence=i)
         else:
-            data = bytes((i * 37 + k * 11) % 256 for k in range(40)) if garbage_odom else (
-                msgpack.packb({"stamp_ns": t, "seq": i, "x": 0.1 * i, "y": 0.0, "theta": 0.0,
-                               "left_m": 0.0, "right_m": 0.0, "moving": False}))  # fmt: skip
+            data = (
+                bytes((i * 37 + k * 11) % 256 for k in range(40))
+                if garbage_odom
+                else (
+                    msgpack.packb(
+                        {
+                            "stamp_ns": t,
+                            "seq": i,
+                            "x": 0.1 * i,
+                            "y": 0.0,
+                            "theta": 0.0,
+                            "left_m": 0.0,
+                            "right_m": 0.0,
+                            "moving": False,
+                        }
+                    )
+                )
+            )
             w.add_message(odom, log_time=t, data=data, publish_time=t, sequence=i)
         if i % PER_CHUNK == PER_CHUNK - 1:
             w.flush()
