@@ -58,14 +58,12 @@ class PoseFile:
             return None
         try:
             d = json.loads(self.path.read_text())
-            pose = tuple(float(v) for v in d["pose"])
+            x, y, th = (float(v) for v in d["pose"])
             odom = None if d["odom"] is None else tuple(float(v) for v in d["odom"])
+            if odom is not None and len(odom) != 3:
+                return None
             rec = SavedPose(
-                pose,
-                odom,
-                int(d["odom_seq"]),
-                int(d["map_version"]),  # type: ignore[arg-type]
-                int(d["saved_ns"]),
+                (x, y, th), odom, int(d["odom_seq"]), int(d["map_version"]), int(d["saved_ns"])
             )
         except (OSError, ValueError, KeyError, TypeError):
             return None
