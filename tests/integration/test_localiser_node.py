@@ -72,6 +72,7 @@ class Harness:
         self.bus: Bus = memory_bus("r1")
         self.grid = grid
         self.version = 1
+        self.map_queries = 0
         self.bus.queryable(f"kinbot/site/{SITE}/map", "Map", self._map, request_schema="MapRequest")
         self.poses: list[dict[str, Any]] = []
         self.bus.subscribe(self.bus.key("pose"), "PoseEstimate", lambda m, k: self.poses.append(m))
@@ -82,6 +83,7 @@ class Harness:
         self.truth_at: dict[int, np.ndarray] = {}
 
     def _map(self, req: Any, key: str, params: Any) -> dict[str, Any]:
+        self.map_queries += 1
         h, w = self.grid.shape
         return {
             "stamp_ns": time.time_ns(),
@@ -96,6 +98,14 @@ class Harness:
 
     def stats(self) -> dict[str, Any]:
         return self.ctx.extra_stats()
+
+    def announce(self, version: int, reason: str) -> None:
+        """The map store's announcement of `version` on map/version."""
+        self.bus.publish(
+            f"kinbot/site/{SITE}/map/version",
+            "MapVersion",
+            {"stamp_ns": time.time_ns(), "site": SITE, "version": version, "reason": reason},
+        )
 
     def hint_at_start(self) -> None:
         """Once the map is loaded: a pose hint at START, 0.1 m / 0.08 rad spread."""
@@ -238,26 +248,29 @@ def test_map_reload_keeps_the_estimate_and_uses_the_new_map():
         occ[iy + 60 : iy + 70, ix + 20 : ix + 30] = OCCUPIED
         h.grid = GridMap(occ, grid.resolution_m, grid.origin_xy_m)
         h.version = 2
-        h.bus.publish(
-            f"kinbot/site/{SITE}/map/version",
-            "MapVersion",
-            {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "box"},
-        )
+        fetched = h.map_queries
+        h.announce(2, "box")
         assert wait_until(lambda: h.stats()["map_version"] == 2)
+        # an announcement of the version already loaded changes nothing: no fetch, no reload (a
+        # loader that wrongly reacts to it fetches during the drive)
+        h.announce(2, "again")
         h.play(world.drive(0.2), world)
         after = h.poses[-1]
         assert after["converged"] and after["mode"] == "tracking"
         e_m, e_deg = error(after, world.truth)
         assert e_m < 0.2 and e_deg < 5.0
         assert h.stats()["map_reloads"] == 1
-        # an announcement of a version already loaded changes nothing
-        h.bus.publish(
-            f"kinbot/site/{SITE}/map/version",
-            "MapVersion",
-            {"stamp_ns": time.time_ns(), "site": SITE, "version": 2, "reason": "again"},
-        )
-        time.sleep(0.3)
-        assert h.stats()["map_reloads"] == 1
+        # the next version, announced after it, is loaded: one fetch each for versions 2 and 3
+        h.version = 3
+        h.announce(3, "next")
+        assert wait_until(lambda: h.stats()["map_version"] == 3)
+        assert h.map_queries == fetched + 2 and h.stats()["map_reloads"] == 2
+
+
+def accounted(st: dict[str, Any]) -> int:
+    """Scans the worker has finished with: filtered, or dropped for a reason."""
+    dropped = st["scans_no_odom"] + st["scans_stale"] + st["scans_superseded"]
+    return int(dropped + st["scans_filtered"])
 
 
 def test_scans_without_odometry_stale_or_superseded_are_dropped_not_queued():
@@ -279,12 +292,10 @@ def test_scans_without_odometry_stale_or_superseded_are_dropped_not_queued():
         for i in range(20):
             h.bus.publish(h.bus.key("scan"), "RangeScan", {**scan, "stamp_ns": t + i})
         h.bus.publish(h.bus.key("odom"), "Odometry", {**odom, "stamp_ns": t + 19})
-        assert wait_until(lambda: h.stats()["scans_in"] == 22 and h.stats()["scans_filtered"] >= 1)
-        time.sleep(0.3)
+        # every scan taken in is accounted for once: filtered or dropped for a reason
+        assert wait_until(lambda: h.stats()["scans_in"] == 22 and accounted(h.stats()) == 22)
         st = h.stats()
-        assert st["scans_superseded"] >= 15
-        dropped = st["scans_no_odom"] + st["scans_stale"] + st["scans_superseded"]
-        assert dropped + st["scans_filtered"] == st["scans_in"], st
+        assert st["scans_filtered"] >= 1 and st["scans_superseded"] >= 15, st
 
 
 def test_a_global_restart_forgets_the_pose_and_finds_the_robot_again():
