@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import socket
@@ -12,6 +13,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from common.bus import Bus, ZenohTransport, zenoh_config
 
@@ -141,3 +143,32 @@ def sync(tx: Bus, rx: Bus, timeout_s: float = 10.0) -> None:
             raise AssertionError("subscriptions never reached the publisher")
         tx.transport.put(key, b"probe")
         seen.wait(0.05)
+
+
+def standing(
+    truth: list[dict[str, Any]], since_ns: int, samples: int = 5, tol_m: float = 1e-4
+) -> dict[str, Any]:
+    """The simulator's Truth once the robot stands: the last `samples` samples of `truth` (a
+    list a subscriber appends to), all stamped after `since_ns`, within `tol_m` of each other in
+    position and `tol_m` rad in heading. At truth_hz 50, 5 samples span 0.08 s."""
+
+    def still() -> bool:
+        last = truth[-samples:]
+        if len(last) < samples or last[0]["stamp_ns"] <= since_ns:
+            return False
+        return all(
+            math.dist((t["x"], t["y"]), (last[0]["x"], last[0]["y"])) <= tol_m
+            and abs(math.remainder(t["theta"] - last[0]["theta"], math.tau)) <= tol_m
+            for t in last
+        )
+
+    assert wait_until(still, 60), truth[-samples:]
+    return dict(truth[-1])
+
+
+def truth_later(truth: list[dict[str, Any]], samples: int) -> dict[str, Any]:
+    """The Truth sample `samples` after the newest one now (plant time, not wall time: at
+    truth_hz 50, 50 samples are 1 s of simulation however slow the machine)."""
+    n = len(truth) + samples
+    assert wait_until(lambda: len(truth) >= n, 60)
+    return dict(truth[n - 1])

@@ -61,7 +61,6 @@ def test_sim_driver_republishes_and_counts_gaps(router, bus, procs):
     assert wait_until(lambda: bus.get("kinbot/r1/depth_capture/stats", "Stats", timeout_s=0.5))
     import time
 
-    time.sleep(0.3)
     ex = {
         "stamp_ns": 1,
         "frame_id": "cam",
@@ -75,17 +74,30 @@ def test_sim_driver_republishes_and_counts_gaps(router, bus, procs):
         "max_range_m": 5.5,
         "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
     }
-    for seq in [0, 1, 2, 5, 6]:  # 3 and 4 never arrive
+
+    def send(seq: int) -> None:
         bus.publish(
             "kinbot/sim/r1/depth",
             "DepthFrame",
             dict(ex, seq=seq, depth_mm=np.full((48, 64), 1500, np.uint16)),
         )
+
+    def routed() -> bool:  # frame 0 until one comes out: the service's subscription is routed
+        if frames:
+            return True
+        send(0)
+        return False
+
+    assert wait_until(routed, 30, 0.1)
+    for seq in [1, 2, 5, 6]:  # 3 and 4 never arrive
+        send(seq)
         time.sleep(0.05)
-    assert wait_until(lambda: len(frames) == 5)
-    assert [f["seq"] for f in frames] == [0, 1, 2, 5, 6]
+    assert wait_until(lambda: frames[-1]["seq"] == 6)
+    seqs = [f["seq"] for f in frames]
+    n0 = seqs.count(0)  # frame 0 may have come out more than once
+    assert seqs == [0] * n0 + [1, 2, 5, 6]
     (stats,) = bus.get("kinbot/r1/depth_capture/stats", "Stats")
-    assert stats.msg["extra"]["gaps"] == 2 and stats.msg["extra"]["frames"] == 5
+    assert stats.msg["extra"]["gaps"] == 2 and stats.msg["extra"]["frames"] == n0 + 4
 
 
 def test_missing_folder_is_a_clear_error(router, procs, tmp_path):

@@ -68,6 +68,21 @@ def rig() -> Iterator[tuple[PlantSim, MotorLink, Watch]]:
     sim.stop()
 
 
+def plant_runs(sim: PlantSim, dt_s: float, link: MotorLink | None = None) -> None:
+    """Return once `dt_s` of the plant's own time has passed and (given a `link`) the link has
+    sent the firmware two more frames, so it has acted on what it was told before."""
+    t0 = sim.snapshot().t_s
+    frames = link.stats.frames_sent + 2 if link is not None else 0
+
+    def sent() -> int:
+        return link.stats.frames_sent if link is not None else 0
+
+    end = time.monotonic() + SAFETY_S
+    while sim.snapshot().t_s < t0 + dt_s or sent() < frames:
+        assert time.monotonic() < end, "the plant or the link stopped"
+        time.sleep(0.01)
+
+
 def finish(sim: PlantSim, w: Watch, command_id: int) -> dict:
     m = w.wait(lambda m: m["command_id"] == command_id and m["state"] in ("done", "fault"))
     end = time.monotonic() + SAFETY_S
@@ -121,7 +136,7 @@ def test_pause_stops_wheels_and_resume_finishes(rig: tuple[PlantSim, MotorLink, 
     drive_off = [e for e in sim.events_since(t_pause, "drive") if e.value == 0]
     assert drive_off, "pause did not cut the motor drive"
     held = sim.truth()
-    time.sleep(0.6)  # longer than the firmware watchdog: polls keep the link alive
+    plant_runs(sim, 0.6, link)  # longer than the firmware watchdog: polls keep the link alive
     assert math.dist(sim.truth()[:2], held[:2]) < 0.001  # braking decays exponentially
     snap = sim.snapshot()
     assert snap.fw_state == 2  # paused, not a watchdog fault
@@ -147,7 +162,7 @@ def test_stop_mid_motion(rig: tuple[PlantSim, MotorLink, Watch]) -> None:
     d = math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) * 100
     assert 10 <= d < 60
     link.resume()  # nothing to resume after a stop
-    time.sleep(0.3)
+    plant_runs(sim, 0.3, link)
     assert not sim.snapshot().moving
 
 
@@ -171,7 +186,7 @@ def test_pause_right_after_command_then_resume(rig: tuple[PlantSim, MotorLink, W
     while sim.snapshot().moving and time.monotonic() < end:
         time.sleep(0.01)
     held = sim.truth()
-    time.sleep(0.3)
+    plant_runs(sim, 0.3, link)
     assert math.dist(held[:2], sim.truth()[:2]) < 0.001
     assert math.hypot(held[0] - x0, held[1] - y0) < 0.05
     link.resume()
@@ -191,7 +206,7 @@ def test_stop_right_after_command(rig: tuple[PlantSim, MotorLink, Watch]) -> Non
     end = time.monotonic() + SAFETY_S
     while sim.snapshot().moving and time.monotonic() < end:
         time.sleep(0.01)
-    time.sleep(0.2)
+    plant_runs(sim, 0.2, link)
     assert math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) < 0.05
     assert not sim.snapshot().moving
 

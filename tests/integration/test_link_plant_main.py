@@ -8,11 +8,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 from services.motor_gateway.link import LinkConfig, MotorLink
 from tests.integration.test_link_motion import Watch
+from tests.support import wait_until
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -39,7 +39,14 @@ def test_plant_main_process(tmp_path: Path) -> None:
             link.forward(15, command_id=1)
             m = w.wait(lambda m: m["command_id"] == 1 and m["state"] in ("done", "fault"))
             assert m["state"] == "done" and m["travelled"] in (15, 16)
-            time.sleep(0.3)
+            n = len(w.odom)
+
+            def still() -> bool:  # three polls after the stop with the same wheel counts
+                last = w.odom[n:][-3:]
+                wheels = [(o["left_m"], o["right_m"]) for o in last]
+                return len(last) == 3 and wheels.count(wheels[0]) == 3
+
+            assert wait_until(still, 30), w.odom[n:]
             o = link.odometry()
             assert abs(math.hypot(o["x"], o["y"]) * 100 - 15) <= 1.2
         finally:

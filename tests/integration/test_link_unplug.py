@@ -10,7 +10,7 @@ from services.motor_gateway.link import LinkConfig, MotorLink
 from services.motor_gateway.protocol import Reason, State
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
-from tests.integration.test_link_motion import SAFETY_S, Watch
+from tests.integration.test_link_motion import SAFETY_S, Watch, plant_runs
 
 
 def test_unplug_mid_motion_then_replug() -> None:
@@ -40,7 +40,7 @@ def test_unplug_mid_motion_then_replug() -> None:
         at_rest = [e.t_s for e in sim.events_since(t_unplug, "moving") if e.value == 0]
         assert at_rest and at_rest[0] - t_unplug <= 0.6 + 0.25  # + braking to < 1 mm/s
         held = sim.truth()
-        time.sleep(0.3)
+        plant_runs(sim, 0.3)  # unplugged: no frames
         assert math.dist(held[:2], sim.truth()[:2]) < 0.001
 
         w.clear()
@@ -75,7 +75,7 @@ def test_link_waits_for_a_missing_device(tmp_path) -> None:
         sim.start()
         try:
             w.wait(lambda m: m["link_ok"])
-            time.sleep(0.5)
+            plant_runs(sim, 0.5, link)  # the forward would have been sent by now
             assert not sim.snapshot().moving
             assert sim.snapshot().fw_state in (State.IDLE, State.STOPPED)
         finally:

@@ -4,9 +4,8 @@ never opens a device it was not given, and its health token follows the serial l
 import math
 import signal
 import threading
-import time
 
-from tests.support import PY, bus_args, wait_until
+from tests.support import PY, bus_args, standing, wait_until
 
 HEALTH = "kinbot/r1/health/motor_gateway"
 SERIAL = "kinbot/sim/r1/serial"
@@ -31,12 +30,26 @@ def healthy(bus):
     return bus.alive(HEALTH) == [HEALTH]
 
 
+def count_lookups(bus):
+    """The gateway's questions for the simulator's pty, counted by a queryable that answers
+    none of them (as if no simulator were there); `lookups[0]` is the count."""
+    lookups = [0]
+
+    def on(_req, _key, _params):
+        lookups[0] += 1
+
+    bus.queryable(SERIAL, "SerialPort", on)
+    return lookups
+
+
 def test_gateway_started_before_the_simulator_becomes_ready_and_drives(
     router, bus, procs, tmp_path
 ):
+    lookups = count_lookups(bus)
     gw = procs(PY, "-m", "services.motor_gateway", *bus_args(router))
     assert wait_until(lambda: (s := stats(bus)) is not None and SERIAL in s["waiting_for"], 60)
-    time.sleep(3.0)  # the simulator comes late: the gateway must still be waiting for it
+    # the simulator comes late: after three unanswered lookups the gateway is still waiting
+    assert wait_until(lambda: lookups[0] >= 3, 60)
     st = stats(bus)
     assert st is not None and not st["ready"] and SERIAL in st["waiting_for"], st
     assert not healthy(bus)
@@ -66,17 +79,17 @@ def test_gateway_started_before_the_simulator_becomes_ready_and_drives(
         "kinbot/r1/motor/cmd", "MotionCommand", {"id": 3, "kind": "forward", "magnitude": 30}
     )
     assert wait_until(lambda: states[-1]["command_id"] == 3 and states[-1]["state"] == "done", 60)
-    time.sleep(0.3)  # the last truth samples after the stop
-    t1 = truth[-1]
+    t1 = standing(truth, states[-1]["stamp_ns"])
     assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 0.30) <= 0.012
 
 
 def test_gateway_without_a_simulator_waits_and_opens_no_device(router, bus, procs):
+    lookups = count_lookups(bus)
     gw = procs(
         PY, "-m", "services.motor_gateway", *bus_args(router), "--set", "lookup_period_s=0.2"
     )
     assert wait_until(lambda: stats(bus) is not None, 60)
-    time.sleep(4.0)  # many lookups: none may fall back to a device
+    assert wait_until(lambda: lookups[0] >= 10, 60)  # many lookups: none may fall back to a device
     st = stats(bus)
     assert not st["ready"] and st["waiting_for"] == f"simulator pty on {SERIAL}", st
     assert not healthy(bus)

@@ -3,11 +3,10 @@
 import math
 import signal
 import threading
-import time
 
 import pytest
 
-from tests.support import PY, bus_args, wait_until
+from tests.support import PY, bus_args, standing, truth_later, wait_until
 
 EXACT = ["--set", "slip_std=0", "--set", "speed_noise_std=0", "--set", "motor_mismatch_std=0"]
 
@@ -44,6 +43,14 @@ def robot(router, bus, procs, tmp_path):
     return seen
 
 
+def _stands(seen):
+    """The truth once the robot stands after the newest motor state, and an odometry sample
+    from after that."""
+    t = standing(seen["truth"], seen["state"][-1]["stamp_ns"])
+    assert wait_until(lambda: seen["odom"][-1]["stamp_ns"] > t["stamp_ns"], 30)
+    return t
+
+
 def _run(bus, seen, cid, kind, magnitude):
     bus.publish(
         "kinbot/r1/motor/cmd", "MotionCommand", {"id": cid, "kind": kind, "magnitude": magnitude}
@@ -51,18 +58,17 @@ def _run(bus, seen, cid, kind, magnitude):
     assert wait_until(
         lambda: seen["state"][-1]["command_id"] == cid and seen["state"][-1]["state"] == "done", 30
     )
-    time.sleep(0.3)
+    return _stands(seen)
 
 
 def test_forward_and_turn_over_the_bus(bus, robot):
     seen = robot
     t0 = dict(seen["truth"][-1])
-    _run(bus, seen, 1, "forward", 100)
-    t1 = dict(seen["truth"][-1])
+    t1 = _run(bus, seen, 1, "forward", 100)
     assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.0) <= 0.012
     assert abs(seen["odom"][-1]["x"] - 1.0) <= 0.012  # odometry frame starts at the start pose
-    _run(bus, seen, 2, "left", 90)
-    turned = math.degrees(math.remainder(seen["truth"][-1]["theta"] - t1["theta"], math.tau))
+    t2 = _run(bus, seen, 2, "left", 90)
+    turned = math.degrees(math.remainder(t2["theta"] - t1["theta"], math.tau))
     assert abs(turned - 90) <= 3
     stamps = [o["stamp_ns"] for o in seen["odom"][-20:]]
     assert (stamps[-1] - stamps[0]) / 1e9 / 19 <= 0.1  # odometry at >= 10 Hz
@@ -74,20 +80,18 @@ def test_pause_stops_and_resume_finishes(bus, robot):
     bus.publish(
         "kinbot/r1/motor/cmd", "MotionCommand", {"id": 5, "kind": "forward", "magnitude": 150}
     )
-    assert wait_until(lambda: seen["state"][-1]["state"] == "moving", 10)
-    time.sleep(1.0)
+    assert wait_until(
+        lambda: seen["state"][-1]["state"] == "moving" and seen["state"][-1]["travelled"] >= 50, 30
+    )
     bus.publish("kinbot/r1/motor/cmd", "MotionCommand", {"id": 6, "kind": "pause"})
     assert wait_until(lambda: seen["state"][-1]["state"] == "paused", 5)
-    time.sleep(0.5)
-    p1 = dict(seen["truth"][-1])
-    time.sleep(1.0)
-    p2 = dict(seen["truth"][-1])
+    p1 = _stands(seen)
+    p2 = truth_later(seen["truth"], 50)  # 1 s of simulation
     assert math.hypot(p2["x"] - p1["x"], p2["y"] - p1["y"]) < 0.005  # stopped
-    assert 0.2 < math.hypot(p1["x"] - t0["x"], p1["y"] - t0["y"]) < 1.4
+    assert 0.45 < math.hypot(p1["x"] - t0["x"], p1["y"] - t0["y"]) < 1.4
     bus.publish("kinbot/r1/motor/cmd", "MotionCommand", {"id": 7, "kind": "resume"})
     assert wait_until(lambda: seen["state"][-1]["state"] == "done", 30)
-    time.sleep(0.3)
-    t1 = seen["truth"][-1]
+    t1 = _stands(seen)
     assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.5) <= 0.012 * 2
 
 
@@ -102,9 +106,7 @@ def test_a_motion_is_stopped_when_the_navigator_dies(bus, robot, router, procs):
     assert wait_until(lambda: seen["state"][-1]["state"] == "moving", 10)
     nav.signal(signal.SIGKILL)  # no clean shutdown: only its session disappears
     assert wait_until(lambda: seen["state"][-1]["state"] == "stopped", 10), seen["state"][-1]
-    time.sleep(0.5)
-    p1 = dict(seen["truth"][-1])
-    time.sleep(1.0)
-    p2 = dict(seen["truth"][-1])
+    p1 = _stands(seen)
+    p2 = truth_later(seen["truth"], 50)  # 1 s of simulation
     assert math.hypot(p2["x"] - p1["x"], p2["y"] - p1["y"]) < 0.005  # standing
     assert math.hypot(p2["x"] - t0["x"], p2["y"] - t0["y"]) < 2.9  # far short of the 3 m asked

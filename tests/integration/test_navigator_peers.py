@@ -37,6 +37,11 @@ class World:
         with self.lock:
             self.states.append(msg)
 
+    def navigator_stats(self) -> dict[str, Any]:
+        """The navigator's own figures (`extra` of its stats reply), {} when it does not answer."""
+        replies = self.bus.get("kinbot/r1/navigator/stats", "Stats", timeout_s=2.0)
+        return next((r.msg["extra"] for r in replies if r.msg is not None), {})
+
     def last_state(self) -> dict[str, Any]:
         with self.lock:
             return self.states[-1] if self.states else {"state": "", "reason": ""}
@@ -149,7 +154,8 @@ def test_navigator_waits_for_a_late_planner_then_drives(router, procs):
     assert w.send_goal_until(goal, lambda: w.last_state().get("goal_id") == "late")
     # no planner for a while: the goal is not failed, NavState names what it waits for
     assert wait_until(lambda: "waiting for planner" in w.last_state()["reason"], 30)
-    time.sleep(6.0)  # several back-off rounds (0.5 s doubling to 4 s)
+    # several back-off rounds (0.5 s doubling to 4 s): four unanswered plan queries
+    assert wait_until(lambda: w.navigator_stats().get("plan_failures", 0) >= 4, 60)
     st = w.last_state()
     assert st["state"] == "planning" and "waiting for planner" in st["reason"], st
     w.serve_plans()

@@ -9,7 +9,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from common import codec
-from common.recording import iter_recording, summarise
+from common.recording import RecordingError, iter_recording, summarise
 from tests.support import PY, bus_args, open_bus, sync, wait_until
 
 
@@ -144,16 +144,29 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
     assert rec_s[-1] - rec_s[0] > 1.0
 
 
-def test_sigkill_then_recover_keeps_all_but_the_last_second(router, bus, procs, tmp_path):
+def _goals_in_file(path) -> list[float]:
+    """The goals readable in a recording being written (up to its last complete chunk)."""
+    try:
+        recs = list(iter_recording(path, "kinbot/r1/goal", on_note=lambda _note: None))
+    except RecordingError:  # nothing flushed yet
+        return []
+    return [codec.decode(r.payload)["x"] for r in recs]
+
+
+def test_sigkill_then_recover_keeps_every_flushed_message(router, bus, procs, tmp_path):
     out = tmp_path / "killed.mcap"
     rec = _start_recorder(procs, router, out, bus)
-    t_end = time.monotonic() + 3.0
-    i = 0
-    while time.monotonic() < t_end:
+
+    def goal(i: int) -> None:
         bus.publish("kinbot/r1/goal", "Goal", {"stamp_ns": time.time_ns(), "x": float(i), "y": 0.0})
-        i += 1
         time.sleep(0.01)
-    sent = i
+
+    for i in range(200):
+        goal(i)
+    # flushed at least once a second while recording: all 200 reach the file
+    assert wait_until(lambda: len(_goals_in_file(out)) == 200, 60, 0.2), _goals_in_file(out)
+    for i in range(200, 300):  # the kill may cost these: they may not be flushed yet
+        goal(i)
     rec.signal(signal.SIGKILL)
     rec.p.wait(5)
     fixed = tmp_path / "fixed.mcap"
@@ -165,8 +178,7 @@ def test_sigkill_then_recover_keeps_all_but_the_last_second(router, bus, procs, 
             for _s, _c, m in make_reader(f).iter_messages(["kinbot/r1/goal"])
         ]
     assert msgs == [float(k) for k in range(len(msgs))]  # a prefix, in order, nothing torn
-    # ~100 messages a second: losing at most about a second
-    assert len(msgs) >= sent - 130, (len(msgs), sent)
+    assert len(msgs) >= 200, len(msgs)
     info = procs(PY, "-m", "services.recorder", "info", "--json", str(fixed))
     assert info.p.wait(30) == 0
     s = json.loads(info.output().strip().splitlines()[-1])
