@@ -9,8 +9,6 @@ import pytest
 
 from evaluation.localiser.simeval import SimEvalSpec, format_text, run_simeval
 
-pytest.importorskip("open3d")
-
 
 @pytest.mark.slow
 def test_global_localisation_kidnap_and_tracking_in_the_simulator(tmp_path):

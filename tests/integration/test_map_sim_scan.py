@@ -12,9 +12,8 @@ from services.map_store.__main__ import main
 from services.map_store.floor import FloorNotFound
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.pipeline import build_map
-
-scan_mod = pytest.importorskip("services.sim.scan")
-world_mod = pytest.importorskip("services.sim.world")
+from services.sim import scan as scan_mod
+from services.sim import world as world_mod
 
 
 @pytest.mark.slow
