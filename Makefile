@@ -18,9 +18,7 @@ test-firmware:
 	@$(MAKE) -s -C firmware test
 
 lint: setup
-	@$(PY) -m ruff check common services evaluation tests
-	@$(PY) -m ruff format --check common services evaluation tests
-	@$(PY) -m mypy
+	@./deploy/lint.sh
 
 bench: setup
 	@$(PY) -m tests.bench
