@@ -10,8 +10,19 @@ if [ -f firmware/Makefile ]; then
   echo "== firmware host tests"
   make -s -C firmware test || failed+=(firmware)
 fi
-echo "== python tests"
-.venv/bin/python -m pytest -q -p no:cacheprovider "$@" || failed+=(pytest)
+pytest=(.venv/bin/python -m pytest -q -p no:cacheprovider)
+if [ $# -gt 0 ]; then
+  echo "== python tests: $*"
+  "${pytest[@]}" "$@" || failed+=(pytest)
+else
+  # two workers for the tests that only compute or wait for readiness; then, one at a time, the
+  # ones that run in real time (missions, the plant at 9600 baud), which another test beside
+  # them on a 2-core machine would slow down
+  echo "== python tests (two at a time)"
+  "${pytest[@]}" -n 2 -m "not slow and not alone" || failed+=(pytest)
+  echo "== python tests (real time, one at a time)"
+  "${pytest[@]}" -m "slow or alone" || failed+=(pytest-real-time)
+fi
 if [ ${#failed[@]} -gt 0 ]; then
   echo "== failed: ${failed[*]}"
   exit 1

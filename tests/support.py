@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, ZenohTransport, zenoh_config
+from common.recording import key_matches
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"  # real recordings (sources and licences in its README)
@@ -96,14 +97,17 @@ def wait_until(pred, timeout_s: float = 10.0, step_s: float = 0.02) -> bool:  # 
 
 class Heard:
     """Every (key, payload) on some key expressions, through its own session, in arrival order;
-    the subscriptions are routed once the constructor returns. `close()` ends the session."""
+    the subscription is routed once the constructor returns. `close()` ends the session.
+
+    One subscription to everything, filtered here: each zenoh subscription delivers from its own
+    thread, so two of them would interleave their samples in any order."""
 
     def __init__(self, endpoint: str, *keys: str) -> None:
         self.bus = open_bus(endpoint)
+        self._keys = keys
         self._got: list[tuple[str, bytes]] = []
         self._lock = threading.Lock()
-        for key in keys:
-            self.bus.subscribe_raw(key, self._on)
+        self.bus.subscribe_raw("**", self._on)
         probe = open_bus(endpoint)
         try:
             sync(probe, self.bus)
@@ -111,6 +115,8 @@ class Heard:
             probe.close()
 
     def _on(self, key: str, payload: bytes) -> None:
+        if not any(key_matches(k, key) for k in self._keys):
+            return
         with self._lock:
             self._got.append((key, payload))
 

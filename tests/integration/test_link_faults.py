@@ -24,6 +24,9 @@ from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 from tests.integration.test_link_motion import SAFETY_S, Watch
 
+# the plant runs in real time at the line's byte rate: no other test beside it
+pytestmark = pytest.mark.alone
+
 
 class FaultShim:
     """pty <-> pty forwarder that mangles bytes at `rate` (test only)."""

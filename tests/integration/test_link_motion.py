@@ -14,6 +14,9 @@ from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 
+# the plant runs in real time at the line's byte rate: no other test beside it
+pytestmark = pytest.mark.alone
+
 COUNT_CM = 47.123 / 40  # seed: encoder odometry error < 1.2 cm per movement
 SAFETY_S = 30.0  # only guards against a hang; never a performance limit
 

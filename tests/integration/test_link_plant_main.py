@@ -10,9 +10,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from services.motor_gateway.link import LinkConfig, MotorLink
 from tests.integration.test_link_motion import Watch
 from tests.support import wait_until
+
+# the plant runs in real time at the line's byte rate: no other test beside it
+pytestmark = pytest.mark.alone
 
 ROOT = Path(__file__).resolve().parents[2]
 

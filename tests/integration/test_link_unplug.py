@@ -6,11 +6,16 @@ from __future__ import annotations
 import math
 import time
 
+import pytest
+
 from services.motor_gateway.link import LinkConfig, MotorLink
 from services.motor_gateway.protocol import Reason, State
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 from tests.integration.test_link_motion import SAFETY_S, Watch, plant_runs
+
+# the plant runs in real time at the line's byte rate: no other test beside it
+pytestmark = pytest.mark.alone
 
 
 def test_unplug_mid_motion_then_replug() -> None:
