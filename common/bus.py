@@ -8,6 +8,10 @@ machine's clock is refused (`stamp_ahead`): it would make every later message lo
 raised by user callbacks are counted as errors (by where and kind) and logged once per kind,
 never propagated into the transport.
 
+Code names a message's type, a TypedDict of `common.messages`: a subscriber's callback declares
+the message it takes, a `Publisher[PoseEstimate]` takes only PoseEstimates. Validation against
+the schema is what makes a received dict that type.
+
 A `Transport` is the one small boundary: raw bytes in and out. `ZenohTransport` maps zenoh's
 errors to `BusError`; `MemoryTransport` dispatches in-process for unit tests.
 """
@@ -19,10 +23,10 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar, cast
 
 import zenoh
 
@@ -39,6 +43,11 @@ STAMP_AHEAD_MAX_S = 24 * 3600.0  # clocks of robot and PC may differ, not by a d
 RawCallback = Callable[[str, bytes], None]
 # a queryable handler gets (key, payload or None, selector parameters) and returns replies
 RawQueryHandler = Callable[[str, bytes | None, dict[str, str]], list[tuple[str, bytes]]]
+
+# a message type: a TypedDict of common.messages (or a plain dict where any message will do)
+M = TypeVar("M", bound=Mapping[str, Any])
+# a query's request: None when the query carries none
+Q = TypeVar("Q", bound=Mapping[str, Any] | None)
 
 
 @dataclass
@@ -124,25 +133,32 @@ class Counters:
 
 
 @dataclass
-class Reply:
+class Reply(Generic[M]):
     key: str
-    msg: dict[str, Any] | None
+    msg: M | None
     error: str | None = None
 
 
-class Publisher:
+def _encode(msg: Mapping[str, Any]) -> bytes:
+    # a TypedDict is a dict at runtime, which mypy sees only as a Mapping
+    return codec.encode(cast(dict[str, Any], msg))
+
+
+class Publisher(Generic[M]):
+    """Publishes messages of one schema; annotate it `Publisher[<its TypedDict>]`."""
+
     def __init__(self, bus: Bus, key: str, schema: str, express: bool) -> None:
         self.key = key
         self._bus = bus
         self.schema = schemas.get(schema)
         self._express = express
 
-    def put(self, msg: dict[str, Any], validated: bool = False) -> None:
+    def put(self, msg: M, validated: bool = False) -> None:
         """Validate (a bug here is ours: raises ValidationError; `validated`: the caller already
         did, with `self.schema`) and publish."""
         if not validated:
             self.schema.validate(msg)
-        self._bus.transport.put(self.key, codec.encode(msg), self._express)
+        self._bus.transport.put(self.key, _encode(msg), self._express)
         self._bus.counters.sent()
 
 
@@ -159,11 +175,11 @@ class Bus:
         """`kinbot/<robot>/<suffix>`."""
         return f"kinbot/{self.robot}/{suffix}"
 
-    def publisher(self, key: str, schema: str, express: bool = True) -> Publisher:
+    def publisher(self, key: str, schema: str, express: bool = True) -> Publisher[Any]:
         return Publisher(self, key, schema, express)
 
-    def publish(self, key: str, schema: str, msg: dict[str, Any]) -> None:
-        Publisher(self, key, schema, True).put(msg)
+    def publish(self, key: str, schema: str, msg: Mapping[str, Any]) -> None:
+        Publisher[Mapping[str, Any]](self, key, schema, True).put(msg)
 
     def decode(self, key: str, payload: bytes, schema: schemas.Schema) -> dict[str, Any] | None:
         """Decode + validate, or count the rejection and return None."""
@@ -175,10 +191,10 @@ class Bus:
             return None
         return msg
 
-    def subscribe(
-        self, key: str, schema: str, callback: Callable[[dict[str, Any], str], None]
-    ) -> Any:
-        """Call `callback(msg, key)` for every valid message; bad ones are counted and dropped."""
+    def subscribe(self, key: str, schema: str, callback: Callable[[M, str], None]) -> Any:
+        """Call `callback(msg, key)` for every valid message; bad ones are counted and dropped.
+
+        `callback` declares the message type it takes (the TypedDict named as `schema`)."""
         sch = schemas.get(schema)
 
         def on_raw(k: str, payload: bytes) -> None:
@@ -187,7 +203,7 @@ class Bus:
                 return
             self.counters.got(msg.get("stamp_ns"))
             try:
-                callback(msg, k)
+                callback(cast(M, msg), k)  # valid against the schema: a message of its type
             except Exception as e:  # noqa: BLE001 - a callback bug must not kill the transport
                 self.counters.error(f"subscriber {key}", e)
 
@@ -204,7 +220,7 @@ class Bus:
         self,
         key: str,
         reply_schema: str,
-        handler: Callable[[dict[str, Any] | None, str, dict[str, str]], dict[str, Any] | None],
+        handler: Callable[[Q, str, dict[str, str]], M | None],
         request_schema: str | None = None,
     ) -> Any:
         """Answer queries on `key` with `handler(request or None, key, params) -> reply`.
@@ -227,7 +243,7 @@ class Bus:
                 request = req.validate({})
             self.counters.got(None)
             try:
-                out = handler(request, k, params)
+                out = handler(cast(Q, request), k, params)  # valid, as in subscribe
             except MessageError:
                 raise
             except Exception as e:
@@ -237,7 +253,7 @@ class Bus:
                 return []
             rep.validate(out)
             self.counters.sent()
-            return [(key, codec.encode(out))]
+            return [(key, _encode(out))]
 
         h = self.transport.queryable(key, on_query)
         self._handles.append(h)
@@ -247,18 +263,20 @@ class Bus:
         self,
         selector: str,
         reply_schema: str,
-        request: dict[str, Any] | None = None,
+        request: Mapping[str, Any] | None = None,
         request_schema: str | None = None,
         timeout_s: float = 2.0,
-    ) -> list[Reply]:
-        """Query and return every reply, decoded; bad or error replies carry `error`."""
+    ) -> list[Reply[Any]]:
+        """Query and return every reply, decoded; bad or error replies carry `error`.
+
+        Annotate the result `list[Reply[<the TypedDict named as reply_schema>]]`."""
         payload = None
         if request is not None:
             if request_schema:
                 schemas.get(request_schema).validate(request)
-            payload = codec.encode(request)
+            payload = _encode(request)
         rep = schemas.get(reply_schema)
-        out = []
+        out: list[Reply[Any]] = []
         for r in self.transport.get(selector, payload, timeout_s):
             if not r.ok:
                 out.append(Reply(r.key, None, r.payload.decode(errors="replace")))

@@ -1,0 +1,359 @@
+# Generated from schemas/*.schema.json by `python -m common.messages_gen`: do not edit, rerun it.
+# A message is a dict at runtime; NotRequired marks a field a sender may leave out (validation
+# fills in those with a default, so a received message has them).
+
+from __future__ import annotations
+
+from typing import Any, Literal, TypedDict
+
+from numpy import float32, float64, int8, uint8, uint16
+from numpy.typing import NDArray
+from typing_extensions import NotRequired
+
+
+class Collision(TypedDict):
+    """Simulator: the robot footprint touched world geometry."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    x: float
+    y: float
+    theta: float
+    what: str
+
+
+class Mount(TypedDict):
+    height_m: float
+    """camera height above the floor"""
+    forward_m: float
+    """camera ahead of the rotation centre along robot +x"""
+    pitch_rad: float
+    """positive = looking down"""
+
+
+class DepthFrame(TypedDict):
+    """One depth image of the Kinect-class camera, millimetres, 0 = no return."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    seq: int
+    frame_id: str
+    width: int
+    height: int
+    fx: float
+    """focal length, px"""
+    fy: float
+    cx: float
+    """principal point, px"""
+    cy: float
+    depth_mm: NDArray[uint16]
+    """uint16 [height, width] depth in mm, 0 = no return"""
+    min_range_m: float
+    max_range_m: float
+    mount: Mount
+
+
+class Goal(TypedDict):
+    """A navigation goal in the map frame."""
+
+    stamp_ns: NotRequired[int]
+    """time of the data, ns since the Unix epoch"""
+    x: float
+    y: float
+    theta: NotRequired[float]
+    """final heading, rad; absent = any"""
+    tolerance_m: NotRequired[float]
+    id: NotRequired[str]
+
+
+class LocaliseGlobal(TypedDict):
+    """Forget the pose and localise again over the whole map (the robot was carried, or its estimate is not trusted). The localiser reports mode 'global', not converged, until a turn in place has found it."""
+
+    stamp_ns: NotRequired[int]
+    """time of the request, ns since the Unix epoch"""
+    reason: NotRequired[str]
+    """why, for the log"""
+
+
+class Map(TypedDict):
+    """A site's occupancy grid (ROS values: 0 free, 100 occupied, -1 unknown)."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    site: str
+    version: int
+    resolution_m: float
+    origin: list[float]
+    width: int
+    height: int
+    occ: NotRequired[NDArray[int8]]
+    """int8 [height, width], row 0 = lowest y"""
+    navigable: NotRequired[NDArray[uint8]]
+    """uint8 [height, width], 1 = navigable for robot_radius_m"""
+    robot_radius_m: NotRequired[float]
+
+
+class MapPatch(TypedDict):
+    """A static obstacle to burn into the map (map frame), or a reset."""
+
+    stamp_ns: NotRequired[int]
+    """time of the data, ns since the Unix epoch"""
+    robot: NotRequired[str]
+    reason: NotRequired[str]
+    op: NotRequired[Literal["add", "reset"]]
+    polygon: NotRequired[list[list[float]]]
+    points: NotRequired[NDArray[float32 | float64]]
+    """float [N, 2] map-frame points"""
+
+
+class MapRequest(TypedDict):
+    """Query payload for a site's map."""
+
+    robot_radius_m: NotRequired[float]
+    """navigable layer for this radius"""
+    layers: NotRequired[list[Literal["occ", "navigable"]]]
+
+
+class MapVersion(TypedDict):
+    """Announces a new version of a site's map."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    site: str
+    version: int
+    reason: str
+
+
+class MotionCommand(TypedDict):
+    """A command to the wheel controller."""
+
+    stamp_ns: NotRequired[int]
+    """time of the data, ns since the Unix epoch"""
+    id: NotRequired[int]
+    kind: Literal["forward", "left", "right", "pause", "resume", "stop"]
+    magnitude: NotRequired[int]
+    """cm for forward, degrees for turns"""
+
+
+class MotorState(TypedDict):
+    """State of the wheel controller and serial link."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    command_id: int
+    state: Literal["idle", "moving", "paused", "done", "fault", "stopped"]
+    reason: str
+    travelled: int
+    """cm or degrees of the current motion"""
+    target: int
+    link_ok: bool
+
+
+class NavState(TypedDict):
+    """The navigator's executive state."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    state: Literal[
+        "idle",
+        "localising",
+        "planning",
+        "turning",
+        "driving",
+        "paused",
+        "replanning",
+        "arrived",
+        "failed",
+    ]
+    goal: list[float] | None
+    goal_id: str
+    segment: int
+    segments: int
+    progress: float
+    """fraction of the path done"""
+    reason: str
+
+
+class ObstacleEvent(TypedDict):
+    """What the obstacle watch sees in the corridor ahead."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    blocked: bool
+    distance_m: float
+    """along the path"""
+    segment: int
+    points: int
+    state: Literal["clear", "blocked", "dynamic", "static", "stale"]
+    reason: NotRequired[str]
+
+
+class Odometry(TypedDict):
+    """Encoder dead reckoning in the odom frame (seed differential-drive equations)."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    seq: int
+    x: float
+    y: float
+    theta: float
+    """rad"""
+    left_m: float
+    """cumulative left wheel travel"""
+    right_m: float
+    """cumulative right wheel travel"""
+    moving: bool
+
+
+class PatchReply(TypedDict):
+    """Reply to a map patch: sent only once the patch is durable."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    ok: bool
+    version: int
+    code: str
+    reason: str
+
+
+class Path(TypedDict):
+    """A planned path: straight segments through the waypoints (map frame)."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    goal_id: str
+    status: Literal[
+        "OK",
+        "START_OCCUPIED",
+        "GOAL_OCCUPIED",
+        "OUT_OF_MAP",
+        "NO_PATH",
+        "NO_MAP",
+        "NO_POSE",
+        "SMOOTHING_VIOLATION",
+        "PLAN_ERROR",
+    ]
+    message: str
+    waypoints: list[list[float]]
+    raw_length_m: float
+    length_m: float
+    map_version: int
+    time_ms: float
+
+
+class PlanRequest(TypedDict):
+    """An ad-hoc planning request to the site planner."""
+
+    start: list[float]
+    goal: list[float]
+    robot_radius_m: NotRequired[float]
+    clearance_weight: NotRequired[float]
+    snap_tolerance_m: NotRequired[float]
+    heuristic: NotRequired[Literal["octile", "euclidean"]]
+    smoother: NotRequired[Literal["los", "gradient", "none"]]
+    goal_id: NotRequired[str]
+    min_map_version: NotRequired[int]
+    """plan on this map version or a newer one: the planner waits (up to its map_wait_s) for its map loader when it has an older one, and answers NO_MAP if the version does not come"""
+
+
+class PoseEstimate(TypedDict):
+    """Localiser output in the map frame."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    x: float
+    y: float
+    theta: float
+    """rad"""
+    cov: list[float]
+    """3x3 covariance of (x, y, theta), row-major"""
+    converged: bool
+    confidence: float
+    particles: int
+    mode: Literal["global", "tracking", "lost", "seed", "hint"]
+
+
+class PoseHint(TypedDict):
+    """A user's initial pose for the localiser, with its spread."""
+
+    stamp_ns: NotRequired[int]
+    """time of the data, ns since the Unix epoch"""
+    x: float
+    y: float
+    theta: float
+    """rad"""
+    sigma_xy_m: NotRequired[float]
+    sigma_theta_rad: NotRequired[float]
+
+
+class RangeScan(TypedDict):
+    """Virtual laser scan derived from a depth frame; angles CCW from robot +x."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    seq: int
+    frame_id: str
+    angle_min: float
+    """rad"""
+    angle_increment: float
+    """rad"""
+    range_min_m: float
+    range_max_m: float
+    ranges_m: NDArray[float32]
+    """float32 ranges, NaN = no return"""
+    origin_forward_m: float
+    """scan origin ahead of the rotation centre"""
+
+
+class SerialPort(TypedDict):
+    """Simulator: the pseudo-terminal of a robot's firmware UART."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    path: str
+
+
+class SimControl(TypedDict):
+    """Simulator control: teleport a robot (kidnap) or restart the scripted actors' clock."""
+
+    stamp_ns: NotRequired[int]
+    """time of the data, ns since the Unix epoch"""
+    op: Literal["teleport", "restart_actors"]
+    x: NotRequired[float]
+    y: NotRequired[float]
+    theta: NotRequired[float]
+
+
+class Stats(TypedDict):
+    """A service's counters, answered on its stats queryable."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    service: str
+    robot: str
+    uptime_s: float
+    ready: NotRequired[bool]
+    """the service holds its health token: it can do its job"""
+    waiting_for: NotRequired[str]
+    """what the service still waits for before it is ready (empty once ready)"""
+    messages_in: int
+    messages_out: int
+    rejected: int
+    errors: int
+    rejected_by_reason: dict[str, int]
+    """messages refused before reaching the service, by reason (codec, schema, nonfinite, stamp_ahead, ...)"""
+    errors_by_kind: NotRequired[dict[str, int]]
+    """exceptions while handling one message, by '<where>: <exception type>'"""
+    last_latency_ms: float
+    extra: NotRequired[dict[str, Any]]
+
+
+class Truth(TypedDict):
+    """Simulator ground-truth pose of a robot (map frame)."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    x: float
+    y: float
+    theta: float
+    """rad"""
