@@ -9,20 +9,20 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
-from common.bus import Bus
+from common.bus import Bus, Reply
 from common.errors import BusError, KinbotError
 from common.gridmap import GridMap
+from common.messages import Map, MapRequest
 
 
 class MapUnavailable(KinbotError):
     """The map store gave no usable map this time (the message says why)."""
 
 
-def grid_from_map(msg: dict[str, Any]) -> GridMap:
+def grid_from_map(msg: Map) -> GridMap:
     """A GridMap from a Map message (needs the `occ` layer)."""
     site = msg.get("site", "?")
     occ = msg.get("occ")
@@ -49,9 +49,9 @@ def grid_from_map(msg: dict[str, Any]) -> GridMap:
 def fetch_map(bus: Bus, site: str, robot_radius_m: float, timeout_s: float = 2.0) -> GridMap:
     """The newest map any map store of `site` answers with."""
     key = f"kinbot/site/{site}/map"
-    request = {"robot_radius_m": robot_radius_m, "layers": ["occ"]}
+    request: MapRequest = {"robot_radius_m": robot_radius_m, "layers": ["occ"]}
     try:
-        replies = bus.get(key, "Map", request, "MapRequest", timeout_s=timeout_s)
+        replies: list[Reply[Map]] = bus.get(key, "Map", request, "MapRequest", timeout_s=timeout_s)
     except BusError as e:
         raise MapUnavailable(f"{key}: {e}") from None
     if not replies:

@@ -4,7 +4,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal, TypedDict
+from typing import Any, Literal, TypeAlias, TypedDict
 
 from numpy import float32, float64, int8, uint8, uint16
 from numpy.typing import NDArray
@@ -93,6 +93,9 @@ class Map(TypedDict):
     robot_radius_m: NotRequired[float]
 
 
+MapPatchOp: TypeAlias = Literal["add", "reset"]
+
+
 class MapPatch(TypedDict):
     """A static obstacle to burn into the map (map frame), or a reset."""
 
@@ -100,7 +103,7 @@ class MapPatch(TypedDict):
     """time of the data, ns since the Unix epoch"""
     robot: NotRequired[str]
     reason: NotRequired[str]
-    op: NotRequired[Literal["add", "reset"]]
+    op: NotRequired[MapPatchOp]
     polygon: NotRequired[list[list[float]]]
     points: NotRequired[NDArray[float32 | float64]]
     """float [N, 2] map-frame points"""
@@ -124,15 +127,21 @@ class MapVersion(TypedDict):
     reason: str
 
 
+MotionCommandKind: TypeAlias = Literal["forward", "left", "right", "pause", "resume", "stop"]
+
+
 class MotionCommand(TypedDict):
     """A command to the wheel controller."""
 
     stamp_ns: NotRequired[int]
     """time of the data, ns since the Unix epoch"""
     id: NotRequired[int]
-    kind: Literal["forward", "left", "right", "pause", "resume", "stop"]
+    kind: MotionCommandKind
     magnitude: NotRequired[int]
     """cm for forward, degrees for turns"""
+
+
+MotorStateState: TypeAlias = Literal["idle", "moving", "paused", "done", "fault", "stopped"]
 
 
 class MotorState(TypedDict):
@@ -141,7 +150,7 @@ class MotorState(TypedDict):
     stamp_ns: int
     """time of the data, ns since the Unix epoch"""
     command_id: int
-    state: Literal["idle", "moving", "paused", "done", "fault", "stopped"]
+    state: MotorStateState
     reason: str
     travelled: int
     """cm or degrees of the current motion"""
@@ -149,22 +158,25 @@ class MotorState(TypedDict):
     link_ok: bool
 
 
+NavStateState: TypeAlias = Literal[
+    "idle",
+    "localising",
+    "planning",
+    "turning",
+    "driving",
+    "paused",
+    "replanning",
+    "arrived",
+    "failed",
+]
+
+
 class NavState(TypedDict):
     """The navigator's executive state."""
 
     stamp_ns: int
     """time of the data, ns since the Unix epoch"""
-    state: Literal[
-        "idle",
-        "localising",
-        "planning",
-        "turning",
-        "driving",
-        "paused",
-        "replanning",
-        "arrived",
-        "failed",
-    ]
+    state: NavStateState
     goal: list[float] | None
     goal_id: str
     segment: int
@@ -172,6 +184,9 @@ class NavState(TypedDict):
     progress: float
     """fraction of the path done"""
     reason: str
+
+
+ObstacleEventState: TypeAlias = Literal["clear", "blocked", "dynamic", "static", "stale"]
 
 
 class ObstacleEvent(TypedDict):
@@ -184,7 +199,7 @@ class ObstacleEvent(TypedDict):
     """along the path"""
     segment: int
     points: int
-    state: Literal["clear", "blocked", "dynamic", "static", "stale"]
+    state: ObstacleEventState
     reason: NotRequired[str]
 
 
@@ -216,29 +231,38 @@ class PatchReply(TypedDict):
     reason: str
 
 
+PathStatus: TypeAlias = Literal[
+    "OK",
+    "START_OCCUPIED",
+    "GOAL_OCCUPIED",
+    "OUT_OF_MAP",
+    "NO_PATH",
+    "NO_MAP",
+    "NO_POSE",
+    "SMOOTHING_VIOLATION",
+    "PLAN_ERROR",
+]
+
+
 class Path(TypedDict):
     """A planned path: straight segments through the waypoints (map frame)."""
 
     stamp_ns: int
     """time of the data, ns since the Unix epoch"""
     goal_id: str
-    status: Literal[
-        "OK",
-        "START_OCCUPIED",
-        "GOAL_OCCUPIED",
-        "OUT_OF_MAP",
-        "NO_PATH",
-        "NO_MAP",
-        "NO_POSE",
-        "SMOOTHING_VIOLATION",
-        "PLAN_ERROR",
-    ]
+    status: PathStatus
     message: str
     waypoints: list[list[float]]
     raw_length_m: float
     length_m: float
     map_version: int
     time_ms: float
+
+
+PlanRequestHeuristic: TypeAlias = Literal["octile", "euclidean"]
+
+
+PlanRequestSmoother: TypeAlias = Literal["los", "gradient", "none"]
 
 
 class PlanRequest(TypedDict):
@@ -249,11 +273,14 @@ class PlanRequest(TypedDict):
     robot_radius_m: NotRequired[float]
     clearance_weight: NotRequired[float]
     snap_tolerance_m: NotRequired[float]
-    heuristic: NotRequired[Literal["octile", "euclidean"]]
-    smoother: NotRequired[Literal["los", "gradient", "none"]]
+    heuristic: NotRequired[PlanRequestHeuristic]
+    smoother: NotRequired[PlanRequestSmoother]
     goal_id: NotRequired[str]
     min_map_version: NotRequired[int]
     """plan on this map version or a newer one: the planner waits (up to its map_wait_s) for its map loader when it has an older one, and answers NO_MAP if the version does not come"""
+
+
+PoseEstimateMode: TypeAlias = Literal["global", "tracking", "lost", "seed", "hint"]
 
 
 class PoseEstimate(TypedDict):
@@ -270,7 +297,7 @@ class PoseEstimate(TypedDict):
     converged: bool
     confidence: float
     particles: int
-    mode: Literal["global", "tracking", "lost", "seed", "hint"]
+    mode: PoseEstimateMode
 
 
 class PoseHint(TypedDict):
@@ -313,12 +340,15 @@ class SerialPort(TypedDict):
     path: str
 
 
+SimControlOp: TypeAlias = Literal["teleport", "restart_actors"]
+
+
 class SimControl(TypedDict):
     """Simulator control: teleport a robot (kidnap) or restart the scripted actors' clock."""
 
     stamp_ns: NotRequired[int]
     """time of the data, ns since the Unix epoch"""
-    op: Literal["teleport", "restart_actors"]
+    op: SimControlOp
     x: NotRequired[float]
     y: NotRequired[float]
     theta: NotRequired[float]

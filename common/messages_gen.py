@@ -5,9 +5,10 @@
 
 datamodel-code-generator (a dev dependency: only this module imports it) reads every message
 schema (one with `x-keys` or `x-query-keys`; world.schema.json describes a file, not a message)
-as the definitions of one document, so each message is one class named as its schema. Our
-`x-ndarray` keyword is no JSON Schema: it is handed over as the generator's `x-python-type`, the
-numpy array type of the listed dtypes.
+as the definitions of one document, so each message is one class named as its schema. A field
+with an enum gets a named Literal, message + field name (`NavStateState`, `PathStatus`), for the
+code that holds such a value. Our `x-ndarray` keyword is no JSON Schema: it is handed over as the
+generator's `x-python-type`, the numpy array type of the listed dtypes.
 """
 
 from __future__ import annotations
@@ -46,13 +47,22 @@ def _for_generator(node: Any) -> Any:
     return node
 
 
+def _name_enums(name: str, schema: dict[str, Any]) -> dict[str, Any]:
+    props = {
+        field: {**sub, "title": name + field.title().replace("_", "")} if "enum" in sub else sub
+        for field, sub in schema["properties"].items()
+    }
+    return {**schema, "properties": props}
+
+
 def message_schemas() -> dict[str, Any]:
     """Schema name -> the schema as the generator gets it, for every message schema."""
     out = {}
     for name in schemas.names():
         raw = schemas.get(name).raw
         if raw.get("x-keys") or raw.get("x-query-keys"):
-            out[name] = _for_generator({k: v for k, v in raw.items() if k not in _NOT_FOR_CODE})
+            schema = {k: v for k, v in raw.items() if k not in _NOT_FOR_CODE}
+            out[name] = _for_generator(_name_enums(name, schema))
     return out
 
 
@@ -74,6 +84,8 @@ def render() -> str:
         output_model_type=DataModelType.TypingTypedDict,
         target_python_version=PythonVersion.PY_310,
         enum_field_as_literal=LiteralType.All,
+        use_title_as_name=True,
+        keep_enum_literal_aliases=True,  # `state: NavStateState`, not the Literal again
         # PEP 728 closed TypedDicts are not understood by mypy yet
         use_closed_typed_dict=False,
         skip_root_model=True,  # the document around the definitions is no message

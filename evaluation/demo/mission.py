@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from common.bus import Bus, ZenohTransport, zenoh_config
+from common.bus import Bus, Reply, ZenohTransport, zenoh_config
+from common.messages import Map, MotorState, NavState, Truth
 from evaluation.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
 from services.launch.graph import load_profile
@@ -125,15 +126,15 @@ class Watch:
 
     def __init__(self, bus: Bus, robot: str, quiet: bool = False) -> None:
         self.quiet = quiet
-        self.truth: dict[str, Any] | None = None
-        self.nav: dict[str, Any] | None = None
-        self.motor: list[tuple[float, dict[str, Any]]] = []
+        self.truth: Truth | None = None
+        self.nav: NavState | None = None
+        self.motor: list[tuple[float, MotorState]] = []
         self.moving_since_kill: float | None = None
         self._lock = threading.Lock()
         bus.subscribe(f"kinbot/sim/{robot}/truth", "Truth", lambda m, k: setattr(self, "truth", m))
         bus.subscribe(f"kinbot/{robot}/nav/state", "NavState", self._on_nav)
 
-    def _on_nav(self, m: dict[str, Any], _k: str) -> None:
+    def _on_nav(self, m: NavState, _k: str) -> None:
         with self._lock:
             if not self.quiet and (self.nav is None or m["state"] != self.nav["state"]):
                 print(f"{'mission':>14} | nav: {m['state']} {m.get('reason', '')}", flush=True)
@@ -233,14 +234,15 @@ def run_mission(spec: MissionSpec) -> MissionResult:
                 break
         for name in killed:
             recoveries.setdefault(name, None)
-        replies = bus.get(
+        replies: list[Reply[Map]] = bus.get(
             f"kinbot/site/{spec.site}/map", "Map", {"layers": ["occ"]}, "MapRequest", 3.0
         )
         if replies and replies[0].msg is not None:
             from common.gridmap import GridMap
 
             m = replies[0].msg
-            final_map = GridMap(m["occ"], m["resolution_m"], tuple(m["origin"]), m["version"])
+            ox, oy = m["origin"]
+            final_map = GridMap(m["occ"], m["resolution_m"], (ox, oy), m["version"])
         time.sleep(1.0)
     finally:
         if bus is not None:

@@ -10,28 +10,29 @@ import math
 from bisect import bisect_left
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
-from common import codec
+from common import codec, messages
 from common.recording import iter_recording, log
 
 
 @dataclass
 class Recording:
-    """The decoded messages of one robot's run, by kind, each with its log time (s)."""
+    """The decoded messages of one robot's run, by kind, each with its log time (s). They were
+    recorded as published, so each is valid against its schema."""
 
-    truth: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    pose: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    nav: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    path: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    goal: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    obstacle: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    motor: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    cmd: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    collision: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
-    version: list[tuple[float, dict[str, Any]]] = field(default_factory=list)
+    truth: list[tuple[float, messages.Truth]] = field(default_factory=list)
+    pose: list[tuple[float, messages.PoseEstimate]] = field(default_factory=list)
+    nav: list[tuple[float, messages.NavState]] = field(default_factory=list)
+    path: list[tuple[float, messages.Path]] = field(default_factory=list)
+    goal: list[tuple[float, messages.Goal]] = field(default_factory=list)
+    obstacle: list[tuple[float, messages.ObstacleEvent]] = field(default_factory=list)
+    motor: list[tuple[float, messages.MotorState]] = field(default_factory=list)
+    cmd: list[tuple[float, messages.MotionCommand]] = field(default_factory=list)
+    collision: list[tuple[float, messages.Collision]] = field(default_factory=list)
+    version: list[tuple[float, messages.MapVersion]] = field(default_factory=list)
     depth: list[float] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # parts not read to their end, one line each
 
@@ -69,7 +70,7 @@ def load(path: Path, robot: str = "r1") -> Recording:
                 getattr(rec, kind).append((t, codec.decode(m.payload)))
             continue
         if key.endswith("/map/version") and key.startswith("kinbot/site/"):
-            rec.version.append((t, codec.decode(m.payload)))
+            rec.version.append((t, cast(messages.MapVersion, codec.decode(m.payload))))
             continue
         prefix = f"kinbot/{robot}/"
         if key.startswith(prefix) and key[len(prefix) :] in SUFFIXES:
@@ -103,7 +104,7 @@ class MissionScore:
         return asdict(self)
 
 
-def truth_at(truth: list[tuple[float, dict[str, Any]]], t: float) -> dict[str, Any] | None:
+def truth_at(truth: list[tuple[float, messages.Truth]], t: float) -> messages.Truth | None:
     """The truth sample nearest in log time to t."""
     if not truth:
         return None

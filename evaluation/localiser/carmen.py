@@ -32,6 +32,7 @@ from typing import IO
 
 import numpy as np
 
+from common.messages import RangeScan
 from evaluation.localiser.logs import LogFormatError, ScanEvent
 from services.localiser.odombuf import OdomBuffer, Pose, carry
 
@@ -67,7 +68,7 @@ class CarmenRead:
 class _Scan:
     lineno: int
     stamp: float
-    scan: dict[str, object]
+    scan: RangeScan
     truth: Pose
     flaser_odom: Pose
     odom_before: int  # ODOM lines read before this scan (file-order pairing)
@@ -113,7 +114,7 @@ def _parse(
             except ValueError as e:
                 raise LogFormatError(f"{where}: bad number in FLASER: {e}") from None
             ranges[~np.isfinite(ranges) | (ranges >= max_range_m) | (ranges <= 0)] = np.nan
-            scan = {
+            scan: RangeScan = {
                 "stamp_ns": round(ts * 1e9),
                 "seq": len(scans) + 1,
                 "frame_id": "front_laser",
@@ -208,7 +209,7 @@ def read_carmen_log(
         buf.add(round(ts * 1e9), p)
     gap = round(max_gap_s * 1e9)
     for s in sorted(scans, key=lambda s: s.stamp):
-        pose = buf.at(s.scan["stamp_ns"], gap)  # type: ignore[arg-type]
+        pose = buf.at(s.scan["stamp_ns"], gap)
         if pose is None:
             out.scans_dropped += 1
             continue

@@ -18,10 +18,11 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
+from common.messages import RangeScan
 from services.localiser.odombuf import OdomBuffer
 
 
@@ -32,7 +33,7 @@ class LogFormatError(ValueError):
 @dataclass(frozen=True)
 class ScanEvent:
     t_s: float
-    scan: dict[str, Any]  # RangeScan
+    scan: RangeScan
     odom: tuple[float, float, float]  # odometry pose at the scan
     truth: tuple[float, float, float] | None
 
@@ -93,7 +94,8 @@ def events_from_messages(
             elif key == truth_key:
                 truth = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))
             elif key == scan_key and odom is not None:
-                yield ScanEvent(int(msg["stamp_ns"]) * 1e-9, msg, odom, truth)
+                # recorded as published (valid); beams_from_scan checks it
+                yield ScanEvent(int(msg["stamp_ns"]) * 1e-9, cast(RangeScan, msg), odom, truth)
         except (KeyError, TypeError, ValueError) as e:
             raise LogFormatError(f"{key}: bad message field: {e!r}") from None
 
@@ -113,7 +115,7 @@ def events_at_stamps(
     truth_key = f"kinbot/sim/{robot}/truth"
     gap = round(max_gap_s * 1e9)
     odom, truth = OdomBuffer(), OdomBuffer()
-    pending: deque[tuple[int, dict[str, Any]]] = deque()
+    pending: deque[tuple[int, RangeScan]] = deque()
     horizon = 0  # newest stamp of any message
 
     def release(final: bool) -> Iterator[ScanEvent]:
@@ -133,8 +135,8 @@ def events_at_stamps(
             continue
         try:
             stamp = int(msg["stamp_ns"])
-            if key == scan_key:
-                pending.append((stamp, msg))
+            if key == scan_key:  # recorded as published (valid); beams_from_scan checks it
+                pending.append((stamp, cast(RangeScan, msg)))
             else:
                 pose = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))
                 (odom if key == odom_key else truth).add(stamp, pose)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from common.gridmap import FREE, GridMap
+from common.messages import Odometry, RangeScan
 from services.localiser.motion import integrate_wheels, wrap_angle
 
 
@@ -110,8 +111,8 @@ def simulate_scan(
     rng: np.random.Generator,
     stamp_ns: int = 0,
     seq: int = 0,
-) -> dict[str, Any]:
-    """A RangeScan dict seen from the true robot pose (x, y, theta)."""
+) -> RangeScan:
+    """A RangeScan seen from the true robot pose (x, y, theta)."""
     x, y, th = (float(v) for v in pose)
     ox = x + spec.origin_forward_m * math.cos(th)
     oy = y + spec.origin_forward_m * math.sin(th)
@@ -168,7 +169,7 @@ class OdometrySim:
         sl, sr = rng.normal(0.0, slip, 2)
         return cls(rng=rng, scale_left=float(sl), scale_right=float(sr), **kw)
 
-    def step(self, prev_true: np.ndarray, cur_true: np.ndarray, stamp_ns: int) -> dict[str, Any]:
+    def step(self, prev_true: np.ndarray, cur_true: np.ndarray, stamp_ns: int) -> Odometry:
         """Odometry after the robot moved from prev_true to cur_true (map-frame true poses)."""
         dth = float(wrap_angle(float(cur_true[2] - prev_true[2])))
         mid = float(prev_true[2]) + dth / 2

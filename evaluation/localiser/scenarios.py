@@ -10,11 +10,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from common.gridmap import GridMap
+from common.messages import Odometry, PoseEstimate, RangeScan
 from evaluation.localiser.logs import ScanEvent
 from evaluation.localiser.raysim import (
     KINECT_LASER,
@@ -37,7 +37,7 @@ GRID_WORLD = LocaliserConfig(surface_inset_frac=0.0)
 class Sample:
     t_s: float
     truth: np.ndarray
-    estimate: dict[str, Any]
+    estimate: PoseEstimate
 
     @property
     def err_m(self) -> float:
@@ -75,7 +75,7 @@ class World:
         self.odom_msg = self.odom.step(self.truth, self.truth, 0)
         self.seq = 0
 
-    def _step(self, new_truth: np.ndarray) -> tuple[dict[str, Any], dict[str, Any]]:
+    def _step(self, new_truth: np.ndarray) -> tuple[Odometry, RangeScan]:
         self.t_s += self.dt_s
         stamp = round(self.t_s * 1e9)
         self.odom_msg = self.odom.step(self.truth, new_truth, stamp)
@@ -84,18 +84,14 @@ class World:
         scan = simulate_scan(self.grid, self.truth, self.spec, self.rng, stamp, self.seq)
         return self.odom_msg, scan
 
-    def turn(
-        self, angle: float, rate: float = 0.6
-    ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+    def turn(self, angle: float, rate: float = 0.6) -> Iterator[tuple[Odometry, RangeScan]]:
         steps = max(1, math.ceil(abs(angle) / (rate * self.dt_s)))
         for _ in range(steps):
             p = self.truth.copy()
             p[2] = wrap_angle(float(p[2] + angle / steps))
             yield self._step(p)
 
-    def drive(
-        self, dist_m: float, speed: float = 0.3
-    ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+    def drive(self, dist_m: float, speed: float = 0.3) -> Iterator[tuple[Odometry, RangeScan]]:
         steps = max(1, math.ceil(abs(dist_m) / (speed * self.dt_s)))
         for _ in range(steps):
             p = self.truth.copy()
@@ -132,7 +128,7 @@ def random_start(grid: GridMap, rng: np.random.Generator, radius_m: float = 0.27
     return np.array([x, y, rng.uniform(-math.pi, math.pi)])
 
 
-def _feed(loc: Localiser, world: World, scan: dict[str, Any], odom: dict[str, Any]) -> Sample:
+def _feed(loc: Localiser, world: World, scan: RangeScan, odom: Odometry) -> Sample:
     est = loc.on_scan(scan, (odom["x"], odom["y"], odom["theta"]))
     return Sample(world.t_s, world.truth.copy(), est)
 
@@ -213,7 +209,7 @@ def route_trial(
     samples: list[Sample] = []
     kidnapped = False
 
-    def run(steps: Iterator[tuple[dict[str, Any], dict[str, Any]]]) -> bool:
+    def run(steps: Iterator[tuple[Odometry, RangeScan]]) -> bool:
         nonlocal kidnapped
         for odom, scan in steps:
             samples.append(_feed(loc, world, scan, odom))
@@ -264,7 +260,7 @@ def sim_log_events(
     world = World(grid, random_start(grid, rng), rng, spec, slip=slip)
     events: list[ScanEvent] = []
 
-    def take(steps: Iterator[tuple[dict[str, Any], dict[str, Any]]]) -> None:
+    def take(steps: Iterator[tuple[Odometry, RangeScan]]) -> None:
         for odom, scan in steps:
             t = world.truth
             events.append(

@@ -42,8 +42,16 @@ from typing import IO, Any
 
 import numpy as np
 
-from common.bus import Bus
+from common.bus import Bus, Publisher
 from common.gridmap import FREE, GridMap
+from common.messages import (
+    MotionCommand,
+    MotionCommandKind,
+    MotorState,
+    PoseEstimate,
+    SimControl,
+    Truth,
+)
 from evaluation.demo.mission import _bus, free_port
 from evaluation.localiser.simeval_geom import (
     best_heading,
@@ -337,7 +345,7 @@ class Evaluator:
         self.free = drive_layer(grid)
         self.lock = threading.Lock()
         self.truth = OdomBuffer(maxlen=20_000)  # truth samples (world frame) by stamp
-        self.motor: dict[str, Any] | None = None
+        self.motor: MotorState | None = None
         self.cmd_id = int(time.time()) % 100_000 * 1000  # never repeats a gateway's earlier ids
         self.trial: Trial | None = None
         self.t0_ns = 0
@@ -354,11 +362,11 @@ class Evaluator:
         bus.subscribe(f"kinbot/sim/{r}/truth", "Truth", self._on_truth)
         bus.subscribe(f"kinbot/{r}/pose", "PoseEstimate", self._on_pose)
         bus.subscribe(f"kinbot/{r}/motor/state", "MotorState", self._on_motor)
-        self.cmd = bus.publisher(f"kinbot/{r}/motor/cmd", "MotionCommand")
-        self.control = bus.publisher(f"kinbot/sim/{r}/control", "SimControl")
+        self.cmd: Publisher[MotionCommand] = bus.publisher(f"kinbot/{r}/motor/cmd", "MotionCommand")
+        self.control: Publisher[SimControl] = bus.publisher(f"kinbot/sim/{r}/control", "SimControl")
 
     # -- callbacks
-    def _on_truth(self, m: dict[str, Any], _k: str) -> None:
+    def _on_truth(self, m: Truth, _k: str) -> None:
         with self.lock:
             self.truth.add(int(m["stamp_ns"]), (m["x"], m["y"], m["theta"]))
             prev, self._prev_truth = self._prev_truth, (m["x"], m["y"], m["theta"])
@@ -368,11 +376,11 @@ class Evaluator:
                     self.odo_m += step
                     self.odo_rad += abs(wrap(m["theta"] - prev[2]))
 
-    def _on_motor(self, m: dict[str, Any], _k: str) -> None:
+    def _on_motor(self, m: MotorState, _k: str) -> None:
         with self.lock:
             self.motor = m
 
-    def _on_pose(self, p: dict[str, Any], _k: str) -> None:
+    def _on_pose(self, p: PoseEstimate, _k: str) -> None:
         with self.lock:
             self.poses += 1
             tr, stamp = self.trial, int(p["stamp_ns"])
@@ -453,7 +461,7 @@ class Evaluator:
         with self.lock:
             return self.trial is not None and self.trial.success
 
-    def move(self, kind: str, magnitude: int, stop_when_done: bool = True) -> str:
+    def move(self, kind: MotionCommandKind, magnitude: int, stop_when_done: bool = True) -> str:
         """One MotionCommand; returns its final state ("done", "stopped", "fault", "early")."""
         self.cmd_id += 1
         cid = self.cmd_id

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from common.gridmap import GridMap
+from common.messages import PoseEstimate
 from evaluation.localiser.raysim import first_obstacle_in_band
 from services.localiser.motion import wrap_angle
 from services.localiser.sampling import low_variance_indices
@@ -63,8 +64,8 @@ class SeedResult:
     loops: int
     history: list[float] = field(default_factory=list)  # best weight per loop
 
-    def estimate(self, stamp_ns: int = 0) -> dict[str, Any]:
-        """As a PoseEstimate dict (mode "seed")."""
+    def estimate(self, stamp_ns: int = 0) -> PoseEstimate:
+        """As a PoseEstimate (mode "seed")."""
         sd = 0.1 if self.accepted else 10.0
         return {
             "stamp_ns": int(stamp_ns),

@@ -26,9 +26,18 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from common import service
+from common.bus import Publisher
 from common.errors import ConfigError, ValidationError
 from common.gridmap import GridMap
 from common.mapclient import MapUnavailable, wait_for_map
+from common.messages import (
+    LocaliseGlobal,
+    MapVersion,
+    Odometry,
+    PoseEstimate,
+    PoseHint,
+    RangeScan,
+)
 from common.service import Context
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.odombuf import OdomBuffer, Pose, carry
@@ -95,12 +104,12 @@ class LocaliserNode:
         self.lock = threading.Lock()  # guards everything below up to `pub_lock`
         self.wake = threading.Condition(self.lock)
         self.odom = OdomBuffer()
-        self.scan: dict[str, Any] | None = None  # latest scan not yet taken by the worker
-        self.hint: dict[str, Any] | None = None
-        self.go_global: dict[str, Any] | None = None  # a LocaliseGlobal to act on
+        self.scan: RangeScan | None = None  # latest scan not yet taken by the worker
+        self.hint: PoseHint | None = None
+        self.go_global: LocaliseGlobal | None = None  # a LocaliseGlobal to act on
         self.next_loc: Localiser | None = None  # built by the map loader, swapped in by the worker
         self.rebase = False  # odometry was reset: the worker rebases the filter
-        self.last_odom: dict[str, Any] | None = None
+        self.last_odom: Odometry | None = None
         # odom frames: `epoch` counts resets; the last pose of the previous frame and the first
         # of the current one join them
         self.epoch = 0
@@ -138,17 +147,17 @@ class LocaliserNode:
         self.loc: Localiser | None = None
         # publishing: the estimate and the odometry pose it refers to
         self.pub_lock = threading.Lock()
-        self.base: tuple[dict[str, Any], Pose | None, int] | None = None  # + odom epoch of ref
-        self.latest: dict[str, Any] | None = None  # last published PoseEstimate
+        self.base: tuple[PoseEstimate, Pose | None, int] | None = None  # + odom epoch of ref
+        self.latest: PoseEstimate | None = None  # last published PoseEstimate
         self.last_pub_s = -math.inf
         self.last_filter_s = time.monotonic()  # last filter step, hint or swap
-        self.pub = self.bus.publisher(self.bus.key("pose"), "PoseEstimate")
+        self.pub: Publisher[PoseEstimate] = self.bus.publisher(self.bus.key("pose"), "PoseEstimate")
         self.pose_file = PoseFile(cfg.state_dir, ctx.robot)
         self.to_save: SavedPose | None = None  # under pub_lock; written by the saver thread
         self.resume: SavedPose | None = None  # seeds the filter at the first scan (worker only)
 
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
-    def on_odom(self, msg: dict[str, Any], key: str) -> None:
+    def on_odom(self, msg: Odometry, key: str) -> None:
         pose = (msg["x"], msg["y"], msg["theta"])
         with self.wake:
             prev = self.last_odom
@@ -170,7 +179,7 @@ class LocaliserNode:
             self.last_data_s = time.monotonic()
             self.wake.notify_all()
 
-    def on_scan(self, msg: dict[str, Any], _key: str) -> None:
+    def on_scan(self, msg: RangeScan, _key: str) -> None:
         with self.wake:
             self.counts["scans_in"] += 1
             if self.scan is not None:
@@ -179,7 +188,7 @@ class LocaliserNode:
             self.last_data_s = time.monotonic()
             self.wake.notify_all()
 
-    def on_hint(self, msg: dict[str, Any], key: str) -> None:
+    def on_hint(self, msg: PoseHint, key: str) -> None:
         grid = self.loc.grid if self.loc is not None else None
         if grid is not None and not grid.in_bounds(*grid.world_to_cell(msg["x"], msg["y"])):
             why = f"pose hint ({msg['x']:.2f}, {msg['y']:.2f}) is outside the map"
@@ -189,21 +198,22 @@ class LocaliserNode:
             self.hint, self.go_global = msg, None  # the user's latest word wins
             self.wake.notify_all()
 
-    def on_global(self, msg: dict[str, Any], _key: str) -> None:
+    def on_global(self, msg: LocaliseGlobal, _key: str) -> None:
         with self.wake:
             self.hint, self.go_global = None, msg
             self.wake.notify_all()
 
-    def on_version(self, msg: dict[str, Any], _key: str) -> None:
+    def on_version(self, msg: MapVersion, _key: str) -> None:
         with self.lock:
             self.version_seen = max(self.version_seen, int(msg["version"]))
             newer = self.version_seen > self.map_version >= 0
         if newer:
             self.reload.set()
 
-    def answer_pose(self, _req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any] | None:
+    def answer_pose(self, _req: Any, _key: str, _params: dict[str, str]) -> PoseEstimate | None:
         with self.pub_lock:
-            return dict(self.latest) if self.latest is not None else None  # no pose yet: no reply
+            # no pose yet: no reply
+            return self.latest.copy() if self.latest is not None else None
 
     def stats(self) -> dict[str, Any]:
         with self.lock:
@@ -227,7 +237,7 @@ class LocaliserNode:
     # ---- publishing ------------------------------------------------------------------------
     def publish(
         self,
-        est: dict[str, Any] | None,
+        est: PoseEstimate | None,
         ref: Pose | None = None,
         epoch: int = 0,
         from_filter: bool = True,
@@ -251,11 +261,11 @@ class LocaliserNode:
                 base = {**base, "x": p[0], "y": p[1], "theta": p[2]}
                 ref = joint[1] if epoch == now_epoch - 1 else None
                 self.base = (base, ref, now_epoch)
-            out = dict(base)
+            out = base.copy()
             stamp = int(base["stamp_ns"])
             if newest is not None and ref is not None:
                 x, y, th = carry((base["x"], base["y"], base["theta"]), ref, newest[1])
-                out.update(x=x, y=y, theta=th)
+                out.update({"x": x, "y": y, "theta": th})
                 stamp = max(stamp, newest[0])
             if self.latest is not None:
                 stamp = max(stamp, int(self.latest["stamp_ns"]))
@@ -265,7 +275,7 @@ class LocaliserNode:
                 self.last_filter_s = now
             blind = now - self.last_filter_s > self.cfg.blind_after_s
             if blind:  # odometry only: fine to carry, not to be trusted as localised
-                out.update(converged=False, confidence=0.0)
+                out.update({"converged": False, "confidence": 0.0})
             elif out["converged"]:
                 at = newest[1] if newest is not None and ref is not None else None
                 self.to_save = SavedPose(
@@ -315,7 +325,7 @@ class LocaliserNode:
             except Exception as e:  # noqa: BLE001 - a bug must not stop localising: counted, logged
                 self.ctx.bus.counters.error("localiser worker", e)
 
-    def _filter(self, scan: dict[str, Any]) -> None:
+    def _filter(self, scan: RangeScan) -> None:
         cfg = self.cfg
         stamp = int(scan["stamp_ns"])
         with self.wake:
@@ -385,7 +395,7 @@ class LocaliserNode:
             rec.age_s(),
         )
 
-    def _hint(self, hint: dict[str, Any]) -> None:
+    def _hint(self, hint: PoseHint) -> None:
         assert self.loc is not None
         self.resume = None  # the user's word wins
         cfg = self.cfg
@@ -409,7 +419,7 @@ class LocaliserNode:
         # the hint is "now": it refers to the newest odometry pose
         self.publish(self.loc.estimate(), newest[1] if newest else None, epoch)
 
-    def _global(self, msg: dict[str, Any]) -> None:
+    def _global(self, msg: LocaliseGlobal) -> None:
         assert self.loc is not None
         self.resume = None
         self.loc.start_global()

@@ -23,11 +23,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from common.gridmap import GridMap
+from common.messages import PoseEstimate, PoseEstimateMode, RangeScan
 from services.localiser.estimate import PoseStats, pose_stats
 from services.localiser.field import LikelihoodField
 from services.localiser.motion import OdometryNoise, odometry_delta, sample_motion, wrap_angle
@@ -124,7 +124,7 @@ class Localiser:
         self.sweep = Sweep(max_travel_m=cfg.sweep_travel_m + 0.5)
         self.particles = np.zeros((0, 3))
         self.logw = np.zeros(0)
-        self.mode = "global"
+        self.mode: PoseEstimateMode = "global"
         self.searched = False
         self.converged = False
         self.fit = 0.0
@@ -211,9 +211,7 @@ class Localiser:
         return p
 
     # ---- inputs ---------------------------------------------------------------------------
-    def on_scan(
-        self, scan: dict[str, Any], odom_pose: tuple[float, float, float]
-    ) -> dict[str, Any]:
+    def on_scan(self, scan: RangeScan, odom_pose: tuple[float, float, float]) -> PoseEstimate:
         """One filter step: motion from the odometry pose (odom frame) at the scan's time, then
         the measurement update with the RangeScan dict. Returns the PoseEstimate."""
         odom = np.array(odom_pose, dtype=np.float64)
@@ -352,8 +350,8 @@ class Localiser:
             self.lost_count = 0
 
     # ---- outputs --------------------------------------------------------------------------
-    def estimate(self) -> dict[str, Any]:
-        """PoseEstimate dict (map frame)."""
+    def estimate(self) -> PoseEstimate:
+        """The PoseEstimate (map frame)."""
         st = self._stats
         if st is None:
             w = normalise_log(self.logw) if self.logw.size else np.ones(0)

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+
+from common.messages import RangeScan
 
 
 class ScanError(ValueError):
@@ -37,7 +38,7 @@ class Beams:
         return int(self.bx.size)
 
 
-def beams_from_scan(msg: dict[str, Any], max_beams: int | None = None) -> Beams:
+def beams_from_scan(msg: RangeScan, max_beams: int | None = None) -> Beams:
     """Valid beams of a RangeScan dict, evenly subsampled to at most `max_beams`.
 
     Ranges that are NaN, non-finite, below range_min_m or at/above range_max_m are dropped

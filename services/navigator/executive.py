@@ -25,20 +25,25 @@ stop the paused motion, wait for the patched map's new version, re-plan.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, get_args
 
-STATES = (
-    "idle",
-    "localising",
-    "planning",
-    "turning",
-    "driving",
-    "paused",
-    "replanning",
-    "arrived",
-    "failed",
+from common.messages import (
+    Goal,
+    MapVersion,
+    MotionCommand,
+    MotionCommandKind,
+    MotorState,
+    NavState,
+    NavStateState,
+    ObstacleEvent,
+    Path,
+    PlanRequest,
+    PoseEstimate,
 )
+
+STATES: tuple[NavStateState, ...] = get_args(NavStateState)
 MOVING = ("turning", "driving")
 ACTIVE = ("localising", "planning", "turning", "driving", "paused", "replanning")
 # planner answers that say a peer of the planner is late (map store, localiser): ask again
@@ -101,9 +106,9 @@ class Motion:
 
 @dataclass
 class Outputs:
-    commands: list[dict[str, Any]] = field(default_factory=list)
-    plan_requests: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
-    paths: list[dict[str, Any]] = field(default_factory=list)  # adopted from a query: republish
+    commands: list[MotionCommand] = field(default_factory=list)
+    plan_requests: list[tuple[int, PlanRequest]] = field(default_factory=list)
+    paths: list[Path] = field(default_factory=list)  # adopted from a query: republish
 
 
 def wrap(a: float) -> float:
@@ -113,21 +118,21 @@ def wrap(a: float) -> float:
 class Executive:
     def __init__(self, params: NavParams | None = None, first_id: int = 1) -> None:
         self.p = params or NavParams()
-        self.state = "idle"
+        self.state: NavStateState = "idle"
         self.reason = ""
-        self.goal: dict[str, Any] | None = None
+        self.goal: Goal | None = None
         self.waypoints: list[tuple[float, float]] = []
         self.segment = 0
-        self.pose: dict[str, Any] | None = None
+        self.pose: PoseEstimate | None = None
         self.pose_s = -1e18
         self.obstacle_s = -1e18  # when the latest ObstacleEvent came
         self.motion: Motion | None = None
-        self.obstacle: dict[str, Any] | None = None
+        self.obstacle: ObstacleEvent | None = None
         self.map_version = -1
         self._next_id = first_id
         self._out = Outputs()
         self._since = 0.0  # entered the current state
-        self._resume_to = "driving"
+        self._resume_to: NavStateState = "driving"
         self._loc_steps = 0
         self._plan_token = 0
         self._plan_next_s: float | None = None  # when to ask the planner again
@@ -151,7 +156,7 @@ class Executive:
         out, self._out = self._out, Outputs()
         return out
 
-    def nav_state(self, stamp_ns: int = 0) -> dict[str, Any]:
+    def nav_state(self, stamp_ns: int = 0) -> NavState:
         g = self.goal
         reason = self.reason or self._what_now()
         return {
@@ -205,20 +210,20 @@ class Executive:
             self._len_key, self._len_val = key, (lengths, sum(lengths))
         return self._len_val
 
-    def _enter(self, state: str, now: float, reason: str = "") -> None:
+    def _enter(self, state: NavStateState, now: float, reason: str = "") -> None:
         if state != self.state:
             self.transitions.append(state)
         if state != "paused":
             self._pose_hold = None
         self.state, self.reason, self._since = state, reason, now
 
-    def _send(self, kind: str, magnitude: int = 0) -> int:
+    def _send(self, kind: MotionCommandKind, magnitude: int = 0) -> int:
         ident = self._next_id
         self._next_id += 1
         self._out.commands.append({"id": ident, "kind": kind, "magnitude": int(magnitude)})
         return ident
 
-    def _move(self, kind: str, magnitude: int, purpose: str, now: float) -> None:
+    def _move(self, kind: MotionCommandKind, magnitude: int, purpose: str, now: float) -> None:
         ident = self._send(kind, magnitude)
         self.motion = Motion(ident, kind, int(magnitude), purpose, now)
 
@@ -241,17 +246,18 @@ class Executive:
         self._enter("failed", now, reason)
 
     # ================================================================ inputs
-    def on_goal(self, goal: dict[str, Any], now: float, age_s: float = 0.0) -> None:
+    def on_goal(self, goal: Goal, now: float, age_s: float = 0.0) -> None:
         """A new goal cancels the current one (its motion is stopped first). `age_s`: time
         already spent on it (a goal resumed after a restart keeps its deadline)."""
         self._halt()
-        self.goal = dict(goal)
+        self.goal = goal.copy()
         self._deadline_s = now - max(0.0, age_s) + self.p.goal_timeout_s
         self._pose_hold = None
+        by_name: Mapping[str, Any] = goal
         bad = [
             k
             for k in ("x", "y", "theta", "tolerance_m")
-            if goal.get(k) is not None and not math.isfinite(float(goal[k]))
+            if by_name.get(k) is not None and not math.isfinite(float(by_name[k]))
         ]
         if bad:
             self.goal = None
@@ -265,7 +271,7 @@ class Executive:
         else:
             self._enter("localising", now, "waiting for a converged pose")
 
-    def on_pose(self, pose: dict[str, Any], now: float) -> None:
+    def on_pose(self, pose: PoseEstimate, now: float) -> None:
         self.pose, self.pose_s = pose, now
         if self._pose_hold is not None and self.state == "paused":
             self._pose_back(now)
@@ -279,7 +285,7 @@ class Executive:
             self._halt()
             self._replan(now, f"{off:.2f} m off the path")
 
-    def on_path(self, path: dict[str, Any], now: float, token: int | None = None) -> None:
+    def on_path(self, path: Path, now: float, token: int | None = None) -> None:
         """A Path: the reply to plan request `token`, or (token None) one seen on the topic.
 
         While a path is being driven, the planner's own re-plan of this goal on a newer map
@@ -339,7 +345,7 @@ class Executive:
             return
         self._wait_planner(now, reason)
 
-    def on_obstacle(self, event: dict[str, Any], now: float) -> None:
+    def on_obstacle(self, event: ObstacleEvent, now: float) -> None:
         self.obstacle, self.obstacle_s = event, now
         st = event["state"]
         paused_moving = self.state == "paused" and self._resume_to in MOVING
@@ -352,7 +358,7 @@ class Executive:
         elif self.state == "paused" and st == "stale":
             self.reason = f"depth data stale: {event.get('reason', '')}".strip()
 
-    def on_motor(self, ms: dict[str, Any], now: float) -> None:
+    def on_motor(self, ms: MotorState, now: float) -> None:
         m = self.motion
         st = ms["state"]
         if self._stopping and st in ("stopped", "idle") and (m is None or ms["command_id"] != m.id):
@@ -385,15 +391,14 @@ class Executive:
                 self._since = now
         elif st == "paused" and self.state in (*MOVING, "localising"):
             self._resume_to = self.state
-            why = (self.obstacle or {}).get("reason") or "paused by the obstacle watch"
-            self._enter("paused", now, why)
+            self._enter("paused", now, self._watch_reason())
         elif st == "stopped" and not self._stopping:
             # not our stop (the gateway stops a motion when it loses sight of the navigator,
             # e.g. across a router restart): the robot stands, plan again from where it is
             self.motion = None
             self._replan(now, f"motion stopped: {ms.get('reason', '')}".rstrip(": "))
 
-    def on_map_version(self, msg: dict[str, Any], now: float) -> None:
+    def on_map_version(self, msg: MapVersion, now: float) -> None:
         self.map_version = max(self.map_version, int(msg["version"]))
         if (
             self.state == "replanning"
@@ -463,7 +468,7 @@ class Executive:
             self.reason = "driving to localise"
         self._loc_steps += 1
 
-    def _plan(self, now: float, state: str, accept_pushed: bool = False) -> None:
+    def _plan(self, now: float, state: NavStateState, accept_pushed: bool = False) -> None:
         self._plan_backoff_s = self.p.plan_retry_s
         self._enter(state, now, "asking the planner for a path")
         self._request_plan(now, accept_pushed)
@@ -488,7 +493,7 @@ class Executive:
         self._accept_pushed = accept_pushed
         self._since = now
         self._plan_next_s = None
-        req = {
+        req: PlanRequest = {
             "start": [float(self.pose["x"]), float(self.pose["y"])],
             "goal": [float(self.goal["x"]), float(self.goal["y"])],
             "robot_radius_m": self.p.robot_radius_m,
@@ -526,11 +531,14 @@ class Executive:
             self._enter("localising", now, "waiting for a converged pose")
         elif how == "next":
             self._next_move(now)
-        elif (self.obstacle or {}).get("state") in ("blocked", "stale"):
-            why = (self.obstacle or {}).get("reason") or "paused by the obstacle watch"
-            self.reason = why  # the obstacle's own clear/dynamic resumes it
+        elif self.obstacle is not None and self.obstacle["state"] in ("blocked", "stale"):
+            self.reason = self._watch_reason()  # the obstacle's own clear/dynamic resumes it
         else:
             self._resume(now)
+
+    def _watch_reason(self) -> str:
+        ev = self.obstacle
+        return (ev.get("reason") if ev is not None else None) or "paused by the obstacle watch"
 
     def _resume(self, now: float) -> None:
         self._send("resume")

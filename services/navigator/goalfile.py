@@ -11,18 +11,19 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import cast
 
 from common import schemas
 from common.errors import KinbotError
 from common.files import fsync_dir, write_atomic
+from common.messages import Goal
 
 
 class GoalFile:
     def __init__(self, state_dir: str, robot: str) -> None:
         self.path = Path(state_dir) / f"navigator-{robot}.json" if state_dir else None
 
-    def save(self, goal: dict[str, Any], received_ns: int | None = None) -> None:
+    def save(self, goal: Goal, received_ns: int | None = None) -> None:
         if self.path is None:
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -35,7 +36,7 @@ class GoalFile:
         os.unlink(self.path)
         fsync_dir(self.path.parent)
 
-    def load(self) -> tuple[dict[str, Any], float] | None:
+    def load(self) -> tuple[Goal, float] | None:
         """The saved goal and its age in seconds; None when there is none. A file that does not
         parse or whose goal is not a valid Goal raises KinbotError (the caller logs and clears)."""
         if self.path is None or not self.path.exists():
@@ -46,4 +47,4 @@ class GoalFile:
             age_s = (time.time_ns() - int(rec["received_ns"])) / 1e9
         except (OSError, ValueError, KeyError, TypeError) as e:
             raise KinbotError(f"{self.path}: not a saved goal ({e})") from None
-        return schemas.get("Goal").validate(goal), max(0.0, age_s)
+        return cast(Goal, schemas.get("Goal").validate(goal)), max(0.0, age_s)  # valid: a Goal

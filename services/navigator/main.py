@@ -17,11 +17,14 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from common import service
+from common.bus import Publisher, Reply
 from common.errors import KinbotError, MessageError
+from common.messages import Goal, MotionCommand, NavState, Path, PlanRequest
 from common.service import Context
 
 from .executive import ACTIVE, Executive, NavParams
@@ -54,9 +57,13 @@ class NavigatorService:
         self.commands_sent = 0
         self._last_pub = 0.0
         self._last_key: tuple[Any, ...] = ()
-        self.cmd = self.bus.publisher(self.bus.key("motor/cmd"), "MotionCommand")
-        self.state_pub = self.bus.publisher(self.bus.key("nav/state"), "NavState")
-        self.path_pub = self.bus.publisher(self.bus.key("path"), "Path")
+        self.cmd: Publisher[MotionCommand] = self.bus.publisher(
+            self.bus.key("motor/cmd"), "MotionCommand"
+        )
+        self.state_pub: Publisher[NavState] = self.bus.publisher(
+            self.bus.key("nav/state"), "NavState"
+        )
+        self.path_pub: Publisher[Path] = self.bus.publisher(self.bus.key("path"), "Path")
         self.goal_file = GoalFile(cfg.state_dir, ctx.robot)
         self.saved = False  # the goal file holds the active goal
         self.resumed = 0
@@ -88,7 +95,7 @@ class NavigatorService:
         self.apply()
 
     def inbound(self, kind: str) -> Any:
-        def cb(msg: dict[str, Any], _key: str) -> None:
+        def cb(msg: Mapping[str, Any], _key: str) -> None:  # the executive's on_<kind> types it
             self.inbox.put((kind, msg, None))
 
         return cb
@@ -103,12 +110,13 @@ class NavigatorService:
             now = time.monotonic()
             try:
                 if kind == "goal":
+                    goal: Goal = msg
                     self.ctx.log.info(
-                        "goal %s at (%.2f, %.2f)", msg.get("id", ""), msg["x"], msg["y"]
+                        "goal %s at (%.2f, %.2f)", goal.get("id", ""), goal["x"], goal["y"]
                     )
-                    ex.on_goal(msg, now)
+                    ex.on_goal(goal, now)
                     if ex.state in ACTIVE:
-                        self.goal_file.save(msg)
+                        self.goal_file.save(goal)
                         self.saved = True
                 elif kind == "pose":
                     ex.on_pose(msg, now)
@@ -167,10 +175,12 @@ class NavigatorService:
         with self.lock:
             self.latest = ns
 
-    def ask_planner(self, token: int, req: dict[str, Any]) -> None:
+    def ask_planner(self, token: int, req: PlanRequest) -> None:
         key = f"kinbot/site/{self.cfg.site}/plan"
         try:
-            replies = self.bus.get(key, "Path", req, "PlanRequest", self.cfg.plan_query_timeout_s)
+            replies: list[Reply[Path]] = self.bus.get(
+                key, "Path", req, "PlanRequest", self.cfg.plan_query_timeout_s
+            )
         except MessageError as e:  # our request breaks its schema (a goal or pose out of
             self.plan_failures += 1  # range): asking again would not help
             self.inbox.put(("plan_refused", f"PlanRequest: {e}", token))
@@ -186,9 +196,9 @@ class NavigatorService:
         why = "; ".join(r.error or "" for r in replies) or "no reply"
         self.inbox.put(("plan_failed", f"{key}: {why}", token))
 
-    def nav_state(self, _req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any]:
+    def nav_state(self, _req: Any, _key: str, _params: dict[str, str]) -> NavState:
         with self.lock:
-            return dict(self.latest)
+            return self.latest.copy()
 
     def stats(self) -> dict[str, Any]:
         with self.lock:

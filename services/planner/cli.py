@@ -186,7 +186,7 @@ def run_plan(args: argparse.Namespace) -> int:
     if args.png:
         _draw(grid, opts, args.png, result)
     if args.json:
-        out = result.to_dict()
+        out: dict[str, Any] = dict(result.to_dict())  # and more fields than a Path
         out.update(
             expansions=result.expansions,
             start_snapped=result.start_snapped,

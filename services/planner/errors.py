@@ -15,19 +15,21 @@ Only the service maps these to the Path message's `status` and `message`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Final
 
-START_OCCUPIED = "START_OCCUPIED"
-GOAL_OCCUPIED = "GOAL_OCCUPIED"
-OUT_OF_MAP = "OUT_OF_MAP"
-NO_PATH = "NO_PATH"
-SMOOTHING_VIOLATION = "SMOOTHING_VIOLATION"
+from common.messages import PathStatus
+
+START_OCCUPIED: Final = "START_OCCUPIED"
+GOAL_OCCUPIED: Final = "GOAL_OCCUPIED"
+OUT_OF_MAP: Final = "OUT_OF_MAP"
+NO_PATH: Final = "NO_PATH"
+SMOOTHING_VIOLATION: Final = "SMOOTHING_VIOLATION"
 
 
 class PlanError(Exception):
     """A plan that cannot be made; `code` is the Path status, `message` says why for a person."""
 
-    code: str = "PLAN_ERROR"
+    code: PathStatus = "PLAN_ERROR"
 
     def __init__(self, message: str) -> None:
         super().__init__(message)

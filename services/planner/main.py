@@ -33,9 +33,11 @@ from typing import Any
 import numpy as np
 
 from common import service
+from common.bus import Publisher, Reply
 from common.errors import BusError, MessageError
 from common.gridmap import GridMap
 from common.mapclient import MapUnavailable, fetch_map
+from common.messages import Goal, MapVersion, Path, PathStatus, PlanRequest, PoseEstimate
 from common.service import Context
 
 from .errors import PlanError
@@ -100,13 +102,13 @@ class PlannerNode:
         self.wake = threading.Condition(self.lock)
         self.grid: GridMap | None = None
         self.version_seen = -1  # newest version announced on map/version
-        self.pose: dict[str, Any] | None = None
-        self.goal: dict[str, Any] | None = None  # the active goal
-        self.path: dict[str, Any] | None = None  # the last Path published for it
-        self.pending_goal: dict[str, Any] | None = None  # to plan next (latest wins)
+        self.pose: PoseEstimate | None = None
+        self.goal: Goal | None = None  # the active goal
+        self.path: Path | None = None  # the last Path published for it
+        self.pending_goal: Goal | None = None  # to plan next (latest wins)
         self.wait_pose = False  # the active goal got NO_POSE: plan on the first pose
         self.map_changed = False  # a new grid to check the active path against
-        self.queries: deque[tuple[dict[str, Any], Future[dict[str, Any]]]] = deque()
+        self.queries: deque[tuple[PlanRequest, Future[Path]]] = deque()
         self.counts: dict[str, int] = dict.fromkeys(
             (
                 "goals",
@@ -125,10 +127,10 @@ class PlannerNode:
         )
         self.by_status: dict[str, int] = {}
         self.plan_ms_last = 0.0
-        self.pub = self.bus.publisher(self.bus.key("path"), "Path")
+        self.pub: Publisher[Path] = self.bus.publisher(self.bus.key("path"), "Path")
 
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
-    def on_goal(self, msg: dict[str, Any], _key: str) -> None:
+    def on_goal(self, msg: Goal, _key: str) -> None:
         with self.wake:
             self.counts["goals"] += 1
             if self.pending_goal is not None:
@@ -136,7 +138,7 @@ class PlannerNode:
             self.pending_goal = msg
             self.wake.notify_all()
 
-    def on_pose(self, msg: dict[str, Any], _key: str) -> None:
+    def on_pose(self, msg: PoseEstimate, _key: str) -> None:
         with self.wake:
             self.pose = msg
             self.counts["poses"] += 1
@@ -145,18 +147,16 @@ class PlannerNode:
                 self.pending_goal = self.goal
                 self.wake.notify_all()
 
-    def on_version(self, msg: dict[str, Any], _key: str) -> None:
+    def on_version(self, msg: MapVersion, _key: str) -> None:
         with self.wake:
             self.version_seen = max(self.version_seen, int(msg["version"]))
             self.wake.notify_all()
 
-    def on_query(
-        self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
-    ) -> dict[str, Any]:
+    def on_query(self, req: PlanRequest | None, _key: str, _params: dict[str, str]) -> Path:
         """Hand the request to the worker and wait for its Path."""
         if req is None:  # the bus validates a payload; an empty one has no start and goal
             raise MessageError("a plan query needs a PlanRequest payload (start, goal)")
-        fut: Future[dict[str, Any]] = Future()
+        fut: Future[Path] = Future()
         with self.wake:
             self.counts["queries"] += 1
             self.queries.append((req, fut))
@@ -287,8 +287,8 @@ class PlannerNode:
     def _plan_error(
         self,
         e: Exception,
-        query: tuple[dict[str, Any], Future[dict[str, Any]]] | None,
-        goal: dict[str, Any] | None,
+        query: tuple[PlanRequest, Future[Path]] | None,
+        goal: Goal | None,
     ) -> None:
         """Count the exception and answer what raised it with a PLAN_ERROR Path at once."""
         what = "plan query" if query is not None else "goal" if goal is not None else "map check"
@@ -315,7 +315,7 @@ class PlannerNode:
         goal: tuple[float, float],
         opts: PlanOptions,
         goal_id: str,
-    ) -> dict[str, Any]:
+    ) -> Path:
         t0 = time.perf_counter_ns()
         try:
             fields = plan(grid, start, goal, opts).to_dict()
@@ -350,7 +350,7 @@ class PlannerNode:
                 self.wake.wait(min(left, 0.05))
             return self.grid
 
-    def _answer(self, req: dict[str, Any], fut: Future[dict[str, Any]]) -> None:
+    def _answer(self, req: PlanRequest, fut: Future[Path]) -> None:
         want = int(req.get("min_map_version", -1))
         grid = self._grid_at_least(want)
         goal_id = str(req.get("goal_id", ""))
@@ -384,7 +384,7 @@ class PlannerNode:
         goal = (float(req["goal"][0]), float(req["goal"][1]))
         _settle(fut, self._plan(grid, start, goal, opts, goal_id))
 
-    def _on_goal(self, goal: dict[str, Any]) -> None:
+    def _on_goal(self, goal: Goal) -> None:
         with self.lock:
             grid, pose = self.grid, self.pose
             self.goal, self.path, self.wait_pose = goal, None, False
@@ -436,10 +436,10 @@ class PlannerNode:
             self.counts["replans"] += 1
         self._on_goal(goal)
 
-    def _ask_pose(self) -> dict[str, Any] | None:
+    def _ask_pose(self) -> PoseEstimate | None:
         """The localiser's latest pose from its queryable (it may predate our subscription)."""
         try:
-            replies = self.bus.get(
+            replies: list[Reply[PoseEstimate]] = self.bus.get(
                 self.bus.key("pose"), "PoseEstimate", timeout_s=self.cfg.pose_query_timeout_s
             )
         except BusError:
@@ -453,7 +453,7 @@ class PlannerNode:
                 self.pose = best
             return self.pose
 
-    def _publish(self, goal: dict[str, Any], path: dict[str, Any]) -> None:
+    def _publish(self, goal: Goal, path: Path) -> None:
         with self.lock:
             if self.goal is not goal:  # a newer goal took over while this one was planned
                 return
@@ -474,7 +474,7 @@ class PlannerNode:
         return f"no map of site {self.cfg.site!r} yet (kinbot/site/{self.cfg.site}/map does not answer)"
 
 
-def _failed(goal_id: str, status: str, message: str, map_version: int = 0) -> dict[str, Any]:
+def _failed(goal_id: str, status: PathStatus, message: str, map_version: int = 0) -> Path:
     return {
         "stamp_ns": time.time_ns(),
         "goal_id": goal_id[:MAX_ID],
@@ -498,8 +498,8 @@ def _clip(text: str, limit: int = MAX_MESSAGE) -> str:
 
 
 def _settle(
-    fut: Future[dict[str, Any]],
-    result: dict[str, Any] | None = None,
+    fut: Future[Path],
+    result: Path | None = None,
     error: BaseException | None = None,
 ) -> None:
     """Answer a waiting query unless its caller gave up (a cancelled future takes nothing)."""

@@ -17,11 +17,12 @@ import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
 from common.gridmap import OCCUPIED, GridMap
+from common.messages import PathStatus
 
 from . import errors
 from .astar import HEURISTICS, astar
@@ -91,6 +92,19 @@ class PlanOptions:
             raise ValueError("PlanOptions.gradient_max_iterations must be >= 1")
 
 
+class PathFields(TypedDict):
+    """The planner's fields of a Path message: all but `stamp_ns` and `goal_id`, which the
+    service adds (mypy checks the whole against common.messages.Path there)."""
+
+    status: PathStatus
+    message: str
+    waypoints: list[list[float]]
+    raw_length_m: float
+    length_m: float
+    map_version: int
+    time_ms: float
+
+
 @dataclass
 class PlanResult:
     """A path on the map. Waypoints in metres (map frame); cells as (ix, iy)."""
@@ -111,7 +125,7 @@ class PlanResult:
     smoother: str = "los"
     extra: dict[str, Any] = field(default_factory=dict)
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> PathFields:
         """The planner's fields of a Path message (status OK), JSON/msgpack friendly."""
         return {
             "status": "OK",
@@ -124,7 +138,7 @@ class PlanResult:
         }
 
 
-def error_dict(err: errors.PlanError, map_version: int = 0, time_ms: float = 0.0) -> dict:
+def error_dict(err: errors.PlanError, map_version: int = 0, time_ms: float = 0.0) -> PathFields:
     """The planner's fields of a Path message for a failed plan."""
     return {
         "status": err.code,
