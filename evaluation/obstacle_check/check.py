@@ -22,6 +22,7 @@ import numpy as np
 
 from common import config
 from common.errors import ConfigError
+from common.messages import DepthFrame
 from evaluation.obstacle_check.depthfile import Depth, DepthFileError, read_mcap, read_pcd, read_png
 from evaluation.obstacle_check.mountfit import Mount, NoFloor, camera_points, fit_mount
 from services.obstacle_watch.points import CameraGeometry, projector_for
@@ -195,9 +196,10 @@ def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]
 
     p = params_of(WatchParams, "obstacle_watch", a.params)
     g = cam.g
-    frame = {
+    frame: DepthFrame = {
         "stamp_ns": 1,
         "seq": 0,
+        "frame_id": "camera_depth",
         "width": g.width,
         "height": g.height,
         "fx": g.fx,

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
+
+from common.messages import DepthFrame
 
 Box = tuple[tuple[float, float, float], tuple[float, float, float]]  # (min xyz, max xyz), m
 
@@ -40,8 +41,8 @@ def box_frame(
     floor_plane: tuple[float, float, float] = (0.0, 0.0, 0.0),
     noise_per_m2: float = 0.0,
     seed: int = 0,
-) -> dict[str, Any]:
-    """A DepthFrame dict of the boxes (in the robot frame) and the floor z = a x + b y + c
+) -> DepthFrame:
+    """A DepthFrame of the boxes (in the robot frame) and the floor z = a x + b y + c
     (`floor_plane`, m; z = 0 is the calibrated floor the mount describes), with Gaussian depth
     noise of standard deviation `noise_per_m2` * depth^2 (m) drawn from `seed`."""
     k = kinect_intrinsics(width)
@@ -76,7 +77,12 @@ def box_frame(
         "stamp_ns": int(stamp_ns),
         "seq": int(seq),
         "frame_id": "camera_depth",
-        **k,
+        "width": w,
+        "height": h,
+        "fx": k["fx"],
+        "fy": k["fy"],
+        "cx": k["cx"],
+        "cy": k["cy"],
         "depth_mm": depth,
         "min_range_m": min_range_m,
         "max_range_m": max_range_m,

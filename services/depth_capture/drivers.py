@@ -15,9 +15,11 @@ import abc
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import TracebackType
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+
+from common.messages import DepthFrame
 
 
 class DriverError(RuntimeError):
@@ -39,7 +41,7 @@ class CameraInfo:
     pitch_rad: float = 0.0  # positive = looking down
     frame_id: str = "camera_depth"
 
-    def make_frame(self, depth_mm: np.ndarray, stamp_ns: int, seq: int) -> dict[str, Any]:
+    def make_frame(self, depth_mm: np.ndarray, stamp_ns: int, seq: int) -> DepthFrame:
         h, w = depth_mm.shape
         return {
             "stamp_ns": int(stamp_ns),
@@ -68,10 +70,10 @@ class DepthDriver(abc.ABC):
     name = "driver"
 
     @abc.abstractmethod
-    def frames(self) -> Iterator[dict[str, Any]]:
-        """Yield DepthFrame dicts until the source ends."""
+    def frames(self) -> Iterator[DepthFrame]:
+        """Yield DepthFrames until the source ends."""
 
-    def __iter__(self) -> Iterator[dict[str, Any]]:
+    def __iter__(self) -> Iterator[DepthFrame]:
         return self.frames()
 
     def close(self) -> None:  # noqa: B027 - most drivers hold nothing open between frames
@@ -86,8 +88,9 @@ class DepthDriver(abc.ABC):
         self.close()
 
 
-def check_frame(frame: Any, where: str) -> dict[str, Any]:
-    """The minimum every consumer relies on: a dict with a 2-D uint16 `depth_mm` and stamp."""
+def check_frame(frame: Any, where: str) -> DepthFrame:
+    """The minimum every consumer relies on: a dict with a 2-D uint16 `depth_mm` and stamp (the
+    publisher validates the rest of the DepthFrame before it goes out)."""
     if not isinstance(frame, dict):
         raise DriverError(f"{where}: expected a DepthFrame dict, got {type(frame).__name__}")
     for key in ("stamp_ns", "seq", "width", "height", "fx", "fy", "cx", "cy", "depth_mm", "mount"):
@@ -103,7 +106,7 @@ def check_frame(frame: Any, where: str) -> dict[str, Any]:
         raise DriverError(
             f"{where}: field 'depth_mm' must be uint16 [height, width], got {d.dtype} {d.shape}"
         )
-    return frame
+    return cast(DepthFrame, frame)
 
 
 class SimDriver(DepthDriver):
@@ -113,12 +116,12 @@ class SimDriver(DepthDriver):
     name = "sim"
 
     def __init__(
-        self, source: Callable[[], dict[str, Any] | None], max_frames: int | None = None
+        self, source: Callable[[], DepthFrame | None], max_frames: int | None = None
     ) -> None:
         self.source = source
         self.max_frames = max_frames
 
-    def frames(self) -> Iterator[dict[str, Any]]:
+    def frames(self) -> Iterator[DepthFrame]:
         n = 0
         while self.max_frames is None or n < self.max_frames:
             frame = self.source()

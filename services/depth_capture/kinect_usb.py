@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from common.messages import DepthFrame
 from services.depth_capture.drivers import CameraInfo, DepthDriver, DriverError
 
 
@@ -38,7 +39,7 @@ class FreenectDriver(DepthDriver):
         self.device_index = device_index
         self.max_frames = max_frames
 
-    def frames(self) -> Iterator[dict[str, Any]]:
+    def frames(self) -> Iterator[DepthFrame]:
         seq = 0
         while self.max_frames is None or seq < self.max_frames:
             got = self.fn.sync_get_depth(self.device_index, self.fn.DEPTH_MM)

@@ -18,9 +18,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
+
+from common.messages import DepthFrame, RangeScan
 
 DEFAULT_BAND_M = 0.06  # the seed measures "the first obstacle in a 6 cm band"
 # returns this close behind a beam's nearest one are the same surface (Kinect sigma: 4 cm at
@@ -113,7 +114,7 @@ def laser_for(g: LaserGeometry) -> VirtualLaser:
 
 
 def geometry_of(
-    frame: dict[str, Any], band_m: float = DEFAULT_BAND_M, beams: int | None = None
+    frame: DepthFrame, band_m: float = DEFAULT_BAND_M, beams: int | None = None
 ) -> LaserGeometry:
     try:
         mount = frame["mount"]
@@ -135,12 +136,12 @@ def geometry_of(
 
 
 def depth_to_scan(
-    frame: dict[str, Any],
+    frame: DepthFrame,
     band_m: float = DEFAULT_BAND_M,
     beams: int | None = None,
     frame_id: str | None = None,
-) -> dict[str, Any]:
-    """RangeScan dict from a DepthFrame dict.
+) -> RangeScan:
+    """The RangeScan of a DepthFrame.
 
     By default the beam spacing is the bearing spacing of the image's central columns (about
     0.9 beams per column), so no beam is empty for lack of pixels; a larger `beams` leaves

@@ -15,10 +15,11 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 from common import codec, service
+from common.bus import Publisher
 from common.errors import ValidationError
+from common.messages import DepthFrame, RangeScan
 from common.service import Context
 from services.depth_capture.drivers import (
     CameraInfo,
@@ -89,9 +90,9 @@ class Counts:
 
 def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthDriver:
     if cfg.driver == "sim":
-        q: queue.Queue[dict[str, Any]] = queue.Queue(cfg.sim_queue_frames)
+        q: queue.Queue[DepthFrame] = queue.Queue(cfg.sim_queue_frames)
 
-        def on_frame(frame: dict[str, Any], key: str) -> None:
+        def on_frame(frame: DepthFrame, key: str) -> None:
             try:  # a frame whose array does not match its size is anyone's bug: refuse it here
                 check_frame(frame, key)
             except DriverError as e:
@@ -104,7 +105,7 @@ def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthD
 
         ctx.bus.subscribe(f"kinbot/sim/{ctx.robot}/depth", "DepthFrame", on_frame)
 
-        def source() -> dict[str, Any] | None:
+        def source() -> DepthFrame | None:
             while not ctx.stop.is_set():
                 try:
                     return q.get(timeout=0.1)
@@ -142,11 +143,11 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
     except DriverError as e:
         ctx.log.error("%s", e)
         raise SystemExit(2) from None
-    depth_pub = ctx.bus.publisher(ctx.bus.key("depth"), "DepthFrame")
-    scan_pub = ctx.bus.publisher(ctx.bus.key("scan"), "RangeScan")
+    depth_pub: Publisher[DepthFrame] = ctx.bus.publisher(ctx.bus.key("depth"), "DepthFrame")
+    scan_pub: Publisher[RangeScan] = ctx.bus.publisher(ctx.bus.key("scan"), "RangeScan")
     ctx.log.info("publishing %s frames on %s", cfg.driver, depth_pub.key)
 
-    def publish(frame: dict[str, Any]) -> None:
+    def publish(frame: DepthFrame) -> None:
         if cfg.restamp and cfg.driver != "sim":
             frame["stamp_ns"] = time.time_ns()
         counts.seen(int(frame["seq"]))

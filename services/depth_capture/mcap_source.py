@@ -17,6 +17,7 @@ import msgpack
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
+from common.messages import DepthFrame
 from services.depth_capture.drivers import DepthDriver, DriverError, check_frame
 
 Decode = Callable[[bytes], dict[str, Any]]
@@ -50,7 +51,7 @@ class McapDriver(DepthDriver):
     def _wanted(self, topic: str) -> bool:
         return topic == self.topic if self.topic is not None else topic.endswith(self.topic_suffix)
 
-    def frames(self) -> Iterator[dict[str, Any]]:
+    def frames(self) -> Iterator[DepthFrame]:
         found = False
         with open(self.path, "rb") as f:
             try:

@@ -20,11 +20,11 @@ import time
 from collections.abc import Iterator
 from decimal import Decimal
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
 
+from common.messages import DepthFrame
 from services.depth_capture.drivers import CameraInfo, DepthDriver, DriverError
 
 TUM_DEPTH_SCALE = 5000.0  # PNG units per metre
@@ -118,7 +118,7 @@ class TumDriver(DepthDriver):
         mm = np.rint(img.astype(np.float32) * np.float32(1000.0 / self.depth_scale))
         return np.clip(mm, 0, 65535).astype(np.uint16)
 
-    def frames(self) -> Iterator[dict[str, Any]]:
+    def frames(self) -> Iterator[DepthFrame]:
         seq = 0
         span_ns = self.index[-1][0] - self.index[0][0] + round(1e9 / self.rate_hz)
         t0_wall = time.monotonic_ns()

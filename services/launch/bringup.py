@@ -21,8 +21,9 @@ import threading
 import time
 from typing import IO, Any
 
-from common.bus import Bus, ZenohTransport, zenoh_config
+from common.bus import Bus, Reply, ZenohTransport, zenoh_config
 from common.errors import BusError
+from common.messages import Stats
 from services.launch.graph import Graph
 from services.launch.supervisor import Child, Supervisor
 
@@ -102,7 +103,9 @@ class Readiness:
         if bus is None:
             return f"the router on {self.router}"
         try:
-            replies = bus.get(f"kinbot/{self.robot}/{c.name}/stats", "Stats", timeout_s=1.0)
+            replies: list[Reply[Stats]] = bus.get(
+                f"kinbot/{self.robot}/{c.name}/stats", "Stats", timeout_s=1.0
+            )
         except BusError:
             replies = []
         for r in replies:

@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from common import service
+from common.bus import Publisher
 from common.gridmap import GridMap
+from common.messages import Map, MapPatch, MapRequest, MapVersion, PatchReply
 from common.service import Context
 from services.map_store.store import MapStore, PatchError, StoreConfig, StoreError
 
@@ -61,7 +63,9 @@ class MapService:
         self.refused = 0
         self._logged: set[str] = set()  # refusal codes already logged as warnings
         site = f"kinbot/site/{cfg.site}"
-        self._version_pub = ctx.bus.publisher(f"{site}/map/version", "MapVersion")
+        self._version_pub: Publisher[MapVersion] = ctx.bus.publisher(
+            f"{site}/map/version", "MapVersion"
+        )
         ctx.bus.queryable(f"{site}/map", "Map", self.on_map, request_schema="MapRequest")
         ctx.bus.queryable(
             f"{site}/map/patch", "PatchReply", self.on_patch, request_schema="MapPatch"
@@ -82,13 +86,11 @@ class MapService:
             }
         )
 
-    def on_map(
-        self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
-    ) -> dict[str, Any]:
+    def on_map(self, req: MapRequest | None, _key: str, _params: dict[str, str]) -> Map:
         assert req is not None
         g = self.current()
         h, w = g.shape
-        out: dict[str, Any] = {
+        out: Map = {
             "stamp_ns": time.time_ns(),
             "site": self.cfg.site,
             "version": g.version,
@@ -104,7 +106,7 @@ class MapService:
             out["navigable"] = g.navigable(req["robot_radius_m"]).astype(np.uint8)
         return out
 
-    def _refuse(self, req: Any, code: str, message: str) -> dict[str, Any]:
+    def _refuse(self, req: Any, code: str, message: str) -> PatchReply:
         """A PatchReply with ok=false; the first refusal of each code is logged as a warning."""
         self.refused += 1
         robot = req.get("robot") if isinstance(req, dict) else None
@@ -119,9 +121,7 @@ class MapService:
             "reason": message[:2000],
         }
 
-    def on_patch(
-        self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
-    ) -> dict[str, Any]:
+    def on_patch(self, req: MapPatch | None, _key: str, _params: dict[str, str]) -> PatchReply:
         try:
             if not isinstance(req, dict):
                 raise PatchError("BAD_FIELD", "the request must be a MapPatch mapping")

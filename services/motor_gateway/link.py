@@ -32,9 +32,12 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypedDict
 
 import serial
+from typing_extensions import Unpack
 
+from common.messages import MotorState, MotorStateState, Odometry
 from services.motor_gateway import protocol as P
 from services.motor_gateway.odometry import CountUnwrapper, DeadReckoning
 
@@ -43,13 +46,20 @@ log = logging.getLogger(__name__)
 # what a vanished device raises from pyserial (termios.error is not an OSError)
 IO_ERRORS = (serial.SerialException, OSError, termios.error)
 
-StateCallback = Callable[[dict], None]
-OdomCallback = Callable[[dict], None]
+StateCallback = Callable[[MotorState], None]
+OdomCallback = Callable[[Odometry], None]
 
 KINDS = {"forward": P.T.FORWARD, "left": P.T.LEFT, "right": P.T.RIGHT}
 COMMAND_KINDS = ("forward", "left", "right", "pause", "resume", "stop")
 MAX_QUEUED = 64  # motions waiting their turn; the navigator sends one at a time
-STATE_NAMES = {s.value: s.name.lower() for s in P.State}
+STATE_NAMES: dict[int, MotorStateState] = {
+    P.State.IDLE: "idle",
+    P.State.MOVING: "moving",
+    P.State.PAUSED: "paused",
+    P.State.DONE: "done",
+    P.State.FAULT: "fault",
+    P.State.STOPPED: "stopped",
+}
 REASONS = {
     P.Reason.NONE: "",
     P.Reason.REACHED: "target reached",
@@ -110,6 +120,17 @@ class LinkConfig:
         return 10.0 / self.baudrate
 
 
+class _Change(TypedDict, total=False):
+    """The fields of MotorState a change sets (mypy checks them against MotorState)."""
+
+    command_id: int
+    state: MotorStateState
+    reason: str
+    travelled: int
+    target: int
+    link_ok: bool
+
+
 @dataclass
 class _Command:
     kind: str
@@ -159,7 +180,7 @@ class MotorLink:
         self._active_seq: int | None = None
         self._deferred: _Command | None = None  # paused before it was committed
         self._hold = False  # a pause holds queued motions until resume or stop
-        self._state = {
+        self._state: MotorState = {
             "stamp_ns": time.time_ns(),
             "command_id": 0,
             "state": "idle",
@@ -247,26 +268,26 @@ class MotorLink:
     def halt(self) -> None:
         self.command("stop")
 
-    def state(self) -> dict:
-        """The latest MotorState dict."""
+    def state(self) -> MotorState:
+        """The latest MotorState."""
         with self._lock:
-            return dict(self._state)
+            return self._state.copy()
 
-    def odometry(self) -> dict:
+    def odometry(self) -> Odometry:
         with self._lock:
             return self._odom_msg()
 
     # -- state helpers (I/O thread) ------------------------------------------------------
-    def _set_state(self, **kw: object) -> None:
+    def _set_state(self, **kw: Unpack[_Change]) -> None:
         with self._lock:
             changed = any(self._state.get(k) != v for k, v in kw.items())
             self._state.update(kw)
             self._state["stamp_ns"] = time.time_ns()
-            msg = dict(self._state)
+            msg = self._state.copy()
         if changed and self._on_state is not None:
             self._on_state(msg)
 
-    def _odom_msg(self) -> dict:
+    def _odom_msg(self) -> Odometry:
         o = self._odom
         return {
             "stamp_ns": time.time_ns(),
@@ -415,15 +436,15 @@ class MotorLink:
 
     def _run_motion(self, cmd: _Command) -> None:
         outcome, seq = self._two_phase(KINDS[cmd.kind], cmd.magnitude)
-        ident = {"command_id": cmd.command_id, "target": cmd.magnitude, "travelled": 0}
+        ident: _Change = {"command_id": cmd.command_id, "target": cmd.magnitude, "travelled": 0}
         if outcome == "ok":
             with self._lock:
                 self._active, self._active_seq, self._deferred = cmd, seq, None
-            self._set_state(state="moving", reason="", **ident)
+            self._set_state(**(ident | {"state": "moving", "reason": ""}))
         elif outcome == "deferred":
             with self._lock:
                 self._deferred, self._active, self._active_seq = cmd, None, None
-            self._set_state(state="paused", reason="paused before start", **ident)
+            self._set_state(**(ident | {"state": "paused", "reason": "paused before start"}))
         elif outcome == "cancelled":
             self._set_state(**ident)  # the queued stop reports the state
         elif outcome.startswith("nak:"):
@@ -520,13 +541,13 @@ class MotorLink:
             reason = f"firmware reason code {r.reason}"
         if name == "moving" and self._state["state"] == "paused":
             return  # a pause is acknowledged but this poll raced it
-        update: dict = {"travelled": r.travelled}
+        update: _Change = {"travelled": r.travelled}
         if name in ("done", "fault", "stopped"):
             with self._lock:
                 self._active = self._active_seq = None
             if name == "fault":
                 self.stats.faults += 1
-            update.update(state=name, reason=reason)
+            update.update({"state": name, "reason": reason})
         elif name in ("moving", "paused"):
             update["state"] = name
         self._set_state(**update)

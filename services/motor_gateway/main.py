@@ -16,10 +16,11 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
-from typing import Any
 
 from common import service
+from common.bus import Publisher, Reply
 from common.errors import BusError, ValidationError
+from common.messages import MotionCommand, MotorState, Odometry, SerialPort
 from common.service import Context
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 
@@ -48,7 +49,7 @@ def serial_key(ctx: Context) -> str:
 def ask_simulator(ctx: Context) -> str | None:
     """The simulator's pty path, or None when no simulator answers."""
     try:
-        replies = ctx.bus.get(serial_key(ctx), "SerialPort", timeout_s=0.5)
+        replies: list[Reply[SerialPort]] = ctx.bus.get(serial_key(ctx), "SerialPort", timeout_s=0.5)
     except BusError:
         return None
     for r in replies:
@@ -73,7 +74,7 @@ def find_port(cfg: GatewayConfig, ctx: Context) -> str | None:
 
 
 def check_link(
-    cfg: GatewayConfig, ctx: Context, link: MotorLink, state: dict[str, Any], lookup: bool
+    cfg: GatewayConfig, ctx: Context, link: MotorLink, state: MotorState, lookup: bool
 ) -> None:
     """Health follows the link; with `auto` a lost link asks the simulator for its pty again
     (when `lookup`: once per `lookup_period_s`)."""
@@ -120,11 +121,11 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
         track_m=cfg.track_m,
     )
     bus = ctx.bus
-    state_pub = bus.publisher(bus.key("motor/state"), "MotorState")
-    odom_pub = bus.publisher(bus.key("odom"), "Odometry")
+    state_pub: Publisher[MotorState] = bus.publisher(bus.key("motor/state"), "MotorState")
+    odom_pub: Publisher[Odometry] = bus.publisher(bus.key("odom"), "Odometry")
     link = MotorLink(lcfg, on_state=state_pub.put, on_odom=odom_pub.put)
 
-    def on_cmd(msg: dict[str, Any], key: str) -> None:
+    def on_cmd(msg: MotionCommand, key: str) -> None:
         try:
             link.command(msg["kind"], msg["magnitude"], msg["id"])
         except CommandError as e:  # counted by reason, logged once

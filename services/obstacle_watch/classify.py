@@ -15,6 +15,8 @@ monotonic clock passed in, so tests drive it by hand.
 
 from __future__ import annotations
 
+from common.messages import ObstacleEventState
+
 STATES = ("clear", "blocked", "dynamic", "static")
 
 
@@ -28,14 +30,16 @@ class ObstacleClassifier:
         self.reset()
 
     def reset(self) -> None:
-        self.state = "clear"
+        self.state: ObstacleEventState = "clear"
         self.stopped_since: float | None = None  # robot stopped for this obstacle since
         self._waited = False
         self._last_blocked = -1e18
         self._last_in_stop = -1e18
         self._dynamic_since = -1e18
 
-    def update(self, now: float, blocked: bool, in_stop_zone: bool, moving: bool) -> str:
+    def update(
+        self, now: float, blocked: bool, in_stop_zone: bool, moving: bool
+    ) -> ObstacleEventState:
         """Feed one frame's result; returns the new state."""
         if blocked:
             self._last_blocked = now

@@ -16,7 +16,19 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
+from common.bus import Publisher, Reply
 from common.errors import ValidationError
+from common.messages import (
+    DepthFrame,
+    MapPatch,
+    MotionCommand,
+    MotorState,
+    ObstacleEvent,
+    Odometry,
+    PatchReply,
+    Path,
+    PoseEstimate,
+)
 from common.service import Context
 
 from . import corridor
@@ -40,18 +52,22 @@ class WatchService:
         self.watch = ObstacleWatch(cfg, robot=ctx.robot, start_s=time.monotonic())
         self.lock = threading.Lock()
         self.frame_ready = threading.Event()
-        self._frame: dict[str, Any] | None = None
+        self._frame: DepthFrame | None = None
         self.dropped = 0
         self.errors = 0
         self.patch_failures = 0
         self.last_ms = 0.0
         self.total_ms = 0.0
         self.last_state = ""
-        self.events = self.bus.publisher(self.bus.key("obstacle"), "ObstacleEvent")
-        self.motor = self.bus.publisher(self.bus.key("motor/cmd"), "MotionCommand")
+        self.events: Publisher[ObstacleEvent] = self.bus.publisher(
+            self.bus.key("obstacle"), "ObstacleEvent"
+        )
+        self.motor: Publisher[MotionCommand] = self.bus.publisher(
+            self.bus.key("motor/cmd"), "MotionCommand"
+        )
 
     # ------------------------------------------------------------ zenoh threads: keep short
-    def on_depth(self, msg: dict[str, Any], key: str) -> None:
+    def on_depth(self, msg: DepthFrame, key: str) -> None:
         shape = msg["depth_mm"].shape
         if shape != (msg["height"], msg["width"]):  # the schema cannot say so
             why = f"depth_mm shape {shape} != (height, width) ({msg['height']}, {msg['width']})"
@@ -63,23 +79,23 @@ class WatchService:
             self._frame = msg
         self.frame_ready.set()
 
-    def on_path(self, msg: dict[str, Any], _key: str) -> None:
+    def on_path(self, msg: Path, _key: str) -> None:
         with self.lock:
             self.watch.on_path(msg)
 
-    def on_pose(self, msg: dict[str, Any], _key: str) -> None:
+    def on_pose(self, msg: PoseEstimate, _key: str) -> None:
         with self.lock:
             self.watch.on_pose(msg)
 
-    def on_odom(self, msg: dict[str, Any], _key: str) -> None:
+    def on_odom(self, msg: Odometry, _key: str) -> None:
         with self.lock:
             self.watch.on_odom(msg)
 
-    def on_motor(self, msg: dict[str, Any], _key: str) -> None:
+    def on_motor(self, msg: MotorState, _key: str) -> None:
         with self.lock:
             self.watch.on_motor(msg)
 
-    def on_command(self, msg: dict[str, Any], _key: str) -> None:
+    def on_command(self, msg: MotionCommand, _key: str) -> None:
         with self.lock:
             self.watch.on_command(msg)
 
@@ -130,8 +146,9 @@ class WatchService:
                 target=self.send_patch, args=(step.patch,), daemon=True, name="patch"
             ).start()
 
-    def send_patch(self, patch: dict[str, Any]) -> None:
+    def send_patch(self, patch: MapPatch) -> None:
         key = f"kinbot/site/{self.cfg.site}/map/patch"
+        replies: list[Reply[PatchReply]]
         try:
             replies = self.bus.get(key, "PatchReply", patch, "MapPatch", self.cfg.patch_timeout_s)
         except Exception as e:  # noqa: BLE001 - a failed patch is logged, the watch goes on
@@ -142,7 +159,9 @@ class WatchService:
             self.ctx.log.info("map patch applied, map version %d", ok[0]["version"])
             return
         self.patch_failures += 1
-        why = "; ".join((r.error or (r.msg or {}).get("reason", "")) for r in replies) or "no reply"
+        why = (
+            "; ".join(r.error or (r.msg["reason"] if r.msg else "") for r in replies) or "no reply"
+        )
         self.ctx.log.warning("map patch not applied on %s: %s", key, why)
 
     def stats(self) -> dict[str, Any]:

@@ -23,9 +23,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any
 
 import numpy as np
+
+from common.messages import DepthFrame
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,8 @@ class CameraGeometry:
     max_range_m: float
 
     @classmethod
-    def of_frame(cls, frame: dict[str, Any]) -> CameraGeometry:
-        """The geometry of a DepthFrame dict; a missing field raises ValueError naming it."""
+    def of_frame(cls, frame: DepthFrame) -> CameraGeometry:
+        """The geometry of a DepthFrame; a missing field raises ValueError naming it."""
         try:
             m = frame["mount"]
             return cls(

@@ -17,9 +17,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+
+from common.messages import (
+    DepthFrame,
+    MapPatch,
+    MotionCommand,
+    MotorState,
+    ObstacleEvent,
+    Odometry,
+    Path,
+    PoseEstimate,
+)
 
 from . import corridor as cor
 from .classify import ObstacleClassifier
@@ -84,9 +94,9 @@ class WatchParams:
 
 @dataclass
 class Step:
-    event: dict[str, Any]
+    event: ObstacleEvent
     pause: bool = False
-    patch: dict[str, Any] | None = None
+    patch: MapPatch | None = None
     points: np.ndarray | None = None  # band points of the frame (robot frame), for callers
     hit: cor.Hit | None = None
 
@@ -131,7 +141,7 @@ class ObstacleWatch:
         self.floor_refits = 0
 
     # ------------------------------------------------------------------ inputs
-    def on_path(self, path: dict[str, Any]) -> None:
+    def on_path(self, path: Path) -> None:
         """A new path restarts the watch (segment 0, classifier clear); the same path again
         (the planner and the navigator may both publish it) changes nothing, and so does a
         path for the same goal planned on an older map version than the one watched (the two
@@ -158,17 +168,17 @@ class ObstacleWatch:
         self.patched = False
         self.classifier.reset()
 
-    def on_pose(self, pose: dict[str, Any]) -> None:
+    def on_pose(self, pose: PoseEstimate) -> None:
         self.tracker.on_pose(pose["x"], pose["y"], pose["theta"])
 
-    def on_odom(self, odom: dict[str, Any]) -> None:
+    def on_odom(self, odom: Odometry) -> None:
         self.tracker.on_odom(odom["x"], odom["y"], odom["theta"], odom.get("seq"))
         self.odom_moving = bool(odom["moving"])
 
-    def on_motor(self, state: dict[str, Any]) -> None:
+    def on_motor(self, state: MotorState) -> None:
         self.motor_state = str(state["state"])
 
-    def on_command(self, cmd: dict[str, Any]) -> None:
+    def on_command(self, cmd: MotionCommand) -> None:
         if cmd["kind"] in ("forward", "left", "right"):
             self.motion_kind = str(cmd["kind"])
 
@@ -189,7 +199,7 @@ class ObstacleWatch:
     def min_points_for(self, pixels: int) -> int:
         return max(3, round(self.p.min_points * pixels / REFERENCE_PIXELS))
 
-    def on_frame(self, frame: dict[str, Any], now_s: float) -> Step:
+    def on_frame(self, frame: DepthFrame, now_s: float) -> Step:
         p = self.p
         g = CameraGeometry.of_frame(frame)
         depth = np.asarray(frame["depth_mm"])
@@ -220,7 +230,7 @@ class ObstacleWatch:
             patch, why = self._patch(xy, hit, int(frame["stamp_ns"]))
             reason = why
         pause = (in_stop or state == "static") and blocked and self._pause_due(now_s)
-        event = {
+        event: ObstacleEvent = {
             "stamp_ns": int(frame["stamp_ns"]),
             "blocked": bool(blocked),
             "distance_m": float(max(0.0, hit.distance_m)) if blocked else 0.0,
@@ -238,7 +248,7 @@ class ObstacleWatch:
         if age < self.p.stale_after_s:
             return None
         self.stale = True
-        event = {
+        event: ObstacleEvent = {
             "stamp_ns": int(stamp_ns),
             "blocked": True,
             "distance_m": 0.0,
@@ -278,9 +288,7 @@ class ObstacleWatch:
         self.pauses += 1
         return True
 
-    def _patch(
-        self, xy: np.ndarray, hit: cor.Hit, stamp_ns: int
-    ) -> tuple[dict[str, Any] | None, str]:
+    def _patch(self, xy: np.ndarray, hit: cor.Hit, stamp_ns: int) -> tuple[MapPatch | None, str]:
         pose = self.tracker.current()
         if pose is None:
             return None, "static obstacle, but no pose to place it in the map"

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import open3d as o3d
 
+from common import messages
 from services.sim.world import World
 from services.sim.world_geometry import Solid, rotate_rows, solid_mesh
 
@@ -67,7 +68,7 @@ class Mount:
     forward_m: float = 0.0
     pitch_rad: float = 0.0  # positive = looking down
 
-    def as_dict(self) -> dict[str, float]:
+    def as_dict(self) -> messages.Mount:
         return {"height_m": self.height_m, "forward_m": self.forward_m, "pitch_rad": self.pitch_rad}
 
 
@@ -221,12 +222,14 @@ class VirtualKinect:
         t: float = 0.0,
         stamp_ns: int | None = None,
         seq: int | None = None,
-    ) -> dict[str, Any]:
-        """A DepthFrame dict for the robot at (x, y, theta) at simulation time t."""
+    ) -> messages.DepthFrame:
+        """A DepthFrame for the robot at (x, y, theta) at simulation time t."""
         depth_mm = self.render_pose(camera_to_world(x, y, theta, self.mount), t)
         return self.frame(depth_mm, stamp_ns if stamp_ns is not None else round(t * 1e9), seq)
 
-    def frame(self, depth_mm: np.ndarray, stamp_ns: int, seq: int | None = None) -> dict[str, Any]:
+    def frame(
+        self, depth_mm: np.ndarray, stamp_ns: int, seq: int | None = None
+    ) -> messages.DepthFrame:
         k = self.intrinsics
         if seq is None:
             seq = self._seq

@@ -19,12 +19,13 @@ import math
 import threading
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
 from common import service
+from common.bus import Publisher
 from common.errors import ValidationError
+from common.messages import Collision, DepthFrame, SerialPort, SimControl, Truth
 from common.service import Context
 from services.sim.firmware_lib import Mode
 from services.sim.frames import Rigid2D
@@ -92,20 +93,20 @@ class Simulator:
         self.collisions = 0
         self._last_collision_s = -1e9
         bus, sim = ctx.bus, f"kinbot/sim/{ctx.robot}"
-        self.depth_pub = bus.publisher(f"{sim}/depth", "DepthFrame")
-        self.truth_pub = bus.publisher(f"{sim}/truth", "Truth")
-        self.collision_pub = bus.publisher(f"{sim}/collision", "Collision")
-        self.serial_pub = bus.publisher(f"{sim}/serial", "SerialPort")
+        self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{sim}/depth", "DepthFrame")
+        self.truth_pub: Publisher[Truth] = bus.publisher(f"{sim}/truth", "Truth")
+        self.collision_pub: Publisher[Collision] = bus.publisher(f"{sim}/collision", "Collision")
+        self.serial_pub: Publisher[SerialPort] = bus.publisher(f"{sim}/serial", "SerialPort")
         bus.queryable(f"{sim}/serial", "SerialPort", lambda *_: self.serial_msg())
         bus.subscribe(f"{sim}/control", "SimControl", self.on_control)
 
     def actor_time(self) -> float:
         return self.plant.sim_time() - self.actor_t0
 
-    def serial_msg(self) -> dict[str, Any]:
+    def serial_msg(self) -> SerialPort:
         return {"stamp_ns": time.time_ns(), "path": self.plant.port}
 
-    def on_control(self, msg: dict[str, Any], key: str) -> None:
+    def on_control(self, msg: SimControl, key: str) -> None:
         if msg["op"] == "teleport":
             try:
                 pose = self.teleport_pose(msg)
@@ -118,7 +119,7 @@ class Simulator:
             self.actor_t0 = self.plant.sim_time()
             self.ctx.log.info("actors restarted")
 
-    def teleport_pose(self, msg: dict[str, Any]) -> tuple[float, float, float]:
+    def teleport_pose(self, msg: SimControl) -> tuple[float, float, float]:
         """The world-frame pose of a teleport; refused without x, y and theta or off the floor
         (nothing is rendered or driven there)."""
         missing = [k for k in ("x", "y", "theta") if k not in msg]
@@ -131,7 +132,7 @@ class Simulator:
             )
         return x, y, math.remainder(th, math.tau)
 
-    def on_truth(self, truth: dict[str, Any]) -> None:
+    def on_truth(self, truth: Truth) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""
         x, y, th = self.to_map.apply(truth["x"], truth["y"], truth["theta"])
         self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})

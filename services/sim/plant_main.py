@@ -20,11 +20,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from common.messages import Truth
 from services.sim.firmware_lib import Mode
 from services.sim.plant import Plant, PlantConfig
 from services.sim.pty_link import PtyLink
 
-TruthCallback = Callable[[dict], None]
+TruthCallback = Callable[[Truth], None]  # the world frame
 
 
 @dataclass(frozen=True)
@@ -221,7 +222,7 @@ class PlantSim:
     def _run(self) -> None:
         while self._running.is_set():
             now = self._sim_now()
-            truths: list[dict] = []
+            truths: list[Truth] = []
             with self._lock:
                 self._advance(now)
                 if self.plant.t_s >= self._next_truth:

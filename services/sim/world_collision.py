@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.messages import Collision
 from services.sim.world import ROBOT_HEIGHT_M, World
 from services.sim.world_geometry import Solid, points_in_polygon
 
@@ -133,7 +134,7 @@ def _leaves_polygon(rect: np.ndarray, outline: np.ndarray) -> bool:
 
 def collision_message(
     hits: list[Hit], stamp_ns: int, x: float, y: float, theta: float
-) -> dict[str, object]:
+) -> Collision:
     """The Collision message (`kinbot/sim/<robot>/collision`) for a non-empty list of hits."""
     what = ", ".join(f"{h.group} {h.name}" for h in hits)
     return {
