@@ -2,7 +2,7 @@
 #   make test   host tests, strict warnings + address/undefined sanitizers
 #   make lib    build/libkinbot_fw.so (core + host HAL) for the simulator
 #   make dspic  dsPIC33FJ128MC802 image with Microchip XC16 (skipped if not installed)
-# SEED_MODE=1 builds the dsPIC image with the thesis protocol.
+# THESIS_MODE=1 builds the dsPIC image with the thesis protocol.
 
 CC ?= cc
 BUILD := build
@@ -18,7 +18,7 @@ XC16 ?= xc16-gcc
 XC16_BIN2HEX ?= xc16-bin2hex
 DSPIC_CPU := 33FJ128MC802
 DSPIC_SRC := $(CORE) hal/dspic33/hal_dspic33.c hal/dspic33/main.c
-DSPIC_DEFS := $(if $(SEED_MODE),-DKINBOT_SEED_MODE,)
+DSPIC_DEFS := $(if $(THESIS_MODE),-DKINBOT_THESIS_MODE,)
 
 .PHONY: all test lib dspic clean
 

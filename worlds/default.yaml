@@ -1,4 +1,4 @@
-# The default site, after the seed's test site: three rooms off a long plain corridor,
+# The default site, after the thesis' test site: three rooms off a long plain corridor,
 # about 80 m^2 inside the outline. Metres; yaw in degrees.
 name: default
 description: Three rooms (A, B, C) north of a 12 m corridor; A and B share a door.

@@ -6,7 +6,7 @@
   0.5-5.5 m, noise growing with range², dropouts).
 - `OdometrySim`: encoder odometry from the true motion, with per-wheel scale error (slip),
   random per-step slip and encoder quantisation; produces Odometry dicts.
-- `SimRobot`: a simulated robot for the seed procedure (turn / measure / move callables).
+- `SimRobot`: a simulated robot for the thesis' procedure (turn / measure / move callables).
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ class OdometrySim:
 
     Each wheel's measured travel = true travel * (1 + scale error) * (1 + per-step slip noise),
     then quantised to whole encoder counts (count_m; 0 disables). The dead-reckoned pose
-    integrates the measured wheel travel with the seed's equations (`integrate_wheels`).
+    integrates the measured wheel travel with the thesis' equations (`integrate_wheels`).
     """
 
     rng: np.random.Generator
@@ -213,7 +213,7 @@ def first_obstacle_in_band(
     step_m: float | None = None,
 ) -> np.ndarray:
     """Distance straight ahead of each pose [..., 3] to the first obstacle within a band
-    `band_m` wide (the seed's 6 cm band): the minimum over `rays` parallel rays across the
+    `band_m` wide (the thesis' 6 cm band): the minimum over `rays` parallel rays across the
     band; inf if none within max_range_m."""
     poses = np.asarray(poses, dtype=np.float64)
     x, y, th = poses[..., 0:1], poses[..., 1:2], poses[..., 2:3]
@@ -231,8 +231,8 @@ def first_obstacle_in_band(
 
 @dataclass
 class SimRobot:
-    """A simulated robot for `seedmode.run_seed_localisation`: it turns and drives with seeded
-    noise and measures the first obstacle in a 6 cm band with range noise."""
+    """A simulated robot for `thesis_filter.run_thesis_localisation`: it turns and drives with
+    seeded noise and measures the first obstacle in a 6 cm band with range noise."""
 
     grid: GridMap
     pose: np.ndarray

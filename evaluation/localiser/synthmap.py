@@ -1,4 +1,4 @@
-"""A synthetic rooms-and-corridor map of about 80 m², like the seed's test site.
+"""A synthetic rooms-and-corridor map of about 80 m², like the thesis' test site.
 
 10 m x 8 m outside, 0.05 m cells: a 1.4 m corridor along x, three rooms below it and two
 above, doors at different offsets, and furniture placed asymmetrically so that the site has

@@ -1,4 +1,4 @@
-"""The seed thesis' particle filter (section 4.2), kept for comparison with `mcl`.
+"""The thesis' particle filter (section 4.2), kept for comparison with `mcl`.
 
 Procedure, one loop:
 1. the robot measures the first obstacle straight ahead within a 6 cm band, then turns 60°,
@@ -28,14 +28,14 @@ from services.localiser.motion import wrap_angle
 from services.localiser.sampling import low_variance_indices
 
 
-class SeedRobot(Protocol):
+class ThesisRobot(Protocol):
     def turn(self, angle: float) -> None: ...
     def measure(self) -> float: ...
     def move(self, distance_m: float) -> float: ...
 
 
 @dataclass(frozen=True)
-class SeedConfig:
+class ThesisConfig:
     particles: int = 3_000
     zone: tuple[float, float, float, float] | None = None  # start zone x0, y0, x1, y1 (m)
     headings: int = 6
@@ -54,7 +54,7 @@ class SeedConfig:
 
 
 @dataclass
-class SeedResult:
+class ThesisResult:
     accepted: bool
     x: float
     y: float
@@ -64,7 +64,7 @@ class SeedResult:
     history: list[float] = field(default_factory=list)  # best weight per loop
 
     def estimate(self, stamp_ns: int = 0) -> dict[str, Any]:
-        """As a PoseEstimate dict (mode "seed")."""
+        """As a PoseEstimate dict (mode "thesis")."""
         sd = 0.1 if self.accepted else 10.0
         return {
             "stamp_ns": int(stamp_ns),
@@ -75,11 +75,11 @@ class SeedResult:
             "converged": self.accepted,
             "confidence": float(self.weight) if self.accepted else 0.0,
             "particles": 0,
-            "mode": "seed",
+            "mode": "thesis",
         }
 
 
-def zone_particles(grid: GridMap, cfg: SeedConfig, rng: np.random.Generator) -> np.ndarray:
+def zone_particles(grid: GridMap, cfg: ThesisConfig, rng: np.random.Generator) -> np.ndarray:
     """Particles uniform over the navigable cells of the start zone (or the whole map)."""
     nav = grid.navigable(cfg.robot_radius_m)
     iy, ix = np.nonzero(nav)
@@ -89,7 +89,7 @@ def zone_particles(grid: GridMap, cfg: SeedConfig, rng: np.random.Generator) -> 
         x0, y0, x1, y1 = cfg.zone
         keep = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
         if not keep.any():
-            raise ValueError(f"seed mode: start zone {cfg.zone} holds no navigable cell")
+            raise ValueError(f"thesis filter: start zone {cfg.zone} holds no navigable cell")
         x, y = x[keep], y[keep]
     pick = rng.integers(0, x.size, cfg.particles)
     res = grid.resolution_m
@@ -105,7 +105,7 @@ def gaussian_eq41(mu: np.ndarray, x: np.ndarray, sigma: float) -> np.ndarray:
     return np.exp(-((mu - x) ** 2) / (2 * sigma * sigma)) / math.sqrt(2 * math.pi * sigma * sigma)
 
 
-def particle_ranges(grid: GridMap, particles: np.ndarray, cfg: SeedConfig) -> np.ndarray:
+def particle_ranges(grid: GridMap, particles: np.ndarray, cfg: ThesisConfig) -> np.ndarray:
     """[N, headings] map ranges (capped at max_range_m) from each particle at its headings."""
     k = np.arange(cfg.headings) * (2 * math.pi / cfg.headings)
     poses = np.repeat(particles[:, None, :], cfg.headings, axis=1)
@@ -116,7 +116,7 @@ def particle_ranges(grid: GridMap, particles: np.ndarray, cfg: SeedConfig) -> np
     return np.minimum(r, cfg.max_range_m)
 
 
-def seed_weights(p_ranges: np.ndarray, robot_ranges: np.ndarray, cfg: SeedConfig) -> np.ndarray:
+def thesis_weights(p_ranges: np.ndarray, robot_ranges: np.ndarray, cfg: ThesisConfig) -> np.ndarray:
     """Normalised weights: product of eq. 4.1 over headings (computed in logs)."""
     z = np.minimum(np.asarray(robot_ranges, dtype=np.float64), cfg.max_range_m)
     logw = (-((p_ranges - z[None, :]) ** 2) / (2 * cfg.sigma_m**2)).sum(axis=1)
@@ -124,10 +124,10 @@ def seed_weights(p_ranges: np.ndarray, robot_ranges: np.ndarray, cfg: SeedConfig
     return w / w.sum()
 
 
-def run_seed_localisation(
-    grid: GridMap, robot: SeedRobot, cfg: SeedConfig | None = None, seed: int = 0
-) -> SeedResult:
-    cfg = cfg or SeedConfig()
+def run_thesis_localisation(
+    grid: GridMap, robot: ThesisRobot, cfg: ThesisConfig | None = None, seed: int = 0
+) -> ThesisResult:
+    cfg = cfg or ThesisConfig()
     rng = np.random.default_rng(seed)
     particles = zone_particles(grid, cfg, rng)
     history: list[float] = []
@@ -139,7 +139,7 @@ def run_seed_localisation(
         for k in range(cfg.headings):
             z[k] = robot.measure()
             robot.turn(step)
-        w = seed_weights(particle_ranges(grid, particles, cfg), z, cfg)
+        w = thesis_weights(particle_ranges(grid, particles, cfg), z, cfg)
         i = int(np.argmax(w))
         best = particles[i].copy()
         near = (
@@ -153,7 +153,7 @@ def run_seed_localisation(
             mt = math.atan2(
                 float(ww @ np.sin(particles[near, 2])), float(ww @ np.cos(particles[near, 2]))
             )
-            return SeedResult(True, mx, my, mt, best_w, loop, history)
+            return ThesisResult(True, mx, my, mt, best_w, loop, history)
         idx = low_variance_indices(w, cfg.particles, rng)
         particles = particles[idx]
         particles[:, 0] += rng.normal(0, cfg.jitter_xy_m, cfg.particles)
@@ -165,6 +165,6 @@ def run_seed_localisation(
         dd = d + rng.normal(0, cfg.move_sd_m, cfg.particles)
         particles[:, 0] += dd * np.cos(particles[:, 2])
         particles[:, 1] += dd * np.sin(particles[:, 2])
-    return SeedResult(
+    return ThesisResult(
         False, float(best[0]), float(best[1]), float(best[2]), best_w, cfg.max_loops, history
     )

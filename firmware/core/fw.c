@@ -140,12 +140,12 @@ void fw_status(const fw_t *fw, uint8_t req_seq, proto_frame *out)
     out->right = (uint16_t)(fw->enc.count[WHEEL_RIGHT] & 0xFFFF);
 }
 
-static void handle_seed(fw_t *fw, const proto_frame *f)
+static void handle_thesis(fw_t *fw, const proto_frame *f)
 {
     proto_frame st;
     switch (f->type) {
     case PT_FORWARD: case PT_LEFT: case PT_RIGHT:
-        send(fw, f); /* the seed echoes and starts at once, right or wrong */
+        send(fw, f); /* the thesis echoes and starts at once, right or wrong */
         start_motion(fw, f->type, f->arg);
         break;
     case PT_PAUSE:
@@ -246,8 +246,8 @@ void fw_rx_byte(fw_t *fw, uint8_t byte, uint32_t now_ms)
     while (got) {
         fw->frames_ok++;
         watchdog_feed(&fw->wd, now_ms);
-        if (fw->cfg.mode == PROTO_MODE_SEED) {
-            handle_seed(fw, &f);
+        if (fw->cfg.mode == PROTO_MODE_THESIS) {
+            handle_thesis(fw, &f);
         } else {
             handle_safe(fw, &f);
         }

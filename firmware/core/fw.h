@@ -7,7 +7,7 @@
  *
  * Safe mode (default): a motion frame (F/L/R/G) is only stored as pending and echoed;
  * wheels start when a COMMIT naming the same sequence number, type and CRC arrives.
- * Seed mode: the thesis behaviour, a motion frame starts the wheels on receipt.
+ * Thesis mode: the thesis behaviour, a motion frame starts the wheels on receipt.
  */
 #ifndef KINBOT_FW_H
 #define KINBOT_FW_H
@@ -40,7 +40,7 @@ typedef enum {
 
 typedef struct {
     proto_mode mode;
-    uint32_t watchdog_ms;    /* 500 in safe mode; 0 disables (seed default) */
+    uint32_t watchdog_ms;    /* 500 in safe mode; 0 disables (thesis default) */
     uint32_t stall_ms;       /* 1000; 0 disables */
     uint32_t pending_ms;     /* an uncommitted motion frame expires after this */
     uint8_t frame_gap_ticks; /* a partial frame is dropped after this many silent ticks */

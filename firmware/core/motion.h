@@ -1,12 +1,12 @@
 /*
- * Wheel controller of the seed (thesis 4.7.6), run at the 24 Hz tick.
+ * Wheel controller of the thesis (4.7.6), run at the 24 Hz tick.
  *
  *   distance error  = target - travelled      (travelled = mean of both wheels, counts)
  *   alignment error = |left| - |right|         (counts since the motion started)
  *   u     = clamp(kp_dist * distance)
  *   left  = clamp(u - kp_align * alignment)
  *   right = clamp(u + kp_align * alignment)
- * clamp() limits to [duty_min, duty_max] (20 %..70 %). The seed clamps only the sums;
+ * clamp() limits to [duty_min, duty_max] (20 %..70 %). The thesis clamps only the sums;
  * clamping u as well keeps the alignment term working while the distance term
  * saturates. Outputs are signed by the motion (turns run the wheels
  * in opposite directions). The motion ends as soon as travelled >= target, checked

@@ -32,11 +32,11 @@ int proto_is_motion(uint8_t type)
 
 uint8_t proto_frame_len(proto_mode mode, uint8_t type)
 {
-    if (mode == PROTO_MODE_SEED) {
+    if (mode == PROTO_MODE_THESIS) {
         switch (type) {
         case PT_FORWARD: case PT_LEFT: case PT_RIGHT: case PT_RESUME:
         case PT_PAUSE: case PT_STATUS_REQ: case PT_STATUS:
-            return PROTO_SEED_LEN;
+            return PROTO_THESIS_LEN;
         default:
             return 0;
         }
@@ -64,9 +64,9 @@ size_t proto_encode(proto_mode mode, const proto_frame *f, uint8_t *out)
 {
     out[0] = PROTO_START;
     out[1] = f->type;
-    if (mode == PROTO_MODE_SEED) {
+    if (mode == PROTO_MODE_THESIS) {
         put16(&out[2], f->type == PT_STATUS ? f->travelled : f->arg);
-        return PROTO_SEED_LEN;
+        return PROTO_THESIS_LEN;
     }
     if (f->type == PT_STATUS) {
         out[2] = f->req;
@@ -89,7 +89,7 @@ static void decode(proto_mode mode, const uint8_t *b, proto_frame *f)
 {
     memset(f, 0, sizeof *f);
     f->type = b[1];
-    if (mode == PROTO_MODE_SEED) {
+    if (mode == PROTO_MODE_THESIS) {
         if (f->type == PT_STATUS) {
             f->travelled = get16(&b[2]);
         } else {

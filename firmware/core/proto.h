@@ -11,10 +11,10 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define PROTO_START 0x20u /* the seed's start byte, unsigned char 32 */
+#define PROTO_START 0x20u /* the thesis' start byte, unsigned char 32 */
 #define PROTO_MAX_FRAME 13u
 
-typedef enum { PROTO_MODE_SAFE = 0, PROTO_MODE_SEED = 1 } proto_mode;
+typedef enum { PROTO_MODE_SAFE = 0, PROTO_MODE_THESIS = 1 } proto_mode;
 
 /* Frame types: ASCII letters so that a hex dump reads like the command. */
 enum {
@@ -36,7 +36,7 @@ enum { NAK_NO_PENDING = 1, NAK_MISMATCH = 2, NAK_NOT_PAUSED = 3 };
 /* Lengths in bytes. */
 #define PROTO_SAFE_LEN 6u
 #define PROTO_SAFE_STATUS_LEN 13u
-#define PROTO_SEED_LEN 4u
+#define PROTO_THESIS_LEN 4u
 
 typedef struct {
     uint8_t type;

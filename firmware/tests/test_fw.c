@@ -262,20 +262,20 @@ void test_watchdog_ignores_garbage(void)
     CHECK_EQ(fw.reason, FR_WATCHDOG);
 }
 
-void test_seed_mode_starts_at_once(void)
+void test_thesis_mode_starts_at_once(void)
 {
     fw_t fw;
     wheel_sim s;
     proto_frame r[4];
     uint8_t m[PROTO_MAX_FRAME];
-    init(&fw, PROTO_MODE_SEED);
+    init(&fw, PROTO_MODE_THESIS);
     CHECK_EQ(fw.cfg.watchdog_ms, 0);
     wheel_sim_init(&s, 0.5, 0.5);
     send_frame(&fw, PT_FORWARD, 0, 30, m);
     CHECK_EQ(replies(&fw, r, 4), 1);
     CHECK_EQ(r[0].type, PT_FORWARD);
     CHECK_EQ(r[0].arg, 30);
-    CHECK_EQ(fw.state, FW_MOVING); /* no commit in the seed protocol */
+    CHECK_EQ(fw.state, FW_MOVING); /* no commit in the thesis protocol */
     wheel_sim_run(&s, &fw, 0.5);
     send_frame(&fw, PT_PAUSE, 0, 0, m);
     CHECK_EQ(replies(&fw, r, 4), 0); /* function data has no acknowledgement */

@@ -10,7 +10,7 @@ void test_status_roundtrip(void);
 void test_every_single_byte_error_is_rejected(void);
 void test_garbage_never_crashes_and_resyncs(void);
 void test_truncated_frame_dropped_after_gap(void);
-void test_seed_frames(void);
+void test_thesis_frames(void);
 void test_golden_vectors(void);
 void test_forward_reaches_target_within_one_count(void);
 void test_turns_run_wheels_opposite(void);
@@ -24,7 +24,7 @@ void test_pause_resume_finishes_distance(void);
 void test_stop_and_status(void);
 void test_watchdog_fires(void);
 void test_watchdog_ignores_garbage(void);
-void test_seed_mode_starts_at_once(void);
+void test_thesis_mode_starts_at_once(void);
 void test_app_loop_on_host_hal(void);
 
 #define T(fn) {#fn, fn}
@@ -35,7 +35,7 @@ static const test_case tests[] = {
     T(test_every_single_byte_error_is_rejected),
     T(test_garbage_never_crashes_and_resyncs),
     T(test_truncated_frame_dropped_after_gap),
-    T(test_seed_frames),
+    T(test_thesis_frames),
     T(test_golden_vectors),
     T(test_forward_reaches_target_within_one_count),
     T(test_turns_run_wheels_opposite),
@@ -49,7 +49,7 @@ static const test_case tests[] = {
     T(test_stop_and_status),
     T(test_watchdog_fires),
     T(test_watchdog_ignores_garbage),
-    T(test_seed_mode_starts_at_once),
+    T(test_thesis_mode_starts_at_once),
     T(test_app_loop_on_host_hal),
 };
 

@@ -149,7 +149,7 @@ void test_truncated_frame_dropped_after_gap(void)
     CHECK_EQ(out[0].type, PT_PAUSE);
 }
 
-void test_seed_frames(void)
+void test_thesis_frames(void)
 {
     proto_parser p;
     proto_frame in, out[2];
@@ -157,12 +157,12 @@ void test_seed_frames(void)
     memset(&in, 0, sizeof in);
     in.type = PT_LEFT;
     in.arg = 0x1234;
-    CHECK_EQ(proto_encode(PROTO_MODE_SEED, &in, buf), 4);
+    CHECK_EQ(proto_encode(PROTO_MODE_THESIS, &in, buf), 4);
     CHECK_EQ(buf[0], 32);
     CHECK_EQ(buf[2], 0x34); /* low byte first, as in table 4-4 */
     CHECK_EQ(buf[3], 0x12);
-    proto_parser_init(&p, PROTO_MODE_SEED);
+    proto_parser_init(&p, PROTO_MODE_THESIS);
     CHECK_EQ(feed_all(&p, buf, 4, out, 2), 1);
     CHECK_EQ(out[0].arg, 0x1234);
-    CHECK_EQ(proto_frame_len(PROTO_MODE_SEED, PT_COMMIT), 0);
+    CHECK_EQ(proto_frame_len(PROTO_MODE_THESIS, PT_COMMIT), 0);
 }

@@ -50,7 +50,7 @@ static size_t parse_hex(const char *s, uint8_t *out, size_t max)
 static void describe(proto_mode mode, const proto_frame *f, char *out, size_t max)
 {
     if (f->type == PT_STATUS) {
-        if (mode == PROTO_MODE_SEED) {
+        if (mode == PROTO_MODE_THESIS) {
             snprintf(out, max, "T travelled=%u", (unsigned)f->travelled);
         } else {
             snprintf(out, max, "T req=%u cmd=%u state=%u reason=%u travelled=%u left=%u right=%u",
@@ -58,7 +58,7 @@ static void describe(proto_mode mode, const proto_frame *f, char *out, size_t ma
                      (unsigned)f->reason, (unsigned)f->travelled, (unsigned)f->left,
                      (unsigned)f->right);
         }
-    } else if (mode == PROTO_MODE_SEED) {
+    } else if (mode == PROTO_MODE_THESIS) {
         snprintf(out, max, "%c arg=%u", f->type, (unsigned)f->arg);
     } else {
         snprintf(out, max, "%c seq=%u arg=%u", f->type, (unsigned)f->seq, (unsigned)f->arg);
@@ -116,7 +116,7 @@ static void check_line(char *line, int lineno)
         g_checks_failed++;
         return;
     }
-    mode = strcmp(mode_s, "seed") == 0 ? PROTO_MODE_SEED : PROTO_MODE_SAFE;
+    mode = strcmp(mode_s, "thesis") == 0 ? PROTO_MODE_THESIS : PROTO_MODE_SAFE;
     n = parse_hex(fields[1], data, sizeof data);
     CHECK(n != (size_t)-1);
     proto_parser_init(&p, mode);

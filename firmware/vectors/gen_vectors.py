@@ -31,7 +31,7 @@ def line(kind: str, mode: Mode, data: bytes, note: str) -> str:
 
 
 def main() -> None:
-    S, E = Mode.SAFE, Mode.SEED
+    S, E = Mode.SAFE, Mode.THESIS
     fwd = Frame(T.FORWARD, 1, 100)
     rows = [
         "# Golden vectors of the kinbot wheel protocol (see ../PROTOCOL.md).",
@@ -77,7 +77,10 @@ def main() -> None:
         (b"\x20" + fb, "inserted start byte before a frame"),
         (fb[:2] + b"\x20" + fb[2:] + hb, "inserted start byte inside a frame, then heartbeat"),
         (fb[:2] + b"\x55" + fb[2:] + hb, "inserted byte inside a frame, then heartbeat"),
-        (fb[:3] + fb[4:] + hb, "dropped byte: crc passes by chance (1/256); the echo check and commit stop it"),
+        (
+            fb[:3] + fb[4:] + hb,
+            "dropped byte: crc passes by chance (1/256); the echo check and commit stop it",
+        ),
         (fb[1:] + hb, "dropped start byte, then heartbeat"),
         (pb + sb, "two frames back to back"),
         (st[:12] + bytes(((st[12] ^ 0x01),)) + hb, "status with bad crc, then heartbeat"),
@@ -92,24 +95,27 @@ def main() -> None:
             dec_safe.append((bytes(b), f"forward frame, byte {i} xor {flip:#04x}"))
     for data, note in dec_safe:
         rows.append(line("dec", S, data, note))
-    enc_seed = [
-        (Frame(T.FORWARD, 0, 100), "seed forward 100 cm"),
-        (Frame(T.LEFT, 0, 90), "seed left 90 deg"),
-        (Frame(T.RIGHT, 0, 300), "seed right 300 deg"),
-        (Frame(T.PAUSE, 0, 0), "seed pause"),
-        (Frame(T.RESUME, 0, 0), "seed resume"),
-        (Frame(T.STATUS_REQ, 0, 0), "seed status request"),
-        (Status(travelled=57), "seed status: travelled 57"),
+    enc_thesis = [
+        (Frame(T.FORWARD, 0, 100), "thesis forward 100 cm"),
+        (Frame(T.LEFT, 0, 90), "thesis left 90 deg"),
+        (Frame(T.RIGHT, 0, 300), "thesis right 300 deg"),
+        (Frame(T.PAUSE, 0, 0), "thesis pause"),
+        (Frame(T.RESUME, 0, 0), "thesis resume"),
+        (Frame(T.STATUS_REQ, 0, 0), "thesis status request"),
+        (Status(travelled=57), "thesis status: travelled 57"),
     ]
-    for f, note in enc_seed:
+    for f, note in enc_thesis:
         rows.append(line("enc", E, encode(f, E), note))
     sf = encode(Frame(T.FORWARD, 0, 100), E)
-    dec_seed = [
-        (bytes.fromhex("20466500"), "seed: corrupted magnitude is accepted (why safe mode exists)"),
-        (bytes.fromhex("205a0000") + sf, "seed: unknown type then forward"),
-        (bytes.fromhex("0102") + sf, "seed: noise then forward"),
+    dec_thesis = [
+        (
+            bytes.fromhex("20466500"),
+            "thesis: corrupted magnitude is accepted (why safe mode exists)",
+        ),
+        (bytes.fromhex("205a0000") + sf, "thesis: unknown type then forward"),
+        (bytes.fromhex("0102") + sf, "thesis: noise then forward"),
     ]
-    for data, note in dec_seed:
+    for data, note in dec_thesis:
         rows.append(line("dec", E, data, note))
     OUT.write_text("\n".join(rows) + "\n")
     print(f"wrote {len(rows)} lines to {OUT}")

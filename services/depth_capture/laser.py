@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-DEFAULT_BAND_M = 0.06  # the seed measures "the first obstacle in a 6 cm band"
+DEFAULT_BAND_M = 0.06  # the thesis measures "the first obstacle in a 6 cm band"
 # returns this close behind a beam's nearest one are the same surface (Kinect sigma: 4 cm at
 # 5 m); a leg in front of a wall is a separate, nearer surface
 SURFACE_TOL_M = 0.05

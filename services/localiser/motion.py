@@ -3,7 +3,7 @@
 Poses are (x, y, theta) in metres / radians, theta counter-clockwise from the frame's +x.
 Two pieces:
 
-- `integrate_wheels`: the seed's dead-reckoning equations (thesis 2.2.2.1): wheel travel
+- `integrate_wheels`: the thesis' dead-reckoning equations (2.2.2.1): wheel travel
   deltas (left, right) and the track width give the new pose along a circular arc.
 - `OdometryNoise` + `sample_motion`: the odometry motion model of Probabilistic Robotics
   (table 5.6): the odometry pose change is split into rot1, trans, rot2, each perturbed with

@@ -32,7 +32,7 @@ def add_build(sub: Any) -> None:
         "--params",
         type=Path,
         default=None,
-        help="YAML mapping of BuildConfig fields overriding the seed defaults",
+        help="YAML mapping of BuildConfig fields overriding the defaults (the thesis' values)",
     )
     p.add_argument("--force", action="store_true", help="replace an existing map folder")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -134,7 +134,7 @@ def _interrupt(_signum: int, _frame: Any) -> None:
 def step_table(
     result: BuildResult, read_s: float = math.nan, n_raw: int = 0, n_finite: int = 0
 ) -> str:
-    """Steps with points in and out and seconds, as the seed's text reports them."""
+    """Steps with points in and out and seconds, as the thesis reports them."""
     rows = [("read", n_raw, n_finite, read_s, "NaN / inf dropped" if n_finite < n_raw else "")]
     rows += [(s.name, s.n_in, s.n_out, s.seconds, s.note) for s in result.steps]
     lines = [f"{'step':<10} {'in':>10} {'out':>10} {'s':>7}  note"]

@@ -1,6 +1,6 @@
 """Map folders on disk: writing a build's output atomically and loading any map_server map.
 
-A folder of ours holds `map.yaml` + `map.pgm` (ROS map_server, trinary), `floor.ply` (the seed's
+A folder of ours holds `map.yaml` + `map.pgm` (ROS map_server, trinary), `floor.ply` (the thesis'
 navigable floor), `obstacles.ply`, `meta.json` (parameters, per-step counts, the 4x4
 transform applied, the source's sha256), `timings.json` (seconds per step) and `preview.png`. A build writes everything into a
 temporary sibling folder and renames it into place, so a failed build leaves nothing half-written

@@ -1,7 +1,7 @@
-"""The seed's global-map pipeline (thesis 4.1.2): raw scan points -> floor, obstacles, 2D map.
+"""The thesis' global-map pipeline (4.1.2): raw scan points -> floor, obstacles, 2D map.
 
 Steps (the names in the step table), each a function with its parameters in `BuildConfig`,
-defaults from the seed:
+defaults from the thesis:
 
   voxel       voxel grid, 0.035 m
   outliers    radius outlier removal: fewer than 9 neighbours within 0.07 m
@@ -10,9 +10,9 @@ defaults from the seed:
   transform   floor at z = 0 with normal +Z
   split       floor = |z| <= floor_band_m, the rest are obstacle candidates
   passthru    obstacles 0 < z <= 0.45 m
-  obstnoise   noise halo of dense surfaces and isolated points out   (not in the seed)
-  obstsmooth  obstacle points projected onto their local planes      (not in the seed)
-  align       turn about Z so walls run along the map axes           (not in the seed)
+  obstnoise   noise halo of dense surfaces and isolated points out   (not in the thesis)
+  obstsmooth  obstacle points projected onto their local planes      (not in the thesis)
+  align       turn about Z so walls run along the map axes           (not in the thesis)
   upsample    floor up-sampled to uniform density (>= 70 points per 0.05 m circle), on a grid
   overlap     floor within 0.27 m (XY) of an obstacle removed
   cluster     the largest connected floor region kept
@@ -125,7 +125,7 @@ class BuildConfig:
 
     @property
     def fine_cell_m(self) -> float:
-        """Up-sampling grid cell: at least the seed's density, dividing the map cell exactly."""
+        """Up-sampling grid cell: at least the thesis' density, dividing the map cell exactly."""
         spacing = math.sqrt(math.pi * self.upsample_radius_m**2 / self.upsample_points)
         return self.resolution_m / math.ceil(self.resolution_m / spacing - 1e-9)
 
@@ -142,7 +142,7 @@ class StepStat:
 @dataclass
 class BuildResult:
     grid: GridMap  # FREE = floor the robot can stand on, OCCUPIED = obstacle footprint
-    navigable_floor: np.ndarray  # float32 [N, 3], map frame: the seed's final global map
+    navigable_floor: np.ndarray  # float32 [N, 3], map frame: the thesis' final global map
     obstacles: np.ndarray  # float32 [M, 3], map frame, 0 < z <= obstacle_max_z_m
     transform: np.ndarray  # 4x4, scan frame -> map frame
     floor: FloorChoice
@@ -419,7 +419,7 @@ def remove_overlap(
 ) -> np.ndarray:
     """Floor cells farther than `radius_m` (XY, centre to centre) from every obstacle point.
 
-    A distance transform of the rasterised obstacles replaces the seed's radius search; its error
+    A distance transform of the rasterised obstacles replaces the thesis' radius search; its error
     is at most half a fine cell diagonal.
     """
     if len(obstacle_xy) == 0:
@@ -432,7 +432,7 @@ def remove_overlap(
 def largest_region(mask: np.ndarray) -> tuple[np.ndarray, int]:
     """The largest 8-connected region of the mask and the number of regions.
 
-    On the fine grid this is the seed's Euclidean clustering with a tolerance of one cell
+    On the fine grid this is the thesis' Euclidean clustering with a tolerance of one cell
     diagonal, computed with connected-component labelling (linear time) instead of a KD-tree.
     """
     labels, n = ndimage.label(mask, structure=np.ones((3, 3), bool))
@@ -601,7 +601,7 @@ def _rasterise(
     standing on the navigable floor, could cover it; UNKNOWN elsewhere.
 
     Keeping FREE to the floor reachable from the main region (not every floor patch seen) makes
-    `GridMap.navigable(overlap_radius_m)` reproduce the seed's navigable floor.
+    `GridMap.navigable(overlap_radius_m)` reproduce the thesis' navigable floor.
     """
     k = round(cfg.resolution_m / fine.cell_m)
     ny, nx = fine.shape[0] // k, fine.shape[1] // k

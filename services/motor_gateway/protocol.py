@@ -4,7 +4,7 @@ Mirrors `firmware/core/proto.c` byte for byte; `firmware/PROTOCOL.md` is the ref
 and `firmware/vectors/protocol.txt` holds the golden vectors both sides are tested on.
 
 Safe mode (default): every frame is ``0x20 type seq arg_lo arg_hi crc8`` (6 bytes), the
-status reply is 13 bytes, CRC-8/SMBUS over all bytes before it. Seed mode: the thesis'
+status reply is 13 bytes, CRC-8/SMBUS over all bytes before it. Thesis mode: the thesis'
 4-byte frames ``0x20 type lo hi`` with no CRC.
 """
 
@@ -17,13 +17,13 @@ from pathlib import Path
 START = 0x20
 SAFE_LEN = 6
 STATUS_LEN = 13
-SEED_LEN = 4
+THESIS_LEN = 4
 MAX_FRAME = STATUS_LEN
 
 
 class Mode(IntEnum):
     SAFE = 0
-    SEED = 1
+    THESIS = 1
 
 
 class T(IntEnum):
@@ -44,7 +44,7 @@ class T(IntEnum):
 
 MOTION_TYPES = frozenset({T.FORWARD, T.LEFT, T.RIGHT, T.RESUME})
 SAFE_TYPES = frozenset(T)
-SEED_TYPES = frozenset({T.FORWARD, T.LEFT, T.RIGHT, T.RESUME, T.PAUSE, T.STATUS_REQ, T.STATUS})
+THESIS_TYPES = frozenset({T.FORWARD, T.LEFT, T.RIGHT, T.RESUME, T.PAUSE, T.STATUS_REQ, T.STATUS})
 
 
 class Nak(IntEnum):
@@ -87,7 +87,7 @@ def crc8(data: bytes | bytearray) -> int:
 
 @dataclass(frozen=True)
 class Frame:
-    """A 6-byte safe-mode frame or a 4-byte seed frame (seq is 0 in seed mode)."""
+    """A 6-byte safe-mode frame or a 4-byte thesis frame (seq is 0 in thesis mode)."""
 
     type: int
     seq: int = 0
@@ -97,7 +97,7 @@ class Frame:
 @dataclass(frozen=True)
 class Status:
     """Status reply. travelled: cm or degrees of the current motion; left/right:
-    cumulative signed wheel counts modulo 2**16 (seed mode carries travelled only)."""
+    cumulative signed wheel counts modulo 2**16 (thesis mode carries travelled only)."""
 
     req: int = 0
     cmd: int = 0
@@ -114,8 +114,8 @@ AnyFrame = Frame | Status
 
 def frame_len(mode: Mode, type_: int) -> int:
     """Length in bytes of a frame of this type, 0 if the type is unknown in `mode`."""
-    if mode == Mode.SEED:
-        return SEED_LEN if type_ in SEED_TYPES else 0
+    if mode == Mode.THESIS:
+        return THESIS_LEN if type_ in THESIS_TYPES else 0
     if type_ == T.STATUS:
         return STATUS_LEN
     return SAFE_LEN if type_ in SAFE_TYPES else 0
@@ -138,7 +138,7 @@ def encode(frame: AnyFrame, mode: Mode = Mode.SAFE) -> bytes:
     if frame_len(mode, frame.type) == 0:
         raise ValueError(f"frame type {frame.type!r} is not defined in {mode.name} mode")
     head = bytes((START, frame.type))
-    if mode == Mode.SEED:
+    if mode == Mode.THESIS:
         value = frame.travelled if isinstance(frame, Status) else frame.arg
         return head + _u16(value, "travelled" if isinstance(frame, Status) else "arg")
     if isinstance(frame, Status):
@@ -159,7 +159,7 @@ def encode(frame: AnyFrame, mode: Mode = Mode.SAFE) -> bytes:
 
 def _decode(mode: Mode, b: bytes) -> AnyFrame:
     t = b[1]
-    if mode == Mode.SEED:
+    if mode == Mode.THESIS:
         v = b[2] | b[3] << 8
         return Status(travelled=v) if t == T.STATUS else Frame(t, 0, v)
     if t == T.STATUS:
@@ -239,14 +239,14 @@ def describe(frame: AnyFrame, mode: Mode = Mode.SAFE) -> str:
     """Canonical text of a frame, as written in the golden vector file."""
     name = chr(frame.type)
     if isinstance(frame, Status):
-        if mode == Mode.SEED:
+        if mode == Mode.THESIS:
             return f"{name} travelled={frame.travelled}"
         return (
             f"{name} req={frame.req} cmd={frame.cmd} state={frame.state} "
             f"reason={frame.reason} travelled={frame.travelled} "
             f"left={frame.left} right={frame.right}"
         )
-    if mode == Mode.SEED:
+    if mode == Mode.THESIS:
         return f"{name} arg={frame.arg}"
     return f"{name} seq={frame.seq} arg={frame.arg}"
 

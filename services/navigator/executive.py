@@ -1,4 +1,4 @@
-"""The navigator's executive: the seed's flow chart (thesis fig. 4-34) as a state machine.
+"""The navigator's executive: the thesis' flow chart (fig. 4-34) as a state machine.
 
     idle ─goal─▶ localising ─converged─▶ planning ─Path OK─▶ turning ⇄ driving ─last─▶ arrived
                      │ turn 360°, drive,        │ status != OK          │ ▲
@@ -14,7 +14,7 @@ and knows nothing of the bus: inputs are `on_goal`, `on_pose`, `on_path`, `on_pl
 the reply back through `on_path(..., token=)`), and paths to republish so that the obstacle
 watch watches the path being driven. `nav_state()` is the NavState message.
 
-A path is executed segment by segment as turn-in-place + straight drive, like the seed. Before
+A path is executed segment by segment as turn-in-place + straight drive, like the thesis. Before
 each motion the heading and distance are recomputed from the localiser's latest pose (waiting
 up to `pose_wait_s` after a motion for a pose that saw its end), so errors do not accumulate
 along the path. Who stops and who resumes: the obstacle watch pauses the motor itself; the
@@ -64,7 +64,7 @@ class NavParams:
     pose_wait_s: float = 2.0  # ... or the latest one after this long
     localise_wait_s: float = 3.0  # wait this long for a converged pose before (each) motion
     localise_turn_deg: int = 360  # the localiser wants a full turn of scans
-    localise_drive_cm: int = 30  # then a short drive (seed: 30 cm) and try again
+    localise_drive_cm: int = 30  # then a short drive (thesis: 30 cm) and try again
     localise_attempts: int = 3  # turns before giving up
     plan_timeout_s: float = 10.0  # no answer to a plan request this long: ask again
     # a plan query with no answer (planner absent, restarting) or NO_MAP / NO_POSE is asked

@@ -6,7 +6,7 @@ and towards the midpoint of its neighbours (weight B, `smooth_weight`):
     q_i += A (p_i - q_i) + B (q_{i-1} + q_{i+1} - 2 q_i)
 
 until no point moves more than `tolerance` in one sweep. End points stay fixed. The result is
-a curve through many points; the seed found it can pull points into non-navigable cells, so the
+a curve through many points; the thesis found it can pull points into non-navigable cells, so the
 planner checks it against the map afterwards (`planner.plan`).
 """
 
@@ -26,7 +26,7 @@ def gradient_smooth(
 ) -> tuple[np.ndarray, int]:
     """Smoothed copy of `pts` (float [n, 2], any unit) and the number of sweeps done.
 
-    Points are updated in place along the path within a sweep (Gauss-Seidel), as in the seed.
+    Points are updated in place along the path within a sweep (Gauss-Seidel), as in the thesis.
     """
     q = pts.copy()
     n = pts.shape[0]

@@ -1,4 +1,4 @@
-"""Segment checks on the grid and the seed's line-of-sight smoother (thesis 4.3.2).
+"""Segment checks on the grid and the thesis' line-of-sight smoother (4.3.2).
 
 Coordinates here are in cell units: cell (ix, iy) is the square [ix, ix+1] x [iy, iy+1], so its
 centre is (ix + 0.5, iy + 0.5). A segment *touches* every cell whose closed square it meets
@@ -90,7 +90,7 @@ def los_smooth(
 ) -> np.ndarray:
     """Indices of the points of `pts` (float [n, 2], cell units) the smoothed path keeps.
 
-    First the seed's pass: from each kept point the path runs straight to the last following
+    First the thesis' pass: from each kept point the path runs straight to the last following
     point it can reach before the first one it cannot see (extend while the segment stays
     navigable). Then waypoints whose neighbours see each other are dropped until none can be;
     this removes the clusters the first pass leaves where the search's staircase rounds a

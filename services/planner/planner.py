@@ -2,7 +2,7 @@
 
 Steps: navigable cells for the robot radius (`GridMap.navigable`), start/goal checks (optionally
 snapped to the nearest navigable cell), clearance penalty (`costmap`), A* (`astar`, or the
-plain Python `reference`), then a smoother: the seed's line of sight (`lineofsight`, default),
+plain Python `reference`), then a smoother: the thesis' line of sight (`lineofsight`, default),
 the gradient descent of thesis 2.2.3.1 (`gradient`, checked against the map) or none.
 
 Path points are cell centres, except that the path starts exactly at the start and ends exactly
@@ -41,11 +41,11 @@ class PlanOptions:
 
     robot_radius_m: float = 0.20  # half the robot's 0.40 m width; it turns in place
     # the footprint's farthest corner from the rotation centre: turning points of the smoothed
-    # path are kept where there is that much room (0 = turn anywhere, as the seed did)
+    # path are kept where there is that much room (0 = turn anywhere, as the thesis did)
     turn_radius_m: float = 0.0
-    clearance_weight: float = 1.0  # 0 = the seed's pure shortest path
+    clearance_weight: float = 1.0  # 0 = the thesis' pure shortest path
     clearance_range_m: float = 0.5  # clearance beyond which a cell costs nothing extra
-    heuristic: str = "octile"  # or "euclidean" (the seed's)
+    heuristic: str = "octile"  # or "euclidean" (the thesis')
     smoother: str = "los"  # "los" | "gradient" | "none"
     keep_clearance: bool = True  # line of sight keeps (most of) the clearance of the search
     clearance_slack: float = 0.5  # penalty a shortcut may add over the stretch it replaces

@@ -28,7 +28,7 @@ class FirmwareBuildError(RuntimeError):
 
 class Mode(IntEnum):
     SAFE = 0
-    SEED = 1
+    THESIS = 1
 
 
 def _sources() -> list[Path]:

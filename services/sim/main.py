@@ -51,7 +51,7 @@ class SimConfig:
     slip_std: float = 0.002  # per-step ground/wheel travel noise, so odometry drifts
     speed_noise_std: float = 0.01
     motor_mismatch_std: float = 0.01
-    seed_protocol: bool = False  # run the firmware in the seed-compatible protocol mode
+    thesis_protocol: bool = False  # run the firmware in the thesis' protocol mode
     link_path: str = ""  # stable symlink to the pty; "" = /tmp/kinbot-<robot>-uart
     time_scale: float = 1.0
     # a map folder built from this world's raw scan: truth, collisions and teleports are then
@@ -74,7 +74,7 @@ class Simulator:
             speed_noise_std=cfg.speed_noise_std,
             motor_mismatch_std=cfg.motor_mismatch_std,
             seed=cfg.seed,
-            mode=Mode.SEED if cfg.seed_protocol else Mode.SAFE,
+            mode=Mode.THESIS if cfg.thesis_protocol else Mode.SAFE,
         )
         link = cfg.link_path or f"/tmp/kinbot-{ctx.robot}-uart"
         self.plant = PlantSim(pcfg, pose, link, cfg.time_scale, cfg.truth_hz)

@@ -1,6 +1,6 @@
 """Plant + real firmware + pseudo-terminal, in real time.
 
-    python -m services.sim.plant_main [--rate HZ] [--seed N] [--link PATH] [--seed-mode]
+    python -m services.sim.plant_main [--rate HZ] [--seed N] [--link PATH] [--thesis-mode]
 
 prints the serial device path (a symlink to the pty) and runs until SIGINT/SIGTERM.
 `PlantSim` is the embeddable form used by the simulator service and the tests.
@@ -252,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=960.0, help="plant integration rate, Hz")
     ap.add_argument("--seed", type=int, default=None, help="seed for slip/noise/encoder phase")
     ap.add_argument("--link", default=None, help="device path to create (default: temp dir)")
-    ap.add_argument("--seed-mode", action="store_true", help="thesis protocol (unsafe)")
+    ap.add_argument("--thesis-mode", action="store_true", help="thesis protocol (unsafe)")
     ap.add_argument("--slip", type=float, default=0.0, help="wheel slip std, fraction")
     ap.add_argument("--noise", type=float, default=0.0, help="motor speed noise std, fraction")
     ap.add_argument(
@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> int:
         PlantConfig(),
         step_hz=args.rate,
         seed=args.seed,
-        mode=Mode.SEED if args.seed_mode else Mode.SAFE,
+        mode=Mode.THESIS if args.thesis_mode else Mode.SAFE,
         slip_std=args.slip,
         speed_noise_std=args.noise,
     )

@@ -43,7 +43,7 @@ class ScanConfig:
     height_range_m: tuple[float, float] = (0.5, 1.4)  # hand-held camera height
     pitch_range_deg: tuple[float, float] = (12.0, 45.0)  # looking down
     # half flying pixels, half floating anywhere; 0.1 % leaves ~1.5 % isolated points after the
-    # seed's 0.035 m voxel grid, as the seed's radius filter found (2777 of 179,503)
+    # thesis' 0.035 m voxel grid, as the thesis' radius filter found (2777 of 179,503)
     outlier_fraction: float = 0.001
     gravity_noise_deg: float = 0.5  # accelerometer error
     # reconstruction tools fuse only nearby depth (noise grows with z^2); farther returns

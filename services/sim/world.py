@@ -10,7 +10,7 @@ Two grids come from a world, both `common.gridmap.GridMap`, both for evaluators 
   part between the floor and the robot height + margin (a table top at 0.72 m is free, its legs
   are not). Outside the outline is OCCUPIED.
 - `ground_truth_map`: where the robot's rotation centre can be: `obstacle_map` eroded by the
-  robot radius and reduced to the largest connected region, as the seed's global map (floor
+  robot radius and reduced to the largest connected region, as the thesis' global map (floor
   minus 0.27 m around obstacles, largest cluster). FREE = reachable, OCCUPIED otherwise.
 """
 
@@ -540,7 +540,7 @@ def ground_truth_map(
 
     A robot of radius `robot_radius_m` fits where `obstacle_map` is free for that radius around
     it; with `keep_largest`, only the largest 8-connected region is kept (islands the robot
-    cannot drive to are dropped, as the seed's Euclidean clustering does).
+    cannot drive to are dropped, as the thesis' Euclidean clustering does).
     """
     obs = obstacle_map(world, resolution_m, t, clearance_m)
     nav = np.array(obs.navigable(robot_radius_m))

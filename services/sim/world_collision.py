@@ -1,7 +1,7 @@
 """Collision check of the robot's footprint against the world geometry and the actors at time t.
 
 The footprint is a rectangle in the robot frame (x forward, y left, origin at the rotation
-centre): from `-rear_m` to `+front_m` along x and `+-width_m/2` along y. The seed robot is
+centre): from `-rear_m` to `+front_m` along x and `+-width_m/2` along y. The original robot is
 0.40 m wide and 0.35 m long with the camera 0.30 m behind the front edge at the rotation centre,
 hence front 0.30 m, rear 0.05 m. Only solids with a part below the robot's height count (a table
 top above the robot does not; its legs do). Leaving the floor outline counts as a hit.

@@ -1,4 +1,5 @@
-"""Localiser benchmark: update time per frame, global localisation, tracking, kidnapping, seed mode.
+"""Localiser benchmark: update time per frame, global localisation, tracking, kidnapping and the
+thesis' 6-heading filter.
 
 Run: .venv/bin/python -m tests.bench.bench_localiser   (about 1.5 minutes on 2 cores, plus about
 4 minutes for the Freiburg 079 CARMEN log when ../shared/data/carmen_fr079 is present)
@@ -21,7 +22,7 @@ from evaluation.localiser.evaluate import evaluate_seeds
 from evaluation.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
 from evaluation.localiser.scenarios import global_trial, random_start, route_trial
 from evaluation.localiser.synthmap import ROUTE, rooms_and_corridor
-from evaluation.localiser.thesis_filter import SeedConfig, run_seed_localisation
+from evaluation.localiser.thesis_filter import ThesisConfig, run_thesis_localisation
 from services.localiser.estimate import pose_stats
 from services.localiser.main import LocaliserServiceConfig
 from services.localiser.mcl import Localiser
@@ -101,13 +102,13 @@ def bench_global(grid: GridMap, name: str, starts: int = 20) -> None:
         f"localiser.{name}.global_success_pct",
         100.0 * ok / starts,
         "%",
-        f"seed 20 %; target >= 95 % over {starts} starts, one turn + <= 2 m, 57° FOV",
+        f"thesis 20 %; target >= 95 % over {starts} starts, one turn + <= 2 m, 57° FOV",
     )
     record(
         f"localiser.{name}.global_median_converge_s",
         statistics.median(times) if times else math.nan,
         "s",
-        "seed 110-150 s",
+        "thesis 110-150 s",
     )
     record(
         f"localiser.{name}.global_false_converged_runs",
@@ -150,7 +151,7 @@ def bench_tracking_and_kidnap(grid: GridMap) -> None:
     record("localiser.synth.kidnap_relocalise_worst_s", worst, "s", "target <= 30 s (4 kidnaps)")
 
 
-def bench_seed(grid: GridMap, starts: int = 10) -> None:
+def bench_thesis_filter(grid: GridMap, starts: int = 10) -> None:
     ok = 0
     times = []
     for seed in range(starts):
@@ -158,23 +159,23 @@ def bench_seed(grid: GridMap, starts: int = 10) -> None:
         start = random_start(grid, rng)
         zone = (start[0] - 1.0, start[1] - 1.0, start[0] + 1.0, start[1] + 1.0)
         robot = SimRobot(grid, start.copy(), rng)
-        r = run_seed_localisation(grid, robot, SeedConfig(zone=zone), seed)
+        r = run_thesis_localisation(grid, robot, ThesisConfig(zone=zone), seed)
         err = math.hypot(r.x - robot.pose[0], r.y - robot.pose[1])
         eth = abs((r.theta - robot.pose[2] + math.pi) % (2 * math.pi) - math.pi)
         if r.accepted and err < 0.2 and eth < math.radians(5):
             ok += 1
             times.append(robot.time_s)
     record(
-        "localiser.synth.seedmode_success_pct",
+        "localiser.synth.thesis_filter_success_pct",
         100.0 * ok / starts,
         "%",
-        "seed 20 % (real robot); here raysim, 2 m x 2 m start zone",
+        "thesis 20 % (real robot); here raysim, 2 m x 2 m start zone",
     )
     record(
-        "localiser.synth.seedmode_median_s",
+        "localiser.synth.thesis_filter_median_s",
         statistics.median(times) if times else math.nan,
         "s",
-        "seed 110-150 s",
+        "thesis 110-150 s",
     )
 
 
@@ -258,8 +259,8 @@ def main() -> None:
         bench_global(g, name)
     section("localiser: tracking and kidnapping (synthetic site)")
     bench_tracking_and_kidnap(synth)
-    section("localiser: seed 6-heading filter (synthetic site)")
-    bench_seed(synth)
+    section("localiser: the thesis' 6-heading filter (synthetic site)")
+    bench_thesis_filter(synth)
     section("localiser: Freiburg 079 CARMEN log, raw odometry, 5 seeds, global start")
     bench_carmen(FR079, "fr079")
 

@@ -25,10 +25,10 @@ def report(res: SimEvalResult) -> None:
         f"{p}.global_success",
         100 * s["success_rate"],
         "%",
-        f"seed 20 %; target >= 95 % ({n} starts, seed {SEED}, 1 turn + <= 2 m)",
+        f"thesis 20 %; target >= 95 % ({n} starts, seed {SEED}, 1 turn + <= 2 m)",
     )
-    record(f"{p}.global_median_converge_s", s["median_converge_s"], "s", "seed 110-150 s")
-    record(f"{p}.global_max_converge_s", s["max_converge_s"], "s", "seed 110-150 s (median)")
+    record(f"{p}.global_median_converge_s", s["median_converge_s"], "s", "thesis 110-150 s")
+    record(f"{p}.global_max_converge_s", s["max_converge_s"], "s", "thesis 110-150 s (median)")
     record(
         f"{p}.global_wrong_converged_trials",
         s["wrong_converged_trials"],

@@ -104,13 +104,13 @@ def bench_synthetic(tmp: Path) -> None:
         "map.build.voxel_out_points",
         steps["voxel"]["n_out"],
         "pts",
-        "seed 179503 from 3 M (its own site)",
+        "thesis 179503 from 3 M (its own site)",
     )
     record(
         "map.build.navigable_floor_points",
         steps["cluster"]["n_out"],
         "pts",
-        "seed 84218 (its own site; ours on a 1 cm grid)",
+        "thesis 84218 (its own site; ours on a 1 cm grid)",
     )
     m = load_map_folder(tmp / "site")
     s = score_map(m.grid, room.truth_grid(), np.array(meta["transform"]) @ pose)
@@ -186,7 +186,7 @@ def bench_store(tmp: Path) -> None:
         "map.store.apply_p50_ms",
         float(np.percentile(ms, 50)),
         "ms",
-        "seed obstacle response 500-1000 ms (table 4-3), whole budget",
+        "thesis obstacle response 500-1000 ms (table 4-3), whole budget",
     )
     record(
         "map.store.apply_p99_ms",
@@ -253,7 +253,7 @@ def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
         "map_store.patch_round_trip_p50",
         float(np.percentile(lat, 50)),
         "ms",
-        f"{len(lat)} patches; seed re-plan after 3 s wait",
+        f"{len(lat)} patches; thesis re-plan after 3 s wait",
     )
     record(
         "map_store.patch_round_trip_p99",

@@ -201,7 +201,7 @@ def obstacle_response(trials: int) -> None:
             "obstacle: first frame -> pause on the bus p50",
             float(np.percentile(to_pause, 50)),
             "ms",
-            f"floor one frame {period_ms:.0f} ms; seed 500-1000 ms (table 4-3)",
+            f"floor one frame {period_ms:.0f} ms; thesis 500-1000 ms (table 4-3)",
         )
         record(
             "obstacle: first frame -> pause on the bus p95",
@@ -220,7 +220,7 @@ def obstacle_response(trials: int) -> None:
             "obstacle: first frame -> robot at rest p95",
             float(np.percentile(to_rest, 95)),
             "ms",
-            "seed 500-1000 ms",
+            "thesis 500-1000 ms",
         )
         record("obstacle: distance left to the box (min)", min(left), "m", "> 0: no contact")
         record(

@@ -135,7 +135,7 @@ def main() -> None:
     gaps = np.diff(ts)
     record("motor.odom_rate_moving", 1.0 / float(np.mean(gaps)), "Hz", "target >= 10 Hz")
     record("motor.odom_gap_max", float(np.max(gaps)) * 1000.0, "ms", "target <= 100 ms")
-    record("motor.forward_100cm_error", err_cm, "cm", "seed < 1.2 cm per movement")
+    record("motor.forward_100cm_error", err_cm, "cm", "thesis < 1.2 cm per movement")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Obstacle watch benchmarks: time per depth frame (640x480 and 320x240) on rendered frames of
 the default world, against the targets, with the plain float pipeline as the same-run
 baseline; and the service's response time over a loopback router (obstacle frame published →
-pause command received), beside the seed's 0.5–1.0 s (thesis table 4-3, which also includes the
+pause command received), beside the thesis' 0.5–1.0 s (table 4-3, which also includes the
 motors stopping)."""
 
 from __future__ import annotations
@@ -134,9 +134,9 @@ def turning_points() -> None:
             w.on_frame(frame, 0.01 * i)
             t.append((time.perf_counter() - t0) * 1e3)
         ref = {
-            3: "seed 3 turns, 3 m: 500 ms",
-            6: "seed 6 turns, 3 m: 800 ms",
-            8: "seed 8 turns, 5 m: 1000 ms",
+            3: "thesis 3 turns, 3 m: 500 ms",
+            6: "thesis 6 turns, 3 m: 800 ms",
+            8: "thesis 8 turns, 5 m: 1000 ms",
         }[turns]
         record(
             f"obstacle 640x480 {turns} turning points median",
@@ -211,7 +211,7 @@ def service_response(n: int = 12) -> None:
         "obstacle service frame→pause median",
         float(np.median(a)),
         "ms",
-        "seed 500-1000 ms obstacle→motors stopped (table 4-3)",
+        "thesis 500-1000 ms obstacle→motors stopped (table 4-3)",
     )
     record(
         "obstacle service frame→pause max",

@@ -1,4 +1,4 @@
-"""Planner speed and path quality, side by side with the seed, the plain Python A* baseline and
+"""Planner speed and path quality, side by side with the thesis, the plain Python A* baseline and
 an any-angle (Theta*) yardstick.
 
 Run: .venv/bin/python -m tests.bench.bench_planner
@@ -21,7 +21,7 @@ from tests.bench.report import ROOT, record, section
 from tests.support import DATA
 
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
-SEED_S = {3: 4.0, 6: 10.0, 10: 18.0}  # thesis table 4-2: path length (m) -> planning time (s)
+THESIS_S = {3: 4.0, 6: 10.0, 10: 18.0}  # thesis table 4-2: path length (m) -> planning time (s)
 REPEATS = 15
 
 
@@ -110,22 +110,22 @@ def bench_indoor() -> None:
         start = grid.cell_to_world(*s)
         for length, g in goals_by_length(grid, nav, s, [3.0, 6.0, 10.0]).items():
             goal = grid.cell_to_world(*g)
-            seed = SEED_S[int(length)]
+            thesis_s = THESIS_S[int(length)]
             ours = PlanOptions(robot_radius_m=radius)
-            seedlike = PlanOptions(
+            thesislike = PlanOptions(
                 robot_radius_m=radius, clearance_weight=0.0, heuristic="euclidean"
             )
             slow = PlanOptions(robot_radius_m=radius, search="reference")
             r = plan(grid, start, goal, ours)
             t_ours = median_ms(lambda m=grid, a=start, b=goal, o=ours: plan(m, a, b, o))
-            t_seedlike = median_ms(lambda m=grid, a=start, b=goal, o=seedlike: plan(m, a, b, o))
+            t_thesislike = median_ms(lambda m=grid, a=start, b=goal, o=thesislike: plan(m, a, b, o))
             t_ref = median_ms(lambda m=grid, a=start, b=goal, o=slow: plan(m, a, b, o), 3)
             tag = f"planner indoor {res * 100:.0f}cm {length:.0f}m"
             record(
                 f"{tag} path length",
                 r.raw_length_m,
                 "m",
-                f"asked {length:.0f} m (seed table 4-2 row); smoothed {r.length_m:.2f} m, "
+                f"asked {length:.0f} m (thesis table 4-2 row); smoothed {r.length_m:.2f} m, "
                 f"{len(r.waypoints) - 1} segments; start-goal {math.dist(start, goal):.1f} m "
                 "apart",
             )
@@ -133,10 +133,13 @@ def bench_indoor() -> None:
                 f"{tag} plan+smooth",
                 t_ours,
                 "ms",
-                f"seed {seed:.0f} s -> {seed * 1e3 / t_ours:.0f}x faster",
+                f"thesis {thesis_s:.0f} s -> {thesis_s * 1e3 / t_ours:.0f}x faster",
             )
             record(
-                f"{tag} seed-like (euclidean, no clearance)", t_seedlike, "ms", f"seed {seed:.0f} s"
+                f"{tag} thesis-like (euclidean, no clearance)",
+                t_thesislike,
+                "ms",
+                f"thesis {thesis_s:.0f} s",
             )
             record(
                 f"{tag} vs plain Python A*",

@@ -106,7 +106,7 @@ def bench_ground_truth() -> None:
         "sim.ground_truth_reachable_m2",
         float((g.occ == 0).sum()) * 0.05**2,
         "m2",
-        f"floor outline {world.floor_area_m2():.1f} m2 (seed site ~80 m2)",
+        f"floor outline {world.floor_area_m2():.1f} m2 (thesis site ~80 m2)",
     )
 
 
@@ -132,19 +132,19 @@ def bench_scan(n_points: int) -> None:
         "sim.scan_views",
         float(scan.stats["views"]),
         "views",
-        "seed: several manual scans of the site",
+        "thesis: several manual scans of the site",
     )
-    # what the seed's first two filters see: voxel 0.035 m, then < 9 neighbours in 0.07 m
+    # what the thesis' first two filters see: voxel 0.035 m, then < 9 neighbours in 0.07 m
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts.astype(np.float64)))
     vox = pcd.voxel_down_sample(0.035)
-    record("sim.scan_after_voxel_0.035m", float(len(vox.points)), "points", "seed 3 M -> 179,503")
+    record("sim.scan_after_voxel_0.035m", float(len(vox.points)), "points", "thesis 3 M -> 179,503")
     _, kept = vox.remove_radius_outlier(nb_points=9, radius=0.07)
     removed = len(vox.points) - len(kept)
     record(
         "sim.scan_radius_outliers_removed_pct",
         100.0 * removed / len(vox.points),
         "%",
-        "seed 2,777 of 179,503 = 1.5 %",
+        "thesis 2,777 of 179,503 = 1.5 %",
     )
     print(f"  (scan written to {out})")
 

@@ -1,7 +1,7 @@
 """Benchmark figures: printed as a table and merged into `.bench/results.json`.
 
 Every figure is stored as name -> {value, unit, reference}, where `reference` is the figure it is
-compared with (a seed number, a target, or a baseline measured in the same run).
+compared with (a thesis number, a target, or a baseline measured in the same run).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 
-COUNT_CM = 47.123 / 40  # seed: encoder odometry error < 1.2 cm per movement
+COUNT_CM = 47.123 / 40  # thesis: encoder odometry error < 1.2 cm per movement
 SAFETY_S = 30.0  # only guards against a hang; never a performance limit
 
 

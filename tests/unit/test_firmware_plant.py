@@ -113,10 +113,10 @@ def test_top_speed_and_encoder_rate() -> None:
     assert counts == pytest.approx(travelled_cm / COUNT_CM, abs=1.0)
 
 
-def test_seed_mode_starts_without_commit() -> None:
-    p = Plant(PlantConfig(seed=1, mode=Mode.SEED))
-    p.rx(P.encode(P.Frame(P.T.FORWARD, 0, 30), P.Mode.SEED))
-    assert P.Parser(P.Mode.SEED).feed(p.tx()) == [P.Frame(P.T.FORWARD, 0, 30)]
+def test_thesis_mode_starts_without_commit() -> None:
+    p = Plant(PlantConfig(seed=1, mode=Mode.THESIS))
+    p.rx(P.encode(P.Frame(P.T.FORWARD, 0, 30), P.Mode.THESIS))
+    assert P.Parser(P.Mode.THESIS).feed(p.tx()) == [P.Frame(P.T.FORWARD, 0, 30)]
     settle(p)
     assert math.hypot(p.x, p.y) * 100 == pytest.approx(30, abs=COUNT_CM)
 

@@ -44,7 +44,7 @@ def test_obstacles_are_in_the_band_and_the_floor_is_clear_of_them(built):
     from scipy.spatial import cKDTree
 
     d, _ = cKDTree(res.obstacles[:, :2]).query(floor[:, :2])
-    assert d.min() > 0.27 - 0.01  # within a fine cell of the seed's radius
+    assert d.min() > 0.27 - 0.01  # within a fine cell of the thesis' radius
     # every obstacle point lies in an occupied cell
     g = res.grid
     ix = ((res.obstacles[:, 0] - g.origin_xy_m[0]) / g.resolution_m).astype(int)
@@ -52,7 +52,7 @@ def test_obstacles_are_in_the_band_and_the_floor_is_clear_of_them(built):
     assert np.all(g.occ[iy, ix] == OCCUPIED)
 
 
-def test_map_navigable_layer_reproduces_the_seed_navigable_floor(built):
+def test_map_navigable_layer_reproduces_the_thesis_navigable_floor(built):
     _, _, res = built
     g = res.grid
     per_cell = np.zeros(g.shape)
@@ -61,7 +61,7 @@ def test_map_navigable_layer_reproduces_the_seed_navigable_floor(built):
     iy = ((f[:, 1] - g.origin_xy_m[1]) / g.resolution_m).astype(int)
     np.add.at(per_cell, (iy, ix), 1)
     nav = g.navigable(0.27)
-    # never navigable where the seed's pipeline removed the floor ...
+    # never navigable where the thesis' pipeline removed the floor ...
     assert np.count_nonzero(nav & (per_cell == 0)) == 0
     assert np.all(g.occ[nav] == FREE)
     # ... and close to it otherwise (cell quantisation of obstacles costs a thin ring)
@@ -69,7 +69,7 @@ def test_map_navigable_layer_reproduces_the_seed_navigable_floor(built):
     assert np.count_nonzero(nav & mostly) / np.count_nonzero(nav | mostly) > 0.9
 
 
-def test_step_counts_shrink_as_in_the_seed(built):
+def test_step_counts_shrink_as_in_the_thesis(built):
     _, _, res = built
     names = [s.name for s in res.steps]
     assert names[:3] == ["voxel", "outliers", "plane"] and names[-3:] == [

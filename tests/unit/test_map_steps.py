@@ -177,7 +177,7 @@ def test_sparse_voxel_floor_only_bites_in_dense_scans():
     assert sparse_voxel_floor(np.array([], int), 0.5) == 1
 
 
-def test_upsample_gives_uniform_seed_density_without_growing_the_floor():
+def test_upsample_gives_uniform_thesis_density_without_growing_the_floor():
     cfg = BuildConfig()
     fine = FineGrid((0.0, 0.0), cfg.fine_cell_m, (300, 300))
     # voxel-like lattice, 3.5 cm apart, over [0.5, 2.5]^2, denser in one corner

@@ -66,7 +66,7 @@ def leveled():
     return depth, g, len(inliers), (fx, fy, cx, cy, abs(up[0]))
 
 
-def test_the_mount_measured_from_the_floor_matches_the_seed_setup(leveled):
+def test_the_mount_measured_from_the_floor_matches_the_thesis_setup(leveled):
     _depth, g, _floor, (fx, fy, _cx, _cy, up_x) = leveled
     assert fx == pytest.approx(525.0, abs=0.5) and fy == pytest.approx(525.0, abs=0.5)
     assert 0.6 < g.height_m < 0.8 and 40 < math.degrees(g.pitch_rad) < 52

@@ -327,7 +327,7 @@ def test_gradient_smoother_is_checked_against_the_map() -> None:
     assert err.bad_cells and all(not nav[iy, ix] for ix, iy in err.bad_cells)
     assert set(err.bad_cells) <= cells_of_path(grid, err.rejected_xy)
     assert_navigable(nav, cells_of_path(grid, err.raw.raw_waypoints))
-    # the seed's weights on a wide corridor stay inside, and the curve is checked
+    # the thesis' weights on a wide corridor stay inside, and the curve is checked
     ok = plan(
         grid, (0.25, 0.35), (3.35, 3.45), PlanOptions(robot_radius_m=0.0, smoother="gradient")
     )
@@ -556,6 +556,6 @@ def test_turning_points_keep_room_for_the_footprint_corners():
         ix, iy = grid.world_to_cell(*wp)
         return clear[iy, ix]
 
-    assert min(room(w) for w in loose.waypoints[1:-1]) < 0.2  # the seed's corner hugs the wall
+    assert min(room(w) for w in loose.waypoints[1:-1]) < 0.2  # the thesis' corner hugs the wall
     assert all(room(w) >= 0.2 - 1e-6 for w in tight.waypoints[1:-1])
     assert tight.waypoints[0] == list(start) and tight.waypoints[-1] == list(goal)

@@ -64,8 +64,8 @@ def test_encode_rejects_out_of_range_fields() -> None:
         P.encode(P.Frame(P.T.FORWARD, 1, 70000))
     with pytest.raises(ValueError, match="seq=256"):
         P.encode(P.Frame(P.T.FORWARD, 256, 1))
-    with pytest.raises(ValueError, match="not defined in SEED"):
-        P.encode(P.Frame(P.T.COMMIT, 0, 0), P.Mode.SEED)
+    with pytest.raises(ValueError, match="not defined in THESIS"):
+        P.encode(P.Frame(P.T.COMMIT, 0, 0), P.Mode.THESIS)
 
 
 frames = st.builds(

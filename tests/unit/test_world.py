@@ -54,7 +54,7 @@ def test_there_are_at_least_three_worlds_and_a_mission():
     assert {"default", "office_loop", "cluttered", "default_mission"} <= names
 
 
-def test_default_world_resembles_the_seed_site(default, gt):
+def test_default_world_resembles_the_thesis_site(default, gt):
     assert 75 <= default.floor_area_m2() <= 85
     free_m2 = (obstacle_map(default, RES).occ == FREE).sum() * RES**2
     reach_m2 = (gt.occ == FREE).sum() * RES**2

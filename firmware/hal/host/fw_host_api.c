@@ -20,7 +20,7 @@ fw_t *kfw_create(int mode, uint32_t watchdog_ms, uint32_t stall_ms, uint32_t now
     if (!fw) {
         return NULL;
     }
-    fw_config_default(&cfg, mode ? PROTO_MODE_SEED : PROTO_MODE_SAFE);
+    fw_config_default(&cfg, mode ? PROTO_MODE_THESIS : PROTO_MODE_SAFE);
     cfg.watchdog_ms = watchdog_ms;
     cfg.stall_ms = stall_ms;
     fw_init(fw, &cfg, now_ms);
