@@ -6,10 +6,10 @@ from pathlib import Path
 
 from services.motor_gateway.protocol import (
     Frame,
+    FrameType,
     Mode,
     Parser,
     Status,
-    T,
     commit_for,
     crc8,
     describe,
@@ -32,7 +32,7 @@ def line(kind: str, mode: Mode, data: bytes, note: str) -> str:
 
 def main() -> None:
     S, E = Mode.SAFE, Mode.THESIS
-    fwd = Frame(T.FORWARD, 1, 100)
+    fwd = Frame(FrameType.FORWARD, 1, 100)
     rows = [
         "# Golden vectors of the kinbot wheel protocol (see ../PROTOCOL.md).",
         "# kind mode | bytes (hex) | frames decoded from a fresh parser (' ; ' separated, '-' none) | rejects=N",
@@ -45,19 +45,19 @@ def main() -> None:
     ]
     enc_safe = [
         (fwd, "forward 100 cm"),
-        (Frame(T.LEFT, 2, 90), "left turn 90 deg"),
-        (Frame(T.RIGHT, 3, 45), "right turn 45 deg"),
-        (Frame(T.FORWARD, 255, 65535), "largest magnitude, last seq"),
-        (Frame(T.FORWARD, 0, 0x2020), "start bytes inside the payload"),
-        (Frame(T.RESUME, 4, 0), "resume (needs a commit)"),
+        (Frame(FrameType.LEFT, 2, 90), "left turn 90 deg"),
+        (Frame(FrameType.RIGHT, 3, 45), "right turn 45 deg"),
+        (Frame(FrameType.FORWARD, 255, 65535), "largest magnitude, last seq"),
+        (Frame(FrameType.FORWARD, 0, 0x2020), "start bytes inside the payload"),
+        (Frame(FrameType.RESUME, 4, 0), "resume (needs a commit)"),
         (commit_for(fwd), "commit of 'forward 100 cm seq 1'"),
-        (commit_for(Frame(T.LEFT, 2, 90)), "commit of 'left 90 seq 2'"),
-        (Frame(T.PAUSE, 5, 0), "pause"),
-        (Frame(T.STOP, 6, 0), "stop"),
-        (Frame(T.STATUS_REQ, 7, 0), "status request"),
-        (Frame(T.HEARTBEAT, 8, 0), "heartbeat"),
-        (Frame(T.NAK, 9, 1), "nak: no pending motion"),
-        (Frame(T.NAK, 10, 2), "nak: commit does not match"),
+        (commit_for(Frame(FrameType.LEFT, 2, 90)), "commit of 'left 90 seq 2'"),
+        (Frame(FrameType.PAUSE, 5, 0), "pause"),
+        (Frame(FrameType.STOP, 6, 0), "stop"),
+        (Frame(FrameType.STATUS_REQ, 7, 0), "status request"),
+        (Frame(FrameType.HEARTBEAT, 8, 0), "heartbeat"),
+        (Frame(FrameType.NAK, 9, 1), "nak: no pending motion"),
+        (Frame(FrameType.NAK, 10, 2), "nak: commit does not match"),
         (Status(7, 1, 1, 6, 42, 36, 37), "status: moving 42 cm"),
         (Status(11, 2, 3, 1, 90, 0xFFE8, 24), "status: left turn done, left wheel -24"),
         (Status(12, 2, 4, 2, 13, 0, 0), "status: watchdog fault"),
@@ -65,9 +65,9 @@ def main() -> None:
     for f, note in enc_safe:
         rows.append(line("enc", S, encode(f), note))
     fb = encode(fwd)
-    pb = encode(Frame(T.PAUSE, 5, 0))
-    sb = encode(Frame(T.STATUS_REQ, 7, 0))
-    hb = encode(Frame(T.HEARTBEAT, 8, 0))
+    pb = encode(Frame(FrameType.PAUSE, 5, 0))
+    sb = encode(Frame(FrameType.STATUS_REQ, 7, 0))
+    hb = encode(Frame(FrameType.HEARTBEAT, 8, 0))
     st = encode(Status(7, 1, 1, 6, 42, 36, 37))
     dec_safe = [
         (bytes.fromhex("ff0013") + fb, "noise before a frame"),
@@ -96,17 +96,17 @@ def main() -> None:
     for data, note in dec_safe:
         rows.append(line("dec", S, data, note))
     enc_thesis = [
-        (Frame(T.FORWARD, 0, 100), "thesis forward 100 cm"),
-        (Frame(T.LEFT, 0, 90), "thesis left 90 deg"),
-        (Frame(T.RIGHT, 0, 300), "thesis right 300 deg"),
-        (Frame(T.PAUSE, 0, 0), "thesis pause"),
-        (Frame(T.RESUME, 0, 0), "thesis resume"),
-        (Frame(T.STATUS_REQ, 0, 0), "thesis status request"),
+        (Frame(FrameType.FORWARD, 0, 100), "thesis forward 100 cm"),
+        (Frame(FrameType.LEFT, 0, 90), "thesis left 90 deg"),
+        (Frame(FrameType.RIGHT, 0, 300), "thesis right 300 deg"),
+        (Frame(FrameType.PAUSE, 0, 0), "thesis pause"),
+        (Frame(FrameType.RESUME, 0, 0), "thesis resume"),
+        (Frame(FrameType.STATUS_REQ, 0, 0), "thesis status request"),
         (Status(travelled=57), "thesis status: travelled 57"),
     ]
     for f, note in enc_thesis:
         rows.append(line("enc", E, encode(f, E), note))
-    sf = encode(Frame(T.FORWARD, 0, 100), E)
+    sf = encode(Frame(FrameType.FORWARD, 0, 100), E)
     dec_thesis = [
         (
             bytes.fromhex("20466500"),

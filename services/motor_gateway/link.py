@@ -35,8 +35,22 @@ from dataclasses import dataclass
 
 import serial
 
-from services.motor_gateway import protocol as P
 from services.motor_gateway.odometry import CountUnwrapper, DeadReckoning
+from services.motor_gateway.protocol import (
+    SAFE_LEN,
+    STATUS_LEN,
+    AnyFrame,
+    Frame,
+    FrameType,
+    Mode,
+    Nak,
+    Parser,
+    Reason,
+    State,
+    Status,
+    commit_for,
+    encode,
+)
 
 log = logging.getLogger(__name__)
 
@@ -46,19 +60,19 @@ IO_ERRORS = (serial.SerialException, OSError, termios.error)
 StateCallback = Callable[[dict], None]
 OdomCallback = Callable[[dict], None]
 
-KINDS = {"forward": P.T.FORWARD, "left": P.T.LEFT, "right": P.T.RIGHT}
+KINDS = {"forward": FrameType.FORWARD, "left": FrameType.LEFT, "right": FrameType.RIGHT}
 COMMAND_KINDS = ("forward", "left", "right", "pause", "resume", "stop")
 MAX_QUEUED = 64  # motions waiting their turn; the navigator sends one at a time
-STATE_NAMES = {s.value: s.name.lower() for s in P.State}
+STATE_NAMES = {s.value: s.name.lower() for s in State}
 REASONS = {
-    P.Reason.NONE: "",
-    P.Reason.REACHED: "target reached",
-    P.Reason.WATCHDOG: "firmware watchdog: link silent",
-    P.Reason.STOP: "stop",
-    P.Reason.STALL: "stall: no encoder edges",
-    P.Reason.PAUSE: "pause",
-    P.Reason.STARTED: "",
-    P.Reason.RESUMED: "",
+    Reason.NONE: "",
+    Reason.REACHED: "target reached",
+    Reason.WATCHDOG: "firmware watchdog: link silent",
+    Reason.STOP: "stop",
+    Reason.STALL: "stall: no encoder edges",
+    Reason.PAUSE: "pause",
+    Reason.STARTED: "",
+    Reason.RESUMED: "",
 }
 
 
@@ -149,7 +163,7 @@ class MotorLink:
         self._running = False
         self._thread: threading.Thread | None = None
         self._ser: serial.Serial | None = None
-        self._parser = P.Parser(P.Mode.SAFE)
+        self._parser = Parser(Mode.SAFE)
         self._seq = 0
         self._last_tx = 0.0
         self._failures = 0
@@ -295,7 +309,7 @@ class MotorLink:
         with contextlib.suppress(*IO_ERRORS):
             ser.reset_input_buffer()
         self._ser = ser
-        self._parser = P.Parser(P.Mode.SAFE)
+        self._parser = Parser(Mode.SAFE)
         self._failures = 0
         for u in self._unwrap:
             u.reset()  # the firmware may have rebooted: re-baseline, do not jump
@@ -320,7 +334,7 @@ class MotorLink:
         self._last_tx = time.monotonic()
         self.stats.frames_sent += 1
 
-    def _read_frames(self) -> list[P.AnyFrame]:
+    def _read_frames(self) -> list[AnyFrame]:
         ser = self._ser
         if ser is None:
             raise _Lost("port closed")
@@ -335,19 +349,19 @@ class MotorLink:
         self.stats.rejected += self._parser.rejects - before
         return frames
 
-    def _exchange(self, frame: P.Frame, reply_len: int) -> P.AnyFrame | None:
+    def _exchange(self, frame: Frame, reply_len: int) -> AnyFrame | None:
         """Send one frame, return its reply (matching seq) or None on timeout/garbage."""
-        raw = P.encode(frame)
+        raw = encode(frame)
         self._write(raw)
         wire = (len(raw) + reply_len) * self.cfg.byte_s
         deadline = time.monotonic() + wire + self.cfg.reply_timeout_s
         while time.monotonic() < deadline:
             for f in self._read_frames():
-                if isinstance(f, P.Status):
-                    if frame.type == P.T.STATUS_REQ and f.req == frame.seq:
+                if isinstance(f, Status):
+                    if frame.type == FrameType.STATUS_REQ and f.req == frame.seq:
                         self._failures = 0
                         return f
-                elif f.seq == frame.seq and (f.type == frame.type or f.type == P.T.NAK):
+                elif f.seq == frame.seq and (f.type == frame.type or f.type == FrameType.NAK):
                     self._failures = 0
                     return f
                 self.stats.bad_replies += 1
@@ -357,13 +371,13 @@ class MotorLink:
             self._set_state(link_ok=False, reason="no reply from firmware")
         return None
 
-    def _confirmed(self, frame: P.Frame) -> P.Frame | None:
+    def _confirmed(self, frame: Frame) -> Frame | None:
         """Exchange until the exact echo (or a NAK) comes back, up to max_retries."""
         for attempt in range(self.cfg.max_retries):
             if attempt:
                 self.stats.resends += 1
-            r = self._exchange(frame, P.SAFE_LEN)
-            if isinstance(r, P.Frame) and (r == frame or r.type == P.T.NAK):
+            r = self._exchange(frame, SAFE_LEN)
+            if isinstance(r, Frame) and (r == frame or r.type == FrameType.NAK):
                 if not self._state["link_ok"]:
                     self._set_state(link_ok=True)
                 return r
@@ -380,8 +394,8 @@ class MotorLink:
             self._hold = False
         self._set_state(state="fault", reason=reason)
         for _ in range(3):
-            r = self._confirmed(P.Frame(P.T.STOP, self._next_seq()))
-            if r is not None and r.type == P.T.STOP:
+            r = self._confirmed(Frame(FrameType.STOP, self._next_seq()))
+            if r is not None and r.type == FrameType.STOP:
                 return
         log.warning("stop after fault not acknowledged; firmware watchdog will stop")
 
@@ -393,21 +407,21 @@ class MotorLink:
         while attempts < self.cfg.max_retries:
             attempts += 1
             seq = self._next_seq()
-            motion = P.Frame(type_, seq, magnitude)
+            motion = Frame(type_, seq, magnitude)
             echo = self._confirmed(motion)
             if echo is None:
                 return "fault", seq
-            if echo.type == P.T.NAK:
+            if echo.type == FrameType.NAK:
                 return f"nak:{echo.arg}", seq
             with self._lock:
                 if self._queue and self._queue[0].kind == "stop":
                     return "cancelled", seq
                 if self._pause_requested:
                     return "deferred", seq  # never commit after a pause was asked for
-            ack = self._confirmed(P.commit_for(motion))
+            ack = self._confirmed(commit_for(motion))
             if ack is None:
                 return "fault", seq
-            if ack.type == P.T.COMMIT:
+            if ack.type == FrameType.COMMIT:
                 return "ok", seq
             # NAK: the pending frame expired or did not match; start over with a new seq
             self.stats.resends += 1
@@ -434,7 +448,7 @@ class MotorLink:
             self._fault(f"no acknowledgement after {self.cfg.max_retries} attempts")
 
     def _run_pause(self) -> None:
-        r = self._confirmed(P.Frame(P.T.PAUSE, self._next_seq()))
+        r = self._confirmed(Frame(FrameType.PAUSE, self._next_seq()))
         if r is None:
             self._fault("pause not acknowledged")
             return
@@ -471,14 +485,14 @@ class MotorLink:
             return
         if active is None or self._state["state"] != "paused":
             return  # nothing to resume: not an error (a resume may race a done)
-        outcome, seq = self._two_phase(P.T.RESUME, 0)
+        outcome, seq = self._two_phase(FrameType.RESUME, 0)
         if outcome == "ok":
             with self._lock:
                 self._active_seq = seq
             self._set_state(state="moving", reason="")
         elif outcome in ("deferred", "cancelled"):
             return  # still paused; a queued pause or stop follows
-        elif outcome == f"nak:{P.Nak.NOT_PAUSED}":
+        elif outcome == f"nak:{Nak.NOT_PAUSED}":
             self._fault("firmware is not paused (motion was aborted)")
         else:
             self._fault(f"resume not acknowledged ({outcome})")
@@ -487,7 +501,7 @@ class MotorLink:
         with self._lock:
             self._active = self._active_seq = self._deferred = None
             self._hold = False
-        r = self._confirmed(P.Frame(P.T.STOP, self._next_seq()))
+        r = self._confirmed(Frame(FrameType.STOP, self._next_seq()))
         if r is None:
             self._fault("stop not acknowledged")
             return
@@ -496,8 +510,8 @@ class MotorLink:
     # -- polling -------------------------------------------------------------------------
     def _poll(self) -> None:
         seq = self._next_seq()
-        r = self._exchange(P.Frame(P.T.STATUS_REQ, seq), P.STATUS_LEN)
-        if not isinstance(r, P.Status):
+        r = self._exchange(Frame(FrameType.STATUS_REQ, seq), STATUS_LEN)
+        if not isinstance(r, Status):
             return
         if not self._state["link_ok"]:
             self._set_state(link_ok=True)
@@ -505,7 +519,7 @@ class MotorLink:
         dr = self._unwrap[1].delta(r.right) * self._count_m
         with self._lock:
             self._odom.update(dl, dr)
-            self._moving = r.state == P.State.MOVING or dl != 0.0 or dr != 0.0
+            self._moving = r.state == State.MOVING or dl != 0.0 or dr != 0.0
             self._odom_seq += 1
             msg = self._odom_msg()
             active_seq = self._active_seq
@@ -515,7 +529,7 @@ class MotorLink:
             return
         name = STATE_NAMES.get(r.state, "fault")
         try:
-            reason = REASONS[P.Reason(r.reason)]
+            reason = REASONS[Reason(r.reason)]
         except ValueError:
             reason = f"firmware reason code {r.reason}"
         if name == "moving" and self._state["state"] == "paused":
@@ -550,7 +564,7 @@ class MotorLink:
         self.stats.reconnects += 1
         try:
             # whatever happened while we were away, the wheels stay stopped
-            r = self._confirmed(P.Frame(P.T.STOP, self._next_seq()))
+            r = self._confirmed(Frame(FrameType.STOP, self._next_seq()))
         except _Lost as exc:
             self._on_lost(str(exc))
             return False
@@ -617,7 +631,7 @@ class MotorLink:
                 if action == "poll":
                     self._poll()
                 elif action == "heartbeat":
-                    self._exchange(P.Frame(P.T.HEARTBEAT, self._next_seq()), P.SAFE_LEN)
+                    self._exchange(Frame(FrameType.HEARTBEAT, self._next_seq()), SAFE_LEN)
                 elif cmd is not None:
                     self._dispatch(cmd)
             except _Lost as exc:
@@ -630,7 +644,7 @@ class MotorLink:
                     log.exception("motor link: %s on %s; going on", type(exc).__name__, action)
         if self._ser is not None:
             with contextlib.suppress(_Lost):
-                self._confirmed(P.Frame(P.T.STOP, self._next_seq()))
+                self._confirmed(Frame(FrameType.STOP, self._next_seq()))
             self._close()
 
     def _dispatch(self, cmd: _Command) -> None:

@@ -26,7 +26,7 @@ class Mode(IntEnum):
     THESIS = 1
 
 
-class T(IntEnum):
+class FrameType(IntEnum):
     """Frame types (the second byte)."""
 
     FORWARD = ord("F")
@@ -42,9 +42,9 @@ class T(IntEnum):
     STATUS = ord("T")
 
 
-MOTION_TYPES = frozenset({T.FORWARD, T.LEFT, T.RIGHT, T.RESUME})
-SAFE_TYPES = frozenset(T)
-THESIS_TYPES = frozenset({T.FORWARD, T.LEFT, T.RIGHT, T.RESUME, T.PAUSE, T.STATUS_REQ, T.STATUS})
+MOTION_TYPES = frozenset({FrameType.FORWARD, FrameType.LEFT, FrameType.RIGHT, FrameType.RESUME})
+SAFE_TYPES = frozenset(FrameType)
+THESIS_TYPES = MOTION_TYPES | {FrameType.PAUSE, FrameType.STATUS_REQ, FrameType.STATUS}
 
 
 class Nak(IntEnum):
@@ -106,7 +106,7 @@ class Status:
     travelled: int = 0
     left: int = 0
     right: int = 0
-    type: int = field(default=T.STATUS, init=False)
+    type: int = field(default=FrameType.STATUS, init=False)
 
 
 AnyFrame = Frame | Status
@@ -116,7 +116,7 @@ def frame_len(mode: Mode, type_: int) -> int:
     """Length in bytes of a frame of this type, 0 if the type is unknown in `mode`."""
     if mode == Mode.THESIS:
         return THESIS_LEN if type_ in THESIS_TYPES else 0
-    if type_ == T.STATUS:
+    if type_ == FrameType.STATUS:
         return STATUS_LEN
     return SAFE_LEN if type_ in SAFE_TYPES else 0
 
@@ -161,8 +161,8 @@ def _decode(mode: Mode, b: bytes) -> AnyFrame:
     t = b[1]
     if mode == Mode.THESIS:
         v = b[2] | b[3] << 8
-        return Status(travelled=v) if t == T.STATUS else Frame(t, 0, v)
-    if t == T.STATUS:
+        return Status(travelled=v) if t == FrameType.STATUS else Frame(t, 0, v)
+    if t == FrameType.STATUS:
         return Status(
             req=b[2],
             cmd=b[3],
@@ -256,7 +256,7 @@ def commit_for(motion: Frame) -> Frame:
     if motion.type not in MOTION_TYPES:
         raise ValueError(f"{chr(motion.type)!r} frames do not need a commit")
     crc = encode(motion)[-1]
-    return Frame(T.COMMIT, motion.seq, motion.type | crc << 8)
+    return Frame(FrameType.COMMIT, motion.seq, motion.type | crc << 8)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,21 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.motor_gateway import protocol as P
+from services.motor_gateway.protocol import (
+    AnyFrame,
+    Frame,
+    FrameType,
+    Mode,
+    Nak,
+    Parser,
+    State,
+    Status,
+    commit_for,
+    crc8,
+    describe,
+    encode,
+    load_vectors,
+)
 from services.sim.firmware_lib import Firmware
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -20,22 +34,22 @@ VECTORS = ROOT / "firmware" / "vectors" / "protocol.txt"
 
 
 def test_golden_vectors_python() -> None:
-    vectors = P.load_vectors(VECTORS)
+    vectors = load_vectors(VECTORS)
     assert len(vectors) > 40
     kinds = {v.kind for v in vectors}
     assert kinds == {"crc", "enc", "dec"}
     for v in vectors:
         if v.kind == "crc":
-            assert f"{P.crc8(v.data):02x}" == v.expect[0], f"line {v.line}"
+            assert f"{crc8(v.data):02x}" == v.expect[0], f"line {v.line}"
             continue
-        parser = P.Parser(v.mode)
+        parser = Parser(v.mode)
         frames = parser.feed(v.data)
-        got = tuple(P.describe(f, v.mode) for f in frames)
+        got = tuple(describe(f, v.mode) for f in frames)
         assert got == v.expect, f"{VECTORS.name}:{v.line}"
         assert parser.rejects == v.rejects, f"{VECTORS.name}:{v.line}"
         if v.kind == "enc":
             assert len(frames) == 1
-            assert P.encode(frames[0], v.mode) == v.data, f"{VECTORS.name}:{v.line}"
+            assert encode(frames[0], v.mode) == v.data, f"{VECTORS.name}:{v.line}"
 
 
 @pytest.mark.skipif(
@@ -56,26 +70,26 @@ def test_malformed_vector_line_names_file_and_line(tmp_path: Path) -> None:
     bad = tmp_path / "v.txt"
     bad.write_text("# ok\nenc safe | 20 46 zz | F seq=1 arg=1 | rejects=0\n")
     with pytest.raises(ValueError, match=r"v\.txt:2"):
-        P.load_vectors(bad)
+        load_vectors(bad)
 
 
 def test_encode_rejects_out_of_range_fields() -> None:
     with pytest.raises(ValueError, match="arg=70000"):
-        P.encode(P.Frame(P.T.FORWARD, 1, 70000))
+        encode(Frame(FrameType.FORWARD, 1, 70000))
     with pytest.raises(ValueError, match="seq=256"):
-        P.encode(P.Frame(P.T.FORWARD, 256, 1))
+        encode(Frame(FrameType.FORWARD, 256, 1))
     with pytest.raises(ValueError, match="not defined in THESIS"):
-        P.encode(P.Frame(P.T.COMMIT, 0, 0), P.Mode.THESIS)
+        encode(Frame(FrameType.COMMIT, 0, 0), Mode.THESIS)
 
 
 frames = st.builds(
-    P.Frame,
-    st.sampled_from([t for t in P.T if t != P.T.STATUS]),
+    Frame,
+    st.sampled_from([t for t in FrameType if t != FrameType.STATUS]),
     st.integers(0, 255),
     st.integers(0, 0xFFFF),
 )
 statuses = st.builds(
-    P.Status,
+    Status,
     *(st.integers(0, 255) for _ in range(4)),
     *(st.integers(0, 0xFFFF) for _ in range(3)),
 )
@@ -83,12 +97,12 @@ statuses = st.builds(
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.one_of(frames, statuses), min_size=1, max_size=8), st.binary(max_size=20))
-def test_stream_roundtrip_after_noise(seq: list[P.AnyFrame], noise: bytes) -> None:
+def test_stream_roundtrip_after_noise(seq: list[AnyFrame], noise: bytes) -> None:
     """Frames after arbitrary noise and a gap always come out intact and in order."""
-    p = P.Parser()
+    p = Parser()
     p.feed(noise)
     p.reset()  # the inter-byte gap
-    data = b"".join(P.encode(f) for f in seq)
+    data = b"".join(encode(f) for f in seq)
     assert p.feed(data) == seq
 
 
@@ -111,23 +125,25 @@ def _variants(frame: bytes) -> list[bytes]:
     return out
 
 
-@pytest.mark.parametrize("motion", [P.Frame(P.T.FORWARD, 1, 100), P.Frame(P.T.LEFT, 200, 90)])
-def test_no_single_byte_fault_starts_a_motion(motion: P.Frame) -> None:
+@pytest.mark.parametrize(
+    "motion", [Frame(FrameType.FORWARD, 1, 100), Frame(FrameType.LEFT, 200, 90)]
+)
+def test_no_single_byte_fault_starts_a_motion(motion: Frame) -> None:
     """The real firmware, fed a motion frame with one byte corrupted, dropped or inserted,
     then the commit the host would send for the intended frame, never moves differently
     from the intended command (and the host never sends that commit, as the echo
     differs, checked here too)."""
-    good = P.encode(motion)
-    commit = P.encode(P.commit_for(motion))
+    good = encode(motion)
+    commit = encode(commit_for(motion))
     started_wrong = 0
     for bad in _variants(good):
         fw, echo = _fw_after(bad)
-        assert fw.state == P.State.IDLE and fw.duty(0) == 0.0, bad.hex()
+        assert fw.state == State.IDLE and fw.duty(0) == 0.0, bad.hex()
         if echo == good:
             continue  # the fault was invisible (e.g. a noise byte before the frame)
         # the host would not commit; even if a commit were sent, nothing may start
         fw.rx(commit, 1)
-        if fw.state == P.State.MOVING:
+        if fw.state == State.MOVING:
             started_wrong += 1
         fw.close()
     assert started_wrong == 0
@@ -135,16 +151,16 @@ def test_no_single_byte_fault_starts_a_motion(motion: P.Frame) -> None:
 
 def test_commit_is_bound_to_the_frame() -> None:
     fw = Firmware(watchdog_ms=0)
-    m = P.Frame(P.T.FORWARD, 5, 100)
-    fw.rx(P.encode(m), 0)
-    assert P.Parser().feed(fw.tx()) == [m]
+    m = Frame(FrameType.FORWARD, 5, 100)
+    fw.rx(encode(m), 0)
+    assert Parser().feed(fw.tx()) == [m]
     # a commit for another magnitude (other crc) is refused
-    fw.rx(P.encode(P.commit_for(P.Frame(P.T.FORWARD, 5, 101))), 1)
-    nak = P.Parser().feed(fw.tx())
-    assert nak == [P.Frame(P.T.NAK, 5, P.Nak.MISMATCH)]
-    assert fw.state == P.State.IDLE
-    fw.rx(P.encode(m), 2)
+    fw.rx(encode(commit_for(Frame(FrameType.FORWARD, 5, 101))), 1)
+    nak = Parser().feed(fw.tx())
+    assert nak == [Frame(FrameType.NAK, 5, Nak.MISMATCH)]
+    assert fw.state == State.IDLE
+    fw.rx(encode(m), 2)
     fw.tx()
-    fw.rx(P.encode(P.commit_for(m)), 3)
-    assert P.Parser().feed(fw.tx()) == [P.commit_for(m)]
-    assert fw.state == P.State.MOVING
+    fw.rx(encode(commit_for(m)), 3)
+    assert Parser().feed(fw.tx()) == [commit_for(m)]
+    assert fw.state == State.MOVING
