@@ -62,5 +62,5 @@ def site_map(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from services.map_store.default_map import ensure_map
 
     return ensure_map(
-        tmp_path_factory.mktemp("maps") / "default", lambda _s: None, scan_points=1_000_000
+        tmp_path_factory.mktemp("maps") / "default", lambda _s: None, raw_scan_points=1_000_000
     )

@@ -37,7 +37,7 @@ class MissionSpec:
     goal: tuple[float, float] = (10.5, 3.6)  # world frame of the simulator (m)
     out_dir: Path = ROOT / "runs" / "demo"
     map_dir: Path = ROOT / "maps" / "default"
-    scan_points: int = 3_000_000
+    raw_scan_points: int = 3_000_000
     # restart the actors' clock once the robot's world x passes this (None: at once)
     actors_at_x: float | None = 4.6
     timeout_s: float = 300.0  # from the goal to arrival
@@ -80,7 +80,9 @@ def free_port() -> int:
 
 
 def ensure_map(spec: MissionSpec, say: Callable[[str], None]) -> Path:
-    return default_map.ensure_map(spec.map_dir, say, spec.map_world, spec.scan_points, spec.seed)
+    return default_map.ensure_map(
+        spec.map_dir, say, spec.map_world, spec.raw_scan_points, spec.seed
+    )
 
 
 def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any) -> Stack:

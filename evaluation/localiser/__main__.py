@@ -143,8 +143,8 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
 def cmd_simeval(args: argparse.Namespace) -> int:
     from evaluation.localiser.simeval import SimEvalSpec, format_text, run_simeval
 
-    if args.starts < 0 or args.kidnaps < 0 or args.scan_points < 10_000:
-        raise ValueError("--starts and --kidnaps must be >= 0, --scan-points >= 10000")
+    if args.starts < 0 or args.kidnaps < 0 or args.raw_scan_points < 10_000:
+        raise ValueError("--starts and --kidnaps must be >= 0, --raw-scan-points >= 10000")
     spec = SimEvalSpec(
         world=args.world,
         starts=args.starts,
@@ -153,7 +153,7 @@ def cmd_simeval(args: argparse.Namespace) -> int:
         tracking=not args.no_tracking,
         robot=args.robot,
         site=args.site,
-        scan_points=args.scan_points,
+        raw_scan_points=args.raw_scan_points,
         sim_args=[a for kv in args.sim_set for a in ("--set", kv)],
         log=None if args.quiet else sys.stderr,
     )
@@ -180,7 +180,7 @@ def add_simeval(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-a
     p.add_argument("--robot", default="r1")
     p.add_argument("--site", default="lab")
     p.add_argument(
-        "--scan-points",
+        "--raw-scan-points",
         type=int,
         default=3_000_000,
         help="raw scan size of the map (maps/simeval/<world>-<N/1000>k)",

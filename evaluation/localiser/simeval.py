@@ -88,7 +88,7 @@ class SimEvalSpec:
     site: str = "lab"
     # the raw scan's size, as `make demo` makes it: at 1 M points an office floor of ~150 m²
     # keeps unseen holes in its floor where no start can be localised
-    scan_points: int = 3_000_000
+    raw_scan_points: int = 3_000_000
     map_root: Path = ROOT / "maps" / "simeval"
     pos_tol_m: float = 0.2
     theta_tol_deg: float = 5.0
@@ -632,12 +632,12 @@ class Evaluator:
 
 
 def prepare_map(spec: SimEvalSpec) -> tuple[Path, Rigid2D]:
-    map_dir = spec.map_root / f"{spec.world}-{spec.scan_points // 1000}k"
+    map_dir = spec.map_root / f"{spec.world}-{spec.raw_scan_points // 1000}k"
     ensure_map(
         map_dir,
         lambda s: None if spec.log is None else print(f"simeval | {s}", file=spec.log),
         spec.world,
-        spec.scan_points,
+        spec.raw_scan_points,
         spec.seed,
     )
     scan_json = map_dir.parent / f"{map_dir.name}.scan.ply.json"

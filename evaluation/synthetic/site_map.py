@@ -147,7 +147,7 @@ def random_pose(rng: np.random.Generator, tilt_deg: float = 35.0) -> np.ndarray:
     return t
 
 
-def sample_scan(
+def sample_raw_scan(
     room: Room,
     n_points: int,
     rng: np.random.Generator,

@@ -4,7 +4,7 @@ Algorithm modules (no bus, no zenoh):
 
 - `motion`      odometry motion model (differential drive, alpha1..4 noise), vectorised
 - `field`       likelihood-field measurement model on a `GridMap`
-- `scan`        RangeScan dict -> subsampled beams in the robot frame
+- `beams`       RangeScan dict -> subsampled beams in the robot frame
 - `sampling`    KLD particle count, low-variance resampling, effective sample size
 - `estimate`    weighted pose statistics (circular heading), best cluster, confidence
 - `scanfit`     sweep buffer and the scan-fit proposal used for global localisation / recovery

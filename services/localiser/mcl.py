@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from common.gridmap import GridMap
+from services.localiser.beams import Beams, beams_from_scan
 from services.localiser.estimate import PoseStats, pose_stats
 from services.localiser.field import LikelihoodField
 from services.localiser.motion import OdometryNoise, odometry_delta, sample_motion, wrap_angle
@@ -38,7 +39,6 @@ from services.localiser.sampling import (
     low_variance_indices,
     normalise_log,
 )
-from services.localiser.scan import Beams, beams_from_scan
 from services.localiser.scanfit import SearchConfig, Sweep, propose
 
 

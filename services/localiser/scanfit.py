@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.localiser.beams import Beams
 from services.localiser.field import LikelihoodField
 from services.localiser.motion import wrap_angle
-from services.localiser.scan import Beams
 
 
 @dataclass

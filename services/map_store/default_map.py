@@ -3,7 +3,7 @@
     python -m services.map_store.default_map [--world default] [--map maps/default] [--points 3000000]
 
 `make map`, `make up` and `make demo` build `maps/default` this way: a raw scan of the world by the
-simulator (`services.sim scan`), then the map pipeline (`services.map_store build`). The folder
+simulator (`services.sim raw-scan`), then the map pipeline (`services.map_store build`). The folder
 is stamped with the world file's hash and the scan size, so an unchanged world is not rebuilt.
 """
 
@@ -24,28 +24,28 @@ def ensure_map(
     map_dir: Path,
     say: Callable[[str], None],
     world: str = "default",
-    scan_points: int = 3_000_000,
+    raw_scan_points: int = 3_000_000,
     seed: int = 0,
 ) -> Path:
     """The map folder of `worlds/<world>.yaml` at `map_dir`, (re)built when out of date."""
     world_file = ROOT / "worlds" / f"{world}.yaml"
     scan = map_dir.parent / f"{map_dir.name}.scan.ply"
     stamp = map_dir / "world.sha256"
-    want = f"{sha256_file(world_file)} {scan_points}"
+    want = f"{sha256_file(world_file)} {raw_scan_points}"
     if (map_dir / "meta.json").exists() and stamp.exists() and stamp.read_text() == want:
         say(f"map {map_dir} is up to date")
         return map_dir
     map_dir.parent.mkdir(parents=True, exist_ok=True)
-    say(f"raw scan of {world} ({scan_points} points) -> {scan}")
+    say(f"raw scan of {world} ({raw_scan_points} points) -> {scan}")
     subprocess.run(
         [
             sys.executable,
             "-m",
             "services.sim",
-            "scan",
+            "raw-scan",
             world,
             "--points",
-            str(scan_points),
+            str(raw_scan_points),
             "--out",
             str(scan),
             "--seed",

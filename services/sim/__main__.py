@@ -1,6 +1,6 @@
 """Simulator command line: `python -m services.sim <command> ...`.
 
-    scan WORLD --points N --out FILE.ply [--seed S]     raw 3D scan (map pipeline input)
+    raw-scan WORLD --points N --out FILE.ply [--seed S] raw 3D scan (map pipeline input)
     render WORLD --pose X Y THETA_DEG [--t T] --out F.png   one virtual Kinect frame as PNG
     run [--world W] [bus flags]                          the simulator service (the default)
 
@@ -20,13 +20,13 @@ from pathlib import Path
 from services.sim.world import WorldError, load_world
 
 
-def _cmd_scan(args: argparse.Namespace) -> int:
+def _cmd_raw_scan(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from services.sim.scan import ScanConfig, generate_scan, write_scan
+    from services.sim.raw_scan import RawScanConfig, generate_raw_scan, write_raw_scan
 
     world = load_world(args.world)
-    cfg = ScanConfig(n_points=args.points, seed=args.seed, width=args.width)
+    cfg = RawScanConfig(n_points=args.points, seed=args.seed, width=args.width)
     t0 = time.perf_counter()
     # disable=None: no bar when stderr is not a terminal (a log file, the launcher)
     with tqdm(
@@ -37,8 +37,8 @@ def _cmd_scan(args: argparse.Namespace) -> int:
             bar.total = max(total, i)
             bar.update(i - bar.n)
 
-        scan = generate_scan(world, cfg, progress)
-    write_scan(scan, args.out)
+        scan = generate_raw_scan(world, cfg, progress)
+    write_raw_scan(scan, args.out)
     g = scan.gravity
     print(
         f"{args.out}: {len(scan.points)} points from {scan.stats['views']} views "
@@ -48,8 +48,8 @@ def _cmd_scan(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_scan(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("scan", help="generate a raw 3D scan (PLY) of a world")
+def add_raw_scan(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("raw-scan", help="generate a raw 3D scan (PLY) of a world")
     p.add_argument("world", help="world file, or a name in worlds/ (e.g. default)")
     p.add_argument("--points", type=int, default=3_000_000, help="exact point count")
     p.add_argument("--out", type=Path, required=True, help="output .ply (sidecar .ply.json)")
@@ -58,7 +58,7 @@ def add_scan(sub: argparse._SubParsersAction) -> None:
         "--width", type=int, default=320, choices=(160, 320, 640), help="render width of each view"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_scan)
+    p.set_defaults(func=_cmd_raw_scan)
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
@@ -131,7 +131,7 @@ def add_run(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add(sub)
 
 
-COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_scan, add_render, add_run]
+COMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [add_raw_scan, add_render, add_run]
 
 
 def main(argv: list[str] | None = None) -> int:

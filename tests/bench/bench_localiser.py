@@ -23,6 +23,7 @@ from evaluation.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
 from evaluation.localiser.scenarios import global_trial, random_start, route_trial
 from evaluation.localiser.synthmap import ROUTE, rooms_and_corridor
 from evaluation.localiser.thesis_filter import ThesisConfig, run_thesis_localisation
+from services.localiser.beams import beams_from_scan
 from services.localiser.estimate import pose_stats
 from services.localiser.main import LocaliserServiceConfig
 from services.localiser.mcl import Localiser
@@ -33,7 +34,6 @@ from services.localiser.sampling import (
     low_variance_indices,
     normalise_log,
 )
-from services.localiser.scan import beams_from_scan
 from services.localiser.scanfit import propose
 from tests.bench.report import record, section
 from tests.support import DATA

@@ -1,7 +1,7 @@
 """Map pipeline and patch store benchmark.
 
 Pipeline: a synthetic 3 M-point raw scan of an ~80 m^2 site (tilted, noisy, uneven density), and
-the simulator's raw scans of its worlds when `services.sim.scan` is present, are written as
+the simulator's raw scans of its worlds when `services.sim.raw_scan` is present, are written as
 binary PLY with their gravity and built by `python -m services.map_store build` in a child
 process; per-step seconds come from meta.json, peak memory from the child's max RSS, quality
 from the navigable-area IoU against ground truth.
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from common.gridmap import GridMap
-from evaluation.synthetic.site_map import Box, Room, random_pose, sample_scan, score_map, table
+from evaluation.synthetic.site_map import Box, Room, random_pose, sample_raw_scan, score_map, table
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.store import MapStore, StoreConfig
 from tests.bench.report import ROOT, record, section
@@ -87,7 +87,7 @@ def bench_synthetic(tmp: Path) -> None:
     rng = np.random.default_rng(0)
     room = site()
     pose = random_pose(rng, tilt_deg=30.0)
-    pts = sample_scan(room, N_POINTS, rng, pose=pose)
+    pts = sample_raw_scan(room, N_POINTS, rng, pose=pose)
     scan = tmp / "site.ply"
     write_ply(scan, pts, -(pose[:3, :3] @ [0.0, 0.0, 9.81]))
     del pts
@@ -120,10 +120,10 @@ def bench_synthetic(tmp: Path) -> None:
 
 def bench_simulator(tmp: Path) -> None:
     try:
-        from services.sim.scan import ScanConfig, generate_scan, write_scan
+        from services.sim.raw_scan import RawScanConfig, generate_raw_scan, write_raw_scan
         from services.sim.world import ground_truth_map, load_world, obstacle_map
     except ImportError as e:
-        print(f"  (simulator scan not available: {e})")
+        print(f"  (simulator raw scan not available: {e})")
         return
     runs = [
         ("default", N_POINTS, 320),
@@ -135,8 +135,8 @@ def bench_simulator(tmp: Path) -> None:
         tag = f"{name}.{n // 1_000_000}M"
         section(f"map pipeline on the simulator's raw scan: world {name}, {n / 1e6:.0f} M points")
         world = load_world(name)
-        scan = write_scan(
-            generate_scan(world, ScanConfig(n_points=n, width=width)), tmp / f"{tag}.ply"
+        scan = write_raw_scan(
+            generate_raw_scan(world, RawScanConfig(n_points=n, width=width)), tmp / f"{tag}.ply"
         )
         wall, peak_gb, meta = build(scan, tmp / f"{tag}_map")
         record(f"map.sim.{tag}.total_wall_s", wall, "s", "target <= 15 s for 3 M points")

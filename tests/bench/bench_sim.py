@@ -18,7 +18,7 @@ import open3d as o3d
 
 from services.depth_capture.laser import depth_to_scan
 from services.sim.kinect import Intrinsics, VirtualKinect, camera_to_world
-from services.sim.scan import ScanConfig, generate_scan, read_scan, write_scan
+from services.sim.raw_scan import RawScanConfig, generate_raw_scan, read_raw_scan, write_raw_scan
 from services.sim.world import ground_truth_map, load_world
 from tests.bench.report import record, section
 
@@ -110,26 +110,28 @@ def bench_ground_truth() -> None:
     )
 
 
-def bench_scan(n_points: int) -> None:
+def bench_raw_scan(n_points: int) -> None:
     world = load_world("default")
-    out_dir = Path(tempfile.mkdtemp(prefix="kinbot_bench_scan_"))
+    out_dir = Path(tempfile.mkdtemp(prefix="kinbot_bench_raw_scan_"))
     out = out_dir / "default.ply"
     t0 = time.perf_counter()
-    scan = generate_scan(world, ScanConfig(n_points=n_points, seed=0))
+    scan = generate_raw_scan(world, RawScanConfig(n_points=n_points, seed=0))
     t_gen = time.perf_counter() - t0
-    write_scan(scan, out)
+    write_raw_scan(scan, out)
     t_all = time.perf_counter() - t0
-    pts, _ = read_scan(out)
-    record(f"sim.scan_{n_points // 1000}k_generate_s", t_gen, "s", "target: a few tens of seconds")
+    pts, _ = read_raw_scan(out)
     record(
-        f"sim.scan_{n_points // 1000}k_total_with_ply_s",
+        f"sim.raw_scan_{n_points // 1000}k_generate_s", t_gen, "s", "target: a few tens of seconds"
+    )
+    record(
+        f"sim.raw_scan_{n_points // 1000}k_total_with_ply_s",
         t_all,
         "s",
         "target: a few tens of seconds",
     )
-    record("sim.scan_points", float(len(pts)), "points", f"requested {n_points}")
+    record("sim.raw_scan_points", float(len(pts)), "points", f"requested {n_points}")
     record(
-        "sim.scan_views",
+        "sim.raw_scan_views",
         float(scan.stats["views"]),
         "views",
         "thesis: several manual scans of the site",
@@ -137,16 +139,18 @@ def bench_scan(n_points: int) -> None:
     # what the thesis' first two filters see: voxel 0.035 m, then < 9 neighbours in 0.07 m
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts.astype(np.float64)))
     vox = pcd.voxel_down_sample(0.035)
-    record("sim.scan_after_voxel_0.035m", float(len(vox.points)), "points", "thesis 3 M -> 179,503")
+    record(
+        "sim.raw_scan_after_voxel_0.035m", float(len(vox.points)), "points", "thesis 3 M -> 179,503"
+    )
     _, kept = vox.remove_radius_outlier(nb_points=9, radius=0.07)
     removed = len(vox.points) - len(kept)
     record(
-        "sim.scan_radius_outliers_removed_pct",
+        "sim.raw_scan_radius_outliers_removed_pct",
         100.0 * removed / len(vox.points),
         "%",
         "thesis 2,777 of 179,503 = 1.5 %",
     )
-    print(f"  (scan written to {out})")
+    print(f"  (raw scan written to {out})")
 
 
 def bench_publish_rate(duration_s: float) -> None:
@@ -225,7 +229,7 @@ def bench_publish_rate(duration_s: float) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", action="store_true", help="fewer frames, 300k-point scan")
+    ap.add_argument("--quick", action="store_true", help="fewer frames, 300k-point raw scan")
     args = ap.parse_args(argv)
     section("virtual Kinect (default_mission world, actors on)")
     # frame times on a shared 2-core machine roughly double when others are running
@@ -239,7 +243,7 @@ def main(argv: list[str] | None = None) -> None:
     section("ground truth")
     bench_ground_truth()
     section("raw 3D scan (default world)")
-    bench_scan(300_000 if args.quick else 3_000_000)
+    bench_raw_scan(300_000 if args.quick else 3_000_000)
     section("sustained depth publishing (sim + depth_capture processes)")
     bench_publish_rate(10.0 if args.quick else 60.0)
 

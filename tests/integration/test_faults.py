@@ -43,7 +43,7 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
     kills = [(1.5 + 2.5 * i, name) for i, name in enumerate(KILLED)]
     spec = MissionSpec(
         map_dir=site_map,
-        scan_points=1_000_000,
+        raw_scan_points=1_000_000,
         out_dir=tmp_path,
         quiet=True,
         world="worlds/default.yaml",
@@ -78,7 +78,7 @@ def test_a_shuffled_start_with_one_core_busy_still_arrives(site_map, tmp_path):
     try:
         spec = MissionSpec(
             map_dir=site_map,
-            scan_points=1_000_000,
+            raw_scan_points=1_000_000,
             out_dir=tmp_path,
             quiet=True,
             world="worlds/default.yaml",

@@ -20,7 +20,7 @@ def test_global_localisation_kidnap_and_tracking_in_the_simulator(tmp_path):
         seed=0,
         kidnaps=1,
         map_root=tmp_path / "maps",  # a fresh map from the simulator's raw scan
-        scan_points=1_000_000,  # enough for the default world's corridor and rooms
+        raw_scan_points=1_000_000,  # enough for the default world's corridor and rooms
         workdir=tmp_path / "run",
         # along the corridor, then back: two turns in place and 6 m of driving
         route=((1.0, 0.8, 0.0), [(5.0, 0.8), (3.0, 0.8)]),

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evaluation.synthetic.site_map import default_room, random_pose, sample_scan, score_map
+from evaluation.synthetic.site_map import default_room, random_pose, sample_raw_scan, score_map
 from services.map_store.mapfolder import load_map_folder
 from tests.support import DATA
 
@@ -47,7 +47,7 @@ def scan(tmp_path_factory):
     rng = np.random.default_rng(5)
     room = default_room()
     pose = random_pose(rng, tilt_deg=30.0)
-    pts = sample_scan(room, 300_000, rng, pose=pose)
+    pts = sample_raw_scan(room, 300_000, rng, pose=pose)
     gravity = -(pose[:3, :3] @ [0, 0, 9.81])
     d = tmp_path_factory.mktemp("scan")
     return room, pose, write_ply(d / "room.ply", pts, gravity), d

@@ -17,7 +17,12 @@ pytestmark = pytest.mark.slow
 
 def mission(site_map: Path, tmp_path: Path, **kw):  # type: ignore[no-untyped-def]
     spec = MissionSpec(
-        map_dir=site_map, scan_points=1_000_000, out_dir=tmp_path, quiet=True, timeout_s=150.0, **kw
+        map_dir=site_map,
+        raw_scan_points=1_000_000,
+        out_dir=tmp_path,
+        quiet=True,
+        timeout_s=150.0,
+        **kw,
     )
     res = run_mission(spec)
     sc = score(load(res.recording))  # scores come from the recording alone

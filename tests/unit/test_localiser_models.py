@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
+from services.localiser.beams import ScanError, beams_from_scan
 from services.localiser.estimate import pose_stats, weighted_pose
 from services.localiser.field import LikelihoodField, obstacle_mask
 from services.localiser.motion import (
@@ -24,7 +25,6 @@ from services.localiser.sampling import (
     low_variance_indices,
     normalise_log,
 )
-from services.localiser.scan import ScanError, beams_from_scan
 
 
 def test_integrate_wheels_straight_turn_and_arc():

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED
-from evaluation.synthetic.site_map import default_room, random_pose, sample_scan, score_map
+from evaluation.synthetic.site_map import default_room, random_pose, sample_raw_scan, score_map
 from services.map_store.floor import FloorNotFound
 from services.map_store.pipeline import BuildConfig, BuildError, build_map
 
@@ -16,7 +16,7 @@ def built():
     rng = np.random.default_rng(7)
     room = default_room()
     pose = random_pose(rng, tilt_deg=40.0)
-    pts = sample_scan(room, 400_000, rng, pose=pose)
+    pts = sample_raw_scan(room, 400_000, rng, pose=pose)
     up = pose[:3, :3] @ [0.0, 0.0, 1.0]
     return room, pose, build_map(pts, up=up)
 
@@ -86,7 +86,7 @@ def test_step_counts_shrink_as_in_the_thesis(built):
 
 def test_scan_in_millimetres_is_refused_clearly():
     rng = np.random.default_rng(2)
-    pts = sample_scan(default_room(), 50_000, rng) * 1000.0
+    pts = sample_raw_scan(default_room(), 50_000, rng) * 1000.0
     with pytest.raises((BuildError, FloorNotFound)):
         build_map(pts, up=np.array([0, 0, 1.0]))
 
@@ -98,7 +98,7 @@ def test_empty_and_nan_clouds():
         build_map(np.zeros((10, 2)))
     # NaN rows are dropped, the rest builds
     rng = np.random.default_rng(4)
-    pts = sample_scan(default_room(), 100_000, rng)
+    pts = sample_raw_scan(default_room(), 100_000, rng)
     pts[::5] = np.nan
     res = build_map(pts, BuildConfig(), up=np.array([0, 0, 1.0]))
     assert res.step("voxel").n_in == 80_000

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
-from evaluation.synthetic.site_map import default_room, sample_scan
+from evaluation.synthetic.site_map import default_room, sample_raw_scan
 from services.map_store.mapfolder import MapFolderError, load_map_folder, write_map_folder
 from services.map_store.pipeline import BuildConfig, build_map
 from tests.support import DATA
@@ -22,7 +22,7 @@ WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 @pytest.fixture(scope="module")
 def result():
     rng = np.random.default_rng(11)
-    return build_map(sample_scan(default_room(), 150_000, rng), up=np.array([0, 0, 1.0]))
+    return build_map(sample_raw_scan(default_room(), 150_000, rng), up=np.array([0, 0, 1.0]))
 
 
 def test_round_trip_gives_the_same_grid(result, tmp_path):
@@ -66,7 +66,7 @@ def test_meta_records_source_hash_counts_and_transform(result, tmp_path):
 
 def test_same_cloud_and_parameters_give_a_byte_identical_folder(tmp_path):
     rng = np.random.default_rng(3)
-    pts = sample_scan(default_room(), 60_000, rng)
+    pts = sample_raw_scan(default_room(), 60_000, rng)
     up = np.array([0, 0, 1.0])
     cfg = BuildConfig(seed=5)
     a = write_map_folder(build_map(pts, cfg, up=up), tmp_path / "a")

@@ -8,7 +8,7 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from evaluation.synthetic.site_map import Box, Room, sample_scan
+from evaluation.synthetic.site_map import Box, Room, sample_raw_scan
 from services.map_store.floor import (
     FloorNotFound,
     Plane,
@@ -81,7 +81,7 @@ def test_floor_transform_puts_plane_at_z0_and_keeps_heading():
 
 def _planes_and_points(room: Room, seed: int = 0, n: int = 60_000):
     rng = np.random.default_rng(seed)
-    pts = sample_scan(room, n, rng, noise_m=0.005, outlier_fraction=0.0, uneven=False)
+    pts = sample_raw_scan(room, n, rng, noise_m=0.005, outlier_fraction=0.0, uneven=False)
     return pts, find_planes(pts, 0.1, 6, 0.02, 500, seed)
 
 
@@ -152,7 +152,7 @@ def test_inferred_up_points_away_from_the_mass():
         boxes=[Box(1, 1, 1.5, 1.5, 0.4), Box(3, 3, 3.6, 3.4, 0.3)],
     )
     rng = np.random.default_rng(3)
-    pts = sample_scan(room, 50_000, rng, noise_m=0.005, outlier_fraction=0.0)
+    pts = sample_raw_scan(room, 50_000, rng, noise_m=0.005, outlier_fraction=0.0)
     for flip in (1.0, -1.0):
         p = pts * [1, 1, flip]
         planes = find_planes(p, 0.1, 4, 0.02, 500, 0)
@@ -248,7 +248,7 @@ def test_wall_yaw_finds_the_dominant_wall_direction_or_declines():
     from services.map_store.pipeline import rotation_z, wall_yaw
 
     room = Room(width_m=5.0, depth_m=3.0, wall_height_m=0.4)
-    pts = sample_scan(room, 40_000, np.random.default_rng(6), noise_m=0.004, outlier_fraction=0)
+    pts = sample_raw_scan(room, 40_000, np.random.default_rng(6), noise_m=0.004, outlier_fraction=0)
     pts = pts[pts[:, 2] > 0.05]  # the walls only, as the obstacle points are
     for deg in (0.0, 17.0, -30.0, 44.0):
         turned = pts @ rotation_z(np.radians(deg))[:3, :3].T

@@ -10,11 +10,11 @@ import open3d as o3d
 import pytest
 
 from services.sim.__main__ import main
-from services.sim.scan import ScanConfig, generate_scan, read_scan, write_scan
+from services.sim.raw_scan import RawScanConfig, generate_raw_scan, read_raw_scan, write_raw_scan
 from services.sim.world import load_world
 
 N = 40_000
-SMALL = ScanConfig(
+SMALL = RawScanConfig(
     n_points=N, seed=3, width=160, stop_spacing_m=1.2, views_per_stop=6, outlier_fraction=0.01
 )
 
@@ -26,7 +26,7 @@ def world():
 
 @pytest.fixture(scope="module")
 def scan(world):
-    return generate_scan(world, SMALL)
+    return generate_raw_scan(world, SMALL)
 
 
 def to_world(scan) -> np.ndarray:
@@ -93,14 +93,14 @@ def test_scan_has_outliers_and_uneven_density(scan):
 
 
 def test_scan_is_reproducible_from_its_seed(world):
-    cfg = ScanConfig(n_points=2000, seed=11, width=160, stop_spacing_m=2.5, views_per_stop=3)
-    a, b = generate_scan(world, cfg), generate_scan(world, cfg)
+    cfg = RawScanConfig(n_points=2000, seed=11, width=160, stop_spacing_m=2.5, views_per_stop=3)
+    a, b = generate_raw_scan(world, cfg), generate_raw_scan(world, cfg)
     assert np.array_equal(a.points, b.points) and np.array_equal(a.gravity, b.gravity)
 
 
 def test_ply_and_sidecar_round_trip(scan, tmp_path):
-    out = write_scan(scan, tmp_path / "site.ply")
-    pts, g = read_scan(out)
+    out = write_raw_scan(scan, tmp_path / "site.ply")
+    pts, g = read_raw_scan(out)
     assert np.array_equal(pts, scan.points)
     np.testing.assert_allclose(g, scan.gravity, atol=1e-8)
     header = out.read_bytes()[:400].decode("ascii", "replace")
@@ -116,7 +116,7 @@ def test_command_line_writes_the_scan(tmp_path, capsys):
     out = tmp_path / "cli.ply"
     rc = main(
         [
-            "scan",
+            "raw-scan",
             "cluttered",
             "--points",
             "3000",
@@ -130,7 +130,7 @@ def test_command_line_writes_the_scan(tmp_path, capsys):
         ]
     )
     assert rc == 0
-    pts, g = read_scan(out)
+    pts, g = read_raw_scan(out)
     assert pts.shape == (3000, 3) and g is not None
     assert "3000 points" in capsys.readouterr().out
 
@@ -138,7 +138,7 @@ def test_command_line_writes_the_scan(tmp_path, capsys):
 def test_command_line_reports_a_bad_world(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_text("floor:\n  outline: [[0, 0], [1, 0]]\n")
-    rc = main(["scan", str(bad), "--points", "10", "--out", str(tmp_path / "x.ply")])
+    rc = main(["raw-scan", str(bad), "--points", "10", "--out", str(tmp_path / "x.ply")])
     assert rc == 2
     err = capsys.readouterr().err
     assert "bad.yaml:2" in err and "floor.outline" in err
@@ -154,7 +154,7 @@ def test_render_command_writes_a_png(tmp_path, capsys):
 def test_a_world_scan_path_is_walked_in_steps(world):
     from dataclasses import replace
 
-    from services.sim.scan import plan_stops
+    from services.sim.raw_scan import plan_stops
 
     walk = replace(world, scan_path=np.array([[1.0, 0.8], [11.0, 0.8], [11.0, 0.4]]))
     stops = plan_stops(walk, 1.0)

@@ -13,15 +13,17 @@ from services.map_store.floor import FloorNotFound
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.pipeline import build_map
 
-scan_mod = pytest.importorskip("services.sim.scan")
+raw_scan_mod = pytest.importorskip("services.sim.raw_scan")
 world_mod = pytest.importorskip("services.sim.world")
 
 
 @pytest.mark.slow
 def test_default_world_scan_gives_the_ground_truth_navigable_area(tmp_path, capsys):
     world = world_mod.load_world("default")
-    scan = scan_mod.generate_scan(world, scan_mod.ScanConfig(n_points=1_000_000, width=160, seed=3))
-    ply = scan_mod.write_scan(scan, tmp_path / "default.ply")
+    scan = raw_scan_mod.generate_raw_scan(
+        world, raw_scan_mod.RawScanConfig(n_points=1_000_000, width=160, seed=3)
+    )
+    ply = raw_scan_mod.write_raw_scan(scan, tmp_path / "default.ply")
     assert main(["build", str(ply), "--out", str(tmp_path / "map"), "--quiet"]) == 0
     assert "gravity (ply header)" in capsys.readouterr().out
     m = load_map_folder(tmp_path / "map")

@@ -34,7 +34,7 @@ from services.sim.world_geometry import rotate_rows
 
 
 @dataclass(frozen=True)
-class ScanConfig:
+class RawScanConfig:
     n_points: int = 3_000_000
     seed: int = 0
     width: int = 320  # render resolution of each view (640, 320 or 160)
@@ -54,7 +54,7 @@ class ScanConfig:
 
 
 @dataclass
-class Scan:
+class RawScan:
     points: np.ndarray  # float32 [N, 3], scan frame
     gravity: np.ndarray  # unit vector (down) in the scan frame
     world_to_scan: np.ndarray  # 4x4
@@ -109,7 +109,7 @@ def plan_stops(world: World, spacing_m: float, clearance_m: float = 0.35) -> np.
     return pts[order]
 
 
-def random_world_to_scan(rng: np.random.Generator, cfg: ScanConfig) -> np.ndarray:
+def random_world_to_scan(rng: np.random.Generator, cfg: RawScanConfig) -> np.ndarray:
     """A random rigid transform whose image of the world z axis is tilted from every axis."""
     for _ in range(1000):
         rot = Rotation.random(random_state=rng).as_matrix()
@@ -122,11 +122,13 @@ def random_world_to_scan(rng: np.random.Generator, cfg: ScanConfig) -> np.ndarra
     return tf
 
 
-def generate_scan(
-    world: World, cfg: ScanConfig | None = None, progress: Callable[[int, int], None] | None = None
-) -> Scan:
+def generate_raw_scan(
+    world: World,
+    cfg: RawScanConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RawScan:
     """Render, merge, add outliers, transform and subsample to exactly `cfg.n_points`."""
-    cfg = cfg or ScanConfig()
+    cfg = cfg or RawScanConfig()
     if cfg.n_points < 1:
         raise ValueError(f"n_points must be >= 1, got {cfg.n_points}")
     t_start = time.perf_counter()
@@ -220,10 +222,10 @@ def generate_scan(
         "seed": cfg.seed,
         "seconds": time.perf_counter() - t_start,
     }
-    return Scan(pts, gravity, tf, stats)
+    return RawScan(pts, gravity, tf, stats)
 
 
-def write_scan(scan: Scan, path: str | os.PathLike[str]) -> Path:
+def write_raw_scan(scan: RawScan, path: str | os.PathLike[str]) -> Path:
     """Binary little-endian PLY (float x, y, z) with `comment gravity X Y Z`, plus
     `PATH.json` holding gravity and the world->scan transform. Both written atomically."""
     path = Path(path)
@@ -254,8 +256,8 @@ def write_scan(scan: Scan, path: str | os.PathLike[str]) -> Path:
     return path
 
 
-def read_scan(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray | None]:
-    """(points float32 [N, 3], gravity or None) from a PLY written by `write_scan` (or any
+def read_raw_scan(path: str | os.PathLike[str]) -> tuple[np.ndarray, np.ndarray | None]:
+    """(points float32 [N, 3], gravity or None) from a PLY written by `write_raw_scan` (or any
     binary little-endian float x y z PLY with a `comment gravity` line)."""
     path = Path(path)
     with open(path, "rb") as f:
