@@ -38,8 +38,39 @@ T = TypeVar("T")
 _exited = threading.Event()  # set once run_service has closed everything
 
 
+# inside quotes: backslash, quote and the usual control characters get short escapes
+_QUOTED_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
+def logfmt_value(value: object, quote: bool = False) -> str:
+    """`value` as one logfmt value: bare if it is a plain token (and not `quote`), else
+    double-quoted with backslash, quote and control characters escaped (any other unprintable
+    character as \\uXXXX)."""
+    s = str(value)
+    if not quote and s and s.isprintable() and not any(c in s for c in ' ="\\'):
+        return s
+    out = []
+    for c in s:
+        if c in _QUOTED_ESCAPES:
+            out.append(_QUOTED_ESCAPES[c])
+        elif not c.isprintable():
+            out.append(f"\\u{ord(c):04x}" if ord(c) <= 0xFFFF else f"\\U{ord(c):08x}")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'
+
+
+def logfmt_key(key: object) -> str:
+    """A key that cannot break the line: anything but letters, digits, `_`, `.`, `-` becomes `_`."""
+    k = "".join(c if c.isalnum() or c in "_.-" else "_" for c in str(key))
+    return k or "_"
+
+
 class LogfmtFormatter(logging.Formatter):
-    """`ts=... level=INFO service=planner msg="..." key=value` — one event per line."""
+    """`ts=... level=INFO service=planner msg="..." key=value` — one event per line.
+
+    Every line parses back to the same keys and values with a logfmt parser; msg is always
+    quoted (so `msg="ready"` can be searched for), other values only when they need it."""
 
     def __init__(self, service: str) -> None:
         super().__init__()
@@ -47,12 +78,15 @@ class LogfmtFormatter(logging.Formatter):
 
     def format(self, record: logging.LogRecord) -> str:
         ts = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))
-        msg = record.getMessage().replace('"', "'")
-        line = f'ts={ts}.{int(record.msecs):03d}Z level={record.levelname} service={self.service} msg="{msg}"'
+        msg = logfmt_value(record.getMessage(), quote=True)
+        line = (
+            f"ts={ts}.{int(record.msecs):03d}Z level={record.levelname}"
+            f" service={logfmt_value(self.service)} msg={msg}"
+        )
         for k, v in getattr(record, "fields", {}).items():
-            line += f" {k}={v}"
+            line += f" {logfmt_key(k)}={logfmt_value(v)}"
         if record.exc_info:
-            line += " exc=" + repr(self.formatException(record.exc_info))
+            line += " exc=" + logfmt_value(self.formatException(record.exc_info))
         return line
 
 
