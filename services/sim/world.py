@@ -2,8 +2,8 @@
 
 A world file (YAML, `worlds/*.yaml`, schema `schemas/world.schema.json`) describes the floor
 outline, walls with doorways, furniture and scripted actors, in metres in the world frame
-(x, y on the floor, z up). Errors name the file and the line (from the YAML node marks) or the
-field path.
+(x, y on the floor, z up). Errors name the file, the line (from the YAML node marks) and the
+field path: `w.yaml:11: actors[2].path[1] must have at least 2 items, got 1`.
 
 Two grids come from a world, both `common.gridmap.GridMap`, both for evaluators only:
 - `obstacle_map`: physical free space: inside the floor outline and not under anything with a
@@ -24,7 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import fastjsonschema
+import jsonschema
 import numpy as np
 import open3d as o3d
 import yaml
@@ -134,18 +134,13 @@ def _schema() -> dict[str, Any]:
     return schema
 
 
-@lru_cache(maxsize=8)
-def _validator(definition: str | None = None) -> Any:
+@lru_cache(maxsize=1)
+def _validator() -> Any:
+    """jsonschema, not the bus's fastjsonschema: its error tree locates a hand-written mistake."""
     schema = _schema()
-    if definition is not None:
-        schema = {"$ref": f"#/definitions/{definition}", "definitions": schema["definitions"]}
-    return fastjsonschema.compile(schema)
-
-
-_ITEM_DEFS = {
-    "furniture": {"box": "box", "cylinder": "cylinder", "table": "table"},
-    "actors": {"person": "person", "box": "appearing_box"},
-}
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
 
 
 def _node_at(node: yaml.Node | None, path: list[Any]) -> yaml.Node | None:
@@ -182,47 +177,54 @@ def _is_float(text: str) -> bool:
     return True
 
 
-def _schema_error(
-    e: fastjsonschema.JsonSchemaValueException, prefix: list[Any]
-) -> tuple[list[Any], str]:
-    """(field path, message naming the field) of a validation error at `prefix`."""
-    path = prefix + [int(p) if p.isdigit() else p for p in e.path[1:]]
-    if e.rule == "additionalProperties" and isinstance(e.value, dict):
-        allowed = sorted((e.definition or {}).get("properties", {}))
-        extra = sorted(str(k) for k in e.value if k not in allowed)
-        if extra:
-            path = [*path, extra[0]]
-            return path, f"{_field(path)}: unknown field (expected one of {', '.join(allowed)})"
-    msg = e.message
-    if e.name and msg.startswith(e.name):
-        msg = msg[len(e.name) :].strip()  # fastjsonschema names the field as data.a[0].b
-    if e.rule == "type" and isinstance(e.value, str) and _is_float(e.value):
-        msg += f" (YAML reads {e.value!r} as text; write a dot and a signed exponent, e.g. 1.0e+9)"
-    return path, f"{_field(path)} {msg}"
+_TYPE_NAMES = {"object": "a mapping", "array": "a list", "string": "text", "boolean": "true/false"}
+_BOUNDS = {"minimum": ">=", "exclusiveMinimum": ">", "maximum": "<=", "exclusiveMaximum": "<"}
+
+
+def _what(e: jsonschema.ValidationError, path: list[Any]) -> tuple[list[Any], str]:
+    """(place, what is wrong there) of one validation error at `path`."""
+    rule, want, got, here = e.validator, e.validator_value, e.instance, _field(path)
+    if rule == "type":
+        kinds = want if isinstance(want, list) else [want]
+        names = " or ".join(_TYPE_NAMES.get(k, f"a {k}") for k in kinds)
+        msg = f"{here} must be {names}, got {got!r}"
+        if isinstance(got, str) and _is_float(got):
+            msg += f" (YAML reads {got!r} as text; write a dot and a signed exponent, e.g. 1.0e+9)"
+        return path, msg
+    if rule == "required":
+        missing = [k for k in want if k not in got]
+        return [*path, missing[0]], f"{_field([*path, missing[0]])} is required"
+    if rule == "additionalProperties":
+        allowed = sorted(e.schema.get("properties", {}))
+        extra = sorted(str(k) for k in got if k not in allowed)
+        where = [*path, extra[0]]
+        return where, f"{_field(where)}: unknown field (expected one of {', '.join(allowed)})"
+    if rule == "enum":
+        return path, f"{here} must be one of {', '.join(map(repr, want))}, got {got!r}"
+    if rule in ("minItems", "maxItems"):
+        bound = "at least" if rule == "minItems" else "at most"
+        return path, f"{here} must have {bound} {want} items, got {len(got)}"
+    if rule in _BOUNDS:
+        return path, f"{here} must be {_BOUNDS[rule]} {want}, got {got!r}"
+    if rule == "minLength":
+        return path, f"{here} must not be empty"
+    if (
+        rule in ("anyOf", "oneOf")
+        and e.context
+        and all(c.validator == "required" for c in e.context)
+    ):
+        names = " or ".join(repr(k) for c in e.context for k in c.validator_value)
+        return path, f"{here} needs {names}"
+    return path, f"{here}: {e.message}"
 
 
 def _validate(data: Any, src: Path, root: yaml.Node | None) -> None:
-    try:
-        _validator()(data)
+    """Raise the most relevant schema error with the file, its line and the field path."""
+    error = jsonschema.exceptions.best_match(_validator().iter_errors(data))
+    if error is None:
         return
-    except fastjsonschema.JsonSchemaValueException as e:
-        path, msg = _schema_error(e, [])
-    # oneOf failures say little: re-check the item against the definition its `type` selects
-    if len(path) == 2 and path[0] in _ITEM_DEFS and isinstance(path[1], int):
-        item = data[path[0]][path[1]]
-        kinds = _ITEM_DEFS[path[0]]
-        kind = item.get("type") if isinstance(item, dict) else None
-        if kind not in kinds:
-            where = _where(src, root, [*path, "type"])
-            raise WorldError(
-                f"{where}: {_field([*path, 'type'])} must be one of {sorted(kinds)}, got {kind!r}"
-            ) from None
-        try:
-            _validator(kinds[kind])(item)
-        except fastjsonschema.JsonSchemaValueException as e2:
-            sub, msg = _schema_error(e2, path)
-            raise WorldError(f"{_where(src, root, sub)}: {msg}") from None
-    raise WorldError(f"{_where(src, root, path)}: {msg}") from None
+    path, msg = _what(error, list(error.absolute_path))
+    raise WorldError(f"{_where(src, root, path)}: {msg}")
 
 
 def _check_numbers(node: Any, src: Path, root: yaml.Node | None, path: list[Any]) -> None:

@@ -206,11 +206,54 @@ furniture:
     size: [1, 1]
 """,
     )
-    with pytest.raises(WorldError, match=r":8: furniture\[1\]\.size.*3 items"):
+    with pytest.raises(WorldError) as e:
         load_world(p)
+    assert str(e.value) == f"{p}:8: furniture[1].size must have at least 3 items, got 2"
     p2 = write(tmp_path, GOOD_HEAD + "furniture:\n  - {type: sofa, center: [1, 1]}\n", "b.yaml")
-    with pytest.raises(WorldError, match=r":5: furniture\[0\]\.type must be one of"):
+    with pytest.raises(WorldError) as e:
         load_world(p2)
+    assert str(e.value) == (
+        f"{p2}:5: furniture[0].type must be one of 'box', 'cylinder', 'table', got 'sofa'"
+    )
+
+
+ACTORS = """\
+actors:
+  - {type: person, path: [[0, 0], [1, 1]], speed: 1}
+  - {type: box, center: [1, 1], size: [1, 1, 1], appear_time: 3}
+  - type: person
+"""
+
+
+@pytest.mark.parametrize(
+    ("item", "error"),
+    [
+        # wrong type inside the definition the item's type selects (a person, not a box)
+        (
+            "    speed: 1\n    path:\n      - [0, 0]\n      - [1, north]\n",
+            ":11: actors[2].path[1][1] must be a number, got 'north'",
+        ),
+        (
+            "    speed: 1\n    path:\n      - [0, 0]\n      - 1\n",
+            ":11: actors[2].path[1] must be a list, got 1",
+        ),
+        ("    path: [[0, 0], [1, 1]]\n", ":7: actors[2].speed is required"),
+        (
+            "    path: [[0, 0], [1, 1]]\n    speed: 1\n    colour: red\n",
+            ":10: actors[2].colour: unknown field (expected one of after_end, before_start, height,"
+            " loop, name, path, radius, speed, start_time, type)",
+        ),
+        (
+            "    path: [[0, 0], [1, 1]]\n    speed: -1\n",
+            ":9: actors[2].speed must be > 0, got -1",
+        ),
+    ],
+)
+def test_hand_written_actor_mistakes_name_the_line_the_field_and_the_fault(tmp_path, item, error):
+    p = write(tmp_path, GOOD_HEAD + ACTORS + item)
+    with pytest.raises(WorldError) as e:
+        load_world(p)
+    assert str(e.value) == f"{p}{error}"
 
 
 def test_unknown_key_missing_floor_and_yaml_syntax(tmp_path):
