@@ -204,7 +204,7 @@ class ObstacleEvent(TypedDict):
 
 
 class Odometry(TypedDict):
-    """Encoder dead reckoning in the odom frame (seed differential-drive equations)."""
+    """Encoder dead reckoning in the odom frame (the thesis' differential-drive equations)."""
 
     stamp_ns: int
     """time of the data, ns since the Unix epoch"""
@@ -280,7 +280,7 @@ class PlanRequest(TypedDict):
     """plan on this map version or a newer one: the planner waits (up to its map_wait_s) for its map loader when it has an older one, and answers NO_MAP if the version does not come"""
 
 
-PoseEstimateMode: TypeAlias = Literal["global", "tracking", "lost", "seed", "hint"]
+PoseEstimateMode: TypeAlias = Literal["global", "tracking", "lost", "thesis", "hint"]
 
 
 class PoseEstimate(TypedDict):

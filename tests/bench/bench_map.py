@@ -1,7 +1,7 @@
 """Map pipeline and patch store benchmark.
 
 Pipeline: a synthetic 3 M-point raw scan of an ~80 m^2 site (tilted, noisy, uneven density), and
-the simulator's raw scans of its worlds when `services.sim.scan` is present, are written as
+the simulator's raw scans of its worlds when `services.sim.raw_scan` is present, are written as
 binary PLY with their gravity and built by `python -m services.map_store build` in a child
 process; per-step seconds come from meta.json, peak memory from the child's max RSS, quality
 from the navigable-area IoU against ground truth.
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from common.gridmap import GridMap
-from evaluation.synthetic.site_map import Box, Room, random_pose, sample_scan, score_map, table
+from evaluation.synthetic.site_map import Box, Room, random_pose, sample_raw_scan, score_map, table
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.store import MapStore, StoreConfig
 from tests.bench.report import ROOT, record, section
@@ -87,7 +87,7 @@ def bench_synthetic(tmp: Path) -> None:
     rng = np.random.default_rng(0)
     room = site()
     pose = random_pose(rng, tilt_deg=30.0)
-    pts = sample_scan(room, N_POINTS, rng, pose=pose)
+    pts = sample_raw_scan(room, N_POINTS, rng, pose=pose)
     scan = tmp / "site.ply"
     write_ply(scan, pts, -(pose[:3, :3] @ [0.0, 0.0, 9.81]))
     del pts
@@ -104,13 +104,13 @@ def bench_synthetic(tmp: Path) -> None:
         "map.build.voxel_out_points",
         steps["voxel"]["n_out"],
         "pts",
-        "seed 179503 from 3 M (its own site)",
+        "thesis 179503 from 3 M (its own site)",
     )
     record(
         "map.build.navigable_floor_points",
         steps["cluster"]["n_out"],
         "pts",
-        "seed 84218 (its own site; ours on a 1 cm grid)",
+        "thesis 84218 (its own site; ours on a 1 cm grid)",
     )
     m = load_map_folder(tmp / "site")
     s = score_map(m.grid, room.truth_grid(), np.array(meta["transform"]) @ pose)
@@ -120,10 +120,10 @@ def bench_synthetic(tmp: Path) -> None:
 
 def bench_simulator(tmp: Path) -> None:
     try:
-        from services.sim.scan import ScanConfig, generate_scan, write_scan
+        from services.sim.raw_scan import RawScanConfig, generate_raw_scan, write_raw_scan
         from services.sim.world import ground_truth_map, load_world, obstacle_map
     except ImportError as e:
-        print(f"  (simulator scan not available: {e})")
+        print(f"  (simulator raw scan not available: {e})")
         return
     runs = [
         ("default", N_POINTS, 320),
@@ -135,8 +135,8 @@ def bench_simulator(tmp: Path) -> None:
         tag = f"{name}.{n // 1_000_000}M"
         section(f"map pipeline on the simulator's raw scan: world {name}, {n / 1e6:.0f} M points")
         world = load_world(name)
-        scan = write_scan(
-            generate_scan(world, ScanConfig(n_points=n, width=width)), tmp / f"{tag}.ply"
+        scan = write_raw_scan(
+            generate_raw_scan(world, RawScanConfig(n_points=n, width=width)), tmp / f"{tag}.ply"
         )
         wall, peak_gb, meta = build(scan, tmp / f"{tag}_map")
         record(f"map.sim.{tag}.total_wall_s", wall, "s", "target <= 15 s for 3 M points")
@@ -186,7 +186,7 @@ def bench_store(tmp: Path) -> None:
         "map.store.apply_p50_ms",
         float(np.percentile(ms, 50)),
         "ms",
-        "seed obstacle response 500-1000 ms (table 4-3), whole budget",
+        "thesis obstacle response 500-1000 ms (table 4-3), whole budget",
     )
     record(
         "map.store.apply_p99_ms",
@@ -253,7 +253,7 @@ def bench_patch_round_trip(tmp: Path, n: int = 200) -> None:
         "map_store.patch_round_trip_p50",
         float(np.percentile(lat, 50)),
         "ms",
-        f"{len(lat)} patches; seed re-plan after 3 s wait",
+        f"{len(lat)} patches; thesis re-plan after 3 s wait",
     )
     record(
         "map_store.patch_round_trip_p99",
