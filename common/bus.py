@@ -28,10 +28,11 @@ import zenoh
 
 from common import codec, schemas
 from common.errors import BusError, MessageError, ValidationError
+from common.paths import ROOT
 
 log = logging.getLogger("kinbot.bus")
 
-DEPLOY_ZENOH = Path(__file__).resolve().parent.parent / "deploy" / "zenoh"
+DEPLOY_ZENOH = ROOT / "deploy" / "zenoh"
 DEFAULT_CONFIG = DEPLOY_ZENOH / "client.json5"
 
 STAMP_AHEAD_MAX_S = 24 * 3600.0  # clocks of robot and PC may differ, not by a day

@@ -18,8 +18,9 @@ from typing import Any, TypeVar
 import yaml
 
 from common.errors import ConfigError
+from common.paths import ROOT
 
-PARAMS = Path(__file__).resolve().parent.parent / "deploy" / "params.yaml"
+PARAMS = ROOT / "deploy" / "params.yaml"
 T = TypeVar("T")
 
 

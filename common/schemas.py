@@ -21,15 +21,15 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache
-from pathlib import Path
 from typing import Any
 
 import fastjsonschema
 import numpy as np
 
 from common.errors import ValidationError
+from common.paths import ROOT
 
-SCHEMA_DIR = Path(__file__).resolve().parent.parent / "schemas"
+SCHEMA_DIR = ROOT / "schemas"
 
 
 @dataclass(frozen=True)

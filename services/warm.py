@@ -22,7 +22,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from common.paths import ROOT
+
 STAMP = ROOT / ".venv" / ".kinbot-numba"
 
 # every module with @njit(cache=True), and the call that compiles all of it for the types the

@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 from common.bus import Bus, ZenohTransport, zenoh_config
+from common.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"  # real recordings (sources and licences in its README)
 PY = sys.executable
 

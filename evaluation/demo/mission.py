@@ -20,14 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, ZenohTransport, zenoh_config
+from common.paths import ROOT
 from evaluation.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
 from services.map_store import default_map
 from services.sim.frames import Rigid2D
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass

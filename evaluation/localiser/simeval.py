@@ -44,6 +44,7 @@ import numpy as np
 
 from common.bus import Bus
 from common.gridmap import FREE, GridMap
+from common.paths import ROOT
 from evaluation.demo.mission import _bus, free_port
 from evaluation.localiser.simeval_geom import (
     best_heading,
@@ -60,8 +61,6 @@ from services.launch.supervisor import Child
 from services.localiser.odombuf import OdomBuffer
 from services.map_store.default_map import ensure_map
 from services.sim.frames import Rigid2D
-
-ROOT = Path(__file__).resolve().parents[2]
 
 # tracking routes, world frame: start pose (x, y, theta_deg), then waypoints
 ROUTES: dict[str, tuple[tuple[float, float, float], list[tuple[float, float]]]] = {

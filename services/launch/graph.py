@@ -20,8 +20,8 @@ from typing import Any
 import yaml
 
 from common.errors import ConfigError
+from common.paths import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 GRAPH = ROOT / "deploy" / "graph.yaml"
 PROFILES = ROOT / "deploy" / "launch"
 KINDS = ("publishes", "events", "subscribes", "queries", "answers")

@@ -15,9 +15,8 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from common.paths import ROOT
 from services.map_store.mapfolder import sha256_file
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def ensure_map(

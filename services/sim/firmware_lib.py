@@ -14,7 +14,8 @@ import threading
 from enum import IntEnum
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
+from common.paths import ROOT
+
 FIRMWARE_DIR = ROOT / "firmware"
 LIB_PATH = FIRMWARE_DIR / "build" / "libkinbot_fw.so"
 

@@ -32,6 +32,7 @@ from scipy import ndimage
 
 from common.errors import ConfigError
 from common.gridmap import FREE, OCCUPIED, GridMap
+from common.paths import ROOT
 from services.sim.actors import Actor, AppearingBox, Person
 from services.sim.world_geometry import (
     Solid,
@@ -41,7 +42,6 @@ from services.sim.world_geometry import (
     wall_piece,
 )
 
-ROOT = Path(__file__).resolve().parents[2]
 SCHEMA_PATH = ROOT / "schemas" / "world.schema.json"
 WORLDS_DIR = ROOT / "worlds"
 

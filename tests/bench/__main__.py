@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from common.paths import ROOT
+
 HERE = Path(__file__).resolve().parent
 
 
@@ -19,14 +21,14 @@ def main(argv: list[str]) -> int:
     for name in names:
         t0 = time.monotonic()
         print(f"\n#### {name}", flush=True)
-        rc = subprocess.call([sys.executable, "-m", f"tests.bench.{name}"], cwd=HERE.parents[1])
+        rc = subprocess.call([sys.executable, "-m", f"tests.bench.{name}"], cwd=ROOT)
         print(
             f"#### {name}: {'ok' if rc == 0 else f'FAILED ({rc})'} in {time.monotonic() - t0:.0f} s",
             flush=True,
         )
         if rc:
             failed.append(name)
-    print(f"\nfigures in {HERE.parents[1] / '.bench' / 'results.json'}")
+    print(f"\nfigures in {ROOT / '.bench' / 'results.json'}")
     if failed:
         print(f"failed: {', '.join(failed)}")
     return 1 if failed else 0

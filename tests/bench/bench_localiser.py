@@ -16,6 +16,7 @@ import numpy as np
 
 from common import config
 from common.gridmap import GridMap, load_map_server
+from common.paths import ROOT
 from evaluation.localiser.carmen import read_carmen_log
 from evaluation.localiser.evaluate import evaluate_seeds
 from evaluation.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
@@ -37,7 +38,6 @@ from services.localiser.scanfit import propose
 from tests.bench.report import record, section
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 FR079 = ROOT.parent / "shared" / "data" / "carmen_fr079"  # GPL: used in place, never copied
 CARMEN_MAX_RANGE_M = 8.0

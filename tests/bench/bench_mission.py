@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from common.paths import ROOT
 from evaluation.demo.mission import MissionSpec, run_mission
 from tests.bench.report import record, section
 from tests.support import PY, Proc, free_port, open_bus
@@ -38,7 +39,7 @@ FRONT_M = 0.30  # robot front ahead of the rotation centre
 
 def _world(tmp: Path) -> Path:
     w = tmp / "response.yaml"
-    base = Path(__file__).resolve().parents[2] / "worlds" / "default.yaml"
+    base = ROOT / "worlds" / "default.yaml"
     w.write_text(f"""name: response
 base: {base}
 actors:

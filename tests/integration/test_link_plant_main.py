@@ -11,10 +11,9 @@ import sys
 import time
 from pathlib import Path
 
+from common.paths import ROOT
 from services.motor_gateway.link import LinkConfig, MotorLink
 from tests.integration.test_link_motion import Watch
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_plant_main_process(tmp_path: Path) -> None:

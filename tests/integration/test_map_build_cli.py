@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.paths import ROOT
 from evaluation.synthetic.site_map import default_room, random_pose, sample_scan, score_map
 from services.map_store.mapfolder import load_map_folder
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
 

@@ -13,9 +13,8 @@ import numpy as np
 import pytest
 
 from common.gridmap import OCCUPIED, GridMap, save_map_server
+from common.paths import ROOT
 from services.map_store.store import MapStore, StoreConfig, patch_cells
-
-ROOT = Path(__file__).resolve().parents[2]
 
 CHILD = textwrap.dedent("""
     import sys

@@ -17,7 +17,6 @@ from services.depth_capture.mcap_source import McapDriver
 from services.depth_capture.tum import TumDriver
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 TUM_PAIR = DATA / "tum_pair"
 SLAMBOOK = CameraInfo(fx=520.9, fy=521.0, cx=325.1, cy=249.7)
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
 from common.gridmap import save_map_server
+from common.paths import ROOT
 from evaluation.localiser.__main__ import main
 from evaluation.localiser.logs import (
     LogFormatError,
@@ -22,8 +22,6 @@ from evaluation.localiser.logs import (
 from evaluation.localiser.raysim import CARMEN_LASER
 from evaluation.localiser.scenarios import sim_log_events
 from evaluation.localiser.synthmap import rooms_and_corridor
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -122,9 +120,8 @@ def test_carmen_profile_changes_only_that_robot_s_filter():
     from common import config
     from services.localiser.main import LocaliserServiceConfig
 
-    root = Path(__file__).resolve().parents[2]
     prof = config.load(
-        LocaliserServiceConfig, "localiser", root / "deploy" / "localiser" / "carmen.yaml"
+        LocaliserServiceConfig, "localiser", ROOT / "deploy" / "localiser" / "carmen.yaml"
     ).filter
     sim = config.load(LocaliserServiceConfig, "localiser").filter
     assert prof.max_range_m == 8.0 and prof.kld.min_particles == 1000

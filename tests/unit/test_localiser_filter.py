@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +19,6 @@ from evaluation.localiser.synthmap import ROUTE, rooms_and_corridor
 from services.localiser.mcl import Localiser, LocaliserConfig
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 

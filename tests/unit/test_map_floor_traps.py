@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.paths import ROOT
 from services.map_store.floor import FloorNotFound
 from services.map_store.pipeline import apply_transform, build_map
 
-ROOT = Path(__file__).resolve().parents[2]
 CAMERA_UP = np.array([0.0, -1.0, 0.0])
 
 

@@ -15,7 +15,6 @@ from services.map_store.mapfolder import MapFolderError, load_map_folder, write_
 from services.map_store.pipeline import BuildConfig, build_map
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 

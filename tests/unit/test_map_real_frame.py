@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -15,7 +14,6 @@ from services.map_store.cloud_io import read_cloud
 from services.map_store.pipeline import apply_transform, build_map
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
 

@@ -4,7 +4,6 @@ from 0.71 m, pitched about 46 deg down, with a laptop and a box on it."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import open3d as o3d
@@ -14,7 +13,6 @@ from services.obstacle_watch.cluster import obstacle_cluster
 from services.obstacle_watch.points import CameraGeometry, DepthProjector
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 FRAME = DATA / "pcl_floor_frame" / "frame_20121214T142255.814212.pcd"
 
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +28,6 @@ from services.planner.planner import nearest_navigable
 from services.planner.reference import astar_reference, dijkstra_costs
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 SQRT2 = math.sqrt(2.0)
 

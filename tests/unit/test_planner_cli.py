@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from common.gridmap import FREE, OCCUPIED, GridMap, save_map_server
+from common.paths import ROOT
 from services.planner import PlanOptions, plan
 from services.planner.__main__ import main
 from services.planner.cli import EXIT_BAD_INPUT, EXIT_CODES
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 
 

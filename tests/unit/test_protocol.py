@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.paths import ROOT
 from services.motor_gateway import protocol as P
 from services.sim.firmware_lib import Firmware
 
-ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "firmware" / "vectors" / "protocol.txt"
 
 
