@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.geometry import wrap_angle
 from evaluation.demo.score import Recording
 
 MOVING_M_S = 0.02  # faster than this counts as moving
@@ -52,7 +53,7 @@ def speeds(rec: Recording) -> list[tuple[float, float]]:
         if i > j:
             t0, x0, y0, th0 = tr[j]
             v = math.hypot(x - x0, y - y0) / (t - t0)
-            w = abs(math.remainder(th - th0, math.tau)) / (t - t0)
+            w = abs(wrap_angle(th - th0)) / (t - t0)
             out.append((t, max(v, w * MOVING_M_S / TURNING_RAD_S)))
     return out
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from common import codec
+from common.geometry import wrap_angle
 from common.recording import iter_recording, log
 
 
@@ -164,7 +165,7 @@ def score(rec: Recording) -> MissionScore:
                 errs.append(
                     (
                         math.hypot(p["x"] - s["x"], p["y"] - s["y"]),
-                        math.degrees(abs(math.remainder(p["theta"] - s["theta"], math.tau))),
+                        math.degrees(abs(wrap_angle(p["theta"] - s["theta"]))),
                     )
                 )
     e = np.array(errs) if errs else np.full((1, 2), math.nan)

@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from evaluation.localiser.logs import ScanEvent
 from services.localiser.mcl import Localiser, LocaliserConfig
-from services.localiser.motion import wrap_angle
 
 WITHIN_POS_M, WITHIN_THETA = 0.3, math.radians(10.0)
 FALSE_POS_M, FALSE_THETA = 0.5, math.radians(10.0)

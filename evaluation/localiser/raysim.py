@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
-from services.localiser.motion import integrate_wheels, wrap_angle
+from services.localiser.motion import integrate_wheels
 
 
 def cast_rays(

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from evaluation.localiser.logs import ScanEvent
 from evaluation.localiser.raysim import (
@@ -24,7 +25,6 @@ from evaluation.localiser.raysim import (
     simulate_scan,
 )
 from services.localiser.mcl import Localiser, LocaliserConfig
-from services.localiser.motion import wrap_angle
 
 POS_TOL_M = 0.2
 THETA_TOL = math.radians(5.0)

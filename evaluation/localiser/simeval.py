@@ -43,6 +43,7 @@ from typing import IO, Any
 import numpy as np
 
 from common.bus import Bus
+from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
 from common.paths import ROOT
 from evaluation.demo.mission import _bus, free_port
@@ -53,7 +54,6 @@ from evaluation.localiser.simeval_geom import (
     rms,
     sample_poses,
     signed_error,
-    wrap,
 )
 from services.launch.bringup import Stack
 from services.launch.graph import load_profile
@@ -365,7 +365,7 @@ class Evaluator:
                 step = math.hypot(m["x"] - prev[0], m["y"] - prev[1])
                 if step < 0.1:  # a larger step between two 50 Hz samples is a teleport
                     self.odo_m += step
-                    self.odo_rad += abs(wrap(m["theta"] - prev[2]))
+                    self.odo_rad += abs(wrap_angle(m["theta"] - prev[2]))
 
     def _on_motor(self, m: dict[str, Any], _k: str) -> None:
         with self.lock:
@@ -488,7 +488,7 @@ class Evaluator:
             now = self.truth_world()
             if (
                 math.hypot(now[0] - prev[0], now[1] - prev[1]) < 1e-3
-                and abs(wrap(now[2] - prev[2])) < 1e-3
+                and abs(wrap_angle(now[2] - prev[2])) < 1e-3
             ):
                 return
             prev = now
@@ -531,7 +531,7 @@ class Evaluator:
                 if step < 0.1:
                     tr.note = f"boxed in on the map ({run:.2f} m free)"
                     break
-                if self.turn(wrap(h - th)) == "early":
+                if self.turn(wrap_angle(h - th)) == "early":
                     return
                 if self.forward(step) in ("early", "fault"):
                     break
@@ -566,7 +566,7 @@ class Evaluator:
                     d = math.hypot(wx - x, wy - y)
                     if d < 0.08:
                         break
-                    self.turn(wrap(math.atan2(wy - y, wx - x) - th), False)
+                    self.turn(wrap_angle(math.atan2(wy - y, wx - x) - th), False)
                     self.forward(min(d, 2.0), False)
             time.sleep(0.5)
         finally:

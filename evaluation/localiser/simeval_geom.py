@@ -12,11 +12,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from common.geometry import wrap_angle
 from common.gridmap import FREE, OCCUPIED, GridMap
-
-
-def wrap(a: float) -> float:
-    return math.remainder(a, math.tau)
 
 
 def sample_poses(
@@ -87,11 +84,11 @@ def best_heading(
     free directions the one needing the smallest turn from `theta`."""
     best = (-1.0, math.inf, theta)
     for k in range(directions):
-        h = wrap(theta + k * math.tau / directions)
+        h = wrap_angle(theta + k * math.tau / directions)
         run = free_run_m(free, grid, x, y, h, max_m)
-        key = (round(run, 2), -abs(wrap(h - theta)))
+        key = (round(run, 2), -abs(wrap_angle(h - theta)))
         if key > (round(best[0], 2), -best[1]):
-            best = (run, abs(wrap(h - theta)), h)
+            best = (run, abs(wrap_angle(h - theta)), h)
     return best[2], best[0]
 
 
@@ -99,14 +96,14 @@ def signed_error(
     est: tuple[float, float, float], truth: tuple[float, float, float]
 ) -> tuple[float, float, float]:
     """(dx, dy, dtheta) = estimate - truth, both in the same frame."""
-    return est[0] - truth[0], est[1] - truth[1], wrap(est[2] - truth[2])
+    return est[0] - truth[0], est[1] - truth[1], wrap_angle(est[2] - truth[2])
 
 
 def pose_error(
     est: tuple[float, float, float], truth: tuple[float, float, float]
 ) -> tuple[float, float]:
     """(position error m, heading error rad, absolute), both poses in the same frame."""
-    return math.hypot(est[0] - truth[0], est[1] - truth[1]), abs(wrap(est[2] - truth[2]))
+    return math.hypot(est[0] - truth[0], est[1] - truth[1]), abs(wrap_angle(est[2] - truth[2]))
 
 
 def rms(values: list[float]) -> float:

@@ -22,9 +22,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from evaluation.localiser.raysim import first_obstacle_in_band
-from services.localiser.motion import wrap_angle
 from services.localiser.sampling import low_variance_indices
 
 

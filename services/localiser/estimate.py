@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.localiser.motion import wrap_angle
+from common.geometry import wrap_angle
 
 
 @dataclass(frozen=True)

@@ -27,10 +27,11 @@ from typing import Any
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from services.localiser.estimate import PoseStats, pose_stats
 from services.localiser.field import LikelihoodField
-from services.localiser.motion import OdometryNoise, odometry_delta, sample_motion, wrap_angle
+from services.localiser.motion import OdometryNoise, odometry_delta, sample_motion
 from services.localiser.sampling import (
     KldConfig,
     effective_sample_size,

@@ -15,18 +15,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import overload
 
 import numpy as np
 
-
-@overload
-def wrap_angle(a: float) -> float: ...
-@overload
-def wrap_angle(a: np.ndarray) -> np.ndarray: ...
-def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
-    """Angle(s) wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
+from common.geometry import wrap_angle
 
 
 def integrate_wheels(

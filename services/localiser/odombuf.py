@@ -10,7 +10,7 @@ import bisect
 import math
 from collections import deque
 
-from services.localiser.motion import wrap_angle
+from common.geometry import wrap_angle
 
 Pose = tuple[float, float, float]
 

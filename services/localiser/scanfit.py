@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from services.localiser.field import LikelihoodField
-from services.localiser.motion import wrap_angle
 from services.localiser.scan import Beams
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from common.geometry import wrap_angle
+
 
 @dataclass
 class DeadReckoning:
@@ -31,7 +33,7 @@ class DeadReckoning:
             r = d / dth
             self.x += r * (math.sin(self.theta + dth) - math.sin(self.theta))
             self.y += r * (math.cos(self.theta) - math.cos(self.theta + dth))
-        self.theta = math.atan2(math.sin(self.theta + dth), math.cos(self.theta + dth))
+        self.theta = wrap_angle(self.theta + dth)
         self.left_m += d_left_m
         self.right_m += d_right_m
 

@@ -28,6 +28,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from common.geometry import wrap_angle
+
 STATES = (
     "idle",
     "localising",
@@ -104,10 +106,6 @@ class Outputs:
     commands: list[dict[str, Any]] = field(default_factory=list)
     plan_requests: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
     paths: list[dict[str, Any]] = field(default_factory=list)  # adopted from a query: republish
-
-
-def wrap(a: float) -> float:
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 class Executive:
@@ -593,7 +591,7 @@ class Executive:
                 break
             self.segment += 1
             self._turns = 0
-        err = wrap(math.atan2(ty - py, tx - px) - th)
+        err = wrap_angle(math.atan2(ty - py, tx - px) - th)
         deg = round(math.degrees(abs(err)))
         if deg > self.p.heading_tolerance_deg and self._turns < self.p.max_turns_per_segment:
             self._turns += 1
@@ -625,7 +623,7 @@ class Executive:
             self._next_move(now)
             return
         if "theta" in g and g["theta"] is not None:
-            err = wrap(float(g["theta"]) - th)
+            err = wrap_angle(float(g["theta"]) - th)
             deg = round(math.degrees(abs(err)))
             if deg > self.p.heading_tolerance_deg:
                 self._enter("turning", now, "final heading")

@@ -7,23 +7,20 @@ import math
 
 import numpy as np
 
+from common.geometry import wrap_angle
+
 Pose2 = tuple[float, float, float]  # x, y, theta (m, m, rad)
 
 
 def compose(a: Pose2, b: Pose2) -> Pose2:
     """a ⊕ b: pose b, given in the frame of a, expressed in a's parent frame."""
     c, s = math.cos(a[2]), math.sin(a[2])
-    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap(a[2] + b[2]))
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle(a[2] + b[2]))
 
 
 def inverse(a: Pose2) -> Pose2:
     c, s = math.cos(a[2]), math.sin(a[2])
-    return (-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap(-a[2]))
-
-
-def wrap(angle: float) -> float:
-    """Angle in [-pi, pi)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    return (-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle(-a[2]))
 
 
 def robot_to_map(xy: np.ndarray, pose: Pose2) -> np.ndarray:

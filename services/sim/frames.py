@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from common.geometry import wrap_angle
+
 
 class FrameError(ValueError):
     pass
@@ -32,7 +34,7 @@ class Rigid2D:
         return (
             c * x - s * y + self.tx,
             s * x + c * y + self.ty,
-            math.remainder(theta + self.yaw, math.tau),
+            wrap_angle(theta + self.yaw),
         )
 
     def inverse(self) -> Rigid2D:

@@ -25,6 +25,7 @@ import numpy as np
 
 from common import service
 from common.errors import ValidationError
+from common.geometry import wrap_angle
 from common.service import Context
 from services.sim.firmware_lib import Mode
 from services.sim.frames import Rigid2D
@@ -129,7 +130,7 @@ class Simulator:
             raise ValidationError(
                 f"teleport to ({msg['x']:.2f}, {msg['y']:.2f}) is off the floor", "teleport"
             )
-        return x, y, math.remainder(th, math.tau)
+        return x, y, wrap_angle(th)
 
     def on_truth(self, truth: dict[str, Any]) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""

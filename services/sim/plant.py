@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from services.sim.firmware_lib import Firmware, Mode
 
 
@@ -137,7 +138,7 @@ class Plant:
         mid = self.theta + 0.5 * dth
         self.x += dd * math.cos(mid)
         self.y += dd * math.sin(mid)
-        self.theta = math.atan2(math.sin(self.theta + dth), math.cos(self.theta + dth))
+        self.theta = wrap_angle(self.theta + dth)
         self.step_index += 1
         self.t_s = self.step_index * dt
         if self.step_index % self.steps_per_tick == 0:

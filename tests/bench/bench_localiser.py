@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from common import config
+from common.geometry import wrap_angle
 from common.gridmap import GridMap, load_map_server
 from common.paths import ROOT
 from evaluation.localiser.carmen import read_carmen_log
@@ -160,7 +161,7 @@ def bench_seed(grid: GridMap, starts: int = 10) -> None:
         robot = SimRobot(grid, start.copy(), rng)
         r = run_seed_localisation(grid, robot, SeedConfig(zone=zone), seed)
         err = math.hypot(r.x - robot.pose[0], r.y - robot.pose[1])
-        eth = abs((r.theta - robot.pose[2] + math.pi) % (2 * math.pi) - math.pi)
+        eth = abs(wrap_angle(r.theta - robot.pose[2]))
         if r.accepted and err < 0.2 and eth < math.radians(5):
             ok += 1
             times.append(robot.time_s)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from common.geometry import wrap_angle
 from services.motor_gateway.link import LinkConfig, MotorLink
 from services.motor_gateway.protocol import State
 from services.sim.plant import PlantConfig
@@ -114,7 +115,7 @@ def run_commands(rate: float, n: int, seed: int) -> tuple[dict, dict, MotorLink]
             wait_rest(sim)  # faulted-and-stopped: the wheels come to rest, firmware not moving
             outcomes[m["state"]] += 1
             x, y, th = sim.truth()
-            dth = math.degrees(math.remainder(th - th0, math.tau))
+            dth = math.degrees(wrap_angle(th - th0))
             where = f"command {cid} {kind} {mag}: {m}"
             if kind == "forward":
                 along = (x - x0) * math.cos(th0) + (y - y0) * math.sin(th0)

@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from common.geometry import wrap_angle
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
@@ -100,10 +101,10 @@ def test_turn_90(rig: tuple[PlantSim, MotorLink, Watch], kind: str, sign: int, c
     m = finish(sim, w, cid)
     assert m["state"] == "done"
     x, y, th = sim.truth()
-    turned = math.degrees(math.remainder(th - th0, math.tau)) * sign
+    turned = math.degrees(wrap_angle(th - th0)) * sign
     assert abs(turned - 90) <= 3.0
     assert math.hypot(x - x0, y - y0) < 0.02
-    odom_turned = math.degrees(math.remainder(link.odometry()["theta"] - odom0, math.tau))
+    odom_turned = math.degrees(wrap_angle(link.odometry()["theta"] - odom0))
     assert abs(odom_turned * sign - 90) <= 4.0
 
 
@@ -210,4 +211,4 @@ def test_queued_motions_run_in_order(rig: tuple[PlantSim, MotorLink, Watch]) -> 
     ex = x0 + 0.2 * math.cos(th0) - 0.1 * math.sin(th0)
     ey = y0 + 0.2 * math.sin(th0) + 0.1 * math.cos(th0)
     assert math.hypot(x - ex, y - ey) < 0.03
-    assert abs(math.degrees(math.remainder(th - th0, math.tau)) - 90) <= 3.0
+    assert abs(math.degrees(wrap_angle(th - th0)) - 90) <= 3.0

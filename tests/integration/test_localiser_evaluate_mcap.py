@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from common import codec
+from common.geometry import wrap_angle
 from common.gridmap import save_map_server
 from common.recording import KeyWriter
 from evaluation.localiser.logs import events_at_stamps
 from evaluation.localiser.scenarios import World, random_start
 from evaluation.localiser.synthmap import rooms_and_corridor
-from services.localiser.motion import wrap_angle
 from tests.support import PY, ROOT
 
 T0_NS = 1_700_000_000_000_000_000

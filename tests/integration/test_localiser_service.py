@@ -14,10 +14,10 @@ import pytest
 
 from common import codec
 from common.bus import Bus
+from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from evaluation.localiser.scenarios import World, random_start
 from evaluation.localiser.synthmap import rooms_and_corridor
-from services.localiser.motion import wrap_angle
 from tests.support import PY, bus_args, wait_until
 
 SITE = "lab"

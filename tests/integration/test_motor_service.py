@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from common.geometry import wrap_angle
 from tests.support import PY, bus_args, wait_until
 
 EXACT = ["--set", "slip_std=0", "--set", "speed_noise_std=0", "--set", "motor_mismatch_std=0"]
@@ -62,7 +63,7 @@ def test_forward_and_turn_over_the_bus(bus, robot):
     assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.0) <= 0.012
     assert abs(seen["odom"][-1]["x"] - 1.0) <= 0.012  # odometry frame starts at the start pose
     _run(bus, seen, 2, "left", 90)
-    turned = math.degrees(math.remainder(seen["truth"][-1]["theta"] - t1["theta"], math.tau))
+    turned = math.degrees(wrap_angle(seen["truth"][-1]["theta"] - t1["theta"]))
     assert abs(turned - 90) <= 3
     stamps = [o["stamp_ns"] for o in seen["odom"][-20:]]
     assert (stamps[-1] - stamps[0]) / 1e9 / 19 <= 0.1  # odometry at >= 10 Hz

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.geometry import wrap_angle
 from common.gridmap import save_map_server
 from evaluation.localiser.__main__ import main
 from evaluation.localiser.carmen import read_carmen_log
@@ -64,7 +65,7 @@ def write_corrected_log(path: Path, events: list[ScanEvent], coarse: bool = Fals
             mid = (
                 (prev[0] + cur[0]) / 2,
                 (prev[1] + cur[1]) / 2,
-                prev[2] + math.remainder(cur[2] - prev[2], 2 * math.pi) / 2,
+                prev[2] + wrap_angle(cur[2] - prev[2]) / 2,
             )
             tm = math.floor(ev.t_s) if coarse else (events[k - 1].t_s + ev.t_s) / 2
             for t, q in ((tm, mid), (ts, cur)):
@@ -106,7 +107,7 @@ def test_motion_comes_from_the_raw_odom_lines(corrected):
         got = carry(ta.truth, a.odom, b.odom)
         assert got[0] == pytest.approx(want[0], abs=1e-4)
         assert got[1] == pytest.approx(want[1], abs=1e-4)
-        assert math.remainder(got[2] - want[2], 2 * math.pi) == pytest.approx(0, abs=1e-4)
+        assert wrap_angle(got[2] - want[2]) == pytest.approx(0, abs=1e-4)
     # chained, the raw odometry drifts from the truth; the FLASER fields are the truth
     p = events[0].truth
     for a, b in zip(r.events, r.events[1:], strict=False):

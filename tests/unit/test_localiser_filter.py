@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from common.geometry import wrap_angle
 from common.gridmap import load_map_server
 from evaluation.localiser.scenarios import (
     GRID_WORLD,
@@ -38,9 +39,7 @@ def test_converges_from_a_wide_prior(synth):
         est = loc.on_scan(scan, (odom["x"], odom["y"], odom["theta"]))
     assert est["converged"] and est["mode"] == "tracking"
     assert math.hypot(est["x"] - world.truth[0], est["y"] - world.truth[1]) < 0.1
-    assert abs((est["theta"] - world.truth[2] + math.pi) % (2 * math.pi) - math.pi) < math.radians(
-        3
-    )
+    assert abs(wrap_angle(est["theta"] - world.truth[2])) < math.radians(3)
     assert 0.5 < est["confidence"] <= 1.0
     cov = np.array(est["cov"]).reshape(3, 3)
     assert np.all(np.linalg.eigvalsh(cov) >= -1e-12) and math.sqrt(cov[0, 0]) < 0.15

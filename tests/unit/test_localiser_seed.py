@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from common.geometry import wrap_angle
 from common.gridmap import FREE, OCCUPIED, GridMap
 from evaluation.localiser.raysim import SimRobot
 from evaluation.localiser.thesis_filter import SeedConfig, gaussian_eq41, run_seed_localisation
@@ -42,7 +43,7 @@ def test_seed_mode_localises_in_a_tiny_room(seed):
     r = run_seed_localisation(grid, robot, cfg, seed)
     assert r.accepted and r.weight > 0.8
     assert math.hypot(r.x - robot.pose[0], r.y - robot.pose[1]) < 0.2
-    assert abs((r.theta - robot.pose[2] + math.pi) % (2 * math.pi) - math.pi) < math.radians(8)
+    assert abs(wrap_angle(r.theta - robot.pose[2])) < math.radians(8)
     est = r.estimate(5)
     assert est["mode"] == "seed" and est["converged"] and est["stamp_ns"] == 5
     assert robot.time_s >= 6 * 1.0  # six measurements at least

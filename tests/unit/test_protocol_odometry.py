@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from common.geometry import wrap_angle
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 from services.motor_gateway.odometry import CountUnwrapper, DeadReckoning
 
@@ -43,7 +44,7 @@ def test_split_steps_agree_with_whole(steps: list[tuple[float, float]]) -> None:
         for _ in range(4):
             parts.update(dl / 4, dr / 4)
         assert (parts.x, parts.y) == pytest.approx((whole.x, whole.y), abs=1e-9)
-        assert math.remainder(parts.theta - whole.theta, math.tau) == pytest.approx(0, abs=1e-9)
+        assert wrap_angle(parts.theta - whole.theta) == pytest.approx(0, abs=1e-9)
 
 
 def test_counter_wraparound() -> None:
