@@ -10,11 +10,11 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 from common.bus import Bus, ZenohTransport, zenoh_config
 from common.paths import ROOT
+from common.waiting import Deadline, wait_until
 
 DATA = ROOT / "tests" / "data"  # real recordings (sources and licences in its README)
 PY = sys.executable
@@ -48,14 +48,10 @@ class Proc:
         return self.log_path.read_text(errors="replace")
 
     def wait_for(self, text: str, timeout_s: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if text in self.output():
-                return
-            if self.p.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"{self.args} never printed {text!r}; output:\n{self.output()}")
+        # a process that exited prints no more: stop looking then
+        wait_until(lambda: text in self.output() or self.p.poll() is not None, timeout_s)
+        if text not in self.output():
+            raise AssertionError(f"{self.args} never printed {text!r}; output:\n{self.output()}")
 
     def signal(self, sig: int) -> None:
         with contextlib.suppress(ProcessLookupError):
@@ -81,15 +77,6 @@ def bus_args(endpoint: str, robot: str = "r1") -> list[str]:
 def open_bus(endpoint: str, robot: str = "r1") -> Bus:
     ns = argparse.Namespace(config=None, connect=[endpoint], listen=None, cfg=[], robot=robot)
     return Bus(ZenohTransport(zenoh_config(ns)), robot)
-
-
-def wait_until(pred, timeout_s: float = 10.0, step_s: float = 0.02) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(step_s)
-    return bool(pred())
 
 
 class Heard:
@@ -135,9 +122,9 @@ def sync(tx: Bus, rx: Bus, timeout_s: float = 10.0) -> None:
     key = f"test/sync/{uuid.uuid4().hex}"
     seen = threading.Event()
     rx.subscribe_raw(key, lambda k, p: seen.set())
-    deadline = time.monotonic() + timeout_s
+    deadline = Deadline(timeout_s)
     while not seen.is_set():
-        if time.monotonic() > deadline:
+        if deadline.expired():
             raise AssertionError("subscriptions never reached the publisher")
         tx.transport.put(key, b"probe")
         seen.wait(0.05)

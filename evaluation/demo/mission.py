@@ -21,6 +21,7 @@ from typing import Any
 
 from common.bus import Bus, ZenohTransport, zenoh_config
 from common.paths import ROOT
+from common.waiting import Deadline
 from evaluation.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
 from services.launch.graph import load_profile
@@ -193,12 +194,12 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         )
         goal = {"stamp_ns": time.time_ns(), "x": goal_x, "y": goal_y, "id": "demo"}
         bus.publish(f"kinbot/{spec.robot}/goal", "Goal", goal)
-        t_goal, goal_s = time.monotonic(), time.time()
+        mission, goal_s = Deadline(spec.timeout_s), time.time()
         actors_started = spec.actors_at_x is None
         driven_s, last_tick = 0.0, time.monotonic()
         kills = sorted(spec.kills)
         killed: dict[str, float] = {}
-        while time.monotonic() - t_goal < spec.timeout_s:
+        while not mission.expired():
             time.sleep(0.05)
             now = time.monotonic()
             tr = watch.truth

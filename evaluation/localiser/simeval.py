@@ -46,6 +46,7 @@ from common.bus import Bus
 from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
 from common.paths import ROOT
+from common.waiting import Deadline, wait_until
 from evaluation.demo.mission import _bus, free_port
 from evaluation.localiser.simeval_geom import (
     best_heading,
@@ -410,25 +411,26 @@ class Evaluator:
             print(f"simeval | {text}", file=self.spec.log, flush=True)
 
     def truth_world(self, timeout_s: float = 10.0) -> tuple[float, float, float]:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        def fresh() -> tuple[float, float, float] | None:
             with self.lock:
                 last = self.truth.newest()
-            if last is not None and time.time_ns() - last[0] < 500_000_000:
-                return last[1]
-            time.sleep(0.05)
-        raise RuntimeError("no truth from the simulator")
+            return last[1] if last is not None and time.time_ns() - last[0] < 500_000_000 else None
+
+        pose = wait_until(fresh, timeout_s, interval_s=0.05)
+        if pose is None:
+            raise RuntimeError("no truth from the simulator")
+        return pose
 
     def wait_poses(self, n: int = 3, timeout_s: float = 60.0) -> None:
         with self.lock:
             target = self.poses + n
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+
+        def arrived() -> bool:
             with self.lock:
-                if self.poses >= target:
-                    return
-            time.sleep(0.05)
-        raise RuntimeError(f"no pose from the localiser within {timeout_s:.0f} s")
+                return self.poses >= target
+
+        if not wait_until(arrived, timeout_s, interval_s=0.05):
+            raise RuntimeError(f"no pose from the localiser within {timeout_s:.0f} s")
 
     def teleport(self, pose: tuple[float, float, float]) -> None:
         self.control.put(
@@ -440,13 +442,13 @@ class Evaluator:
                 "theta": pose[2],
             }
         )
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:
+
+        def there() -> bool:
             x, y, _ = self.truth_world()
-            if math.hypot(x - pose[0], y - pose[1]) < 0.02:
-                return
-            time.sleep(0.05)
-        raise RuntimeError(f"teleport to {pose} not seen in the truth")
+            return math.hypot(x - pose[0], y - pose[1]) < 0.02
+
+        if not wait_until(there, 5.0, interval_s=0.05):
+            raise RuntimeError(f"teleport to {pose} not seen in the truth")
 
     def done(self) -> bool:
         with self.lock:
@@ -458,10 +460,8 @@ class Evaluator:
         cid = self.cmd_id
         self.cmd.put({"stamp_ns": time.time_ns(), "id": cid, "kind": kind, "magnitude": magnitude})
         # generous: 0.05 m/s and 15°/s would be far slower than the robot
-        deadline = (
-            time.monotonic() + 10.0 + (magnitude / 5 if kind == "forward" else magnitude / 15)
-        )
-        while time.monotonic() < deadline:
+        deadline = Deadline(10.0 + (magnitude / 5 if kind == "forward" else magnitude / 15))
+        while not deadline.expired():
             with self.lock:
                 st = self.motor
             if (
@@ -481,9 +481,9 @@ class Evaluator:
         raise RuntimeError(f"motion {kind} {magnitude} (id {cid}) did not finish")
 
     def _wait_still(self, timeout_s: float = 3.0) -> None:
-        deadline = time.monotonic() + timeout_s
+        deadline = Deadline(timeout_s)
         prev = self.truth_world()
-        while time.monotonic() < deadline:
+        while not deadline.expired():
             time.sleep(0.1)
             now = self.truth_world()
             if (
@@ -535,9 +535,7 @@ class Evaluator:
                     return
                 if self.forward(step) in ("early", "fault"):
                     break
-            deadline = time.monotonic() + 1.0  # the last poses of the last move
-            while not self.done() and time.monotonic() < deadline:
-                time.sleep(0.05)
+            wait_until(self.done, 1.0, interval_s=0.05)  # the last poses of the last move
         finally:
             with self.lock:
                 self.trial = None

@@ -30,6 +30,7 @@ from common.errors import ConfigError, ValidationError
 from common.gridmap import GridMap
 from common.mapclient import MapUnavailable, wait_for_map
 from common.service import Context
+from common.waiting import Deadline
 from services.localiser.mcl import Localiser, LocaliserConfig
 from services.localiser.odombuf import OdomBuffer, Pose, carry
 from services.localiser.savedpose import PoseFile, SavedPose
@@ -598,9 +599,9 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     ctx.wait()
     with node.wake:
         node.wake.notify_all()
-    deadline = time.monotonic() + 1.2
+    deadline = Deadline(1.2)
     for t in threads:
-        t.join(max(0.0, deadline - time.monotonic()))
+        t.join(deadline.remaining())
 
 
 def main(argv: list[str] | None = None) -> int:

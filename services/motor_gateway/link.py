@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import serial
 
+from common.waiting import Deadline
 from services.motor_gateway import protocol as P
 from services.motor_gateway.odometry import CountUnwrapper, DeadReckoning
 
@@ -340,8 +341,8 @@ class MotorLink:
         raw = P.encode(frame)
         self._write(raw)
         wire = (len(raw) + reply_len) * self.cfg.byte_s
-        deadline = time.monotonic() + wire + self.cfg.reply_timeout_s
-        while time.monotonic() < deadline:
+        deadline = Deadline(wire + self.cfg.reply_timeout_s)
+        while not deadline.expired():
             for f in self._read_frames():
                 if isinstance(f, P.Status):
                     if frame.type == P.T.STATUS_REQ and f.req == frame.seq:

@@ -37,6 +37,7 @@ from common.errors import BusError, MessageError
 from common.gridmap import GridMap
 from common.mapclient import MapUnavailable, fetch_map
 from common.service import Context
+from common.waiting import Deadline
 
 from .errors import PlanError
 from .pathcheck import first_blocked
@@ -334,20 +335,17 @@ class PlannerNode:
         than `version`: a client that has seen a new version announced must not get a path
         planned on the map before it (the loader fetches the map when it sees the same
         announcement)."""
-        now = time.monotonic()
-        deadline = now + self.cfg.map_wait_s
+        deadline = Deadline(self.cfg.map_wait_s)
         # a version nobody announced (a client's bad number) gets only a moment for the
         # announcement to arrive, so it cannot hold the worker for map_wait_s
-        unannounced = now + min(self.cfg.map_wait_s, ANNOUNCE_WAIT_S)
+        unannounced = Deadline(min(self.cfg.map_wait_s, ANNOUNCE_WAIT_S))
         with self.wake:
             while (self.grid.version if self.grid is not None else -1) < version:
-                now = time.monotonic()
-                if self.version_seen < version and now >= unannounced:
+                if self.version_seen < version and unannounced.expired():
                     break
-                left = deadline - now
-                if left <= 0 or self.ctx.stop.is_set():
+                if deadline.expired() or self.ctx.stop.is_set():
                     break
-                self.wake.wait(min(left, 0.05))
+                self.wake.wait(min(deadline.remaining(), 0.05))
             return self.grid
 
     def _answer(self, req: dict[str, Any], fut: Future[dict[str, Any]]) -> None:
@@ -538,9 +536,9 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
     ctx.wait()
     with node.wake:
         node.wake.notify_all()
-    deadline = time.monotonic() + 1.2  # the runner closes the bus after us: a map query in
+    deadline = Deadline(1.2)  # the runner closes the bus after us: a map query in
     for t in threads:  # flight then fails and the loader ends on its own
-        t.join(max(0.0, deadline - time.monotonic()))
+        t.join(deadline.remaining())
 
 
 def main(argv: list[str] | None = None) -> int:

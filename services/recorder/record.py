@@ -17,6 +17,7 @@ from typing import IO
 from common.errors import ConfigError, ValidationError
 from common.recording import KeyWriter, Refused, create_part
 from common.service import Context
+from common.waiting import Deadline
 
 SHUTDOWN_TIMEOUT_S = 4.5  # after SIGTERM the process exits hard; below the launcher's 5 s
 FINISH_RESERVE_S = 1.5  # of it kept for the summary, the last chunk and closing the session
@@ -234,8 +235,8 @@ def drain(
 ) -> list[int]:
     """Write queued messages until the queue is empty or `budget_s` is spent, then empty the
     queue without writing; returns [messages, bytes] dropped."""
-    deadline = time.monotonic() + budget_s
-    while time.monotonic() < deadline:
+    deadline = Deadline(budget_s)
+    while not deadline.expired():
         item = take(None)
         if item is None:
             return [0, 0]

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from common.paths import ROOT
+from common.waiting import wait_until
 from evaluation.demo.mission import MissionSpec, run_mission
 from tests.bench.report import record, section
 from tests.support import PY, Proc, free_port, open_bus
@@ -129,9 +130,7 @@ def obstacle_response(trials: int) -> None:
         try:
             for p in procs[1:]:
                 p.wait_for("started")
-            deadline = time.monotonic() + 30
-            while not state.get("link_ok") and time.monotonic() < deadline:
-                time.sleep(0.1)
+            wait_until(lambda: state.get("link_ok"), 30, interval_s=0.1)
             to_pause, to_rest, left = [], [], []
             for trial in range(trials):
                 bus.publish(

@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from common.waiting import wait_until
 from services.motor_gateway.link import LinkConfig, MotorLink
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
@@ -27,11 +28,8 @@ TRIALS = 25
 
 
 def wait(pred: Callable[[], bool], timeout_s: float = 20.0) -> None:
-    end = time.monotonic() + timeout_s
-    while not pred():
-        if time.monotonic() > end:
-            raise RuntimeError("timed out")
-        time.sleep(0.002)
+    if not wait_until(pred, timeout_s, interval_s=0.002):
+        raise RuntimeError("timed out")
 
 
 def main() -> None:

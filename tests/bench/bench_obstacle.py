@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from common.waiting import Deadline
 from evaluation.synthetic.depth_scene import box_frame
 from services.obstacle_watch import corridor as cor
 from services.obstacle_watch.points import CameraGeometry
@@ -184,8 +185,8 @@ def service_response(n: int = 12) -> None:
                 )
 
             lat: list[float] = []
-            deadline = time.monotonic() + 60
-            while len(lat) < n + 2 and time.monotonic() < deadline:
+            deadline = Deadline(60)
+            while len(lat) < n + 2 and not deadline.expired():
                 for _ in range(12):  # 0.4 s of clear frames at 30 Hz: the watch clears
                     context()
                     bus.publish(

@@ -25,6 +25,7 @@ import zenoh
 
 from common.bus import DEPLOY_ZENOH, Bus, ZenohTransport, zenoh_config
 from common.errors import BusError
+from common.waiting import Deadline
 from tests.support import PY, Proc, free_port, wait_until
 
 CLIENTS = DEPLOY_ZENOH / "clients"
@@ -129,9 +130,9 @@ def _marker(tx: Bus, rx: Bus) -> Callable[[], None]:
     rx.subscribe_raw(key, lambda _k, payload: seen[payload].set())
 
     def until(payload: bytes) -> None:
-        deadline = time.monotonic() + 15.0
+        deadline = Deadline(15.0)
         while not seen[payload].is_set():
-            assert time.monotonic() < deadline, f"marker {payload!r} never crossed"
+            assert not deadline.expired(), f"marker {payload!r} never crossed"
             tx.transport.put(key, payload)
             seen[payload].wait(0.05)
 
@@ -149,7 +150,7 @@ def arrives(
     end = _marker(tx, rx)
     tx.publish(key, schema, msg)
     end()
-    return wait_until(lambda: msg[field] in got, timeout_s=10.0 if expect else SETTLE_S)
+    return bool(wait_until(lambda: msg[field] in got, timeout_s=10.0 if expect else SETTLE_S))
 
 
 def _cmd(n: int) -> dict[str, Any]:

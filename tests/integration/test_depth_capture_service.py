@@ -143,9 +143,9 @@ def test_sim_driver_health_follows_the_frames(router, bus, procs):
         )
         return bus.alive(health, 0.2) == [health]
 
-    assert wait_until(frame, 60, step_s=0.05), p.output()  # frames flowing: ready
+    assert wait_until(frame, 60, interval_s=0.05), p.output()  # frames flowing: ready
     assert wait_until(lambda: bus.alive(health, 0.2) == [], 60), p.output()  # frames stop
     st = stats()
     assert not st["ready"] and "no depth frame from kinbot/sim/r1/depth" in st["waiting_for"], st
     time.sleep(0.2)
-    assert wait_until(frame, 60, step_s=0.05), p.output()  # frames again: ready again
+    assert wait_until(frame, 60, interval_s=0.05), p.output()  # frames again: ready again

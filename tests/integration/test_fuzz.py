@@ -138,7 +138,7 @@ def fuzzed(site_map: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator
             f.after = {n: stats(bus, n) or {} for n in f.before}
             return all(rejected(f, n) >= want for n, want in f.expected.items())
 
-        wait_until(counted, timeout_s=60, step_s=0.5)
+        wait_until(counted, timeout_s=60, interval_s=0.5)
         report(f)
         yield f
     finally:

@@ -12,13 +12,13 @@ import random
 import select
 import tempfile
 import threading
-import time
 import tty
 from pathlib import Path
 
 import pytest
 
 from common.geometry import wrap_angle
+from common.waiting import wait_until
 from services.motor_gateway.link import LinkConfig, MotorLink
 from services.motor_gateway.protocol import State
 from services.sim.plant import PlantConfig
@@ -85,13 +85,12 @@ class FaultShim:
 
 
 def wait_rest(sim: PlantSim) -> None:
-    end = time.monotonic() + SAFETY_S
-    while time.monotonic() < end:
+    def at_rest() -> bool:
         s = sim.snapshot()
-        if not s.moving and s.fw_state != State.MOVING:
-            return
-        time.sleep(0.01)
-    raise AssertionError("robot did not come to rest")
+        return not s.moving and s.fw_state != State.MOVING
+
+    if not wait_until(at_rest, SAFETY_S, interval_s=0.01):
+        raise AssertionError("robot did not come to rest")
 
 
 def run_commands(rate: float, n: int, seed: int) -> tuple[dict, dict, MotorLink]:

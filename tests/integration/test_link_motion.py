@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterator
 import pytest
 
 from common.geometry import wrap_angle
+from common.waiting import Deadline, wait_until
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
@@ -38,16 +39,15 @@ class Watch:
             self.cv.notify_all()
 
     def wait(self, pred: Callable[[dict], bool]) -> dict:
-        end = time.monotonic() + SAFETY_S
+        end = Deadline(SAFETY_S)
         with self.cv:
             while True:
                 for m in reversed(self.states):
                     if pred(m):
                         return m
-                left = end - time.monotonic()
-                if left <= 0:
+                if end.expired():
                     raise AssertionError(f"no such state; last: {self.states[-3:]}")
-                self.cv.wait(left)
+                self.cv.wait(end.remaining())
 
     def clear(self) -> None:
         with self.cv:
@@ -71,9 +71,7 @@ def rig() -> Iterator[tuple[PlantSim, MotorLink, Watch]]:
 
 def finish(sim: PlantSim, w: Watch, command_id: int) -> dict:
     m = w.wait(lambda m: m["command_id"] == command_id and m["state"] in ("done", "fault"))
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     return m
 
 
@@ -116,9 +114,7 @@ def test_pause_stops_wheels_and_resume_finishes(rig: tuple[PlantSim, MotorLink, 
     t_pause = sim.sim_time()
     link.pause()
     w.wait(lambda m: m["command_id"] == 4 and m["state"] == "paused")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     drive_off = [e for e in sim.events_since(t_pause, "drive") if e.value == 0]
     assert drive_off, "pause did not cut the motor drive"
     held = sim.truth()
@@ -142,9 +138,7 @@ def test_stop_mid_motion(rig: tuple[PlantSim, MotorLink, Watch]) -> None:
     w.wait(lambda m: m["command_id"] == 5 and m["travelled"] >= 10)
     link.halt()
     w.wait(lambda m: m["state"] == "stopped")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     d = math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) * 100
     assert 10 <= d < 60
     link.resume()  # nothing to resume after a stop
@@ -168,9 +162,7 @@ def test_pause_right_after_command_then_resume(rig: tuple[PlantSim, MotorLink, W
     link.forward(30, command_id=6)
     link.pause()
     w.wait(lambda m: m["command_id"] == 6 and m["state"] == "paused")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     held = sim.truth()
     time.sleep(0.3)
     assert math.dist(held[:2], sim.truth()[:2]) < 0.001
@@ -189,9 +181,7 @@ def test_stop_right_after_command(rig: tuple[PlantSim, MotorLink, Watch]) -> Non
     link.forward(50, command_id=7)
     link.halt()
     w.wait(lambda m: m["state"] == "stopped")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     time.sleep(0.2)
     assert math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) < 0.05
     assert not sim.snapshot().moving

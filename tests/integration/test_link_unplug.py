@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 
+from common.waiting import Deadline
 from services.motor_gateway.link import LinkConfig, MotorLink
 from services.motor_gateway.protocol import Reason, State
 from services.sim.plant import PlantConfig
@@ -27,10 +28,10 @@ def test_unplug_mid_motion_then_replug() -> None:
         sim.unplug()
         lost = w.wait(lambda m: not m["link_ok"])
         assert lost["state"] == "fault" and lost["reason"].startswith("link lost")
-        end = time.monotonic() + SAFETY_S
+        end = Deadline(SAFETY_S)
         while (
             sim.snapshot().moving or sim.snapshot().fw_state == State.MOVING
-        ) and time.monotonic() < end:
+        ) and not end.expired():
             time.sleep(0.01)
         snap = sim.snapshot()
         assert snap.fw_state == State.FAULT and snap.fw_reason == Reason.WATCHDOG
@@ -52,7 +53,7 @@ def test_unplug_mid_motion_then_replug() -> None:
         link.forward(20, command_id=2)
         done = w.wait(lambda m: m["command_id"] == 2 and m["state"] in ("done", "fault"))
         assert done["state"] == "done"
-        while sim.snapshot().moving and time.monotonic() < end:
+        while sim.snapshot().moving and not end.expired():
             time.sleep(0.01)
         assert abs(math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) * 100 - 20) <= 1.2
         assert link.stats.reconnects == 2

@@ -230,7 +230,7 @@ def send_goal(w: World, bus: Any) -> None:
         bus.publish("kinbot/r1/goal", "Goal", goal)
         return False
 
-    assert wait_until(moving, 10, step_s=0.5)
+    assert wait_until(moving, 10, interval_s=0.5)
 
 
 @pytest.mark.slow

@@ -119,7 +119,7 @@ class World:
             self.bus.publish("kinbot/r1/goal", "Goal", {"stamp_ns": time.time_ns(), **goal})
             return False
 
-        return wait_until(sent, 30, step_s=0.5)
+        return bool(wait_until(sent, 30, interval_s=0.5))
 
     def close(self) -> None:
         self.stop.set()

@@ -125,7 +125,7 @@ def test_navigator_service_drives_a_planned_path_to_the_goal(router, procs):
         bus.publish("kinbot/r1/goal", "Goal", goal)
         return False
 
-    assert wait_until(planned, 10, step_s=0.5)
+    assert wait_until(planned, 10, interval_s=0.5)
     assert wait_until(lambda: states and states[-1]["state"] in ("arrived", "failed"), 20)
     with lock:
         final = states[-1]

@@ -114,18 +114,19 @@ def test_obstacle_watch_service_pauses_patches_and_stops_cleanly(router, procs):
                 c["kind"] == "pause" for c in commands
             )
 
-    assert wait_until(blocked_and_paused, 20, step_s=0.05)
+    assert wait_until(blocked_and_paused, 20, interval_s=0.05)
     with lock:
         ev = next(e for e in events if e["blocked"])
     assert abs(ev["distance_m"] - 0.7) < 0.02 and ev["segment"] == 0 and ev["points"] > 1000
 
     # the robot stops; the box stays: static after 1 s, patched into the map frame
     motor("paused")
-    deadline = time.monotonic() + 10
-    while latest_state() != "static" and time.monotonic() < deadline:
+
+    def static() -> bool:
         frame([BOX_AHEAD])
-        time.sleep(0.05)
-    assert latest_state() == "static"
+        return latest_state() == "static"
+
+    assert wait_until(static, 10, interval_s=0.05)
     assert wait_until(lambda: bool(patches), 5)
     poly = np.array(patches[0]["polygon"])
     # the box's front face in the map: x = 2.0 + 0.7, y = 1.0 +- 0.2 (plus the 5 cm margin)

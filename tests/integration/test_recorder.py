@@ -10,6 +10,7 @@ from mcap.reader import make_reader
 
 from common import codec
 from common.recording import iter_recording, summarise
+from common.waiting import Deadline
 from tests.support import PY, bus_args, open_bus, sync, wait_until
 
 
@@ -147,9 +148,9 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
 def test_sigkill_then_recover_keeps_all_but_the_last_second(router, bus, procs, tmp_path):
     out = tmp_path / "killed.mcap"
     rec = _start_recorder(procs, router, out, bus)
-    t_end = time.monotonic() + 3.0
+    for_3_s = Deadline(3.0)
     i = 0
-    while time.monotonic() < t_end:
+    while not for_3_s.expired():
         bus.publish("kinbot/r1/goal", "Goal", {"stamp_ns": time.time_ns(), "x": float(i), "y": 0.0})
         i += 1
         time.sleep(0.01)

@@ -3,8 +3,8 @@
 import io
 import sys
 import threading
-import time
 
+from common.waiting import wait_until
 from services.launch.supervisor import Child, Supervisor
 
 
@@ -19,9 +19,7 @@ def test_prefixes_restarts_crashes_and_stops_everything():
     stop = threading.Event()
     t = threading.Thread(target=sup.run, args=(stop,))
     t.start()
-    deadline = time.monotonic() + 20
-    while crash.restarts < 2 and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until(lambda: crash.restarts >= 2, 20, interval_s=0.1)
     stop.set()
     t.join(15)
     text = out.getvalue()
@@ -53,9 +51,7 @@ def test_a_child_starts_once_its_needs_are_ready_and_a_late_one_is_reported_by_n
     t = threading.Thread(target=sup.run, args=(stop,))
     t.start()
     try:
-        deadline = time.monotonic() + 30
-        while "map_store not ready after" not in out.getvalue() and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: "map_store not ready after" in out.getvalue(), 30, interval_s=0.05)
         text = out.getvalue()
         assert "waiting for map from kinbot/site/lab/map (needed by planner)" in text, text
         assert planner.proc is None and not sup.all_ready.is_set()  # not started before its need
