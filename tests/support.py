@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import signal
 import socket
@@ -14,6 +13,7 @@ from pathlib import Path
 
 from common.bus import Bus, ZenohTransport, zenoh_config
 from common.paths import ROOT
+from common.procgroup import signal_group, stop_group
 from common.waiting import Deadline, wait_until
 
 DATA = ROOT / "tests" / "data"  # real recordings (sources and licences in its README)
@@ -54,17 +54,10 @@ class Proc:
             raise AssertionError(f"{self.args} never printed {text!r}; output:\n{self.output()}")
 
     def signal(self, sig: int) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(self.p.pid, sig)
+        signal_group(self.p, sig)
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
-        if self.p.poll() is None:
-            self.signal(signal.SIGTERM)
-            try:
-                self.p.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.signal(signal.SIGKILL)
-                self.p.wait()
+        stop_group(self.p, timeout_s)
         self.signal(signal.SIGKILL)  # anything the child left behind in its group
         self._log.close()
         return self.p.returncode

@@ -24,14 +24,10 @@ Truth is in the world frame; poses are compared in the map frame (`Rigid2D`).
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
-import os
 import shutil
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -46,6 +42,7 @@ from common.bus import Bus
 from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
 from common.paths import ROOT
+from common.procgroup import stop_group
 from common.waiting import Deadline, wait_until
 from evaluation.demo.mission import _bus, free_port
 from evaluation.localiser.simeval_geom import (
@@ -308,16 +305,8 @@ class SimStack:
 
     def stop_localiser(self) -> None:
         c, self.loc = self.loc, None
-        if c is None or c.proc is None or c.proc.poll() is not None:
-            return
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(c.proc.pid, signal.SIGTERM)
-        try:
-            c.proc.wait(5)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(c.proc.pid, signal.SIGKILL)
-            c.proc.wait()
+        if c is not None and c.proc is not None:
+            stop_group(c.proc, c.stop_s)
 
     def close(self) -> None:
         self.stop_localiser()

@@ -14,7 +14,6 @@ logged.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import subprocess
@@ -24,6 +23,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO
+
+from common.procgroup import reap_group, signal_group
+from common.waiting import Deadline
 
 COLOURS = ["36", "33", "35", "32", "34", "31", "96", "93", "95", "92"]
 
@@ -193,22 +195,14 @@ class Supervisor:
 
     def stop_all(self) -> None:
         for wave in self.stop_waves():
-            live = [c for c in wave if c.proc is not None and c.proc.poll() is None]
+            live = [(c, c.proc) for c in wave if c.proc is not None and c.proc.poll() is None]
             t0 = time.monotonic()
-            for c in live:
-                _killpg(c.proc, signal.SIGTERM)  # type: ignore[arg-type]
-            for c in live:
-                assert c.proc is not None
-                try:
-                    c.proc.wait(max(0.0, t0 + c.stop_s - time.monotonic()))
+            for _, p in live:  # the whole wave at once
+                signal_group(p, signal.SIGTERM)
+            budgets = [Deadline(c.stop_s) for c, _ in live]  # each child's stop_s from now
+            for (c, p), budget in zip(live, budgets, strict=True):
+                if reap_group(p, budget.remaining()):
                     took = time.monotonic() - t0
-                    self.say(c.name, f"stopped ({c.proc.returncode}) in {took:.2f} s", "1")
-                except subprocess.TimeoutExpired:
+                    self.say(c.name, f"stopped ({p.returncode}) in {took:.2f} s", "1")
+                else:
                     self.say(c.name, f"did not stop within {c.stop_s:.1f} s: killed", "1")
-                    _killpg(c.proc, signal.SIGKILL)
-                    c.proc.wait()
-
-
-def _killpg(p: subprocess.Popen[bytes], sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError):
-        os.killpg(p.pid, sig)
