@@ -498,15 +498,28 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--robot", default="r1", help="robot name in kinbot/<robot>/... keys")
 
 
-def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
-    path = args.config or DEFAULT_CONFIG
+Endpoints = list[str] | tuple[str, ...]
+
+
+def zenoh_config(
+    config: str | Path | None = None,
+    connect: str | Endpoints = (),
+    listen: Endpoints = (),
+    overrides: Endpoints = (),
+    mode: str | None = None,
+) -> zenoh.Config:
+    """A zenoh config: the JSON5 file `config` (default `DEFAULT_CONFIG`), the endpoints to
+    connect to and listen on, `overrides` as "KEY:VALUE" (the `--cfg` flag), then `mode`
+    ("client", "peer", "router") if given."""
+    path = config or DEFAULT_CONFIG
+    connect = [connect] if isinstance(connect, str) else list(connect)
     try:
         conf = zenoh.Config.from_file(str(path))
-        if args.connect:
-            conf.insert_json5("connect/endpoints", json.dumps(args.connect))
-        if args.listen:
-            conf.insert_json5("listen/endpoints", json.dumps(args.listen))
-        for item in args.cfg:
+        if connect:
+            conf.insert_json5("connect/endpoints", json.dumps(connect))
+        if listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        for item in overrides:
             k, sep, v = item.partition(":")
             if not sep:
                 raise BusError(f"--cfg expects KEY:VALUE, got {item!r}")
@@ -514,10 +527,26 @@ def zenoh_config(args: argparse.Namespace) -> zenoh.Config:
                 conf.insert_json5(k, v)
             except zenoh.ZError:
                 conf.insert_json5(k, json.dumps(v))  # a bare string value
+        if mode is not None:
+            conf.insert_json5("mode", json.dumps(mode))
     except zenoh.ZError as e:
         raise BusError(f"bad zenoh config ({path}): {e}") from None
     return conf
 
 
+def open_bus(
+    connect: str | Endpoints = (),
+    robot: str = "r1",
+    config: str | Path | None = None,
+    listen: Endpoints = (),
+    overrides: Endpoints = (),
+    mode: str | None = None,
+) -> Bus:
+    """A bus session on zenoh for `robot`'s keys; the rest as in `zenoh_config`
+    (`open_bus("tcp/127.0.0.1:7447")` joins a router)."""
+    return Bus(ZenohTransport(zenoh_config(config, connect, listen, overrides, mode)), robot)
+
+
 def bus_from_args(args: argparse.Namespace) -> Bus:
-    return Bus(ZenohTransport(zenoh_config(args)), args.robot)
+    """The bus the flags of `add_bus_args` ask for."""
+    return open_bus(args.connect or (), args.robot, args.config, args.listen or (), args.cfg)

@@ -26,8 +26,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE")
     args = p.parse_args(argv)
     try:
-        conf = zenoh_config(args)
-        conf.insert_json5("mode", json.dumps("router"))
+        conf = zenoh_config(
+            args.config, args.connect or (), args.listen or (), args.cfg, mode="router"
+        )
         session = zenoh.open(conf)
     except (BusError, zenoh.ZError) as e:
         print(f"router: {e}", file=sys.stderr)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import signal
 import socket
@@ -11,7 +10,7 @@ import sys
 import threading
 from pathlib import Path
 
-from common.bus import Bus, ZenohTransport, zenoh_config
+from common.bus import Bus, open_bus
 from common.paths import ROOT
 from common.procgroup import signal_group, stop_group
 from common.waiting import Deadline, wait_until
@@ -65,11 +64,6 @@ class Proc:
 
 def bus_args(endpoint: str, robot: str = "r1") -> list[str]:
     return ["--connect", endpoint, "--robot", robot]
-
-
-def open_bus(endpoint: str, robot: str = "r1") -> Bus:
-    ns = argparse.Namespace(config=None, connect=[endpoint], listen=None, cfg=[], robot=robot)
-    return Bus(ZenohTransport(zenoh_config(ns)), robot)
 
 
 class Heard:

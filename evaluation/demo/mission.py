@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from common.bus import Bus, ZenohTransport, zenoh_config
+from common.bus import Bus, open_bus
 from common.paths import ROOT
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
@@ -113,13 +113,6 @@ def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any)
     )
 
 
-def _bus(router: str, robot: str) -> Bus:
-    import argparse
-
-    ns = argparse.Namespace(config=None, connect=[router], listen=None, cfg=[], robot=robot)
-    return Bus(ZenohTransport(zenoh_config(ns)), robot)
-
-
 class Watch:
     """What the orchestrator needs to see live: truth, nav state, motor state."""
 
@@ -184,7 +177,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         except NotReady as e:
             raise MissionError(str(e)) from None
         say(f"every node ready after {ready_s:.1f} s")
-        bus = _bus(router, spec.robot)
+        bus = open_bus(router, spec.robot)
         answered = probe_answers(stack, bus)
         watch = Watch(bus, spec.robot, spec.quiet)
         while watch.truth is None:

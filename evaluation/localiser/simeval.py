@@ -38,13 +38,13 @@ from typing import IO, Any
 
 import numpy as np
 
-from common.bus import Bus
+from common.bus import Bus, open_bus
 from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
 from common.paths import ROOT
 from common.procgroup import stop_group
 from common.waiting import Deadline, wait_until
-from evaluation.demo.mission import _bus, free_port
+from evaluation.demo.mission import free_port
 from evaluation.localiser.simeval_geom import (
     best_heading,
     drive_layer,
@@ -671,7 +671,7 @@ def run_simeval(spec: SimEvalSpec) -> SimEvalResult:
     stack = SimStack(spec, map_dir, first, workdir)
     try:
         stack.wait_ready(300)
-        bus = _bus(stack.router, spec.robot)
+        bus = open_bus(stack.router, spec.robot)
     except BaseException:
         stack.close()
         raise

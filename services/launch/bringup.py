@@ -13,7 +13,6 @@ stats reply (`waiting_for`). The launcher's own bus session opens once the route
 
 from __future__ import annotations
 
-import argparse
 import random
 import socket
 import sys
@@ -21,7 +20,7 @@ import threading
 import time
 from typing import IO, Any
 
-from common.bus import Bus, ZenohTransport, zenoh_config
+from common.bus import Bus, open_bus
 from common.errors import BusError
 from services.launch.graph import Graph
 from services.launch.supervisor import Child, Supervisor
@@ -60,15 +59,8 @@ class Readiness:
 
     def bus(self) -> Bus | None:
         if self._bus is None and listening(self.router):
-            ns = argparse.Namespace(
-                config=self.client_config,
-                connect=[self.router],
-                listen=None,
-                cfg=[],
-                robot=self.robot,
-            )
             try:
-                self._bus = Bus(ZenohTransport(zenoh_config(ns)), self.robot)
+                self._bus = open_bus(self.router, self.robot, self.client_config)
             except BusError:
                 return None
         return self._bus

@@ -9,7 +9,6 @@ SETTLE_S more to show up (zenoh orders samples per key, not across keys).
 
 from __future__ import annotations
 
-import argparse
 import json
 import threading
 import time
@@ -23,7 +22,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from common.bus import DEPLOY_ZENOH, Bus, ZenohTransport, zenoh_config
+from common.bus import DEPLOY_ZENOH, Bus, open_bus
 from common.errors import BusError
 from common.waiting import Deadline
 from tests.support import PY, Proc, free_port, wait_until
@@ -58,10 +57,7 @@ def _dictionary(path: Path) -> dict[str, str]:
 def login(user: str | None, endpoint: str, *cfg: str) -> Bus:
     """A bus opened like a service's: `--config deploy/zenoh/clients/<user>.json5 --connect ...`."""
     config = CLIENTS / f"{user}.json5" if user else None
-    ns = argparse.Namespace(
-        config=config, connect=[endpoint], listen=None, cfg=list(cfg), robot="r1"
-    )
-    return Bus(ZenohTransport(zenoh_config(ns)), "r1")
+    return open_bus(endpoint, "r1", config, overrides=cfg)
 
 
 @pytest.fixture(scope="module")
@@ -235,14 +231,12 @@ def test_refuses_unknown_users_and_wrong_passwords(
 def test_robot_router_refuses_offboard_router_with_wrong_password(split: Split) -> None:
     # the offboard router's own login (offboard.json5), opened as a client so a refusal is an error
     def offboard_login(*cfg: str) -> Bus:
-        ns = argparse.Namespace(
+        return open_bus(
+            split.robot_lan,
             config=DEPLOY_ZENOH / "offboard.json5",
-            connect=[split.robot_lan],
-            listen=None,
-            robot="r1",
-            cfg=['mode:"client"', "listen/endpoints:[]", *cfg],
+            overrides=["listen/endpoints:[]", *cfg],
+            mode="client",
         )
-        return Bus(ZenohTransport(zenoh_config(ns)))
 
     offboard_login().close()
     with pytest.raises(BusError):
