@@ -28,7 +28,7 @@ from typing import Any
 from common import service
 from common.errors import ConfigError, ValidationError
 from common.gridmap import GridMap
-from common.mapclient import MapUnavailable, wait_for_map
+from common.mapclient import MapFollower
 from common.service import Context
 from common.waiting import Deadline
 from services.localiser.mcl import Localiser, LocaliserConfig
@@ -107,9 +107,17 @@ class LocaliserNode:
         self.epoch = 0
         self.joint: tuple[Pose, Pose] | None = None
         self.last_data_s = -math.inf  # monotonic time of the last odometry or scan
-        self.map_version = -1
-        self.version_seen = -1  # newest version announced on map/version
-        self.reload = threading.Event()
+        self.map_version = -1  # of the filter in use
+        self.maps = MapFollower(
+            self.bus,
+            cfg.site,
+            cfg.filter.robot_radius_m,
+            ctx.stop,
+            ctx.log,
+            cfg.map_timeout_s,
+            min(0.5, cfg.map_retry_s),
+            cfg.map_retry_s,
+        )
         self.counts: dict[str, int] = dict.fromkeys(
             (
                 "scans_in",
@@ -194,13 +202,6 @@ class LocaliserNode:
         with self.wake:
             self.hint, self.go_global = None, msg
             self.wake.notify_all()
-
-    def on_version(self, msg: dict[str, Any], _key: str) -> None:
-        with self.lock:
-            self.version_seen = max(self.version_seen, int(msg["version"]))
-            newer = self.version_seen > self.map_version >= 0
-        if newer:
-            self.reload.set()
 
     def answer_pose(self, _req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any] | None:
         with self.pub_lock:
@@ -502,64 +503,28 @@ class LocaliserNode:
     def build(self, grid: GridMap) -> Localiser:
         return Localiser(grid, self.cfg.filter, self.cfg.seed)
 
-    def wait_for_map(self) -> GridMap | None:
-        """Query until the map store answers, with back-off (None once stopped)."""
-        key = f"kinbot/site/{self.cfg.site}/map"
-        last_log = -math.inf
-
-        def waiting(tries: int, e: MapUnavailable) -> None:
-            nonlocal last_log
-            if time.monotonic() - last_log >= 5.0:
-                self.log.info("waiting for the map on %s (%s; try %d)", key, e, tries)
-                last_log = time.monotonic()
-
-        return wait_for_map(
-            self.bus,
-            self.cfg.site,
-            self.cfg.filter.robot_radius_m,
-            self.ctx.stop,
-            self.cfg.map_timeout_s,
-            min(0.5, self.cfg.map_retry_s),
-            self.cfg.map_retry_s,
-            waiting,
-        )
-
     def map_loader(self) -> None:
-        while self.ctx.running():
-            if not self.reload.wait(0.2):
-                continue
-            self.reload.clear()
+        """Each newer map version: a filter built on it, handed to the worker."""
+        while (grid := self.maps.next_map()) is not None:
             try:
-                self._load()
+                loc = self.build(grid)
+            except ValueError as e:  # refused: the filter in use stays
+                self.log.error("map version %d not usable: %s", grid.version, e)
+                continue
             except Exception as e:  # noqa: BLE001 - keep the loader; counted and logged
                 self.ctx.bus.counters.error("localiser map loader", e)
-
-    def _load(self) -> None:
-        """Fetch the announced map and hand the worker a filter built on it."""
-        grid = self.wait_for_map()
-        if grid is None:
-            return
-        with self.lock:
-            current = self.map_version
-        if grid.version == current:
-            return  # the store still serves this one; a later announcement retriggers
-        try:
-            loc = self.build(grid)
-        except ValueError as e:
-            self.log.error("map version %d not usable: %s", grid.version, e)
-            return
-        with self.wake:
-            self.next_loc = loc
-            self.wake.notify_all()
+                continue
+            with self.wake:
+                self.next_loc = loc
+                self.wake.notify_all()
 
 
 def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     bus = ctx.bus
     node = LocaliserNode(cfg, ctx)
     ctx.extra_stats = node.stats
-    bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", node.on_version)
     ctx.waiting_for(f"map from kinbot/site/{cfg.site}/map")
-    grid = node.wait_for_map()
+    grid = node.maps.next_map()
     if grid is None:
         return
     ctx.waiting_for(f"particle filter built on map version {grid.version}")
@@ -591,9 +556,6 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     bus.subscribe(bus.key("pose/global"), "LocaliseGlobal", node.on_global)
     with node.lock:  # from here on the stats show the map: everything is declared
         node.map_version = grid.version
-        newer = node.version_seen > grid.version
-    if newer:
-        node.reload.set()
     ctx.log.info("localising (site %s)", cfg.site)
     ctx.ready()  # map loaded, filter built, pose queryable and inputs declared
     ctx.wait()

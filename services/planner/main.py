@@ -35,7 +35,7 @@ import numpy as np
 from common import service
 from common.errors import BusError, MessageError
 from common.gridmap import GridMap
-from common.mapclient import MapUnavailable, fetch_map
+from common.mapclient import MapFollower
 from common.service import Context
 from common.waiting import Deadline
 
@@ -100,7 +100,17 @@ class PlannerNode:
         self.lock = threading.Lock()  # guards everything below
         self.wake = threading.Condition(self.lock)
         self.grid: GridMap | None = None
-        self.version_seen = -1  # newest version announced on map/version
+        self.maps = MapFollower(
+            self.bus,
+            cfg.site,
+            cfg.robot_radius_m,
+            ctx.stop,
+            ctx.log,
+            cfg.map_timeout_s,
+            cfg.map_retry_s,
+            cfg.map_retry_s,
+            cfg.map_wait_s,
+        )
         self.pose: dict[str, Any] | None = None
         self.goal: dict[str, Any] | None = None  # the active goal
         self.path: dict[str, Any] | None = None  # the last Path published for it
@@ -146,11 +156,6 @@ class PlannerNode:
                 self.pending_goal = self.goal
                 self.wake.notify_all()
 
-    def on_version(self, msg: dict[str, Any], _key: str) -> None:
-        with self.wake:
-            self.version_seen = max(self.version_seen, int(msg["version"]))
-            self.wake.notify_all()
-
     def on_query(
         self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
     ) -> dict[str, Any]:
@@ -183,57 +188,15 @@ class PlannerNode:
         return out
 
     # ---- map loader ------------------------------------------------------------------------
-    def _need_map(self) -> bool:
-        return self.grid is None or self.version_seen > self.grid.version
-
     def loader(self) -> None:
-        waiting_logged = 0.0
-        stale_since = 0.0  # since when the store answers older than the announced version
-        while self.ctx.running():
-            with self.wake:
-                self.wake.wait_for(lambda: self._need_map() or self.ctx.stop.is_set(), 0.2)
-                if not self._need_map() or self.ctx.stop.is_set():
-                    continue
-                have = self.grid.version if self.grid is not None else -1
-            try:
-                grid = fetch_map(
-                    self.bus, self.cfg.site, self.cfg.robot_radius_m, self.cfg.map_timeout_s
-                )
-            except MapUnavailable as e:
-                if self.ctx.stop.is_set():
-                    break
-                now = time.monotonic()
-                if now - waiting_logged >= 10.0:  # not every retry
-                    waiting_logged = now
-                    self.log.info("waiting for the map of site %s (%s)", self.cfg.site, e)
-                self.ctx.wait(self.cfg.map_retry_s)
-                continue
-            if grid.version <= have:  # the store has not caught up with the announcement yet
-                stale_since = stale_since or time.monotonic()
-                if time.monotonic() - stale_since >= self.cfg.map_wait_s:
-                    # an announcement the store never serves (a bad MapVersion message): forget
-                    # it rather than ask for the map forever
-                    with self.wake:
-                        self.log.warning(
-                            "map version %d was announced but the store serves %d: ignored",
-                            self.version_seen,
-                            grid.version,
-                        )
-                        self.version_seen = have
-                    stale_since = 0.0
-                    continue
-                self.ctx.wait(min(self.cfg.map_retry_s, 0.2))
-                continue
-            stale_since = 0.0
+        while (grid := self.maps.next_map()) is not None:
             try:
                 prepare(grid, self.cfg.options())
-            except Exception as e:  # noqa: BLE001 - a bad map must not end the loader
+            except Exception as e:  # noqa: BLE001 - a bad map is refused, the loader goes on
                 self.bus.counters.error("planner map loader", e)
-                self.ctx.wait(self.cfg.map_retry_s)
                 continue
             with self.wake:
                 self.grid = grid
-                self.version_seen = max(self.version_seen, grid.version)
                 self.map_changed = True
                 self.counts["map_loads"] += 1
                 self.wake.notify_all()
@@ -341,7 +304,7 @@ class PlannerNode:
         unannounced = Deadline(min(self.cfg.map_wait_s, ANNOUNCE_WAIT_S))
         with self.wake:
             while (self.grid.version if self.grid is not None else -1) < version:
-                if self.version_seen < version and unannounced.expired():
+                if self.maps.announced < version and unannounced.expired():
                     break
                 if deadline.expired() or self.ctx.stop.is_set():
                     break
@@ -356,8 +319,7 @@ class PlannerNode:
             _settle(fut, _failed(goal_id, "NO_MAP", self._no_map_message()))
             return
         if grid.version < want:
-            with self.lock:
-                seen = self.version_seen
+            seen = self.maps.announced
             msg = (
                 f"map version {want} is not loaded after {self.cfg.map_wait_s:g} s (have {grid.version})"
                 if want <= seen
@@ -520,7 +482,6 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
     bus = ctx.bus
     bus.subscribe(bus.key("goal"), "Goal", node.on_goal)
     bus.subscribe(bus.key("pose"), "PoseEstimate", node.on_pose)
-    bus.subscribe(f"kinbot/site/{cfg.site}/map/version", "MapVersion", node.on_version)
     bus.queryable(
         f"kinbot/site/{cfg.site}/plan", "Path", node.on_query, request_schema="PlanRequest"
     )
