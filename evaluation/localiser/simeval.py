@@ -5,13 +5,15 @@ starts router + sim + map_store + depth_capture + motor_gateway once, and then:
 
 - global localisation, per seeded random start (uniform over the world's ground-truth
   navigable area, random heading, no hint): teleport the robot there, start a fresh localiser
-  process (there is no bus message that restarts global mode, so the process is restarted),
-  turn in place 360°, then, while not localised, drive up to `drive_budget_m` in short
-  straight moves, each towards the direction with the most free space ahead on the *built map*
-  (from the robot's true pose expressed in the map frame, as a navigator on a known map would;
-  the localiser learns nothing from it). Success: a pose reported converged within
-  `pos_tol_m` / `theta_tol_deg` of the truth within that budget; its time is counted from the
-  start of the turn. Each turn made to face a driving direction is reported (`turn_deg`).
+  process with the trial's own seed and no saved pose (LocaliseGlobal on
+  `kinbot/<robot>/pose/global` would restart global localisation in the running one, but its
+  random state would then depend on every trial before), turn in place 360°, then, while not
+  localised, drive up to `drive_budget_m` in short straight moves, each towards the direction
+  with the most free space ahead on the *built map* (from the robot's true pose expressed in
+  the map frame, as a navigator on a known map would; the localiser learns nothing from it).
+  Success: a pose reported converged within `pos_tol_m` / `theta_tol_deg` of the truth within
+  that budget; its time is counted from the start of the turn. Each turn made to face a
+  driving direction is reported (`turn_deg`).
 - kidnap, after a successful trial: teleport to another random pose at least `kidnap_min_m`
   away, then the same turn / drives; time until the localiser reports lost (mode "lost" or
   converged false) and until it is converged and correct again.
