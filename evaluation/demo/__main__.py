@@ -15,7 +15,8 @@ import signal
 import sys
 from pathlib import Path
 
-from evaluation.demo.mission import ROOT, MissionError, MissionSpec, run_mission
+from common.paths import ROOT
+from evaluation.demo.mission import MissionError, MissionSpec, run_mission
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -19,8 +19,9 @@ import threading
 from pathlib import Path
 
 from common.errors import ConfigError
+from common.paths import ROOT
 from services.launch.bringup import Stack
-from services.launch.graph import ROOT, load_profile
+from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
 
 

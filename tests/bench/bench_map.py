@@ -22,10 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from common.gridmap import GridMap
+from common.paths import ROOT
 from evaluation.synthetic.site_map import Box, Room, random_pose, sample_scan, score_map, table
 from services.map_store.mapfolder import load_map_folder
 from services.map_store.store import MapStore, StoreConfig
-from tests.bench.report import ROOT, record, section
+from tests.bench.report import record, section
 
 N_POINTS = 3_000_000
 

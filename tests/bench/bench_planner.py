@@ -13,11 +13,12 @@ import time
 import numpy as np
 
 from common.gridmap import FREE, OCCUPIED, GridMap, load_map_server
+from common.paths import ROOT
 from services.planner import PlanOptions, SmoothingViolation, plan, warm_up
 from services.planner.anyangle import theta_star
 from services.planner.planner import nearest_navigable
 from services.planner.reference import dijkstra_costs
-from tests.bench.report import ROOT, record, section
+from tests.bench.report import record, section
 from tests.support import DATA
 
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
