@@ -1,5 +1,8 @@
 """MCAP driver: DepthFrames from the depth channel of a recording.
 
+The recording is read with `common.recording.iter_recording`: its later parts (`X.1.mcap`, ...)
+too, and a part whose writer did not finish up to its last complete chunk (logged once).
+
 Messages on the channel are msgpack maps. numpy arrays inside them use an ext type owned by the
 project codec, so decoding is a parameter: `decode(bytes) -> dict` (pass the codec's decoder).
 The default, plain `msgpack.unpackb`, only works for recordings without ext types and is
@@ -14,9 +17,8 @@ from pathlib import Path
 from typing import Any
 
 import msgpack
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
 
+from common.recording import RecordingError, iter_recording
 from services.depth_capture.drivers import DepthDriver, DriverError, check_frame
 
 Decode = Callable[[bytes], dict[str, Any]]
@@ -52,21 +54,19 @@ class McapDriver(DepthDriver):
 
     def frames(self) -> Iterator[dict[str, Any]]:
         found = False
-        with open(self.path, "rb") as f:
-            try:
-                reader = make_reader(f)
-                for _schema, channel, message in reader.iter_messages():
-                    if not self._wanted(channel.topic):
-                        continue
-                    found = True
-                    where = f"{self.path}: channel {channel.topic} at log_time {message.log_time}"
-                    try:
-                        frame = self.decode(message.data)
-                    except Exception as e:  # a decoder may raise anything; say where
-                        raise DriverError(f"{where}: cannot decode message: {e}") from e
-                    yield check_frame(frame, where)
-            except McapError as e:
-                raise DriverError(f"{self.path}: not a readable MCAP file: {e}") from e
+        try:
+            for rec in iter_recording(self.path):
+                if not self._wanted(rec.key):
+                    continue
+                found = True
+                where = f"{self.path}: channel {rec.key} at log_time {rec.log_time_ns}"
+                try:
+                    frame = self.decode(rec.payload)
+                except Exception as e:  # a decoder may raise anything; say where
+                    raise DriverError(f"{where}: cannot decode message: {e}") from e
+                yield check_frame(frame, where)
+        except RecordingError as e:
+            raise DriverError(f"{self.path}: not a readable MCAP file: {e}") from e
         if not found:
             want = self.topic or f"*{self.topic_suffix}"
             raise DriverError(f"{self.path}: no messages on a depth channel ({want})")

@@ -148,6 +148,22 @@ def test_mcap_driver_errors(tmp_path):
         list(McapDriver(bad, decode=decode))
 
 
+def test_mcap_driver_reads_every_part_and_an_unfinished_one_up_to_its_cut(tmp_path, caplog):
+    """A recorder restarted on the same name wrote run.1.mcap, and was killed mid-chunk."""
+    frames = sample_frames(5)
+    record(tmp_path / "run.mcap", frames[:2])
+    with open(tmp_path / "run.1.mcap", "wb") as f:
+        w = Writer(f, chunk_size=1)  # one chunk per message, on disk at once
+        w.start()
+        cid = w.register_channel("kinbot/r1/depth", "msgpack", 0)
+        for fr in frames[2:]:
+            w.add_message(cid, fr["stamp_ns"], encode(fr), fr["stamp_ns"])
+        f.truncate(f.tell() - 100)  # no summary, and the last chunk cut short
+    got = list(McapDriver(tmp_path / "run.mcap", decode=decode))
+    assert [g["seq"] for g in got] == [0, 1, 2, 3]
+    assert "run.1.mcap: unfinished" in caplog.text
+
+
 # ------------------------------------------------------------------ sim, freenect, factory
 
 
