@@ -19,16 +19,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from common.bus import Bus, Reply, ZenohTransport, zenoh_config
+from common.bus import Bus, Reply, open_bus
 from common.messages import Map, MotorState, NavState, Truth
+from common.paths import ROOT
+from common.waiting import Deadline
 from evaluation.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
 from services.map_store import default_map
 from services.sim.frames import Rigid2D
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass
@@ -116,13 +116,6 @@ def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any)
     )
 
 
-def _bus(router: str, robot: str) -> Bus:
-    import argparse
-
-    ns = argparse.Namespace(config=None, connect=[router], listen=None, cfg=[], robot=robot)
-    return Bus(ZenohTransport(zenoh_config(ns)), robot)
-
-
 class Watch:
     """What the orchestrator needs to see live: truth, nav state, motor state."""
 
@@ -187,7 +180,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         except NotReady as e:
             raise MissionError(str(e)) from None
         say(f"every node ready after {ready_s:.1f} s")
-        bus = _bus(router, spec.robot)
+        bus = open_bus(router, spec.robot)
         answered = probe_answers(stack, bus)
         watch = Watch(bus, spec.robot, spec.quiet)
         while watch.truth is None:
@@ -197,12 +190,12 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         )
         goal = {"stamp_ns": time.time_ns(), "x": goal_x, "y": goal_y, "id": "demo"}
         bus.publish(f"kinbot/{spec.robot}/goal", "Goal", goal)
-        t_goal, goal_s = time.monotonic(), time.time()
+        mission, goal_s = Deadline(spec.timeout_s), time.time()
         actors_started = spec.actors_at_x is None
         driven_s, last_tick = 0.0, time.monotonic()
         kills = sorted(spec.kills)
         killed: dict[str, float] = {}
-        while time.monotonic() - t_goal < spec.timeout_s:
+        while not mission.expired():
             time.sleep(0.05)
             now = time.monotonic()
             tr = watch.truth

@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
 from common.messages import Odometry, RangeScan
-from services.localiser.motion import integrate_wheels, wrap_angle
+from services.localiser.motion import integrate_wheels
 
 
 def cast_rays(

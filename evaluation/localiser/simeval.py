@@ -5,13 +5,15 @@ starts router + sim + map_store + depth_capture + motor_gateway once, and then:
 
 - global localisation, per seeded random start (uniform over the world's ground-truth
   navigable area, random heading, no hint): teleport the robot there, start a fresh localiser
-  process (there is no bus message that restarts global mode, so the process is restarted),
-  turn in place 360°, then, while not localised, drive up to `drive_budget_m` in short
-  straight moves, each towards the direction with the most free space ahead on the *built map*
-  (from the robot's true pose expressed in the map frame, as a navigator on a known map would;
-  the localiser learns nothing from it). Success: a pose reported converged within
-  `pos_tol_m` / `theta_tol_deg` of the truth within that budget; its time is counted from the
-  start of the turn. Each turn made to face a driving direction is reported (`turn_deg`).
+  process with the trial's own seed and no saved pose (LocaliseGlobal on
+  `kinbot/<robot>/pose/global` would restart global localisation in the running one, but its
+  random state would then depend on every trial before), turn in place 360°, then, while not
+  localised, drive up to `drive_budget_m` in short straight moves, each towards the direction
+  with the most free space ahead on the *built map* (from the robot's true pose expressed in
+  the map frame, as a navigator on a known map would; the localiser learns nothing from it).
+  Success: a pose reported converged within `pos_tol_m` / `theta_tol_deg` of the truth within
+  that budget; its time is counted from the start of the turn. Each turn made to face a
+  driving direction is reported (`turn_deg`).
 - kidnap, after a successful trial: teleport to another random pose at least `kidnap_min_m`
   away, then the same turn / drives; time until the localiser reports lost (mode "lost" or
   converged false) and until it is converged and correct again.
@@ -24,14 +26,10 @@ Truth is in the world frame; poses are compared in the map frame (`Rigid2D`).
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
-import os
 import shutil
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -42,7 +40,8 @@ from typing import IO, Any
 
 import numpy as np
 
-from common.bus import Bus, Publisher
+from common.bus import Bus, Publisher, open_bus
+from common.geometry import wrap_angle
 from common.gridmap import FREE, GridMap
 from common.messages import (
     MotionCommand,
@@ -52,7 +51,10 @@ from common.messages import (
     SimControl,
     Truth,
 )
-from evaluation.demo.mission import _bus, free_port
+from common.paths import ROOT
+from common.procgroup import stop_group
+from common.waiting import Deadline, wait_until
+from evaluation.demo.mission import free_port
 from evaluation.localiser.simeval_geom import (
     best_heading,
     drive_layer,
@@ -60,7 +62,6 @@ from evaluation.localiser.simeval_geom import (
     rms,
     sample_poses,
     signed_error,
-    wrap,
 )
 from services.launch.bringup import Stack
 from services.launch.graph import load_profile
@@ -68,8 +69,6 @@ from services.launch.supervisor import Child
 from services.localiser.odombuf import OdomBuffer
 from services.map_store.default_map import ensure_map
 from services.sim.frames import Rigid2D
-
-ROOT = Path(__file__).resolve().parents[2]
 
 # tracking routes, world frame: start pose (x, y, theta_deg), then waypoints
 ROUTES: dict[str, tuple[tuple[float, float, float], list[tuple[float, float]]]] = {
@@ -316,16 +315,8 @@ class SimStack:
 
     def stop_localiser(self) -> None:
         c, self.loc = self.loc, None
-        if c is None or c.proc is None or c.proc.poll() is not None:
-            return
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(c.proc.pid, signal.SIGTERM)
-        try:
-            c.proc.wait(5)
-        except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(c.proc.pid, signal.SIGKILL)
-            c.proc.wait()
+        if c is not None and c.proc is not None:
+            stop_group(c.proc, c.stop_s)
 
     def close(self) -> None:
         self.stop_localiser()
@@ -374,7 +365,7 @@ class Evaluator:
                 step = math.hypot(m["x"] - prev[0], m["y"] - prev[1])
                 if step < 0.1:  # a larger step between two 50 Hz samples is a teleport
                     self.odo_m += step
-                    self.odo_rad += abs(wrap(m["theta"] - prev[2]))
+                    self.odo_rad += abs(wrap_angle(m["theta"] - prev[2]))
 
     def _on_motor(self, m: MotorState, _k: str) -> None:
         with self.lock:
@@ -419,25 +410,26 @@ class Evaluator:
             print(f"simeval | {text}", file=self.spec.log, flush=True)
 
     def truth_world(self, timeout_s: float = 10.0) -> tuple[float, float, float]:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        def fresh() -> tuple[float, float, float] | None:
             with self.lock:
                 last = self.truth.newest()
-            if last is not None and time.time_ns() - last[0] < 500_000_000:
-                return last[1]
-            time.sleep(0.05)
-        raise RuntimeError("no truth from the simulator")
+            return last[1] if last is not None and time.time_ns() - last[0] < 500_000_000 else None
+
+        pose = wait_until(fresh, timeout_s, interval_s=0.05)
+        if pose is None:
+            raise RuntimeError("no truth from the simulator")
+        return pose
 
     def wait_poses(self, n: int = 3, timeout_s: float = 60.0) -> None:
         with self.lock:
             target = self.poses + n
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+
+        def arrived() -> bool:
             with self.lock:
-                if self.poses >= target:
-                    return
-            time.sleep(0.05)
-        raise RuntimeError(f"no pose from the localiser within {timeout_s:.0f} s")
+                return self.poses >= target
+
+        if not wait_until(arrived, timeout_s, interval_s=0.05):
+            raise RuntimeError(f"no pose from the localiser within {timeout_s:.0f} s")
 
     def teleport(self, pose: tuple[float, float, float]) -> None:
         self.control.put(
@@ -449,13 +441,13 @@ class Evaluator:
                 "theta": pose[2],
             }
         )
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:
+
+        def there() -> bool:
             x, y, _ = self.truth_world()
-            if math.hypot(x - pose[0], y - pose[1]) < 0.02:
-                return
-            time.sleep(0.05)
-        raise RuntimeError(f"teleport to {pose} not seen in the truth")
+            return math.hypot(x - pose[0], y - pose[1]) < 0.02
+
+        if not wait_until(there, 5.0, interval_s=0.05):
+            raise RuntimeError(f"teleport to {pose} not seen in the truth")
 
     def done(self) -> bool:
         with self.lock:
@@ -467,10 +459,8 @@ class Evaluator:
         cid = self.cmd_id
         self.cmd.put({"stamp_ns": time.time_ns(), "id": cid, "kind": kind, "magnitude": magnitude})
         # generous: 0.05 m/s and 15°/s would be far slower than the robot
-        deadline = (
-            time.monotonic() + 10.0 + (magnitude / 5 if kind == "forward" else magnitude / 15)
-        )
-        while time.monotonic() < deadline:
+        deadline = Deadline(10.0 + (magnitude / 5 if kind == "forward" else magnitude / 15))
+        while not deadline.expired():
             with self.lock:
                 st = self.motor
             if (
@@ -490,14 +480,14 @@ class Evaluator:
         raise RuntimeError(f"motion {kind} {magnitude} (id {cid}) did not finish")
 
     def _wait_still(self, timeout_s: float = 3.0) -> None:
-        deadline = time.monotonic() + timeout_s
+        deadline = Deadline(timeout_s)
         prev = self.truth_world()
-        while time.monotonic() < deadline:
+        while not deadline.expired():
             time.sleep(0.1)
             now = self.truth_world()
             if (
                 math.hypot(now[0] - prev[0], now[1] - prev[1]) < 1e-3
-                and abs(wrap(now[2] - prev[2])) < 1e-3
+                and abs(wrap_angle(now[2] - prev[2])) < 1e-3
             ):
                 return
             prev = now
@@ -540,13 +530,11 @@ class Evaluator:
                 if step < 0.1:
                     tr.note = f"boxed in on the map ({run:.2f} m free)"
                     break
-                if self.turn(wrap(h - th)) == "early":
+                if self.turn(wrap_angle(h - th)) == "early":
                     return
                 if self.forward(step) in ("early", "fault"):
                     break
-            deadline = time.monotonic() + 1.0  # the last poses of the last move
-            while not self.done() and time.monotonic() < deadline:
-                time.sleep(0.05)
+            wait_until(self.done, 1.0, interval_s=0.05)  # the last poses of the last move
         finally:
             with self.lock:
                 self.trial = None
@@ -575,7 +563,7 @@ class Evaluator:
                     d = math.hypot(wx - x, wy - y)
                     if d < 0.08:
                         break
-                    self.turn(wrap(math.atan2(wy - y, wx - x) - th), False)
+                    self.turn(wrap_angle(math.atan2(wy - y, wx - x) - th), False)
                     self.forward(min(d, 2.0), False)
             time.sleep(0.5)
         finally:
@@ -693,7 +681,7 @@ def run_simeval(spec: SimEvalSpec) -> SimEvalResult:
     stack = SimStack(spec, map_dir, first, workdir)
     try:
         stack.wait_ready(300)
-        bus = _bus(stack.router, spec.robot)
+        bus = open_bus(stack.router, spec.robot)
     except BaseException:
         stack.close()
         raise

@@ -26,12 +26,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from common.messages import PoseEstimate, PoseEstimateMode, RangeScan
 from services.localiser.beams import Beams, beams_from_scan
 from services.localiser.estimate import PoseStats, pose_stats
 from services.localiser.field import LikelihoodField
-from services.localiser.motion import OdometryNoise, odometry_delta, sample_motion, wrap_angle
+from services.localiser.motion import OdometryNoise, odometry_delta, sample_motion
 from services.localiser.sampling import (
     KldConfig,
     effective_sample_size,

@@ -38,6 +38,7 @@ import serial
 from typing_extensions import Unpack
 
 from common.messages import MotorState, MotorStateState, Odometry
+from common.waiting import Deadline
 from services.motor_gateway.odometry import CountUnwrapper, DeadReckoning
 from services.motor_gateway.protocol import (
     SAFE_LEN,
@@ -375,8 +376,8 @@ class MotorLink:
         raw = encode(frame)
         self._write(raw)
         wire = (len(raw) + reply_len) * self.cfg.byte_s
-        deadline = time.monotonic() + wire + self.cfg.reply_timeout_s
-        while time.monotonic() < deadline:
+        deadline = Deadline(wire + self.cfg.reply_timeout_s)
+        while not deadline.expired():
             for f in self._read_frames():
                 if isinstance(f, Status):
                     if frame.type == FrameType.STATUS_REQ and f.req == frame.seq:

@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from common import config
+from common.geometry import wrap_angle
 from common.gridmap import GridMap, load_map_server
+from common.paths import ROOT
 from evaluation.localiser.carmen import read_carmen_log
 from evaluation.localiser.evaluate import evaluate_seeds
 from evaluation.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
@@ -38,7 +40,6 @@ from services.localiser.scanfit import propose
 from tests.bench.report import record, section
 from tests.support import DATA
 
-ROOT = Path(__file__).resolve().parents[2]
 WILLOW = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
 FR079 = ROOT.parent / "shared" / "data" / "carmen_fr079"  # GPL: used in place, never copied
 CARMEN_MAX_RANGE_M = 8.0
@@ -161,7 +162,7 @@ def bench_thesis_filter(grid: GridMap, starts: int = 10) -> None:
         robot = SimRobot(grid, start.copy(), rng)
         r = run_thesis_localisation(grid, robot, ThesisConfig(zone=zone), seed)
         err = math.hypot(r.x - robot.pose[0], r.y - robot.pose[1])
-        eth = abs((r.theta - robot.pose[2] + math.pi) % (2 * math.pi) - math.pi)
+        eth = abs(wrap_angle(r.theta - robot.pose[2]))
         if r.accepted and err < 0.2 and eth < math.radians(5):
             ok += 1
             times.append(robot.time_s)

@@ -12,12 +12,13 @@ import random
 import select
 import tempfile
 import threading
-import time
 import tty
 from pathlib import Path
 
 import pytest
 
+from common.geometry import wrap_angle
+from common.waiting import wait_until
 from services.motor_gateway.link import LinkConfig, MotorLink
 from services.motor_gateway.protocol import State
 from services.sim.plant import PlantConfig
@@ -87,13 +88,12 @@ class FaultShim:
 
 
 def wait_rest(sim: PlantSim) -> None:
-    end = time.monotonic() + SAFETY_S
-    while time.monotonic() < end:
+    def at_rest() -> bool:
         s = sim.snapshot()
-        if not s.moving and s.fw_state != State.MOVING:
-            return
-        time.sleep(0.01)
-    raise AssertionError("robot did not come to rest")
+        return not s.moving and s.fw_state != State.MOVING
+
+    if not wait_until(at_rest, SAFETY_S, interval_s=0.01):
+        raise AssertionError("robot did not come to rest")
 
 
 def run_commands(rate: float, n: int, seed: int) -> tuple[dict, dict, MotorLink]:
@@ -117,7 +117,7 @@ def run_commands(rate: float, n: int, seed: int) -> tuple[dict, dict, MotorLink]
             wait_rest(sim)  # faulted-and-stopped: the wheels come to rest, firmware not moving
             outcomes[m["state"]] += 1
             x, y, th = sim.truth()
-            dth = math.degrees(math.remainder(th - th0, math.tau))
+            dth = math.degrees(wrap_angle(th - th0))
             where = f"command {cid} {kind} {mag}: {m}"
             if kind == "forward":
                 along = (x - x0) * math.cos(th0) + (y - y0) * math.sin(th0)

@@ -10,6 +10,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from common.geometry import wrap_angle
+from common.waiting import Deadline, wait_until
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
@@ -40,16 +42,15 @@ class Watch:
             self.cv.notify_all()
 
     def wait(self, pred: Callable[[dict], bool]) -> dict:
-        end = time.monotonic() + SAFETY_S
+        end = Deadline(SAFETY_S)
         with self.cv:
             while True:
                 for m in reversed(self.states):
                     if pred(m):
                         return m
-                left = end - time.monotonic()
-                if left <= 0:
+                if end.expired():
                     raise AssertionError(f"no such state; last: {self.states[-3:]}")
-                self.cv.wait(left)
+                self.cv.wait(end.remaining())
 
     def clear(self) -> None:
         with self.cv:
@@ -88,9 +89,7 @@ def plant_runs(sim: PlantSim, dt_s: float, link: MotorLink | None = None) -> Non
 
 def finish(sim: PlantSim, w: Watch, command_id: int) -> dict:
     m = w.wait(lambda m: m["command_id"] == command_id and m["state"] in ("done", "fault"))
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     return m
 
 
@@ -118,10 +117,10 @@ def test_turn_90(rig: tuple[PlantSim, MotorLink, Watch], kind: str, sign: int, c
     m = finish(sim, w, cid)
     assert m["state"] == "done"
     x, y, th = sim.truth()
-    turned = math.degrees(math.remainder(th - th0, math.tau)) * sign
+    turned = math.degrees(wrap_angle(th - th0)) * sign
     assert abs(turned - 90) <= 3.0
     assert math.hypot(x - x0, y - y0) < 0.02
-    odom_turned = math.degrees(math.remainder(link.odometry()["theta"] - odom0, math.tau))
+    odom_turned = math.degrees(wrap_angle(link.odometry()["theta"] - odom0))
     assert abs(odom_turned * sign - 90) <= 4.0
 
 
@@ -133,9 +132,7 @@ def test_pause_stops_wheels_and_resume_finishes(rig: tuple[PlantSim, MotorLink, 
     t_pause = sim.sim_time()
     link.pause()
     w.wait(lambda m: m["command_id"] == 4 and m["state"] == "paused")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     drive_off = [e for e in sim.events_since(t_pause, "drive") if e.value == 0]
     assert drive_off, "pause did not cut the motor drive"
     held = sim.truth()
@@ -159,9 +156,7 @@ def test_stop_mid_motion(rig: tuple[PlantSim, MotorLink, Watch]) -> None:
     w.wait(lambda m: m["command_id"] == 5 and m["travelled"] >= 10)
     link.halt()
     w.wait(lambda m: m["state"] == "stopped")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     d = math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) * 100
     assert 10 <= d < 60
     link.resume()  # nothing to resume after a stop
@@ -185,9 +180,7 @@ def test_pause_right_after_command_then_resume(rig: tuple[PlantSim, MotorLink, W
     link.forward(30, command_id=6)
     link.pause()
     w.wait(lambda m: m["command_id"] == 6 and m["state"] == "paused")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     held = sim.truth()
     plant_runs(sim, 0.3, link)
     assert math.dist(held[:2], sim.truth()[:2]) < 0.001
@@ -206,9 +199,7 @@ def test_stop_right_after_command(rig: tuple[PlantSim, MotorLink, Watch]) -> Non
     link.forward(50, command_id=7)
     link.halt()
     w.wait(lambda m: m["state"] == "stopped")
-    end = time.monotonic() + SAFETY_S
-    while sim.snapshot().moving and time.monotonic() < end:
-        time.sleep(0.01)
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
     plant_runs(sim, 0.2, link)
     assert math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) < 0.05
     assert not sim.snapshot().moving
@@ -228,4 +219,4 @@ def test_queued_motions_run_in_order(rig: tuple[PlantSim, MotorLink, Watch]) -> 
     ex = x0 + 0.2 * math.cos(th0) - 0.1 * math.sin(th0)
     ey = y0 + 0.2 * math.sin(th0) + 0.1 * math.cos(th0)
     assert math.hypot(x - ex, y - ey) < 0.03
-    assert abs(math.degrees(math.remainder(th - th0, math.tau)) - 90) <= 3.0
+    assert abs(math.degrees(wrap_angle(th - th0)) - 90) <= 3.0

@@ -6,6 +6,7 @@ import threading
 
 import pytest
 
+from common.geometry import wrap_angle
 from tests.support import PY, bus_args, standing, truth_later, wait_until
 
 # the plant runs in real time at the line's byte rate: no other test beside it
@@ -71,7 +72,7 @@ def test_forward_and_turn_over_the_bus(bus, robot):
     assert abs(math.hypot(t1["x"] - t0["x"], t1["y"] - t0["y"]) - 1.0) <= 0.012
     assert abs(seen["odom"][-1]["x"] - 1.0) <= 0.012  # odometry frame starts at the start pose
     t2 = _run(bus, seen, 2, "left", 90)
-    turned = math.degrees(math.remainder(t2["theta"] - t1["theta"], math.tau))
+    turned = math.degrees(wrap_angle(t2["theta"] - t1["theta"]))
     assert abs(turned - 90) <= 3
     stamps = [o["stamp_ns"] for o in seen["odom"][-20:]]
     assert (stamps[-1] - stamps[0]) / 1e9 / 19 <= 0.1  # odometry at >= 10 Hz

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from common.paths import ROOT
 from services.motor_gateway.protocol import (
     AnyFrame,
     Frame,
@@ -29,7 +30,6 @@ from services.motor_gateway.protocol import (
 )
 from services.sim.firmware_lib import Firmware
 
-ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "firmware" / "vectors" / "protocol.txt"
 
 
