@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -16,16 +15,11 @@ from common.bus import Bus, open_bus
 from common.paths import ROOT
 from common.procgroup import signal_group, stop_group
 from common.recording import key_matches
+from common.router import free_port as free_port  # re-exported for the tests
 from common.waiting import Deadline, wait_until
 
 DATA = ROOT / "tests" / "data"  # real recordings (sources and licences in its README)
 PY = sys.executable
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Proc:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import sys
 import threading
 import time
@@ -22,6 +21,7 @@ from typing import Any
 from common.bus import Bus, Reply, open_bus
 from common.messages import Map, MotorState, NavState, Truth
 from common.paths import ROOT
+from common.router import free_port
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
 from services.launch.bringup import NotReady, Stack
@@ -72,12 +72,6 @@ class MissionResult:
 
 class MissionError(RuntimeError):
     """The mission could not run (a node never got ready): the message says which and why."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def ensure_map(spec: MissionSpec, say: Callable[[str], None]) -> Path:

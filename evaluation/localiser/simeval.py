@@ -53,8 +53,8 @@ from common.messages import (
 )
 from common.paths import ROOT
 from common.procgroup import stop_group
+from common.router import free_port
 from common.waiting import Deadline, wait_until
-from evaluation.demo.mission import free_port
 from evaluation.localiser.simeval_geom import (
     best_heading,
     drive_layer,
