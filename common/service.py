@@ -140,7 +140,9 @@ class Context:
             token, self._token = self._token, None
             self.waiting = reason
         if token is not None:
-            self.log.warning("not ready: %s", reason)
+            # a service stopping on request is no cause for a warning
+            level = logging.INFO if self.stop.is_set() else logging.WARNING
+            self.log.log(level, "not ready: %s", reason)
             token.undeclare()
 
     @property
