@@ -31,6 +31,7 @@ demo: setup
 	@$(PY) -m evaluation.demo
 
 up: setup
+	@$(PY) -m services.console.url
 	@$(PY) -m services.launch
 
 goal: setup

@@ -18,7 +18,10 @@ shared:
   # the planner's plan of a goal (and its re-plan on a new map); the navigator's re-plans
   kinbot/{robot}/path: [planner, navigator]
   # the obstacle watch's pause goes straight to the gateway, not through the navigator
-  kinbot/{robot}/motor/cmd: [navigator, obstacle_watch]
+  kinbot/{robot}/motor/cmd: [navigator, obstacle_watch, console]
+  # people set goals and re-localise with their tools or from the console's page
+  kinbot/{robot}/goal: [console, operator]
+  kinbot/{robot}/pose/global: [console, operator]
 
 nodes:
   router:
@@ -146,6 +149,23 @@ nodes:
       kinbot/{robot}/path: Path
     answers:
       kinbot/{robot}/nav/state: NavState
+
+  console:
+    # the web page of the robot (services/console); its buttons send what an operator sends
+    cmd: [-m, services.console, --set, "site={site}"]
+    needs: [router]
+    queries:
+      kinbot/site/{site}/map: Map
+    subscribes:
+      kinbot/site/{site}/map/version: MapVersion
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/{robot}/path: Path
+      kinbot/{robot}/nav/state: NavState
+      kinbot/{robot}/obstacle: ObstacleEvent
+    events:
+      kinbot/{robot}/goal: Goal
+      kinbot/{robot}/pose/global: LocaliseGlobal
+      kinbot/{robot}/motor/cmd: MotionCommand
 
   # people and their tools (the zenoh CLI, `make goal`, the demo's orchestrator): not started
   operator:

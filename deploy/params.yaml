@@ -132,3 +132,13 @@ motor_gateway:
   # (never a fall-back device). On hardware name the device here or with --set port=/dev/ttyUSB0
   port: auto
   lookup_period_s: 1.0
+
+console:
+  host: 127.0.0.1  # loopback unless configured otherwise
+  port: 8080
+  site: lab
+  update_rate_hz: 10.0
+  stats_period_s: 2.0
+  stats_timeout_s: 1.0
+  track_step_m: 0.05
+  track_points: 2000

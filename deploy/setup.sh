@@ -7,6 +7,7 @@ cd "$(dirname "$0")/.."
 need=()
 ldconfig -p | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)   # open3d loads it
 ldconfig -p | grep -q 'libgomp.so.1' || need+=(libgomp1)           # open3d's OpenMP
+command -v chromium >/dev/null || need+=(chromium)                # the console's browser test
 command -v cc >/dev/null || need+=(gcc)
 command -v make >/dev/null || need+=(make)
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)

@@ -5,7 +5,7 @@
 # service logs in with its own user (deploy/zenoh/clients/<user>.json5); only the navigator may
 # publish motor commands. Start split-robot on the robot laptop. See deploy/README.md.
 # Needs on nodes of the other machine (the navigator's motor gateway) are not waited for here.
-nodes: [router, recorder, map_store, localiser, planner, navigator]
+nodes: [router, recorder, map_store, localiser, planner, navigator, console]
 client_config: deploy/zenoh/clients/{name}.json5
 override:
   router:

@@ -1,0 +1,46 @@
+"""The page's buttons as bus messages, with the schemas every operator's messages pass."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from common.bus import Bus, Publisher
+from common.errors import MessageError
+from common.messages import Goal, LocaliseGlobal, MotionCommand
+
+
+class Steering:
+    def __init__(self, bus: Bus) -> None:
+        self.goal: Publisher[Goal] = bus.publisher(bus.key("goal"), "Goal")
+        self.localise: Publisher[LocaliseGlobal] = bus.publisher(
+            bus.key("pose/global"), "LocaliseGlobal"
+        )
+        self.motor: Publisher[MotionCommand] = bus.publisher(bus.key("motor/cmd"), "MotionCommand")
+        self.goals = 0
+        self.sent = 0
+
+    def handle(self, cmd: dict[str, Any]) -> str:
+        """Send one command from the page; returns what was done, raises MessageError."""
+        kind = cmd.get("cmd")
+        now = time.time_ns()
+        if kind == "goal":
+            x, y = cmd.get("x"), cmd.get("y")
+            if not all(isinstance(v, int | float) and math.isfinite(v) for v in (x, y)):
+                raise MessageError(f"goal needs finite x and y, got {x!r}, {y!r}")
+            self.goals += 1
+            goal: Goal = {"stamp_ns": now, "x": float(x), "y": float(y)}  # type: ignore[arg-type]
+            goal["id"] = f"console-{self.goals}"
+            self.goal.put(goal)
+            self.sent += 1
+            return f"goal {goal['id']} at ({goal['x']:.2f}, {goal['y']:.2f})"
+        if kind == "localise":
+            self.localise.put({"stamp_ns": now, "reason": "console: localise again"})
+            self.sent += 1
+            return "localise again"
+        if kind in ("pause", "resume"):
+            self.motor.put({"stamp_ns": now, "id": 0, "kind": kind, "magnitude": 0})
+            self.sent += 1
+            return kind
+        raise MessageError(f"unknown command {kind!r}")

@@ -1,0 +1,106 @@
+"""The aiohttp server: the page, its static files and one WebSocket per open page.
+
+It runs its own event loop on its own thread; the bus callbacks only write the Board. Every
+`1 / update_rate_hz` each client is sent the parts that changed since it was last sent any.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import threading
+from pathlib import Path
+from typing import Any
+
+from aiohttp import WSMsgType, web
+
+from common.errors import MessageError
+
+from .board import Board
+from .steer import Steering
+
+STATIC = Path(__file__).parent / "static"
+
+
+class ConsoleServer:
+    def __init__(
+        self, board: Board, steering: Steering, log: logging.Logger, update_rate_hz: float
+    ) -> None:
+        self.board, self.steering, self.log = board, steering, log
+        self.period_s = 1.0 / update_rate_hz
+        self.sockets: set[web.WebSocketResponse] = set()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._stop: asyncio.Event | None = None
+        self.url = ""
+
+    def app(self) -> web.Application:
+        app = web.Application()
+        app.router.add_get("/", self.index)
+        app.router.add_get("/ws", self.websocket)
+        app.router.add_static("/static/", STATIC)
+        return app
+
+    async def index(self, _req: web.Request) -> web.FileResponse:
+        return web.FileResponse(STATIC / "index.html")
+
+    async def websocket(self, req: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(heartbeat=10.0)
+        await ws.prepare(req)
+        self.sockets.add(ws)
+        sender = asyncio.ensure_future(self.send_updates(ws))
+        try:
+            async for m in ws:
+                if m.type != WSMsgType.TEXT:
+                    continue
+                await ws.send_json(self.command(m.data))
+        finally:
+            sender.cancel()
+            self.sockets.discard(ws)
+        return ws
+
+    def command(self, text: str) -> dict[str, Any]:
+        try:
+            cmd = json.loads(text)
+            if not isinstance(cmd, dict):
+                raise MessageError("a command is a JSON object")
+            done = self.steering.handle(cmd)
+        except (ValueError, MessageError) as e:
+            self.log.warning("command from the page refused: %s", e)
+            return {"ack": {"ok": False, "error": str(e)}}
+        self.log.info("from the page: %s", done)
+        return {"ack": {"ok": True, "done": done}}
+
+    async def send_updates(self, ws: web.WebSocketResponse) -> None:
+        seen: dict[str, int] = {}
+        while not ws.closed:
+            update = self.board.changes(seen)
+            if update:
+                await ws.send_json(update)
+            await asyncio.sleep(self.period_s)
+
+    def serve(self, host: str, port: int, started: threading.Event) -> None:
+        """Run the server until `stop()` (call on a thread of its own)."""
+        self.loop = asyncio.new_event_loop()
+        self.loop.run_until_complete(self._serve(host, port, started))
+        self.loop.close()
+
+    async def _serve(self, host: str, port: int, started: threading.Event) -> None:
+        self._stop = asyncio.Event()
+        runner = web.AppRunner(self.app(), access_log=None, shutdown_timeout=1.0)
+        await runner.setup()
+        try:
+            site = web.TCPSite(runner, host, port)
+            await site.start()
+            self.url = f"http://{host}:{port}/"
+            started.set()
+            await self._stop.wait()
+            for ws in list(self.sockets):  # open pages would hold the shutdown up
+                await ws.close()
+        finally:
+            started.set()  # also when binding failed: the caller looks at `url`
+            await runner.cleanup()
+
+    def stop(self) -> None:
+        if self.loop is not None and self._stop is not None:
+            self.loop.call_soon_threadsafe(self._stop.set)

@@ -1,0 +1,143 @@
+"""The console's server side: what the page is sent, and what its buttons put on the bus."""
+
+from __future__ import annotations
+
+import base64
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from common.bus import Bus, MemoryTransport
+from common.errors import MessageError
+from common.gridmap import GridMap
+from services.console import view
+from services.console.board import Board
+from services.console.steer import Steering
+
+
+def pose(x: float, y: float, var: float = 0.01) -> dict:
+    return {
+        "stamp_ns": 1,
+        "x": x,
+        "y": y,
+        "theta": 0.5,
+        "cov": [var, 0, 0, 0, var, 0, 0, 0, 0.04],
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 500,
+        "mode": "tracking",
+    }
+
+
+def path(points: list[list[float]]) -> dict:
+    return {
+        "stamp_ns": 1,
+        "goal_id": "g",
+        "status": "ok",
+        "message": "",
+        "waypoints": points,
+        "raw_length_m": 4.0,
+        "length_m": 4.0,
+        "map_version": 2,
+        "time_ms": 1.0,
+    }
+
+
+def test_the_map_image_is_a_png_of_the_grid_with_the_top_row_the_largest_y():
+    occ = np.zeros((4, 6), dtype=np.int8)
+    occ[0, 0] = 100  # lowest y, lowest x
+    occ[3, 5] = -1
+    img = view.map_image(GridMap(occ, 0.05, (1.0, -2.0), version=3))
+    assert (img["width"], img["height"], img["version"]) == (6, 4, 3)
+    assert img["origin"] == [1.0, -2.0] and img["resolution_m"] == 0.05
+    png = base64.b64decode(img["png"].removeprefix("data:image/png;base64,"))
+    pixels = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert pixels.shape == (4, 6)
+    assert pixels[3, 0] == view.OCCUPIED  # bottom-left on screen
+    assert pixels[0, 5] == view.UNKNOWN
+    assert pixels[1, 1] == view.FREE
+
+
+def test_pose_view_gives_a_two_sigma_radius_from_the_covariance():
+    v = view.pose_view(pose(1.23456, 2.0, var=0.0008))  # sigma 0.04 m in x and y
+    assert v["x"] == 1.235 and v["theta"] == 0.5
+    assert v["sigma_m"] == pytest.approx(2 * math.sqrt(0.0016), abs=1e-3)
+    assert v["sigma_theta"] == pytest.approx(0.4, abs=1e-3)
+
+
+def test_the_track_keeps_poses_a_step_apart_and_only_the_newest():
+    t = view.Track(min_step_m=0.1, max_points=3)
+    kept = [t.add(x, 0.0) for x in (0.0, 0.05, 0.12, 0.3, 0.5)]
+    assert kept == [True, False, True, True, True]
+    assert t.points == [[0.12, 0.0], [0.3, 0.0], [0.5, 0.0]]
+
+
+def test_a_blocking_obstacle_is_placed_on_the_path_ahead_of_the_robot():
+    wps = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]
+    ev = {"stamp_ns": 1, "blocked": True, "distance_m": 1.5, "segment": 0, "points": 40,
+          "state": "blocked"}  # fmt: skip
+    v = view.obstacle_view(ev, wps, pose(1.0, 0.1))  # type: ignore[arg-type]
+    assert v["at"] == [2.0, 0.5]
+    clear = view.obstacle_view({**ev, "blocked": False, "state": "clear"}, wps, None)  # type: ignore[arg-type]
+    assert clear["at"] is None
+
+
+def test_a_client_is_sent_only_what_changed_and_the_track_points_it_lacks():
+    board = Board(track_step_m=0.1, track_points=100)
+    seen: dict[str, int] = {}
+    assert board.changes(seen) == {}
+    board.on_pose(pose(0.0, 0.0))  # type: ignore[arg-type]
+    board.on_path(path([[0.0, 0.0], [4.0, 0.0]]))  # type: ignore[arg-type]
+    first = board.changes(seen)
+    assert set(first) == {"pose", "path", "track_add", "track_total"}
+    assert first["track_add"] == [[0.0, 0.0]] and first["path"]["waypoints"][1] == [4.0, 0.0]
+    assert board.changes(seen) == {}
+    board.on_pose(pose(0.5, 0.0))  # type: ignore[arg-type]
+    board.on_pose(pose(0.52, 0.0))  # type: ignore[arg-type]  # too close: not in the track
+    second = board.changes(seen)
+    assert second["pose"]["x"] == 0.52 and second["track_add"] == [[0.5, 0.0]]
+    late: dict[str, int] = {}  # a page opened later gets the whole track
+    assert board.changes(late)["track_add"] == [[0.0, 0.0], [0.5, 0.0]]
+
+
+def test_health_has_one_line_per_service_with_what_it_waits_for():
+    board = Board()
+    board.on_alive("kinbot/r1/health/planner", True)
+    board.on_alive("kinbot/r1/health/navigator", True)
+    board.on_alive("kinbot/r1/health/navigator", False)
+    board.on_stats({"localiser": {"waiting_for": "map", "uptime_s": 3.21, "errors": 0}})
+    lines = board.changes({})["health"]
+    assert [(h["service"], h["alive"]) for h in lines] == [
+        ("localiser", False),
+        ("navigator", False),
+        ("planner", True),
+    ]
+    assert lines[0]["waiting_for"] == "map" and lines[0]["uptime_s"] == 3.2
+
+
+def test_the_buttons_put_goal_relocalise_and_pause_on_the_operators_keys():
+    bus = Bus(MemoryTransport(), "r1")
+    got: list[tuple[str, dict]] = []
+    for key, schema in (("goal", "Goal"), ("pose/global", "LocaliseGlobal"),
+                        ("motor/cmd", "MotionCommand")):  # fmt: skip
+        bus.subscribe(f"kinbot/r1/{key}", schema, lambda m, k: got.append((k, m)))
+    s = Steering(bus)
+    s.handle({"cmd": "goal", "x": 7.9, "y": 2.8})
+    s.handle({"cmd": "localise"})
+    s.handle({"cmd": "pause"})
+    s.handle({"cmd": "resume"})
+    assert [k for k, _ in got] == [
+        "kinbot/r1/goal",
+        "kinbot/r1/pose/global",
+        "kinbot/r1/motor/cmd",
+        "kinbot/r1/motor/cmd",
+    ]
+    assert (got[0][1]["x"], got[0][1]["y"], got[0][1]["id"]) == (7.9, 2.8, "console-1")
+    assert [m["kind"] for _, m in got[2:]] == ["pause", "resume"]
+    for bad in ({"cmd": "goal", "x": "7", "y": 1}, {"cmd": "goal", "x": math.nan, "y": 1},
+                {"cmd": "drive"}):  # fmt: skip
+        with pytest.raises(MessageError):
+            s.handle(bad)
+    assert len(got) == 4
