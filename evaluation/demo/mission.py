@@ -55,6 +55,7 @@ class MissionSpec:
     shuffle_seed: int | None = None
     max_delay_s: float = 10.0
     quiet: bool = False
+    console_port: int = 0  # 0: any free port
 
 
 @dataclass
@@ -98,7 +99,9 @@ def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any)
             "--set",
             f"seed={spec.seed}",
             *spec.sim_args,
-        ]
+        ],
+        # a port of its own, so that missions and `make up` can run side by side
+        "console": ["--set", f"port={spec.console_port or free_port()}"],
     }
     return Stack(
         load_profile("all-in-one"),

@@ -41,7 +41,8 @@ class Board:
             self._pose = p
             self._set("pose", v)
             self.counts["poses"] += 1
-            if self.track.add(p["x"], p["y"]):
+            # an unconverged pose (global localisation) is a guess, not where it drove
+            if p["converged"] and self.track.add(p["x"], p["y"]):
                 self.track_total += 1
                 self._set("track", None)
 

@@ -50,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--world", default=str(ROOT / "worlds" / "default.yaml"))
     ap.add_argument("--map", default=str(ROOT / "maps" / "default"))
     ap.add_argument("--runs", default=str(ROOT / "runs"))
+    ap.add_argument(
+        "--console-port", type=int, help="the console's port (default: console.port of params)"
+    )
     ap.add_argument("--only", nargs="*", help="start only these nodes (and the router)")
     ap.add_argument("--graph", action="store_true", help="print the profile's graph and exit")
     args = ap.parse_args(argv)
@@ -93,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    stack = Stack(graph, values, client_config=client)
+    extra = {"console": ["--set", f"port={args.console_port}"]} if args.console_port else None
+    stack = Stack(graph, values, client_config=client, extra=extra)
     stack.sup.say("launch", f"profile {args.profile}: {', '.join(graph.nodes)}; Ctrl-C stops all")
     stack.start()
     try:

@@ -31,6 +31,8 @@ def test_make_up_starts_every_node_after_its_needs_and_stops_them_all_cleanly(si
             str(site_map),
             "--runs",
             str(runs),
+            "--console-port",
+            str(free_port()),  # never the 8080 of a `make up` on this machine
         ],
         tmp_path / "up.log",
     )

@@ -98,6 +98,8 @@ def test_a_client_is_sent_only_what_changed_and_the_track_points_it_lacks():
     board.on_pose(pose(0.52, 0.0))  # type: ignore[arg-type]  # too close: not in the track
     second = board.changes(seen)
     assert second["pose"]["x"] == 0.52 and second["track_add"] == [[0.5, 0.0]]
+    board.on_pose({**pose(3.0, 3.0), "converged": False})  # type: ignore[arg-type]
+    assert "track_add" not in board.changes(seen)  # a guess is no part of the track
     late: dict[str, int] = {}  # a page opened later gets the whole track
     assert board.changes(late)["track_add"] == [[0.0, 0.0], [0.5, 0.0]]
 

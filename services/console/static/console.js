@@ -7,7 +7,7 @@ const ctx2d = canvas.getContext("2d");
 const view = {map: null, img: null, pose: null, path: null, paths: [], track: [],
               obstacle: null, nav: null, goal: null};
 // read by people and by the browser test; nothing here is used to steer
-window.kinbot = {connected: false, mapVersion: -1, poses: 0, paths: 0, pathPoints: 0,
+window.kinbot = {connected: false, mapVersion: -1, mapFrame: null, poses: 0, paths: 0, pathPoints: 0,
                  trackPoints: 0, navState: "", reason: "", lastAck: null};
 let ws = null;
 
@@ -82,6 +82,8 @@ function apply(u) {
     img.onload = () => { view.img = img; draw(); };
     img.src = u.map.png;
     window.kinbot.mapVersion = u.map.version;
+    window.kinbot.mapFrame = {origin: u.map.origin, resolution_m: u.map.resolution_m,
+                              width: u.map.width, height: u.map.height};
   }
   if (u.pose) {
     view.pose = u.pose; window.kinbot.poses += 1;
