@@ -70,6 +70,10 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
             wait_until(lambda: kinbot()["pathPoints"] >= 2, 60)
             wait_until(lambda: kinbot()["navState"] in ("arrived", "failed"), 240)
             end = kinbot()
+            page.click("#pause")  # the stop button: a pause the gateway takes
+            wait_until(lambda: (kinbot()["lastAck"] or {}).get("done") == "pause", 30)
+            page.click("#localise")  # confirmed by the dialog handler
+            wait_until(lambda: kinbot()["poseMode"] == "global", 60)
             shot = tmp_path / "console.png"
             page.screenshot(path=str(shot))
             print(f"console screenshot: {shot}")

@@ -8,7 +8,7 @@ const view = {map: null, img: null, pose: null, path: null, paths: [], track: []
               obstacle: null, nav: null, goal: null};
 // read by people and by the browser test; nothing here is used to steer
 window.kinbot = {connected: false, mapVersion: -1, mapFrame: null, poses: 0, paths: 0, pathPoints: 0,
-                 trackPoints: 0, navState: "", reason: "", lastAck: null};
+                 trackPoints: 0, poseMode: "", navState: "", reason: "", lastAck: null};
 let ws = null;
 
 function scale() {
@@ -86,7 +86,7 @@ function apply(u) {
                               width: u.map.width, height: u.map.height};
   }
   if (u.pose) {
-    view.pose = u.pose; window.kinbot.poses += 1;
+    view.pose = u.pose; window.kinbot.poses += 1; window.kinbot.poseMode = u.pose.mode;
     const p = u.pose;
     text("pose", `x ${p.x.toFixed(2)} m  y ${p.y.toFixed(2)} m  θ ${(p.theta * 180 / Math.PI).toFixed(1)}°\n` +
                  `±${p.sigma_m.toFixed(2)} m ±${(p.sigma_theta * 180 / Math.PI).toFixed(1)}°  ${p.mode}` +
