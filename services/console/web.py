@@ -12,6 +12,7 @@ import logging
 import threading
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
@@ -21,6 +22,14 @@ from .board import Board
 from .steer import Steering
 
 STATIC = Path(__file__).parent / "static"
+
+
+def same_origin(origin: str | None, host: str | None) -> bool:
+    """A WebSocket from our own page (or from a tool that sends no Origin): another site open
+    in the same browser must not steer the robot through it."""
+    if origin is None:
+        return True
+    return host is not None and urlsplit(origin).netloc == host
 
 
 class ConsoleServer:
@@ -45,6 +54,9 @@ class ConsoleServer:
         return web.FileResponse(STATIC / "index.html")
 
     async def websocket(self, req: web.Request) -> web.WebSocketResponse:
+        if not same_origin(req.headers.get("Origin"), req.host):
+            self.log.warning("WebSocket from origin %s refused", req.headers.get("Origin"))
+            raise web.HTTPForbidden(text="cross-origin WebSocket refused")
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(req)
         self.sockets.add(ws)

@@ -15,6 +15,7 @@ from common.gridmap import GridMap
 from services.console import view
 from services.console.board import Board
 from services.console.steer import Steering
+from services.console.web import same_origin
 
 
 def pose(x: float, y: float, var: float = 0.01) -> dict:
@@ -143,3 +144,10 @@ def test_the_buttons_put_goal_relocalise_and_pause_on_the_operators_keys():
         with pytest.raises(MessageError):
             s.handle(bad)
     assert len(got) == 4
+
+
+def test_only_the_consoles_own_page_may_open_its_websocket():
+    assert same_origin("http://127.0.0.1:8080", "127.0.0.1:8080")
+    assert same_origin(None, "127.0.0.1:8080")  # a tool, not a browser
+    assert not same_origin("https://evil.example", "127.0.0.1:8080")
+    assert not same_origin("http://127.0.0.1:9999", "127.0.0.1:8080")
