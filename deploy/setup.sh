@@ -7,7 +7,6 @@ cd "$(dirname "$0")/.."
 need=()
 ldconfig -p | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)   # open3d loads it
 ldconfig -p | grep -q 'libgomp.so.1' || need+=(libgomp1)           # open3d's OpenMP
-command -v chromium >/dev/null || need+=(chromium)                # the console's browser test
 command -v cc >/dev/null || need+=(gcc)
 command -v make >/dev/null || need+=(make)
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
@@ -16,6 +15,14 @@ if [ ${#need[@]} -gt 0 ]; then
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
   $SUDO apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+
+# the console's browser test only: a machine without it still runs everything else
+if ! command -v chromium >/dev/null; then
+  echo "setup: installing Debian's chromium (the console's browser test)"
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  { $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium; } \
+    >/dev/null 2>&1 || echo "setup: chromium could not be installed; the console's browser test will be skipped" >&2
 fi
 
 PY=${PYTHON:-python3}
