@@ -4,6 +4,16 @@
 set -uo pipefail
 cd "$(dirname "$0")/.."
 failed=()
+
+# the console's browser test only: a machine without it still runs everything else
+# (here, not in make setup: make demo and make up need no browser)
+if ! command -v chromium >/dev/null; then
+  echo "setup: installing Debian's chromium (the console's browser test)"
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  { $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium; } \
+    >/dev/null 2>&1 || echo "setup: chromium could not be installed; the console's browser test will be skipped" >&2
+fi
+
 echo "== lint"
 ./deploy/lint.sh || failed+=(lint)
 if [ -f firmware/Makefile ]; then

@@ -17,14 +17,6 @@ if [ ${#need[@]} -gt 0 ]; then
   DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
 
-# the console's browser test only: a machine without it still runs everything else
-if ! command -v chromium >/dev/null; then
-  echo "setup: installing Debian's chromium (the console's browser test)"
-  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
-  { $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq chromium; } \
-    >/dev/null 2>&1 || echo "setup: chromium could not be installed; the console's browser test will be skipped" >&2
-fi
-
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || { echo "setup: creating .venv"; "$PY" -m venv .venv; }
 stamp=.venv/.kinbot-installed
