@@ -1,0 +1,120 @@
+"""The live bridge: the robot's topics and the site map on a Foxglove WebSocket server.
+
+Inputs: kinbot/<robot>/pose (PoseEstimate), odom (Odometry), path (Path), depth (DepthFrame),
+obstacle (ObstacleEvent), nav/state (NavState); the map from kinbot/site/<site>/map, asked for
+at start and again on each kinbot/site/<site>/map/version. Output: the Foxglove topics of
+`convert.Converter` on ws://<host>:<port>. Bus callbacks share one converter under a lock.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import foxglove
+from foxglove import channels
+
+from common.gridmap import GridMap
+from common.mapclient import MapFollower
+from common.messages import Map
+from common.service import Context
+
+from .convert import Converter
+
+INPUTS = {
+    "pose": "PoseEstimate",
+    "odom": "Odometry",
+    "path": "Path",
+    "depth": "DepthFrame",
+    "obstacle": "ObstacleEvent",
+    "nav/state": "NavState",
+}
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """The `foxglove_bridge:` block of deploy/params.yaml."""
+
+    site: str = "lab"
+    host: str = "127.0.0.1"  # loopback by default: the server has no login
+    port: int = 8765
+    depth_rate_hz: float = 2.0  # depth image and cloud at most this often (0 = every frame)
+    depth_stride: int = 2  # every n-th depth pixel in the image (the cloud takes every 4th)
+    map_timeout_s: float = 2.0
+
+
+def map_message(grid: GridMap, site: str) -> Map:
+    """A Map message (occ layer) back from the map client's grid."""
+    h, w = grid.shape
+    return {
+        "stamp_ns": time.time_ns(),
+        "site": site,
+        "version": grid.version,
+        "resolution_m": grid.resolution_m,
+        "origin": [grid.origin_xy_m[0], grid.origin_xy_m[1], 0.0],
+        "width": w,
+        "height": h,
+        "occ": grid.occ,
+    }
+
+
+class Bridge:
+    def __init__(self, cfg: BridgeConfig, ctx: Context, fctx: foxglove.Context) -> None:
+        self.cfg, self.ctx, self.fctx = cfg, ctx, fctx
+        period = int(1e9 / cfg.depth_rate_hz) if cfg.depth_rate_hz > 0 else 0
+        self.conv = Converter(depth_period_ns=period, depth_stride=max(1, cfg.depth_stride))
+        self.lock = threading.Lock()
+        self.channels: dict[str, Any] = {}
+        self.received = 0
+        self.sent = 0
+        self.map_version = -1
+
+    def log(self, schema: str, msg: Any) -> None:
+        with self.lock:
+            self.received += 1
+            for topic, fmsg in self.conv.convert(schema, msg):
+                ch = self.channels.get(topic)
+                if ch is None:
+                    # the SDK's typed channel for this message type, e.g. GridChannel
+                    cls = getattr(channels, type(fmsg).__name__ + "Channel")
+                    ch = self.channels[topic] = cls(topic, context=self.fctx)
+                ch.log(fmsg)
+                self.sent += 1
+
+    def inbound(self, schema: str) -> Any:
+        def cb(msg: Any, _key: str) -> None:
+            self.log(schema, msg)
+
+        return cb
+
+    def follow_map(self) -> None:
+        follower = MapFollower(
+            self.ctx.bus, self.cfg.site, 0.0, self.ctx.stop, self.ctx.log, self.cfg.map_timeout_s
+        )
+        while (grid := follower.next_map()) is not None:
+            self.log("Map", map_message(grid, self.cfg.site))
+            self.map_version = grid.version
+            self.ctx.log.info("map version %d sent", grid.version)
+
+    def stats(self) -> dict[str, Any]:
+        return {"received": self.received, "sent": self.sent, "map_version": self.map_version}
+
+
+def run(cfg: BridgeConfig, ctx: Context) -> None:
+    fctx = foxglove.Context()
+    server = foxglove.start_server(name="kinbot", host=cfg.host, port=cfg.port, context=fctx)
+    try:
+        bridge = Bridge(cfg, ctx, fctx)
+        ctx.extra_stats = bridge.stats
+        for suffix, schema in INPUTS.items():
+            ctx.bus.subscribe(ctx.bus.key(suffix), schema, bridge.inbound(schema))
+        maps = threading.Thread(target=bridge.follow_map, name="map", daemon=True)
+        maps.start()
+        ctx.log.info("foxglove server on ws://%s:%d", cfg.host, server.port)
+        ctx.ready()
+        ctx.stop.wait()
+        maps.join(timeout=1.0)
+    finally:
+        server.stop()

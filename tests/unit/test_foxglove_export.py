@@ -1,0 +1,92 @@
+"""Export of a recording to Foxglove schemas, read back with the mcap library."""
+
+import subprocess
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from common import codec
+from common.recording import KeyWriter
+from evaluation.synthetic.depth_scene import box_frame
+from tests.foxglove_decode import decode
+from tests.support import PY, ROOT
+
+T0 = 1_700_000_000 * 10**9
+POSE = {"stamp_ns": T0, "x": 1.25, "y": -0.5, "theta": 0.0, "cov": [0.0] * 9,
+        "converged": True, "confidence": 0.9, "particles": 100, "mode": "tracking"}  # fmt: skip
+PATH = {"stamp_ns": T0, "goal_id": "g", "status": "OK", "message": "", "waypoints":
+        [[1.25, -0.5], [3.0, -0.5]], "raw_length_m": 1.75, "length_m": 1.75, "map_version": 1,
+        "time_ms": 2.0}  # fmt: skip
+
+
+def recording(path: Path) -> None:
+    with open(path, "wb") as out:
+        w = KeyWriter(out)
+        w.add("kinbot/r1/pose", codec.encode(POSE), T0 + 1)
+        w.add("kinbot/r1/path", codec.encode(PATH), T0 + 2)
+        w.add("kinbot/r1/depth", codec.encode(box_frame([], stamp_ns=T0, seq=0)), T0 + 3)
+        w.add("kinbot/r1/pose", b"\xc1 not msgpack", T0 + 4)  # left out, not fatal
+        w.finish()
+
+
+def export(src: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str]:
+    cmd = [PY, "-m", "services.foxglove_bridge", "export", str(src), str(out), *extra]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+def read(path: Path) -> list[tuple[str, str, str, bytes, bytes, int]]:
+    with open(path, "rb") as f:
+        return [
+            (ch.topic, ch.message_encoding, sch.name if sch else "", sch.data if sch else b"",
+             m.data, m.log_time)
+            for sch, ch, m in make_reader(f).iter_messages()
+        ]  # fmt: skip
+
+
+def test_export_writes_foxglove_channels_with_the_original_times(tmp_path: Path) -> None:
+    src, out = tmp_path / "run.mcap", tmp_path / "fox.mcap"
+    recording(src)
+    r = export(src, out)
+    assert r.returncode == 0, r.stderr
+    msgs = read(out)
+    schemas = {topic: name for topic, _enc, name, *_ in msgs}
+    assert schemas == {
+        "/tf": "foxglove.FrameTransforms",
+        "/robot": "foxglove.SceneUpdate",
+        "/track": "foxglove.PosesInFrame",
+        "/path": "foxglove.SceneUpdate",
+        "/depth": "foxglove.RawImage",
+        "/depth/points": "foxglove.PointCloud",
+    }
+    assert {enc for _t, enc, *_ in msgs} == {"protobuf"}
+    _topic, _enc, name, data, payload, log_time = next(m for m in msgs if m[0] == "/robot")
+    cube = decode(name, data, payload)["entities"][0]["cubes"][0]
+    assert (cube["pose"]["position"]["x"], cube["pose"]["position"]["y"]) == (1.25, -0.5)
+    assert log_time == T0 + 1
+    *_, data, payload, _t = next(m for m in msgs if m[0] == "/path")
+    line = decode("foxglove.SceneUpdate", data, payload)["entities"][0]["lines"][0]
+    assert [(p["x"], p["y"]) for p in line["points"]] == [(1.25, -0.5), (3.0, -0.5)]
+    *_, data, payload, _t = next(m for m in msgs if m[0] == "/depth")
+    img = decode("foxglove.RawImage", data, payload)
+    assert img["encoding"] == "16UC1" and img["width"] == 640 and img["height"] == 480
+
+
+def test_keep_msgpack_copies_the_original_channels(tmp_path: Path) -> None:
+    src, out = tmp_path / "run.mcap", tmp_path / "fox.mcap"
+    recording(src)
+    assert export(src, out, "--keep-msgpack").returncode == 0
+    msgs = read(out)
+    kept = [(t, enc, name) for t, enc, name, *_ in msgs if enc == "msgpack"]
+    assert sorted(set(kept)) == [
+        ("kinbot/r1/depth", "msgpack", "DepthFrame"),
+        ("kinbot/r1/path", "msgpack", "Path"),
+        ("kinbot/r1/pose", "msgpack", "PoseEstimate"),
+    ]
+    assert len(kept) == 4  # the unreadable pose too: a copy, byte for byte
+    assert next(p for t, *_, p, _lt in msgs if t == "kinbot/r1/path") == codec.encode(PATH)
+
+
+def test_missing_recording_is_an_error(tmp_path: Path) -> None:
+    r = export(tmp_path / "none.mcap", tmp_path / "out.mcap")
+    assert r.returncode == 2 and "error" in r.stderr
+    assert list(tmp_path.iterdir()) == []
