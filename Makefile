@@ -31,7 +31,7 @@ demo: setup
 	@$(PY) -m evaluation.demo
 
 up: setup
-	@$(PY) -m services.launch
+	@$(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove)
 
 goal: setup
 	@.venv/bin/zenoh --mode client --connect $(ROUTER) put -k kinbot/$(ROBOT)/goal --encoder msgpack -v '{"x": $(X), "y": $(Y)}'

@@ -147,6 +147,21 @@ nodes:
     answers:
       kinbot/{robot}/nav/state: NavState
 
+  # the Foxglove app's WebSocket server on 127.0.0.1:8765 (optional: make up FOXGLOVE=1)
+  foxglove_bridge:
+    cmd: [-m, services.foxglove_bridge, serve, --set, "site={site}"]
+    needs: [router]
+    subscribes:
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/{robot}/odom: Odometry
+      kinbot/{robot}/path: Path
+      kinbot/{robot}/depth: DepthFrame
+      kinbot/{robot}/obstacle: ObstacleEvent
+      kinbot/{robot}/nav/state: NavState
+      kinbot/site/{site}/map/version: MapVersion
+    queries:
+      kinbot/site/{site}/map: Map
+
   # people and their tools (the zenoh CLI, `make goal`, the demo's orchestrator): not started
   operator:
     external: true

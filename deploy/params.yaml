@@ -132,3 +132,11 @@ motor_gateway:
   # (never a fall-back device). On hardware name the device here or with --set port=/dev/ttyUSB0
   port: auto
   lookup_period_s: 1.0
+
+foxglove_bridge:
+  site: lab
+  host: 127.0.0.1 # loopback: the Foxglove server has no login
+  port: 8765
+  depth_rate_hz: 2.0 # depth image and cloud at most this often (0 = every frame)
+  depth_stride: 2 # every n-th depth pixel in the image
+  map_timeout_s: 2.0

@@ -4,10 +4,13 @@ Inputs: kinbot/<robot>/pose (PoseEstimate), odom (Odometry), path (Path), depth 
 obstacle (ObstacleEvent), nav/state (NavState); the map from kinbot/site/<site>/map, asked for
 at start and again on each kinbot/site/<site>/map/version. Output: the Foxglove topics of
 `convert.Converter` on ws://<host>:<port>. Bus callbacks share one converter under a lock.
+The server keeps no history, so the latest map and path are sent again to a new subscriber
+(the map may not change for hours).
 """
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -15,6 +18,7 @@ from typing import Any
 
 import foxglove
 from foxglove import channels
+from foxglove.websocket import ChannelView, Client, ServerListener
 
 from common.gridmap import GridMap
 from common.mapclient import MapFollower
@@ -45,6 +49,9 @@ class BridgeConfig:
     map_timeout_s: float = 2.0
 
 
+LATCHED = ("/map", "/path")  # topics whose latest message a new subscriber gets at once
+
+
 def map_message(grid: GridMap, site: str) -> Map:
     """A Map message (occ layer) back from the map client's grid."""
     h, w = grid.shape
@@ -53,20 +60,22 @@ def map_message(grid: GridMap, site: str) -> Map:
         "site": site,
         "version": grid.version,
         "resolution_m": grid.resolution_m,
-        "origin": [grid.origin_xy_m[0], grid.origin_xy_m[1], 0.0],
+        "origin": [grid.origin_xy_m[0], grid.origin_xy_m[1]],
         "width": w,
         "height": h,
         "occ": grid.occ,
     }
 
 
-class Bridge:
+class Bridge(ServerListener):  # on_subscribe: the latched topics
     def __init__(self, cfg: BridgeConfig, ctx: Context, fctx: foxglove.Context) -> None:
         self.cfg, self.ctx, self.fctx = cfg, ctx, fctx
         period = int(1e9 / cfg.depth_rate_hz) if cfg.depth_rate_hz > 0 else 0
         self.conv = Converter(depth_period_ns=period, depth_stride=max(1, cfg.depth_stride))
         self.lock = threading.Lock()
         self.channels: dict[str, Any] = {}
+        self.latest: dict[str, Any] = {}  # LATCHED topic -> its latest Foxglove message
+        self.resend: queue.Queue[str] = queue.Queue()
         self.received = 0
         self.sent = 0
         self.map_version = -1
@@ -82,6 +91,24 @@ class Bridge:
                     ch = self.channels[topic] = cls(topic, context=self.fctx)
                 ch.log(fmsg)
                 self.sent += 1
+                if topic in LATCHED:
+                    self.latest[topic] = fmsg
+
+    def on_subscribe(self, _client: Client, channel: ChannelView) -> None:
+        # called on the server's thread: the resend happens on ours
+        if channel.topic in LATCHED:
+            self.resend.put(channel.topic)
+
+    def resend_latched(self) -> None:
+        while self.ctx.running():
+            try:
+                topic = self.resend.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            with self.lock:
+                if topic in self.latest:
+                    self.channels[topic].log(self.latest[topic])
+                    self.sent += 1
 
     def inbound(self, schema: str) -> Any:
         def cb(msg: Any, _key: str) -> None:
@@ -104,17 +131,24 @@ class Bridge:
 
 def run(cfg: BridgeConfig, ctx: Context) -> None:
     fctx = foxglove.Context()
-    server = foxglove.start_server(name="kinbot", host=cfg.host, port=cfg.port, context=fctx)
+    bridge = Bridge(cfg, ctx, fctx)
+    server = foxglove.start_server(
+        name="kinbot", host=cfg.host, port=cfg.port, context=fctx, server_listener=bridge
+    )
     try:
-        bridge = Bridge(cfg, ctx, fctx)
         ctx.extra_stats = bridge.stats
         for suffix, schema in INPUTS.items():
             ctx.bus.subscribe(ctx.bus.key(suffix), schema, bridge.inbound(schema))
-        maps = threading.Thread(target=bridge.follow_map, name="map", daemon=True)
-        maps.start()
+        threads = [
+            threading.Thread(target=bridge.follow_map, name="map", daemon=True),
+            threading.Thread(target=bridge.resend_latched, name="resend", daemon=True),
+        ]
+        for t in threads:
+            t.start()
         ctx.log.info("foxglove server on ws://%s:%d", cfg.host, server.port)
         ctx.ready()
         ctx.stop.wait()
-        maps.join(timeout=1.0)
+        for t in threads:
+            t.join(timeout=1.0)
     finally:
         server.stop()

@@ -1,0 +1,109 @@
+"""The live Foxglove bridge over a loopback router, seen by a plain WebSocket client speaking
+the Foxglove WebSocket protocol (no app): advertise, subscribe, binary message data."""
+
+import base64
+import json
+import math
+import signal
+import struct
+import time
+
+import numpy as np
+from websockets.sync.client import connect
+
+from common.bus import Bus
+from common.waiting import Deadline
+from evaluation.synthetic.depth_scene import box_frame
+from tests.foxglove_decode import decode
+from tests.support import PY, bus_args, free_port
+
+SITE = "fox"
+OCC = np.zeros((4, 6), dtype=np.int8)
+OCC[1, 2] = 100
+WANTED = {"/map", "/robot", "/track", "/path", "/depth", "/tf", "/log"}
+
+
+def pose(x, y, theta):
+    return {"stamp_ns": time.time_ns(), "x": x, "y": y, "theta": theta, "cov": [0.0] * 9,
+            "converged": True, "confidence": 0.9, "particles": 100, "mode": "tracking"}  # fmt: skip
+
+
+PATH = {"goal_id": "g7", "status": "OK", "message": "", "waypoints": [[0.5, 0.5], [2.0, 0.5],
+        [2.0, 1.5]], "raw_length_m": 2.5, "length_m": 2.5, "map_version": 1, "time_ms": 1.0}  # fmt: skip
+NAV = {"state": "driving", "goal": [2.0, 1.5], "goal_id": "g7", "segment": 1, "segments": 2,
+       "progress": 0.5, "reason": ""}  # fmt: skip
+
+
+def answer_map(bus: Bus) -> None:
+    def reply(_req, _key, _params):
+        return {"stamp_ns": time.time_ns(), "site": SITE, "version": 1, "resolution_m": 0.1,
+                "origin": [-0.3, -0.2], "width": 6, "height": 4, "occ": OCC}  # fmt: skip
+
+    bus.queryable(f"kinbot/site/{SITE}/map", "Map", reply, "MapRequest")
+
+
+def publish_all(bus: Bus) -> None:
+    now = time.time_ns()
+    bus.publish("kinbot/r1/pose", "PoseEstimate", pose(1.5, 0.75, 0.5))
+    bus.publish("kinbot/r1/path", "Path", {**PATH, "stamp_ns": now})
+    bus.publish("kinbot/r1/nav/state", "NavState", {**NAV, "stamp_ns": now})
+    bus.publish("kinbot/r1/depth", "DepthFrame", box_frame([], stamp_ns=now, seq=1))
+
+
+def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
+    answer_map(bus)
+    port = free_port()
+    bridge = procs(PY, "-m", "services.foxglove_bridge", "serve", "--set", f"site={SITE}",
+                   "--set", f"port={port}", "--set", "depth_rate_hz=0", *bus_args(router))  # fmt: skip
+    bridge.wait_for("foxglove server on")
+    with connect(
+        f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]
+    ) as ws:
+        info = json.loads(ws.recv(timeout=20))
+        assert info["op"] == "serverInfo" and info["name"] == "kinbot"
+        channels: dict[int, dict] = {}  # channel id -> its advertisement
+        subscribed: dict[int, int] = {}  # subscription id -> channel id
+        got: dict[str, dict] = {}  # topic -> latest decoded message
+        deadline = Deadline(60)
+        while not set(got) >= WANTED:
+            assert not deadline.expired(), (sorted(got), bridge.output())
+            publish_all(bus)  # until each topic is advertised and its data has arrived
+            try:
+                frame = ws.recv(timeout=0.2)
+            except TimeoutError:
+                continue
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg["op"] == "advertise":
+                    new = [c for c in msg["channels"] if c["topic"] in WANTED]
+                    for c in new:
+                        channels[c["id"]] = c
+                        subscribed[len(subscribed) + 1] = c["id"]
+                    subs = [{"id": s, "channelId": c} for s, c in subscribed.items()
+                            if c in {n["id"] for n in new}]  # fmt: skip
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                continue
+            assert frame[0] == 0x01  # message data: sub id u32, log time u64, payload
+            sub_id, _log_time = struct.unpack_from("<IQ", frame, 1)
+            ch = channels[subscribed[sub_id]]
+            assert ch["encoding"] == "protobuf" and ch["schemaEncoding"] == "protobuf"
+            schema = base64.b64decode(ch["schema"])
+            got[ch["topic"]] = decode(ch["schemaName"], schema, frame[13:])
+
+    cube = got["/robot"]["entities"][0]["cubes"][0]["pose"]
+    assert (cube["position"]["x"], cube["position"]["y"]) == (1.5, 0.75)
+    heading = 2 * math.atan2(cube["orientation"]["z"], cube["orientation"]["w"])
+    assert abs(heading - 0.5) < 1e-9
+    line = got["/path"]["entities"][0]["lines"][0]
+    assert [(p["x"], p["y"]) for p in line["points"]] == [(0.5, 0.5), (2.0, 0.5), (2.0, 1.5)]
+    grid = got["/map"]
+    assert grid["columnCount"] == 6 and grid["cellSize"] == {"x": 0.1, "y": 0.1}
+    assert (grid["pose"]["position"]["x"], grid["pose"]["position"]["y"]) == (-0.3, -0.2)
+    cells = np.frombuffer(base64.b64decode(grid["data"]), dtype=np.uint8).reshape(4, 6, 5)
+    assert cells[..., 4].view(np.int8).tolist() == OCC.tolist()
+    assert got["/depth"]["encoding"] == "16UC1"
+    assert "driving" in got["/log"]["message"]
+    assert got["/track"]["poses"][-1]["position"]["x"] == 1.5
+
+    bridge.signal(signal.SIGTERM)
+    assert bridge.p.wait(timeout=20) == 0, bridge.output()
