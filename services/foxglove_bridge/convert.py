@@ -19,6 +19,18 @@ from common.messages import DepthFrame, Map, NavState, ObstacleEvent, Odometry, 
 
 # (topic, Foxglove message) pairs, in the order they should be logged
 Out = list[tuple[str, Any]]
+# every topic the converter writes (deploy/foxglove/layout.json shows them)
+TOPICS = (
+    "/map",
+    "/tf",
+    "/robot",
+    "/track",
+    "/path",
+    "/depth",
+    "/depth/points",
+    "/obstacle",
+    "/log",
+)
 
 # occupancy cell colours (RGBA): free, occupied, unknown
 FREE_RGBA = (255, 255, 255, 255)

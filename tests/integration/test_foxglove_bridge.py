@@ -56,9 +56,10 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
     bridge = procs(PY, "-m", "services.foxglove_bridge", "serve", "--set", f"site={SITE}",
                    "--set", f"port={port}", "--set", "depth_rate_hz=0", *bus_args(router))  # fmt: skip
     bridge.wait_for("foxglove server on")
-    with connect(
-        f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"]
-    ) as ws:
+    protocols = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+    # the server leaves the closing handshake unanswered: do not wait the default 10 s for it
+    with connect(f"ws://127.0.0.1:{port}", subprotocols=protocols, close_timeout=0.5) as ws:
+        assert ws.subprotocol in protocols
         info = json.loads(ws.recv(timeout=20))
         assert info["op"] == "serverInfo" and info["name"] == "kinbot"
         channels: dict[int, dict] = {}  # channel id -> its advertisement

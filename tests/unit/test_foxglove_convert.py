@@ -1,12 +1,14 @@
 """The Foxglove converter: our messages to Foxglove schema objects, checked by decoding them."""
 
 import base64
+import json
 import math
 
 import numpy as np
 import pytest
 
-from services.foxglove_bridge.convert import Converter, camera_transform, map_to_grid
+from common.paths import ROOT
+from services.foxglove_bridge.convert import TOPICS, Converter, camera_transform, map_to_grid
 from tests.foxglove_decode import decode_message
 
 T0 = 1_700_000_000_123_456_789
@@ -149,3 +151,22 @@ def test_nav_state_and_obstacle_become_log_lines():
 def test_messages_without_a_picture_give_nothing():
     assert Converter().convert("MotorState", {"stamp_ns": T0}) == []
     assert Converter().convert("Map", {"stamp_ns": T0, "width": 1, "height": 1}) == []
+
+
+def test_layout_shows_only_topics_the_converter_writes():
+    layout = json.loads((ROOT / "deploy" / "foxglove" / "layout.json").read_text())
+    panels = layout["configById"]
+    three_d = next(v for k, v in panels.items() if k.startswith("3D!"))
+    assert three_d["followTf"] == "base_link"
+    shown = set(three_d["topics"]) | {
+        v["imageMode"]["imageTopic"] for k, v in panels.items() if k.startswith("Image!")
+    }
+    shown |= {v["topicToRender"] for k, v in panels.items() if k.startswith("RosOut!")}
+    assert shown <= set(TOPICS)
+    assert {"/map", "/robot", "/path", "/depth", "/log"} <= shown
+
+    # the split tree names only panels that are configured
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(panels)
