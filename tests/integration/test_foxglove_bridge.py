@@ -15,7 +15,7 @@ from common.bus import Bus
 from common.waiting import Deadline
 from evaluation.synthetic.depth_scene import box_frame
 from tests.foxglove_decode import decode
-from tests.support import PY, bus_args, free_port
+from tests.support import PY, bus_args, free_port, wait_until
 
 SITE = "fox"
 OCC = np.zeros((4, 6), dtype=np.int8)
@@ -108,3 +108,16 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
 
     bridge.signal(signal.SIGTERM)
     assert bridge.p.wait(timeout=20) == 0, bridge.output()
+
+
+def test_ready_with_stats_and_sigint_withdraws_the_token(procs, router, bus):
+    port = free_port()
+    bridge = procs(PY, "-m", "services.foxglove_bridge", "serve", "--set", f"site={SITE}",
+                   "--set", f"port={port}", *bus_args(router))  # fmt: skip
+    health = "kinbot/r1/health/foxglove_bridge"
+    assert wait_until(lambda: bus.alive("kinbot/r1/health/*") == [health], 30), bridge.output()
+    (stats,) = bus.get("kinbot/r1/foxglove_bridge/stats", "Stats")
+    assert stats.msg["service"] == "foxglove_bridge" and stats.msg["ready"]
+    bridge.signal(signal.SIGINT)
+    assert bridge.p.wait(timeout=20) == 0, bridge.output()
+    assert wait_until(lambda: bus.alive("kinbot/r1/health/*") == [], 30)
