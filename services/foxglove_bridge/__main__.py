@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from common import service
+from common.errors import KinbotError
+from common.gridmap import load_map_server
 from common.recording import RecordingError
 
 from .export import export
@@ -27,12 +29,17 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument(
         "--depth-rate", type=float, default=0.0, metavar="HZ", help="depth at most this often"
     )
+    e.add_argument(
+        "--map", type=Path, metavar="MAP.yaml", help="the site map (ROS map_server) to include"
+    )
+    e.add_argument("--site", default="lab", help="the site the map is of")
     args = p.parse_args(argv)
     if args.cmd == "serve":
         return service.run_service("foxglove_bridge", BridgeConfig, run, args)
     try:
-        counts = export(args.src, args.out, args.keep_msgpack, args.depth_rate)
-    except (RecordingError, OSError) as err:
+        site_map = load_map_server(args.map) if args.map else None
+        counts = export(args.src, args.out, args.keep_msgpack, args.depth_rate, site_map, args.site)
+    except (RecordingError, KinbotError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     for topic, n in sorted(counts.items()):

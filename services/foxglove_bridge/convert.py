@@ -9,12 +9,14 @@ odometry for map->odom, the driven track, the depth rate limit).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from foxglove import messages as fx
 
+from common.gridmap import GridMap
 from common.messages import DepthFrame, Map, NavState, ObstacleEvent, Odometry, Path, PoseEstimate
 
 # (topic, Foxglove message) pairs, in the order they should be logged
@@ -94,6 +96,21 @@ def map_to_grid(msg: Map) -> fx.Grid:
         fields=fields,
         data=rgba.tobytes(),
     )
+
+
+def map_message(grid: GridMap, site: str, stamp_ns: int | None = None) -> Map:
+    """A Map message (occ layer) back from the map client's grid."""
+    h, w = grid.shape
+    return {
+        "stamp_ns": time.time_ns() if stamp_ns is None else stamp_ns,
+        "site": site,
+        "version": grid.version,
+        "resolution_m": grid.resolution_m,
+        "origin": [grid.origin_xy_m[0], grid.origin_xy_m[1]],
+        "width": w,
+        "height": h,
+        "occ": grid.occ,
+    }
 
 
 def pose_to_robot(msg: PoseEstimate) -> fx.SceneUpdate:

@@ -11,70 +11,92 @@ from mcap.writer import CompressionType, Writer
 
 from common import codec, schemas
 from common.errors import MessageError
-from common.recording import iter_recording
+from common.gridmap import GridMap
+from common.recording import Recorded, iter_recording
 
-from .convert import Converter
+from .convert import Converter, Out, map_message
 
 
 def export(
-    src: Path, out: Path, keep_msgpack: bool = False, depth_rate_hz: float = 0.0
+    src: Path,
+    out: Path,
+    keep_msgpack: bool = False,
+    depth_rate_hz: float = 0.0,
+    site_map: GridMap | None = None,
+    site: str = "lab",
 ) -> dict[str, int]:
     """Write `out` from the recording `src`; returns {topic: messages written}. With
-    `keep_msgpack` the original channels are copied too (their JSON Schemas with them)."""
+    `keep_msgpack` the original channels are copied too (their JSON Schemas with them).
+    A recording holds no map (it is a query answer): `site_map` is written at its start."""
     conv = Converter(depth_period_ns=int(1e9 / depth_rate_hz) if depth_rate_hz > 0 else 0)
-    counts: dict[str, int] = {}
     part = out.with_name(out.name + ".part")  # `out` appears only once complete
     try:
-        _write(src, part, conv, counts, keep_msgpack)
+        with part.open("wb") as f:
+            w = McapOut(f)
+            for rec in iter_recording(src):
+                if site_map is not None:
+                    w.converted(conv.convert("Map", map_message(site_map, site)), rec.log_time_ns)
+                    site_map = None
+                if keep_msgpack:
+                    w.copy(rec)
+                w.converted(converted(conv, rec), rec.log_time_ns)
+            w.finish()
     except BaseException:
         part.unlink(missing_ok=True)
         raise
     part.replace(out)
-    return counts
+    return w.counts
 
 
-def _write(
-    src: Path, part: Path, conv: Converter, counts: dict[str, int], keep_msgpack: bool
-) -> None:
-    with part.open("wb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD)
-        w.start(profile="", library="kinbot foxglove_bridge export")
-        schema_ids: dict[str, int] = {}
-        channel_ids: dict[str, int] = {}
+def converted(conv: Converter, rec: Recorded) -> Out:
+    """The Foxglove messages of one record; none for one that does not decode or fit its
+    schema (it is left out, not the file)."""
+    sch = _schema(rec.schema) if rec.encoding == "msgpack" and rec.schema else None
+    if sch is None:
+        return []
+    try:
+        msg: Any = sch.validate(codec.decode(rec.payload))
+        return conv.convert(rec.schema, msg)
+    except (MessageError, KeyError, TypeError, ValueError):
+        return []
 
-        def channel(topic: str, encoding: str, schema: str, sch_enc: str, data: bytes) -> int:
-            cid = channel_ids.get(topic)
-            if cid is None:
-                sid = schema_ids.get(schema) if data else 0  # 0: a channel without schema
-                if sid is None:
-                    sid = schema_ids[schema] = w.register_schema(schema, sch_enc, data)
-                cid = channel_ids[topic] = w.register_channel(topic, encoding, sid)
-            return cid
 
-        for rec in iter_recording(src):
-            if keep_msgpack:
-                text = _json_schema(rec.schema)
-                enc = "jsonschema" if text else ""
-                cid = channel(rec.key, rec.encoding, rec.schema, enc, text)
-                w.add_message(cid, rec.log_time_ns, rec.payload, rec.publish_time_ns)
-                counts[rec.key] = counts.get(rec.key, 0) + 1
-            if rec.encoding != "msgpack" or not rec.schema:
-                continue
-            try:
-                msg: Any = codec.decode(rec.payload)
-                sch = _schema(rec.schema)
-                if sch is None:
-                    continue
-                sch.validate(msg)
-                converted = conv.convert(rec.schema, msg)
-            except (MessageError, KeyError, TypeError, ValueError):
-                continue  # a message the converter cannot read is left out, not the file
-            for topic, fmsg in converted:
-                s = fmsg.get_schema()
-                cid = channel(topic, s.encoding, s.name, s.encoding, s.data)
-                w.add_message(cid, rec.log_time_ns, fmsg.encode(), rec.log_time_ns)
-                counts[topic] = counts.get(topic, 0) + 1
-        w.finish()
+class McapOut:
+    """An MCAP writer registering a channel (and its schema) per topic on first use."""
+
+    def __init__(self, f: Any) -> None:
+        self.w = Writer(f, compression=CompressionType.ZSTD)
+        self.w.start(profile="", library="kinbot foxglove_bridge export")
+        self.schema_ids: dict[str, int] = {}
+        self.channel_ids: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+
+    def channel(self, topic: str, encoding: str, schema: str, sch_enc: str, data: bytes) -> int:
+        cid = self.channel_ids.get(topic)
+        if cid is None:
+            sid = self.schema_ids.get(schema) if data else 0  # 0: a channel without schema
+            if sid is None:
+                sid = self.schema_ids[schema] = self.w.register_schema(schema, sch_enc, data)
+            cid = self.channel_ids[topic] = self.w.register_channel(topic, encoding, sid)
+        return cid
+
+    def add(self, cid: int, topic: str, data: bytes, log_time_ns: int, publish_ns: int) -> None:
+        self.w.add_message(cid, log_time_ns, data, publish_ns)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def copy(self, rec: Recorded) -> None:
+        text = _json_schema(rec.schema)
+        cid = self.channel(rec.key, rec.encoding, rec.schema, "jsonschema" if text else "", text)
+        self.add(cid, rec.key, rec.payload, rec.log_time_ns, rec.publish_time_ns)
+
+    def converted(self, out: Out, log_time_ns: int) -> None:
+        for topic, fmsg in out:
+            s = fmsg.get_schema()
+            cid = self.channel(topic, s.encoding, s.name, s.encoding, s.data)
+            self.add(cid, topic, fmsg.encode(), log_time_ns, log_time_ns)
+
+    def finish(self) -> None:
+        self.w.finish()
 
 
 @cache

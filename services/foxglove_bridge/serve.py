@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,12 +19,10 @@ import foxglove
 from foxglove import channels
 from foxglove.websocket import ChannelView, Client, ServerListener
 
-from common.gridmap import GridMap
 from common.mapclient import MapFollower
-from common.messages import Map
 from common.service import Context
 
-from .convert import Converter
+from .convert import Converter, map_message
 
 INPUTS = {
     "pose": "PoseEstimate",
@@ -50,21 +47,6 @@ class BridgeConfig:
 
 
 LATCHED = ("/map", "/path")  # topics whose latest message a new subscriber gets at once
-
-
-def map_message(grid: GridMap, site: str) -> Map:
-    """A Map message (occ layer) back from the map client's grid."""
-    h, w = grid.shape
-    return {
-        "stamp_ns": time.time_ns(),
-        "site": site,
-        "version": grid.version,
-        "resolution_m": grid.resolution_m,
-        "origin": [grid.origin_xy_m[0], grid.origin_xy_m[1]],
-        "width": w,
-        "height": h,
-        "occ": grid.occ,
-    }
 
 
 class Bridge(ServerListener):  # on_subscribe: the latched topics

@@ -6,10 +6,11 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from common import codec
+from common.gridmap import load_map_server
 from common.recording import KeyWriter
 from evaluation.synthetic.depth_scene import box_frame
 from tests.foxglove_decode import decode
-from tests.support import PY, ROOT
+from tests.support import DATA, PY, ROOT
 
 T0 = 1_700_000_000 * 10**9
 POSE = {"stamp_ns": T0, "x": 1.25, "y": -0.5, "theta": 0.0, "cov": [0.0] * 9,
@@ -90,3 +91,20 @@ def test_missing_recording_is_an_error(tmp_path: Path) -> None:
     r = export(tmp_path / "none.mcap", tmp_path / "out.mcap")
     assert r.returncode == 2 and "error" in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_map_given_is_written_at_the_start_of_the_recording(tmp_path: Path) -> None:
+    src, out = tmp_path / "run.mcap", tmp_path / "fox.mcap"
+    recording(src)
+    willow = DATA / "willow_office" / "willow-2010-02-18-0.10.yaml"
+    r = export(src, out, "--map", str(willow), "--site", "willow")
+    assert r.returncode == 0, r.stderr
+    msgs = read(out)
+    assert msgs[0][0] == "/map" and msgs[0][2] == "foxglove.Grid" and msgs[0][5] == T0 + 1
+    grid = decode("foxglove.Grid", msgs[0][3], msgs[0][4])
+    site = load_map_server(willow)
+    assert grid["columnCount"] == site.shape[1] and grid["cellSize"]["x"] == site.resolution_m
+    assert grid["pose"]["position"]["x"] == site.origin_xy_m[0]
+    assert [m[0] for m in msgs].count("/map") == 1
+    bad = export(src, tmp_path / "x.mcap", "--map", str(tmp_path / "none.yaml"))
+    assert bad.returncode == 2 and "error" in bad.stderr
