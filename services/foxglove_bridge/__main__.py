@@ -33,12 +33,15 @@ def main(argv: list[str] | None = None) -> int:
         "--map", type=Path, metavar="MAP.yaml", help="the site map (ROS map_server) to include"
     )
     e.add_argument("--site", default="lab", help="the site the map is of")
+    e.add_argument("--robot", default="r1", help="the robot whose keys are converted")
     args = p.parse_args(argv)
     if args.cmd == "serve":
         return service.run_service("foxglove_bridge", BridgeConfig, run, args)
     try:
         site_map = load_map_server(args.map) if args.map else None
-        counts = export(args.src, args.out, args.keep_msgpack, args.depth_rate, site_map, args.site)
+        counts = export(
+            args.src, args.out, args.keep_msgpack, args.depth_rate, site_map, args.site, args.robot
+        )
     except (RecordingError, KinbotError, OSError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

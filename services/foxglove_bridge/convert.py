@@ -21,6 +21,16 @@ from common.messages import DepthFrame, Map, NavState, ObstacleEvent, Odometry, 
 
 # (topic, Foxglove message) pairs, in the order they should be logged
 Out = list[tuple[str, Any]]
+# the robot's keys the converter reads (kinbot/<robot>/<suffix>), with their schemas; the
+# simulator's own (kinbot/sim/...) are left out: its depth would double the robot's
+INPUTS = {
+    "pose": "PoseEstimate",
+    "odom": "Odometry",
+    "path": "Path",
+    "depth": "DepthFrame",
+    "obstacle": "ObstacleEvent",
+    "nav/state": "NavState",
+}
 # every topic the converter writes (deploy/foxglove/layout.json shows them)
 TOPICS = (
     "/map",
@@ -307,6 +317,8 @@ class Converter:
     odom: tuple[float, float, float] = (0.0, 0.0, 0.0)  # odom -> base_link, latest
     track: list[fx.Pose] = field(default_factory=list)
     _last_depth_ns: int = -(1 << 62)
+    _last_nav: tuple[Any, ...] = ()
+    _last_obstacle: str = ""
 
     def convert(self, schema: str, msg: Any) -> Out:
         """The Foxglove messages for one of ours (schema = its schema name); [] for a message
@@ -322,10 +334,26 @@ class Converter:
         if schema == "DepthFrame":
             return self._depth(msg)
         if schema == "ObstacleEvent":
-            return [("/obstacle", obstacle_to_scene(msg)), ("/log", obstacle_to_log(msg))]
+            return self._obstacle(msg)
         if schema == "NavState":
-            return [("/log", nav_to_log(msg))]
+            return self._nav(msg)
         return []
+
+    # the log gets a line per change, not per message (nav state comes at 4 Hz, the watch's
+    # events at the depth rate)
+    def _nav(self, msg: NavState) -> Out:
+        now = (msg["state"], msg.get("goal_id"), msg["segment"], msg.get("reason"))
+        if now == self._last_nav:
+            return []
+        self._last_nav = now
+        return [("/log", nav_to_log(msg))]
+
+    def _obstacle(self, msg: ObstacleEvent) -> Out:
+        out: Out = [("/obstacle", obstacle_to_scene(msg))]
+        if msg["state"] != self._last_obstacle:
+            self._last_obstacle = msg["state"]
+            out.append(("/log", obstacle_to_log(msg)))
+        return out
 
     def _pose(self, msg: PoseEstimate) -> Out:
         base = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))

@@ -14,7 +14,7 @@ from common.errors import MessageError
 from common.gridmap import GridMap
 from common.recording import Recorded, iter_recording
 
-from .convert import Converter, Out, map_message
+from .convert import INPUTS, Converter, Out, map_message
 
 
 def export(
@@ -24,6 +24,7 @@ def export(
     depth_rate_hz: float = 0.0,
     site_map: GridMap | None = None,
     site: str = "lab",
+    robot: str = "r1",
 ) -> dict[str, int]:
     """Write `out` from the recording `src`; returns {topic: messages written}. With
     `keep_msgpack` the original channels are copied too (their JSON Schemas with them).
@@ -39,7 +40,7 @@ def export(
                     site_map = None
                 if keep_msgpack:
                     w.copy(rec)
-                w.converted(converted(conv, rec), rec.log_time_ns)
+                w.converted(converted(conv, rec, robot), rec.log_time_ns)
             w.finish()
     except BaseException:
         part.unlink(missing_ok=True)
@@ -48,10 +49,14 @@ def export(
     return w.counts
 
 
-def converted(conv: Converter, rec: Recorded) -> Out:
-    """The Foxglove messages of one record; none for one that does not decode or fit its
-    schema (it is left out, not the file)."""
-    sch = _schema(rec.schema) if rec.encoding == "msgpack" and rec.schema else None
+def converted(conv: Converter, rec: Recorded, robot: str) -> Out:
+    """The Foxglove messages of one record of `robot`'s inputs; none for one that does not
+    decode or fit its schema (it is left out, not the file)."""
+    prefix = f"kinbot/{robot}/"
+    suffix = rec.key[len(prefix) :] if rec.key.startswith(prefix) else ""
+    if rec.encoding != "msgpack" or INPUTS.get(suffix) != rec.schema:
+        return []
+    sch = _schema(rec.schema)
     if sch is None:
         return []
     try:

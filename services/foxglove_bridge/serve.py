@@ -22,16 +22,7 @@ from foxglove.websocket import ChannelView, Client, ServerListener
 from common.mapclient import MapFollower
 from common.service import Context
 
-from .convert import Converter, map_message
-
-INPUTS = {
-    "pose": "PoseEstimate",
-    "odom": "Odometry",
-    "path": "Path",
-    "depth": "DepthFrame",
-    "obstacle": "ObstacleEvent",
-    "nav/state": "NavState",
-}
+from .convert import INPUTS, Converter, map_message
 
 
 @dataclass(frozen=True)

@@ -2,6 +2,7 @@
 the Foxglove WebSocket protocol (no app): advertise, subscribe, binary message data."""
 
 import base64
+import itertools
 import json
 import math
 import signal
@@ -42,11 +43,12 @@ def answer_map(bus: Bus) -> None:
     bus.queryable(f"kinbot/site/{SITE}/map", "Map", reply, "MapRequest")
 
 
-def publish_all(bus: Bus) -> None:
+def publish_all(bus: Bus, n: int) -> None:
     now = time.time_ns()
     bus.publish("kinbot/r1/pose", "PoseEstimate", pose(1.5, 0.75, 0.5))
     bus.publish("kinbot/r1/path", "Path", {**PATH, "stamp_ns": now})
-    bus.publish("kinbot/r1/nav/state", "NavState", {**NAV, "stamp_ns": now})
+    # the log gets a line per change of nav state: a new goal id each time
+    bus.publish("kinbot/r1/nav/state", "NavState", {**NAV, "stamp_ns": now, "goal_id": f"g{n}"})
     bus.publish("kinbot/r1/depth", "DepthFrame", box_frame([], stamp_ns=now, seq=1))
 
 
@@ -65,10 +67,12 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
         channels: dict[int, dict] = {}  # channel id -> its advertisement
         subscribed: dict[int, int] = {}  # subscription id -> channel id
         got: dict[str, dict] = {}  # topic -> latest decoded message
-        deadline = Deadline(60)
+        deadline, rounds = Deadline(60), itertools.count()
         while not set(got) >= WANTED:
             assert not deadline.expired(), (sorted(got), bridge.output())
-            publish_all(bus)  # until each topic is advertised and its data has arrived
+            publish_all(
+                bus, next(rounds)
+            )  # until each topic is advertised and its data has arrived
             try:
                 frame = ws.recv(timeout=0.2)
             except TimeoutError:

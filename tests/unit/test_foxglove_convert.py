@@ -132,13 +132,18 @@ def test_depth_is_16uc1_millimetres_rate_limited_and_a_cloud():
 def test_nav_state_and_obstacle_become_log_lines():
     nav = {"stamp_ns": T0, "state": "failed", "goal": [7.9, 2.8], "goal_id": "g1", "segment": 1,
            "segments": 3, "progress": 0.25, "reason": "no path"}  # fmt: skip
-    (log,) = by_topic(Converter().convert("NavState", nav)).values()
+    c = Converter()
+    (log,) = by_topic(c.convert("NavState", nav)).values()
+    assert c.convert("NavState", {**nav, "progress": 0.3}) == []  # a line per change only
+    assert len(c.convert("NavState", {**nav, "segment": 2})) == 1
     assert log["level"] == "ERROR" and log["name"] == "navigator"
     assert "failed" in log["message"] and "(7.90, 2.80)" in log["message"]
     assert "no path" in log["message"]
     ob = {"stamp_ns": T0, "blocked": True, "distance_m": 0.8, "segment": 0, "points": 120,
           "state": "blocked"}  # fmt: skip
-    out = by_topic(Converter().convert("ObstacleEvent", ob))
+    c = Converter()
+    out = by_topic(c.convert("ObstacleEvent", ob))
+    assert [t for t, _ in c.convert("ObstacleEvent", ob)] == ["/obstacle"]  # same state: no line
     (box,) = out["/obstacle"]["entities"]
     assert box["frameId"] == "base_link"
     assert box["cubes"][0]["pose"]["position"]["x"] == pytest.approx(0.8)

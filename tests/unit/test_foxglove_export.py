@@ -27,6 +27,8 @@ def recording(path: Path) -> None:
         w.add("kinbot/r1/path", codec.encode(PATH), T0 + 2)
         w.add("kinbot/r1/depth", codec.encode(box_frame([], stamp_ns=T0, seq=0)), T0 + 3)
         w.add("kinbot/r1/pose", b"\xc1 not msgpack", T0 + 4)  # left out, not fatal
+        # the simulator's own depth is not the robot's: not converted
+        w.add("kinbot/sim/r1/depth", codec.encode(box_frame([], stamp_ns=T0, seq=0)), T0 + 5)
         w.finish()
 
 
@@ -60,6 +62,7 @@ def test_export_writes_foxglove_channels_with_the_original_times(tmp_path: Path)
         "/depth/points": "foxglove.PointCloud",
     }
     assert {enc for _t, enc, *_ in msgs} == {"protobuf"}
+    assert [m[0] for m in msgs].count("/depth") == 1
     _topic, _enc, name, data, payload, log_time = next(m for m in msgs if m[0] == "/robot")
     cube = decode(name, data, payload)["entities"][0]["cubes"][0]
     assert (cube["pose"]["position"]["x"], cube["pose"]["position"]["y"]) == (1.25, -0.5)
@@ -82,8 +85,9 @@ def test_keep_msgpack_copies_the_original_channels(tmp_path: Path) -> None:
         ("kinbot/r1/depth", "msgpack", "DepthFrame"),
         ("kinbot/r1/path", "msgpack", "Path"),
         ("kinbot/r1/pose", "msgpack", "PoseEstimate"),
+        ("kinbot/sim/r1/depth", "msgpack", "DepthFrame"),
     ]
-    assert len(kept) == 4  # the unreadable pose too: a copy, byte for byte
+    assert len(kept) == 5  # the unreadable pose too: a copy, byte for byte
     assert next(p for t, *_, p, _lt in msgs if t == "kinbot/r1/path") == codec.encode(PATH)
 
 
