@@ -122,6 +122,6 @@ def run(cfg: BridgeConfig, ctx: Context) -> None:
         ctx.ready()
         ctx.stop.wait()
         for t in threads:
-            t.join(timeout=1.0)
+            t.join(timeout=0.5)  # the map thread may be in a query: it is a daemon
     finally:
         server.stop()
