@@ -142,3 +142,11 @@ console:
   stats_timeout_s: 1.0
   track_step_m: 0.05
   track_points: 2000
+
+foxglove_bridge:
+  site: lab
+  host: 127.0.0.1 # loopback: the Foxglove server has no login
+  port: 8765
+  depth_rate_hz: 2.0 # depth image and cloud at most this often (0 = every frame)
+  depth_stride: 2 # every n-th depth pixel in the image
+  map_timeout_s: 2.0
