@@ -8,4 +8,9 @@ status=0
 .venv/bin/python -m ruff check "${paths[@]}" || status=1
 .venv/bin/python -m ruff format --check "${paths[@]}" || status=1
 .venv/bin/python -m mypy || status=1
+# the formatter owns every line: no hand-formatted exceptions
+if grep -rn --include='*.py' 'fmt: \(skip\|off\)' "${paths[@]}"; then
+  echo "lint: remove the fmt: skip/off markers above" >&2
+  status=1
+fi
 exit $status

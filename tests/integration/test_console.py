@@ -62,21 +62,22 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
             frame = kinbot()["mapFrame"]
             size = page.evaluate("[map.width, map.height]")
             cx, cy = canvas_point(frame, tuple(size), goal_x, goal_y)
-            page.mouse.click(box["x"] + cx * box["width"] / size[0],
-                             box["y"] + cy * box["height"] / size[1])  # fmt: skip
+            page.mouse.click(
+                box["x"] + cx * box["width"] / size[0], box["y"] + cy * box["height"] / size[1]
+            )
             wait_until(lambda: (kinbot()["lastAck"] or {}).get("ok") is not None, 30)
             assert kinbot()["lastAck"]["ok"], kinbot()["lastAck"]
             wait_until(lambda: kinbot()["navState"] == "driving", 120)
             wait_until(lambda: kinbot()["pathPoints"] >= 2, 60)
             wait_until(lambda: kinbot()["navState"] in ("arrived", "failed"), 240)
             end = kinbot()
+            shot = tmp_path / "console.png"  # the README's picture of the console
+            page.screenshot(path=str(shot))
+            print(f"console screenshot: {shot}")
             page.click("#pause")  # the stop button: a pause the gateway takes
             wait_until(lambda: (kinbot()["lastAck"] or {}).get("done") == "pause", 30)
             page.click("#localise")  # confirmed by the dialog handler
             wait_until(lambda: kinbot()["poseMode"] == "global", 60)
-            shot = tmp_path / "console.png"
-            page.screenshot(path=str(shot))
-            print(f"console screenshot: {shot}")
             browser.close()
         assert end["navState"] == "arrived", (end, states)
         assert end["trackPoints"] >= 10, end  # the driven track was drawn as it drove

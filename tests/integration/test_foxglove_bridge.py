@@ -25,20 +25,52 @@ WANTED = {"/map", "/robot", "/track", "/path", "/depth", "/tf", "/log"}
 
 
 def pose(x, y, theta):
-    return {"stamp_ns": time.time_ns(), "x": x, "y": y, "theta": theta, "cov": [0.0] * 9,
-            "converged": True, "confidence": 0.9, "particles": 100, "mode": "tracking"}  # fmt: skip
+    return {
+        "stamp_ns": time.time_ns(),
+        "x": x,
+        "y": y,
+        "theta": theta,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 100,
+        "mode": "tracking",
+    }
 
 
-PATH = {"goal_id": "g7", "status": "OK", "message": "", "waypoints": [[0.5, 0.5], [2.0, 0.5],
-        [2.0, 1.5]], "raw_length_m": 2.5, "length_m": 2.5, "map_version": 1, "time_ms": 1.0}  # fmt: skip
-NAV = {"state": "driving", "goal": [2.0, 1.5], "goal_id": "g7", "segment": 1, "segments": 2,
-       "progress": 0.5, "reason": ""}  # fmt: skip
+PATH = {
+    "goal_id": "g7",
+    "status": "OK",
+    "message": "",
+    "waypoints": [[0.5, 0.5], [2.0, 0.5], [2.0, 1.5]],
+    "raw_length_m": 2.5,
+    "length_m": 2.5,
+    "map_version": 1,
+    "time_ms": 1.0,
+}
+NAV = {
+    "state": "driving",
+    "goal": [2.0, 1.5],
+    "goal_id": "g7",
+    "segment": 1,
+    "segments": 2,
+    "progress": 0.5,
+    "reason": "",
+}
 
 
 def answer_map(bus: Bus) -> None:
     def reply(_req, _key, _params):
-        return {"stamp_ns": time.time_ns(), "site": SITE, "version": 1, "resolution_m": 0.1,
-                "origin": [-0.3, -0.2], "width": 6, "height": 4, "occ": OCC}  # fmt: skip
+        return {
+            "stamp_ns": time.time_ns(),
+            "site": SITE,
+            "version": 1,
+            "resolution_m": 0.1,
+            "origin": [-0.3, -0.2],
+            "width": 6,
+            "height": 4,
+            "occ": OCC,
+        }
 
     bus.queryable(f"kinbot/site/{SITE}/map", "Map", reply, "MapRequest")
 
@@ -55,8 +87,19 @@ def publish_all(bus: Bus, n: int) -> None:
 def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
     answer_map(bus)
     port = free_port()
-    bridge = procs(PY, "-m", "services.foxglove_bridge", "serve", "--set", f"site={SITE}",
-                   "--set", f"port={port}", "--set", "depth_rate_hz=0", *bus_args(router))  # fmt: skip
+    bridge = procs(
+        PY,
+        "-m",
+        "services.foxglove_bridge",
+        "serve",
+        "--set",
+        f"site={SITE}",
+        "--set",
+        f"port={port}",
+        "--set",
+        "depth_rate_hz=0",
+        *bus_args(router),
+    )
     bridge.wait_for("foxglove server on")
     protocols = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
     # the server leaves the closing handshake unanswered: do not wait the default 10 s for it
@@ -84,8 +127,11 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
                     for c in new:
                         channels[c["id"]] = c
                         subscribed[len(subscribed) + 1] = c["id"]
-                    subs = [{"id": s, "channelId": c} for s, c in subscribed.items()
-                            if c in {n["id"] for n in new}]  # fmt: skip
+                    subs = [
+                        {"id": s, "channelId": c}
+                        for s, c in subscribed.items()
+                        if c in {n["id"] for n in new}
+                    ]
                     ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
                 continue
             assert frame[0] == 0x01  # message data: sub id u32, log time u64, payload
@@ -116,8 +162,17 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
 
 def test_ready_with_stats_and_sigint_withdraws_the_token(procs, router, bus):
     port = free_port()
-    bridge = procs(PY, "-m", "services.foxglove_bridge", "serve", "--set", f"site={SITE}",
-                   "--set", f"port={port}", *bus_args(router))  # fmt: skip
+    bridge = procs(
+        PY,
+        "-m",
+        "services.foxglove_bridge",
+        "serve",
+        "--set",
+        f"site={SITE}",
+        "--set",
+        f"port={port}",
+        *bus_args(router),
+    )
     health = "kinbot/r1/health/foxglove_bridge"
     assert wait_until(lambda: bus.alive("kinbot/r1/health/*") == [health], 30), bridge.output()
     (stats,) = bus.get("kinbot/r1/foxglove_bridge/stats", "Stats")

@@ -77,8 +77,14 @@ def test_the_track_keeps_poses_a_step_apart_and_only_the_newest():
 
 def test_a_blocking_obstacle_is_placed_on_the_path_ahead_of_the_robot():
     wps = [[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]
-    ev = {"stamp_ns": 1, "blocked": True, "distance_m": 1.5, "segment": 0, "points": 40,
-          "state": "blocked"}  # fmt: skip
+    ev = {
+        "stamp_ns": 1,
+        "blocked": True,
+        "distance_m": 1.5,
+        "segment": 0,
+        "points": 40,
+        "state": "blocked",
+    }
     v = view.obstacle_view(ev, wps, pose(1.0, 0.1))  # type: ignore[arg-type]
     assert v["at"] == [2.0, 0.5]
     clear = view.obstacle_view({**ev, "blocked": False, "state": "clear"}, wps, None)  # type: ignore[arg-type]
@@ -123,8 +129,11 @@ def test_health_has_one_line_per_service_with_what_it_waits_for():
 def test_the_buttons_put_goal_relocalise_and_pause_on_the_operators_keys():
     bus = Bus(MemoryTransport(), "r1")
     got: list[tuple[str, dict]] = []
-    for key, schema in (("goal", "Goal"), ("pose/global", "LocaliseGlobal"),
-                        ("motor/cmd", "MotionCommand")):  # fmt: skip
+    for key, schema in (
+        ("goal", "Goal"),
+        ("pose/global", "LocaliseGlobal"),
+        ("motor/cmd", "MotionCommand"),
+    ):
         bus.subscribe(f"kinbot/r1/{key}", schema, lambda m, k: got.append((k, m)))
     s = Steering(bus)
     s.handle({"cmd": "goal", "x": 7.9, "y": 2.8})
@@ -139,8 +148,11 @@ def test_the_buttons_put_goal_relocalise_and_pause_on_the_operators_keys():
     ]
     assert (got[0][1]["x"], got[0][1]["y"], got[0][1]["id"]) == (7.9, 2.8, "console-1")
     assert [m["kind"] for _, m in got[2:]] == ["pause", "resume"]
-    for bad in ({"cmd": "goal", "x": "7", "y": 1}, {"cmd": "goal", "x": math.nan, "y": 1},
-                {"cmd": "drive"}):  # fmt: skip
+    for bad in (
+        {"cmd": "goal", "x": "7", "y": 1},
+        {"cmd": "goal", "x": math.nan, "y": 1},
+        {"cmd": "drive"},
+    ):
         with pytest.raises(MessageError):
             s.handle(bad)
     assert len(got) == 4

@@ -29,18 +29,36 @@ def pose(x=1.0, y=2.0, theta=math.pi / 2, converged=True):
 
 
 def odom(x, y, theta):
-    return {"stamp_ns": T0, "seq": 1, "x": x, "y": y, "theta": theta, "left_m": 0.0,
-            "right_m": 0.0, "moving": False}  # fmt: skip
+    return {
+        "stamp_ns": T0,
+        "seq": 1,
+        "x": x,
+        "y": y,
+        "theta": theta,
+        "left_m": 0.0,
+        "right_m": 0.0,
+        "moving": False,
+    }
 
 
 def depth(w=8, h=6, pitch=0.0):
     d = np.full((h, w), 2000, dtype=np.uint16)
     d[0, 0] = 0
     return {
-        "stamp_ns": T0, "seq": 3, "frame_id": "camera", "width": w, "height": h,
-        "fx": 4.0, "fy": 4.0, "cx": 4.0, "cy": 3.0, "depth_mm": d, "min_range_m": 0.5,
-        "max_range_m": 4.0, "mount": {"height_m": 0.5, "forward_m": 0.1, "pitch_rad": pitch},
-    }  # fmt: skip
+        "stamp_ns": T0,
+        "seq": 3,
+        "frame_id": "camera",
+        "width": w,
+        "height": h,
+        "fx": 4.0,
+        "fy": 4.0,
+        "cx": 4.0,
+        "cy": 3.0,
+        "depth_mm": d,
+        "min_range_m": 0.5,
+        "max_range_m": 4.0,
+        "mount": {"height_m": 0.5, "forward_m": 0.1, "pitch_rad": pitch},
+    }
 
 
 def by_topic(out):
@@ -49,8 +67,16 @@ def by_topic(out):
 
 def test_map_becomes_a_grid_with_origin_resolution_and_cells():
     occ = np.array([[0, 100, -1], [0, 0, 100]], dtype=np.int8)  # row 0 = lowest y
-    m = {"stamp_ns": T0, "site": "lab", "version": 3, "resolution_m": 0.05,
-         "origin": [-1.0, -2.0, 0.0], "width": 3, "height": 2, "occ": occ}  # fmt: skip
+    m = {
+        "stamp_ns": T0,
+        "site": "lab",
+        "version": 3,
+        "resolution_m": 0.05,
+        "origin": [-1.0, -2.0, 0.0],
+        "width": 3,
+        "height": 2,
+        "occ": occ,
+    }
     g = decode_message(map_to_grid(m))
     assert g["frameId"] == "map"
     assert g["pose"]["position"] == {"x": -1.0, "y": -2.0, "z": 0.0}
@@ -87,9 +113,17 @@ def test_pose_gives_robot_track_and_map_to_odom():
 
 
 def test_path_is_a_line_strip_through_the_waypoints():
-    path = {"stamp_ns": T0, "goal_id": "g", "status": "OK", "message": "", "waypoints":
-            [[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]], "raw_length_m": 3.0, "length_m": 3.0,
-            "map_version": 1, "time_ms": 1.0}  # fmt: skip
+    path = {
+        "stamp_ns": T0,
+        "goal_id": "g",
+        "status": "OK",
+        "message": "",
+        "waypoints": [[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]],
+        "raw_length_m": 3.0,
+        "length_m": 3.0,
+        "map_version": 1,
+        "time_ms": 1.0,
+    }
     (entity,) = by_topic(Converter().convert("Path", path))["/path"]["entities"]
     (line,) = entity["lines"]
     assert [(p["x"], p["y"]) for p in line["points"]] == [(0.0, 0.0), (1.0, 0.0), (1.0, 2.0)]
@@ -130,8 +164,16 @@ def test_depth_is_16uc1_millimetres_rate_limited_and_a_cloud():
 
 
 def test_nav_state_and_obstacle_become_log_lines():
-    nav = {"stamp_ns": T0, "state": "failed", "goal": [7.9, 2.8], "goal_id": "g1", "segment": 1,
-           "segments": 3, "progress": 0.25, "reason": "no path"}  # fmt: skip
+    nav = {
+        "stamp_ns": T0,
+        "state": "failed",
+        "goal": [7.9, 2.8],
+        "goal_id": "g1",
+        "segment": 1,
+        "segments": 3,
+        "progress": 0.25,
+        "reason": "no path",
+    }
     c = Converter()
     (log,) = by_topic(c.convert("NavState", nav)).values()
     assert c.convert("NavState", {**nav, "progress": 0.3}) == []  # a line per change only
@@ -139,8 +181,14 @@ def test_nav_state_and_obstacle_become_log_lines():
     assert log["level"] == "ERROR" and log["name"] == "navigator"
     assert "failed" in log["message"] and "(7.90, 2.80)" in log["message"]
     assert "no path" in log["message"]
-    ob = {"stamp_ns": T0, "blocked": True, "distance_m": 0.8, "segment": 0, "points": 120,
-          "state": "blocked"}  # fmt: skip
+    ob = {
+        "stamp_ns": T0,
+        "blocked": True,
+        "distance_m": 0.8,
+        "segment": 0,
+        "points": 120,
+        "state": "blocked",
+    }
     c = Converter()
     out = by_topic(c.convert("ObstacleEvent", ob))
     assert [t for t, _ in c.convert("ObstacleEvent", ob)] == ["/obstacle"]  # same state: no line

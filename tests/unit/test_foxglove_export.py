@@ -13,11 +13,28 @@ from tests.foxglove_decode import decode
 from tests.support import DATA, PY, ROOT
 
 T0 = 1_700_000_000 * 10**9
-POSE = {"stamp_ns": T0, "x": 1.25, "y": -0.5, "theta": 0.0, "cov": [0.0] * 9,
-        "converged": True, "confidence": 0.9, "particles": 100, "mode": "tracking"}  # fmt: skip
-PATH = {"stamp_ns": T0, "goal_id": "g", "status": "OK", "message": "", "waypoints":
-        [[1.25, -0.5], [3.0, -0.5]], "raw_length_m": 1.75, "length_m": 1.75, "map_version": 1,
-        "time_ms": 2.0}  # fmt: skip
+POSE = {
+    "stamp_ns": T0,
+    "x": 1.25,
+    "y": -0.5,
+    "theta": 0.0,
+    "cov": [0.0] * 9,
+    "converged": True,
+    "confidence": 0.9,
+    "particles": 100,
+    "mode": "tracking",
+}
+PATH = {
+    "stamp_ns": T0,
+    "goal_id": "g",
+    "status": "OK",
+    "message": "",
+    "waypoints": [[1.25, -0.5], [3.0, -0.5]],
+    "raw_length_m": 1.75,
+    "length_m": 1.75,
+    "map_version": 1,
+    "time_ms": 2.0,
+}
 
 
 def recording(path: Path) -> None:
@@ -40,10 +57,16 @@ def export(src: Path, out: Path, *extra: str) -> subprocess.CompletedProcess[str
 def read(path: Path) -> list[tuple[str, str, str, bytes, bytes, int]]:
     with open(path, "rb") as f:
         return [
-            (ch.topic, ch.message_encoding, sch.name if sch else "", sch.data if sch else b"",
-             m.data, m.log_time)
+            (
+                ch.topic,
+                ch.message_encoding,
+                sch.name if sch else "",
+                sch.data if sch else b"",
+                m.data,
+                m.log_time,
+            )
             for sch, ch, m in make_reader(f).iter_messages()
-        ]  # fmt: skip
+        ]
 
 
 def test_export_writes_foxglove_channels_with_the_original_times(tmp_path: Path) -> None:
