@@ -9,11 +9,16 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from common import codec
 from common.recording import RecordingError, iter_recording, recording_parts, summarise
 from evaluation.demo.score import load
 from tests.support import PY, bus_args, wait_until
+
+# stop budgets (4.5 s, with the file finished and synced): a disk shared with another test's
+# recordings can spend them, so these run alone
+pytestmark = pytest.mark.alone
 
 
 def _start_recorder(procs, router, out, bus, *sets):
