@@ -16,8 +16,8 @@ from common.recording import RecordingError, iter_recording, recording_parts, su
 from evaluation.demo.score import load
 from tests.support import PY, bus_args, wait_until
 
-# stop budgets (4.5 s, with the file finished and synced): a disk shared with another test's
-# recordings can spend them, so these run alone
+# stop budgets (4.5 s to drain the queue, finish the file and close the session): a machine
+# shared with another test can spend them, so these run alone
 pytestmark = pytest.mark.alone
 
 
