@@ -156,6 +156,8 @@ class MotorState(TypedDict):
     """cm or degrees of the current motion"""
     target: int
     link_ok: bool
+    held_by: NotRequired[str]
+    """who holds the wheels with an OperatorStop; empty when nobody does"""
 
 
 NavStateState: TypeAlias = Literal[
@@ -218,6 +220,17 @@ class Odometry(TypedDict):
     right_m: float
     """cumulative right wheel travel"""
     moving: bool
+
+
+class OperatorStop(TypedDict):
+    """A person's stop: with hold true the motor gateway pauses the wheels and lets nothing move them (no resume from the navigator or the obstacle watch, motions wait paused) until the same key says hold false."""
+
+    stamp_ns: NotRequired[int]
+    """time of the request, ns since the Unix epoch"""
+    hold: bool
+    """true: stop and hold; false: release the hold"""
+    by: NotRequired[str]
+    """who asked (for the log and the motor state)"""
 
 
 class PatchReply(TypedDict):

@@ -18,10 +18,11 @@ shared:
   # the planner's plan of a goal (and its re-plan on a new map); the navigator's re-plans
   kinbot/{robot}/path: [planner, navigator]
   # the obstacle watch's pause goes straight to the gateway, not through the navigator
-  kinbot/{robot}/motor/cmd: [navigator, obstacle_watch, console]
-  # people set goals and re-localise with their tools or from the console's page
+  kinbot/{robot}/motor/cmd: [navigator, obstacle_watch]
+  # people set goals, re-localise and stop the robot with their tools or from the console's page
   kinbot/{robot}/goal: [console, operator]
   kinbot/{robot}/pose/global: [console, operator]
+  kinbot/{robot}/stop: [console, operator]
 
 nodes:
   router:
@@ -73,6 +74,7 @@ nodes:
     needs: [sim]
     subscribes:
       kinbot/{robot}/motor/cmd: MotionCommand
+      kinbot/{robot}/stop: OperatorStop
     queries:
       kinbot/sim/{robot}/serial: SerialPort
     publishes:
@@ -165,7 +167,7 @@ nodes:
     events:
       kinbot/{robot}/goal: Goal
       kinbot/{robot}/pose/global: LocaliseGlobal
-      kinbot/{robot}/motor/cmd: MotionCommand
+      kinbot/{robot}/stop: OperatorStop
 
   # the Foxglove app's WebSocket server on 127.0.0.1:8765 (optional: make up FOXGLOVE=1)
   foxglove_bridge:
@@ -189,4 +191,5 @@ nodes:
       kinbot/{robot}/goal: Goal
       kinbot/{robot}/pose/hint: PoseHint
       kinbot/{robot}/pose/global: LocaliseGlobal
+      kinbot/{robot}/stop: OperatorStop
       kinbot/sim/{robot}/control: SimControl

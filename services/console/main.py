@@ -5,7 +5,7 @@ pose (PoseEstimate), path (Path), nav/state (NavState), obstacle (ObstacleEvent)
 liveliness tokens kinbot/<robot>/health/*, and every `stats_period_s` the stats replies
 kinbot/<robot>/*/stats (Stats).
 Outputs (from the page's buttons): kinbot/<robot>/goal (Goal), pose/global (LocaliseGlobal),
-motor/cmd (MotionCommand pause / resume).
+stop (OperatorStop hold / release).
 Serves http://<host>:<port>/ (a page and a WebSocket at /ws).
 """
 

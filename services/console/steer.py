@@ -8,7 +8,7 @@ from typing import Any
 
 from common.bus import Bus, Publisher
 from common.errors import MessageError
-from common.messages import Goal, LocaliseGlobal, MotionCommand
+from common.messages import Goal, LocaliseGlobal, OperatorStop
 
 
 class Steering:
@@ -17,7 +17,9 @@ class Steering:
         self.localise: Publisher[LocaliseGlobal] = bus.publisher(
             bus.key("pose/global"), "LocaliseGlobal"
         )
-        self.motor: Publisher[MotionCommand] = bus.publisher(bus.key("motor/cmd"), "MotionCommand")
+        # a person's stop: the motor gateway holds the wheels until released, whatever the
+        # navigator or the obstacle watch ask (a plain pause would be undone by their resume)
+        self.stop: Publisher[OperatorStop] = bus.publisher(bus.key("stop"), "OperatorStop")
         self.goals = 0
         self.sent = 0
 
@@ -40,7 +42,7 @@ class Steering:
             self.sent += 1
             return "localise again"
         if kind in ("pause", "resume"):
-            self.motor.put({"stamp_ns": now, "id": 0, "kind": kind, "magnitude": 0})
+            self.stop.put({"stamp_ns": now, "hold": kind == "pause", "by": "console"})
             self.sent += 1
-            return kind
+            return "stop held" if kind == "pause" else "stop released"
         raise MessageError(f"unknown command {kind!r}")

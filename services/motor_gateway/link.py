@@ -144,6 +144,7 @@ class _Change(TypedDict, total=False):
     travelled: int
     target: int
     link_ok: bool
+    held_by: str
 
 
 @dataclass
@@ -163,6 +164,7 @@ class LinkStats:
     faults: int = 0
     reconnects: int = 0
     commands: int = 0
+    held_resumes: int = 0  # resumes ignored while a person's stop held the wheels
     errors: int = 0  # exceptions survived by the I/O thread
 
 
@@ -195,6 +197,8 @@ class MotorLink:
         self._active_seq: int | None = None
         self._deferred: _Command | None = None  # paused before it was committed
         self._hold = False  # a pause holds queued motions until resume or stop
+        self._held_by = ""  # a person's stop (OperatorStop): nothing moves until released
+        self._cmd_paused = False  # a pause from the commands not yet resumed
         self._state: MotorState = {
             "stamp_ns": time.time_ns(),
             "command_id": 0,
@@ -203,6 +207,7 @@ class MotorLink:
             "travelled": 0,
             "target": 0,
             "link_ok": False,
+            "held_by": "",
         }
         self._odom = DeadReckoning(self.cfg.track_m)
         self._odom_seq = 0
@@ -249,21 +254,52 @@ class MotorLink:
             raise CommandError(f"MotionCommand.magnitude must be 0..65535, got {magnitude}")
         cmd = _Command(kind, int(magnitude), int(command_id))
         with self._wake:
+            held = bool(self._held_by)
             if kind == "stop":
                 self._queue.clear()  # nothing queued before a stop should still run
                 self._queue.appendleft(cmd)
-                self._pause_requested = False
+                self._cmd_paused = False
+                self._pause_requested = held  # motions after the stop still wait for a release
             elif kind == "pause":
+                self._cmd_paused = True
                 self._pause_requested = True
                 self._queue.appendleft(cmd)
             else:
                 if len(self._queue) >= MAX_QUEUED:
                     raise CommandError(f"{MAX_QUEUED} commands already queued: {kind} refused")
                 if kind == "resume":
+                    self._cmd_paused = False
+                    if held:
+                        self.stats.held_resumes += 1  # the person's stop outranks it
+                        self.stats.commands += 1
+                        return
                     self._pause_requested = False
                 self._queue.append(cmd)
             self.stats.commands += 1
             self._wake.notify_all()
+
+    def hold(self, by: str) -> None:
+        """A person's stop: pause now and move nothing (resumes are ignored, motions wait
+        paused before start) until release(). Stop commands still go through."""
+        with self._wake:
+            self._held_by = by or "operator"
+            self._pause_requested = True
+            self._queue.appendleft(_Command("pause", 0, 0))
+            self._wake.notify_all()
+        self._set_state(held_by=self._held_by)
+
+    def release(self) -> None:
+        """End a person's stop. The motion resumes unless a pause from the commands (the
+        obstacle watch's) is still outstanding: then that pause's own resume moves on."""
+        with self._wake:
+            if not self._held_by:
+                return
+            self._held_by = ""
+            if not self._cmd_paused:
+                self._pause_requested = False
+                self._queue.append(_Command("resume", 0, 0))
+            self._wake.notify_all()
+        self._set_state(held_by="")
 
     def forward(self, cm: int, command_id: int = 0) -> None:
         self.command("forward", cm, command_id)
@@ -487,7 +523,7 @@ class MotorLink:
                 self._deferred = held
             self._hold = active or held is not None  # an idle pause blocks nothing
         if active:
-            self._set_state(state="paused", reason="pause")
+            self._set_state(state="paused", reason="operator stop" if self._held_by else "pause")
         elif held is not None:
             self._set_state(
                 state="paused",

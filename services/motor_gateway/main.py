@@ -2,7 +2,8 @@
 
     python -m services.motor_gateway [bus flags] [--set port=/dev/ttyUSB0]
 
-Input: MotionCommand on `kinbot/<robot>/motor/cmd`. Outputs: MotorState on
+Inputs: MotionCommand on `kinbot/<robot>/motor/cmd`; a person's OperatorStop on
+`kinbot/<robot>/stop` (hold: pause and let nothing move the wheels until released). Outputs: MotorState on
 `kinbot/<robot>/motor/state` (on change and every `state_period_s`; also a queryable answering
 the latest) and encoder Odometry on `kinbot/<robot>/odom` (each status poll, ≥ 10 Hz).
 With `port: auto` the simulator's pty is asked for on `kinbot/sim/<robot>/serial` until a
@@ -20,7 +21,7 @@ from dataclasses import dataclass
 from common import service
 from common.bus import Publisher, Reply
 from common.errors import BusError, ValidationError
-from common.messages import MotionCommand, MotorState, Odometry, SerialPort
+from common.messages import MotionCommand, MotorState, Odometry, OperatorStop, SerialPort
 from common.service import Context
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 
@@ -131,6 +132,15 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
         except CommandError as e:  # counted by reason, logged once
             ctx.bus.counters.reject(key, ValidationError(str(e), "command"))
 
+    def on_stop(msg: OperatorStop, key: str) -> None:
+        by = msg.get("by", "") or "operator"
+        if msg["hold"]:
+            ctx.log.warning("stop held by %s: the wheels stay still until released", by)
+            link.hold(by)
+        else:
+            ctx.log.info("stop released by %s", by)
+            link.release()
+
     def on_navigator(key: str, alive: bool) -> None:
         # the navigator died or stopped: no motion it started may go on without it
         if not alive and link.state()["state"] in ("moving", "paused"):
@@ -138,6 +148,7 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
             link.command("stop")
 
     bus.subscribe(bus.key("motor/cmd"), "MotionCommand", on_cmd)
+    bus.subscribe(bus.key("stop"), "OperatorStop", on_stop)
     bus.watch_alive(bus.key("health/navigator"), on_navigator)
     bus.queryable(bus.key("motor/state"), "MotorState", lambda *_: link.state())
     ctx.extra_stats = lambda: {"port": link.port, **vars(link.stats)}

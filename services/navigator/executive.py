@@ -19,7 +19,9 @@ each motion the heading and distance are recomputed from the localiser's latest 
 up to `pose_wait_s` after a motion for a pose that saw its end), so errors do not accumulate
 along the path. Who stops and who resumes: the obstacle watch pauses the motor itself; the
 navigator follows the motor into `paused` and decides: "dynamic"/"clear" → resume; "static" →
-stop the paused motion, wait for the patched map's new version, re-plan.
+stop the paused motion, wait for the patched map's new version, re-plan. A person's stop
+(OperatorStop; the gateway reports it in MotorState.held_by) outranks both: the navigator stays
+paused, sends no resume and does not time out, until the gateway resumes on the release.
 """
 
 from __future__ import annotations
@@ -130,6 +132,7 @@ class Executive:
         self._out = Outputs()
         self._since = 0.0  # entered the current state
         self._resume_to: NavStateState = "driving"
+        self.held_by = ""  # a person's stop holds the wheels (MotorState.held_by)
         self._loc_steps = 0
         self._plan_token = 0
         self._plan_next_s: float | None = None  # when to ask the planner again
@@ -350,7 +353,12 @@ class Executive:
             self._halt()
             self._waiting_map_above = self.map_version
             self._replan(now, f"static obstacle {event['distance_m']:.2f} m ahead", wait_map=True)
-        elif self.state == "paused" and st in ("dynamic", "clear") and self._pose_hold is None:
+        elif (
+            self.state == "paused"
+            and st in ("dynamic", "clear")
+            and self._pose_hold is None
+            and not self.held_by
+        ):
             self._resume(now)
         elif self.state == "paused" and st == "stale":
             self.reason = f"depth data stale: {event.get('reason', '')}".strip()
@@ -358,6 +366,10 @@ class Executive:
     def on_motor(self, ms: MotorState, now: float) -> None:
         m = self.motion
         st = ms["state"]
+        released = bool(self.held_by) and not ms.get("held_by", "")
+        self.held_by = ms.get("held_by", "")
+        if released and self.state == "paused" and st == "moving" and self._pose_hold is None:
+            self._enter(self._resume_to, now)  # the gateway resumed on the release
         if self._stopping and st in ("stopped", "idle") and (m is None or ms["command_id"] != m.id):
             self._stopping = False  # the end of a motion we stopped
             return
@@ -388,7 +400,8 @@ class Executive:
                 self._since = now
         elif st == "paused" and self.state in (*MOVING, "localising"):
             self._resume_to = self.state
-            self._enter("paused", now, self._watch_reason())
+            why = f"stopped by {self.held_by}" if self.held_by else self._watch_reason()
+            self._enter("paused", now, why)
         elif st == "stopped" and not self._stopping:
             # not our stop (the gateway stops a motion when it loses sight of the navigator,
             # e.g. across a router restart): the robot stands, plan again from where it is
@@ -445,7 +458,7 @@ class Executive:
                 self._wait_planner(now, f"no path within {p.plan_timeout_s:g} s")
         elif st == "paused" and self._pose_hold is not None:
             pass  # waits for a pose until the goal's deadline
-        elif st == "paused" and now - self._since >= p.pause_timeout_s:
+        elif st == "paused" and not self.held_by and now - self._since >= p.pause_timeout_s:
             self._halt()
             self._replan(now, f"paused for {p.pause_timeout_s:g} s")
 

@@ -1,6 +1,6 @@
-"""The console in a real browser (Debian's chromium through Playwright) against a whole
-simulated stack: the page shows the robot and its path live, and a click on the map sends a
-goal the robot drives to."""
+"""The console in a real browser (Debian's chromium through Playwright, as a tablet: touch,
+no mouse) against a whole simulated stack: the page shows the robot and its path live, a tap
+on the map sends a goal the robot drives to, and Stop holds the robot until Resume."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def canvas_point(frame: dict[str, Any], size: tuple[int, int], x: float, y: floa
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="no chromium (deploy/setup.sh installs Debian's)")
-def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_map, tmp_path):
+def test_the_page_shows_the_robot_and_a_tap_on_the_map_drives_it_there(site_map, tmp_path):
     sync_api = pytest.importorskip("playwright.sync_api")
     port = free_port()
     spec = MissionSpec(
@@ -44,7 +44,9 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
         stack.wait_ready(300)
         with sync_api.sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True)
-            page = browser.new_page(viewport={"width": 1400, "height": 800})
+            # a tablet in landscape: touch events, no mouse
+            tablet = {"viewport": {"width": 1180, "height": 820}, "has_touch": True}
+            page = browser.new_page(**tablet, is_mobile=True)
             page.on("dialog", lambda d: d.accept())  # the goal's confirm
             page.goto(f"http://127.0.0.1:{port}/")
 
@@ -62,24 +64,36 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
             frame = kinbot()["mapFrame"]
             size = page.evaluate("[map.width, map.height]")
             cx, cy = canvas_point(frame, tuple(size), goal_x, goal_y)
-            page.mouse.click(
+            page.touchscreen.tap(
                 box["x"] + cx * box["width"] / size[0], box["y"] + cy * box["height"] / size[1]
             )
             wait_until(lambda: (kinbot()["lastAck"] or {}).get("ok") is not None, 30)
             assert kinbot()["lastAck"]["ok"], kinbot()["lastAck"]
             wait_until(lambda: kinbot()["navState"] == "driving", 120)
             wait_until(lambda: kinbot()["pathPoints"] >= 2, 60)
+            page.tap("#pause")  # Stop: the gateway holds the wheels until Resume
+            wait_until(lambda: kinbot()["navState"] == "paused", 60)
+            assert "stopped by console" in kinbot()["reason"], kinbot()
+            n, x0, y0 = page.evaluate("[window.kinbot.poses, view.pose.x, view.pose.y]")
+            # held through the navigator's and the obstacle watch's resumes: still paused,
+            # and standing, after many more poses (the localiser publishes at its own rate)
+            wait_until(lambda: page.evaluate("window.kinbot.poses") > n + 20, 60)
+            assert kinbot()["navState"] == "paused", states
+            x1, y1 = page.evaluate("[view.pose.x, view.pose.y]")
+            assert abs(x1 - x0) + abs(y1 - y0) < 0.05, (x0, y0, x1, y1)
+            page.tap("#resume")
+            wait_until(lambda: kinbot()["navState"] in ("driving", "turning", "arrived"), 60)
             wait_until(lambda: kinbot()["navState"] in ("arrived", "failed"), 240)
             end = kinbot()
             shot = tmp_path / "console.png"  # the README's picture of the console
             page.screenshot(path=str(shot))
             print(f"console screenshot: {shot}")
-            page.click("#pause")  # the stop button: a pause the gateway takes
-            wait_until(lambda: (kinbot()["lastAck"] or {}).get("done") == "pause", 30)
-            page.click("#localise")  # confirmed by the dialog handler
+            assert page.evaluate("document.documentElement.scrollWidth <= innerWidth")
+            page.tap("#localise")  # confirmed by the dialog handler
             wait_until(lambda: kinbot()["poseMode"] == "global", 60)
             browser.close()
         assert end["navState"] == "arrived", (end, states)
+        assert "paused" in states, states
         assert end["trackPoints"] >= 10, end  # the driven track was drawn as it drove
         assert "driving" in states, states
     finally:

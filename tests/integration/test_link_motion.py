@@ -220,3 +220,47 @@ def test_queued_motions_run_in_order(rig: tuple[PlantSim, MotorLink, Watch]) -> 
     ey = y0 + 0.2 * math.sin(th0) + 0.1 * math.cos(th0)
     assert math.hypot(x - ex, y - ey) < 0.03
     assert abs(math.degrees(wrap_angle(th - th0)) - 90) <= 3.0
+
+
+def test_a_persons_stop_outranks_resumes_and_holds_new_motions_until_released(
+    rig: tuple[PlantSim, MotorLink, Watch],
+) -> None:
+    sim, link, w = rig
+    x0, y0, _ = sim.truth()
+    link.forward(60, command_id=11)
+    w.wait(lambda m: m["command_id"] == 11 and m["state"] == "moving" and m["travelled"] >= 10)
+    link.hold("console")
+    w.wait(lambda m: m["state"] == "paused" and m["held_by"] == "console")
+    wait_until(lambda: not sim.snapshot().moving, SAFETY_S, interval_s=0.01)
+    held = sim.truth()
+    link.resume()  # what the navigator or the obstacle watch would send: ignored while held
+    link.forward(20, command_id=12)  # queued behind the held motion
+    plant_runs(sim, 0.5, link)
+    assert math.dist(held[:2], sim.truth()[:2]) < 0.001
+    assert link.state()["state"] == "paused" and link.stats.held_resumes == 1
+    link.release()
+    assert finish(sim, w, 11)["state"] == "done"
+    assert finish(sim, w, 12)["state"] == "done"
+    x, y, _ = sim.truth()
+    assert abs(math.hypot(x - x0, y - y0) * 100 - 80) <= 2 * COUNT_CM
+    assert link.state()["held_by"] == ""
+
+
+def test_a_stop_held_while_idle_keeps_the_next_motion_paused_until_released(
+    rig: tuple[PlantSim, MotorLink, Watch],
+) -> None:
+    sim, link, w = rig
+    x0, y0, _ = sim.truth()
+    link.hold("operator")
+    link.forward(20, command_id=13)
+    w.wait(lambda m: m["command_id"] == 13 and m["state"] == "paused")
+    plant_runs(sim, 0.5, link)
+    assert math.hypot(sim.truth()[0] - x0, sim.truth()[1] - y0) < 0.001
+    link.halt()  # a stop still goes through, and the hold stays
+    w.wait(lambda m: m["state"] == "stopped")
+    link.forward(20, command_id=14)
+    w.wait(lambda m: m["command_id"] == 14 and m["state"] == "paused")
+    link.release()
+    assert finish(sim, w, 14)["state"] == "done"
+    x, y, _ = sim.truth()
+    assert abs(math.hypot(x - x0, y - y0) * 100 - 20) <= COUNT_CM

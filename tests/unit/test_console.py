@@ -126,13 +126,13 @@ def test_health_has_one_line_per_service_with_what_it_waits_for():
     assert lines[0]["waiting_for"] == "map" and lines[0]["uptime_s"] == 3.2
 
 
-def test_the_buttons_put_goal_relocalise_and_pause_on_the_operators_keys():
+def test_the_buttons_put_goal_relocalise_and_stop_on_the_operators_keys():
     bus = Bus(MemoryTransport(), "r1")
     got: list[tuple[str, dict]] = []
     for key, schema in (
         ("goal", "Goal"),
         ("pose/global", "LocaliseGlobal"),
-        ("motor/cmd", "MotionCommand"),
+        ("stop", "OperatorStop"),
     ):
         bus.subscribe(f"kinbot/r1/{key}", schema, lambda m, k: got.append((k, m)))
     s = Steering(bus)
@@ -143,11 +143,11 @@ def test_the_buttons_put_goal_relocalise_and_pause_on_the_operators_keys():
     assert [k for k, _ in got] == [
         "kinbot/r1/goal",
         "kinbot/r1/pose/global",
-        "kinbot/r1/motor/cmd",
-        "kinbot/r1/motor/cmd",
+        "kinbot/r1/stop",
+        "kinbot/r1/stop",
     ]
     assert (got[0][1]["x"], got[0][1]["y"], got[0][1]["id"]) == (7.9, 2.8, "console-1")
-    assert [m["kind"] for _, m in got[2:]] == ["pause", "resume"]
+    assert [(m["hold"], m["by"]) for _, m in got[2:]] == [(True, "console"), (False, "console")]
     for bad in (
         {"cmd": "goal", "x": "7", "y": 1},
         {"cmd": "goal", "x": math.nan, "y": 1},

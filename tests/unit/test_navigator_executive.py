@@ -84,7 +84,9 @@ class Robot:
         self.ex.on_pose(self.pose(), self.now)
         self.drain()
 
-    def motor(self, ident: int, state: str, reason: str = "", link_ok: bool = True) -> None:
+    def motor(
+        self, ident: int, state: str, reason: str = "", link_ok: bool = True, held_by: str = ""
+    ) -> None:
         self.ex.on_motor(
             {
                 "stamp_ns": 1,
@@ -94,6 +96,7 @@ class Robot:
                 "travelled": 0,
                 "target": 0,
                 "link_ok": link_ok,
+                "held_by": held_by,
             },
             self.now,
         )
@@ -222,6 +225,22 @@ def test_obstacle_pause_then_dynamic_resumes_the_same_motion():
     r.obstacle("dynamic")
     assert ex.state == "driving" and r.last()["kind"] == "resume"
     r.motor(fwd["id"], "moving")
+    r.finish(fwd)
+    assert ex.state == "arrived"
+    assert ex.transitions == ["planning", "driving", "paused", "driving", "arrived"]
+
+
+def test_a_persons_stop_holds_through_clear_events_and_the_pause_timeout_until_released():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    fwd = driving(r, goal(2.0, 0.0), [[0, 0], [2, 0]])
+    r.motor(fwd["id"], "paused", "operator stop", held_by="console")
+    assert ex.state == "paused" and ex.reason == "stopped by console"
+    for _ in range(40):  # 40 s of the watch reporting clear: longer than the pause timeout
+        r.advance(1.0)
+    assert ex.state == "paused" and [c["kind"] for c in r.commands] == ["forward"]
+    r.motor(fwd["id"], "moving")  # released: the gateway resumed the motion itself
+    assert ex.state == "driving"
     r.finish(fwd)
     assert ex.state == "arrived"
     assert ex.transitions == ["planning", "driving", "paused", "driving", "arrived"]
