@@ -12,7 +12,6 @@ global localisation and for recovery after the robot was lost (kidnapped).
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -31,18 +30,32 @@ class _SweepScan:
     py: np.ndarray
     fov_lo: float  # beam angle span of the scan, robot frame
     fov_hi: float
+    anchor: np.ndarray  # the pose of the first scan this one replaced (or its own)
 
 
 class Sweep:
-    """End points of recent scans, bounded by total rotation and travel."""
+    """End points of recent scans, bounded by total rotation and travel. A scan taken where the
+    last one was (within `same_pose_m` / `same_pose_rad`) replaces it: a robot standing still
+    keeps one scan, not one per frame (the cost of `coverage` grows with the scans kept)."""
 
-    def __init__(self, max_rotation: float = 2.5 * math.pi, max_travel_m: float = 2.0) -> None:
+    def __init__(
+        self,
+        max_rotation: float = 2.5 * math.pi,
+        max_travel_m: float = 2.0,
+        same_pose_m: float = 0.005,
+        same_pose_rad: float = math.radians(0.5),
+    ) -> None:
         self.max_rotation = max_rotation
         self.max_travel_m = max_travel_m
+        self.same_pose_m = same_pose_m
+        self.same_pose_rad = same_pose_rad
         self._scans: deque[_SweepScan] = deque()
+        self._rot = 0.0  # total rotation and travel between consecutive kept scans
+        self._travel = 0.0
 
     def clear(self) -> None:
         self._scans.clear()
+        self._rot = self._travel = 0.0
 
     def __len__(self) -> int:
         return len(self._scans)
@@ -51,35 +64,57 @@ class Sweep:
         c, s = math.cos(odom[2]), math.sin(odom[2])
         px = odom[0] + c * beams.bx - s * beams.by
         py = odom[1] + s * beams.bx + c * beams.by
-        self._scans.append(_SweepScan(np.array(odom, float), px, py, fov[0], fov[1]))
+        pose = np.array(odom, float)
+        scan = _SweepScan(pose, px, py, fov[0], fov[1], anchor=pose)
+        if self._scans:
+            # within the tolerance of where the last scan's run of replacements began (so a
+            # slow turn still adds a scan every `same_pose_rad`)
+            rot, travel = _step(self._scans[-1].anchor, pose)
+            if travel <= self.same_pose_m and rot <= self.same_pose_rad:
+                scan.anchor = self._scans[-1].anchor
+                self._pop_last()
+        if self._scans:
+            rot, travel = _step(self._scans[-1].odom, pose)
+            self._rot += rot
+            self._travel += travel
+        self._scans.append(scan)
         self._trim()
 
-    def _trim(self) -> None:
-        while len(self._scans) > 1:
-            rot, travel = self._span()
-            if rot <= self.max_rotation and travel <= self.max_travel_m:
-                break
-            self._scans.popleft()
+    def _pop_last(self) -> None:
+        last = self._scans.pop()
+        if self._scans:
+            rot, travel = _step(self._scans[-1].odom, last.odom)
+            self._rot -= rot
+            self._travel -= travel
 
-    def _span(self) -> tuple[float, float]:
-        rot = travel = 0.0
-        scans = list(self._scans)
-        for a, b in itertools.pairwise(scans):
-            rot += abs(float(wrap_angle(float(b.odom[2] - a.odom[2]))))
-            travel += math.hypot(b.odom[0] - a.odom[0], b.odom[1] - a.odom[1])
-        return rot, travel
+    def _trim(self) -> None:
+        while len(self._scans) > 1 and (
+            self._rot > self.max_rotation or self._travel > self.max_travel_m
+        ):
+            first = self._scans.popleft()
+            rot, travel = _step(first.odom, self._scans[0].odom)
+            self._rot -= rot
+            self._travel -= travel
+        if len(self._scans) == 1:
+            self._rot = self._travel = 0.0  # no rounding residue
 
     def travel_m(self) -> float:
-        return self._span()[1]
+        return max(0.0, self._travel)
 
     def coverage(self, odom: np.ndarray, bins: int = 72) -> float:
         """Fraction of directions around the robot that some scan in the sweep looked at."""
+        if not self._scans:
+            return 0.0
+        width = 2 * math.pi / bins
+        th = np.array([sc.odom[2] for sc in self._scans]) - odom[2]
+        lo = np.array([sc.fov_lo for sc in self._scans]) + th
+        hi = np.array([sc.fov_hi for sc in self._scans]) + th
+        first = np.floor(lo / width).astype(np.int64)
+        count = np.minimum(np.floor(hi / width).astype(np.int64) - first + 1, bins)
+        offs = np.arange(int(count.max()))
+        cells = (first[:, None] + offs[None, :])[offs[None, :] < count[:, None]] % bins
         seen = np.zeros(bins, bool)
-        for sc in self._scans:
-            lo = sc.odom[2] + sc.fov_lo - odom[2]
-            hi = sc.odom[2] + sc.fov_hi - odom[2]
-            a = np.linspace(lo, hi, max(2, int((hi - lo) / (2 * math.pi / bins)) + 2))
-            seen[((a % (2 * math.pi)) / (2 * math.pi) * bins).astype(int) % bins] = True
+        seen[cells] = True
         return float(seen.mean())
 
     def points(
@@ -102,6 +137,11 @@ class Sweep:
         _, first = np.unique(b[order], return_index=True)
         pick = order[first]
         return rx[pick], ry[pick]
+
+
+def _step(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """Rotation (rad) and travel (m) from odometry pose a to b."""
+    return abs(float(wrap_angle(float(b[2] - a[2])))), math.hypot(b[0] - a[0], b[1] - a[1])
 
 
 @dataclass(frozen=True)
