@@ -1,10 +1,11 @@
-"""python -m services.recorder {record,info,replay,recover} ..."""
+"""python -m services.recorder {record,info,replay,recover,export} ..."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import signal
+import subprocess
 import sys
 import threading
 from pathlib import Path
@@ -112,6 +113,15 @@ def _cmd_recover(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace, rest: list[str]) -> int:
+    """The conversion lives with the Foxglove bridge (a service imports no other service):
+    run its command, with every option after OUT passed on."""
+    if not args.foxglove:
+        raise ValueError("export needs a format: --foxglove (the only one)")
+    cmd = [sys.executable, "-m", "services.foxglove_bridge", "export", str(args.inp), str(args.out)]
+    return subprocess.call([*cmd, *rest])
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m services.recorder", description="MCAP record/replay"
@@ -149,7 +159,24 @@ def main(argv: list[str] | None = None) -> int:
     rc.add_argument("broken", type=Path)
     rc.add_argument("out", type=Path)
     rc.set_defaults(fn=_cmd_recover)
-    args = p.parse_args(argv)
+    ex = sub.add_parser(
+        "export",
+        help="a copy with Foxglove schemas (python -m services.foxglove_bridge export; "
+        "its options, e.g. --keep-msgpack --map MAP.yaml, are passed on)",
+    )
+    ex.add_argument("--foxglove", action="store_true", help="Foxglove schemas (protobuf)")
+    ex.add_argument("inp", type=Path, metavar="IN")
+    ex.add_argument("out", type=Path, metavar="OUT")
+    ex.set_defaults(fn=None)
+    args, rest = p.parse_known_args(argv)
+    if args.cmd == "export":
+        try:
+            return _cmd_export(args, rest)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    if rest:
+        p.error(f"unrecognized arguments: {' '.join(rest)}")
     try:
         return int(args.fn(args))
     except (RecordingError, KinbotError, ValueError) as e:

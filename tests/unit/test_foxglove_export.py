@@ -135,3 +135,25 @@ def test_map_given_is_written_at_the_start_of_the_recording(tmp_path: Path) -> N
     assert [m[0] for m in msgs].count("/map") == 1
     bad = export(src, tmp_path / "x.mcap", "--map", str(tmp_path / "none.yaml"))
     assert bad.returncode == 2 and "error" in bad.stderr
+
+
+def test_the_recorders_export_command_writes_the_same_file(tmp_path: Path) -> None:
+    src = tmp_path / "run.mcap"
+    recording(src)
+    assert export(src, tmp_path / "a.mcap", "--keep-msgpack").returncode == 0
+    cmd = [
+        PY,
+        "-m",
+        "services.recorder",
+        "export",
+        "--foxglove",
+        str(src),
+        str(tmp_path / "b.mcap"),
+    ]
+    r = subprocess.run(
+        [*cmd, "--keep-msgpack"], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr
+    assert read(tmp_path / "b.mcap") == read(tmp_path / "a.mcap")
+    no_format = subprocess.run(cmd[:4] + cmd[5:], cwd=ROOT, capture_output=True, text=True)
+    assert no_format.returncode == 2 and "--foxglove" in no_format.stderr
