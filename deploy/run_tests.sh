@@ -31,7 +31,7 @@ else
   echo "== python tests (two at a time)"
   "${pytest[@]}" -n 2 -m "not slow and not alone" || failed+=(pytest)
   echo "== python tests (real time, one at a time)"
-  "${pytest[@]}" -m "slow or alone" || failed+=(pytest-real-time)
+  "${pytest[@]}" -m "slow or alone" --durations=20 || failed+=(pytest-real-time)
 fi
 if [ ${#failed[@]} -gt 0 ]; then
   echo "== failed: ${failed[*]}"
