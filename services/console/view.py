@@ -46,6 +46,7 @@ def pose_view(p: PoseEstimate) -> dict[str, Any]:
     cov = list(p["cov"]) if len(p["cov"]) == 9 else [0.0] * 9
     sxy = math.sqrt(max(cov[0], 0.0) + max(cov[4], 0.0))
     return {
+        "stamp_ms": p["stamp_ns"] / 1e6,  # wall clock: the page can tell its age
         "x": round(p["x"], 3),
         "y": round(p["y"], 3),
         "theta": round(p["theta"], 4),
