@@ -85,11 +85,16 @@ class ConsoleServer:
 
     async def send_updates(self, ws: web.WebSocketResponse) -> None:
         seen: dict[str, int] = {}
+        loop = asyncio.get_running_loop()
+        tick = loop.time()
         while not ws.closed:
             update = self.board.changes(seen)
             if update:
                 await ws.send_json(update)
-            await asyncio.sleep(self.period_s)
+            # on a fixed beat: sleeping a whole period after each send made it 9.8 Hz, not 10;
+            # a slow page is not sent a burst to catch up
+            tick = max(tick + self.period_s, loop.time())
+            await asyncio.sleep(tick - loop.time())
 
     def serve(self, host: str, port: int, started: threading.Event) -> None:
         """Run the server until `stop()` (call on a thread of its own)."""
