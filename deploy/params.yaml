@@ -149,4 +149,5 @@ foxglove_bridge:
   port: 8765
   depth_rate_hz: 2.0 # depth image and cloud at most this often (0 = every frame)
   depth_stride: 2 # every n-th depth pixel in the image
+  track_step_m: 0.05 # the track keeps a pose this far from the last kept one (sent when it grows)
   map_timeout_s: 2.0

@@ -309,13 +309,16 @@ def obstacle_to_log(msg: ObstacleEvent) -> fx.Log:
 @dataclass
 class Converter:
     """Turns a stream of our messages into Foxglove topics. `depth_period_ns` rate-limits the
-    depth image and cloud (0 = every frame); `depth_stride` downsamples the image."""
+    depth image and cloud (0 = every frame); `depth_stride` downsamples the image; the track
+    keeps a pose `track_step_m` from the last kept one and is sent only when it grows."""
 
     depth_period_ns: int = 0
     depth_stride: int = 1
     cloud_stride: int = 4
+    track_step_m: float = 0.05
     odom: tuple[float, float, float] = (0.0, 0.0, 0.0)  # odom -> base_link, latest
     track: list[fx.Pose] = field(default_factory=list)
+    _track_end: tuple[float, float] | None = None  # (x, y) m of the last kept pose
     _last_depth_ns: int = -(1 << 62)
     _last_nav: tuple[Any, ...] = ()
     _last_obstacle: str = ""
@@ -358,14 +361,20 @@ class Converter:
     def _pose(self, msg: PoseEstimate) -> Out:
         base = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))
         map_odom = compose(base, invert(self.odom))
-        self.track.append(planar_pose(*base))
-        del self.track[:-TRACK_MAX_POSES]
         t = msg["stamp_ns"]
-        return [
+        out: Out = [
             ("/tf", fx.FrameTransforms(transforms=[planar_transform("map", "odom", map_odom, t)])),
             ("/robot", pose_to_robot(msg)),
-            ("/track", fx.PosesInFrame(timestamp=stamp(t), frame_id="map", poses=list(self.track))),
         ]
+        # a full track is 210 kB: sent when it grows, not with every pose (30 Hz)
+        end = self._track_end
+        if end is None or math.dist(end, base[:2]) >= self.track_step_m:
+            self._track_end = (base[0], base[1])
+            self.track.append(planar_pose(*base))
+            del self.track[:-TRACK_MAX_POSES]
+            track = fx.PosesInFrame(timestamp=stamp(t), frame_id="map", poses=list(self.track))
+            out.append(("/track", track))
+        return out
 
     def _odom(self, msg: Odometry) -> Out:
         self.odom = (float(msg["x"]), float(msg["y"]), float(msg["theta"]))

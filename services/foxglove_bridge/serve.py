@@ -4,8 +4,8 @@ Inputs: kinbot/<robot>/pose (PoseEstimate), odom (Odometry), path (Path), depth 
 obstacle (ObstacleEvent), nav/state (NavState); the map from kinbot/site/<site>/map, asked for
 at start and again on each kinbot/site/<site>/map/version. Output: the Foxglove topics of
 `convert.Converter` on ws://<host>:<port>. Bus callbacks share one converter under a lock.
-The server keeps no history, so the latest map and path are sent again to a new subscriber
-(the map may not change for hours).
+The server keeps no history, so the latest map, path and track are sent again to a new
+subscriber (the map may not change for hours, the track while the robot stands).
 """
 
 from __future__ import annotations
@@ -34,17 +34,22 @@ class BridgeConfig:
     port: int = 8765
     depth_rate_hz: float = 2.0  # depth image and cloud at most this often (0 = every frame)
     depth_stride: int = 2  # every n-th depth pixel in the image (the cloud takes every 4th)
+    track_step_m: float = 0.05  # the track keeps a pose this far from the last kept one
     map_timeout_s: float = 2.0
 
 
-LATCHED = ("/map", "/path")  # topics whose latest message a new subscriber gets at once
+LATCHED = ("/map", "/path", "/track")  # a new subscriber gets their latest message at once
 
 
 class Bridge(ServerListener):  # on_subscribe: the latched topics
     def __init__(self, cfg: BridgeConfig, ctx: Context, fctx: foxglove.Context) -> None:
         self.cfg, self.ctx, self.fctx = cfg, ctx, fctx
         period = int(1e9 / cfg.depth_rate_hz) if cfg.depth_rate_hz > 0 else 0
-        self.conv = Converter(depth_period_ns=period, depth_stride=max(1, cfg.depth_stride))
+        self.conv = Converter(
+            depth_period_ns=period,
+            depth_stride=max(1, cfg.depth_stride),
+            track_step_m=cfg.track_step_m,
+        )
         self.lock = threading.Lock()
         self.channels: dict[str, Any] = {}
         self.latest: dict[str, Any] = {}  # LATCHED topic -> its latest Foxglove message

@@ -112,6 +112,15 @@ def test_pose_gives_robot_track_and_map_to_odom():
     assert [p["position"]["x"] for p in track["poses"]] == [1.0, 1.5, 2.0]
 
 
+def test_the_track_is_sent_only_when_it_grows_by_a_step():
+    c = Converter(track_step_m=0.05)
+    assert "/track" in by_topic(c.convert("PoseEstimate", pose(1.0, 2.0, 0.0)))
+    still = by_topic(c.convert("PoseEstimate", pose(1.03, 2.0, 0.5)))  # 3 cm on, turned
+    assert "/track" not in still and "/robot" in still and "/tf" in still
+    moved = by_topic(c.convert("PoseEstimate", pose(1.06, 2.0, 0.5)))["/track"]
+    assert [p["position"]["x"] for p in moved["poses"]] == [1.0, 1.06]
+
+
 def test_path_is_a_line_strip_through_the_waypoints():
     path = {
         "stamp_ns": T0,
