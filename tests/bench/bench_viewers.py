@@ -241,15 +241,16 @@ def page(url: str) -> Iterator[Any]:
 
 
 def drawn(pg: Any, seconds: float) -> np.ndarray:
-    """[stamp ms, drawn ms] of every pose the page drew over the next `seconds`."""
+    """[stamp, arrived, drawn] wall clock ms of every pose the page drew over the next
+    `seconds` (see console.js)."""
     pg.evaluate("window.kinbot.latency.length = 0")
     time.sleep(seconds)
-    return np.array(pg.evaluate("window.kinbot.latency"), dtype=np.float64).reshape(-1, 2)
+    return np.array(pg.evaluate("window.kinbot.latency"), dtype=np.float64).reshape(-1, 3)
 
 
 def latency_figures(rows: np.ndarray, what: str, seconds: float) -> None:
     period_ms = 1000 / UPDATE_RATE_HZ
-    lat = rows[:, 1] - rows[:, 0]
+    lat = rows[:, 2] - rows[:, 0]
     for q in (50, 95, 99):
         record(
             f"console: pose published -> drawn p{q}{what}",
@@ -257,7 +258,13 @@ def latency_figures(rows: np.ndarray, what: str, seconds: float) -> None:
             "ms",
             f"page update period {period_ms:.0f} ms (update_rate_hz {UPDATE_RATE_HZ:g})",
         )
-    span_s = (rows[-1, 1] - rows[0, 1]) / 1000 if len(rows) > 1 else seconds
+    record(
+        f"console: of which message -> drawn p95{what}",
+        float(np.percentile(rows[:, 2] - rows[:, 1], 95)),
+        "ms",
+        f"one frame at 60 Hz: {1000 / 60:.0f} ms",
+    )
+    span_s = (rows[-1, 2] - rows[0, 2]) / 1000 if len(rows) > 1 else seconds
     record(
         f"console: page updates{what}",
         (len(rows) - 1) / span_s,
@@ -310,6 +317,7 @@ def run(tmp: Path) -> bool:
             section(f"console latency: {RATE_HZ:g} Hz poses, nothing else, over {WINDOW_S:g} s")
             with page(url) as pg:
                 latency_figures(drawn(pg, WINDOW_S), "", WINDOW_S)
+            machine_load()
         feed.load = True
         load = f"{RATE_HZ:g} Hz QVGA depth, poses, odometry"
         section(f"CPU with {load}, no viewer connected, over {WINDOW_S:g} s")
@@ -376,6 +384,13 @@ def measure_while(work: Callable[[], None], procs: dict[str, Proc]) -> dict[str,
 def cpu_figures(shares: dict[str, float], what: str) -> None:
     for name, share in shares.items():
         record(f"{name}: CPU share, {what}", share, "% core", PEERS)
+    machine_load()
+
+
+def machine_load() -> None:
+    """Other work on the machine shows in the latencies: say how much there was."""
+    one, five, _ = os.getloadavg()
+    print(f"  (load average {one:.1f} over 1 min, {five:.1f} over 5 min, {os.cpu_count()} cores)")
 
 
 def main() -> int:

@@ -10,7 +10,8 @@ const view = {map: null, img: null, pose: null, path: null, paths: [], track: []
 window.kinbot = {connected: false, mapVersion: -1, mapFrame: null, poses: 0, paths: 0, pathPoints: 0,
                  trackPoints: 0, poseMode: "", navState: "", reason: "", lastAck: null};
 let ws = null;
-// ?latency: each pose's [stamp ms, wall ms of the animation frame that showed it] (make bench)
+// ?latency: each pose's [stamp, arrived, drawn]: wall clock ms of its stamp, of its WebSocket
+// message and of the animation frame that showed it (make bench)
 const latency = new URLSearchParams(location.search).has("latency") ? [] : null;
 if (latency) window.kinbot.latency = latency;
 
@@ -92,7 +93,8 @@ function apply(u) {
     view.pose = u.pose; window.kinbot.poses += 1; window.kinbot.poseMode = u.pose.mode;
     const p = u.pose;
     if (latency) {
-      requestAnimationFrame(() => latency.push([p.stamp_ms, performance.timeOrigin + performance.now()]));
+      const arrived = performance.timeOrigin + performance.now();
+      requestAnimationFrame(() => latency.push([p.stamp_ms, arrived, performance.timeOrigin + performance.now()]));
     }
     text("pose", `x ${p.x.toFixed(2)} m  y ${p.y.toFixed(2)} m  θ ${(p.theta * 180 / Math.PI).toFixed(1)}°\n` +
                  `±${p.sigma_m.toFixed(2)} m ±${(p.sigma_theta * 180 / Math.PI).toFixed(1)}°  ${p.mode}` +
