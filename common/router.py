@@ -1,13 +1,17 @@
 """A zenoh router in a Python process: `python -m common.router [--listen tcp/127.0.0.1:7447]`.
 
 Reads `deploy/zenoh/router.json5` (multicast scouting off) and applies the same bus flags as every
-service. Prints `router listening on ...` once ready, runs until SIGINT/SIGTERM.
+service. Prints `router listening on ...` once ready, runs until SIGINT/SIGTERM. A router with
+access control also logs zenoh's warnings and one line per refused message
+(`access control refused Put (ingress) on <key> from <user>`, see common/acl_log.py); set
+$RUST_LOG to log with zenoh's own filter instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import socket
 import sys
@@ -15,6 +19,7 @@ import threading
 
 import zenoh
 
+from common.acl_log import TRACE_FILTER, RefusalLog
 from common.bus import DEPLOY_ZENOH, zenoh_config
 from common.errors import BusError
 
@@ -33,10 +38,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE")
     args = p.parse_args(argv)
+    refusals = None
     try:
         conf = zenoh_config(
             args.config, args.connect or (), args.listen or (), args.cfg, mode="router"
         )
+        if json.loads(conf.get_json("access_control/enabled")):
+            if "RUST_LOG" not in os.environ:
+                refusals = RefusalLog()
+                refusals.start()
+            zenoh.init_log_from_env_or(TRACE_FILTER)
         session = zenoh.open(conf)
     except (BusError, zenoh.ZError) as e:
         print(f"router: {e}", file=sys.stderr)
@@ -49,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     stop.wait()
     session.close()
     print("router stopped", flush=True)
+    if refusals is not None:
+        refusals.stop()
     return 0
 
 

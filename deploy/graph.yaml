@@ -11,7 +11,11 @@
 # (`ready: health`, the default) or, for the router, when its port accepts connections.
 # `events:` lists outputs that appear only when something happens (an obstacle, a patch): the
 # recorded-run contract test looks for them in the box scenario, the others in every run.
+# `watches:` lists the liveliness tokens (health keys) a node follows.
 # `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
+# The split routers' ACL is generated from these declarations (services/launch/acl.py): a
+# user may put only what its node produces, subscribe to its inputs, answer what it answers,
+# query what it queries and watch what it watches; an undeclared key is denied.
 
 # Keys with more than one producer, on purpose (every other key has exactly one).
 shared:
@@ -80,6 +84,7 @@ nodes:
       kinbot/{robot}/odom: Odometry
     answers:
       kinbot/{robot}/motor/state: MotorState
+    watches: ["kinbot/{robot}/health/navigator"]
 
   localiser:
     # resumes from its last pose after a crash (state_dir)
@@ -156,6 +161,7 @@ nodes:
     needs: [router]
     queries:
       kinbot/site/{site}/map: Map
+      kinbot/{robot}/*/stats: "*"
     subscribes:
       kinbot/site/{site}/map/version: MapVersion
       kinbot/{robot}/pose: PoseEstimate
@@ -166,6 +172,7 @@ nodes:
       kinbot/{robot}/goal: Goal
       kinbot/{robot}/pose/global: LocaliseGlobal
       kinbot/{robot}/motor/cmd: MotionCommand
+    watches: ["kinbot/{robot}/health/*"]
 
   # the Foxglove app's WebSocket server on 127.0.0.1:8765 (optional: make up FOXGLOVE=1)
   foxglove_bridge:
@@ -182,9 +189,20 @@ nodes:
     queries:
       kinbot/site/{site}/map: Map
 
-  # people and their tools (the zenoh CLI, `make goal`, the demo's orchestrator): not started
+  # people and their tools (the zenoh CLI, `make goal`, the demo's orchestrator, the launcher's
+  # readiness checks): not started. They read everything, ask the read-only queryables, and
+  # put only these events
   operator:
     external: true
+    subscribes: {"kinbot/**": "*"}
+    watches: ["kinbot/**"]
+    queries:
+      kinbot/{robot}/*/stats: "*"
+      kinbot/site/{site}/map: Map
+      kinbot/site/{site}/plan: Path
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/{robot}/motor/state: MotorState
+      kinbot/{robot}/nav/state: NavState
     events:
       kinbot/{robot}/goal: Goal
       kinbot/{robot}/pose/hint: PoseHint

@@ -36,3 +36,7 @@ fi
 # every numba function compiled into its cache now, so no service compiles at start (a stamp
 # makes this a no-op when no compiled source changed)
 .venv/bin/python -m services.warm
+
+# the split profiles' CA, certificates and client configs (deploy/secrets/, git-ignored), once;
+# `python -m services.launch.secrets init --help` reissues them for the robot's real address
+[ -f deploy/secrets/ca.pem ] || .venv/bin/python -m services.launch.secrets init

@@ -1,12 +1,18 @@
 # Split profile, robot laptop: `python -m services.launch --profile split-robot` from the
-# repository root. The robot router (deploy/zenoh/robot.json5: authentication + ACL) listens on
-# tcp/127.0.0.1:7447 for these services and on tcp/0.0.0.0:7448 for the offboard PC's router;
-# keep the launcher's --router at the config's local endpoint. Each service logs in with its own
-# user (deploy/zenoh/clients/<user>.json5). Start split-offboard on the offboard PC.
+# repository root, after `python -m services.launch.secrets init` (deploy/README.md). The robot
+# router (services.launch.router: deploy/zenoh/robot.json5 + certificates + the ACL generated
+# from deploy/graph.yaml) listens over mutual TLS on tls/127.0.0.1:7447 for these services and on
+# the link endpoint (--link, default tls/0.0.0.0:7448) for the offboard PC's router. Each service
+# connects with its own certificate (deploy/secrets/clients/<user>.json5). Start split-offboard
+# on the offboard PC.
 # For hardware instead of the simulator: drop `sim`, set depth_capture's driver and the motor
 # gateway's serial port (override args below, or deploy/params.yaml). See deploy/README.md.
 nodes: [router, sim, depth_capture, motor_gateway, obstacle_watch]
-client_config: deploy/zenoh/clients/{name}.json5
+client_config: "{secrets}/clients/{name}.json5"
+defaults:
+  router: tls/127.0.0.1:7447
+  link: tls/0.0.0.0:7448
 override:
   router:
-    cmd: [-m, common.router, --config, deploy/zenoh/robot.json5]
+    cmd: [-m, services.launch.router, robot, --secrets, "{secrets}", --robot, "{robot}",
+          --site, "{site}", --listen, "{router}", --listen, "{link}"]

@@ -21,6 +21,7 @@ from pathlib import Path
 from common.errors import ConfigError
 from common.paths import ROOT
 from services.launch.bringup import Stack
+from services.launch.certs import secrets_dir
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
 
@@ -44,7 +45,20 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--profile", default="all-in-one")
-    ap.add_argument("--router", default="tcp/127.0.0.1:7447")
+    ap.add_argument(
+        "--router",
+        help="this machine's router endpoint (default: the profile's, or tcp/127.0.0.1:7447)",
+    )
+    ap.add_argument(
+        "--link",
+        metavar="ENDPOINT",
+        help="split profiles: the robot router's link listener (split-robot) or where the offboard"
+        " router reaches it (split-offboard); default: the profile's",
+    )
+    ap.add_argument(
+        "--secrets",
+        help="split profiles: the secrets folder (default $KINBOT_SECRETS or deploy/secrets)",
+    )
     ap.add_argument("--robot", default="r1")
     ap.add_argument("--site", default="lab")
     ap.add_argument("--world", default=str(ROOT / "worlds" / "default.yaml"))
@@ -78,7 +92,9 @@ def main(argv: list[str] | None = None) -> int:
             print("launch: building the default map failed", file=sys.stderr)
             return 1
     values = {
-        "router": args.router,
+        "router": args.router or graph.defaults.get("router", "tcp/127.0.0.1:7447"),
+        "link": args.link or graph.defaults.get("link", ""),
+        "secrets": str(secrets_dir(args.secrets)),
         "robot": args.robot,
         "site": args.site,
         "world": args.world,
@@ -91,8 +107,10 @@ def main(argv: list[str] | None = None) -> int:
         keep = {*args.only, "router"}
         for name in [n for n in graph.nodes if n not in keep]:
             del graph.nodes[name]
-    # the launcher's own session (readiness) logs in as "tools" where the profile has logins
-    client = graph.client_config.format(name="tools") if graph.client_config else None
+    # the launcher's own session (readiness: health tokens, stats) is people's, `operator`
+    client = None
+    if graph.client_config:
+        client = graph.client_config.replace("{name}", "operator").format(**values)
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())

@@ -56,6 +56,9 @@ class Readiness:
         self._alive: set[str] = set()
         self._polled = 0.0
         self._asked = 0.0  # when the latest answered poll was asked (monotonic s)
+        # child name -> the start (monotonic s) whose port was seen open: probed once a start
+        # (a TLS listener logs a warning for each bare connection)
+        self._listening: dict[str, float] = {}
         self._lock = threading.Lock()
 
     def bus(self) -> Bus | None:
@@ -82,7 +85,9 @@ class Readiness:
     def ready(self, c: Child) -> bool:
         node = self.graph.nodes[c.name]
         if node.ready == "listening":
-            return listening(self.router)
+            if self._listening.get(c.name) != c.started_at and listening(self.router):
+                self._listening[c.name] = c.started_at
+            return self._listening.get(c.name) == c.started_at
         alive = self.alive()
         # a token seen before this start may be the killed process's, not yet withdrawn
         return c.name in alive and self._asked > c.started_at

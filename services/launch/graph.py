@@ -6,8 +6,9 @@
 A `Node` is one process: its command, what it publishes, subscribes to, queries and answers
 (key -> schema name), the nodes it needs ready before it starts, how its readiness shows and its
 stop budget. A profile (deploy/launch/<profile>.yaml) lists nodes and may replace a node's
-command (`cmd:`), add arguments (`args:`) or give every service a client config
-(`client_config:`). Everything that starts the stack reads it from here.
+command (`cmd:`), add arguments (`args:`), give every service a client config
+(`client_config:`) and set the launcher's default values (`defaults:`, e.g. its router
+endpoint). Everything that starts the stack reads it from here.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from common.paths import ROOT
 GRAPH = ROOT / "deploy" / "graph.yaml"
 PROFILES = ROOT / "deploy" / "launch"
 KINDS = ("publishes", "events", "subscribes", "queries", "answers")
-NODE_KEYS = {*KINDS, "cmd", "needs", "ready", "stop_s", "stops_last", "external"}
+NODE_KEYS = {*KINDS, "watches", "cmd", "needs", "ready", "stop_s", "stops_last", "external"}
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class Node:
     stops_last: bool = False  # stopped after every node but the ones it needs (the recorder)
     external: bool = False  # people and their tools: declared, never started
     io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
+    watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
 
     def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
         """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
@@ -61,7 +63,8 @@ class Graph:
     nodes: dict[str, Node]  # the profile's nodes, in the profile's order
     catalogue: dict[str, Node]  # every declared node, external ones included
     shared: dict[str, tuple[str, ...]]  # key -> its producers, where there are several on purpose
-    client_config: str | None = None  # the profile's login per user ("{name}" in the path)
+    client_config: str | None = None  # the profile's client config per user ("{name}" in it)
+    defaults: dict[str, str] = field(default_factory=dict)  # the profile's launcher values
 
     def start_order(self) -> list[Node]:
         """The profile's nodes, each after the nodes it needs that run in this profile."""
@@ -111,6 +114,7 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
         stops_last=bool(spec.get("stops_last")),
         external=bool(spec.get("external")),
         io=io,
+        watches=tuple(str(k) for k in spec.get("watches") or ()),
     )
 
 
@@ -148,7 +152,8 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
         if n.ready == "health" and "cmd" not in over:  # every service: the bus flags
             cmd += ("--connect", "{router}", "--robot", "{robot}")
         if client and n.ready == "health" and "cmd" not in over:
-            cmd += ("--config", str(client).format(name=name))
+            cmd += ("--config", str(client).replace("{name}", name))
         cmd += tuple(str(a) for a in over.get("args", []))
         nodes[name] = dataclasses.replace(n, cmd=cmd)
-    return Graph(profile, nodes, catalogue, shared, client)
+    defaults = {str(k): str(v) for k, v in (spec.get("defaults") or {}).items()}
+    return Graph(profile, nodes, catalogue, shared, client, defaults)

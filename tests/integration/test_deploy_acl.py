@@ -1,10 +1,10 @@
-"""The split deployment on loopback: the robot and offboard routers of `deploy/zenoh/`, linked
-with user/password authentication, and their ACL (only the navigator drives the motors, only
-people set goals), exercised through our own bus and config path.
+"""The split deployment on loopback: the robot and offboard routers (services.launch.router: the
+templates of deploy/zenoh/ + generated certificates + the ACL generated from the graph), linked
+over mutual TLS, exercised through our own bus and config path.
 
-A message that must be dropped is told apart from a late one by a marker: the sender follows it
-with a marker on an allowed key over the same links; once the marker has arrived, the message has
-SETTLE_S more to show up (zenoh orders samples per key, not across keys).
+A refused message is told apart from a late one by the router's log: zenoh decides at the
+router the message enters, and the router logs each refusal (common/acl_log.py) before it drops
+the message, so once the line is there the message can never arrive.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import threading
 import time
-import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,94 +21,82 @@ import numpy as np
 import pytest
 import zenoh
 
-from common.bus import DEPLOY_ZENOH, Bus, open_bus
+from common.bus import DEPLOY_ZENOH, Bus, ZenohTransport, open_bus, zenoh_config
 from common.errors import BusError
-from common.waiting import Deadline
+from services.launch import certs
+from services.launch.zconfig import CLIENT_TEMPLATE, client_path, router_path, write_configs
 from tests.support import PY, Proc, free_port, wait_until
 
-CLIENTS = DEPLOY_ZENOH / "clients"
-# zenoh keeps samples in order per key, not across keys: a sample may land a little after the
-# marker that followed it (seen: a few ms, up to ~0.3 s for a fragmented depth frame)
-SETTLE_S = 1.0
-# a refused client retries until its connect timeout (10 s in the client files): fail after 1 s
+# a refused client retries until its connect timeout (10 s in the client template): fail after 1 s
 GIVE_UP = "connect/timeout_ms:1000"
-ROBOT_USERS = DEPLOY_ZENOH / "robot-users.txt"
-OFFBOARD_USERS = DEPLOY_ZENOH / "offboard-users.txt"
 
 
 @dataclass
 class Split:
     robot: str  # the robot router's local endpoint (robot services)
-    robot_lan: str  # its LAN endpoint (the offboard router connects here)
+    robot_lan: str  # its link endpoint (the offboard router connects here)
     offboard: str  # the offboard router's local endpoint (offboard services, people)
+    secrets: Path
+    routers: dict[str, Proc]  # "robot", "offboard"
+
+    def router_of(self, endpoint: str) -> Proc:
+        return self.routers["robot" if endpoint in (self.robot, self.robot_lan) else "offboard"]
 
 
-def _dictionary(path: Path) -> dict[str, str]:
-    users = {}
-    for line in path.read_text().splitlines():
-        if line.strip():
-            user, sep, password = line.partition(":")
-            assert sep and user and password, f"{path}: bad line {line!r}"
-            users[user] = password
-    return users
-
-
-def login(user: str | None, endpoint: str, *cfg: str) -> Bus:
-    """A bus opened like a service's: `--config deploy/zenoh/clients/<user>.json5 --connect ...`."""
-    config = CLIENTS / f"{user}.json5" if user else None
-    return open_bus(endpoint, "r1", config, overrides=cfg)
+def _tls(endpoint: str) -> str:
+    return f"tls/127.0.0.1:{endpoint}"
 
 
 @pytest.fixture(scope="module")
-def split(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Split]:
+def secrets(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("secrets")
+    certs.init(root, robot_addresses=["127.0.0.1"])
+    write_configs(root)
+    return root
+
+
+@pytest.fixture(scope="module")
+def split(secrets: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Split]:
     logs = tmp_path_factory.mktemp("split")
-    robot, lan, off = (f"tcp/127.0.0.1:{free_port()}" for _ in range(3))
-    started: list[Proc] = []
+    robot, lan, off = (_tls(str(free_port())) for _ in range(3))
+    router = [PY, "-m", "services.launch.router"]
+    started: dict[str, Proc] = {}
     try:
-        r = Proc(
-            [
-                PY,
-                "-m",
-                "common.router",
-                "--config",
-                str(DEPLOY_ZENOH / "robot.json5"),
-                "--listen",
-                robot,
-                "--listen",
-                lan,
-            ],
+        started["robot"] = Proc(
+            [*router, "robot", "--secrets", str(secrets), "--listen", robot, "--listen", lan],
             logs / "robot.log",
         )
-        started.append(r)
-        r.wait_for("router listening", 20)
-        o = Proc(
-            [
-                PY,
-                "-m",
-                "common.router",
-                "--config",
-                str(DEPLOY_ZENOH / "offboard.json5"),
-                "--listen",
-                off,
-                "--connect",
-                lan,
-            ],
+        started["robot"].wait_for("router listening", 20)
+        started["offboard"] = Proc(
+            [*router, "offboard", "--secrets", str(secrets), "--listen", off, "--connect", lan],
             logs / "offboard.log",
         )
-        started.append(o)
-        o.wait_for("router listening", 20)
-        yield Split(robot, lan, off)
+        started["offboard"].wait_for("router listening", 20)
+        split = Split(robot, lan, off, secrets, started)
+        # the link is up once a robot service's health token is seen from the offboard PC
+        probe, people = login(split, "sim", robot), login(split, "operator", off)
+        token = probe.token("kinbot/r1/health/sim")
+        assert wait_until(lambda: people.alive("kinbot/r1/health/sim") != [], 20)
+        token.undeclare()
+        probe.close()
+        people.close()
+        yield split
     finally:
-        for p in reversed(started):
+        for p in reversed(started.values()):
             p.stop()
+
+
+def login(split: Split, user: str, endpoint: str, *cfg: str) -> Bus:
+    """A bus opened like a service's: `--config <secrets>/clients/<user>.json5 --connect ...`."""
+    return open_bus(endpoint, "r1", client_path(split.secrets, user), overrides=cfg)
 
 
 @pytest.fixture
 def logins(split: Split) -> Iterator[Callable[..., Bus]]:
     opened: list[Bus] = []
 
-    def open_(user: str | None, endpoint: str, *cfg: str) -> Bus:
-        b = login(user, endpoint, *cfg)
+    def open_(user: str, endpoint: str, *cfg: str) -> Bus:
+        b = login(split, user, endpoint, *cfg)
         opened.append(b)
         return b
 
@@ -118,35 +105,46 @@ def logins(split: Split) -> Iterator[Callable[..., Bus]]:
         b.close()
 
 
-def _marker(tx: Bus, rx: Bus) -> Callable[[], None]:
-    """Route a fresh marker key from tx to rx now; the returned call sends an end marker and
-    returns once it arrived (so everything tx sent before it that rx may see has arrived)."""
-    key = f"kinbot/r1/test/marker/{uuid.uuid4().hex}"
-    seen = {b"probe": threading.Event(), b"end": threading.Event()}
-    rx.subscribe_raw(key, lambda _k, payload: seen[payload].set())
+def arrives(tx: Bus, rx: Bus, key: str, schema: str, msg: dict[str, Any], field: str) -> bool:
+    """Does `msg`, put by tx on `key` (again until it is seen, as rx's subscription may take a
+    moment to be routed), reach a subscriber of rx within 10 s?"""
+    got: list[Any] = []
+    seen = threading.Event()
 
-    def until(payload: bytes) -> None:
-        deadline = Deadline(15.0)
-        while not seen[payload].is_set():
-            assert not deadline.expired(), f"marker {payload!r} never crossed"
-            tx.transport.put(key, payload)
-            seen[payload].wait(0.05)
+    def on(m: dict[str, Any], _k: str) -> None:
+        got.append(m[field])
+        if m[field] == msg[field]:
+            seen.set()
 
-    until(b"probe")  # rx's earlier subscriptions are routed to tx now
-    return lambda: until(b"end")
+    rx.subscribe(key, schema, on)
+    for _ in range(100):
+        tx.publish(key, schema, msg)
+        if seen.wait(0.1):
+            return True
+    return False
 
 
-def arrives(
-    tx: Bus, rx: Bus, key: str, schema: str, msg: dict[str, Any], field: str, expect: bool = True
+def refused(
+    split: Split,
+    user: str,
+    endpoint: str,
+    tx: Bus,
+    rx: Bus,
+    key: str,
+    schema: str,
+    msg: dict[str, Any],
+    field: str,
 ) -> bool:
-    """Does `msg` put by tx on `key` reach a subscriber of rx? Waits up to 10 s when it should
-    (`expect`), SETTLE_S after the marker when it should not (see the top)."""
+    """Put `msg` from tx; True once the router tx is connected to logged the refusal (its log
+    names `user`), with rx's subscriber never having seen it."""
     got: list[Any] = []
     rx.subscribe(key, schema, lambda m, _k: got.append(m[field]))
-    end = _marker(tx, rx)
+    router = split.router_of(endpoint)
+    line = f"access control refused Put (ingress) on {key} for {user} "
+    before = router.output().count(line)
     tx.publish(key, schema, msg)
-    end()
-    return bool(wait_until(lambda: msg[field] in got, timeout_s=10.0 if expect else SETTLE_S))
+    logged = wait_until(lambda: router.output().count(line) > before, timeout_s=10.0)
+    return bool(logged) and msg[field] not in got
 
 
 def _cmd(n: int) -> dict[str, Any]:
@@ -157,90 +155,101 @@ def _goal(name: str) -> dict[str, Any]:
     return {"stamp_ns": time.time_ns(), "x": 6.0, "y": 3.5, "tolerance_m": 0.2, "id": name}
 
 
+def _pose(particles: int) -> dict[str, Any]:
+    return {
+        "stamp_ns": time.time_ns(),
+        "x": 1.0,
+        "y": 2.0,
+        "theta": 0.5,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": particles,
+        "mode": "tracking",
+    }
+
+
 # ---------------------------------------------------------------- configs
 
 
-def test_every_zenoh_config_opens(split: Split, router: str) -> None:
-    files = sorted(DEPLOY_ZENOH.rglob("*.json5"))
-    assert {"robot.json5", "offboard.json5", "router.json5", "client.json5"} <= {
-        f.name for f in files
-    }
-    robot_users, offboard_users = _dictionary(ROBOT_USERS), _dictionary(OFFBOARD_USERS)
-    for f in files:
-        conf = zenoh.Config.from_file(str(f))
-        mode = json.loads(conf.get_json("mode"))
-        if mode == "router":
-            # the router itself, on a free port and without its upstream link
-            conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{free_port()}"]))
-            conf.insert_json5("connect/endpoints", "[]")
-            zenoh.open(conf).close()
-            continue
-        assert mode == "client", f
-        user = json.loads(conf.get_json("transport/auth/usrpwd/user"))
-        if user is None:  # the all-in-one client: the plain router
-            targets = [router]
-        else:
-            password = json.loads(conf.get_json("transport/auth/usrpwd/password"))
-            targets = [
-                ep
-                for ep, users in ((split.robot, robot_users), (split.offboard, offboard_users))
-                if users.get(user) == password
-            ]
-            assert targets, f"{f}: {user}'s password is in no dictionary"
-        for ep in targets:
-            conf.insert_json5("connect/endpoints", json.dumps([ep]))
-            zenoh.open(conf).close()
+def test_every_zenoh_config_opens(split: Split) -> None:
+    for template in ("robot.json5", "offboard.json5", "router.json5", "client.json5"):
+        assert (DEPLOY_ZENOH / template).exists(), template
+    assert CLIENT_TEMPLATE.exists()
+    zenoh.Config.from_file(str(DEPLOY_ZENOH / "client.json5"))  # the all-in-one client
+    for side in certs.ROUTERS:
+        conf = zenoh.Config.from_file(str(router_path(split.secrets, side)))
+        # the router itself, on a free port and without its upstream link
+        conf.insert_json5("listen/endpoints", json.dumps([_tls(str(free_port()))]))
+        conf.insert_json5("connect/endpoints", "[]")
+        zenoh.open(conf).close()
+        assert json.loads(conf.get_json("access_control/enabled"))
+        for user in certs.side_users(side):
+            ep = split.robot if side == "robot" else split.offboard
+            login(split, user, ep).close()
 
 
-@pytest.mark.parametrize(
-    "name, users", [("robot.json5", ROBOT_USERS), ("offboard.json5", OFFBOARD_USERS)]
-)
-def test_every_user_has_exactly_one_acl_subject(name: str, users: Path) -> None:
-    # a user in no subject could do nothing (default deny); in two, it would get the union
-    conf = zenoh.Config.from_file(str(DEPLOY_ZENOH / name))
-    subjects = json.loads(conf.get_json("access_control/subjects"))
-    named = [u for s in subjects for u in s.get("usernames") or []]
-    assert sorted(named) == sorted(_dictionary(users))
-    assert all(s.get("usernames") or s.get("zids") for s in subjects), "a wildcard subject"
+def test_secret_files_are_private_and_not_in_the_repository(split: Split) -> None:
+    for path in split.secrets.rglob("*"):
+        if path.is_file():
+            assert path.stat().st_mode & 0o077 == 0, path
+    assert "/deploy/secrets/" in (DEPLOY_ZENOH.parents[1] / ".gitignore").read_text()
+    for f in DEPLOY_ZENOH.rglob("*"):
+        if f.is_file():
+            assert "password" not in f.read_text().lower(), f
 
 
 # ---------------------------------------------------------------- authentication
 
 
-def test_refuses_unknown_users_and_wrong_passwords(
-    split: Split, logins: Callable[..., Bus]
+def test_a_client_without_a_certificate_or_of_another_ca_cannot_connect(
+    split: Split, tmp_path: Path
 ) -> None:
-    for ep in (split.robot, split.offboard):
-        with pytest.raises(BusError):
-            logins(None, ep, GIVE_UP)  # no credentials at all
-        with pytest.raises(BusError):
-            logins("operator", ep, GIVE_UP, "transport/auth/usrpwd/password:wrong-password")
-        with pytest.raises(BusError):
-            logins("operator", ep, GIVE_UP, "transport/auth/usrpwd/user:intruder")
-        # the documented --cfg scheme logs in from the plain client config
-        logins(
-            None,
-            ep,
-            "transport/auth/usrpwd/user:operator",
-            "transport/auth/usrpwd/password:demo-operator-not-secret",
-        )
-    with pytest.raises(BusError):
-        logins("navigator", split.robot, GIVE_UP)  # an offboard user is not known to the robot
+    no_cert = [
+        "transport/link/tls/connect_certificate:null",
+        "transport/link/tls/connect_private_key:null",
+    ]
+    rogue = tmp_path / "rogue"
+    certs.init(rogue, robot_addresses=["127.0.0.1"])
+    write_configs(rogue)
+    for ep in (split.robot_lan, split.robot, split.offboard):
+        attempts = {
+            # the CA's root but no certificate of its own: the TLS handshake is refused
+            "no certificate": zenoh_config(
+                client_path(split.secrets, "operator"), ep, overrides=[GIVE_UP, *no_cert]
+            ),
+            # a well-formed certificate and key, signed by another CA
+            "another CA": zenoh_config(client_path(rogue, "operator"), ep, overrides=[GIVE_UP]),
+            # plain tcp/ on a TLS listener
+            "plain tcp": zenoh_config(
+                DEPLOY_ZENOH / "client.json5", ep.replace("tls/", "tcp/"), overrides=[GIVE_UP]
+            ),
+        }
+        for what, conf in attempts.items():  # each config is valid: only the session fails
+            with pytest.raises(BusError):
+                ZenohTransport(conf).close()
+                pytest.fail(f"{what} connected to {ep}")
+    # the real operator logs in everywhere
+    for ep in (split.robot_lan, split.robot, split.offboard):
+        login(split, "operator", ep).close()
 
 
-def test_robot_router_refuses_offboard_router_with_wrong_password(split: Split) -> None:
-    # the offboard router's own login (offboard.json5), opened as a client so a refusal is an error
-    def offboard_login(*cfg: str) -> Bus:
-        return open_bus(
+def test_the_robot_router_refuses_a_router_of_another_ca(split: Split, tmp_path: Path) -> None:
+    rogue = tmp_path / "rogue"
+    certs.init(rogue, robot_addresses=["127.0.0.1"])
+    write_configs(rogue)
+
+    def link(root: Path) -> None:
+        open_bus(
             split.robot_lan,
-            config=DEPLOY_ZENOH / "offboard.json5",
-            overrides=["listen/endpoints:[]", *cfg],
+            config=router_path(root, "offboard"),
+            overrides=["listen/endpoints:[]", GIVE_UP],
             mode="client",
-        )
+        ).close()
 
-    offboard_login().close()
+    link(split.secrets)
     with pytest.raises(BusError):
-        offboard_login(GIVE_UP, "transport/auth/usrpwd/password:not-the-password")
+        link(rogue)
 
 
 # ---------------------------------------------------------------- data across the link
@@ -251,7 +260,7 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
     motor_gateway = logins("motor_gateway", split.robot)
     obstacle_watch = logins("obstacle_watch", split.robot)
     localiser = logins("localiser", split.offboard)
-    tools = logins("tools", split.offboard)
+    people = logins("operator", split.offboard)
 
     depth = np.random.default_rng(9).integers(0, 6000, (240, 320), dtype=np.uint16)
     frame = {
@@ -270,7 +279,7 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
         "mount": {"height_m": 0.25, "forward_m": 0.1, "pitch_rad": 0.0},
     }
     frames: list[dict[str, Any]] = []
-    localiser.subscribe("kinbot/r1/depth", "DepthFrame", lambda m, _k: frames.append(m))
+    people.subscribe("kinbot/r1/depth", "DepthFrame", lambda m, _k: frames.append(m))
     odom = {
         "stamp_ns": time.time_ns(),
         "seq": 11,
@@ -281,26 +290,15 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
         "right_m": 3.1,
         "moving": True,
     }
-    assert arrives(depth_capture, localiser, "kinbot/r1/depth", "DepthFrame", frame, "seq")
-    # arrives() watched its own subscriber; this one's callback may run a moment later
+    assert arrives(depth_capture, people, "kinbot/r1/depth", "DepthFrame", frame, "seq")
     assert wait_until(lambda: bool(frames), timeout_s=5.0)
     assert np.array_equal(frames[0]["depth_mm"], depth)
     assert arrives(motor_gateway, localiser, "kinbot/r1/odom", "Odometry", odom, "seq")
+    assert arrives(
+        localiser, obstacle_watch, "kinbot/r1/pose", "PoseEstimate", _pose(7), "particles"
+    )
 
-    pose = {
-        "stamp_ns": time.time_ns(),
-        "x": 1.0,
-        "y": 2.0,
-        "theta": 0.5,
-        "cov": [0.0] * 9,
-        "converged": True,
-        "confidence": 0.9,
-        "particles": 500,
-        "mode": "tracking",
-    }
-    assert arrives(localiser, obstacle_watch, "kinbot/r1/pose", "PoseEstimate", pose, "particles")
-
-    # a robot service's stats queryable and liveliness token, seen from the offboard PC
+    # a robot service's stats queryable and health token, seen by people on the offboard PC
     stats = {
         "stamp_ns": time.time_ns(),
         "service": "motor_gateway",
@@ -315,11 +313,14 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
     }
     motor_gateway.queryable("kinbot/r1/motor_gateway/stats", "Stats", lambda _r, _k, _p: stats)
     token = motor_gateway.token("kinbot/r1/health/motor_gateway")
-    _marker(motor_gateway, tools)  # the queryable's declaration has crossed the link
-    replies = tools.get("kinbot/r1/motor_gateway/stats", "Stats")
-    assert [r.msg["messages_in"] for r in replies if r.msg] == [3]
+
+    def asked() -> list[int]:
+        replies = people.get("kinbot/r1/motor_gateway/stats", "Stats", timeout_s=1.0)
+        return [r.msg["messages_in"] for r in replies if r.msg]
+
+    assert wait_until(lambda: asked() == [3], timeout_s=10.0)
     assert wait_until(
-        lambda: tools.alive("kinbot/r1/health/*") == ["kinbot/r1/health/motor_gateway"]
+        lambda: people.alive("kinbot/r1/health/*") == ["kinbot/r1/health/motor_gateway"]
     )
     token.undeclare()
 
@@ -327,36 +328,94 @@ def test_robot_data_reaches_offboard_and_back(split: Split, logins: Callable[...
 # ---------------------------------------------------------------- access control
 
 
-def test_only_the_navigator_drives_the_motors(split: Split, logins: Callable[..., Bus]) -> None:
+def test_a_user_cannot_put_a_key_its_node_does_not_produce(
+    split: Split, logins: Callable[..., Bus]
+) -> None:
+    localiser = logins("localiser", split.offboard)
+    obstacle_watch = logins("obstacle_watch", split.robot)
+    depth_capture = logins("depth_capture", split.robot)
+    # a fake pose from the depth capture is refused by the robot router and never crosses
+    assert refused(
+        split,
+        "depth_capture",
+        split.robot,
+        depth_capture,
+        localiser,
+        "kinbot/r1/pose",
+        "PoseEstimate",
+        _pose(13),
+        "particles",
+    )
+    # while the localiser's own pose reaches the robot
+    assert arrives(
+        localiser, obstacle_watch, "kinbot/r1/pose", "PoseEstimate", _pose(14), "particles"
+    )
+
+
+def test_only_the_navigator_obstacle_watch_and_console_drive_the_motors(
+    split: Split, logins: Callable[..., Bus]
+) -> None:
     motor_gateway = logins("motor_gateway", split.robot)
     key = "kinbot/r1/motor/cmd"
-    senders = {
-        ("navigator", split.offboard): True,
-        ("tools", split.offboard): False,
-        ("operator", split.offboard): False,
-        ("planner", split.offboard): False,
-        ("obstacle_watch", split.robot): True,  # its local "pause" safety stop
-        ("depth_capture", split.robot): False,
-        ("tools", split.robot): False,
-    }
-    for n, ((user, ep), allowed) in enumerate(senders.items()):
+    for n, (user, ep) in enumerate(
+        [("navigator", split.offboard), ("obstacle_watch", split.robot)]
+    ):
+        assert arrives(logins(user, ep), motor_gateway, key, "MotionCommand", _cmd(n), "id"), user
+    for n, (user, ep) in enumerate(
+        [
+            ("operator", split.offboard),
+            ("planner", split.offboard),
+            ("depth_capture", split.robot),
+            ("operator", split.robot),
+        ],
+        start=10,
+    ):
         tx = logins(user, ep)
-        got = arrives(tx, motor_gateway, key, "MotionCommand", _cmd(n), "id", allowed)
-        assert got is allowed, f"{user}@{ep}"
+        assert refused(split, user, ep, tx, motor_gateway, key, "MotionCommand", _cmd(n), "id"), (
+            f"{user}@{ep}"
+        )
 
 
-def test_only_people_set_goals(split: Split, logins: Callable[..., Bus]) -> None:
-    # (the receiver is not a sender: a session's own subscribers get its puts before any router)
+def test_people_set_goals_and_nobody_else(split: Split, logins: Callable[..., Bus]) -> None:
     planner = logins("planner", split.offboard)
     key = "kinbot/r1/goal"
-    senders = {
-        ("operator", split.offboard): True,
-        ("tools", split.robot): True,  # across the link
-        ("navigator", split.offboard): False,
-        ("map_store", split.offboard): False,
-        ("motor_gateway", split.robot): False,
-    }
-    for (user, ep), allowed in senders.items():
+    for user, ep in [("operator", split.offboard), ("operator", split.robot)]:
+        assert arrives(logins(user, ep), planner, key, "Goal", _goal(f"{user}@{ep}"), "id")
+    for user, ep in [
+        ("navigator", split.offboard),
+        ("map_store", split.offboard),
+        ("motor_gateway", split.robot),
+    ]:
         tx = logins(user, ep)
-        got = arrives(tx, planner, key, "Goal", _goal(f"{user}@{ep}"), "id", allowed)
-        assert got is allowed, f"{user}@{ep}"
+        assert refused(split, user, ep, tx, planner, key, "Goal", _goal(f"{user}@{ep}"), "id")
+
+
+def test_people_cannot_publish_sensor_data_or_poses(
+    split: Split, logins: Callable[..., Bus]
+) -> None:
+    localiser = logins("localiser", split.offboard)
+    people = logins("operator", split.robot)
+    odom = {
+        "stamp_ns": time.time_ns(),
+        "seq": 5,
+        "x": 0.0,
+        "y": 0.0,
+        "theta": 0.0,
+        "left_m": 0.0,
+        "right_m": 0.0,
+        "moving": False,
+    }
+    assert refused(
+        split, "operator", split.robot, people, localiser, "kinbot/r1/odom", "Odometry", odom, "seq"
+    )
+    assert refused(
+        split,
+        "operator",
+        split.robot,
+        people,
+        localiser,
+        "kinbot/r1/pose",
+        "PoseEstimate",
+        _pose(21),
+        "particles",
+    )

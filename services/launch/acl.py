@@ -1,0 +1,140 @@
+"""Least privilege from the process graph: each user's rights on a router, as a zenoh ACL.
+
+A user is a node of the graph (its certificate's common name is the node's name). Seen from the
+router, it may only:
+
+- put what it produces (publishes, events, the `shared` keys it is listed in), and be told of
+  the subscribers of those keys;
+- declare subscribers on what it subscribes to, and receive those samples;
+- declare queryables on what it answers, plus its stats (`kinbot/<robot>/<name>/stats`), receive
+  those queries and reply on them;
+- query what it queries, be told of those queryables and receive their replies;
+- hold its health token (`kinbot/<robot>/health/<name>`), and watch the tokens it `watches`.
+
+People (`operator`) are the external node: they get exactly what the graph declares for it.
+The other router (the link) gets what crosses it: in, what the other machine's users may send;
+out, what this machine's users may send. Everything else is denied (`default_permission: deny`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import zenoh
+
+from services.launch.graph import Node, load_graph
+
+INGRESS, EGRESS = "ingress", "egress"
+Grant = tuple[str, str]  # (message, flow)
+Rights = dict[Grant, set[str]]  # -> key expressions
+
+
+def _keys(keys: Iterable[str], values: dict[str, str]) -> set[str]:
+    return {k.format(**values) for k in keys}
+
+
+def node_rights(node: Node, shared: dict[str, tuple[str, ...]], values: dict[str, str]) -> Rights:
+    """What `node` may do on its router, keys filled with `values` ({robot}, {site})."""
+    produces = _keys([*node.outputs(), *(k for k, ns in shared.items() if node.name in ns)], values)
+    inputs = _keys(node.keys("subscribes"), values)
+    answers = _keys(node.keys("answers"), values)
+    queries = _keys(node.keys("queries"), values)
+    watches = _keys(node.watches, values)
+    tokens: set[str] = set()
+    if not node.external:  # every service: its stats queryable and its health token
+        answers.add(f"kinbot/{values['robot']}/{node.name}/stats")
+        tokens.add(f"kinbot/{values['robot']}/health/{node.name}")
+    return {
+        ("put", INGRESS): produces,
+        ("declare_subscriber", EGRESS): set(produces),
+        ("declare_subscriber", INGRESS): inputs,
+        ("put", EGRESS): set(inputs),
+        ("declare_queryable", INGRESS): answers,
+        ("query", EGRESS): set(answers),
+        ("reply", INGRESS): set(answers),
+        ("query", INGRESS): queries,
+        ("declare_queryable", EGRESS): set(queries),
+        ("reply", EGRESS): set(queries),
+        ("liveliness_token", INGRESS): tokens,
+        ("declare_liveliness_subscriber", INGRESS): watches,
+        ("liveliness_query", INGRESS): set(watches),
+        ("liveliness_token", EGRESS): set(watches),
+    }
+
+
+def union(rights: Iterable[Rights]) -> Rights:
+    out: Rights = {}
+    for r in rights:
+        for grant, keys in r.items():
+            out.setdefault(grant, set()).update(keys)
+    return out
+
+
+def link_rights(this_side: Iterable[Rights], other_side: Iterable[Rights]) -> Rights:
+    """The other router's rights on this one: it brings in what the other machine's users send
+    their router, and takes out what this machine's users send theirs."""
+    out: Rights = {}
+    for (message, flow), keys in union(other_side).items():
+        if flow == INGRESS:
+            out[(message, INGRESS)] = set(keys)
+    for (message, flow), keys in union(this_side).items():
+        if flow == INGRESS:
+            out[(message, EGRESS)] = set(keys)
+    return out
+
+
+def users_rights(users: Iterable[str], values: dict[str, str]) -> dict[str, Rights]:
+    nodes, shared = load_graph()
+    return {u: node_rights(nodes[u], shared, values) for u in users}
+
+
+def access_control(
+    users: dict[str, Rights], link_name: str | None, link: Rights | None
+) -> dict[str, Any]:
+    """The `access_control` section of a router's config: one subject per certificate common
+    name, its rules grouped by flow and key set. `link_name`: the other router's name."""
+    everyone = dict(users)
+    if link_name is not None and link is not None:
+        everyone[link_name] = link
+    rules, subjects, policies = [], [], []
+    for name, rights in everyone.items():
+        groups: dict[tuple[str, tuple[str, ...]], list[str]] = {}
+        for (message, flow), keys in sorted(rights.items()):
+            if keys:
+                groups.setdefault((flow, tuple(sorted(keys))), []).append(message)
+        ids = []
+        for n, ((flow, key_exprs), messages) in enumerate(sorted(groups.items())):
+            ids.append(f"{name}/{n}")
+            rules.append(
+                {
+                    "id": ids[-1],
+                    "permission": "allow",
+                    "messages": messages,
+                    "flows": [flow],
+                    "key_exprs": list(key_exprs),
+                }
+            )
+        subjects.append({"id": name, "cert_common_names": [name]})
+        policies.append({"id": name, "rules": ids, "subjects": [name]})
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def allowed(acl: dict[str, Any], name: str, message: str, flow: str, key: str) -> bool:
+    """Does `acl` let the subject with common name `name` do `message` on `key` (`flow`)? As
+    zenoh decides: a rule applies when one of its key expressions includes the message's key."""
+    subjects = {s["id"] for s in acl["subjects"] if name in s.get("cert_common_names", [])}
+    rule_ids = {r for p in acl["policies"] if subjects & set(p["subjects"]) for r in p["rules"]}
+    ke = zenoh.KeyExpr(key)
+    for rule in acl["rules"]:
+        if rule["id"] not in rule_ids or message not in rule["messages"]:
+            continue
+        if flow in rule["flows"] and any(zenoh.KeyExpr(k).includes(ke) for k in rule["key_exprs"]):
+            return rule["permission"] == "allow"
+    return acl["default_permission"] == "allow"

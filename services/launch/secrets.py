@@ -1,0 +1,81 @@
+"""The split deployment's secrets: a small CA and a certificate + key per router and per user.
+
+    python -m services.launch.secrets init [--robot-address 10.0.0.5 ...] [--offboard-address ...]
+    python -m services.launch.secrets rotate navigator     # a new key + certificate for one user
+    python -m services.launch.secrets files robot          # what to copy to the robot laptop
+    python -m services.launch.secrets configs              # rewrite the generated configs
+
+Every file is written 0600 into `deploy/secrets/` (git-ignored; `--dir` or $KINBOT_SECRETS for
+another folder). A certificate's common name is its owner's identity on the routers: `robot` and
+`offboard` for the two routers, the node's name for each service of the split profiles, and
+`operator` for people and their tools. The routers' certificates name the addresses they are
+reached at (subject alternative names), checked by whoever connects: `localhost` and 127.0.0.1
+always, plus the `--robot-address` / `--offboard-address` values (DNS names or IPs). `init`
+keeps what exists (run it again with `--force` to start over: a new CA, every file reissued);
+reissue only the routers' certificates for new addresses with `init --reissue-routers`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common.errors import ConfigError
+from services.launch.certs import (
+    DEFAULT_DIR,
+    DEFAULT_ROBOT_ADDRESS,
+    ROUTERS,
+    init,
+    machine_files,
+    rotate,
+    secrets_dir,
+)
+from services.launch.zconfig import write_configs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m services.launch.secrets",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("--dir", help=f"the secrets folder (default $KINBOT_SECRETS or {DEFAULT_DIR})")
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("init", help="create the CA and every missing certificate")
+    p.add_argument("--robot-address", action="append", metavar="HOST_OR_IP")
+    p.add_argument("--offboard-address", action="append", default=[], metavar="HOST_OR_IP")
+    p.add_argument("--force", action="store_true", help="a new CA and every file reissued")
+    p.add_argument("--reissue-routers", action="store_true", help="new addresses, same CA")
+    p = sub.add_parser("rotate", help="a new key and certificate for one user")
+    p.add_argument("name")
+    sub.add_parser("configs", help="(re)write the router and client configs of the folder")
+    p = sub.add_parser("files", help="the files one machine needs, one a line")
+    p.add_argument("side", choices=ROUTERS)
+    args = ap.parse_args(argv)
+    root = secrets_dir(args.dir)
+    if args.command == "init":
+        robot = args.robot_address or [DEFAULT_ROBOT_ADDRESS]
+        issued = init(root, robot, args.offboard_address, args.force, args.reissue_routers)
+        if issued:
+            print(f"secrets: issued {', '.join(issued)} in {root}")
+        # the generated configs follow the graph and the certificates: written every time
+        write_configs(root)
+    elif args.command == "configs":
+        for path in write_configs(root):
+            print(path)
+    elif args.command == "rotate":
+        try:
+            rotate(root, args.name)
+        except ConfigError as e:
+            print(f"secrets: {e}", file=sys.stderr)
+            return 2
+        write_configs(root)
+        print(f"secrets: new key and certificate for {args.name} in {root}")
+    else:
+        for path in machine_files(root, args.side):
+            print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
