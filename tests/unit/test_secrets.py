@@ -1,0 +1,102 @@
+"""The split deployment's secrets: a CA, one certificate per router and user named by its
+common name, private files, and one user's rotation leaving the others valid."""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+import pytest
+from cryptography import x509
+from cryptography.exceptions import InvalidSignature
+
+from common.errors import ConfigError
+from services.launch import certs, secrets
+from services.launch.zconfig import client_path, router_path
+
+
+def _cert(path: Path) -> x509.Certificate:
+    return x509.load_pem_x509_certificate(path.read_bytes())
+
+
+def _signed_by_ca(root: Path, name: str) -> bool:
+    ca = _cert(certs.Files(root).ca_cert)
+    cert = _cert(certs.Files(root).cert(name))
+    try:
+        cert.verify_directly_issued_by(ca)
+    except (ValueError, TypeError, InvalidSignature):
+        return False
+    return True
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("secrets")
+    assert (
+        secrets.main(
+            ["--dir", str(d), "init", "--robot-address", "10.0.0.5", "--robot-address", "robot.lab"]
+        )
+        == 0
+    )
+    return d
+
+
+def test_init_issues_a_certificate_per_router_and_user_named_by_its_common_name(root: Path) -> None:
+    files = certs.Files(root)
+    names = [*certs.ROUTERS, *certs.all_users()]
+    assert {"navigator", "motor_gateway", "operator", "robot", "offboard"} <= set(names)
+    for name in names:
+        assert certs.common_name(files.cert(name)) == name
+        assert _signed_by_ca(root, name), name
+    for side in certs.ROUTERS:
+        assert router_path(root, side).exists()
+    for user in certs.all_users():
+        assert client_path(root, user).exists()
+
+
+def test_every_file_is_private(root: Path) -> None:
+    for path in root.rglob("*"):
+        want = 0o700 if path.is_dir() else 0o600
+        assert path.stat().st_mode & 0o777 == want, path
+
+
+def test_a_router_certificate_names_the_addresses_it_is_reached_at(root: Path) -> None:
+    robot = certs.router_addresses(root, "robot")
+    assert {"localhost", "127.0.0.1", "10.0.0.5", "robot.lab"} <= set(robot)
+    san = (
+        _cert(certs.Files(root).cert("robot"))
+        .extensions.get_extension_for_class(x509.SubjectAlternativeName)
+        .value
+    )
+    assert ipaddress.ip_address("10.0.0.5") in san.get_values_for_type(x509.IPAddress)
+    assert "10.0.0.5" not in certs.router_addresses(root, "offboard")
+
+
+def test_init_again_keeps_what_exists(root: Path) -> None:
+    before = {p: p.read_bytes() for p in root.glob("*.pem")}
+    assert certs.init(root) == []
+    assert {p: p.read_bytes() for p in root.glob("*.pem")} == before
+
+
+def test_rotate_reissues_one_user_and_the_others_keep_theirs(tmp_path: Path) -> None:
+    certs.init(tmp_path)
+    files = certs.Files(tmp_path)
+    before = {n: files.key(n).read_bytes() for n in certs.all_users()}
+    assert secrets.main(["--dir", str(tmp_path), "rotate", "navigator"]) == 0
+    assert files.key("navigator").read_bytes() != before["navigator"]
+    assert _signed_by_ca(tmp_path, "navigator")
+    for name in set(before) - {"navigator"}:
+        assert files.key(name).read_bytes() == before[name], name
+    # a router keeps its addresses
+    addresses = certs.router_addresses(tmp_path, "robot")
+    certs.rotate(tmp_path, "robot")
+    assert certs.router_addresses(tmp_path, "robot") == addresses
+    with pytest.raises(ConfigError, match="no user 'intruder'"):
+        certs.rotate(tmp_path, "intruder")
+
+
+def test_each_machine_gets_the_ca_certificate_but_never_its_key(root: Path) -> None:
+    robot = certs.machine_files(root, "robot")
+    assert certs.Files(root).ca_cert in robot and certs.Files(root).ca_key not in robot
+    assert certs.Files(root).key("motor_gateway") in robot
+    assert certs.Files(root).key("navigator") not in robot  # an offboard user
