@@ -42,8 +42,16 @@ def node_rights(node: Node, shared: dict[str, tuple[str, ...]], values: dict[str
     queries = _keys(node.keys("queries"), values)
     watches = _keys(node.watches, values)
     tokens: set[str] = set()
+    asked = set(answers)
     if not node.external:  # every service: its stats queryable and its health token
         answers.add(f"kinbot/{values['robot']}/{node.name}/stats")
+        # a query of every service's stats at once (the console's, people's) carries the
+        # wildcard, which a rule naming one service's key does not include; the router still
+        # forwards it only to the queryables it matches
+        asked |= {
+            f"kinbot/{values['robot']}/{node.name}/stats",
+            f"kinbot/{values['robot']}/*/stats",
+        }
         tokens.add(f"kinbot/{values['robot']}/health/{node.name}")
     return {
         ("put", INGRESS): produces,
@@ -51,7 +59,7 @@ def node_rights(node: Node, shared: dict[str, tuple[str, ...]], values: dict[str
         ("declare_subscriber", INGRESS): inputs,
         ("put", EGRESS): set(inputs),
         ("declare_queryable", INGRESS): answers,
-        ("query", EGRESS): set(answers),
+        ("query", EGRESS): asked,
         ("reply", INGRESS): set(answers),
         ("query", INGRESS): queries,
         ("declare_queryable", EGRESS): set(queries),

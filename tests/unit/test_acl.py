@@ -57,6 +57,8 @@ def test_every_declared_output_input_query_and_answer_is_allowed(side: str, user
     if not node.external:  # what every service declares (common/service.py)
         assert allowed(acl, user, "liveliness_token", INGRESS, f"kinbot/r1/health/{user}")
         assert allowed(acl, user, "declare_queryable", INGRESS, f"kinbot/r1/{user}/stats")
+        # the console's and people's query of every service's stats at once reaches it
+        assert allowed(acl, user, "query", EGRESS, "kinbot/r1/*/stats")
 
 
 @pytest.mark.parametrize(("side", "user"), every_user())
