@@ -46,7 +46,14 @@ def depth_frame(seq: int, w: int = 640, h: int = 480) -> dict:
 
 
 def latency(endpoint: str, key: str, schema: str, make, n: int, period_s: float) -> np.ndarray:
-    tx, rx = open_bus(endpoint), open_bus(endpoint)
+    return latency_between(open_bus(endpoint), open_bus(endpoint), key, schema, make, n, period_s)
+
+
+def latency_between(
+    tx, rx, key: str, schema: str, make, n: int, period_s: float, routed=sync
+) -> np.ndarray:
+    """One-way latency (ms) of `n` messages from `make(i)` put by tx every `period_s`, seen by a
+    subscriber of rx (same machine, same clock), once `routed(tx, rx)` returned; closes both."""
     lat: list[float] = []
     done = threading.Event()
 
@@ -56,7 +63,7 @@ def latency(endpoint: str, key: str, schema: str, make, n: int, period_s: float)
             done.set()
 
     rx.subscribe(key, schema, on)
-    sync(tx, rx)
+    routed(tx, rx)
     pub = tx.publisher(key, schema)
     for i in range(n + 20):
         msg = make(i)
