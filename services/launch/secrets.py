@@ -21,6 +21,7 @@ import argparse
 import sys
 
 from common.errors import ConfigError
+from common.paths import ROOT
 from services.launch.certs import (
     DEFAULT_DIR,
     DEFAULT_ROBOT_ADDRESS,
@@ -73,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"secrets: new key and certificate for {args.name} in {root}")
     else:
         for path in machine_files(root, args.side):
-            print(path)
+            # relative to the checkout when inside it: `tar` from the root, untar at the root
+            path = path.resolve()
+            print(path.relative_to(ROOT) if ROOT in path.parents else path)
     return 0
 
 
