@@ -419,3 +419,16 @@ def test_people_cannot_publish_sensor_data_or_poses(
         _pose(21),
         "particles",
     )
+
+
+def test_a_rotated_user_connects_with_its_new_key_and_the_others_keep_working(
+    split: Split, logins: Callable[..., Bus]
+) -> None:
+    old_key = certs.Files(split.secrets).key("planner").read_bytes()
+    certs.rotate(split.secrets, "planner")  # the routers keep running: same CA
+    assert certs.Files(split.secrets).key("planner").read_bytes() != old_key
+    planner = logins("planner", split.offboard)
+    people = logins("operator", split.robot)
+    assert arrives(people, planner, "kinbot/r1/goal", "Goal", _goal("after rotation"), "id")
+    logins("navigator", split.offboard)  # untouched users log in as before
+    logins("motor_gateway", split.robot)
