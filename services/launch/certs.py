@@ -194,22 +194,35 @@ def common_name(cert_path: Path) -> str:
 
 def init(
     root: Path,
-    robot_addresses: Iterable[str] = (DEFAULT_ROBOT_ADDRESS,),
-    offboard_addresses: Iterable[str] = (),
+    robot_addresses: Iterable[str] | None = None,
+    offboard_addresses: Iterable[str] | None = None,
     force: bool = False,
     reissue_routers: bool = False,
 ) -> list[str]:
-    """Create what is missing (everything with `force`); returns the names issued."""
+    """Create what is missing (everything with `force`); returns the names issued. A router's
+    addresses default to the ones its certificate names now (else `DEFAULT_ROBOT_ADDRESS` for
+    the robot). A folder with the CA's certificate but not its key holds a machine's copied
+    files: nothing can be signed there, so nothing is issued (unless `force`: a new CA)."""
     files = Files(root)
+    if files.ca_cert.exists() and not files.ca_key.exists() and not force:
+        return []
     issued = []
-    if force or not (files.ca_cert.exists() and files.ca_key.exists()):
+    if force or not files.ca_cert.exists():
         new_ca(files)
         force = True  # certificates of another CA would not verify any more
         issued.append("ca")
-    addresses = {"robot": list(robot_addresses), "offboard": list(offboard_addresses)}
+    given = {"robot": robot_addresses, "offboard": offboard_addresses}
     for side in ROUTERS:
         if force or reissue_routers or not files.cert(side).exists():
-            issue(files, side, addresses[side], server=True)
+            addresses = given[side]
+            if addresses is None:
+                kept = files.cert(side).exists() and not force
+                addresses = (
+                    [a for a in router_addresses(root, side) if a not in LOCAL] if kept else []
+                )
+                if side == "robot" and not addresses:
+                    addresses = [DEFAULT_ROBOT_ADDRESS]
+            issue(files, side, addresses, server=True)
             issued.append(side)
     for user in all_users():
         if force or not files.cert(user).exists():

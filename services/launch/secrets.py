@@ -26,6 +26,7 @@ from services.launch.certs import (
     DEFAULT_DIR,
     DEFAULT_ROBOT_ADDRESS,
     ROUTERS,
+    Files,
     init,
     machine_files,
     rotate,
@@ -43,8 +44,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dir", help=f"the secrets folder (default $KINBOT_SECRETS or {DEFAULT_DIR})")
     sub = ap.add_subparsers(dest="command", required=True)
     p = sub.add_parser("init", help="create the CA and every missing certificate")
-    p.add_argument("--robot-address", action="append", metavar="HOST_OR_IP")
-    p.add_argument("--offboard-address", action="append", default=[], metavar="HOST_OR_IP")
+    p.add_argument(
+        "--robot-address",
+        action="append",
+        metavar="HOST_OR_IP",
+        help="a name or IP the robot router is reached at (repeat; default: the ones its"
+        f" certificate names, else {DEFAULT_ROBOT_ADDRESS})",
+    )
+    p.add_argument("--offboard-address", action="append", metavar="HOST_OR_IP")
     p.add_argument("--force", action="store_true", help="a new CA and every file reissued")
     p.add_argument("--reissue-routers", action="store_true", help="new addresses, same CA")
     p = sub.add_parser("rotate", help="a new key and certificate for one user")
@@ -55,10 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     root = secrets_dir(args.dir)
     if args.command == "init":
-        robot = args.robot_address or [DEFAULT_ROBOT_ADDRESS]
-        issued = init(root, robot, args.offboard_address, args.force, args.reissue_routers)
+        issued = init(
+            root, args.robot_address, args.offboard_address, args.force, args.reissue_routers
+        )
         if issued:
             print(f"secrets: issued {', '.join(issued)} in {root}")
+        elif not Files(root).ca_key.exists():
+            print(f"secrets: {root} holds copied files without the CA key: nothing issued")
         # the generated configs follow the graph and the certificates: written every time
         write_configs(root)
     elif args.command == "configs":

@@ -100,3 +100,22 @@ def test_each_machine_gets_the_ca_certificate_but_never_its_key(root: Path) -> N
     assert certs.Files(root).ca_cert in robot and certs.Files(root).ca_key not in robot
     assert certs.Files(root).key("motor_gateway") in robot
     assert certs.Files(root).key("navigator") not in robot  # an offboard user
+
+
+def test_reissuing_the_routers_keeps_their_addresses_unless_new_ones_are_given(
+    tmp_path: Path,
+) -> None:
+    certs.init(tmp_path, robot_addresses=["10.0.0.5"])
+    certs.init(tmp_path, reissue_routers=True)
+    assert "10.0.0.5" in certs.router_addresses(tmp_path, "robot")
+    certs.init(tmp_path, robot_addresses=["10.0.0.9"], reissue_routers=True)
+    now = certs.router_addresses(tmp_path, "robot")
+    assert "10.0.0.9" in now and "10.0.0.5" not in now
+
+
+def test_a_machine_with_copied_files_issues_nothing(tmp_path: Path) -> None:
+    certs.init(tmp_path)
+    certs.Files(tmp_path).ca_key.unlink()  # what the robot laptop holds
+    before = {p: p.read_bytes() for p in tmp_path.glob("*.pem")}
+    assert certs.init(tmp_path) == []
+    assert {p: p.read_bytes() for p in tmp_path.glob("*.pem")} == before
