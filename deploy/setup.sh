@@ -9,6 +9,7 @@ ldconfig -p | grep -q 'libusb-1.0.so.0' || need+=(libusb-1.0-0)   # open3d loads
 ldconfig -p | grep -q 'libgomp.so.1' || need+=(libgomp1)           # open3d's OpenMP
 command -v cc >/dev/null || need+=(gcc)
 command -v make >/dev/null || need+=(make)
+command -v ip >/dev/null || need+=(iproute2)                     # the network-namespace tests
 python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need[*]}"
@@ -28,6 +29,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
     { cat .venv/pip.log; echo "setup: pip install failed" >&2; exit 1; }
   echo "$want" > "$stamp"
 fi
+
+deploy/toxiproxy.sh  # the network tests' TCP proxy (once; needs Go)
 
 if [ -f firmware/Makefile ]; then
   make -s -C firmware lib
