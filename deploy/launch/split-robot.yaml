@@ -5,7 +5,9 @@
 # user (deploy/zenoh/clients/<user>.json5). Start split-offboard on the offboard PC.
 # For hardware instead of the simulator: drop `sim`, set depth_capture's driver and the motor
 # gateway's serial port (override args below, or deploy/params.yaml). See deploy/README.md.
-nodes: [router, sim, depth_capture, motor_gateway, obstacle_watch]
+# The recorder keeps the robot's own recording (everything its router carries), so a lost
+# link to the offboard PC loses nothing of depth, odometry and motor state.
+nodes: [router, recorder, sim, depth_capture, motor_gateway, obstacle_watch]
 client_config: deploy/zenoh/clients/{name}.json5
 override:
   router:

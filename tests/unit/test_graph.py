@@ -85,7 +85,8 @@ def test_all_in_one_runs_every_node_once_and_the_split_profiles_share_them_out()
         set(load_profile("split-robot").nodes),
         set(load_profile("split-offboard").nodes),
     )
-    assert robot & offboard == {"router"}
+    # each machine has its router, and its recorder (nothing the robot does is lost with the link)
+    assert robot & offboard == {"router", "recorder"}
     assert (robot | offboard) == everything
 
 
