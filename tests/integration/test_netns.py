@@ -1,0 +1,215 @@
+"""The split deployment on a network: robot and offboard PC in network namespaces of their own,
+joined by one bridged link (tests/netns.py), each running its launch profile unchanged.
+
+Skipped where the machine cannot create namespaces (not root, no `ip`)."""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from common import codec
+from common.paths import ROOT
+from common.recording import iter_recording
+from evaluation.demo.faults import fault_effects
+from evaluation.demo.score import load, score
+from tests import toxiproxy
+from tests.attacker import attack
+from tests.netns import ADDRESSES, Link, unavailable
+from tests.split_mission import ROBOT_PORT, SplitMission
+from tests.support import PY, Proc
+
+CUT_S = 3.0  # the link is down this long, mid-drive
+LATENCY_MS = 50  # added each way by the proxy
+POSE_TIMEOUT_S = yaml.safe_load((ROOT / "deploy" / "params.yaml").read_text())["navigator"][
+    "pose_timeout_s"
+]
+# exit 0 if a TCP connection to argv[1]:argv[2] opens, 1 if it is refused or times out
+PROBE = (
+    "import socket, sys\n"
+    "try:\n"
+    "    socket.create_connection((sys.argv[1], int(sys.argv[2])), timeout=5).close()\n"
+    "except OSError:\n"
+    "    sys.exit(1)\n"
+)
+
+
+@pytest.fixture
+def link() -> Iterator[Link]:
+    reason = unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+    with Link() as lk:
+        yield lk
+
+
+def seqs(mcap: Path, key: str) -> list[tuple[float, int]]:
+    """(log time s, seq) of every message on `key`."""
+    out = []
+    for m in iter_recording(mcap):
+        if m.key == key:
+            msg: dict[str, Any] = codec.decode(m.payload)
+            out.append((m.log_time_ns / 1e9, int(msg["seq"])))
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.alone
+def test_a_mission_across_namespaces_stops_when_the_link_is_cut_and_resumes_losing_nothing(
+    link, site_map, tmp_path
+):
+    m = SplitMission(link, site_map, tmp_path, "worlds/default.yaml", goal=(9.0, 0.8))
+    cut: dict[str, float] = {}
+
+    def cut_link(_client: Any) -> None:
+        time.sleep(2.0)  # picks a moment well into the first drive; it bounds nothing
+        cut["down"] = time.time()
+        link.set_up("robot", False)
+        time.sleep(CUT_S)
+        link.set_up("robot", True)
+        cut["up"] = time.time()
+
+    try:
+        m.start()
+        m.wait_ready()
+        client = m.drive(cut_link)
+    finally:
+        m.stop()
+    assert client.p.returncode == 0, m.log()
+    # scored as the demo scores, from the offboard PC's recording
+    sc = score(load(m.recording("offboard")))
+    assert sc.ok(), (sc, m.log())
+    # the robot's own recording: it stopped on its own, stood, and drove on after the cut
+    robot_mcap = m.recording("robot")
+    rec = load(robot_mcap)
+    assert m.goal_sent_at is not None
+    effect = fault_effects(rec, [("link", cut["down"])], m.goal_sent_at)[0]
+    print(effect.line())
+    assert effect.moving, effect
+    # at rest within the navigator's limit for driving without a pose, as if its pause could
+    # still reach the robot (the robot router closes the silent link after its 1 s lease and
+    # the motor gateway stops the motion of a navigator it no longer sees)
+    assert effect.rest_after_s is not None and effect.rest_after_s <= POSE_TIMEOUT_S, effect
+    assert effect.rest_after_s < CUT_S, effect  # stood before the link came back
+    assert effect.drove_on, effect
+    # nothing of the robot's own streams is missing across the cut
+    for key in ("kinbot/r1/odom", "kinbot/sim/r1/depth", "kinbot/r1/scan"):
+        around = [s for t, s in seqs(robot_mcap, key) if cut["down"] - 1 <= t <= cut["up"] + 1]
+        assert len(around) > 10, (key, around)
+        assert around == list(range(around[0], around[0] + len(around))), key
+
+
+def delays(mcap: Path, key: str) -> list[float]:
+    """Seconds from each message's own stamp (its publisher's clock: the same machine here) to
+    its log time in the recording."""
+    out = []
+    for m in iter_recording(mcap):
+        if m.key == key:
+            msg: dict[str, Any] = codec.decode(m.payload)
+            out.append(m.log_time_ns / 1e9 - int(msg["stamp_ns"]) / 1e9)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.alone
+def test_a_mission_arrives_over_a_link_with_50_ms_each_way_and_resets(link, site_map, tmp_path):
+    reason = toxiproxy.unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+    proxy = toxiproxy.Toxiproxy(link, "offboard", tmp_path / "toxiproxy.log")
+    # the offboard router reaches the robot only through the proxy on its own loopback
+    m = SplitMission(
+        link, site_map, tmp_path, "worlds/default.yaml", goal=(9.0, 0.8), robot_address="127.0.0.1"
+    )
+    try:
+        proxy.wait_ready()
+        proxy.add("robot", listen=f"127.0.0.1:{ROBOT_PORT}", upstream=f"{ADDRESSES['robot']}:7448")
+        proxy.toxic("robot", "latency", "upstream", latency=LATENCY_MS)
+        proxy.toxic("robot", "latency", "downstream", latency=LATENCY_MS)
+        # toxiproxy applies a toxic to a share of the connections (toxicity): 2 % of the
+        # router's connections are reset by the peer
+        proxy.toxic("robot", "reset_peer", "upstream", toxicity=0.02, timeout=0)
+        assert {t["name"] for t in proxy.toxics("robot")} == {
+            "latency_upstream",
+            "latency_downstream",
+            "reset_peer_upstream",
+        }
+        m.start()
+        m.wait_ready()
+        client = m.drive()
+    finally:
+        m.stop()
+        proxy.stop()
+    assert client.p.returncode == 0, m.log()
+    sc = score(load(m.recording("offboard")))
+    assert sc.ok(), (sc, m.log())
+    # every odometry message crossed the proxy: it reached the offboard PC's recorder 50 ms or
+    # more after the motor gateway stamped it
+    d = delays(m.recording("offboard"), "kinbot/r1/odom")
+    assert len(d) > 100, len(d)
+    assert min(d) >= LATENCY_MS / 1000, min(d)
+
+
+# ---------------------------------------------------------------- an attacker on the link
+
+ROBOT_LAN = f"tcp/{ADDRESSES['robot']}:{ROBOT_PORT}"
+
+
+@pytest.fixture
+def robot_router(link: Link, tmp_path: Path) -> Iterator[Proc]:
+    """The robot's router alone (deploy/zenoh/robot.json5) in the robot namespace."""
+    argv = link.exec("robot", [PY, "-m", "common.router", "--config", "deploy/zenoh/robot.json5"])
+    r = Proc(argv, tmp_path / "robot-router.log")
+    try:
+        r.wait_for("router listening", 30)
+        yield r
+    finally:
+        r.stop()
+
+
+def robot_password(user: str) -> str:
+    for line in (ROOT / "deploy" / "zenoh" / "robot-users.txt").read_text().splitlines():
+        name, _, password = line.partition(":")
+        if name == user:
+            return password
+    raise AssertionError(f"{user} is not a user of the robot router")
+
+
+def probe(link: Link, host: str, port: int) -> int:
+    """0 if a TCP connection from the attacker to host:port opens, 1 if not."""
+    argv = link.exec("attacker", [PY, "-c", PROBE, host, str(port)])
+    return subprocess.run(argv, capture_output=True).returncode
+
+
+@pytest.mark.slow
+def test_an_attacker_without_credentials_cannot_connect(link, robot_router, tmp_path):
+    goal = "kinbot/r1/goal"
+    assert attack(link, tmp_path, ROBOT_LAN, [goal]) is None
+    # nor with a made-up login
+    assert attack(link, tmp_path, ROBOT_LAN, [goal], login=("operator", "guessed")) is None
+    # the robot router's LAN port is open to anyone on the link; the offboard PC's router is
+    # not on the link at all (it listens on its loopback only)
+    link.hosts("offboard", {"kinbot-robot.local": ADDRESSES["robot"]})
+    argv = [PY, "-m", "common.router", "--config", "deploy/zenoh/offboard.json5"]
+    offboard = Proc(link.exec("offboard", argv), tmp_path / "offboard-router.log")
+    try:
+        offboard.wait_for("router listening", 30)
+        assert probe(link, ADDRESSES["robot"], ROBOT_PORT) == 0
+        assert probe(link, ADDRESSES["offboard"], 7447) == 1
+    finally:
+        offboard.stop()
+
+
+@pytest.mark.slow
+def test_the_operators_login_sets_goals_but_never_drives_the_motors(link, robot_router, tmp_path):
+    goal, cmd = "kinbot/r1/goal", "kinbot/r1/motor/cmd"
+    login = ("operator", robot_password("operator"))
+    heard = attack(link, tmp_path, ROBOT_LAN, [goal, cmd], login=login, control=goal)
+    assert heard is not None, "the operator's login was refused"
+    assert heard[goal] >= 5 and heard[cmd] == 0, heard

@@ -1,0 +1,168 @@
+"""Network namespaces for the split deployment's tests: robot, offboard and attacker on one link.
+
+    with Link() as link:                       # or: reason = unavailable(); pytest.skip(reason)
+        Proc(link.exec("robot", [PY, "-m", ...]), log)   # a process group inside a namespace
+        link.set_up("robot", False)            # cut the robot's side of the link
+        link.run_in("offboard", fn)            # fn's sockets are opened inside that namespace
+
+A hub namespace holds a Linux bridge; robot, offboard and attacker each get a veth into it,
+named `link0` inside, with an address of 10.77.0.0/24 (ADDRESSES) and loopback up. Every name
+carries a random tag, so parallel runs never collide, and nothing is added to the host's own
+network. `hosts` entries go to /etc/netns/<namespace>/hosts, which `ip netns exec` mounts over
+/etc/hosts (the offboard profile connects to `kinbot-robot.local`). `close()` (also on an
+exception, or SIGTERM while inside `with`) deletes the namespaces and those files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import secrets
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from types import FrameType, TracebackType
+from typing import TypeVar
+
+ROLES = ("robot", "offboard", "attacker")
+ADDRESSES = {"robot": "10.77.0.1", "offboard": "10.77.0.2", "attacker": "10.77.0.3"}
+PREFIX_LEN = 24
+LINK = "link0"  # each namespace's interface on the link
+NETNS_ETC = Path("/etc/netns")
+CLONE_NEWNET = 0x40000000
+
+T = TypeVar("T")
+
+
+def ip(*args: str) -> None:
+    """Run `ip ARGS`; a failure raises with ip's own message."""
+    r = subprocess.run(["ip", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        raise OSError(f"ip {' '.join(args)}: {r.stderr.strip() or r.returncode}")
+
+
+def unavailable() -> str | None:
+    """Why this machine cannot run the namespace tests, or None when it can."""
+    if not sys.platform.startswith("linux"):
+        return "network namespaces need Linux"
+    if shutil.which("ip") is None:
+        return "no `ip` command (Debian package iproute2; deploy/setup.sh installs it)"
+    if os.geteuid() != 0:
+        return "network namespaces need root (CAP_NET_ADMIN and CAP_SYS_ADMIN)"
+    probe = f"kinbot-probe-{secrets.token_hex(4)}"
+    try:
+        ip("netns", "add", probe)
+    except OSError as e:
+        return f"cannot create a network namespace: {e}"
+    with contextlib.suppress(OSError):
+        ip("netns", "del", probe)
+    return None
+
+
+class Link:
+    """Three namespaces on one bridged link; always `close()` it (or use `with`)."""
+
+    def __init__(self) -> None:
+        self.tag = secrets.token_hex(4)  # 8 hex digits: interface names stay under 16 chars
+        self.hub = f"kinbot-{self.tag}-hub"
+        self.names = {role: f"kinbot-{self.tag}-{role}" for role in ROLES}
+        self._created: list[str] = []
+        self._old_term: Callable[[int, FrameType | None], object] | int | None = None
+
+    def ns(self, role: str) -> str:
+        return self.names[role]
+
+    def exec(self, role: str, argv: list[str]) -> list[str]:
+        """`argv` run inside `role`'s namespace (ip exec()s it: the pid stays the command's)."""
+        return ["ip", "netns", "exec", self.names[role], *argv]
+
+    def create(self) -> None:
+        ip("netns", "add", self.hub)
+        self._created.append(self.hub)
+        ip("-n", self.hub, "link", "add", "br0", "type", "bridge")
+        ip("-n", self.hub, "link", "set", "br0", "up")
+        for role, name in self.names.items():
+            ip("netns", "add", name)
+            self._created.append(name)
+            ip("-n", name, "link", "set", "lo", "up")
+            # both ends are created inside the hub, then one moves: no name in the host's table
+            port = f"p{role[0]}{self.tag}"
+            ip("-n", self.hub, "link", "add", port, "type", "veth", "peer", "name", LINK)
+            ip("-n", self.hub, "link", "set", LINK, "netns", name)
+            ip("-n", self.hub, "link", "set", port, "master", "br0", "up")
+            ip("-n", name, "addr", "add", f"{ADDRESSES[role]}/{PREFIX_LEN}", "dev", LINK)
+            ip("-n", name, "link", "set", LINK, "up")
+
+    def hosts(self, role: str, entries: dict[str, str]) -> None:
+        """/etc/hosts inside `role`'s namespace: localhost and `entries` (name -> address)."""
+        d = NETNS_ETC / self.names[role]
+        d.mkdir(parents=True, exist_ok=True)
+        lines = ["127.0.0.1 localhost", *(f"{a} {n}" for n, a in entries.items())]
+        (d / "hosts").write_text("\n".join(lines) + "\n")
+
+    def set_up(self, role: str, up: bool) -> None:
+        """Bring `role`'s end of the link up or down (a cable pulled, no packet passes)."""
+        ip("-n", self.names[role], "link", "set", LINK, "up" if up else "down")
+
+    def run_in(self, role: str, fn: Callable[[], T]) -> T:
+        """fn() on a thread that joined `role`'s network namespace: the sockets it opens live
+        there (setns moves only the calling thread), so the test can reach loopback services of
+        that namespace without a process of its own."""
+        out: list[T] = []
+        err: list[BaseException] = []
+
+        def body() -> None:
+            try:
+                libc = ctypes.CDLL(None, use_errno=True)
+                with open(f"/run/netns/{self.names[role]}") as f:
+                    if libc.setns(f.fileno(), CLONE_NEWNET) != 0:
+                        raise OSError(ctypes.get_errno(), "setns failed")
+                out.append(fn())
+            except BaseException as e:  # noqa: BLE001 - handed to the caller's thread
+                err.append(e)
+
+        t = threading.Thread(target=body, name=f"netns-{role}")
+        t.start()
+        t.join()
+        if err:
+            raise err[0]
+        return out[0]
+
+    def close(self) -> None:
+        for name in reversed(self._created):
+            subprocess.run(["ip", "netns", "del", name], capture_output=True)
+            shutil.rmtree(NETNS_ETC / name, ignore_errors=True)
+        self._created.clear()
+
+    def __enter__(self) -> Link:
+        if threading.current_thread() is threading.main_thread():
+            # a SIGTERM to the test run unwinds through __exit__ instead of leaving namespaces
+            self._old_term = signal.signal(signal.SIGTERM, _raise_exit)
+        try:
+            self.create()
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        try:
+            self.close()
+        finally:
+            if self._old_term is not None:
+                signal.signal(signal.SIGTERM, self._old_term)
+                self._old_term = None
+
+
+def _raise_exit(signum: int, _frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)

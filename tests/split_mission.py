@@ -1,0 +1,111 @@
+"""A whole mission of the split deployment across network namespaces (tests/netns.py).
+
+    with Link() as link:
+        m = SplitMission(link, site_map, tmp_path, world="worlds/default.yaml", goal=(9.0, 0.8))
+        try:
+            m.start(); m.wait_ready()
+            m.drive(while_driving=lambda: ...)   # the goal, as the operator, from the offboard PC
+        finally:
+            m.stop()                             # both launchers, recordings finalised
+        score(load(m.recording("offboard")))
+
+`python -m services.launch --profile split-robot` runs in the robot namespace and
+`--profile split-offboard` in the offboard one, unchanged: the offboard router connects to
+`kinbot-robot.local:7448`, which the offboard namespace's hosts file points at the robot's
+address on the link (or at `robot_address`, e.g. a proxy). Each launcher records to its own
+runs folder.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from services.sim.frames import Rigid2D
+from tests.netns import ADDRESSES, Link
+from tests.support import PY, Proc
+
+OPERATOR = "deploy/zenoh/clients/operator.json5"
+ROBOT_PORT = 7448  # the robot router's listener for the offboard router (robot.json5)
+
+
+class SplitMission:
+    def __init__(
+        self,
+        link: Link,
+        map_dir: Path,
+        out: Path,
+        world: str,
+        goal: tuple[float, float],
+        robot_address: str = ADDRESSES["robot"],
+    ) -> None:
+        self.link, self.map_dir, self.out, self.world = link, map_dir, out, world
+        self.goal_world = goal
+        self.robot_address = robot_address
+        self.procs: dict[str, Proc] = {}
+        self.goal_sent_at: float | None = None  # wall time (s), the recordings' clock
+
+    def _launch(self, role: str) -> Proc:
+        runs = self.out / role
+        runs.mkdir(parents=True, exist_ok=True)
+        argv = [
+            PY,
+            "-m",
+            "services.launch",
+            "--profile",
+            f"split-{role}",
+            "--world",
+            self.world,
+            "--map",
+            str(self.map_dir),
+            "--runs",
+            str(runs),
+        ]
+        return Proc(self.link.exec(role, argv), self.out / f"{role}.log")
+
+    def start(self) -> None:
+        self.link.hosts("offboard", {"kinbot-robot.local": self.robot_address})
+        self.procs["robot"] = self._launch("robot")
+        self.procs["offboard"] = self._launch("offboard")
+
+    def wait_ready(self, timeout_s: float = 300.0) -> None:
+        """Both launchers saw every node of their profile ready (readiness, not a time bound)."""
+        for role in ("robot", "offboard"):
+            self.procs[role].wait_for("every node ready", timeout_s)
+
+    def goal_map(self) -> tuple[float, float]:
+        x, y, _ = Rigid2D.world_to_map(self.map_dir).apply(*self.goal_world)
+        return x, y
+
+    def drive(
+        self, while_driving: Callable[[Proc], None] | None = None, timeout_s: float = 300.0
+    ) -> Proc:
+        """Send the goal as the operator from the offboard namespace and wait for its end;
+        `while_driving(client)` runs once the navigator first says it drives."""
+        gx, gy = self.goal_map()
+        argv = [PY, "-m", "tests.netns_client", "goal", "--config", OPERATOR]
+        argv += ["--x", f"{gx}", "--y", f"{gy}"]
+        client = Proc(self.link.exec("offboard", argv), self.out / "goal.log")
+        self.procs["goal"] = client
+        client.wait_for("sent", 60)
+        self.goal_sent_at = time.time()
+        if while_driving is not None:
+            client.wait_for("nav: driving", timeout_s)
+            while_driving(client)
+        client.p.wait(timeout_s)
+        return client
+
+    def recording(self, role: str) -> Path:
+        found = sorted((self.out / role).glob("*.mcap"))
+        assert len(found) == 1, (role, found, self.log())
+        return found[0]
+
+    def log(self) -> str:
+        return "\n".join(f"--- {r}\n{p.output()[-6000:]}" for r, p in self.procs.items())
+
+    def stop(self) -> None:
+        """Every process, the offboard side first (its recorder holds the score)."""
+        for role in ("goal", "offboard", "robot"):
+            if role in self.procs:
+                self.procs[role].stop(timeout_s=40.0)
