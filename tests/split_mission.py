@@ -13,7 +13,9 @@
 `--profile split-offboard` in the offboard one, unchanged: the offboard router connects to
 `kinbot-robot.local:7448`, which the offboard namespace's hosts file points at the robot's
 address on the link (or at `robot_address`, e.g. a proxy). Each launcher records to its own
-runs folder.
+runs folder. The robot is named after the link's tag (`robot`): the simulator's pty link
+(/tmp/kinbot-<robot>-uart) is shared by every namespace, and so would be with other runs on the
+machine.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class SplitMission:
         self.link, self.map_dir, self.out, self.world = link, map_dir, out, world
         self.goal_world = goal
         self.robot_address = robot_address
+        self.robot = f"r{link.tag}"
         self.procs: dict[str, Proc] = {}
         self.goal_sent_at: float | None = None  # wall time (s), the recordings' clock
 
@@ -61,6 +64,8 @@ class SplitMission:
             str(self.map_dir),
             "--runs",
             str(runs),
+            "--robot",
+            self.robot,
         ]
         return Proc(self.link.exec(role, argv), self.out / f"{role}.log")
 
@@ -84,7 +89,7 @@ class SplitMission:
         """Send the goal as the operator from the offboard namespace and wait for its end;
         `while_driving(client)` runs once the navigator first says it drives."""
         gx, gy = self.goal_map()
-        argv = [PY, "-m", "tests.netns_client", "goal", "--config", OPERATOR]
+        argv = [PY, "-m", "tests.netns_client", "goal", "--config", OPERATOR, "--robot", self.robot]
         argv += ["--x", f"{gx}", "--y", f"{gy}"]
         client = Proc(self.link.exec("offboard", argv), self.out / "goal.log")
         self.procs["goal"] = client

@@ -59,12 +59,46 @@ def seqs(mcap: Path, key: str) -> list[tuple[float, int]]:
     return out
 
 
+def delays(mcap: Path, key: str) -> list[float]:
+    """Seconds from each message's own stamp (its publisher's clock: the same machine here) to
+    its log time in the recording."""
+    out = []
+    for m in iter_recording(mcap):
+        if m.key == key:
+            msg: dict[str, Any] = codec.decode(m.payload)
+            out.append(m.log_time_ns / 1e9 - int(msg["stamp_ns"]) / 1e9)
+    return out
+
+
+def lossy_proxy(link: Link, log: Path) -> toxiproxy.Toxiproxy:
+    """toxiproxy in the offboard namespace on 127.0.0.1:7448, forwarding to the robot router:
+    50 ms added each way, and 2 % of its connections reset by the peer (toxiproxy's toxicity is
+    the share of connections a toxic applies to)."""
+    proxy = toxiproxy.Toxiproxy(link, "offboard", log)
+    proxy.wait_ready()
+    proxy.add("robot", listen=f"127.0.0.1:{ROBOT_PORT}", upstream=f"{ADDRESSES['robot']}:7448")
+    proxy.toxic("robot", "latency", "upstream", latency=LATENCY_MS)
+    proxy.toxic("robot", "latency", "downstream", latency=LATENCY_MS)
+    proxy.toxic("robot", "reset_peer", "upstream", toxicity=0.02, timeout=0)
+    names = {t["name"] for t in proxy.toxics("robot")}
+    assert names == {"latency_upstream", "latency_downstream", "reset_peer_upstream"}, names
+    return proxy
+
+
 @pytest.mark.slow
 @pytest.mark.alone
-def test_a_mission_across_namespaces_stops_when_the_link_is_cut_and_resumes_losing_nothing(
+def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_link_cut(
     link, site_map, tmp_path
 ):
-    m = SplitMission(link, site_map, tmp_path, "worlds/default.yaml", goal=(9.0, 0.8))
+    """One mission for the three faults of a real network, to keep the suite short: the offboard
+    router reaches the robot only through the proxy, and the link is cut for 3 s mid-drive."""
+    reason = toxiproxy.unavailable()
+    if reason is not None:
+        pytest.skip(reason)
+    proxy = lossy_proxy(link, tmp_path / "toxiproxy.log")
+    m = SplitMission(
+        link, site_map, tmp_path, "worlds/default.yaml", goal=(9.0, 0.8), robot_address="127.0.0.1"
+    )
     cut: dict[str, float] = {}
 
     def cut_link(_client: Any) -> None:
@@ -81,15 +115,20 @@ def test_a_mission_across_namespaces_stops_when_the_link_is_cut_and_resumes_losi
         client = m.drive(cut_link)
     finally:
         m.stop()
+        proxy.stop()
     assert client.p.returncode == 0, m.log()
     # scored as the demo scores, from the offboard PC's recording
-    sc = score(load(m.recording("offboard")))
+    sc = score(load(m.recording("offboard"), m.robot))
     assert sc.ok(), (sc, m.log())
+    # every odometry message crossed the proxy: it reached the offboard PC's recorder 50 ms or
+    # more after the motor gateway stamped it
+    d = delays(m.recording("offboard"), f"kinbot/{m.robot}/odom")
+    assert len(d) > 100, len(d)
+    assert min(d) >= LATENCY_MS / 1000, min(d)
     # the robot's own recording: it stopped on its own, stood, and drove on after the cut
     robot_mcap = m.recording("robot")
-    rec = load(robot_mcap)
     assert m.goal_sent_at is not None
-    effect = fault_effects(rec, [("link", cut["down"])], m.goal_sent_at)[0]
+    effect = fault_effects(load(robot_mcap, m.robot), [("link", cut["down"])], m.goal_sent_at)[0]
     print(effect.line())
     assert effect.moving, effect
     # at rest within the navigator's limit for driving without a pose, as if its pause could
@@ -99,61 +138,10 @@ def test_a_mission_across_namespaces_stops_when_the_link_is_cut_and_resumes_losi
     assert effect.rest_after_s < CUT_S, effect  # stood before the link came back
     assert effect.drove_on, effect
     # nothing of the robot's own streams is missing across the cut
-    for key in ("kinbot/r1/odom", "kinbot/sim/r1/depth", "kinbot/r1/scan"):
+    for key in (f"kinbot/{m.robot}/odom", f"kinbot/sim/{m.robot}/depth", f"kinbot/{m.robot}/scan"):
         around = [s for t, s in seqs(robot_mcap, key) if cut["down"] - 1 <= t <= cut["up"] + 1]
         assert len(around) > 10, (key, around)
         assert around == list(range(around[0], around[0] + len(around))), key
-
-
-def delays(mcap: Path, key: str) -> list[float]:
-    """Seconds from each message's own stamp (its publisher's clock: the same machine here) to
-    its log time in the recording."""
-    out = []
-    for m in iter_recording(mcap):
-        if m.key == key:
-            msg: dict[str, Any] = codec.decode(m.payload)
-            out.append(m.log_time_ns / 1e9 - int(msg["stamp_ns"]) / 1e9)
-    return out
-
-
-@pytest.mark.slow
-@pytest.mark.alone
-def test_a_mission_arrives_over_a_link_with_50_ms_each_way_and_resets(link, site_map, tmp_path):
-    reason = toxiproxy.unavailable()
-    if reason is not None:
-        pytest.skip(reason)
-    proxy = toxiproxy.Toxiproxy(link, "offboard", tmp_path / "toxiproxy.log")
-    # the offboard router reaches the robot only through the proxy on its own loopback
-    m = SplitMission(
-        link, site_map, tmp_path, "worlds/default.yaml", goal=(9.0, 0.8), robot_address="127.0.0.1"
-    )
-    try:
-        proxy.wait_ready()
-        proxy.add("robot", listen=f"127.0.0.1:{ROBOT_PORT}", upstream=f"{ADDRESSES['robot']}:7448")
-        proxy.toxic("robot", "latency", "upstream", latency=LATENCY_MS)
-        proxy.toxic("robot", "latency", "downstream", latency=LATENCY_MS)
-        # toxiproxy applies a toxic to a share of the connections (toxicity): 2 % of the
-        # router's connections are reset by the peer
-        proxy.toxic("robot", "reset_peer", "upstream", toxicity=0.02, timeout=0)
-        assert {t["name"] for t in proxy.toxics("robot")} == {
-            "latency_upstream",
-            "latency_downstream",
-            "reset_peer_upstream",
-        }
-        m.start()
-        m.wait_ready()
-        client = m.drive()
-    finally:
-        m.stop()
-        proxy.stop()
-    assert client.p.returncode == 0, m.log()
-    sc = score(load(m.recording("offboard")))
-    assert sc.ok(), (sc, m.log())
-    # every odometry message crossed the proxy: it reached the offboard PC's recorder 50 ms or
-    # more after the motor gateway stamped it
-    d = delays(m.recording("offboard"), "kinbot/r1/odom")
-    assert len(d) > 100, len(d)
-    assert min(d) >= LATENCY_MS / 1000, min(d)
 
 
 # ---------------------------------------------------------------- an attacker on the link
