@@ -53,7 +53,9 @@ def attack(
         out / "listener.log",
         ["listen", "--config", f"{CLIENTS}/{listener}.json5", *ks],
     )
-    cfg = []
+    # a refused session retries until its connect timeout (10 s in client.json5): give up
+    # after 2 s, far longer than a login on the link takes
+    cfg = ["--cfg", "connect/timeout_ms:2000"]
     if login is not None:
         user, password = login
         cfg = ["--cfg", f"transport/auth/usrpwd/user:{user}"]
@@ -64,7 +66,6 @@ def attack(
         tx = _client(
             link, "attacker", out / "attacker.log", ["put", "--connect", endpoint, *cfg, *ks]
         )
-        # a session without a login waits its connect timeout (10 s) before it gives up
         if not _opened(tx, timeout_s):
             return None
         if control is not None:
