@@ -1,7 +1,10 @@
 """A zenoh router in a Python process: `python -m common.router [--listen tcp/127.0.0.1:7447]`.
 
 Reads `deploy/zenoh/router.json5` (multicast scouting off) and applies the same bus flags as every
-service. Prints `router listening on ...` once ready, runs until SIGINT/SIGTERM.
+service. Prints `router listening on ...` once ready, runs until SIGINT/SIGTERM. zenoh's own log
+goes to stderr at the level of `RUST_LOG` (errors only when unset); e.g.
+`RUST_LOG=zenoh::net::routing::interceptor::access_control=trace,error` logs every message the
+ACL refuses, with the session's login name.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE")
     args = p.parse_args(argv)
+    zenoh.init_log_from_env_or("error")
     try:
         conf = zenoh_config(
             args.config, args.connect or (), args.listen or (), args.cfg, mode="router"

@@ -147,13 +147,15 @@ def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_li
 # ---------------------------------------------------------------- an attacker on the link
 
 ROBOT_LAN = f"tcp/{ADDRESSES['robot']}:{ROBOT_PORT}"
+# the router logs every message its ACL refuses (zenoh's trace level of that module)
+ACL_LOG = "zenoh::net::routing::interceptor::access_control=trace,error"
 
 
 @pytest.fixture
 def robot_router(link: Link, tmp_path: Path) -> Iterator[Proc]:
     """The robot's router alone (deploy/zenoh/robot.json5) in the robot namespace."""
     argv = link.exec("robot", [PY, "-m", "common.router", "--config", "deploy/zenoh/robot.json5"])
-    r = Proc(argv, tmp_path / "robot-router.log")
+    r = Proc(argv, tmp_path / "robot-router.log", env={"RUST_LOG": ACL_LOG})
     try:
         r.wait_for("router listening", 30)
         yield r
@@ -201,3 +203,8 @@ def test_the_operators_login_sets_goals_but_never_drives_the_motors(link, robot_
     heard = attack(link, tmp_path, ROBOT_LAN, [goal, cmd], login=login, control=goal)
     assert heard is not None, "the operator's login was refused"
     assert heard[goal] >= 5 and heard[cmd] == 0, heard
+    # the router refused each of them, and its log says who tried what, from the link
+    refused = [ln.rstrip() for ln in robot_router.output().splitlines() if "unauthorized" in ln]
+    by_operator = [ln for ln in refused if "Interface(link0)+Username(operator)" in ln]
+    assert any(ln.endswith(f"Put (ingress) on {cmd}") for ln in by_operator), refused
+    assert not any(ln.endswith(f" on {goal}") for ln in refused), refused
