@@ -7,6 +7,9 @@ reached it.
     heard is None            -> the attacker could not open a session at all
     heard["kinbot/r1/goal"]  -> how many of its puts on that key the robot side received
 
+`queries` are asked instead of put (a map patch is a query to the map store); the robot side
+answers them with a queryable and counts each one that reaches it.
+
 The robot side's subscriber logs in to the robot router's local endpoint as `listener` (a user
 of deploy/zenoh/clients/). A key that is refused is never heard; to know that long enough was
 waited, `control` is a key the attacker may put: its puts and the others' alternate, and the
@@ -41,12 +44,13 @@ def attack(
     endpoint: str,
     keys: list[str],
     login: tuple[str, str] | None = None,
+    queries: list[str] | tuple[str, ...] = (),
     control: str | None = None,
     listener: str = "tools",
     rounds: int = 5,
     timeout_s: float = 60.0,
 ) -> dict[str, int] | None:
-    ks = [a for k in keys for a in ("-k", k)]
+    ks = [a for k in keys for a in ("-k", k)] + [a for q in queries for a in ("-q", q)]
     rx = _client(
         link,
         "robot",
@@ -72,7 +76,7 @@ def attack(
             enough = lambda: rx.output().count(f"heard {control}\n") >= rounds  # noqa: E731
             assert wait_until(enough, timeout_s), (rx.output()[-2000:], tx.output()[-2000:])
         heard = rx.output()
-        return {k: heard.count(f"heard {k}\n") for k in keys}
+        return {k: heard.count(f"heard {k}\n") for k in [*keys, *queries]}
     finally:
         if tx is not None:
             tx.stop()

@@ -6,8 +6,9 @@
 
 One line per thing that happened, flushed, so a test reads them from the log:
 `goal`: "nav: STATE REASON" on every change, exit 0 on "arrived", 1 on "failed";
-`listen`: "listening", then "heard KEY" per sample; `put`: "connected" (or "refused: WHY", exit
-3), then "put KEY" per put, every `--period-s` until stopped. SIGINT/SIGTERM end each cleanly.
+`listen`: "listening", then "heard KEY" per sample or query (`-q KEY`: a queryable); `put`:
+"connected" (or "refused: WHY", exit 3), then "put KEY" per put and "asked KEY" per query (`-q`),
+every `--period-s` until stopped. SIGINT/SIGTERM end each cleanly.
 """
 
 from __future__ import annotations
@@ -67,6 +68,13 @@ def goal(bus: Bus, args: argparse.Namespace, stop: threading.Event) -> int:
 def listen(bus: Bus, args: argparse.Namespace, stop: threading.Event) -> int:
     for key in args.key:
         bus.subscribe_raw(key, lambda k, _p: print(f"heard {k}", flush=True))
+
+    def asked(k: str, _p: bytes | None, _params: dict[str, str]) -> list[tuple[str, bytes]]:
+        print(f"heard {k}", flush=True)
+        return []
+
+    for key in args.query:
+        bus.transport.queryable(key, asked)
     print("listening", flush=True)
     stop.wait()
     return 0
@@ -78,6 +86,9 @@ def put(bus: Bus, args: argparse.Namespace, stop: threading.Event) -> int:
         for key in args.key:
             bus.transport.put(key, payload)
             print(f"put {key}", flush=True)
+        for key in args.query:
+            bus.transport.get(key, payload, args.period_s)
+            print(f"asked {key}", flush=True)
         stop.wait(args.period_s)
     return 0
 
@@ -90,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cfg", action="append", default=[], metavar="KEY:VALUE")
     ap.add_argument("--robot", default="r1")
     ap.add_argument("-k", "--key", action="append", default=[])
+    ap.add_argument("-q", "--query", action="append", default=[], help="listen: answer; put: ask")
     ap.add_argument("--x", type=float, default=0.0, help="goal in the map frame (m)")
     ap.add_argument("--y", type=float, default=0.0)
     ap.add_argument("--id", default="netns")
