@@ -10,7 +10,8 @@ named `link0` inside, with an address of 10.77.0.0/24 (ADDRESSES) and loopback u
 carries a random tag, so parallel runs never collide, and nothing is added to the host's own
 network. `hosts` entries go to /etc/netns/<namespace>/hosts, which `ip netns exec` mounts over
 /etc/hosts (the offboard profile connects to `kinbot-robot.local`). `close()` (also on an
-exception, or SIGTERM while inside `with`) deletes the namespaces and those files.
+exception, or SIGTERM while inside `with`: then the signal goes on to do what it would have)
+deletes the namespaces and those files.
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ class Link:
         self.names = {role: f"kinbot-{self.tag}-{role}" for role in ROLES}
         self._created: list[str] = []
         self._old_term: Callable[[int, FrameType | None], object] | int | None = None
+        self._terminated = False
 
     def ns(self, role: str) -> str:
         return self.names[role]
@@ -142,7 +144,7 @@ class Link:
     def __enter__(self) -> Link:
         if threading.current_thread() is threading.main_thread():
             # a SIGTERM to the test run unwinds through __exit__ instead of leaving namespaces
-            self._old_term = signal.signal(signal.SIGTERM, _raise_exit)
+            self._old_term = signal.signal(signal.SIGTERM, self._on_term)
         try:
             self.create()
         except BaseException:
@@ -162,7 +164,9 @@ class Link:
             if self._old_term is not None:
                 signal.signal(signal.SIGTERM, self._old_term)
                 self._old_term = None
+            if self._terminated:  # namespaces gone: now what SIGTERM would have done
+                os.kill(os.getpid(), signal.SIGTERM)
 
-
-def _raise_exit(signum: int, _frame: FrameType | None) -> None:
-    raise SystemExit(128 + signum)
+    def _on_term(self, signum: int, _frame: FrameType | None) -> None:
+        self._terminated = True
+        raise SystemExit(128 + signum)
