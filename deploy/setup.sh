@@ -30,7 +30,8 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   echo "$want" > "$stamp"
 fi
 
-deploy/toxiproxy.sh  # the network tests' TCP proxy (once; needs Go)
+# the network tests' TCP proxy (once; needs Go): without it only that test skips
+deploy/toxiproxy.sh || echo "setup: toxiproxy could not be built; the link-fault test will skip" >&2
 
 if [ -f firmware/Makefile ]; then
   make -s -C firmware lib
