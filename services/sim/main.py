@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -54,7 +55,7 @@ class SimConfig:
     speed_noise_std: float = 0.01
     motor_mismatch_std: float = 0.01
     thesis_protocol: bool = False  # run the firmware in the thesis' protocol mode
-    link_path: str = ""  # stable symlink to the pty; "" = /tmp/kinbot-<robot>-uart
+    link_path: str = ""  # stable symlink to the pty; "" = /tmp/kinbot-<robot>-<pid>-uart
     time_scale: float = 1.0
     # a map folder built from this world's raw scan: truth, collisions and teleports are then
     # in that map's frame (the frame the robot localises in); "" = the world frame
@@ -78,7 +79,9 @@ class Simulator:
             seed=cfg.seed,
             mode=Mode.THESIS if cfg.thesis_protocol else Mode.SAFE,
         )
-        link = cfg.link_path or f"/tmp/kinbot-{ctx.robot}-uart"
+        # the process id in the name: two simulators of the same robot (two runs on one
+        # machine) must not take over each other's serial link; the gateway asks for the path
+        link = cfg.link_path or f"/tmp/kinbot-{ctx.robot}-{os.getpid()}-uart"
         self.plant = PlantSim(pcfg, pose, link, cfg.time_scale, cfg.truth_hz)
         self.kinect = VirtualKinect(
             self.world,
