@@ -201,6 +201,10 @@ class ObstacleEvent(TypedDict):
     points: int
     state: ObstacleEventState
     reason: NotRequired[str]
+    corridor: NotRequired[list[list[float]]]
+    """the corridor checked, as a polygon [x, y] m in the map frame: the left edge of its boxes out along the path, then the right edge back (4 vertices a box, at most 16 boxes); empty without a pose or path, and in stale events"""
+    blocking_points: NotRequired[list[list[float]]]
+    """the points in the corridor, [x, y] m in the map frame: at most one per 10 cm cell, at most the 64 nearest the robot; empty without a pose"""
 
 
 class Odometry(TypedDict):

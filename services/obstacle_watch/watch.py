@@ -34,10 +34,12 @@ from common.messages import (
 from . import corridor as cor
 from .classify import ObstacleClassifier
 from .cluster import obstacle_cluster, patch_polygon
+from .display import corridor_polygon, thin_points
 from .floorfit import CALIBRATED, FloorFit, deviation_m, fit_floor
 from .points import CameraGeometry, Floor, projector_for
 from .pose import PoseTracker, robot_to_map
 
+XY = list[list[float]]  # [x, y] points, m
 REFERENCE_PIXELS = 640 * 480  # min_points is given for this resolution
 
 
@@ -215,7 +217,8 @@ class ObstacleWatch:
         )
         pts = proj.points(depth)
         xy = pts[:, :2]
-        hit = cor.check(self.corridor(), xy, self.min_points_for(proj.pixels), p.depth_window_m)
+        corridor = self.corridor()
+        hit = cor.check(corridor, xy, self.min_points_for(proj.pixels), p.depth_window_m)
         self.last_frame_s, self.stale = now_s, False
         self.frames += 1
         # something close stops on its first frame; farther, noise must not: it must persist
@@ -239,6 +242,7 @@ class ObstacleWatch:
             "state": state,
             "reason": reason,
         }
+        event["corridor"], event["blocking_points"] = self._shown(corridor, xy, hit)
         return Step(event, pause, patch, pts, hit)
 
     def check_stale(self, now_s: float, stamp_ns: int) -> Step | None:
@@ -278,6 +282,18 @@ class ObstacleWatch:
         if moved or abs(sigma - self.floor_sigma_m) >= 0.002:
             self.floor, self.floor_sigma_m = plane, sigma
             self.floor_refits += 1
+
+    def _shown(self, corridor: cor.Corridor, xy: np.ndarray, hit: cor.Hit) -> tuple[XY, XY]:
+        """The event's `corridor` polygon and `blocking_points`, in the map frame (rounded to
+        mm), for people watching; empty without a pose to place them."""
+        pose = self.tracker.current()
+        if pose is None:
+            return [], []
+        poly, pts = corridor_polygon(corridor), thin_points(xy, hit.mask)
+        return (
+            np.round(robot_to_map(poly, pose), 3).tolist(),
+            np.round(robot_to_map(pts, pose), 3).tolist(),
+        )
 
     def _pause_due(self, now_s: float) -> bool:
         # a turn in place sweeps only the footprint's circle, not the corridor ahead

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from common import codec
 from common.waiting import Deadline
 from evaluation.synthetic.depth_scene import box_frame
 from services.obstacle_watch import corridor as cor
@@ -113,6 +114,43 @@ def time_frames(width: int, repeats: int = 12) -> None:
         float(np.median(tw)),
         "ms",
         f"target <= {TARGET_MS[width]:g} ms (worst case)",
+    )
+
+
+def event_payload() -> None:
+    """What the corridor polygon and the blocking points add to each event (the watch sends
+    one per depth frame, 30 Hz): bytes on the bus and time per frame, for a wall filling the
+    band 0.6 m ahead (every band pixel blocks) on the turning default-world path."""
+    wall = box_frame([((0.6, -3, 0), (0.7, 3, 2))])
+    w = ObstacleWatch(WatchParams())
+    w.on_path({"status": "OK", "goal_id": "b", "waypoints": PATH})
+    w.on_pose({"x": 1.0, "y": 0.8, "theta": 0.0})
+    step = w.on_frame(wall, 0.0)
+    assert step.hit is not None and step.points is not None
+    ev = step.event
+    bare = {k: v for k, v in ev.items() if k not in ("corridor", "blocking_points")}
+    record(
+        "obstacle event bytes, wall ahead",
+        len(codec.encode(ev)),
+        "B",
+        f"{len(codec.encode(bare))} B without corridor and points; "
+        f"{len(ev['corridor'])} vertices, {len(ev['blocking_points'])} points "
+        f"of {step.hit.points} blocking",
+    )
+    corridor, xy = w.corridor(), step.points[:, :2]
+    t, tf = [], []
+    for i in range(30):
+        t0 = time.perf_counter()
+        w._shown(corridor, xy, step.hit)
+        t.append((time.perf_counter() - t0) * 1e3)
+        t0 = time.perf_counter()
+        w.on_frame(wall, 0.01 * i)
+        tf.append((time.perf_counter() - t0) * 1e3)
+    record(
+        "obstacle corridor + points per frame, wall",
+        float(np.median(t)),
+        "ms",
+        f"the whole frame including them: {np.median(tf):.2f} ms median",
     )
 
 
@@ -226,6 +264,8 @@ def main() -> None:
     section("obstacle watch: time per frame (default world, rendered Kinect frames)")
     for width in (640, 320):
         time_frames(width)
+    section("obstacle watch: what the corridor and the points add to an event")
+    event_payload()
     section("obstacle watch: turning points in the corridor (thesis table 4-3)")
     turning_points()
     section("obstacle watch service: response over a loopback router")
