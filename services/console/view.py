@@ -96,8 +96,10 @@ def point_along(waypoints: Sequence[Sequence[float]], distance_m: float) -> list
 def obstacle_view(
     ev: ObstacleEvent, waypoints: Sequence[Sequence[float]], pose: PoseEstimate | None
 ) -> dict[str, Any]:
-    """The event, and where on the path it blocks: the watch reports the distance along the
-    path from the robot, so the point is found from the robot's nearest place on the path."""
+    """The event, the corridor the watch checks (a polygon) and the points blocking it (both
+    map frame, rounded to cm), and where on the path it blocks: the watch reports the distance
+    along the path from the robot, so the point is found from the robot's nearest place on the
+    path."""
     at = None
     if ev["blocked"] and waypoints:
         start = 0.0
@@ -111,7 +113,13 @@ def obstacle_view(
         "points": ev["points"],
         "reason": ev.get("reason", ""),
         "at": at,
+        "corridor": _rounded(ev.get("corridor", [])),
+        "blocking": _rounded(ev.get("blocking_points", [])),
     }
+
+
+def _rounded(points: Sequence[Sequence[float]]) -> list[list[float]]:
+    return [[round(p[0], 2), round(p[1], 2)] for p in points]
 
 
 def distance_along(waypoints: Sequence[Sequence[float]], xy: tuple[float, float]) -> float:

@@ -69,6 +69,9 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
             assert kinbot()["lastAck"]["ok"], kinbot()["lastAck"]
             wait_until(lambda: kinbot()["navState"] == "driving", 120)
             wait_until(lambda: kinbot()["pathPoints"] >= 2, 60)
+            # the corridor the obstacle watch checks is drawn while it drives
+            wait_until(lambda: kinbot()["corridorDraws"] > 0, 60)
+            driving = kinbot()
             wait_until(lambda: kinbot()["navState"] in ("arrived", "failed"), 240)
             end = kinbot()
             shot = tmp_path / "console.png"  # the README's picture of the console
@@ -82,6 +85,8 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
         assert end["navState"] == "arrived", (end, states)
         assert end["trackPoints"] >= 10, end  # the driven track was drawn as it drove
         assert "driving" in states, states
+        # drawn, and a polygon of 4 vertices a box (none once at the path's end)
+        assert driving["corridorDraws"] > 0 and driving["corridorVertices"] % 4 == 0, driving
     finally:
         stack.close()
         log.close()

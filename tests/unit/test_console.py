@@ -12,10 +12,12 @@ import pytest
 from common.bus import Bus, MemoryTransport
 from common.errors import MessageError
 from common.gridmap import GridMap
+from evaluation.synthetic.depth_scene import box_frame
 from services.console import view
 from services.console.board import Board
 from services.console.steer import Steering
 from services.console.web import same_origin
+from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 
 
 def pose(x: float, y: float, var: float = 0.01) -> dict:
@@ -89,6 +91,25 @@ def test_a_blocking_obstacle_is_placed_on_the_path_ahead_of_the_robot():
     assert v["at"] == [2.0, 0.5]
     clear = view.obstacle_view({**ev, "blocked": False, "state": "clear"}, wps, None)  # type: ignore[arg-type]
     assert clear["at"] is None
+
+
+def test_the_page_gets_the_watched_corridor_and_the_points_blocking_it():
+    w = ObstacleWatch(WatchParams())
+    w.on_path({"status": "OK", "goal_id": "g", "waypoints": [[0, 0], [3, 0], [3, 3]]})
+    w.on_pose({"x": 1.3, "y": 0.0, "theta": 0.0})
+    ev = w.on_frame(box_frame([((0.7, -0.2, 0.0), (1.0, 0.2, 0.5))]), 0.0).event  # at x = 2
+    board = Board()
+    board.on_path(path([[0, 0], [3, 0], [3, 3]]))  # type: ignore[arg-type]
+    board.on_pose(pose(1.3, 0.0))  # type: ignore[arg-type]
+    board.on_obstacle(ev)
+    shown = board.changes({})["obstacle"]
+    assert shown["blocked"] and shown["at"] == pytest.approx([2.0, 0.0], abs=0.02)
+    assert len(shown["corridor"]) == 8  # two boxes: the robot to (3, 0), then up to (3, 3)
+    assert shown["corridor"][0] == [1.3, 0.23] and shown["corridor"][-1] == [1.3, -0.23]
+    dots = np.array(shown["blocking"])
+    assert len(dots) >= 3 and np.all(np.abs(dots[:, 0] - 2.0) <= 0.02)
+    clear = view.obstacle_view({**ev, "corridor": [], "blocking_points": []}, [], None)
+    assert clear["corridor"] == [] and clear["blocking"] == []
 
 
 def test_a_client_is_sent_only_what_changed_and_the_track_points_it_lacks():

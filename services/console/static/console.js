@@ -8,7 +8,8 @@ const view = {map: null, img: null, pose: null, path: null, paths: [], track: []
               obstacle: null, nav: null, goal: null};
 // read by people and by the browser test; nothing here is used to steer
 window.kinbot = {connected: false, mapVersion: -1, mapFrame: null, poses: 0, paths: 0, pathPoints: 0,
-                 trackPoints: 0, poseMode: "", navState: "", reason: "", lastAck: null};
+                 trackPoints: 0, poseMode: "", navState: "", reason: "", lastAck: null,
+                 corridorVertices: 0, blockingPoints: 0, corridorDraws: 0, blockingDraws: 0};
 let ws = null;
 
 function scale() {
@@ -50,10 +51,24 @@ function draw() {
     ctx2d.beginPath(); ctx2d.arc(gx, gy, 8, 0, 2 * Math.PI); ctx2d.stroke();
   }
   const ob = view.obstacle;
-  if (ob && ob.blocked && ob.at) {
-    const [ox, oy] = toCanvas(ob.at[0], ob.at[1]);
+  if (ob && ob.corridor.length >= 3) {  // the corridor the watch checks: a translucent band
+    ctx2d.fillStyle = ob.blocked ? "rgba(213,0,0,0.18)" : "rgba(0,150,136,0.18)";
+    ctx2d.beginPath();
+    ob.corridor.forEach((q, i) => { const [cx, cy] = toCanvas(q[0], q[1]);
+                                    i ? ctx2d.lineTo(cx, cy) : ctx2d.moveTo(cx, cy); });
+    ctx2d.closePath(); ctx2d.fill();
+    window.kinbot.corridorDraws += 1;
+  }
+  if (ob && ob.blocking.length) {  // the points in it, red dots
     ctx2d.fillStyle = "#d50000";
-    ctx2d.fillRect(ox - 6, oy - 6, 12, 12);
+    ob.blocking.forEach(q => { const [cx, cy] = toCanvas(q[0], q[1]);
+                               ctx2d.beginPath(); ctx2d.arc(cx, cy, 3, 0, 2 * Math.PI); ctx2d.fill(); });
+    window.kinbot.blockingDraws += 1;
+  }
+  if (ob && ob.blocked && ob.at) {  // the obstacle's front on the path
+    const [ox, oy] = toCanvas(ob.at[0], ob.at[1]);
+    ctx2d.strokeStyle = "#b71c1c"; ctx2d.lineWidth = 2;
+    ctx2d.strokeRect(ox - 6, oy - 6, 12, 12);
   }
   const p = view.pose;
   if (p) {
@@ -107,6 +122,8 @@ function apply(u) {
   if (u.obstacle) {
     view.obstacle = u.obstacle;
     const o = u.obstacle;
+    window.kinbot.corridorVertices = o.corridor.length;
+    window.kinbot.blockingPoints = o.blocking.length;
     text("obstacle", o.blocked ? `${o.state}: ${o.points} points at ${o.distance_m} m along the path` +
                                  (o.reason ? `\n${o.reason}` : "") : o.state);
   }
