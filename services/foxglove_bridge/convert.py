@@ -41,6 +41,7 @@ TOPICS = (
     "/depth",
     "/depth/points",
     "/obstacle",
+    "/obstacle/points",
     "/log",
 )
 
@@ -242,27 +243,54 @@ def depth_to_cloud(msg: DepthFrame, stride: int = 4) -> fx.PointCloud:
     z, u, v = z[keep], u[keep], v[keep]
     x = (u - msg["cx"]) / msg["fx"] * z
     y = (v - msg["cy"]) / msg["fy"] * z
-    xyz = np.stack([x, y, z], axis=1).astype("<f4")
+    return xyz_cloud(np.stack([x, y, z], axis=1), "camera", msg["stamp_ns"])
+
+
+def xyz_cloud(xyz: np.ndarray, frame_id: str, stamp_ns: int) -> fx.PointCloud:
+    """Points [N, 3] (m) as a float32 x, y, z PointCloud in `frame_id`."""
     f32 = fx.PackedElementFieldNumericType.Float32
     return fx.PointCloud(
-        timestamp=stamp(msg["stamp_ns"]),
-        frame_id="camera",
+        timestamp=stamp(stamp_ns),
+        frame_id=frame_id,
         pose=planar_pose(0.0, 0.0, 0.0),
         point_stride=12,
         fields=[fx.PackedElementField(name=n, offset=4 * i, type=f32) for i, n in enumerate("xyz")],
-        data=xyz.tobytes(),
+        data=np.ascontiguousarray(xyz, dtype="<f4").tobytes(),
     )
 
 
+CLEAR_RGBA = (0.0, 0.6, 0.55, 0.25)  # the corridor while clear; red when blocked
+BLOCKED_RGBA = (1.0, 0.1, 0.1, 0.25)
+POINTS_Z_M = 0.05  # the blocking points (2D in the event) are drawn this high
+
+
 def obstacle_to_scene(msg: ObstacleEvent) -> fx.SceneUpdate:
-    """The obstacle the watch reports (it carries a point count, not the points) as a red box
-    `distance_m` ahead of the robot (base_link), or nothing while the corridor is clear."""
-    if not msg["blocked"]:
-        return fx.SceneUpdate(
-            deletions=[fx.SceneEntityDeletion(timestamp=stamp(msg["stamp_ns"]), id="obstacle")]
+    """The corridor the watch checks (map frame) as a translucent band (a triangle list) with
+    its outline (a line loop), teal while clear, red when blocked. An event without a corridor
+    (no pose, stale, or an older recording) shows a blocking obstacle as a red box `distance_m`
+    ahead of the robot (base_link); when clear too, the entity is deleted."""
+    t = stamp(msg["stamp_ns"])
+    corridor = msg.get("corridor") or []
+    if len(corridor) >= 3:
+        r, g, b, a = BLOCKED_RGBA if msg["blocked"] else CLEAR_RGBA
+        colour, edge = fx.Color(r=r, g=g, b=b, a=a), fx.Color(r=r, g=g, b=b, a=0.9)
+        pts = [fx.Point3(x=float(x), y=float(y), z=0.01) for x, y in corridor]
+        entity = fx.SceneEntity(
+            timestamp=t,
+            frame_id="map",
+            id="obstacle",
+            triangles=[fx.TriangleListPrimitive(points=pts, color=colour, indices=band(len(pts)))],
+            lines=[
+                fx.LinePrimitive(
+                    type=fx.LinePrimitiveLineType.LineLoop, thickness=0.02, points=pts, color=edge
+                )
+            ],
         )
+        return fx.SceneUpdate(entities=[entity])
+    if not msg["blocked"]:
+        return fx.SceneUpdate(deletions=[fx.SceneEntityDeletion(timestamp=t, id="obstacle")])
     entity = fx.SceneEntity(
-        timestamp=stamp(msg["stamp_ns"]),
+        timestamp=t,
         frame_id="base_link",
         id="obstacle",
         frame_locked=True,
@@ -275,6 +303,27 @@ def obstacle_to_scene(msg: ObstacleEvent) -> fx.SceneUpdate:
         ],
     )
     return fx.SceneUpdate(entities=[entity])
+
+
+def band(n: int) -> list[int]:
+    """Triangle indices filling a corridor polygon of `n` vertices: its first half is the left
+    edge out along the path, its second the right edge back, so vertex i faces n - 1 - i.
+    Two triangles for each step along the band; none for an odd `n` (no such pairing)."""
+    if n % 2:
+        return []
+    out = []
+    for i in range(n // 2 - 1):
+        a, b, c, d = i, i + 1, n - 2 - i, n - 1 - i  # left i, left i+1, right i+1, right i
+        out += [a, b, d, b, c, d]
+    return out
+
+
+def obstacle_to_cloud(msg: ObstacleEvent) -> fx.PointCloud:
+    """The blocking points of the event as float32 x, y, z in metres, frame `map`, drawn
+    `POINTS_Z_M` above the floor; an empty cloud when there are none (it replaces the last)."""
+    xy = np.asarray(msg.get("blocking_points") or np.zeros((0, 2)), dtype=np.float64)
+    xyz = np.column_stack([xy[:, :2], np.full(len(xy), POINTS_Z_M)])
+    return xyz_cloud(xyz, "map", msg["stamp_ns"])
 
 
 NAV_LEVELS = {"failed": fx.LogLevel.Error, "paused": fx.LogLevel.Warning}
@@ -349,7 +398,10 @@ class Converter:
         return [("/log", nav_to_log(msg))]
 
     def _obstacle(self, msg: ObstacleEvent) -> Out:
-        out: Out = [("/obstacle", obstacle_to_scene(msg))]
+        out: Out = [
+            ("/obstacle", obstacle_to_scene(msg)),
+            ("/obstacle/points", obstacle_to_cloud(msg)),
+        ]
         if msg["state"] != self._last_obstacle:
             self._last_obstacle = msg["state"]
             out.append(("/log", obstacle_to_log(msg)))

@@ -21,7 +21,17 @@ from tests.support import PY, bus_args, free_port, wait_until
 SITE = "fox"
 OCC = np.zeros((4, 6), dtype=np.int8)
 OCC[1, 2] = 100
-WANTED = {"/map", "/robot", "/track", "/path", "/depth", "/tf", "/log"}
+WANTED = {
+    "/map",
+    "/robot",
+    "/track",
+    "/path",
+    "/depth",
+    "/tf",
+    "/log",
+    "/obstacle",
+    "/obstacle/points",
+}
 
 
 def pose(x, y, theta):
@@ -47,6 +57,15 @@ PATH = {
     "length_m": 2.5,
     "map_version": 1,
     "time_ms": 1.0,
+}
+OBSTACLE = {  # the corridor from the robot at (1.5, 0.75) along the path, blocked at 0.4 m
+    "blocked": True,
+    "distance_m": 0.4,
+    "segment": 0,
+    "points": 300,
+    "state": "blocked",
+    "corridor": [[1.5, 0.98], [2.0, 0.98], [2.0, 0.52], [1.5, 0.52]],
+    "blocking_points": [[1.9, 0.7], [1.9, 0.8]],
 }
 NAV = {
     "state": "driving",
@@ -79,6 +98,7 @@ def publish_all(bus: Bus, n: int) -> None:
     now = time.time_ns()
     bus.publish("kinbot/r1/pose", "PoseEstimate", pose(1.5, 0.75, 0.5))
     bus.publish("kinbot/r1/path", "Path", {**PATH, "stamp_ns": now})
+    bus.publish("kinbot/r1/obstacle", "ObstacleEvent", {**OBSTACLE, "stamp_ns": now})
     # the log gets a line per change of nav state: a new goal id each time
     bus.publish("kinbot/r1/nav/state", "NavState", {**NAV, "stamp_ns": now, "goal_id": f"g{n}"})
     bus.publish("kinbot/r1/depth", "DepthFrame", box_frame([], stamp_ns=now, seq=1))
@@ -110,6 +130,7 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
         channels: dict[int, dict] = {}  # channel id -> its advertisement
         subscribed: dict[int, int] = {}  # subscription id -> channel id
         got: dict[str, dict] = {}  # topic -> latest decoded message
+        logs: list[str] = []
         deadline, rounds = Deadline(60), itertools.count()
         while not set(got) >= WANTED:
             assert not deadline.expired(), (sorted(got), bridge.output())
@@ -140,6 +161,8 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
             assert ch["encoding"] == "protobuf" and ch["schemaEncoding"] == "protobuf"
             schema = base64.b64decode(ch["schema"])
             got[ch["topic"]] = decode(ch["schemaName"], schema, frame[13:])
+            if ch["topic"] == "/log":  # nav and obstacle lines share it
+                logs.append(got["/log"]["message"])
 
     cube = got["/robot"]["entities"][0]["cubes"][0]["pose"]
     assert (cube["position"]["x"], cube["position"]["y"]) == (1.5, 0.75)
@@ -153,7 +176,14 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
     cells = np.frombuffer(base64.b64decode(grid["data"]), dtype=np.uint8).reshape(4, 6, 5)
     assert cells[..., 4].view(np.int8).tolist() == OCC.tolist()
     assert got["/depth"]["encoding"] == "16UC1"
-    assert "driving" in got["/log"]["message"]
+    assert any("driving" in m for m in logs), logs
+    band = got["/obstacle"]["entities"][0]
+    assert band["frameId"] == "map" and len(band["triangles"][0]["indices"]) == 6
+    assert [[p["x"], p["y"]] for p in band["lines"][0]["points"]] == OBSTACLE["corridor"]
+    cloud = got["/obstacle/points"]
+    assert cloud["frameId"] == "map"
+    xyz = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3)
+    np.testing.assert_allclose(xyz[:, :2], OBSTACLE["blocking_points"], atol=1e-6)
     assert got["/track"]["poses"][-1]["position"]["x"] == 1.5
 
     bridge.signal(signal.SIGTERM)

@@ -191,7 +191,8 @@ def test_nav_state_and_obstacle_become_log_lines():
     }
     c = Converter()
     out = by_topic(c.convert("ObstacleEvent", ob))
-    assert [t for t, _ in c.convert("ObstacleEvent", ob)] == ["/obstacle"]  # same state: no line
+    # same state: no line
+    assert [t for t, _ in c.convert("ObstacleEvent", ob)] == ["/obstacle", "/obstacle/points"]
     (box,) = out["/obstacle"]["entities"]
     assert box["frameId"] == "base_link"
     assert box["cubes"][0]["pose"]["position"]["x"] == pytest.approx(0.8)
@@ -199,6 +200,42 @@ def test_nav_state_and_obstacle_become_log_lines():
     ob.update(blocked=False, state="clear")
     cleared = by_topic(Converter().convert("ObstacleEvent", ob))["/obstacle"]
     assert cleared["deletions"][0]["id"] == "obstacle"
+
+
+def test_the_corridor_is_a_band_and_the_blocking_points_a_cloud_in_the_map_frame():
+    left = [[1.3, 0.23], [3.0, 0.23], [2.77, 0.0], [2.77, 3.0]]
+    right = [[3.23, 3.0], [3.23, 0.0], [3.0, -0.23], [1.3, -0.23]]
+    ob = {
+        "stamp_ns": T0,
+        "blocked": True,
+        "distance_m": 0.7,
+        "segment": 0,
+        "points": 900,
+        "state": "blocked",
+        "corridor": left + right,
+        "blocking_points": [[2.0, -0.15], [2.0, 0.05], [2.01, 0.15]],
+    }
+    out = by_topic(Converter().convert("ObstacleEvent", ob))
+    (band,) = out["/obstacle"]["entities"]
+    assert band["frameId"] == "map" and not band["cubes"]  # the box only without a corridor
+    (loop,) = band["lines"]
+    assert loop["type"] == "LINE_LOOP"
+    np.testing.assert_allclose([[p["x"], p["y"]] for p in loop["points"]], left + right)
+    (tri,) = band["triangles"]
+    assert tri["color"]["r"] == 1.0  # red: blocked
+    idx = np.array(tri["indices"]).reshape(-1, 3)
+    assert len(idx) == 6  # two triangles for each of the 3 steps along the band
+    # every triangle has a left vertex and a right one, so the fill stays inside the band
+    assert all(min(t) < 4 <= max(t) for t in idx) and set(idx.ravel()) == set(range(8))
+    cloud = out["/obstacle/points"]
+    assert cloud["frameId"] == "map" and cloud["pointStride"] == 12
+    xyz = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3)
+    np.testing.assert_allclose(xyz[:, :2], ob["blocking_points"], atol=1e-6)
+    assert np.all(xyz[:, 2] > 0)
+    clear = {**ob, "blocked": False, "state": "clear", "blocking_points": []}
+    out = by_topic(Converter().convert("ObstacleEvent", clear))
+    assert out["/obstacle"]["entities"][0]["triangles"][0]["color"]["g"] > 0.5  # teal: clear
+    assert base64.b64decode(out["/obstacle/points"]["data"]) == b""  # the last points go
 
 
 def test_messages_without_a_picture_give_nothing():

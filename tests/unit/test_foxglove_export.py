@@ -1,14 +1,17 @@
 """Export of a recording to Foxglove schemas, read back with the mcap library."""
 
+import base64
 import subprocess
 from pathlib import Path
 
+import numpy as np
 from mcap.reader import make_reader
 
 from common import codec
 from common.gridmap import load_map_server
 from common.recording import KeyWriter
 from evaluation.synthetic.depth_scene import box_frame
+from services.obstacle_watch.watch import ObstacleWatch, WatchParams
 from tests.foxglove_decode import decode
 from tests.support import DATA, PY, ROOT
 
@@ -135,3 +138,34 @@ def test_map_given_is_written_at_the_start_of_the_recording(tmp_path: Path) -> N
     assert [m[0] for m in msgs].count("/map") == 1
     bad = export(src, tmp_path / "x.mcap", "--map", str(tmp_path / "none.yaml"))
     assert bad.returncode == 2 and "error" in bad.stderr
+
+
+def test_obstacle_events_export_as_a_corridor_band_and_a_point_cloud(tmp_path: Path) -> None:
+    watch = ObstacleWatch(WatchParams())
+    watch.on_path(PATH)
+    watch.on_pose(POSE)  # type: ignore[arg-type]
+    near = box_frame([((0.7, -0.2, 0.0), (1.0, 0.2, 0.5))], stamp_ns=T0)  # face at map x 1.95
+    event = watch.on_frame(near, 0.0).event
+    older = {k: v for k, v in event.items() if k not in ("corridor", "blocking_points")}
+    src, out = tmp_path / "run.mcap", tmp_path / "fox.mcap"
+    with open(src, "wb") as f:
+        w = KeyWriter(f)
+        w.add("kinbot/r1/obstacle", codec.encode(event), T0 + 1)
+        w.add("kinbot/r1/obstacle", codec.encode(older), T0 + 2)  # a recording from before
+        w.finish()
+    r = export(src, out)
+    assert r.returncode == 0, r.stderr
+    msgs = [m for m in read(out) if m[0].startswith("/obstacle")]
+    assert [(m[0], m[2], m[5]) for m in msgs] == [
+        ("/obstacle", "foxglove.SceneUpdate", T0 + 1),
+        ("/obstacle/points", "foxglove.PointCloud", T0 + 1),
+        ("/obstacle", "foxglove.SceneUpdate", T0 + 2),
+        ("/obstacle/points", "foxglove.PointCloud", T0 + 2),
+    ]
+    band, cloud, box, empty = (decode(m[2], m[3], m[4]) for m in msgs)
+    loop = band["entities"][0]["lines"][0]["points"]
+    assert [[p["x"], p["y"]] for p in loop] == event["corridor"]
+    xyz = np.frombuffer(base64.b64decode(cloud["data"]), dtype="<f4").reshape(-1, 3)
+    assert cloud["frameId"] == "map" and len(xyz) == len(event["blocking_points"]) >= 3
+    assert np.all(np.abs(xyz[:, 0] - 1.95) < 0.02)
+    assert box["entities"][0]["cubes"] and empty["data"] == ""  # the old picture, no points
