@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from common import codec
+from common import codec, schemas
 from common.waiting import Deadline
 from evaluation.synthetic.depth_scene import box_frame
 from services.obstacle_watch import corridor as cor
@@ -137,6 +137,16 @@ def event_payload() -> None:
         f"{len(ev['corridor'])} vertices, {len(ev['blocking_points'])} points "
         f"of {step.hit.points} blocking",
     )
+    # every receiver decodes and validates each event: the nested lists cost the most there
+    worst = {**ev, "corridor": [[12.345, -3.456]] * 64, "blocking_points": [[1.5, -3.4]] * 64}
+    cpu = {name: receive_cpu_us(m) for name, m in (("ev", ev), ("bare", bare), ("worst", worst))}
+    record(
+        "obstacle event decode + validate CPU, wall ahead",
+        cpu["ev"],
+        "us",
+        f"{cpu['bare']:.0f} us without corridor and points; {cpu['worst']:.0f} us at the "
+        f"schema's caps (64 + 64, {len(codec.encode(worst))} B)",
+    )
     corridor, xy = w.corridor(), step.points[:, :2]
     t, tf = [], []
     for i in range(30):
@@ -152,6 +162,15 @@ def event_payload() -> None:
         "ms",
         f"the whole frame including them: {np.median(tf):.2f} ms median",
     )
+
+
+def receive_cpu_us(msg: dict[str, Any], n: int = 2000) -> float:
+    """CPU time (not wall: the machine is shared) to decode and validate `msg`, us."""
+    data, sch = codec.encode(msg), schemas.get("ObstacleEvent")
+    t0 = time.process_time()
+    for _ in range(n):
+        sch.validate(codec.decode(data))
+    return (time.process_time() - t0) / n * 1e6
 
 
 def turning_points() -> None:

@@ -72,6 +72,7 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
             # the corridor the obstacle watch checks is drawn while it drives
             wait_until(lambda: kinbot()["corridorDraws"] > 0, 60)
             driving = kinbot()
+            page.screenshot(path=str(tmp_path / "console_driving.png"))  # the corridor, for people
             wait_until(lambda: kinbot()["navState"] in ("arrived", "failed"), 240)
             end = kinbot()
             shot = tmp_path / "console.png"  # the README's picture of the console
@@ -82,7 +83,7 @@ def test_the_page_shows_the_robot_and_a_click_on_the_map_drives_it_there(site_ma
             page.click("#localise")  # confirmed by the dialog handler
             wait_until(lambda: kinbot()["poseMode"] == "global", 60)
             browser.close()
-        assert end["navState"] == "arrived", (end, states)
+        assert end["navState"] == "arrived", (end["reason"], states, end)
         assert end["trackPoints"] >= 10, end  # the driven track was drawn as it drove
         assert "driving" in states, states
         # drawn, and a polygon of 4 vertices a box (none once at the path's end)
