@@ -119,6 +119,21 @@ def test_obstacle_watch_service_pauses_patches_and_stops_cleanly(router, procs):
         ev = next(e for e in events if e["blocked"])
     assert abs(ev["distance_m"] - 0.7) < 0.02 and ev["segment"] == 0 and ev["points"] > 1000
 
+    # for people watching: the corridor from the robot along the path and the box's face,
+    # in the map frame (once the pose has reached the watch)
+    def placed() -> dict[str, Any] | None:
+        bus.publish("kinbot/r1/pose", "PoseEstimate", pose)
+        frame([BOX_AHEAD])
+        with lock:
+            return next((e for e in events if e["blocked"] and e["corridor"]), None)
+
+    shown = wait_until(placed, 10, interval_s=0.05)
+    assert shown is not None
+    corridor = np.array(shown["corridor"])
+    assert len(corridor) == 8 and corridor[0].tolist() == [2.0, 1.23]  # two boxes, 0.23 m wide
+    face = np.array(shown["blocking_points"])
+    assert 3 <= len(face) <= 64 and np.all(np.abs(face[:, 0] - 2.7) < 0.02)
+
     # the robot stops; the box stays: static after 1 s, patched into the map frame
     motor("paused")
 
