@@ -71,6 +71,10 @@ def test_the_page_shows_the_robot_and_a_tap_on_the_map_drives_it_there(site_map,
             assert kinbot()["lastAck"]["ok"], kinbot()["lastAck"]
             wait_until(lambda: kinbot()["navState"] == "driving", 120)
             wait_until(lambda: kinbot()["pathPoints"] >= 2, 60)
+            # the corridor the obstacle watch checks is drawn while it drives
+            wait_until(lambda: kinbot()["corridorDraws"] > 0, 60)
+            driving = kinbot()
+            page.screenshot(path=str(tmp_path / "console_driving.png"))  # the corridor, for people
             page.tap("#pause")  # Stop: the gateway holds the wheels until Resume
             wait_until(lambda: kinbot()["navState"] == "paused", 60)
             assert "stopped by console" in kinbot()["reason"], kinbot()
@@ -92,10 +96,12 @@ def test_the_page_shows_the_robot_and_a_tap_on_the_map_drives_it_there(site_map,
             page.tap("#localise")  # confirmed by the dialog handler
             wait_until(lambda: kinbot()["poseMode"] == "global", 60)
             browser.close()
-        assert end["navState"] == "arrived", (end, states)
+        assert end["navState"] == "arrived", (end["reason"], states, end)
         assert "paused" in states, states
         assert end["trackPoints"] >= 10, end  # the driven track was drawn as it drove
         assert "driving" in states, states
+        # drawn, and a polygon of 4 vertices a box (none once at the path's end)
+        assert driving["corridorDraws"] > 0 and driving["corridorVertices"] % 4 == 0, driving
     finally:
         stack.close()
         log.close()
