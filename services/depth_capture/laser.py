@@ -21,6 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from common.camera import camera_of
 from common.messages import DepthFrame, RangeScan
 
 DEFAULT_BAND_M = 0.06  # the thesis measures "the first obstacle in a 6 cm band"
@@ -116,23 +117,21 @@ def laser_for(g: LaserGeometry) -> VirtualLaser:
 def geometry_of(
     frame: DepthFrame, band_m: float = DEFAULT_BAND_M, beams: int | None = None
 ) -> LaserGeometry:
-    try:
-        mount = frame["mount"]
-        return LaserGeometry(
-            int(frame["width"]),
-            int(frame["height"]),
-            float(frame["fx"]),
-            float(frame["fy"]),
-            float(frame["cx"]),
-            float(frame["cy"]),
-            float(mount["pitch_rad"]),
-            float(band_m),
-            float(frame["min_range_m"]),
-            float(frame["max_range_m"]),
-            int(beams if beams is not None else 0),
-        )
-    except KeyError as e:
-        raise ValueError(f"DepthFrame lacks field {e.args[0]!r}") from None
+    """The laser geometry of a DepthFrame; a missing field raises ValueError naming it."""
+    c = camera_of(frame)
+    return LaserGeometry(
+        c.width,
+        c.height,
+        c.fx,
+        c.fy,
+        c.cx,
+        c.cy,
+        c.pitch_rad,
+        float(band_m),
+        c.min_range_m,
+        c.max_range_m,
+        int(beams if beams is not None else 0),
+    )
 
 
 def depth_to_scan(

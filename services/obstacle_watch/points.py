@@ -21,50 +21,23 @@ z^2): the band is then a quadratic inequality in z, still one interval per pixel
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import lru_cache
 
 import numpy as np
 
+from common.camera import FrameCamera, camera_of
 from common.messages import DepthFrame
 
 
 @dataclass(frozen=True)
-class CameraGeometry:
-    """Everything the projection depends on (one DepthFrame's intrinsics, mount, ranges)."""
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    height_m: float
-    forward_m: float
-    pitch_rad: float
-    min_range_m: float
-    max_range_m: float
+class CameraGeometry(FrameCamera):
+    """Everything the projection depends on: one DepthFrame's intrinsics, mount and ranges."""
 
     @classmethod
     def of_frame(cls, frame: DepthFrame) -> CameraGeometry:
         """The geometry of a DepthFrame; a missing field raises ValueError naming it."""
-        try:
-            m = frame["mount"]
-            return cls(
-                int(frame["width"]),
-                int(frame["height"]),
-                float(frame["fx"]),
-                float(frame["fy"]),
-                float(frame["cx"]),
-                float(frame["cy"]),
-                float(m["height_m"]),
-                float(m["forward_m"]),
-                float(m["pitch_rad"]),
-                float(frame["min_range_m"]),
-                float(frame["max_range_m"]),
-            )
-        except KeyError as e:
-            raise ValueError(f"DepthFrame lacks field {e.args[0]!r}") from None
+        return cls(**asdict(camera_of(frame)))
 
 
 Floor = tuple[float, float, float]  # (a, b, c): floor height z_f = a x + b y + c, robot frame, m
