@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -146,3 +147,31 @@ def truth_later(truth: list[dict[str, Any]], samples: int) -> dict[str, Any]:
     n = len(truth) + samples
     assert wait_until(lambda: len(truth) >= n, 60)
     return dict(truth[n - 1])
+
+
+def tracked_pose(x: float, y: float, theta: float, stamp_ns: int | None = None) -> dict[str, Any]:
+    """A converged, tracking PoseEstimate at (x, y) m, theta rad, stamped now by default."""
+    return {
+        "stamp_ns": time.time_ns() if stamp_ns is None else stamp_ns,
+        "x": x,
+        "y": y,
+        "theta": theta,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 100,
+        "mode": "tracking",
+    }
+
+
+def motor_state(command_id: int, state: str, reason: str = "", target: int = 0) -> dict[str, Any]:
+    """The MotorState a motor gateway with a working link reports for one command, now."""
+    return {
+        "stamp_ns": time.time_ns(),
+        "command_id": command_id,
+        "state": state,
+        "reason": reason,
+        "travelled": 0,
+        "target": target,
+        "link_ok": True,
+    }

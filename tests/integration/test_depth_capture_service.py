@@ -21,6 +21,26 @@ def _collect(bus, key, schema):
     return got
 
 
+def send_sim_frame(bus, seq: int) -> None:
+    """A 64x48 frame of a flat wall 1.5 m ahead, as the simulator would publish it."""
+    frame = {
+        "stamp_ns": 1,
+        "seq": seq,
+        "frame_id": "cam",
+        "width": 64,
+        "height": 48,
+        "fx": 52.5,
+        "fy": 52.5,
+        "cx": 31.5,
+        "cy": 23.5,
+        "depth_mm": np.full((48, 64), 1500, np.uint16),
+        "min_range_m": 0.5,
+        "max_range_m": 5.5,
+        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
+    }
+    bus.publish("kinbot/sim/r1/depth", "DepthFrame", frame)
+
+
 def test_tum_driver_publishes_frames_in_metres_and_scans(router, bus, procs):
     frames = _collect(bus, "kinbot/r1/depth", "DepthFrame")
     scans = _collect(bus, "kinbot/r1/scan", "RangeScan")
@@ -61,36 +81,15 @@ def test_sim_driver_republishes_and_counts_gaps(router, bus, procs):
     assert wait_until(lambda: bus.get("kinbot/r1/depth_capture/stats", "Stats", timeout_s=0.5))
     import time
 
-    ex = {
-        "stamp_ns": 1,
-        "frame_id": "cam",
-        "width": 64,
-        "height": 48,
-        "fx": 52.5,
-        "fy": 52.5,
-        "cx": 31.5,
-        "cy": 23.5,
-        "min_range_m": 0.5,
-        "max_range_m": 5.5,
-        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
-    }
-
-    def send(seq: int) -> None:
-        bus.publish(
-            "kinbot/sim/r1/depth",
-            "DepthFrame",
-            dict(ex, seq=seq, depth_mm=np.full((48, 64), 1500, np.uint16)),
-        )
-
     def routed() -> bool:  # frame 0 until one comes out: the service's subscription is routed
         if frames:
             return True
-        send(0)
+        send_sim_frame(bus, 0)
         return False
 
     assert wait_until(routed, 30, 0.1)
     for seq in [1, 2, 5, 6]:  # 3 and 4 never arrive
-        send(seq)
+        send_sim_frame(bus, seq)
         time.sleep(0.05)
     assert wait_until(lambda: frames[-1]["seq"] == 6)
     seqs = [f["seq"] for f in frames]
@@ -131,28 +130,11 @@ def test_sim_driver_health_follows_the_frames(router, bus, procs):
     assert wait_until(lambda: (s := stats()) is not None and s["waiting_for"] == first, 60)
     assert not stats()["ready"]
     assert bus.alive(health) == []
-    ex = {
-        "stamp_ns": 1,
-        "frame_id": "cam",
-        "width": 64,
-        "height": 48,
-        "fx": 52.5,
-        "fy": 52.5,
-        "cx": 31.5,
-        "cy": 23.5,
-        "min_range_m": 0.5,
-        "max_range_m": 5.5,
-        "mount": {"height_m": 0.25, "forward_m": 0.0, "pitch_rad": 0.0},
-    }
     seq = [0]
 
     def frame() -> bool:
         seq[0] += 1
-        bus.publish(
-            "kinbot/sim/r1/depth",
-            "DepthFrame",
-            dict(ex, seq=seq[0], depth_mm=np.full((48, 64), 1500, np.uint16)),
-        )
+        send_sim_frame(bus, seq[0])
         return bus.alive(health, 0.2) == [health]
 
     assert wait_until(frame, 60, interval_s=0.05), p.output()  # frames flowing: ready

@@ -9,6 +9,8 @@ what the robot did around each fault comes from the simulator's truth in that re
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -36,23 +38,26 @@ KILLED = [
 ]
 
 
+def mission(site_map: Path, out_dir: Path, **kw: Any) -> MissionSpec:
+    """A quiet mission in the default world without actors, on the session's map."""
+    return MissionSpec(
+        map_dir=site_map,
+        raw_scan_points=1_000_000,
+        out_dir=out_dir,
+        quiet=True,
+        world="worlds/default.yaml",
+        actors_at_x=None,
+        timeout_s=240.0,
+        **kw,
+    )
+
+
 def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and_arrives(
     site_map, tmp_path
 ):
     # one kill every 2.5 s of driving, each once the node killed before it is ready again
     kills = [(1.5 + 2.5 * i, name) for i, name in enumerate(KILLED)]
-    spec = MissionSpec(
-        map_dir=site_map,
-        raw_scan_points=1_000_000,
-        out_dir=tmp_path,
-        quiet=True,
-        world="worlds/default.yaml",
-        goal=(10.5, 3.6),
-        actors_at_x=None,
-        timeout_s=240.0,
-        kills=kills,
-    )
-    res = run_mission(spec)
+    res = run_mission(mission(site_map, tmp_path, goal=(10.5, 3.6), kills=kills))
     rec = load(res.recording)
     sc = score(rec)
     effects = fault_effects(rec, res.faults, res.goal_s)
@@ -76,18 +81,7 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
 def test_a_shuffled_start_with_one_core_busy_still_arrives(site_map, tmp_path):
     busy = Proc([sys.executable, "-c", "while True: pass"], tmp_path / "busy.log")
     try:
-        spec = MissionSpec(
-            map_dir=site_map,
-            raw_scan_points=1_000_000,
-            out_dir=tmp_path,
-            quiet=True,
-            world="worlds/default.yaml",
-            goal=(9.0, 0.8),
-            actors_at_x=None,
-            timeout_s=240.0,
-            shuffle_seed=7,
-            max_delay_s=10.0,
-        )
+        spec = mission(site_map, tmp_path, goal=(9.0, 0.8), shuffle_seed=7, max_delay_s=10.0)
         res = run_mission(spec)
     finally:
         busy.stop()

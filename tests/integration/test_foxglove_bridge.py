@@ -16,26 +16,12 @@ from common.bus import Bus
 from common.waiting import Deadline
 from evaluation.synthetic.depth_scene import box_frame
 from tests.foxglove_decode import decode
-from tests.support import PY, bus_args, free_port, wait_until
+from tests.support import PY, Proc, bus_args, free_port, tracked_pose, wait_until
 
 SITE = "fox"
 OCC = np.zeros((4, 6), dtype=np.int8)
 OCC[1, 2] = 100
 WANTED = {"/map", "/robot", "/track", "/path", "/depth", "/tf", "/log"}
-
-
-def pose(x, y, theta):
-    return {
-        "stamp_ns": time.time_ns(),
-        "x": x,
-        "y": y,
-        "theta": theta,
-        "cov": [0.0] * 9,
-        "converged": True,
-        "confidence": 0.9,
-        "particles": 100,
-        "mode": "tracking",
-    }
 
 
 PATH = {
@@ -77,29 +63,23 @@ def answer_map(bus: Bus) -> None:
 
 def publish_all(bus: Bus, n: int) -> None:
     now = time.time_ns()
-    bus.publish("kinbot/r1/pose", "PoseEstimate", pose(1.5, 0.75, 0.5))
+    bus.publish("kinbot/r1/pose", "PoseEstimate", tracked_pose(1.5, 0.75, 0.5))
     bus.publish("kinbot/r1/path", "Path", {**PATH, "stamp_ns": now})
     # the log gets a line per change of nav state: a new goal id each time
     bus.publish("kinbot/r1/nav/state", "NavState", {**NAV, "stamp_ns": now, "goal_id": f"g{n}"})
     bus.publish("kinbot/r1/depth", "DepthFrame", box_frame([], stamp_ns=now, seq=1))
 
 
+def start_bridge(procs, router: str, *settings: str) -> tuple[Proc, int]:
+    """The bridge for SITE on a free loopback port, with extra `--set KEY=VALUE` settings."""
+    port = free_port()
+    sets = [arg for kv in (f"site={SITE}", f"port={port}", *settings) for arg in ("--set", kv)]
+    return procs(PY, "-m", "services.foxglove_bridge", "serve", *sets, *bus_args(router)), port
+
+
 def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
     answer_map(bus)
-    port = free_port()
-    bridge = procs(
-        PY,
-        "-m",
-        "services.foxglove_bridge",
-        "serve",
-        "--set",
-        f"site={SITE}",
-        "--set",
-        f"port={port}",
-        "--set",
-        "depth_rate_hz=0",
-        *bus_args(router),
-    )
+    bridge, port = start_bridge(procs, router, "depth_rate_hz=0")
     bridge.wait_for("foxglove server on")
     protocols = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
     # the server leaves the closing handshake unanswered: do not wait the default 10 s for it
@@ -113,9 +93,8 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
         deadline, rounds = Deadline(60), itertools.count()
         while not set(got) >= WANTED:
             assert not deadline.expired(), (sorted(got), bridge.output())
-            publish_all(
-                bus, next(rounds)
-            )  # until each topic is advertised and its data has arrived
+            # until each topic is advertised and its data has arrived
+            publish_all(bus, next(rounds))
             try:
                 frame = ws.recv(timeout=0.2)
             except TimeoutError:
@@ -161,18 +140,7 @@ def test_pose_path_map_and_depth_reach_a_foxglove_client(procs, router, bus):
 
 
 def test_ready_with_stats_and_sigint_withdraws_the_token(procs, router, bus):
-    port = free_port()
-    bridge = procs(
-        PY,
-        "-m",
-        "services.foxglove_bridge",
-        "serve",
-        "--set",
-        f"site={SITE}",
-        "--set",
-        f"port={port}",
-        *bus_args(router),
-    )
+    bridge, _port = start_bridge(procs, router)
     health = "kinbot/r1/health/foxglove_bridge"
     assert wait_until(lambda: bus.alive("kinbot/r1/health/*") == [health], 30), bridge.output()
     (stats,) = bus.get("kinbot/r1/foxglove_bridge/stats", "Stats")

@@ -13,7 +13,8 @@ from typing import Any
 import pytest
 
 from evaluation.synthetic.depth_scene import box_frame
-from tests.support import PY, bus_args, open_bus, wait_until
+from tests.navigator_world import navigator
+from tests.support import PY, bus_args, motor_state, open_bus, tracked_pose, wait_until
 
 SPEED_M_S = 1.0
 TURN_DEG_S = 180.0
@@ -39,19 +40,7 @@ class World:
         self.seq = 0
 
     def motor_state(self, ident: int, state: str, reason: str = "") -> None:
-        self.bus.publish(
-            "kinbot/r1/motor/state",
-            "MotorState",
-            {
-                "stamp_ns": time.time_ns(),
-                "command_id": ident,
-                "state": state,
-                "reason": reason,
-                "travelled": 0,
-                "target": 0,
-                "link_ok": True,
-            },
-        )
+        self.bus.publish("kinbot/r1/motor/state", "MotorState", motor_state(ident, state, reason))
 
     def on_cmd(self, msg: dict[str, Any], _key: str) -> None:
         with self.lock:
@@ -156,19 +145,7 @@ class World:
             "Odometry",
             {"stamp_ns": now, "seq": seq, **pose, "left_m": 0.0, "right_m": 0.0, "moving": moving},
         )
-        self.bus.publish(
-            "kinbot/r1/pose",
-            "PoseEstimate",
-            {
-                "stamp_ns": now,
-                **pose,
-                "cov": [0.0] * 9,
-                "converged": True,
-                "confidence": 0.9,
-                "particles": 100,
-                "mode": "tracking",
-            },
-        )
+        self.bus.publish("kinbot/r1/pose", "PoseEstimate", tracked_pose(**pose, stamp_ns=now))
         self.bus.publish(
             "kinbot/r1/depth", "DepthFrame", box_frame(boxes, width=320, stamp_ns=now, seq=seq)
         )
@@ -190,16 +167,6 @@ def world(router, procs):
     bus.subscribe("kinbot/r1/nav/state", "NavState", w.on_nav)
     bus.queryable("kinbot/site/lab/plan", "Path", w.plan, request_schema="PlanRequest")
     bus.queryable("kinbot/site/lab/map/patch", "PatchReply", w.patch, request_schema="MapPatch")
-    nav = procs(
-        PY,
-        "-m",
-        "services.navigator",
-        *bus_args(router),
-        "--set",
-        "site=lab",
-        "--set",
-        "pose_settle_s=0.1",
-    )
     watch = procs(
         PY,
         "-m",
@@ -210,7 +177,7 @@ def world(router, procs):
         "--set",
         "static_after_s=1.5",
     )
-    nav.wait_for("navigator ready", 30)
+    nav = navigator(procs, router, pose_settle_s=0.1)
     watch.wait_for("watching kinbot/r1/depth", 30)
     sim = threading.Thread(target=w.run, daemon=True)
     sim.start()

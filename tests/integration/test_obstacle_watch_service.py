@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from evaluation.synthetic.depth_scene import box_frame
-from tests.support import PY, bus_args, open_bus, wait_until
+from tests.support import PY, bus_args, motor_state, open_bus, tracked_pose, wait_until
 
 BOX_AHEAD = ((0.7, -0.2, 0.0), (1.0, 0.2, 0.5))  # 0.7 m ahead of the robot, in the corridor
 
@@ -63,32 +63,10 @@ def test_obstacle_watch_service_pauses_patches_and_stops_cleanly(router, procs):
         "map_version": 6,
         "time_ms": 1.0,
     }
-    pose = {
-        "stamp_ns": time.time_ns(),
-        "x": 2.0,
-        "y": 1.0,
-        "theta": 0.0,
-        "cov": [0.0] * 9,
-        "converged": True,
-        "confidence": 0.9,
-        "particles": 100,
-        "mode": "tracking",
-    }
+    pose = tracked_pose(2.0, 1.0, 0.0)
 
     def motor(state: str) -> None:
-        bus.publish(
-            "kinbot/r1/motor/state",
-            "MotorState",
-            {
-                "stamp_ns": time.time_ns(),
-                "command_id": 5,
-                "state": state,
-                "reason": "",
-                "travelled": 0,
-                "target": 100,
-                "link_ok": True,
-            },
-        )
+        bus.publish("kinbot/r1/motor/state", "MotorState", motor_state(5, state, target=100))
 
     seq = [0]
 
