@@ -1,10 +1,12 @@
 """A site's map from the map store (`kinbot/site/<site>/map`, MapRequest -> Map).
 
-`fetch_map(bus, site, robot_radius_m)` asks once. `MapFollower` keeps a service on the current
+`fetch_map(bus, site)` asks once. `MapFollower` keeps a service on the current
 map: it waits for the first one (the store may be late, loading or restarting) and then fetches
 each newer version announced on `kinbot/site/<site>/map/version`.
 
-The planner and the localiser follow the map this way. The navigator needs only the version
+Both ask for the occupancy layer only (no robot radius): each user derives what it needs from
+it with its own radius. The planner, the localiser, the console and the Foxglove bridge follow
+the map this way. The navigator needs only the version
 numbers (it subscribes to the announcements itself) and the obstacle watch no map at all (it
 sends patches to the store).
 """
@@ -55,10 +57,10 @@ def grid_from_map(msg: Map) -> GridMap:
         raise MapUnavailable(f"map of site {site!r}: {e}") from None
 
 
-def fetch_map(bus: Bus, site: str, robot_radius_m: float, timeout_s: float = 2.0) -> GridMap:
-    """The newest map any map store of `site` answers with."""
+def fetch_map(bus: Bus, site: str, timeout_s: float = 2.0) -> GridMap:
+    """The newest occupancy grid any map store of `site` answers with."""
     key = f"kinbot/site/{site}/map"
-    request: MapRequest = {"robot_radius_m": robot_radius_m, "layers": ["occ"]}
+    request: MapRequest = {"layers": ["occ"]}
     try:
         replies: list[Reply[Map]] = bus.get(key, "Map", request, "MapRequest", timeout_s=timeout_s)
     except BusError as e:
@@ -96,7 +98,6 @@ class MapFollower:
         self,
         bus: Bus,
         site: str,
-        robot_radius_m: float,
         stop: threading.Event,
         log: logging.Logger,
         timeout_s: float = 2.0,
@@ -104,7 +105,7 @@ class MapFollower:
         retry_max_s: float = 4.0,
         stale_s: float = 2.0,
     ) -> None:
-        self.bus, self.site, self.robot_radius_m = bus, site, robot_radius_m
+        self.bus, self.site = bus, site
         self.stop, self.log = stop, log
         self.timeout_s, self.retry_s, self.retry_max_s = timeout_s, retry_s, retry_max_s
         self.stale_s = stale_s
@@ -146,7 +147,7 @@ class MapFollower:
                 have = self._version
             tries += 1
             try:
-                grid = fetch_map(self.bus, self.site, self.robot_radius_m, self.timeout_s)
+                grid = fetch_map(self.bus, self.site, self.timeout_s)
             except MapUnavailable as e:
                 if time.monotonic() - logged >= LOG_EVERY_S:
                     logged = time.monotonic()

@@ -71,7 +71,7 @@ def run(cfg: ConsoleConfig, ctx: Context) -> None:
     bus.subscribe(bus.key("nav/state"), "NavState", board.on_nav)
     bus.subscribe(bus.key("obstacle"), "ObstacleEvent", board.on_obstacle)
     bus.watch_alive(bus.key("health/*"), board.on_alive)
-    follower = MapFollower(bus, cfg.site, 0.30, ctx.stop, ctx.log)  # occ only: radius unused
+    follower = MapFollower(bus, cfg.site, ctx.stop, ctx.log)
     steering = Steering(bus)
     server = ConsoleServer(board, steering, ctx.log, cfg.update_rate_hz)
     ctx.extra_stats = lambda: {

@@ -91,7 +91,7 @@ class Bridge(ServerListener):  # on_subscribe: the latched topics
 
     def follow_map(self) -> None:
         follower = MapFollower(
-            self.ctx.bus, self.cfg.site, 0.0, self.ctx.stop, self.ctx.log, self.cfg.map_timeout_s
+            self.ctx.bus, self.cfg.site, self.ctx.stop, self.ctx.log, self.cfg.map_timeout_s
         )
         while (grid := follower.next_map()) is not None:
             self.log("Map", map_message(grid, self.cfg.site))

@@ -119,7 +119,6 @@ class LocaliserNode:
         self.maps = MapFollower(
             self.bus,
             cfg.site,
-            cfg.filter.robot_radius_m,
             ctx.stop,
             ctx.log,
             cfg.map_timeout_s,

@@ -4,7 +4,7 @@
 
 Inputs → outputs:
 - queryable `kinbot/site/<site>/map` (MapRequest → Map): grid, resolution, origin, version and
-  the navigable layer for the requested robot radius;
+  the layers asked for (`occ`; `navigable` for the requested robot radius, repeated with it);
 - queryable `kinbot/site/<site>/map/patch` (MapPatch → PatchReply): applies a static obstacle (or
   a reset) and replies only once it is durable; a refused patch gets ok=false with code + reason;
 - `kinbot/site/<site>/map/version` (MapVersion): on every change and every `announce_period_s`.
@@ -98,11 +98,11 @@ class MapService:
             "origin": list(g.origin_xy_m),
             "width": w,
             "height": h,
-            "robot_radius_m": req["robot_radius_m"],
         }
         if "occ" in req["layers"]:
             out["occ"] = g.occ
-        if "navigable" in req["layers"]:
+        if "navigable" in req["layers"]:  # the radius is that of this layer, so only with it
+            out["robot_radius_m"] = req["robot_radius_m"]
             out["navigable"] = g.navigable(req["robot_radius_m"]).astype(np.uint8)
         return out
 

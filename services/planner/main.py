@@ -105,7 +105,6 @@ class PlannerNode:
         self.maps = MapFollower(
             self.bus,
             cfg.site,
-            cfg.robot_radius_m,
             ctx.stop,
             ctx.log,
             cfg.map_timeout_s,

@@ -72,7 +72,13 @@ def test_serve_patch_kill9_restart(router, bus, procs, tmp_path):
     assert m["version"] == 0 and m["occ"].shape == base.shape
     np.testing.assert_array_equal(m["occ"], base.occ)
     np.testing.assert_array_equal(m["navigable"].astype(bool), base.navigable(0.27))
+    assert m["robot_radius_m"] == 0.27
     assert (cells(m, BOX) == FREE).any()
+    # what the services ask for: the grid alone, no navigable layer and so no radius
+    (occ_only,) = bus.get("kinbot/site/willow/map", "Map", {"layers": ["occ"]}, "MapRequest")
+    assert occ_only.msg is not None, occ_only.error
+    assert "navigable" not in occ_only.msg and "robot_radius_m" not in occ_only.msg
+    np.testing.assert_array_equal(occ_only.msg["occ"], base.occ)
 
     versions = []
     bus.subscribe(

@@ -26,12 +26,14 @@ class Store:
         self.bus = memory_bus()
         self.version = 1
         self.requests = 0
+        self.layers: list[list[str]] = []  # asked for, per request
 
     def open(self) -> None:
         self.bus.queryable(f"kinbot/site/{SITE}/map", "Map", self.answer, "MapRequest")
 
-    def answer(self, _req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any]:
+    def answer(self, req: Any, _key: str, _params: dict[str, str]) -> dict[str, Any]:
         self.requests += 1
+        self.layers.append(req["layers"])
         return {
             "stamp_ns": time.time_ns(),
             "site": SITE,
@@ -76,7 +78,7 @@ def stop() -> Any:
 def follower(store: Store, stop: threading.Event, **kw: float) -> MapFollower:
     kw.setdefault("retry_s", 0.001)
     kw.setdefault("retry_max_s", 0.002)
-    return MapFollower(store.bus, SITE, 0.27, stop, logging.getLogger("test.map"), **kw)
+    return MapFollower(store.bus, SITE, stop, logging.getLogger("test.map"), **kw)
 
 
 def test_the_first_map_is_waited_for(store, stop, caplog):
@@ -88,6 +90,7 @@ def test_the_first_map_is_waited_for(store, stop, caplog):
     grid = first.result()
     assert grid is not None and grid.version == 1 and grid.shape == (3, 4)
     assert maps.version == 1 and maps.announced == 1
+    assert store.layers == [["occ"]]  # the occupancy grid only: no navigable layer to compute
 
 
 def test_only_a_newer_announced_version_is_fetched(store, stop):
