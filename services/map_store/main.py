@@ -7,6 +7,7 @@ Inputs → outputs:
   the layers asked for (`occ`; `navigable` for the requested robot radius, repeated with it);
 - queryable `kinbot/site/<site>/map/patch` (MapPatch → PatchReply): applies a static obstacle (or
   a reset) and replies only once it is durable; a refused patch gets ok=false with code + reason;
+  a request with no field at all (a probe) gets ok=false, code EMPTY, without a warning;
 - `kinbot/site/<site>/map/version` (MapVersion): on every change and every `announce_period_s`.
 """
 
@@ -22,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from common import service
+from common import schemas, service
 from common.bus import Publisher
 from common.gridmap import GridMap
 from common.messages import Map, MapPatch, MapRequest, MapVersion, PatchReply
@@ -61,6 +62,8 @@ class MapService:
         self._lock = threading.Lock()
         self.patches = 0
         self.refused = 0
+        self.probes = 0  # empty requests answered (someone asking whether the store is there)
+        self._empty = schemas.get("MapPatch").validate({})  # what a request with no field is
         self._logged: set[str] = set()  # refusal codes already logged as warnings
         site = f"kinbot/site/{cfg.site}"
         self._version_pub: Publisher[MapVersion] = ctx.bus.publisher(
@@ -113,6 +116,9 @@ class MapService:
         level = logging.DEBUG if code in self._logged else logging.WARNING
         self._logged.add(code)
         self.ctx.log.log(level, "refused patch from %r: %s: %s", robot, code, message)
+        return self._reply_refused(code, message)
+
+    def _reply_refused(self, code: str, message: str) -> PatchReply:
         return {
             "stamp_ns": time.time_ns(),
             "ok": False,
@@ -122,6 +128,9 @@ class MapService:
         }
 
     def on_patch(self, req: MapPatch | None, _key: str, _params: dict[str, str]) -> PatchReply:
+        if req == self._empty:  # asks for nothing: a readiness probe, not a bad patch
+            self.probes += 1
+            return self._reply_refused("EMPTY", "the request holds no patch")
         try:
             if not isinstance(req, dict):
                 raise PatchError("BAD_FIELD", "the request must be a MapPatch mapping")
@@ -176,6 +185,7 @@ def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> N
             "version": svc.current().version,
             "patches": svc.patches,
             "refused": svc.refused,
+            "probes": svc.probes,
         }
         ctx.log.info(
             "serving %s (%dx%d at %.3f m, version %d) for site %s from %s",

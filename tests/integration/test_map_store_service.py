@@ -154,8 +154,15 @@ def test_hostile_patches_are_refused_with_a_code_and_never_journaled(router, bus
     state = tmp_path / "state"
     svc = _serve(procs, router, state)
     key = "kinbot/site/willow/map/patch"
+    # a request with no field (the demo's probe of the queryable) is answered without a warning
+    (r,) = bus.get(key, "PatchReply", timeout_s=10.0)
+    assert r.msg is not None and not r.msg["ok"] and r.msg["code"] == "EMPTY", r
+    (stats,) = bus.get("kinbot/r1/map_store/stats", "Stats")
+    assert stats.msg["extra"]["probes"] == 1 and stats.msg["extra"]["refused"] == 0
+    assert "level=WARNING" not in svc.output(), svc.output()
     circle = [[25 + np.cos(t), 25 + np.sin(t)] for t in np.linspace(0, 6.28, 5000, endpoint=False)]
     hostile = [
+        ({}, "BAD_FIELD"),  # who and why but no geometry: a malformed patch, warned about
         ({"polygon": [[1.0, 1.0], [50.0, 1.0], [50.0, 50.0], [1.0, 50.0]]}, "TOO_LARGE"),
         ({"points": np.random.default_rng(3).uniform(1, 50, (300_000, 2))}, "TOO_LARGE"),
         ({"polygon": circle}, "TOO_LARGE"),
@@ -184,7 +191,7 @@ def test_hostile_patches_are_refused_with_a_code_and_never_journaled(router, bus
     reply = _patch(bus, dup)
     assert reply["ok"] and reply["version"] == 1
     assert (cells(_get_map(bus), BOX) == OCCUPIED).all()
-    assert "refused patch" in svc.output()
+    assert "level=WARNING" in svc.output() and "refused patch" in svc.output()
     # the journal holds the one accepted patch only: a restart replays to version 1
     svc.stop()
     _serve(procs, router, state)
