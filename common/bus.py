@@ -66,6 +66,7 @@ class Transport(Protocol):
     def token(self, key: str) -> Any: ...
     def alive(self, key: str, timeout_s: float) -> list[str]: ...
     def watch_alive(self, key: str, cb: Callable[[str, bool], None]) -> Any: ...
+    def undeclare(self, handle: Any) -> None: ...
     def close(self) -> None: ...
 
 
@@ -216,6 +217,13 @@ class Bus:
         h = self.transport.subscribe(key, callback)
         self._handles.append(h)
         return h
+
+    def undeclare(self, handle: Any) -> None:
+        """End a subscription or queryable this bus declared (what `subscribe_raw`, `subscribe`
+        or `queryable` returned): nothing more is delivered to it."""
+        if handle in self._handles:
+            self._handles.remove(handle)
+        self.transport.undeclare(handle)
 
     def queryable(
         self,
@@ -392,6 +400,13 @@ class ZenohTransport:
 
         return self.session.liveliness().declare_subscriber(key, on_sample, history=True)
 
+    def undeclare(self, handle: Any) -> None:
+        if not self._closed:
+            try:
+                handle.undeclare()
+            except zenoh.ZError as e:
+                raise BusError(f"cannot undeclare {handle}: {e}") from None
+
     def close(self) -> None:
         if not self._closed:
             self._closed = True
@@ -472,6 +487,11 @@ class MemoryTransport:
     def alive(self, key: str, timeout_s: float) -> list[str]:
         ke = zenoh.KeyExpr(key)
         return [t for t in self._tokens if zenoh.KeyExpr(t).intersects(ke)]
+
+    def undeclare(self, handle: Any) -> None:
+        with self._lock:
+            self._subs = [s for s in self._subs if s[1] is not handle[1]]
+            self._queryables = [q for q in self._queryables if q[1] is not handle[1]]
 
     def close(self) -> None:
         with self._lock:

@@ -196,7 +196,7 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         except Exception as e:  # noqa: BLE001 - one sample must never stop the recording
             ctx.bus.counters.error("recorder write", e)
 
-    ctx.bus.subscribe_raw(cfg.keys, on_sample)
+    subscription = ctx.bus.subscribe_raw(cfg.keys, on_sample)
     if parts.path != out:
         ctx.log.warning("%s exists: recording to its next part %s", out, parts.path)
     ctx.log.info("recording %s to %s", cfg.keys, parts.path)
@@ -213,8 +213,13 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
                 except Exception as e:  # noqa: BLE001 - e.g. disk full: the next sample retries
                     ctx.bus.counters.error("recorder flush", e)
                 next_flush = time.monotonic() + cfg.flush_interval_s
-        queued = q.qsize()
+        # nothing more arrives: zenoh runs no callback of ours (copying samples only to drop
+        # them) while the queue is written, and none is running when the session closes
+        t_stop = time.monotonic()
+        ctx.bus.undeclare(subscription)
+        queued, t_unsubscribed = q.qsize(), time.monotonic()
         dropped[:] = drain(take, write, cfg.stop_drain_s)
+        t_drained = time.monotonic()
         if dropped[0]:
             ctx.log.warning(
                 "dropped %d of %d messages queued at stop (%.1f MB): the file is "
@@ -225,9 +230,12 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
                 cfg.stop_drain_s,
             )
         parts.finish()
+        phases = {"unsubscribe_s": round(t_unsubscribed - t_stop, 3)}
+        phases["drain_s"] = round(t_drained - t_unsubscribed, 3)
+        phases["finish_s"] = round(time.monotonic() - t_drained, 3)
     finally:
         parts.abandon()  # an exception above: close what is open, never truncate it
-    ctx.log.info("wrote %d messages to %s", parts.written, parts.path)
+    ctx.log.info("wrote %d messages to %s", parts.written, parts.path, extra={"fields": phases})
 
 
 def drain(

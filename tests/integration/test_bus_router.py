@@ -109,3 +109,20 @@ def test_robot_scoped_keys(robot):
     from common.bus import memory_bus
 
     assert memory_bus(robot).key("odom") == f"kinbot/{robot}/odom"
+
+
+def test_an_undeclared_zenoh_subscription_gets_nothing_more(router, bus):
+    rx = open_bus(router)
+    gone, kept = [], []
+    try:
+        sub = rx.subscribe_raw("test/undeclare", lambda k, p: gone.append(p))
+        rx.subscribe_raw("test/undeclare", lambda k, p: kept.append(p))
+        sync(bus, rx)
+        bus.transport.put("test/undeclare", b"1")
+        assert wait_until(lambda: gone == [b"1"] and kept == [b"1"])
+        rx.undeclare(sub)
+        bus.transport.put("test/undeclare", b"2")
+        assert wait_until(lambda: kept == [b"1", b"2"])
+        assert gone == [b"1"]
+    finally:
+        rx.close()

@@ -89,3 +89,17 @@ def test_callback_errors_are_counted_by_kind():
         "subscriber kinbot/r1/goal: ZeroDivisionError": 2,
         "subscriber kinbot/r1/goal: KeyError": 1,
     }
+
+
+def test_an_undeclared_subscription_or_queryable_gets_nothing_more():
+    bus = memory_bus()
+    got, kept = [], []
+    sub = bus.subscribe_raw("kinbot/r1/goal", lambda k, p: got.append(p))
+    bus.subscribe_raw("kinbot/r1/goal", lambda k, p: kept.append(p))
+    q = bus.queryable("kinbot/r1/q", "Goal", lambda r, k, p: {"x": 1.0, "y": 0.0})
+    bus.transport.put("kinbot/r1/goal", b"1")
+    bus.undeclare(sub)
+    bus.undeclare(q)
+    bus.transport.put("kinbot/r1/goal", b"2")
+    assert got == [b"1"] and kept == [b"1", b"2"]
+    assert bus.get("kinbot/r1/q", "Goal") == []
