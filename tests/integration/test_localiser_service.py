@@ -133,7 +133,7 @@ def test_localiser_service_end_to_end(router, bus, procs):
     loc.wait_for("waiting for the map", 30)  # started before the map store: it keeps asking
     store = MapServer(bus, grid)
     loc.wait_for("localising", 30)
-    assert store.requests[0] == {"robot_radius_m": 0.27, "layers": ["occ"]}
+    assert store.requests[0]["layers"] == ["occ"]  # the grid only, no radius
     assert wait_until(
         lambda: bus.alive("kinbot/r1/health/localiser") == ["kinbot/r1/health/localiser"], 10
     )

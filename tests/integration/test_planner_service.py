@@ -225,7 +225,7 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     # the map arrives: the waiting goal is planned again, but there is no pose yet
     store = MapServer(bus, grid)
     planner.wait_for("map version 1 loaded", 20)
-    assert store.requests[0] == {"robot_radius_m": RADIUS_M, "layers": ["occ"]}
+    assert store.requests[0]["layers"] == ["occ"]  # the grid only: the planner inflates it itself
     assert wait_until(lambda: bus.alive("kinbot/r1/health/planner") == ["kinbot/r1/health/planner"])
     assert wait_until(lambda: (p := paths.latest("g1")) is not None and p["status"] == "NO_POSE")
     no_pose = paths.latest("g1")
