@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, open_bus
+from common.gridmap import GridMap
 from common.paths import ROOT
 from common.procgroup import signal_group, stop_group
 from common.recording import key_matches
@@ -174,4 +175,19 @@ def motor_state(command_id: int, state: str, reason: str = "", target: int = 0) 
         "travelled": 0,
         "target": target,
         "link_ok": True,
+    }
+
+
+def map_reply(grid: GridMap, site: str, version: int) -> dict[str, Any]:
+    """The Map a map store of `site` answers with for `grid` (its occupancy layer), now."""
+    h, w = grid.shape
+    return {
+        "stamp_ns": time.time_ns(),
+        "site": site,
+        "version": version,
+        "resolution_m": grid.resolution_m,
+        "origin": list(grid.origin_xy_m),
+        "width": w,
+        "height": h,
+        "occ": grid.occ,
     }

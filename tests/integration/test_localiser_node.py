@@ -22,7 +22,7 @@ from evaluation.localiser.scenarios import GRID_WORLD, World
 from evaluation.localiser.synthmap import rooms_and_corridor
 from services.localiser.main import LocaliserServiceConfig, run
 from services.localiser.odombuf import OdomBuffer, carry, interpolate
-from tests.support import wait_until
+from tests.support import map_reply, wait_until
 
 SITE = "lab"
 START = (1.5, 2.0, 0.0)  # lower-left room, facing +x
@@ -84,17 +84,7 @@ class Harness:
 
     def _map(self, req: Any, key: str, params: Any) -> dict[str, Any]:
         self.map_queries += 1
-        h, w = self.grid.shape
-        return {
-            "stamp_ns": time.time_ns(),
-            "site": SITE,
-            "version": self.version,
-            "resolution_m": self.grid.resolution_m,
-            "origin": list(self.grid.origin_xy_m),
-            "width": w,
-            "height": h,
-            "occ": self.grid.occ,
-        }
+        return map_reply(self.grid, SITE, self.version)
 
     def stats(self) -> dict[str, Any]:
         return self.ctx.extra_stats()

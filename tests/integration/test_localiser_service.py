@@ -18,7 +18,7 @@ from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from evaluation.localiser.scenarios import World, random_start
 from evaluation.localiser.synthmap import rooms_and_corridor
-from tests.support import PY, bus_args, wait_until
+from tests.support import PY, bus_args, map_reply, wait_until
 
 SITE = "lab"
 STEP_S = 0.05  # wall time per simulated step (the simulation advances 0.1 s per step)
@@ -52,17 +52,7 @@ class MapServer:
         self, req: dict[str, Any] | None, _key: str, _params: dict[str, str]
     ) -> dict[str, Any]:
         self.requests.append(req)
-        h, w = self.grid.shape
-        return {
-            "stamp_ns": time.time_ns(),
-            "site": SITE,
-            "version": self.version,
-            "resolution_m": self.grid.resolution_m,
-            "origin": list(self.grid.origin_xy_m),
-            "width": w,
-            "height": h,
-            "occ": self.grid.occ,
-        }
+        return map_reply(self.grid, SITE, self.version)
 
 
 class Player:

@@ -22,7 +22,7 @@ from services.planner.costmap import clearance_m
 from services.planner.lineofsight import touched_cells
 from services.planner.main import PlannerConfig
 from services.planner.pathcheck import first_blocked, remaining_path
-from tests.support import DATA, PY, bus_args, wait_until
+from tests.support import DATA, PY, bus_args, map_reply, wait_until
 
 SITE = "lab"
 SHIPPED = config.load(PlannerConfig, "planner")  # the parameters the service runs with
@@ -45,18 +45,7 @@ class MapServer:
     ) -> dict[str, Any]:
         self.requests.append(req)
         time.sleep(self.delay_s)
-        g = self.grid
-        h, w = g.shape
-        return {
-            "stamp_ns": time.time_ns(),
-            "site": SITE,
-            "version": g.version,
-            "resolution_m": g.resolution_m,
-            "origin": list(g.origin_xy_m),
-            "width": w,
-            "height": h,
-            "occ": g.occ,
-        }
+        return map_reply(self.grid, SITE, self.grid.version)
 
     def publish(self, grid: GridMap) -> None:
         self.grid = grid
