@@ -8,10 +8,12 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
 from common.bus import Bus, open_bus
+from common.gridmap import GridMap
 from common.paths import ROOT
 from common.procgroup import signal_group, stop_group
 from common.recording import key_matches
@@ -146,3 +148,46 @@ def truth_later(truth: list[dict[str, Any]], samples: int) -> dict[str, Any]:
     n = len(truth) + samples
     assert wait_until(lambda: len(truth) >= n, 60)
     return dict(truth[n - 1])
+
+
+def tracked_pose(x: float, y: float, theta: float, stamp_ns: int | None = None) -> dict[str, Any]:
+    """A converged, tracking PoseEstimate at (x, y) m, theta rad, stamped now by default."""
+    return {
+        "stamp_ns": time.time_ns() if stamp_ns is None else stamp_ns,
+        "x": x,
+        "y": y,
+        "theta": theta,
+        "cov": [0.0] * 9,
+        "converged": True,
+        "confidence": 0.9,
+        "particles": 100,
+        "mode": "tracking",
+    }
+
+
+def motor_state(command_id: int, state: str, reason: str = "", target: int = 0) -> dict[str, Any]:
+    """The MotorState a motor gateway with a working link reports for one command, now."""
+    return {
+        "stamp_ns": time.time_ns(),
+        "command_id": command_id,
+        "state": state,
+        "reason": reason,
+        "travelled": 0,
+        "target": target,
+        "link_ok": True,
+    }
+
+
+def map_reply(grid: GridMap, site: str, version: int) -> dict[str, Any]:
+    """The Map a map store of `site` answers with for `grid` (its occupancy layer), now."""
+    h, w = grid.shape
+    return {
+        "stamp_ns": time.time_ns(),
+        "site": site,
+        "version": version,
+        "resolution_m": grid.resolution_m,
+        "origin": list(grid.origin_xy_m),
+        "width": w,
+        "height": h,
+        "occ": grid.occ,
+    }

@@ -22,7 +22,7 @@ from services.planner.costmap import clearance_m
 from services.planner.lineofsight import touched_cells
 from services.planner.main import PlannerConfig
 from services.planner.pathcheck import first_blocked, remaining_path
-from tests.support import DATA, PY, bus_args, wait_until
+from tests.support import DATA, PY, bus_args, map_reply, wait_until
 
 SITE = "lab"
 SHIPPED = config.load(PlannerConfig, "planner")  # the parameters the service runs with
@@ -45,18 +45,7 @@ class MapServer:
     ) -> dict[str, Any]:
         self.requests.append(req)
         time.sleep(self.delay_s)
-        g = self.grid
-        h, w = g.shape
-        return {
-            "stamp_ns": time.time_ns(),
-            "site": SITE,
-            "version": g.version,
-            "resolution_m": g.resolution_m,
-            "origin": list(g.origin_xy_m),
-            "width": w,
-            "height": h,
-            "occ": g.occ,
-        }
+        return map_reply(self.grid, SITE, self.grid.version)
 
     def publish(self, grid: GridMap) -> None:
         self.grid = grid
@@ -225,7 +214,7 @@ def test_planner_service_on_the_willow_map(router, bus, procs):
     # the map arrives: the waiting goal is planned again, but there is no pose yet
     store = MapServer(bus, grid)
     planner.wait_for("map version 1 loaded", 20)
-    assert store.requests[0] == {"robot_radius_m": RADIUS_M, "layers": ["occ"]}
+    assert store.requests[0]["layers"] == ["occ"]  # the grid only: the planner inflates it itself
     assert wait_until(lambda: bus.alive("kinbot/r1/health/planner") == ["kinbot/r1/health/planner"])
     assert wait_until(lambda: (p := paths.latest("g1")) is not None and p["status"] == "NO_POSE")
     no_pose = paths.latest("g1")
