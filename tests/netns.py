@@ -8,10 +8,9 @@
 A hub namespace holds a Linux bridge; robot, offboard and attacker each get a veth into it,
 named `link0` inside, with an address of 10.77.0.0/24 (ADDRESSES) and loopback up. Every name
 carries a random tag, so parallel runs never collide, and nothing is added to the host's own
-network. `hosts` entries go to /etc/netns/<namespace>/hosts, which `ip netns exec` mounts over
-/etc/hosts (the offboard profile connects to `kinbot-robot.local`). `close()` (also on an
-exception, or SIGTERM while inside `with`: then the signal goes on to do what it would have)
-deletes the namespaces and those files.
+network (the tests give the launchers addresses, so no name needs resolving). `close()` (also
+on an exception, or SIGTERM while inside `with`: then the signal goes on to do what it would
+have) deletes the namespaces.
 """
 
 from __future__ import annotations
@@ -26,7 +25,6 @@ import subprocess
 import sys
 import threading
 from collections.abc import Callable
-from pathlib import Path
 from types import FrameType, TracebackType
 from typing import TypeVar
 
@@ -34,7 +32,6 @@ ROLES = ("robot", "offboard", "attacker")
 ADDRESSES = {"robot": "10.77.0.1", "offboard": "10.77.0.2", "attacker": "10.77.0.3"}
 PREFIX_LEN = 24
 LINK = "link0"  # each namespace's interface on the link
-NETNS_ETC = Path("/etc/netns")
 CLONE_NEWNET = 0x40000000
 
 T = TypeVar("T")
@@ -100,13 +97,6 @@ class Link:
             ip("-n", name, "addr", "add", f"{ADDRESSES[role]}/{PREFIX_LEN}", "dev", LINK)
             ip("-n", name, "link", "set", LINK, "up")
 
-    def hosts(self, role: str, entries: dict[str, str]) -> None:
-        """/etc/hosts inside `role`'s namespace: localhost and `entries` (name -> address)."""
-        d = NETNS_ETC / self.names[role]
-        d.mkdir(parents=True, exist_ok=True)
-        lines = ["127.0.0.1 localhost", *(f"{a} {n}" for n, a in entries.items())]
-        (d / "hosts").write_text("\n".join(lines) + "\n")
-
     def set_up(self, role: str, up: bool) -> None:
         """Bring `role`'s end of the link up or down (a cable pulled, no packet passes)."""
         ip("-n", self.names[role], "link", "set", LINK, "up" if up else "down")
@@ -138,7 +128,6 @@ class Link:
     def close(self) -> None:
         for name in reversed(self._created):
             subprocess.run(["ip", "netns", "del", name], capture_output=True)
-            shutil.rmtree(NETNS_ETC / name, ignore_errors=True)
         self._created.clear()
 
     def __enter__(self) -> Link:

@@ -1,8 +1,8 @@
 """A bus session for the namespace tests, run inside a namespace (`ip netns exec NS python -m ...`).
 
-    python -m tests.netns_client goal --config deploy/zenoh/clients/operator.json5 --x 7.9 --y 2.8
-    python -m tests.netns_client listen --config ... -k 'kinbot/r1/depth'
-    python -m tests.netns_client put --connect tcp/10.77.0.1:7448 [--cfg KEY:VALUE ...] -k KEY
+    python -m tests.netns_client goal --config SECRETS/clients/operator.json5 --x 7.9 --y 2.8
+    python -m tests.netns_client listen --config ... --connect tls/127.0.0.1:7447 -k kinbot/r1/depth
+    python -m tests.netns_client put --config ... --connect tls/10.77.0.1:7448 [--cfg K:V ...] -k KEY
 
 One line per thing that happened, flushed, so a test reads them from the log:
 `goal`: "nav: STATE REASON" on every change, exit 0 on "arrived", 1 on "failed";

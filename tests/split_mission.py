@@ -10,10 +10,11 @@
         score(load(m.recording("offboard")))
 
 `python -m services.launch --profile split-robot` runs in the robot namespace and
-`--profile split-offboard` in the offboard one, unchanged: the offboard router connects to
-`kinbot-robot.local:7448`, which the offboard namespace's hosts file points at the robot's
-address on the link (or at `robot_address`, e.g. a proxy). Each launcher records to its own
-runs folder. The robot is named after the link's tag (`robot`): the simulator's pty link
+`--profile split-offboard` in the offboard one, over mutual TLS with a secrets folder of the
+run's own (`<out>/secrets`: a CA whose robot certificate names 10.77.0.1, and 127.0.0.1 as
+always): the robot router's link listener is `tls/10.77.0.1:7448`, and the offboard router dials
+`tls/<robot_address>:7448` (the robot, or a proxy on the offboard loopback). Each launcher
+records to its own runs folder. The robot is named after the link's tag (`robot`): the simulator's pty link
 (/tmp/kinbot-<robot>-uart) is shared by every namespace, and so would be with other runs on the
 machine.
 """
@@ -24,12 +25,20 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from services.launch import certs
+from services.launch.zconfig import client_path
 from services.sim.frames import Rigid2D
 from tests.netns import ADDRESSES, Link
 from tests.support import PY, Proc
 
-OPERATOR = "deploy/zenoh/clients/operator.json5"
-ROBOT_PORT = 7448  # the robot router's listener for the offboard router (robot.json5)
+ROBOT_PORT = 7448  # the robot router's link listener (robot.json5)
+LOCAL = "tls/127.0.0.1:7447"  # each machine's own router, for its services
+
+
+def make_secrets(root: Path) -> Path:
+    """A CA and every certificate, the robot router's naming its address on the link."""
+    certs.init(root, robot_addresses=[ADDRESSES["robot"]])
+    return root
 
 
 class SplitMission:
@@ -46,6 +55,7 @@ class SplitMission:
         self.goal_world = goal
         self.robot_address = robot_address
         self.robot = f"r{link.tag}"
+        self.secrets = make_secrets(out / "secrets")
         self.procs: dict[str, Proc] = {}
         self.goal_sent_at: float | None = None  # wall time (s), the recordings' clock
 
@@ -66,11 +76,16 @@ class SplitMission:
             str(runs),
             "--robot",
             self.robot,
+            "--secrets",
+            str(self.secrets),
+            "--router",
+            LOCAL,
+            "--link",
+            f"tls/{self.robot_address if role == 'offboard' else ADDRESSES['robot']}:{ROBOT_PORT}",
         ]
         return Proc(self.link.exec(role, argv), self.out / f"{role}.log")
 
     def start(self) -> None:
-        self.link.hosts("offboard", {"kinbot-robot.local": self.robot_address})
         self.procs["robot"] = self._launch("robot")
         self.procs["offboard"] = self._launch("offboard")
 
@@ -89,7 +104,9 @@ class SplitMission:
         """Send the goal as the operator from the offboard namespace and wait for its end;
         `while_driving(client)` runs once the navigator first says it drives."""
         gx, gy = self.goal_map()
-        argv = [PY, "-m", "tests.netns_client", "goal", "--config", OPERATOR, "--robot", self.robot]
+        operator = str(client_path(self.secrets, "operator"))
+        argv = [PY, "-m", "tests.netns_client", "goal", "--config", operator, "--connect", LOCAL]
+        argv += ["--robot", self.robot]
         argv += ["--x", f"{gx}", "--y", f"{gy}"]
         client = Proc(self.link.exec("offboard", argv), self.out / "goal.log")
         self.procs["goal"] = client

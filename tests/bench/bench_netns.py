@@ -3,7 +3,7 @@ the same mission (default world, no actors, goal at world (9.0, 0.8)), time to g
 run's recording, side by side.
 
 Across the namespaces: split-robot in one, split-offboard in the other, one bridged link
-(tests/netns.py). Needs root and `ip`; without them it says why and records nothing.
+(tests/netns.py), over mutual TLS with secrets issued for the run (tests/split_mission.py). Needs root and `ip`; without them it says why and records nothing.
 """
 
 from __future__ import annotations

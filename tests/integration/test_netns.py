@@ -5,9 +5,11 @@ Skipped where the machine cannot create namespaces (not root, no `ip`)."""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -15,14 +17,17 @@ import pytest
 import yaml
 
 from common import codec
+from common.bus import DEPLOY_ZENOH
 from common.paths import ROOT
 from common.recording import iter_recording
 from evaluation.demo.faults import fault_effects
 from evaluation.demo.score import load, score
+from services.launch import certs
+from services.launch.zconfig import client_path, write_configs
 from tests import toxiproxy
-from tests.attacker import attack
+from tests.attacker import Listener, attack
 from tests.netns import ADDRESSES, Link, unavailable
-from tests.split_mission import ROBOT_PORT, SplitMission
+from tests.split_mission import LOCAL, ROBOT_PORT, SplitMission, make_secrets
 from tests.support import PY, Proc
 
 CUT_S = 3.0  # the link is down this long, mid-drive
@@ -146,29 +151,58 @@ def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_li
 
 # ---------------------------------------------------------------- an attacker on the link
 
-ROBOT_LAN = f"tcp/{ADDRESSES['robot']}:{ROBOT_PORT}"
-# the router logs every message its ACL refuses (zenoh's trace level of that module)
-ACL_LOG = "zenoh::net::routing::interceptor::access_control=trace,error"
+ROBOT_LAN = f"tls/{ADDRESSES['robot']}:{ROBOT_PORT}"
+SITE = "lab"  # the routers' default site
+GOAL, CMD = "kinbot/r1/goal", "kinbot/r1/motor/cmd"
+FORBIDDEN = [
+    "kinbot/r1/depth",
+    "kinbot/r1/scan",
+    "kinbot/r1/odom",
+    "kinbot/r1/pose",
+    CMD,
+]
+MAP, PATCH = f"kinbot/site/{SITE}/map", f"kinbot/site/{SITE}/map/patch"
+NO_CERT = [
+    "transport/link/tls/connect_certificate:null",
+    "transport/link/tls/connect_private_key:null",
+]
+
+
+@dataclass
+class Routers:
+    secrets: Path
+    robot: Proc  # in the robot namespace: 127.0.0.1:7447 and the link listener
+    offboard: Proc  # in the offboard namespace: 127.0.0.1:7447, linked to the robot's
+
+    def listeners(self) -> list[Listener]:
+        """The robot's recorder (it subscribes to everything) and the map store (it answers map
+        queries), each on its own machine's router."""
+        return [
+            Listener("robot", client_path(self.secrets, "recorder"), LOCAL, [GOAL, *FORBIDDEN]),
+            Listener("offboard", client_path(self.secrets, "map_store"), LOCAL, [], [MAP, PATCH]),
+        ]
 
 
 @pytest.fixture
-def robot_router(link: Link, tmp_path: Path) -> Iterator[Proc]:
-    """The robot's router alone (deploy/zenoh/robot.json5) in the robot namespace."""
-    argv = link.exec("robot", [PY, "-m", "common.router", "--config", "deploy/zenoh/robot.json5"])
-    r = Proc(argv, tmp_path / "robot-router.log", env={"RUST_LOG": ACL_LOG})
+def routers(link: Link, tmp_path: Path) -> Iterator[Routers]:
+    """Both split routers (services.launch.router) with secrets of their own, linked."""
+    secrets = make_secrets(tmp_path / "secrets")
+    write_configs(secrets)
+    router = [PY, "-m", "services.launch.router"]
+    robot_argv = [*router, "robot", "--secrets", str(secrets), "--listen", LOCAL]
+    robot = Proc(link.exec("robot", [*robot_argv, "--listen", ROBOT_LAN]), tmp_path / "robot.log")
+    offboard = None
     try:
-        r.wait_for("router listening", 30)
-        yield r
+        robot.wait_for("router listening", 30)
+        off_argv = [*router, "offboard", "--secrets", str(secrets), "--listen", LOCAL]
+        off_argv += ["--connect", ROBOT_LAN]
+        offboard = Proc(link.exec("offboard", off_argv), tmp_path / "offboard.log")
+        offboard.wait_for("router listening", 30)
+        yield Routers(secrets, robot, offboard)
     finally:
-        r.stop()
-
-
-def robot_password(user: str) -> str:
-    for line in (ROOT / "deploy" / "zenoh" / "robot-users.txt").read_text().splitlines():
-        name, _, password = line.partition(":")
-        if name == user:
-            return password
-    raise AssertionError(f"{user} is not a user of the robot router")
+        if offboard is not None:
+            offboard.stop()
+        robot.stop()
 
 
 def probe(link: Link, host: str, port: int) -> int:
@@ -178,33 +212,48 @@ def probe(link: Link, host: str, port: int) -> int:
 
 
 @pytest.mark.slow
-def test_an_attacker_without_credentials_cannot_connect(link, robot_router, tmp_path):
-    goal = "kinbot/r1/goal"
-    assert attack(link, tmp_path, ROBOT_LAN, [goal]) is None
-    # nor with a made-up login
-    assert attack(link, tmp_path, ROBOT_LAN, [goal], login=("operator", "guessed")) is None
-    # the robot router's LAN port is open to anyone on the link; the offboard PC's router is
-    # not on the link at all (it listens on its loopback only)
-    link.hosts("offboard", {"kinbot-robot.local": ADDRESSES["robot"]})
-    argv = [PY, "-m", "common.router", "--config", "deploy/zenoh/offboard.json5"]
-    offboard = Proc(link.exec("offboard", argv), tmp_path / "offboard-router.log")
-    try:
-        offboard.wait_for("router listening", 30)
-        assert probe(link, ADDRESSES["robot"], ROBOT_PORT) == 0
-        assert probe(link, ADDRESSES["offboard"], 7447) == 1
-    finally:
-        offboard.stop()
+def test_an_attacker_without_a_certificate_of_the_ca_cannot_connect(link, routers, tmp_path):
+    rogue = tmp_path / "rogue"  # a well-formed CA and operator certificate, of another CA
+    certs.init(rogue, robot_addresses=[ADDRESSES["robot"]])
+    write_configs(rogue)
+    operator = client_path(routers.secrets, "operator")
+    attempts = {
+        "no certificate": (operator, ROBOT_LAN, NO_CERT),
+        "another CA": (client_path(rogue, "operator"), ROBOT_LAN, []),
+        "plain tcp": (DEPLOY_ZENOH / "client.json5", ROBOT_LAN.replace("tls/", "tcp/"), []),
+    }
+    for n, (what, (config, endpoint, cfg)) in enumerate(attempts.items()):
+        out = tmp_path / f"attempt{n}"
+        out.mkdir()
+        heard = attack(link, out, endpoint, config, routers.listeners(), [GOAL], cfg=cfg)
+        assert heard is None, f"{what}: a session opened: {heard}"
+    # the robot router's link port is open to anyone on the link (the handshake refuses them);
+    # the offboard PC's router is not on the link at all (it listens on its loopback only)
+    assert probe(link, ADDRESSES["robot"], ROBOT_PORT) == 0
+    assert probe(link, ADDRESSES["offboard"], 7447) == 1
 
 
 @pytest.mark.slow
-def test_the_operators_login_sets_goals_but_never_drives_the_motors(link, robot_router, tmp_path):
-    goal, cmd = "kinbot/r1/goal", "kinbot/r1/motor/cmd"
-    login = ("operator", robot_password("operator"))
-    heard = attack(link, tmp_path, ROBOT_LAN, [goal, cmd], login=login, control=goal)
-    assert heard is not None, "the operator's login was refused"
-    assert heard[goal] >= 5 and heard[cmd] == 0, heard
-    # the router refused each of them, and its log says who tried what, from the link
-    refused = [ln.rstrip() for ln in robot_router.output().splitlines() if "unauthorized" in ln]
-    by_operator = [ln for ln in refused if "Interface(link0)+Username(operator)" in ln]
-    assert any(ln.endswith(f"Put (ingress) on {cmd}") for ln in by_operator), refused
-    assert not any(ln.endswith(f" on {goal}") for ln in refused), refused
+def test_the_operators_certificate_sets_goals_but_publishes_no_robot_data(link, routers, tmp_path):
+    heard = attack(
+        link,
+        tmp_path,
+        ROBOT_LAN,
+        client_path(routers.secrets, "operator"),
+        routers.listeners(),
+        keys=[GOAL, *FORBIDDEN],
+        queries=[MAP, PATCH],
+        control=[GOAL, MAP],
+    )
+    assert heard is not None, "the operator's certificate was refused"
+    assert heard[GOAL] >= 5 and heard[MAP] >= 5, heard
+    assert all(heard[k] == 0 for k in [*FORBIDDEN, PATCH]), heard
+    # the robot router refused each of them, and its log says who tried what
+    log = routers.robot.output()
+    for key in [*FORBIDDEN, PATCH]:
+        line = re.compile(
+            rf"access control refused \S+ \(ingress\) on {re.escape(key)} for operator "
+        )
+        assert line.search(log), (key, log[-3000:])
+    refused = [ln for ln in log.splitlines() if "access control refused" in ln]
+    assert not any(f" on {GOAL} " in ln or f" on {MAP} " in ln for ln in refused), refused
