@@ -1,5 +1,6 @@
 """The split deployment on a network: robot and offboard PC in network namespaces of their own,
-joined by one bridged link (tests/netns.py), each running its launch profile unchanged.
+joined by one bridged link (tests/netns.py), each running its launch profile unchanged, over
+mutual TLS with secrets each test issues for itself; an attacker in a third namespace.
 
 Skipped where the machine cannot create namespaces (not root, no `ip`)."""
 
@@ -162,7 +163,9 @@ FORBIDDEN = [
     CMD,
 ]
 MAP, PATCH = f"kinbot/site/{SITE}/map", f"kinbot/site/{SITE}/map/patch"
+# a plain TLS client that trusts the CA and shows no certificate of its own
 NO_CERT = [
+    "transport/link/tls/enable_mtls:false",
     "transport/link/tls/connect_certificate:null",
     "transport/link/tls/connect_private_key:null",
 ]
@@ -217,16 +220,25 @@ def test_an_attacker_without_a_certificate_of_the_ca_cannot_connect(link, router
     certs.init(rogue, robot_addresses=[ADDRESSES["robot"]])
     write_configs(rogue)
     operator = client_path(routers.secrets, "operator")
+    # the rogue client trusts the deployment's CA: only the robot router's check can refuse it
+    trusting = [f"transport/link/tls/root_ca_certificate:{certs.Files(routers.secrets).ca_cert}"]
+    # each with what the robot router's TLS listener logs when it refuses the handshake
     attempts = {
-        "no certificate": (operator, ROBOT_LAN, NO_CERT),
-        "another CA": (client_path(rogue, "operator"), ROBOT_LAN, []),
-        "plain tcp": (DEPLOY_ZENOH / "client.json5", ROBOT_LAN.replace("tls/", "tcp/"), []),
+        "no certificate": (operator, ROBOT_LAN, NO_CERT, "peer sent no certificates"),
+        "another CA": (client_path(rogue, "operator"), ROBOT_LAN, trusting, "BadSignature"),
+        "plain tcp": (
+            DEPLOY_ZENOH / "client.json5",
+            ROBOT_LAN.replace("tls/", "tcp/"),
+            [],
+            "corrupt message",
+        ),
     }
-    for n, (what, (config, endpoint, cfg)) in enumerate(attempts.items()):
+    for n, (what, (config, endpoint, cfg, why)) in enumerate(attempts.items()):
         out = tmp_path / f"attempt{n}"
         out.mkdir()
         heard = attack(link, out, endpoint, config, routers.listeners(), [GOAL], cfg=cfg)
         assert heard is None, f"{what}: a session opened: {heard}"
+        assert why in routers.robot.output(), (what, routers.robot.output()[-3000:])
     # the robot router's link port is open to anyone on the link (the handshake refuses them);
     # the offboard PC's router is not on the link at all (it listens on its loopback only)
     assert probe(link, ADDRESSES["robot"], ROBOT_PORT) == 0
