@@ -79,6 +79,8 @@ nodes:
     subscribes:
       kinbot/{robot}/motor/cmd: MotionCommand
       kinbot/{robot}/stop: OperatorStop
+      # the navigator's heartbeat: silent for navigator_silence_s while moving → stop
+      kinbot/{robot}/nav/state: NavState
     queries:
       kinbot/sim/{robot}/serial: SerialPort
     publishes:

@@ -132,6 +132,7 @@ motor_gateway:
   # (never a fall-back device). On hardware name the device here or with --set port=/dev/ttyUSB0
   port: auto
   lookup_period_s: 1.0
+  navigator_silence_s: 1.0  # no NavState this long while a motion moves: stop it
 
 console:
   host: 127.0.0.1  # loopback unless configured otherwise

@@ -15,13 +15,20 @@ on another pty is found. Ready (health token) while the port is open and the fir
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from dataclasses import dataclass
 
 from common import service
 from common.bus import Publisher, Reply
 from common.errors import BusError, ValidationError
-from common.messages import MotionCommand, MotorState, Odometry, OperatorStop, SerialPort
+from common.messages import (
+    MotionCommand,
+    MotorState,
+    Odometry,
+    OperatorStop,
+    SerialPort,
+)
 from common.service import Context
 from services.motor_gateway.link import CommandError, LinkConfig, MotorLink
 
@@ -41,6 +48,10 @@ class GatewayConfig:
     wheel_circumference_m: float = 0.471230
     counts_per_rev: int = 40
     track_m: float = 0.36
+    # a navigator once heard and silent this long (its NavState comes at >= 4 Hz) while a motion
+    # moves: stop it. The robot's own limit, not the bus's: a cut link may keep the navigator's
+    # health token alive here until the link's lease runs out, or longer
+    navigator_silence_s: float = 1.0
 
 
 def serial_key(ctx: Context) -> str:
@@ -103,6 +114,31 @@ def check_link(
     ctx.waiting_for(f"firmware answering on {path}")
 
 
+class Heartbeat:
+    """When the navigator was last heard; silent() once it was heard and then not for
+    `limit_s` (never before the first beat: a gateway driven without a navigator)."""
+
+    def __init__(self, limit_s: float) -> None:
+        self.limit_s = limit_s
+        self._last: float | None = None
+        self._lock = threading.Lock()
+
+    def beat(self) -> None:
+        with self._lock:
+            self._last = time.monotonic()
+
+    def reset(self) -> None:
+        with self._lock:
+            self._last = None
+
+    def silence_s(self) -> float:
+        with self._lock:
+            return 0.0 if self._last is None else time.monotonic() - self._last
+
+    def silent(self) -> bool:
+        return self.silence_s() > self.limit_s
+
+
 def run(cfg: GatewayConfig, ctx: Context) -> None:
     port = find_port(cfg, ctx)
     if port is None:
@@ -147,6 +183,8 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
             ctx.log.warning("%s gone: stopping the motion under way", key)
             link.command("stop")
 
+    heard = Heartbeat(cfg.navigator_silence_s)
+    bus.subscribe(bus.key("nav/state"), "NavState", lambda _m, _k: heard.beat())
     bus.subscribe(bus.key("motor/cmd"), "MotionCommand", on_cmd)
     bus.subscribe(bus.key("stop"), "OperatorStop", on_stop)
     bus.watch_alive(bus.key("health/navigator"), on_navigator)
@@ -163,6 +201,12 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
             if lookup and not state["link_ok"]:
                 next_check_s = time.monotonic() + cfg.lookup_period_s
             check_link(cfg, ctx, link, state, lookup)
+            if state["state"] in ("moving", "paused") and heard.silent():
+                ctx.log.warning(
+                    "no NavState for %.1f s: stopping the motion under way", heard.silence_s()
+                )
+                heard.reset()  # once per silence; the next motion needs a navigator again
+                link.command("stop")
     finally:
         link.stop()  # sends a last stop frame
 

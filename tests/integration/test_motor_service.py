@@ -3,6 +3,7 @@
 import math
 import signal
 import threading
+import time
 
 import pytest
 
@@ -114,3 +115,49 @@ def test_a_motion_is_stopped_when_the_navigator_dies(bus, robot, router, procs):
     p2 = truth_later(seen["truth"], 50)  # 1 s of simulation
     assert math.hypot(p2["x"] - p1["x"], p2["y"] - p1["y"]) < 0.005  # standing
     assert math.hypot(p2["x"] - t0["x"], p2["y"] - t0["y"]) < 2.9  # far short of the 3 m asked
+
+
+def test_a_motion_is_stopped_when_the_navigator_falls_silent(bus, robot):
+    """The navigator's NavState stops coming (a cut link) while its health token may still be
+    held here: the gateway stops the motion on its own limit, navigator_silence_s."""
+    seen = robot
+    beats = threading.Event()
+    beats.set()
+    done = threading.Event()
+
+    def navigator_heartbeat() -> None:  # NavState at 4 Hz, as the navigator publishes it
+        state = {"state": "driving", "goal": [6.0, 3.5], "goal_id": "g1", "segment": 0}
+        while not done.is_set():
+            if beats.is_set():
+                bus.publish(
+                    "kinbot/r1/nav/state",
+                    "NavState",
+                    {
+                        **state,
+                        "stamp_ns": time.time_ns(),
+                        "segments": 1,
+                        "progress": 0.0,
+                        "reason": "",
+                    },
+                )
+            done.wait(0.25)
+
+    t = threading.Thread(target=navigator_heartbeat, daemon=True)
+    t.start()
+    try:
+        bus.publish(
+            "kinbot/r1/motor/cmd", "MotionCommand", {"id": 10, "kind": "forward", "magnitude": 300}
+        )
+        assert wait_until(lambda: seen["state"][-1]["state"] == "moving", 10)
+        start = truth_later(seen["truth"], 0)
+        later = truth_later(seen["truth"], 75)  # 1.5 s of simulation, longer than the limit
+        assert seen["state"][-1]["state"] == "moving", seen["state"][-1]  # heard: drives on
+        assert math.hypot(later["x"] - start["x"], later["y"] - start["y"]) > 0.1
+        beats.clear()  # silent, with no session or token gone
+        assert wait_until(lambda: seen["state"][-1]["state"] == "stopped", 10), seen["state"][-1]
+        p1 = _stands(seen)
+        p2 = truth_later(seen["truth"], 50)
+        assert math.hypot(p2["x"] - p1["x"], p2["y"] - p1["y"]) < 0.005
+    finally:
+        done.set()
+        t.join()
