@@ -82,6 +82,11 @@ class Toxiproxy:
         }
         self.api("POST", f"/proxies/{proxy}/toxics", body)
 
+    def enable(self, name: str, enabled: bool) -> None:
+        """A disabled proxy closes every connection through it (both ends see a reset) and
+        accepts none until enabled again."""
+        self.api("POST", f"/proxies/{name}", {"enabled": enabled})
+
     def toxics(self, proxy: str) -> list[dict[str, Any]]:
         return list(self.api("GET", f"/proxies/{proxy}/toxics"))
 

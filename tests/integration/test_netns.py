@@ -114,6 +114,13 @@ def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_li
         time.sleep(CUT_S)
         link.set_up("robot", True)
         cut["up"] = time.time()
+        # and one certain reset of the routers' connection (the 2 % toxic may never pick the one
+        # long-lived connection): the proxy closes it, the offboard router connects again
+        time.sleep(5.0)
+        cut["reset"] = time.time()
+        proxy.enable("robot", False)
+        time.sleep(0.2)
+        proxy.enable("robot", True)
 
     try:
         m.start()
@@ -131,6 +138,9 @@ def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_li
     d = delays(m.recording("offboard"), f"kinbot/{m.robot}/odom")
     assert len(d) > 100, len(d)
     assert min(d) >= LATENCY_MS / 1000, min(d)
+    # after the reset the link came back: odometry reached the offboard PC again
+    odom = seqs(m.recording("offboard"), f"kinbot/{m.robot}/odom")
+    assert "reset" in cut and any(t > cut["reset"] + 1.0 for t, _ in odom), cut
     # the robot's own recording: it stopped on its own, stood, and drove on after the cut
     robot_mcap = m.recording("robot")
     assert m.goal_sent_at is not None
