@@ -377,6 +377,10 @@ class Executive:
             return
         if ms["command_id"] == m.id and st != "idle":
             m.acked = True
+            if st in ("moving", "paused", "done"):
+                # the gateway runs commands in order: a motion of ours under way means the stop
+                # we sent before it is done, even if its report was lost (a cut link)
+                self._stopping = False
         elif m.acked and m.done_s is None and st == "idle" and ms["command_id"] < m.id:
             # a restarted motor gateway knows nothing of our motion (the firmware stopped it)
             self.motion = None

@@ -352,7 +352,7 @@ def test_a_user_cannot_put_a_key_its_node_does_not_produce(
     )
 
 
-def test_only_the_navigator_obstacle_watch_and_console_drive_the_motors(
+def test_only_the_navigator_and_the_obstacle_watch_drive_the_motors(
     split: Split, logins: Callable[..., Bus]
 ) -> None:
     motor_gateway = logins("motor_gateway", split.robot)
@@ -367,6 +367,7 @@ def test_only_the_navigator_obstacle_watch_and_console_drive_the_motors(
             ("planner", split.offboard),
             ("depth_capture", split.robot),
             ("operator", split.robot),
+            ("console", split.offboard),  # its Stop is the stop key, not a motor command
         ],
         start=10,
     ):
@@ -388,6 +389,22 @@ def test_people_set_goals_and_nobody_else(split: Split, logins: Callable[..., Bu
     ]:
         tx = logins(user, ep)
         assert refused(split, user, ep, tx, planner, key, "Goal", _goal(f"{user}@{ep}"), "id")
+
+
+def test_people_and_the_console_stop_the_robot_and_nobody_else(
+    split: Split, logins: Callable[..., Bus]
+) -> None:
+    motor_gateway = logins("motor_gateway", split.robot)
+    key = "kinbot/r1/stop"
+
+    def stop(by: str) -> dict:
+        return {"hold": True, "by": by}
+
+    for user, ep in [("operator", split.offboard), ("console", split.offboard)]:
+        assert arrives(logins(user, ep), motor_gateway, key, "OperatorStop", stop(user), "by"), user
+    for user, ep in [("planner", split.offboard), ("depth_capture", split.robot)]:
+        tx = logins(user, ep)
+        assert refused(split, user, ep, tx, motor_gateway, key, "OperatorStop", stop(user), "by")
 
 
 def test_people_cannot_publish_sensor_data_or_poses(

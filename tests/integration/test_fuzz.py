@@ -55,16 +55,17 @@ class Fuzzed:
     took_s: dict[str, float] = field(default_factory=dict)  # key -> time to send its batch
 
 
-def inputs(stack: Stack, values: dict[str, str]) -> dict[str, tuple[str, bool, list[str]]]:
-    """key -> (schema of what is sent, a query?, nodes that take it) from the graph."""
-    out: dict[str, tuple[str, bool, list[str]]] = {}
+def inputs(stack: Stack, values: dict[str, str]) -> dict[tuple[str, bool], tuple[str, list[str]]]:
+    """(key, a query?) -> (schema of what is sent, nodes that take it) from the graph. A key
+    both subscribed to and answered (nav/state) is fuzzed both ways, each counted by its own."""
+    out: dict[tuple[str, bool], tuple[str, list[str]]] = {}
     for node in stack.graph.nodes.values():
         for key, sch in node.keys("subscribes", values).items():
             if sch != "*":  # the recorder takes everything: it is fuzzed by every key
-                out.setdefault(key, (sch, False, []))[2].append(node.name)
+                out.setdefault((key, False), (sch, []))[1].append(node.name)
         for key in node.keys("answers", values):
             req = schemas.for_key(key, query=True)
-            out.setdefault(key, (req.name if req else "", True, []))[2].append(node.name)
+            out.setdefault((key, True), (req.name if req else "", []))[1].append(node.name)
     return out
 
 
@@ -125,11 +126,12 @@ def fuzzed(site_map: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator
         values = stack.readiness.values
         f = Fuzzed(stack, bus, values, mcap, Rigid2D.world_to_map(site_map))
         f.before = {n: stats(bus, n) or {} for n in stack.graph.nodes if n != "router"}
-        for i, (key, (sch, query, nodes)) in enumerate(sorted(inputs(stack, values).items())):
+        for i, ((key, query), (sch, nodes)) in enumerate(sorted(inputs(stack, values).items())):
             batch = payloads(sch, query, seed=i)
             t0 = time.monotonic()
-            f.sent[key] = send(bus, key, query, batch)
-            f.took_s[key] = time.monotonic() - t0
+            name = f"{key} (query)" if query else key
+            f.sent[name] = send(bus, key, query, batch)
+            f.took_s[name] = time.monotonic() - t0
             refused = sum(len(batch.get(k, [])) for k in REFUSED) if sch else 0
             for n in nodes:
                 f.expected[n] = f.expected.get(n, 0) + refused
@@ -310,6 +312,15 @@ def test_after_the_fuzzing_the_robot_drives_to_a_goal_and_the_recording_holds_it
     f, bus, robot = fuzzed, fuzzed.bus, fuzzed.bus.robot
     nav = Latest(bus, f"kinbot/{robot}/nav/state", "NavState")
     path = Latest(bus, f"kinbot/{robot}/path", "Path")
+    # the fuzzing's valid OperatorStops may have left the wheels held: a person releases them
+    motor = Latest(bus, f"kinbot/{robot}/motor/state", "MotorState")
+    t0 = time.time_ns()
+    bus.publish(f"kinbot/{robot}/stop", "OperatorStop", {"hold": False, "by": "after-fuzz"})
+
+    def released() -> dict[str, Any] | None:
+        return motor.where(lambda m: m["stamp_ns"] > t0 and m.get("held_by", "") == "")
+
+    assert wait_until(released, 30), motor.msg
     gx, gy, _ = f.to_map.apply(*GOAL_WORLD, 0.0)
     bus.publish(f"kinbot/{robot}/goal", "Goal", {"x": gx, "y": gy, "id": "after-fuzz"})
     assert wait_until(lambda: path.where(lambda m: m["goal_id"] == "after-fuzz"), 30), path.msg

@@ -105,7 +105,7 @@ def test_people_set_goals_pose_hints_and_relocalise_and_read_everything_nothing_
             assert not allowed(acl, PEOPLE, "liveliness_token", INGRESS, key), key
 
 
-def test_only_the_navigator_obstacle_watch_and_console_drive_the_motors() -> None:
+def test_only_the_navigator_and_the_obstacle_watch_drive_the_motors() -> None:
     may = {
         u
         for side in ROUTERS

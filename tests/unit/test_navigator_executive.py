@@ -272,6 +272,23 @@ def test_static_obstacle_stops_waits_for_the_new_map_and_replans_from_the_pose()
     assert "replanning" in ex.transitions
 
 
+def test_a_stop_of_the_gateway_after_a_lost_report_of_ours_still_replans():
+    """Our stop's report was lost (the link was cut); the next motion runs, and the gateway
+    stops it on its own: that stop is not ours, so the robot plans again instead of waiting."""
+    ex = Executive(NavParams(map_wait_s=5.0))
+    r = Robot(ex)
+    fwd = driving(r, goal(3.0, 0.0), [[0, 0], [3, 0]])
+    r.motor(fwd["id"], "paused")
+    r.obstacle("static", 0.7)
+    assert r.last()["kind"] == "stop"  # ... whose "stopped" never comes back
+    r.advance(6.0)  # no newer map: plans anyway
+    r.answer_plan([[0, 0], [0, 1.0], [3.0, 1.0]])
+    nxt = r.last()
+    r.start(nxt)
+    r.motor(nxt["id"], "stopped", "stop")  # the gateway's own stop (its navigator went silent)
+    assert ex.state == "replanning", ex.transitions
+
+
 def test_static_obstacle_replans_anyway_when_no_map_version_comes():
     ex = Executive(NavParams(map_wait_s=5.0))
     r = Robot(ex)
