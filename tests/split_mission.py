@@ -14,9 +14,8 @@
 run's own (`<out>/secrets`: a CA whose robot certificate names 10.77.0.1, and 127.0.0.1 as
 always): the robot router's link listener is `tls/10.77.0.1:7448`, and the offboard router dials
 `tls/<robot_address>:7448` (the robot, or a proxy on the offboard loopback). Each launcher
-records to its own runs folder. The robot is named after the link's tag (`robot`): the
-simulator's pty link (/tmp/kinbot-<robot>-uart) is shared by every namespace, and so would be
-with other runs on the machine.
+records to its own runs folder. The robot is named after the link's tag (`robot`), so two runs on one machine never share
+keys on a router they both reach.
 """
 
 from __future__ import annotations

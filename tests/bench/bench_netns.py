@@ -42,7 +42,7 @@ def split_mission(out: Path) -> float | None:
 
 
 def loopback_mission(out: Path) -> float | None:
-    # a robot name of its own: its simulator's pty link is /tmp/kinbot-<robot>-uart
+    # a robot name of its own, beside any other run on this machine
     spec = MissionSpec(world=WORLD, goal=GOAL, actors_at_x=None, out_dir=out, quiet=True)
     spec.robot = f"bench{os.getpid()}"
     res = run_mission(spec)

@@ -70,7 +70,7 @@ def test_a_split_stack_on_two_loopback_routers_drives_a_whole_mission(
 ) -> None:
     secrets = tmp_path / "secrets"
     certs.init(secrets, robot_addresses=["127.0.0.1"])
-    robot = f"s{os.getpid()}"  # its own simulator pty link, beside other runs on this machine
+    robot = f"s{os.getpid()}"  # its own keys, beside other runs on this machine
     local_robot, link, local_offboard = (f"tls/127.0.0.1:{free_port()}" for _ in range(3))
     runs = tmp_path / "runs"
     up: list[Proc] = []
