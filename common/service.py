@@ -19,6 +19,7 @@ process exits hard (status 3) so that no supervisor waits on a stuck service.
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import os
 import signal
@@ -189,6 +190,7 @@ def install_stop(stop: threading.Event, log: logging.Logger, timeout_s: float) -
     def hard_exit() -> None:
         if not _exited.wait(timeout_s):
             log.error("shutdown took longer than %.1f s, exiting hard", timeout_s)
+            faulthandler.dump_traceback(all_threads=True)  # where it was stuck, on stderr
             logging.shutdown()
             os._exit(3)
 

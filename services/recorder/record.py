@@ -138,7 +138,9 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     if cfg.max_queued_bytes <= 0 or not 1 <= cfg.max_keys <= 0xFFFF:
         raise ConfigError("recorder.max_queued_bytes must be > 0 and max_keys within 1..65535")
     out.parent.mkdir(parents=True, exist_ok=True)
-    q: queue.SimpleQueue[Item] = queue.SimpleQueue()
+    # not SimpleQueue: on CPython 3.11 its get(timeout) on an empty queue can wait for good
+    # once a signal (our SIGTERM) interrupts it, and nothing is put after stop
+    q: queue.Queue[Item] = queue.Queue()
     queued_bytes = [0]  # payload bytes in q
     qlock = threading.Lock()
     dropped = [0, 0]  # messages, bytes left in the queue when the drain budget ran out
