@@ -368,6 +368,8 @@ class Executive:
         st = ms["state"]
         released = bool(self.held_by) and not ms.get("held_by", "")
         self.held_by = ms.get("held_by", "")
+        if released and m is not None and not m.acked:
+            m.sent_s = now  # a motion queued behind the person's stop gets its report from now
         if released and self.state == "paused" and st == "moving" and self._pose_hold is None:
             self._enter(self._resume_to, now)  # the gateway resumed on the release
         if self._stopping and st in ("stopped", "idle") and (m is None or ms["command_id"] != m.id):
@@ -428,7 +430,8 @@ class Executive:
             why = f" ({self.reason})" if self.reason else ""
             self._fail(now, f"goal not reached within {p.goal_timeout_s:g} s{why}")
             return
-        if m is not None and not m.acked and m.done_s is None and now - m.sent_s > p.ack_timeout_s:
+        unreported = m is not None and not m.acked and m.done_s is None and not self.held_by
+        if unreported and m is not None and now - m.sent_s > p.ack_timeout_s:
             self.motion = None
             self._fail(now, f"motor gateway did not report on command {m.id}")
             return

@@ -246,6 +246,28 @@ def test_a_persons_stop_holds_through_clear_events_and_the_pause_timeout_until_r
     assert ex.transitions == ["planning", "driving", "paused", "driving", "arrived"]
 
 
+def test_a_motion_sent_while_a_person_holds_the_wheels_waits_for_its_report_until_released():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    fwd = driving(r, goal(2.0, 2.0), [[0, 0], [2, 0], [2, 2]])
+    r.x = 2.0
+    r.motor(fwd["id"], "done", held_by="console")  # done as the person pressed stop
+    r.advance(0.4)
+    turn = r.last()
+    assert turn["kind"] == "left"
+    for _ in range(10):  # the gateway holds the turn queued and reports nothing on it
+        r.advance(1.0)
+    assert ex.state != "failed", ex.reason
+    r.motor(fwd["id"], "done")  # released
+    r.advance(1.0)
+    r.run(turn)
+    assert ex.state == "driving", (ex.state, ex.reason)
+    second = r.last()
+    for _ in range(4):  # released, and still no report: the gateway is gone
+        r.advance(1.0)
+    assert ex.state == "failed" and f"did not report on command {second['id']}" in ex.reason
+
+
 def test_static_obstacle_stops_waits_for_the_new_map_and_replans_from_the_pose():
     ex = Executive(NavParams(map_wait_s=5.0))
     r = Robot(ex)
