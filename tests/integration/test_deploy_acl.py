@@ -205,7 +205,8 @@ def test_secret_files_are_private_and_not_in_the_repository(split: Split) -> Non
 def test_a_client_without_a_certificate_or_of_another_ca_cannot_connect(
     split: Split, tmp_path: Path
 ) -> None:
-    no_cert = [
+    no_cert = [  # a client that offers none (mTLS off on its side): the router must refuse it
+        "transport/link/tls/enable_mtls:false",
         "transport/link/tls/connect_certificate:null",
         "transport/link/tls/connect_private_key:null",
     ]
