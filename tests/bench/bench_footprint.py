@@ -1,0 +1,185 @@
+"""The stack's footprint as `make up` runs it: start-up time, CPU per process standing still and
+driving to a goal, memory, and the recording's bitrate.
+
+The all-in-one profile (with the simulator) runs through the launcher in its own process group,
+on a free port, with its recording in a temporary folder. One launch first warms the caches
+(page cache, numba's compiled functions), then the measured launch: from starting the launcher
+to its "every node ready" line; 20 s standing still; a goal sent over the bus as `make goal`
+does; 20 s of driving once the navigator drives. Per process (tests/footprint.py: matched by
+its working folder and `-m` module): CPU % of one core, PSS and RSS; the totals are of the stack
+without the simulator, next to their targets.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from common.paths import ROOT
+from common.recording import recording_parts
+from common.waiting import Deadline, wait_until
+from tests.bench.report import record, section
+from tests.footprint import cpu_percent, find_nodes, memory_mb, table
+from tests.support import PY, free_port, open_bus
+
+WINDOW_S = 20.0
+GOAL = (7.9, 2.8)  # `make goal`'s default, in the map frame
+TARGET_STILL_PCT, TARGET_DRIVE_PCT, TARGET_START_S, TARGET_PSS_MB = 15.0, 35.0, 3.0, 600.0
+TARGET_RECORDING_MBPS = 0.3
+READY = re.compile(r"every node ready after ([0-9.]+) s")
+
+
+class Launch:
+    """`python -m services.launch` in its own process group; its output kept in `lines`."""
+
+    def __init__(self, runs: Path) -> None:
+        self.router = f"tcp/127.0.0.1:{free_port()}"
+        argv = [PY, "-m", "services.launch", "--router", self.router, "--runs", str(runs)]
+        argv += ["--console-port", str(free_port())]
+        self.lines: list[str] = []
+        self.t0 = time.monotonic()
+        self.ready_at: float | None = None
+        self.p = subprocess.Popen(
+            argv,
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self) -> None:
+        assert self.p.stdout is not None
+        for raw in iter(self.p.stdout.readline, b""):
+            line = raw.decode(errors="replace").rstrip()
+            if self.ready_at is None and READY.search(line):
+                self.ready_at = time.monotonic()
+            self.lines.append(line)
+
+    def wait_ready(self, timeout_s: float = 180.0) -> float:
+        """Seconds from starting the launcher to its "every node ready" line."""
+        wait_until(lambda: self.ready_at is not None or self.p.poll() is not None, timeout_s)
+        if self.ready_at is None:
+            tail = "\n".join(self.lines[-40:])
+            raise AssertionError(f"the stack never became ready; launcher output:\n{tail}")
+        return self.ready_at - self.t0
+
+    def stop(self) -> None:
+        """SIGINT (the launcher stops every node in order), SIGKILL to what is left."""
+        nodes = find_nodes(ROOT, parent=self.p.pid)
+        if self.p.poll() is None:
+            os.killpg(self.p.pid, signal.SIGINT)
+        try:
+            self.p.wait(60)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.p.pid, signal.SIGKILL)
+            self.p.wait()
+        for p in nodes.values():  # each node runs in its own group
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
+
+
+def recording_bytes(runs: Path) -> int:
+    return sum(
+        part.stat().st_size
+        for path in runs.glob("*.mcap")
+        for part in recording_parts(path)
+        if part.exists()
+    )
+
+
+def drive(router: str) -> tuple[Any, float]:
+    """Send the goal; returns the bus (kept open) and when the navigator started driving."""
+    bus = open_bus(router)
+    nav: dict[str, Any] = {}
+    bus.subscribe("kinbot/r1/nav/state", "NavState", lambda m, k: nav.update(m))
+    goal = {"stamp_ns": time.time_ns(), "x": GOAL[0], "y": GOAL[1], "id": "footprint"}
+    deadline = Deadline(30.0)
+    while nav.get("state") != "driving" and not deadline.expired():
+        if nav.get("goal_id") != "footprint":
+            bus.publish("kinbot/r1/goal", "Goal", goal)
+        time.sleep(0.5)
+    if nav.get("state") != "driving":
+        raise AssertionError(f"the navigator never drove to the goal: {nav}")
+    return bus, time.monotonic()
+
+
+def totals(cpu: dict[str, float]) -> float:
+    return sum(v for n, v in cpu.items() if n != "sim")
+
+
+def main() -> int:
+    section("footprint: make up's stack (all-in-one, with the simulator)")
+    with tempfile.TemporaryDirectory() as d:
+        runs = Path(d)
+        warm = Launch(runs / "warm")
+        try:
+            warm.wait_ready()
+        finally:
+            warm.stop()
+        launch = Launch(runs / "measured")
+        try:
+            start_s = launch.wait_ready()
+            nodes = find_nodes(ROOT, parent=launch.p.pid)
+            print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
+            b0 = recording_bytes(runs / "measured")
+            t0 = time.monotonic()
+            still = cpu_percent(nodes, WINDOW_S)
+            still_mbps = (recording_bytes(runs / "measured") - b0) / (time.monotonic() - t0) / 1e6
+            mem = memory_mb(nodes)
+            bus, _ = drive(launch.router)
+            try:
+                b0, t0 = recording_bytes(runs / "measured"), time.monotonic()
+                driving = cpu_percent(nodes, WINDOW_S)
+                drive_mbps = (
+                    (recording_bytes(runs / "measured") - b0) / (time.monotonic() - t0) / 1e6
+                )
+                mem_drive = memory_mb(nodes)
+            finally:
+                bus.close()
+        finally:
+            launch.stop()
+    mem = {n: max(mem[n], mem_drive.get(n, mem[n])) for n in mem}
+    print(table(still, driving, mem), flush=True)
+    for n in sorted(nodes):
+        record(f"footprint {n} cpu standing", still[n], "%", "of one core")
+        record(f"footprint {n} cpu driving", driving[n], "%", "of one core")
+        record(f"footprint {n} pss", mem[n][0], "MB", f"rss {mem[n][1]:.0f} MB")
+    record("footprint start-up to every node ready", start_s, "s", f"target <= {TARGET_START_S}")
+    record(
+        "footprint stack cpu standing (no sim)",
+        totals(still),
+        "%",
+        f"target <= {TARGET_STILL_PCT}",
+    )
+    record(
+        "footprint stack cpu driving (no sim)",
+        totals(driving),
+        "%",
+        f"target <= {TARGET_DRIVE_PCT}",
+    )
+    pss = sum(v[0] for n, v in mem.items() if n != "sim")
+    rss = sum(v[1] for n, v in mem.items() if n != "sim")
+    record("footprint stack pss (no sim)", pss, "MB", f"target <= {TARGET_PSS_MB}; rss {rss:.0f}")
+    record(
+        "footprint recording standing",
+        still_mbps,
+        "MB/s",
+        f"target <= {TARGET_RECORDING_MBPS}",
+    )
+    record("footprint recording driving", drive_mbps, "MB/s", f"target <= {TARGET_RECORDING_MBPS}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
