@@ -15,10 +15,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import yaml
-from scipy import ndimage
 
 from common.files import write_atomic
 
@@ -74,6 +72,10 @@ class GridMap:
             if robot_radius_m <= 0:
                 nav = free
             else:
+                # scipy.ndimage costs a process ~0.3 s and ~15 MB to import: only the ones
+                # that use it pay
+                from scipy import ndimage
+
                 # distance (cells) from each free cell centre to the nearest non-free cell centre;
                 # the blocking cell's edge is half a cell closer.
                 dist_m = ndimage.distance_transform_edt(free) * self.resolution_m
@@ -151,6 +153,8 @@ def load_map_server(yaml_path: str | os.PathLike[str]) -> GridMap:
     img_path = Path(meta["image"])
     if not img_path.is_absolute():
         img_path = yaml_path.parent / img_path
+    import cv2  # only the processes that read map files pay its import
+
     img = cv2.imread(str(img_path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise MapFormatError(f"{yaml_path}: image '{img_path}' missing or unreadable")
@@ -173,6 +177,8 @@ def save_map_server(grid: GridMap, folder: str | os.PathLike[str], name: str = "
     img[grid.occ == FREE] = 254
     img[grid.occ == OCCUPIED] = 0
     pgm = folder / f"{name}.pgm"
+    import cv2  # only the processes that write map files pay its import
+
     ok, buf = cv2.imencode(".pgm", np.flipud(img))
     if not ok:
         raise OSError(f"could not encode {pgm}")

@@ -21,9 +21,8 @@ from pathlib import Path
 from common.errors import ConfigError
 from common.paths import ROOT
 from services.launch.bringup import Stack
-from services.launch.certs import secrets_dir
 from services.launch.graph import load_profile
-from services.launch.naming import fresh_recording
+from services.launch.naming import fresh_recording, secrets_dir
 
 
 def describe(profile: str) -> str:

@@ -20,10 +20,10 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from common.errors import ConfigError
-from common.paths import ROOT
 from services.launch.graph import load_profile
+from services.launch.naming import DEFAULT_DIR as DEFAULT_DIR
+from services.launch.naming import secrets_dir as secrets_dir
 
-DEFAULT_DIR = ROOT / "deploy" / "secrets"
 ROUTERS = ("robot", "offboard")  # the routers' common names, one per machine
 PROFILES = {"robot": "split-robot", "offboard": "split-offboard"}
 PEOPLE = "operator"  # people and their tools: the graph's external node
@@ -31,10 +31,6 @@ DEFAULT_ROBOT_ADDRESS = "kinbot-robot.local"
 LOCAL = ("localhost", "127.0.0.1")  # each machine's services reach their router here
 CA_DAYS = 3650
 CERT_DAYS = 825
-
-
-def secrets_dir(given: str | Path | None = None) -> Path:
-    return Path(given or os.environ.get("KINBOT_SECRETS") or DEFAULT_DIR)
 
 
 def side_users(side: str) -> list[str]:

@@ -1,4 +1,6 @@
-"""Output names of a launch: a recording name no other launch uses."""
+"""Names of a launch: a recording name no other launch uses, the secrets folder.
+
+Kept free of heavy imports (the launcher imports this; certificates are issued elsewhere)."""
 
 from __future__ import annotations
 
@@ -7,7 +9,10 @@ import os
 import time
 from pathlib import Path
 
+from common.paths import ROOT
 from common.recording import recording_parts
+
+DEFAULT_DIR = ROOT / "deploy" / "secrets"  # the split profiles' secrets
 
 
 def fresh_recording(runs: Path, prefix: str = "up") -> Path:
@@ -20,3 +25,7 @@ def fresh_recording(runs: Path, prefix: str = "up") -> Path:
         if not recording_parts(path):
             return path
     raise AssertionError("unreachable")
+
+
+def secrets_dir(given: str | Path | None = None) -> Path:
+    return Path(given or os.environ.get("KINBOT_SECRETS") or DEFAULT_DIR)
