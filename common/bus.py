@@ -19,7 +19,6 @@ errors to `BusError`; `MemoryTransport` dispatches in-process for unit tests.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import threading
 import time
@@ -32,12 +31,10 @@ import zenoh
 
 from common import codec, schemas
 from common.errors import BusError, MessageError, ValidationError
-from common.paths import ROOT
+from common.zenohconf import DEFAULT_CONFIG, Endpoints, zenoh_config
+from common.zenohconf import DEPLOY_ZENOH as DEPLOY_ZENOH
 
 log = logging.getLogger("kinbot.bus")
-
-DEPLOY_ZENOH = ROOT / "deploy" / "zenoh"
-DEFAULT_CONFIG = DEPLOY_ZENOH / "client.json5"
 
 STAMP_AHEAD_MAX_S = 24 * 3600.0  # clocks of robot and PC may differ, not by a day
 
@@ -534,42 +531,6 @@ def add_bus_args(parser: argparse.ArgumentParser) -> None:
         help="zenoh config override, e.g. 'scouting/multicast/enabled:false'",
     )
     g.add_argument("--robot", default="r1", help="robot name in kinbot/<robot>/... keys")
-
-
-Endpoints = list[str] | tuple[str, ...]
-
-
-def zenoh_config(
-    config: str | Path | None = None,
-    connect: str | Endpoints = (),
-    listen: Endpoints = (),
-    overrides: Endpoints = (),
-    mode: str | None = None,
-) -> zenoh.Config:
-    """A zenoh config: the JSON5 file `config` (default `DEFAULT_CONFIG`), the endpoints to
-    connect to and listen on, `overrides` as "KEY:VALUE" (the `--cfg` flag), then `mode`
-    ("client", "peer", "router") if given."""
-    path = config or DEFAULT_CONFIG
-    connect = [connect] if isinstance(connect, str) else list(connect)
-    try:
-        conf = zenoh.Config.from_file(str(path))
-        if connect:
-            conf.insert_json5("connect/endpoints", json.dumps(connect))
-        if listen:
-            conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
-        for item in overrides:
-            k, sep, v = item.partition(":")
-            if not sep:
-                raise BusError(f"--cfg expects KEY:VALUE, got {item!r}")
-            try:
-                conf.insert_json5(k, v)
-            except zenoh.ZError:
-                conf.insert_json5(k, json.dumps(v))  # a bare string value
-        if mode is not None:
-            conf.insert_json5("mode", json.dumps(mode))
-    except zenoh.ZError as e:
-        raise BusError(f"bad zenoh config ({path}): {e}") from None
-    return conf
 
 
 def open_bus(

@@ -20,8 +20,8 @@ import threading
 import zenoh
 
 from common.acl_log import TRACE_FILTER, RefusalLog
-from common.bus import DEPLOY_ZENOH, zenoh_config
 from common.errors import BusError
+from common.zenohconf import DEPLOY_ZENOH, zenoh_config
 
 
 def free_port(host: str = "127.0.0.1") -> int:
