@@ -72,13 +72,16 @@ class GridMap:
             if robot_radius_m <= 0:
                 nav = free
             else:
-                # scipy.ndimage costs a process ~0.3 s and ~15 MB to import: only the ones
-                # that use it pay
-                from scipy import ndimage
+                # OpenCV's exact Euclidean transform, as the planner's costmap uses: its users
+                # import cv2 anyway, where scipy.ndimage would cost each ~0.3 s and ~20 MB
+                import cv2
 
                 # distance (cells) from each free cell centre to the nearest non-free cell centre;
                 # the blocking cell's edge is half a cell closer.
-                dist_m = ndimage.distance_transform_edt(free) * self.resolution_m
+                cells = cv2.distanceTransform(
+                    free.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+                )
+                dist_m = cells.astype(np.float64) * self.resolution_m
                 nav = free & (dist_m - 0.5 * self.resolution_m >= robot_radius_m)
             nav.setflags(write=False)
             while len(self._nav_cache) >= _NAV_CACHE_SIZE:  # requests may name any radius
