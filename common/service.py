@@ -36,6 +36,7 @@ from common.bus import Bus, add_bus_args, bus_from_args
 from common.errors import KinbotError
 
 T = TypeVar("T")
+START_GATE_ENV = "KINBOT_START_GATE"  # the launcher sets it (services/launch/supervisor.py)
 _exited = threading.Event()  # set once run_service has closed everything
 
 
@@ -205,6 +206,18 @@ def install_stop(stop: threading.Event, log: logging.Logger, timeout_s: float) -
     signal.signal(signal.SIGTERM, on_signal)
 
 
+def wait_for_start() -> bool:
+    """Under the launcher, a node's process is loaded (its imports done) before the nodes it
+    needs are ready, and waits here, before its bus session, until the launcher writes "go" on
+    the start gate (the pipe named by KINBOT_START_GATE). False if the launcher closed it
+    instead (stopping). Without a gate: True at once."""
+    fd = os.environ.pop(START_GATE_ENV, None)
+    if fd is None:
+        return True
+    with os.fdopen(int(fd), "rb") as gate:
+        return gate.read(2) == b"go"
+
+
 def run_service(
     name: str,
     cfg_cls: type[T],
@@ -216,6 +229,9 @@ def run_service(
     log = setup_logging(name, args.log_level)
     try:
         cfg = config.load(cfg_cls, name, args.params, config.parse_overrides(args.set))
+        if not wait_for_start():
+            log.info("stopped before its start")
+            return 0
         bus = bus_from_args(args)
     except KinbotError as e:
         log.error("%s", e)

@@ -56,6 +56,11 @@ class Readiness:
         self._alive: set[str] = set()
         self._polled = 0.0
         self._asked = 0.0  # when the latest answered poll was asked (monotonic s)
+        # health token name -> when its appearance was heard (monotonic s), from the
+        # liveliness subscriber: a node is seen ready the moment it declares its token
+        self._appeared: dict[str, float] = {}
+        # set on every token that appears or goes (the supervisor waits on it)
+        self.changed = threading.Event()
         # child name -> the start (monotonic s) whose port was seen open: probed once a start
         # (a TLS listener logs a warning for each bare connection)
         self._listening: dict[str, float] = {}
@@ -65,9 +70,19 @@ class Readiness:
         if self._bus is None and listening(self.router):
             try:
                 self._bus = open_bus(self.router, self.robot, self.client_config)
+                self._bus.watch_alive(f"kinbot/{self.robot}/health/*", self._on_token)
             except BusError:
                 return None
         return self._bus
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        name = key.rsplit("/", 1)[-1]
+        with self._lock:
+            if alive:
+                self._appeared[name] = time.monotonic()
+            else:
+                self._appeared.pop(name, None)
+        self.changed.set()
 
     def alive(self) -> set[str]:
         """Health token names, polled at most every 0.5 s."""
@@ -88,8 +103,13 @@ class Readiness:
             if self._listening.get(c.name) != c.started_at and listening(self.router):
                 self._listening[c.name] = c.started_at
             return self._listening.get(c.name) == c.started_at
+        with self._lock:
+            if self._appeared.get(c.name, 0.0) > c.started_at:
+                return True  # declared after this start: this process's token
+        # the poll catches a token whose appearance the subscriber could not tell apart from
+        # the previous process's (a restart before the old token was withdrawn); a token seen
+        # before this start may be the killed process's, not yet withdrawn
         alive = self.alive()
-        # a token seen before this start may be the killed process's, not yet withdrawn
         return c.name in alive and self._asked > c.started_at
 
     def why(self, c: Child) -> str:
@@ -162,7 +182,11 @@ class Stack:
         self.readiness = Readiness(graph, values, client_config)
         kids = children(graph, values, extra, shuffle_seed, max_delay_s)
         self.sup = Supervisor(
-            kids, out=out or sys.stdout, ready=self.readiness.ready, why=self.readiness.why
+            kids,
+            out=out or sys.stdout,
+            ready=self.readiness.ready,
+            why=self.readiness.why,
+            wake=self.readiness.changed,
         )
         self.stop = threading.Event()
         self._thread = threading.Thread(target=self.sup.run, args=(self.stop,), daemon=True)
@@ -189,6 +213,7 @@ class Stack:
 
     def close(self) -> None:
         self.stop.set()
+        self.readiness.changed.set()
         if self._thread.is_alive():
             self._thread.join()
         else:

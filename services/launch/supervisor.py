@@ -4,7 +4,11 @@ stop them all.
 A child starts once every child it `needs` is ready (`ready(child)`, supplied by the caller: a
 health token on the bus, a listening port); until then the supervisor says, every
 `report_every_s`, which child waits for which and what that one still waits for (`why(child)`).
-A child may also be given a start delay (`delay_s`, for start-order tests). Each child runs in
+A child with needs (or a delay) is loaded first: its process starts at once with a start gate
+(`KINBOT_START_GATE`, a pipe common.service waits on before it opens its bus session), so it
+imports its code while the children it needs come up; it is started (the gate opened) once
+they are ready. A child that was loaded but exited before its start is started again as a
+crash is. A child may also be given a start delay (`delay_s`, for start-order tests). Each child runs in
 its own process group. A child that exits non-zero (or is killed) while the supervisor runs is
 restarted after a back-off that doubles up to `max_backoff_s`, and the restart is logged; a child
 that exits 0 is left stopped. Stopping goes in reverse start order, in waves of children that do
@@ -14,6 +18,7 @@ logged.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -25,6 +30,7 @@ from dataclasses import dataclass, field
 from typing import IO
 
 from common.procgroup import reap_group, signal_group
+from common.service import START_GATE_ENV
 from common.waiting import Deadline
 
 COLOURS = ["36", "33", "35", "32", "34", "31", "96", "93", "95", "92"]
@@ -48,6 +54,7 @@ class Child:
     started_once: bool = False
     started_at: float = 0.0  # monotonic time of the latest start
     ready_at: float | None = None  # monotonic time it was first seen ready
+    gate: int | None = None  # write end of the start gate of a loaded, not yet started child
 
 
 @dataclass
@@ -59,6 +66,10 @@ class Supervisor:
     ready: Callable[[Child], bool] = lambda c: c.proc is not None and c.proc.poll() is None
     why: Callable[[Child], str] = lambda c: ""
     report_every_s: float = 10.0
+    # set when readiness may have changed (a health token appeared): the loop looks at once
+    # instead of at its next tick
+    wake: threading.Event = field(default_factory=threading.Event)
+    tick_s: float = 0.2
     _lock: threading.Lock = field(default_factory=threading.Lock)
     all_ready: threading.Event = field(default_factory=threading.Event)
     t0: float = field(default_factory=time.monotonic)
@@ -77,17 +88,50 @@ class Supervisor:
         for raw in iter(stream.readline, b""):
             self.say(c.name, raw.decode(errors="replace").rstrip(), c.colour)
 
-    def start(self, c: Child) -> None:
+    def _spawn(self, c: Child, gate: int | None) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", **self.env}
+        if gate is not None:
+            env[START_GATE_ENV] = str(gate)
         c.proc = subprocess.Popen(
             c.argv,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             start_new_session=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", **self.env},
+            env=env,
+            pass_fds=() if gate is None else (gate,),
         )
-        c.started_once, c.started_at = True, time.monotonic()
         assert c.proc.stdout is not None
         threading.Thread(target=self._pump, args=(c, c.proc.stdout), daemon=True).start()
+
+    def start(self, c: Child) -> None:
+        self._spawn(c, None)
+        c.started_once, c.started_at = True, time.monotonic()
+
+    def load(self, c: Child) -> None:
+        """Start the process of `c` behind its start gate: it imports its code, then waits."""
+        read, c.gate = os.pipe()
+        try:
+            self._spawn(c, read)
+        finally:
+            os.close(read)
+
+    def _open_gate(self, c: Child, now: float) -> None:
+        """Start a loaded child; one that exited while loading is restarted as a crash is."""
+        assert c.proc is not None and c.gate is not None
+        with contextlib.suppress(OSError):  # a child gone already: its exit is handled below
+            os.write(c.gate, b"go")
+        os.close(c.gate)
+        c.gate = None
+        c.started_once, c.started_at = True, time.monotonic()
+        rc = c.proc.poll()
+        if rc is not None:
+            self.say(c.name, f"exited ({rc}) before its start; starting it again", "1")
+            c.proc, c.next_start = None, now
+
+    def _loads(self) -> None:
+        for c in self.children:
+            if c.proc is None and not c.started_once and (c.needs or c.delay_s):
+                self.load(c)
 
     def _is_ready(self, c: Child) -> bool:
         ok = c.proc is not None and c.proc.poll() is None and self.ready(c)
@@ -122,12 +166,19 @@ class Supervisor:
             if not c.next_start:
                 c.next_start = now + c.delay_s
             if now >= c.next_start:
-                self.start(c)
+                if c.gate is not None:
+                    self._open_gate(c, now)
+                else:
+                    self.start(c)
 
     def _report(self) -> None:
         waits = self.pending()
         for c in self.not_ready():
-            if c.proc is None or time.monotonic() - c.started_at < self.report_every_s / 2:
+            if (
+                c.proc is None
+                or not c.started_once
+                or time.monotonic() - c.started_at < self.report_every_s / 2
+            ):
                 continue  # not started, waiting for its restart, or only just started
             what = self.why(c) or "its health token"
             blocked = [n for n, needs in waits.items() if c.name in needs]
@@ -138,6 +189,7 @@ class Supervisor:
     def run(self, stop: threading.Event, started: threading.Event | None = None) -> None:
         for i, c in enumerate(self.children):
             c.colour = COLOURS[i % len(COLOURS)]
+        self._loads()
         if started:
             started.set()
         next_report = time.monotonic() + self.report_every_s
@@ -154,7 +206,9 @@ class Supervisor:
                 self._report()
                 next_report = now + self.report_every_s
             self._restarts(now)
-            stop.wait(0.2)
+            if not stop.is_set():
+                self.wake.wait(self.tick_s)
+                self.wake.clear()
         self.stop_all()
 
     def _restarts(self, now: float) -> None:
@@ -194,11 +248,18 @@ class Supervisor:
         return waves
 
     def stop_all(self) -> None:
+        # a loaded child not started yet exits on its own once its start gate closes
+        gated = {c.name for c in self.children if c.gate is not None}
+        for c in self.children:
+            if c.gate is not None:
+                os.close(c.gate)
+                c.gate = None
         for wave in self.stop_waves():
             live = [(c, c.proc) for c in wave if c.proc is not None and c.proc.poll() is None]
             t0 = time.monotonic()
-            for _, p in live:  # the whole wave at once
-                signal_group(p, signal.SIGTERM)
+            for c, p in live:  # the whole wave at once
+                if c.name not in gated:
+                    signal_group(p, signal.SIGTERM)
             budgets = [Deadline(c.stop_s) for c, _ in live]  # each child's stop_s from now
             for (c, p), budget in zip(live, budgets, strict=True):
                 if reap_group(p, budget.remaining()):

@@ -16,10 +16,8 @@ import contextlib
 import os
 import re
 import signal
-import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -29,7 +27,7 @@ from common.recording import recording_parts
 from common.waiting import Deadline, wait_until
 from tests.bench.report import record, section
 from tests.footprint import cpu_percent, find_nodes, memory_mb, table
-from tests.support import PY, free_port, open_bus
+from tests.support import PY, Proc, free_port, open_bus
 
 WINDOW_S = 20.0
 GOAL = (7.9, 2.8)  # `make goal`'s default, in the map frame
@@ -39,51 +37,35 @@ READY = re.compile(r"every node ready after ([0-9.]+) s")
 
 
 class Launch:
-    """`python -m services.launch` in its own process group; its output kept in `lines`."""
+    """`python -m services.launch` in its own process group, its output in `runs/launch.log`."""
 
     def __init__(self, runs: Path) -> None:
+        runs.mkdir(parents=True, exist_ok=True)
         self.router = f"tcp/127.0.0.1:{free_port()}"
         argv = [PY, "-m", "services.launch", "--router", self.router, "--runs", str(runs)]
         argv += ["--console-port", str(free_port())]
-        self.lines: list[str] = []
         self.t0 = time.monotonic()
-        self.ready_at: float | None = None
-        self.p = subprocess.Popen(
-            argv,
-            cwd=ROOT,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        threading.Thread(target=self._pump, daemon=True).start()
-
-    def _pump(self) -> None:
-        assert self.p.stdout is not None
-        for raw in iter(self.p.stdout.readline, b""):
-            line = raw.decode(errors="replace").rstrip()
-            if self.ready_at is None and READY.search(line):
-                self.ready_at = time.monotonic()
-            self.lines.append(line)
+        self.proc = Proc(argv, runs / "launch.log")
+        self.pid = self.proc.p.pid
 
     def wait_ready(self, timeout_s: float = 180.0) -> float:
         """Seconds from starting the launcher to its "every node ready" line."""
-        wait_until(lambda: self.ready_at is not None or self.p.poll() is not None, timeout_s)
-        if self.ready_at is None:
-            tail = "\n".join(self.lines[-40:])
-            raise AssertionError(f"the stack never became ready; launcher output:\n{tail}")
-        return self.ready_at - self.t0
+        done = wait_until(
+            lambda: READY.search(self.proc.output()) or self.proc.p.poll() is not None, timeout_s
+        )
+        took = time.monotonic() - self.t0
+        if not READY.search(self.proc.output()):
+            tail = "\n".join(self.proc.output().splitlines()[-40:])
+            raise AssertionError(f"the stack never became ready ({done}); launcher output:\n{tail}")
+        return took
+
+    def timeline(self) -> list[str]:
+        return [line.strip() for line in self.proc.output().splitlines() if "launch |" in line]
 
     def stop(self) -> None:
-        """SIGINT (the launcher stops every node in order), SIGKILL to what is left."""
-        nodes = find_nodes(ROOT, parent=self.p.pid)
-        if self.p.poll() is None:
-            os.killpg(self.p.pid, signal.SIGINT)
-        try:
-            self.p.wait(60)
-        except subprocess.TimeoutExpired:
-            os.killpg(self.p.pid, signal.SIGKILL)
-            self.p.wait()
+        """SIGTERM (the launcher stops every node in order), SIGKILL to what is left."""
+        nodes = find_nodes(ROOT, parent=self.pid)
+        self.proc.stop(60.0)
         for p in nodes.values():  # each node runs in its own group
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(p.pid, signal.SIGKILL)
@@ -130,7 +112,8 @@ def main() -> int:
         launch = Launch(runs / "measured")
         try:
             start_s = launch.wait_ready()
-            nodes = find_nodes(ROOT, parent=launch.p.pid)
+            print("\n".join(f"  {line}" for line in launch.timeline()), flush=True)
+            nodes = find_nodes(ROOT, parent=launch.pid)
             print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
             b0 = recording_bytes(runs / "measured")
             t0 = time.monotonic()

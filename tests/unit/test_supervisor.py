@@ -54,13 +54,69 @@ def test_a_child_starts_once_its_needs_are_ready_and_a_late_one_is_reported_by_n
         wait_until(lambda: "map_store not ready after" in out.getvalue(), 30, interval_s=0.05)
         text = out.getvalue()
         assert "waiting for map from kinbot/site/lab/map (needed by planner)" in text, text
-        assert planner.proc is None and not sup.all_ready.is_set()  # not started before its need
+        # not started before its need (its process is loaded, behind its start gate)
+        assert not planner.started_once and not sup.all_ready.is_set()
         ready["map_store"] = True
         assert sup.all_ready.wait(30), out.getvalue()
-        assert planner.proc is not None and "planner ready after" in out.getvalue()
+        assert planner.started_once and "planner ready after" in out.getvalue()
     finally:
         stop.set()
         t.join(30)
     waves = out.getvalue().splitlines()
     stopped = [line.split("|")[0].strip() for line in waves if "| stopped" in line]
     assert stopped == ["planner", "map_store"]  # reverse order: the dependent first
+
+
+GATED = (
+    "import time\n"
+    "from common.service import wait_for_start\n"
+    "print('loaded', flush=True)\n"
+    "if not wait_for_start():\n"
+    "    raise SystemExit(print('not started', flush=True))\n"
+    "print('started', flush=True)\n"
+    "time.sleep(60)\n"
+)
+
+
+def test_a_loaded_child_passes_its_start_gate_only_once_its_needs_are_ready():
+    out = io.StringIO()
+    ready = {"map_store": False}
+    store = Child("map_store", [sys.executable, "-c", "import time\ntime.sleep(60)"])
+    planner = Child("planner", [sys.executable, "-c", GATED], needs=["map_store"])
+    sup = Supervisor(
+        [store, planner],
+        out=out,
+        ready=lambda c: ready.get(c.name, True),
+        report_every_s=0.4,
+    )
+    stop = threading.Event()
+    t = threading.Thread(target=sup.run, args=(stop,))
+    t.start()
+    try:
+        wait_until(lambda: "planner | loaded" in out.getvalue(), 30, interval_s=0.05)
+        # a report of the late need comes after the child reached its gate: still closed
+        wait_until(lambda: "map_store not ready after" in out.getvalue(), 30, interval_s=0.05)
+        assert "started" not in out.getvalue() and not planner.started_once
+        ready["map_store"] = True
+        assert wait_until(lambda: "planner | started" in out.getvalue(), 30, interval_s=0.05)
+        assert planner.started_once and planner.restarts == 0
+    finally:
+        stop.set()
+        t.join(30)
+    assert "planner | stopped (0)" not in out.getvalue()  # it ran on: SIGTERM stopped it
+
+
+def test_a_loaded_child_never_started_exits_cleanly_when_the_launcher_stops():
+    out = io.StringIO()
+    store = Child("map_store", [sys.executable, "-c", "import time\ntime.sleep(60)"])
+    planner = Child("planner", [sys.executable, "-c", GATED], needs=["map_store"])
+    sup = Supervisor([store, planner], out=out, ready=lambda c: c.name != "map_store")
+    stop = threading.Event()
+    t = threading.Thread(target=sup.run, args=(stop,))
+    t.start()
+    wait_until(lambda: "planner | loaded" in out.getvalue(), 30, interval_s=0.05)
+    stop.set()
+    t.join(30)
+    text = out.getvalue()
+    assert "planner | not started" in text and "planner | stopped (0)" in text, text
+    assert not planner.started_once
