@@ -28,7 +28,6 @@ import jsonschema
 import numpy as np
 import open3d as o3d
 import yaml
-from scipy import ndimage
 
 from common.errors import ConfigError
 from common.gridmap import FREE, OCCUPIED, GridMap
@@ -547,6 +546,8 @@ def ground_truth_map(
     obs = obstacle_map(world, resolution_m, t, clearance_m)
     nav = np.array(obs.navigable(robot_radius_m))
     if keep_largest and nav.any():
+        from scipy import ndimage  # the simulator's run never needs it: its start-up pays none
+
         labels, _n = ndimage.label(nav, structure=np.ones((3, 3), bool))
         sizes = np.bincount(labels.ravel())
         sizes[0] = 0
