@@ -13,6 +13,7 @@ stats reply (`waiting_for`). The launcher's own bus session opens once the route
 
 from __future__ import annotations
 
+import os
 import random
 import socket
 import sys
@@ -165,6 +166,19 @@ def children(
     return out
 
 
+# glibc raises its mmap threshold after the first large free, from then on keeping freed
+# multi-MB temporaries (numpy arrays) in the heap: the localiser grew by ~30 MB over a drive.
+# A fixed 1 MiB threshold hands them back; frames and smaller arrays stay in the heap.
+MMAP_THRESHOLD_B = 1 << 20
+
+
+def node_env() -> dict[str, str]:
+    """What the launcher adds to each node's environment (an operator's own setting wins)."""
+    if "MALLOC_MMAP_THRESHOLD_" in os.environ:
+        return {}
+    return {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD_B)}
+
+
 class Stack:
     """A running profile: supervisor thread + readiness. Always `close()` it."""
 
@@ -184,6 +198,7 @@ class Stack:
         self.sup = Supervisor(
             kids,
             out=out or sys.stdout,
+            env=node_env(),
             ready=self.readiness.ready,
             why=self.readiness.why,
             wake=self.readiness.changed,
