@@ -30,9 +30,10 @@ router: setup
 demo: setup
 	@$(PY) -m evaluation.demo
 
+# the console's address is printed alongside the launcher's start (it loads the console's
+# config, ~0.5 s of imports the launch need not wait for)
 up: setup
-	@$(PY) -m services.console.url
-	@$(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove)
+	@$(PY) -m services.console.url & $(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove)
 
 goal: setup
 	@.venv/bin/zenoh --mode client --connect $(ROUTER) put -k kinbot/$(ROBOT)/goal --encoder msgpack -v '{"x": $(X), "y": $(Y)}'

@@ -10,7 +10,8 @@ ldconfig -p | grep -q 'libgomp.so.1' || need+=(libgomp1)           # open3d's Op
 command -v cc >/dev/null || need+=(gcc)
 command -v make >/dev/null || need+=(make)
 command -v ip >/dev/null || need+=(iproute2)                     # the network-namespace tests
-python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
+# (checked only when .venv is to be made: importing ensurepip costs ~0.1-1 s on every make up)
+[ -x .venv/bin/python ] || python3 -c 'import venv, ensurepip' 2>/dev/null || need+=(python3-venv)
 if [ ${#need[@]} -gt 0 ]; then
   echo "setup: installing Debian packages: ${need[*]}"
   SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
