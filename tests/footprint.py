@@ -51,7 +51,8 @@ def _tree(p: psutil.Process) -> list[psutil.Process]:
         return [p]
 
 
-def _cpu_s(p: psutil.Process) -> float:
+def cpu_s(p: psutil.Process) -> float:
+    """CPU seconds (user + system) `p` and its children used since they started."""
     total = 0.0
     for q in _tree(p):
         try:
@@ -64,11 +65,11 @@ def _cpu_s(p: psutil.Process) -> float:
 
 def cpu_percent(nodes: dict[str, psutil.Process], duration_s: float) -> dict[str, float]:
     """CPU time of each node over the next `duration_s`, as % of one core."""
-    before = {n: _cpu_s(p) for n, p in nodes.items()}
+    before = {n: cpu_s(p) for n, p in nodes.items()}
     t0 = time.monotonic()
     time.sleep(duration_s)
     wall = time.monotonic() - t0
-    return {n: 100.0 * (_cpu_s(p) - before[n]) / wall for n, p in nodes.items()}
+    return {n: 100.0 * (cpu_s(p) - before[n]) / wall for n, p in nodes.items()}
 
 
 def memory_mb(nodes: dict[str, psutil.Process]) -> dict[str, tuple[float, float]]:

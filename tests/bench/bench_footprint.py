@@ -26,7 +26,7 @@ from common.paths import ROOT
 from common.recording import recording_parts
 from common.waiting import Deadline, wait_until
 from tests.bench.report import record, section
-from tests.footprint import cpu_percent, find_nodes, memory_mb, table
+from tests.footprint import cpu_percent, cpu_s, find_nodes, memory_mb, table
 from tests.support import PY, Proc, free_port, open_bus
 
 WINDOW_S = 20.0
@@ -114,6 +114,7 @@ def main() -> int:
             start_s = launch.wait_ready()
             print("\n".join(f"  {line}" for line in launch.timeline()), flush=True)
             nodes = find_nodes(ROOT, parent=launch.pid)
+            start_cpu_s = sum(cpu_s(p) for p in nodes.values())  # a little past ready
             print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
             b0 = recording_bytes(runs / "measured")
             t0 = time.monotonic()
@@ -139,6 +140,12 @@ def main() -> int:
         record(f"footprint {n} cpu driving", driving[n], "%", "of one core")
         record(f"footprint {n} pss", mem[n][0], "MB", f"rss {mem[n][1]:.0f} MB")
     record("footprint start-up to every node ready", start_s, "s", f"target <= {TARGET_START_S}")
+    record(
+        "footprint start-up cpu of every node",
+        start_cpu_s,
+        "s",
+        f"CPU s to ready (with the simulator), over {os.cpu_count()} cores",
+    )
     record(
         "footprint stack cpu standing (no sim)",
         totals(still),
