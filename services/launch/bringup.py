@@ -66,9 +66,10 @@ class Readiness:
         # (a TLS listener logs a warning for each bare connection)
         self._listening: dict[str, float] = {}
         self._lock = threading.Lock()
+        self._closed = False
 
     def bus(self) -> Bus | None:
-        if self._bus is None and listening(self.router):
+        if self._bus is None and not self._closed and listening(self.router):
             try:
                 self._bus = open_bus(self.router, self.robot, self.client_config)
                 self._bus.watch_alive(f"kinbot/{self.robot}/health/*", self._on_token)
@@ -132,6 +133,9 @@ class Readiness:
         return "its health token (no stats reply yet: still starting)"
 
     def close(self) -> None:
+        """Close the session; before the nodes stop, so that no token callback can run while
+        the router goes away or the interpreter exits (a late one aborted the launcher)."""
+        self._closed = True
         if self._bus is not None:
             self._bus.close()
             self._bus = None
@@ -202,6 +206,7 @@ class Stack:
             ready=self.readiness.ready,
             why=self.readiness.why,
             wake=self.readiness.changed,
+            before_stop=self.readiness.close,
         )
         self.stop = threading.Event()
         self._thread = threading.Thread(target=self.sup.run, args=(self.stop,), daemon=True)

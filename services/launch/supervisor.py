@@ -70,6 +70,7 @@ class Supervisor:
     # instead of at its next tick
     wake: threading.Event = field(default_factory=threading.Event)
     tick_s: float = 0.2
+    before_stop: Callable[[], None] = lambda: None  # called once the loop ends, before stop_all
     _lock: threading.Lock = field(default_factory=threading.Lock)
     all_ready: threading.Event = field(default_factory=threading.Event)
     t0: float = field(default_factory=time.monotonic)
@@ -209,6 +210,7 @@ class Supervisor:
             if not stop.is_set():
                 self.wake.wait(self.tick_s)
                 self.wake.clear()
+        self.before_stop()
         self.stop_all()
 
     def _restarts(self, now: float) -> None:
