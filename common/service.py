@@ -224,11 +224,17 @@ def run_service(
     run: Callable[[T, Context], None],
     args: argparse.Namespace,
     shutdown_timeout_s: float = 1.8,
+    preload: Callable[[], None] | None = None,
 ) -> int:
-    """Load the config, open the bus, announce liveliness and stats, call `run`, close."""
+    """Load the config, open the bus, announce liveliness and stats, call `run`, close.
+
+    `preload` (loading compiled code, say) runs before the start gate, while the launcher still
+    waits for the nodes this one needs; `run` may do the same work again, then at no cost."""
     log = setup_logging(name, args.log_level)
     try:
         cfg = config.load(cfg_cls, name, args.params, config.parse_overrides(args.set))
+        if preload is not None:
+            preload()
         if not wait_for_start():
             log.info("stopped before its start")
             return 0
@@ -266,7 +272,9 @@ def main(
     run: Callable[[T, Context], None],
     argv: list[str] | None = None,
     shutdown_timeout_s: float = 1.8,
+    preload: Callable[[], None] | None = None,
 ) -> int:
     parser = argparse.ArgumentParser(prog=f"python -m services.{name}")
     add_service_args(parser)
-    return run_service(name, cfg_cls, run, parser.parse_args(argv), shutdown_timeout_s)
+    args = parser.parse_args(argv)
+    return run_service(name, cfg_cls, run, args, shutdown_timeout_s, preload)

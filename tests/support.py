@@ -27,7 +27,13 @@ PY = sys.executable
 class Proc:
     """A child process in its own session/process group; `stop()` signals the whole group."""
 
-    def __init__(self, args: list[str], log: Path, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        args: list[str],
+        log: Path,
+        env: dict[str, str] | None = None,
+        pass_fds: tuple[int, ...] = (),
+    ) -> None:
         self.args = args
         self.log_path = log
         self._log = open(log, "wb")
@@ -38,6 +44,7 @@ class Proc:
             stderr=subprocess.STDOUT,
             start_new_session=True,
             env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
+            pass_fds=pass_fds,
         )
 
     def output(self) -> str:

@@ -206,4 +206,4 @@ def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return service.main("obstacle_watch", ObstacleWatchConfig, run, argv)
+    return service.main("obstacle_watch", ObstacleWatchConfig, run, argv, preload=corridor.warm_up)

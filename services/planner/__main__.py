@@ -14,10 +14,11 @@ from common import service
 
 from . import cli
 from .main import PlannerConfig, run
+from .planner import warm_up
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    return service.run_service("planner", PlannerConfig, run, args)
+    return service.run_service("planner", PlannerConfig, run, args, preload=warm_up)
 
 
 def add_serve_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -502,4 +502,4 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return service.main("planner", PlannerConfig, run, argv)
+    return service.main("planner", PlannerConfig, run, argv, preload=warm_up)

@@ -70,7 +70,7 @@ def test_a_child_starts_once_its_needs_are_ready_and_a_late_one_is_reported_by_n
 GATED = (
     "import time\n"
     "from common.service import wait_for_start\n"
-    "print('loaded', flush=True)\n"
+    "print('loaded', flush=True)\n"  # a service's preload runs here, before the gate
     "if not wait_for_start():\n"
     "    raise SystemExit(print('not started', flush=True))\n"
     "print('started', flush=True)\n"
