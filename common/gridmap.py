@@ -15,10 +15,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 import yaml
-from scipy import ndimage
 
 from common.files import write_atomic
 
@@ -74,9 +72,16 @@ class GridMap:
             if robot_radius_m <= 0:
                 nav = free
             else:
+                # OpenCV's exact Euclidean transform, as the planner's costmap uses: its users
+                # import cv2 anyway, where scipy.ndimage would cost each ~0.3 s and ~20 MB
+                import cv2
+
                 # distance (cells) from each free cell centre to the nearest non-free cell centre;
                 # the blocking cell's edge is half a cell closer.
-                dist_m = ndimage.distance_transform_edt(free) * self.resolution_m
+                cells = cv2.distanceTransform(
+                    free.view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+                )
+                dist_m = cells.astype(np.float64) * self.resolution_m
                 nav = free & (dist_m - 0.5 * self.resolution_m >= robot_radius_m)
             nav.setflags(write=False)
             while len(self._nav_cache) >= _NAV_CACHE_SIZE:  # requests may name any radius
@@ -151,6 +156,8 @@ def load_map_server(yaml_path: str | os.PathLike[str]) -> GridMap:
     img_path = Path(meta["image"])
     if not img_path.is_absolute():
         img_path = yaml_path.parent / img_path
+    import cv2  # only the processes that read map files pay its import
+
     img = cv2.imread(str(img_path), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise MapFormatError(f"{yaml_path}: image '{img_path}' missing or unreadable")
@@ -173,6 +180,8 @@ def save_map_server(grid: GridMap, folder: str | os.PathLike[str], name: str = "
     img[grid.occ == FREE] = 254
     img[grid.occ == OCCUPIED] = 0
     pgm = folder / f"{name}.pgm"
+    import cv2  # only the processes that write map files pay its import
+
     ok, buf = cv2.imencode(".pgm", np.flipud(img))
     if not ok:
         raise OSError(f"could not encode {pgm}")

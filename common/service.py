@@ -36,6 +36,7 @@ from common.bus import Bus, add_bus_args, bus_from_args
 from common.errors import KinbotError
 
 T = TypeVar("T")
+START_GATE_ENV = "KINBOT_START_GATE"  # the launcher sets it (services/launch/supervisor.py)
 _exited = threading.Event()  # set once run_service has closed everything
 
 
@@ -205,17 +206,38 @@ def install_stop(stop: threading.Event, log: logging.Logger, timeout_s: float) -
     signal.signal(signal.SIGTERM, on_signal)
 
 
+def wait_for_start() -> bool:
+    """Under the launcher, a node's process is loaded (its imports done) before the nodes it
+    needs are ready, and waits here, before its bus session, until the launcher writes "go" on
+    the start gate (the pipe named by KINBOT_START_GATE). False if the launcher closed it
+    instead (stopping). Without a gate: True at once."""
+    fd = os.environ.pop(START_GATE_ENV, None)
+    if fd is None:
+        return True
+    with os.fdopen(int(fd), "rb") as gate:
+        return gate.read(2) == b"go"
+
+
 def run_service(
     name: str,
     cfg_cls: type[T],
     run: Callable[[T, Context], None],
     args: argparse.Namespace,
     shutdown_timeout_s: float = 1.8,
+    preload: Callable[[], None] | None = None,
 ) -> int:
-    """Load the config, open the bus, announce liveliness and stats, call `run`, close."""
+    """Load the config, open the bus, announce liveliness and stats, call `run`, close.
+
+    `preload` (loading compiled code, say) runs before the start gate, while the launcher still
+    waits for the nodes this one needs; `run` may do the same work again, then at no cost."""
     log = setup_logging(name, args.log_level)
     try:
         cfg = config.load(cfg_cls, name, args.params, config.parse_overrides(args.set))
+        if preload is not None:
+            preload()
+        if not wait_for_start():
+            log.info("stopped before its start")
+            return 0
         bus = bus_from_args(args)
     except KinbotError as e:
         log.error("%s", e)
@@ -250,7 +272,9 @@ def main(
     run: Callable[[T, Context], None],
     argv: list[str] | None = None,
     shutdown_timeout_s: float = 1.8,
+    preload: Callable[[], None] | None = None,
 ) -> int:
     parser = argparse.ArgumentParser(prog=f"python -m services.{name}")
     add_service_args(parser)
-    return run_service(name, cfg_cls, run, parser.parse_args(argv), shutdown_timeout_s)
+    args = parser.parse_args(argv)
+    return run_service(name, cfg_cls, run, args, shutdown_timeout_s, preload)

@@ -13,6 +13,7 @@ stats reply (`waiting_for`). The launcher's own bus session opens once the route
 
 from __future__ import annotations
 
+import os
 import random
 import socket
 import sys
@@ -56,18 +57,34 @@ class Readiness:
         self._alive: set[str] = set()
         self._polled = 0.0
         self._asked = 0.0  # when the latest answered poll was asked (monotonic s)
+        # health token name -> when its appearance was heard (monotonic s), from the
+        # liveliness subscriber: a node is seen ready the moment it declares its token
+        self._appeared: dict[str, float] = {}
+        # set on every token that appears or goes (the supervisor waits on it)
+        self.changed = threading.Event()
         # child name -> the start (monotonic s) whose port was seen open: probed once a start
         # (a TLS listener logs a warning for each bare connection)
         self._listening: dict[str, float] = {}
         self._lock = threading.Lock()
+        self._closed = False
 
     def bus(self) -> Bus | None:
-        if self._bus is None and listening(self.router):
+        if self._bus is None and not self._closed and listening(self.router):
             try:
                 self._bus = open_bus(self.router, self.robot, self.client_config)
+                self._bus.watch_alive(f"kinbot/{self.robot}/health/*", self._on_token)
             except BusError:
                 return None
         return self._bus
+
+    def _on_token(self, key: str, alive: bool) -> None:
+        name = key.rsplit("/", 1)[-1]
+        with self._lock:
+            if alive:
+                self._appeared[name] = time.monotonic()
+            else:
+                self._appeared.pop(name, None)
+        self.changed.set()
 
     def alive(self) -> set[str]:
         """Health token names, polled at most every 0.5 s."""
@@ -88,8 +105,13 @@ class Readiness:
             if self._listening.get(c.name) != c.started_at and listening(self.router):
                 self._listening[c.name] = c.started_at
             return self._listening.get(c.name) == c.started_at
+        with self._lock:
+            if self._appeared.get(c.name, 0.0) > c.started_at:
+                return True  # declared after this start: this process's token
+        # the poll catches a token whose appearance the subscriber could not tell apart from
+        # the previous process's (a restart before the old token was withdrawn); a token seen
+        # before this start may be the killed process's, not yet withdrawn
         alive = self.alive()
-        # a token seen before this start may be the killed process's, not yet withdrawn
         return c.name in alive and self._asked > c.started_at
 
     def why(self, c: Child) -> str:
@@ -111,6 +133,9 @@ class Readiness:
         return "its health token (no stats reply yet: still starting)"
 
     def close(self) -> None:
+        """Close the session; before the nodes stop, so that no token callback can run while
+        the router goes away or the interpreter exits (a late one aborted the launcher)."""
+        self._closed = True
         if self._bus is not None:
             self._bus.close()
             self._bus = None
@@ -145,6 +170,19 @@ def children(
     return out
 
 
+# glibc raises its mmap threshold after the first large free, from then on keeping freed
+# multi-MB temporaries (numpy arrays) in the heap: the localiser grew by ~30 MB over a drive.
+# A fixed 1 MiB threshold hands them back; frames and smaller arrays stay in the heap.
+MMAP_THRESHOLD_B = 1 << 20
+
+
+def node_env() -> dict[str, str]:
+    """What the launcher adds to each node's environment (an operator's own setting wins)."""
+    if "MALLOC_MMAP_THRESHOLD_" in os.environ:
+        return {}
+    return {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD_B)}
+
+
 class Stack:
     """A running profile: supervisor thread + readiness. Always `close()` it."""
 
@@ -162,7 +200,13 @@ class Stack:
         self.readiness = Readiness(graph, values, client_config)
         kids = children(graph, values, extra, shuffle_seed, max_delay_s)
         self.sup = Supervisor(
-            kids, out=out or sys.stdout, ready=self.readiness.ready, why=self.readiness.why
+            kids,
+            out=out or sys.stdout,
+            env=node_env(),
+            ready=self.readiness.ready,
+            why=self.readiness.why,
+            wake=self.readiness.changed,
+            before_stop=self.readiness.close,
         )
         self.stop = threading.Event()
         self._thread = threading.Thread(target=self.sup.run, args=(self.stop,), daemon=True)
@@ -189,6 +233,7 @@ class Stack:
 
     def close(self) -> None:
         self.stop.set()
+        self.readiness.changed.set()
         if self._thread.is_alive():
             self._thread.join()
         else:
