@@ -44,6 +44,7 @@ obstacle_watch:
   floor_noise_per_m2: 0.0015
   floor_residual_sigmas: 3.0
   floor_refit: true
+  floor_refit_period_s: 0.2
   floor_refit_tolerance_m: 0.005
   persist_frames: 3
   range_m: 5.5

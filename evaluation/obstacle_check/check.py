@@ -214,14 +214,7 @@ def evaluate(a: argparse.Namespace, depth: Depth, cam: Camera) -> dict[str, Any]
     watch = ObstacleWatch(p, calibrated=cam.mount.floor())
     step = watch.on_frame(frame, 0.0)
     xy = step.points[:, :2] if step.points is not None else np.zeros((0, 2), np.float32)
-    proj = projector_for(
-        g,
-        watch.band_floor_m,
-        p.robot_height_m + p.height_margin_m,
-        p.pixel_stride,
-        watch.floor,
-        p.floor_noise_per_m2,
-    )
+    proj = watch.band(g)
     need = watch.min_points_for(proj.pixels)
     rows, hit_any = [], np.zeros(len(xy), dtype=bool)
     for deg in a.heading_list:

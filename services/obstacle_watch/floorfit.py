@@ -1,7 +1,7 @@
 """The floor as this frame sees it: a robust plane fit on the pixels near the calibrated floor.
 
 A camera mount is never calibrated exactly (a 1 deg pitch error lifts the floor 7 cm at 4 m),
-so the watch refits z_f = a x + b y + c (robot frame, m) on every frame that shows enough floor,
+so the watch refits z_f = a x + b y + c (robot frame, m) on frames that show enough floor,
 and measures the band from that plane; with too little floor it keeps the calibration.
 """
 

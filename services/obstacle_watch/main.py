@@ -179,6 +179,7 @@ class WatchService:
             "state": w.classifier.state,
             "stale": w.stale,
             "floor_refits": w.floor_refits,
+            "floor_fits": w.floor_fits,
             "floor": dict(zip("abc", w.floor, strict=True)),
             "floor_fit": (w.floor_fit.reason or "ok") if w.floor_fit else "",
         }

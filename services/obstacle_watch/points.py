@@ -21,10 +21,11 @@ z^2): the band is then a quadratic inequality in z, still one interval per pixel
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
+from numba import njit
 
 from common.camera import FrameCamera, camera_of
 from common.messages import DepthFrame
@@ -37,7 +38,7 @@ class CameraGeometry(FrameCamera):
     @classmethod
     def of_frame(cls, frame: DepthFrame) -> CameraGeometry:
         """The geometry of a DepthFrame; a missing field raises ValueError naming it."""
-        return cls(**asdict(camera_of(frame)))
+        return cls(**vars(camera_of(frame)))  # asdict deep-copies: 0.4 ms a frame
 
 
 Floor = tuple[float, float, float]  # (a, b, c): floor height z_f = a x + b y + c, robot frame, m
@@ -64,40 +65,28 @@ class DepthProjector:
             raise ValueError(f"z_min_per_m2 must be >= 0, got {z_min_per_m2}")
         self.g, self.stride = g, stride
         self.z_min_m, self.z_max_m = z_min_m, z_max_m
-        u, v = np.meshgrid(
+        cp, sp = math.cos(g.pitch_rad), math.sin(g.pitch_rad)
+        fa, fb, fc = (float(f) for f in floor)
+        h0 = g.height_m - fa * g.forward_m - fc  # camera height above the floor
+        rows, cols = len(range(0, g.height, stride)), len(range(0, g.width, stride))
+        self._lo = np.empty(rows * cols, np.uint16)
+        self._hi = np.empty(rows * cols, np.uint16)
+        self._fwd = np.empty(rows * cols, np.float32)
+        self._left = np.empty(rows * cols, np.float32)
+        self._up = np.empty(rows * cols, np.float32)
+        _band_table(
             np.arange(0, g.width, stride, dtype=np.float64),
             np.arange(0, g.height, stride, dtype=np.float64),
+            (g.cx, g.cy, g.fx, g.fy, cp, sp, fa, fb, h0),
+            (g.min_range_m, g.max_range_m, z_min_m, z_min_per_m2, z_max_m),
+            self._lo,
+            self._hi,
+            self._fwd,
+            self._left,
+            self._up,
         )
-        a = (u - g.cx) / g.fx
-        b = (v - g.cy) / g.fy
-        cp, sp = math.cos(g.pitch_rad), math.sin(g.pitch_rad)
-        fwd = (cp - b * sp).ravel()
-        left = (-a).ravel()
-        fa, fb, fc = (float(f) for f in floor)
-        up = (-sp - b * cp).ravel() - fa * fwd - fb * left  # height gain per metre of depth
-        h0 = g.height_m - fa * g.forward_m - fc  # camera height above the floor
-        lo = np.full(up.shape, g.min_range_m)
-        hi = np.full(up.shape, g.max_range_m)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z_at_max = (z_max_m - h0) / up  # depth where the ray crosses the top
-        rising, falling = up > 1e-12, up < -1e-12
-        hi = np.where(rising, np.minimum(hi, z_at_max), hi)
-        lo = np.where(falling, np.maximum(lo, z_at_max), lo)
-        level = ~(rising | falling)
-        outside = level & (h0 > z_max_m)
-        lo_b, hi_b, empty_b = _above_floor(up, h0, z_min_m, z_min_per_m2)
-        lo, hi = np.maximum(lo, lo_b), np.minimum(hi, hi_b)
-        lo_mm = np.ceil(np.clip(lo, 0.0, 65.535) * 1000.0)
-        hi_mm = np.floor(np.clip(hi, 0.0, 65.535) * 1000.0)
-        empty = outside | empty_b | (hi_mm < lo_mm)
-        lo_mm = np.maximum(lo_mm, 1.0)  # 0 = no return
-        self._lo = np.where(empty, 65535, lo_mm).astype(np.uint16)
-        self._hi = np.where(empty, 0, hi_mm).astype(np.uint16)
-        self._fwd = fwd.astype(np.float32)
-        self._left = left.astype(np.float32)
-        self._up = up.astype(np.float32)
         self._h0 = h0
-        self.pixels = int(up.size)
+        self.pixels = rows * cols
 
     def mask(self, depth_mm: np.ndarray) -> np.ndarray:
         """bool [rows, cols] over the strided pixel grid: the pixels `points()` keeps (in the
@@ -122,29 +111,57 @@ class DepthProjector:
         return out
 
 
-def _above_floor(
-    up: np.ndarray, h0: float, m0: float, m2: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per ray, the depth interval [lo, hi] where h0 + z up >= m0 + m2 z^2, and where none."""
-    n = up.shape
-    if m2 == 0.0:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            z_at = (m0 - h0) / up
-        rising, falling = up > 1e-12, up < -1e-12
-        lo = np.where(rising, z_at, 0.0)
-        hi = np.where(falling, z_at, np.inf)
-        empty = ~(rising | falling) & (h0 < m0)
-        return lo, hi, empty
-    # m2 z^2 - up z + (m0 - h0) <= 0 between its roots; stable form of the two roots
-    bq, cq = -up, m0 - h0
-    disc = bq * bq - 4.0 * m2 * cq
-    empty = disc < 0
-    q = -0.5 * (bq + np.copysign(np.sqrt(np.maximum(disc, 0.0)), bq))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r1 = q / m2
-        r2 = np.where(q != 0, cq / q, 0.0)
-    lo, hi = np.minimum(r1, r2), np.maximum(r1, r2)
-    return np.where(empty, np.inf, lo), np.where(empty, 0.0, hi), empty | np.zeros(n, bool)
+@njit(cache=True)
+def _band_table(us, vs, ray, limits, lo_out, hi_out, fwd_out, left_out, up_out):  # type: ignore[no-untyped-def]
+    """Per pixel of the grid `vs` x `us` (row-major): its ray (robot +x, +y and height gain per
+    metre of depth, float32) and the uint16 depth interval [lo, hi] (mm) of the band
+    z_min + m2 z^2 <= h0 + z up <= z_max within [min_range, max_range]; lo 65535, hi 0 where
+    none. One compiled pass (float64): a new floor costs ~1 ms, not the ~30 numpy passes."""
+    cx, cy, fx, fy, cp, sp, fa, fb, h0 = ray
+    zmin_range, zmax_range, m0, m2, z_max = limits
+    i = 0
+    for v in vs:
+        b = (v - cy) / fy
+        fwd = cp - b * sp
+        up_row = (-sp - b * cp) - fa * fwd
+        for u in us:
+            left = -((u - cx) / fx)
+            up = up_row - fb * left
+            lo, hi = zmin_range, zmax_range
+            empty = False
+            # the top of the band: z_max
+            if up > 1e-12:
+                hi = min(hi, (z_max - h0) / up)
+            elif up < -1e-12:
+                lo = max(lo, (z_max - h0) / up)
+            elif h0 > z_max:
+                empty = True
+            # its bottom, above the floor: h0 + z up >= m0 + m2 z^2
+            if m2 == 0.0:
+                if up > 1e-12:
+                    lo = max(lo, (m0 - h0) / up)
+                elif up < -1e-12:
+                    hi = min(hi, (m0 - h0) / up)
+                elif h0 < m0:
+                    empty = True
+            else:  # between the roots of m2 z^2 - up z + (m0 - h0); their stable form
+                bq, cq = -up, m0 - h0
+                disc = bq * bq - 4.0 * m2 * cq
+                if disc < 0:
+                    empty = True
+                else:
+                    q = -0.5 * (bq + math.copysign(math.sqrt(disc), bq))
+                    r1 = q / m2
+                    r2 = cq / q if q != 0 else 0.0
+                    lo, hi = max(lo, min(r1, r2)), min(hi, max(r1, r2))
+            lo_mm = math.ceil(min(max(lo, 0.0), 65.535) * 1000.0)
+            hi_mm = math.floor(min(max(hi, 0.0), 65.535) * 1000.0)
+            if empty or hi_mm < lo_mm:
+                lo_out[i], hi_out[i] = 65535, 0
+            else:
+                lo_out[i], hi_out[i] = max(lo_mm, 1), hi_mm  # 0 = no return
+            fwd_out[i], left_out[i], up_out[i] = fwd, left, up
+            i += 1
 
 
 @lru_cache(maxsize=8)

@@ -36,7 +36,7 @@ from .classify import ObstacleClassifier
 from .cluster import obstacle_cluster, patch_polygon
 from .display import corridor_polygon, thin_points
 from .floorfit import CALIBRATED, FloorFit, deviation_m, fit_floor
-from .points import CameraGeometry, Floor, projector_for
+from .points import CameraGeometry, DepthProjector, Floor, projector_for
 from .pose import PoseTracker, robot_to_map
 
 XY = list[list[float]]  # [x, y] points, m
@@ -52,7 +52,9 @@ class WatchParams:
     floor_margin_m: float = 0.02  # band floor at zero range, above the (refitted) floor
     floor_noise_per_m2: float = 0.0015  # + this x depth^2 (Kinect depth noise, m per m^2)
     floor_residual_sigmas: float = 3.0  # + this x the refit's residual
-    floor_refit: bool = True  # refit the floor plane per frame where enough floor is seen
+    floor_refit: bool = True  # refit the floor plane where enough floor is seen
+    # refit at most this often (frame stamps), and on any frame whose corridor is blocked
+    floor_refit_period_s: float = 0.2
     floor_refit_tolerance_m: float = 0.005  # keep the band while the fit moves less than this
     persist_frames: int = 3  # frames an obstacle beyond stop_distance_m must persist
     range_m: float = 5.5  # corridor length along the path (the sensor range)
@@ -85,7 +87,12 @@ class WatchParams:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.min_points < 1 or self.pixel_stride < 1 or self.persist_frames < 1:
             raise ValueError("min_points, pixel_stride and persist_frames must be >= 1")
-        for name in ("floor_noise_per_m2", "floor_residual_sigmas", "floor_refit_tolerance_m"):
+        for name in (
+            "floor_noise_per_m2",
+            "floor_residual_sigmas",
+            "floor_refit_tolerance_m",
+            "floor_refit_period_s",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -141,6 +148,8 @@ class ObstacleWatch:
         self.floor_sigma_m = 0.0
         self.floor_fit: FloorFit | None = None
         self.floor_refits = 0
+        self.floor_fits = 0  # fits made (at most one a period, plus blocked frames)
+        self._fit_at: tuple[CameraGeometry, int] | None = None  # camera, stamp_ns of the last
 
     # ------------------------------------------------------------------ inputs
     def on_path(self, path: Path) -> None:
@@ -205,20 +214,16 @@ class ObstacleWatch:
         p = self.p
         g = CameraGeometry.of_frame(frame)
         depth = np.asarray(frame["depth_mm"])
-        if p.floor_refit:
-            self._refit_floor(depth, g)
-        proj = projector_for(
-            g,
-            self.band_floor_m,
-            p.robot_height_m + p.height_margin_m,
-            p.pixel_stride,
-            self.floor,
-            p.floor_noise_per_m2,
-        )
-        pts = proj.points(depth)
-        xy = pts[:, :2]
+        stamp_ns = int(frame["stamp_ns"])
+        fitted = p.floor_refit and self._fit_due(g, stamp_ns)
+        if fitted:
+            self._refit_floor(depth, g, stamp_ns)
         corridor = self.corridor()
-        hit = cor.check(corridor, xy, self.min_points_for(proj.pixels), p.depth_window_m)
+        pts, hit = self._check(g, depth, corridor)
+        if p.floor_refit and not fitted and hit.blocked and self._refit_floor(depth, g, stamp_ns):
+            # what is reported or stopped for rests on this frame's floor, not an older one
+            pts, hit = self._check(g, depth, corridor)
+        xy = pts[:, :2]
         self.last_frame_s, self.stale = now_s, False
         self.frames += 1
         # something close stops on its first frame; farther, noise must not: it must persist
@@ -244,6 +249,27 @@ class ObstacleWatch:
         }
         event["corridor"], event["blocking_points"] = self._shown(corridor, xy, hit)
         return Step(event, pause, patch, pts, hit)
+
+    def band(self, g: CameraGeometry) -> DepthProjector:
+        """The projector of the band above the floor in use, for camera `g` (cached)."""
+        p = self.p
+        return projector_for(
+            g,
+            self.band_floor_m,
+            p.robot_height_m + p.height_margin_m,
+            p.pixel_stride,
+            self.floor,
+            p.floor_noise_per_m2,
+        )
+
+    def _check(
+        self, g: CameraGeometry, depth: np.ndarray, corridor: cor.Corridor
+    ) -> tuple[np.ndarray, cor.Hit]:
+        """The band's points of this frame and the corridor check on them."""
+        proj = self.band(g)
+        pts = proj.points(depth)
+        need = self.min_points_for(proj.pixels)
+        return pts, cor.check(corridor, pts[:, :2], need, self.p.depth_window_m)
 
     def check_stale(self, now_s: float, stamp_ns: int) -> Step | None:
         """A "stale" step when no frame came for stale_after_s (pausing if moving), else None."""
@@ -271,17 +297,27 @@ class ObstacleWatch:
         tol = p.floor_refit_tolerance_m if p.floor_refit else 0.0
         return p.floor_margin_m + tol + p.floor_residual_sigmas * self.floor_sigma_m
 
-    def _refit_floor(self, depth: np.ndarray, g: CameraGeometry) -> None:
+    def _fit_due(self, g: CameraGeometry, stamp_ns: int) -> bool:
+        """A floor fit is due on the first frame, a new camera, and `floor_refit_period_s`
+        (either way: a source may restart its clock) after the last fit."""
+        if self._fit_at is None or self._fit_at[0] != g:
+            return True
+        return abs(stamp_ns - self._fit_at[1]) >= self.p.floor_refit_period_s * 1e9
+
+    def _refit_floor(self, depth: np.ndarray, g: CameraGeometry, stamp_ns: int) -> bool:
         """Follow the frame's floor, changing the band (a new projector) only when the fit
-        moved by more than the tolerance the band allows for."""
+        moved by more than the tolerance the band allows for; True when it changed."""
         fit = fit_floor(depth, g, max_range_m=min(self.p.range_m, 4.5), calibrated=self.calibrated)
-        self.floor_fit = fit
+        self.floor_fit, self._fit_at = fit, (g, stamp_ns)
+        self.floor_fits += 1
         plane = fit.plane if fit.ok else self.calibrated
         sigma = math.ceil(fit.residual_m * 1000.0) / 1000.0 if fit.ok else 0.0  # whole mm
         moved = deviation_m(plane, self.floor, self.p.range_m) > self.p.floor_refit_tolerance_m
         if moved or abs(sigma - self.floor_sigma_m) >= 0.002:
             self.floor, self.floor_sigma_m = plane, sigma
             self.floor_refits += 1
+            return True
+        return False
 
     def _shown(self, corridor: cor.Corridor, xy: np.ndarray, hit: cor.Hit) -> tuple[XY, XY]:
         """The event's `corridor` polygon and `blocking_points`, in the map frame (rounded to

@@ -86,3 +86,38 @@ def test_with_no_floor_in_view_the_calibration_is_kept():
     assert w.floor_fit is not None and not w.floor_fit.ok
     assert w.floor == (0.0, 0.0, 0.0)
     assert step.event["blocked"] and step.pause  # 0.7 m: stopped for on the first frame
+
+
+def test_the_floor_is_refitted_once_a_period_and_on_every_blocked_frame():
+    """30 Hz frames: a flat floor is fitted on the first frame and then every 0.2 s; a bump
+    that tilts the floor 1 deg and lifts it 2 cm between two fits is fitted on the frame that
+    would be blocked by it, so it is never reported, and the robot never stopped for it."""
+    w = watch_along(0.0)
+    period_ns = round(WatchParams().floor_refit_period_s * 1e9)
+    stamp = 1
+    for i in range(30):  # one second of a flat floor
+        frame = box_frame([], floor_plane=(0.0, 0.0, 0.0), noise_per_m2=NOISE, seed=i)
+        frame["stamp_ns"] = stamp = 1 + i * 33_333_333
+        step = w.on_frame(frame, i / 30)
+        assert step.event["state"] == "clear"
+    assert w.floor_fits == 1 + 29 * 33_333_333 // period_ns
+    fits = w.floor_fits
+    bump = box_frame([], floor_plane=FLOORS["rising ahead"], noise_per_m2=NOISE, seed=99)
+    bump["stamp_ns"] = stamp + 33_333_333  # not yet a period since the last fit
+    step = w.on_frame(bump, 1.0)
+    assert w.floor_fits == fits + 1
+    assert step.hit is not None and not step.hit.blocked and not step.pause
+    assert step.event["state"] == "clear"
+    assert w.floor[2] == pytest.approx(RAISE_M, abs=0.005)
+
+
+def test_a_box_is_still_stopped_for_on_its_first_frame_between_two_fits():
+    w = watch_along(0.0)
+    for i in range(3):
+        frame = box_frame([], noise_per_m2=NOISE, seed=i, stamp_ns=1 + i * 33_333_333)
+        w.on_frame(frame, i / 30)
+    box = ((0.6, -0.15, 0.0), (0.9, 0.15, 0.05))  # 5 cm tall, in the stop zone
+    frame = box_frame([box], noise_per_m2=NOISE, seed=7, stamp_ns=1 + 3 * 33_333_333)
+    step = w.on_frame(frame, 0.1)
+    assert step.event["blocked"] and step.pause
+    assert step.event["distance_m"] == pytest.approx(0.6, abs=0.03)

@@ -56,6 +56,57 @@ def test_an_empty_floor_gives_no_points_and_out_of_range_returns_are_ignored():
     assert len(band_points(far)) == 0
 
 
+@pytest.mark.parametrize(
+    ("pitch_rad", "floor", "noise_per_m2"),
+    [
+        (0.0, (0.0, 0.0, 0.0), 0.0),
+        (0.3, (0.017, 0.006, -0.011), 0.0015),
+        (-0.05, (-0.02, 0.03, 0.04), 0.0015),
+    ],
+)
+def test_the_band_table_keeps_exactly_the_pixels_whose_point_lies_in_the_band(
+    pitch_rad, floor, noise_per_m2
+):
+    """Every pixel of a random depth image, projected and tested one by one in floats,
+    against the table's uint16 depth intervals (pixels within 1 mm of a limit are left out:
+    the table rounds the limits to whole millimetres inwards)."""
+    frame = box_frame([], width=320, pitch_rad=pitch_rad)
+    g = CameraGeometry.of_frame(frame)
+    depth = np.random.default_rng(3).integers(0, 6000, (g.height, g.width)).astype(np.uint16)
+    z_min, z_max = 0.02, 0.33
+    proj = DepthProjector(g, z_min, z_max, 1, floor, noise_per_m2)
+    kept = proj.mask(depth)
+    u, v = np.meshgrid(np.arange(g.width, dtype=np.float64), np.arange(g.height, dtype=np.float64))
+    a, b = (u - g.cx) / g.fx, (v - g.cy) / g.fy
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    fa, fb, fc = floor
+
+    def above(z: np.ndarray) -> np.ndarray:  # height above the floor, and the band's bottom
+        x = g.forward_m + z * (cp - b * sp)
+        h = g.height_m + z * (-sp - b * cp) - (fa * x + fb * (-a * z) + fc)
+        return h - (z_min + noise_per_m2 * z * z)
+
+    def top(z: np.ndarray) -> np.ndarray:
+        x = g.forward_m + z * (cp - b * sp)
+        return z_max - (g.height_m + z * (-sp - b * cp) - (fa * x + fb * (-a * z) + fc))
+
+    z = depth * 0.001
+    inside = (z >= g.min_range_m) & (z <= g.max_range_m) & (above(z) >= 0) & (top(z) >= 0)
+    sure = np.ones_like(inside)
+    for dz in (-0.001, 0.001):  # a limit between z - 1 mm and z + 1 mm: either answer
+        zz = z + dz
+        sure &= (above(zz) >= 0) == (above(z) >= 0)
+        sure &= (top(zz) >= 0) == (top(z) >= 0)
+        sure &= ((zz >= g.min_range_m) & (zz <= g.max_range_m)) == (
+            (z >= g.min_range_m) & (z <= g.max_range_m)
+        )
+    assert sure.mean() > 0.95 and inside[sure].sum() > 500
+    assert np.array_equal(kept[sure], inside[sure])
+    pts = proj.points(depth)
+    assert len(pts) == kept.sum()
+    assert pts[:, 2].min() >= z_min - 1e-3 and pts[:, 2].max() <= z_max + 1e-3
+
+
 def test_stride_keeps_the_geometry_and_a_wrong_image_size_is_refused():
     frame = box_frame([BOX])
     g = CameraGeometry.of_frame(frame)
