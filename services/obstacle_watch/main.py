@@ -31,7 +31,7 @@ from common.messages import (
 )
 from common.service import Context
 
-from . import corridor
+from . import corridor, points
 from .watch import ObstacleWatch, Step, WatchParams
 
 
@@ -186,8 +186,9 @@ class WatchService:
 
 
 def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
-    ctx.waiting_for("the corridor check compiled (numba cache)")
+    ctx.waiting_for("the corridor check and the band compiled (numba cache)")
     corridor.warm_up()
+    points.warm_up()
     svc = WatchService(cfg, ctx)
     bus = ctx.bus
     bus.subscribe(bus.key("path"), "Path", svc.on_path)

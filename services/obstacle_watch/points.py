@@ -111,6 +111,11 @@ class DepthProjector:
         return out
 
 
+def warm_up() -> None:
+    """Load (or compile, on a fresh checkout) the compiled band table before the first frame."""
+    DepthProjector(CameraGeometry(4, 3, 2.0, 2.0, 1.5, 1.0, 0.25, 0.0, 0.0, 0.5, 5.5), 0.02, 0.33)
+
+
 @njit(cache=True)
 def _band_table(us, vs, ray, limits, lo_out, hi_out, fwd_out, left_out, up_out):  # type: ignore[no-untyped-def]
     """Per pixel of the grid `vs` x `us` (row-major): its ray (robot +x, +y and height gain per
