@@ -158,7 +158,8 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
         )
         if scan is not None:
             scan_pub.schema.validate(scan)  # before anything goes out: a frame is sent whole or not
-        depth_pub.put(frame)
+        # a simulator frame was validated against DepthFrame by the subscription, unchanged since
+        depth_pub.put(frame, validated=cfg.driver == "sim")
         if scan is not None:
             scan_pub.put(scan, validated=True)
         counts.last_frame_s = time.monotonic()
