@@ -117,6 +117,40 @@ def time_frames(width: int, repeats: int = 12) -> None:
     )
 
 
+def driving_30hz(n: int = 90) -> None:
+    """3 s of 320x240 frames at 30 Hz along the corridor at 0.5 m/s: the mean per frame with
+    the floor refitted every `floor_refit_period_s`, beside the same frames refitted on every
+    frame (the watch's old schedule), in the same run."""
+    kinect = VirtualKinect(load_world("default"), intrinsics=Intrinsics.kinect(320), seed=2)
+    poses = [(1.0 + 0.5 * i / 30, 0.8, 0.02 * math.sin(i / 5)) for i in range(n)]
+    frames = []
+    for i, p in enumerate(poses):
+        f = kinect.render(*p, t=i / 30)
+        f["stamp_ns"] = 1 + i * 33_333_333
+        frames.append(f)
+    figures = {}
+    for period_s in (WatchParams().floor_refit_period_s, 0.0):
+        w = ObstacleWatch(WatchParams(floor_refit_period_s=period_s))
+        w.on_path({"status": "OK", "goal_id": "b", "waypoints": PATH})
+        w.on_motor({"state": "moving"})
+        times = []
+        for i, (f, p) in enumerate(zip(frames, poses, strict=True)):
+            w.on_pose({"x": p[0], "y": p[1], "theta": p[2]})
+            t0 = time.perf_counter()
+            w.on_frame(f, i / 30)
+            times.append((time.perf_counter() - t0) * 1e3)
+        figures[period_s] = (float(np.mean(times[3:])), w.floor_fits, w.floor_refits)
+    (ms, fits, bands), (ms0, fits0, bands0) = figures.values()
+    record(
+        "obstacle 320x240 driving 30 Hz mean per frame",
+        ms,
+        "ms",
+        f"{ms0:.2f} ms refitting every frame ({fits0} fits, {bands0} band changes; "
+        f"here {fits} fits, {bands} band changes in {n} frames); "
+        f"{ms * 3:.1f} % of a core at 30 Hz",
+    )
+
+
 def event_payload() -> None:
     """What the corridor polygon and the blocking points add to each event (the watch sends
     one per depth frame, 30 Hz): bytes on the bus and time per frame, for a wall filling the
@@ -283,6 +317,7 @@ def main() -> None:
     section("obstacle watch: time per frame (default world, rendered Kinect frames)")
     for width in (640, 320):
         time_frames(width)
+    driving_30hz()
     section("obstacle watch: what the corridor and the points add to an event")
     event_payload()
     section("obstacle watch: turning points in the corridor (thesis table 4-3)")
