@@ -31,7 +31,7 @@ from common.messages import (
 )
 from common.service import Context
 
-from . import corridor
+from . import corridor, points
 from .watch import ObstacleWatch, Step, WatchParams
 
 
@@ -179,14 +179,16 @@ class WatchService:
             "state": w.classifier.state,
             "stale": w.stale,
             "floor_refits": w.floor_refits,
+            "floor_fits": w.floor_fits,
             "floor": dict(zip("abc", w.floor, strict=True)),
             "floor_fit": (w.floor_fit.reason or "ok") if w.floor_fit else "",
         }
 
 
 def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
-    ctx.waiting_for("the corridor check compiled (numba cache)")
+    ctx.waiting_for("the corridor check and the band compiled (numba cache)")
     corridor.warm_up()
+    points.warm_up()
     svc = WatchService(cfg, ctx)
     bus = ctx.bus
     bus.subscribe(bus.key("path"), "Path", svc.on_path)
