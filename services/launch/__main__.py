@@ -12,6 +12,7 @@ order, each node within its stop budget.
 from __future__ import annotations
 
 import argparse
+import shutil
 import signal
 import subprocess
 import sys
@@ -102,6 +103,11 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "recording": str(fresh_recording(Path(args.runs))),
     }
+    if "sim" in graph.nodes:
+        for sub in forget_robot_state(Path(values["state"])):
+            print(
+                f"launch: the simulator starts afresh: the {sub}'s state of the last run is dropped"
+            )
     if args.only:
         keep = {*args.only, "router"}
         for name in [n for n in graph.nodes if n not in keep]:
@@ -122,6 +128,19 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stack.close()
     return 0
+
+
+def forget_robot_state(state: Path) -> list[str]:
+    """A fresh simulator puts the robot back at its world's start: the localiser's saved pose
+    and the navigator's goal of the last run would be wrong, so they go (map patches stay).
+    Returns the services whose state was dropped."""
+    dropped = []
+    for sub in ("localiser", "navigator"):
+        folder = state / sub
+        if folder.is_dir() and any(folder.iterdir()):
+            shutil.rmtree(folder)
+            dropped.append(sub)
+    return dropped
 
 
 if __name__ == "__main__":

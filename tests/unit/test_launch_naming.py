@@ -36,3 +36,17 @@ def test_a_name_with_a_file_of_any_part_is_never_reused(tmp_path):
     first.with_name(first.stem + ".1.mcap").write_bytes(b"")  # only a later part is left
     third = fresh_recording(tmp_path)
     assert third != first and not list(tmp_path.glob(f"{third.stem}.*"))
+
+
+def test_a_fresh_simulator_drops_the_last_runs_pose_and_goal_but_keeps_the_map_patches(tmp_path):
+    from services.launch.__main__ import forget_robot_state
+
+    for sub, name in (("localiser", "localiser-r1.json"), ("navigator", "goal-r1.json")):
+        (tmp_path / sub).mkdir()
+        (tmp_path / sub / name).write_text("{}")
+    (tmp_path / "map").mkdir()
+    (tmp_path / "map" / "patches.jsonl").write_text("{}\n")
+    assert forget_robot_state(tmp_path) == ["localiser", "navigator"]
+    assert not (tmp_path / "localiser").exists() and not (tmp_path / "navigator").exists()
+    assert (tmp_path / "map" / "patches.jsonl").read_text() == "{}\n"
+    assert forget_robot_state(tmp_path) == []  # nothing left to drop
