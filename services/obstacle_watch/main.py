@@ -103,7 +103,11 @@ class WatchService:
     def loop(self) -> None:
         period = 1.0 / max(self.cfg.event_rate_hz, 0.1)
         while self.ctx.running():
-            got = self.frame_ready.wait(period)
+            with self.lock:
+                due = self.watch.stale_due_s()
+            # wake at the moment frames turn stale, not up to a period after it
+            wait_s = period if due is None else min(period, max(0.0, due - time.monotonic()))
+            got = self.frame_ready.wait(wait_s)
             self.frame_ready.clear()
             with self.lock:
                 frame, self._frame = self._frame, None

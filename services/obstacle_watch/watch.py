@@ -271,6 +271,13 @@ class ObstacleWatch:
         need = self.min_points_for(proj.pixels)
         return pts, cor.check(corridor, pts[:, :2], need, self.p.depth_window_m)
 
+    def stale_due_s(self) -> float | None:
+        """When (monotonic s) the frames turn stale without a new one; None once they are."""
+        if self.stale:
+            return None
+        last = self.last_frame_s if self.last_frame_s is not None else self.started_s
+        return last + self.p.stale_after_s
+
     def check_stale(self, now_s: float, stamp_ns: int) -> Step | None:
         """A "stale" step when no frame came for stale_after_s (pausing if moving), else None."""
         last = self.last_frame_s if self.last_frame_s is not None else self.started_s
