@@ -7,6 +7,12 @@ A message is a msgpack map with string keys. A numpy array is ext type 1 whose d
 Decoding returns a read-only array viewing the ext bytes (no copy beyond msgpack's own).
 Only little-endian bool/int/uint/float dtypes are accepted; anything else, a length that does not
 match the shape, truncated data or a payload over the limits raises `CodecError`.
+
+A compressed array is ext type 2: the same header, then u8 codec id, then the compressed body.
+Codec 1 is `common.depthpack` (lossless, uint16 2-D depth images only). `decode` returns the
+array itself (read-only, bit-exact); the shape in the header bounds what decompression may
+produce, so a lying or hostile body raises `CodecError` without allocating beyond it. The
+recorder stores depth frames this way (`pack_depth`); nothing else publishes it.
 """
 
 from __future__ import annotations
@@ -20,6 +26,9 @@ import numpy as np
 from common.errors import CodecError
 
 EXT_NDARRAY = 1
+EXT_PACKED = 2
+CODEC_DEPTH = 1  # common.depthpack
+MAX_DEPTH_ROWS = 4096  # its decoder walks the rows: a bound on the work a header can ask for
 MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
 MAX_ARRAY_BYTES = 32 * 1024 * 1024
 MAX_NDIM = 4
@@ -57,11 +66,21 @@ def _pack_array(a: np.ndarray) -> bytes:
         raise TypeError(f"array dtype {dt} is not supported on the wire")
     if a.ndim > MAX_NDIM:
         raise TypeError(f"array has {a.ndim} dimensions, at most {MAX_NDIM} allowed")
-    head = bytes([len(dt)]) + dt.encode() + bytes([a.ndim]) + struct.pack(f"<{a.ndim}I", *a.shape)
-    return head + np.ascontiguousarray(a).tobytes()
+    return _array_header(dt, a.shape) + np.ascontiguousarray(a).tobytes()
 
 
-def _unpack_array(data: bytes) -> np.ndarray:
+def _array_header(dt: str, shape: tuple[int, ...]) -> bytes:
+    return (
+        bytes([len(dt)])
+        + dt.encode()
+        + bytes([len(shape)])
+        + struct.pack(f"<{len(shape)}I", *shape)
+    )
+
+
+def _header(data: bytes) -> tuple[np.dtype[Any], tuple[int, ...], int]:
+    """dtype, shape and length of an array header (both ext types), checked against the
+    limits."""
     try:
         n = data[0]
         dt = data[1 : 1 + n].decode()
@@ -79,14 +98,79 @@ def _unpack_array(data: bytes) -> np.ndarray:
     want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     if want > MAX_ARRAY_BYTES:
         raise CodecError(f"array of {want} bytes exceeds the {MAX_ARRAY_BYTES}-byte limit")
+    return dtype, shape, off
+
+
+def _unpack_array(data: bytes) -> np.ndarray:
+    dtype, shape, off = _header(data)
+    want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     if len(data) - off != want:
-        raise CodecError(f"array shape {shape} {dt} needs {want} bytes, got {len(data) - off}")
+        raise CodecError(
+            f"array shape {shape} {dtype.str} needs {want} bytes, got {len(data) - off}"
+        )
     return np.frombuffer(data, dtype=dtype, offset=off).reshape(shape)
+
+
+def _pack_depth_array(a: np.ndarray) -> bytes:
+    """Ext type 2 data of a uint16 2-D depth image."""
+    from common import depthpack  # numpy + zstandard: only readers of recordings need it
+
+    return _array_header("<u2", a.shape) + bytes([CODEC_DEPTH]) + depthpack.encode(a)
+
+
+def _unpack_packed(data: bytes) -> np.ndarray:
+    from common import depthpack
+
+    dtype, shape, off = _header(data)
+    if off >= len(data):
+        raise CodecError("compressed array without a codec id")
+    codec_id = data[off]
+    if codec_id != CODEC_DEPTH:
+        raise CodecError(f"unknown array codec {codec_id}")
+    if dtype != np.dtype("<u2") or len(shape) != 2 or shape[0] > MAX_DEPTH_ROWS:
+        raise CodecError(
+            f"depth codec takes uint16 images of at most {MAX_DEPTH_ROWS} rows, got "
+            f"{dtype.str} {shape}"
+        )
+    a = depthpack.decode(memoryview(data)[off + 1 :], shape)
+    a.flags.writeable = False  # as an uncompressed array decodes
+    return a
+
+
+def pack_depth(payload: bytes) -> bytes:
+    """`payload` with its top-level `depth_mm` (a uint16 2-D array, ext type 1) stored
+    compressed (ext type 2); every other byte is kept. Any other payload (no such field,
+    another dtype, garbage) comes back unchanged, as does one the codec would not shrink."""
+    try:
+        up = msgpack.Unpacker(raw=False, max_buffer_size=len(payload) + 1)
+        up.feed(payload)
+        for _ in range(up.read_map_header()):
+            key = up.unpack()
+            start = up.tell()
+            if key != "depth_mm":
+                up.skip()
+                continue
+            value = up.unpack()
+            end = up.tell()
+            if not isinstance(value, msgpack.ExtType) or value.code != EXT_NDARRAY:
+                return payload
+            a = _unpack_array(value.data)
+            if a.dtype != np.dtype("<u2") or a.ndim != 2 or not a.size or len(a) > MAX_DEPTH_ROWS:
+                return payload
+            packed = msgpack.packb(msgpack.ExtType(EXT_PACKED, _pack_depth_array(a)))
+            if len(packed) >= end - start:
+                return payload
+            return payload[:start] + packed + payload[end:]
+    except (CodecError, ValueError, msgpack.UnpackException, TypeError):
+        return payload  # garbage is recorded as it came
+    return payload
 
 
 def _ext_hook(code: int, data: bytes) -> Any:
     if code == EXT_NDARRAY:
         return _unpack_array(data)
+    if code == EXT_PACKED:
+        return _unpack_packed(data)
     raise CodecError(f"unknown msgpack ext type {code}")
 
 
