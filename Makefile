@@ -32,7 +32,7 @@ demo: setup
 
 up: setup
 	@$(PY) -m services.console.url
-	@$(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove)
+	@$(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove) $(if $(RECORD_ALL),--record-all)
 
 goal: setup
 	@.venv/bin/zenoh --mode client --connect $(ROUTER) put -k kinbot/$(ROBOT)/goal --encoder msgpack -v '{"x": $(X), "y": $(Y)}'

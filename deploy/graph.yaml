@@ -12,6 +12,9 @@
 # `events:` lists outputs that appear only when something happens (an obstacle, a patch): the
 # recorded-run contract test looks for them in the box scenario, the others in every run.
 # `watches:` lists the liveliness tokens (health keys) a node follows.
+# `drops:` (the recorder) lists keys it subscribes to but does not record by default: the
+# simulator's raw depth, which depth capture republishes as kinbot/{robot}/depth (recorded).
+# `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too.
 # `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
 # The split routers' ACL is generated from these declarations (services/launch/acl.py): a
 # user may put only what its node produces, subscribe to its inputs, answer what it answers,
@@ -38,6 +41,7 @@ nodes:
     cmd: [-m, services.recorder, record, --out, "{recording}"]
     needs: [router]
     subscribes: {"kinbot/**": "*"}
+    drops: ["kinbot/sim/{robot}/depth"]
     stop_s: 12
     stops_last: true
 

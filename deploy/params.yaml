@@ -9,6 +9,8 @@ recorder:
   stop_drain_s: 2.0
   max_queued_bytes: 268435456
   max_keys: 4096
+  exclude: []  # key expressions not recorded; the launcher passes the graph's `drops`
+  pack_depth: true  # depth images stored losslessly compressed (common/depthpack.py)
 
 localiser:
   site: lab

@@ -1,6 +1,6 @@
 """`make up`: the nodes of a launch profile of the process graph (deploy/graph.yaml), in one command.
 
-    python -m services.launch [--profile all-in-one] [--world worlds/default.yaml] [--map maps/default]
+    python -m services.launch [--profile all-in-one] [--world worlds/default.yaml] [--map maps/default] [--record-all]
     python -m services.launch --graph            # the nodes, their keys and needs, and exit
 
 Each node starts once the nodes it needs are ready (a health token, the router's port); the
@@ -69,6 +69,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--only", nargs="*", help="start only these nodes (and the router)")
     ap.add_argument("--graph", action="store_true", help="print the profile's graph and exit")
+    ap.add_argument(
+        "--record-all",
+        action="store_true",
+        help="record the keys the graph's recorder drops too (the simulator's raw depth)",
+    )
     args = ap.parse_args(argv)
     try:
         graph = load_profile(args.profile)
@@ -114,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    extra = {"console": ["--set", f"port={args.console_port}"]} if args.console_port else None
+    extra = {"console": ["--set", f"port={args.console_port}"]} if args.console_port else {}
+    if args.record_all:  # a later --set wins over the profile's
+        extra |= {n.name: ["--set", "exclude=[]"] for n in graph.nodes.values() if n.drops}
     stack = Stack(graph, values, client_config=client, extra=extra)
     stack.sup.say("launch", f"profile {args.profile}: {', '.join(graph.nodes)}; Ctrl-C stops all")
     stack.start()

@@ -14,6 +14,7 @@ endpoint). Everything that starts the stack reads it from here.
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,17 @@ from common.paths import ROOT
 GRAPH = ROOT / "deploy" / "graph.yaml"
 PROFILES = ROOT / "deploy" / "launch"
 KINDS = ("publishes", "events", "subscribes", "queries", "answers")
-NODE_KEYS = {*KINDS, "watches", "cmd", "needs", "ready", "stop_s", "stops_last", "external"}
+NODE_KEYS = {
+    *KINDS,
+    "watches",
+    "drops",
+    "cmd",
+    "needs",
+    "ready",
+    "stop_s",
+    "stops_last",
+    "external",
+}
 
 
 @dataclass(frozen=True)
@@ -40,6 +51,7 @@ class Node:
     external: bool = False  # people and their tools: declared, never started
     io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
     watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
+    drops: tuple[str, ...] = ()  # the recorder: keys it subscribes to but does not record
 
     def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
         """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
@@ -115,6 +127,7 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
         external=bool(spec.get("external")),
         io=io,
         watches=tuple(str(k) for k in spec.get("watches") or ()),
+        drops=tuple(str(k) for k in spec.get("drops") or ()),
     )
 
 
@@ -153,6 +166,8 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
             cmd += ("--connect", "{router}", "--robot", "{robot}")
         if client and n.ready == "health" and "cmd" not in over:
             cmd += ("--config", str(client).replace("{name}", name))
+        if n.drops:  # json: a list the --set parser reads whatever the key expressions hold
+            cmd += ("--set", f"exclude={json.dumps(list(n.drops))}")
         cmd += tuple(str(a) for a in over.get("args", []))
         nodes[name] = dataclasses.replace(n, cmd=cmd)
     defaults = {str(k): str(v) for k, v in (spec.get("defaults") or {}).items()}

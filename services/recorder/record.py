@@ -10,12 +10,13 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from common import codec
 from common.errors import ConfigError, ValidationError
-from common.recording import KeyWriter, Refused, create_part
+from common.recording import KeyWriter, Refused, create_part, key_matches
 from common.service import Context
 from common.waiting import Deadline
 
@@ -32,9 +33,33 @@ class RecorderConfig:
     stop_drain_s: float = 2.0  # after SIGTERM: longest time spent writing what is still queued
     max_queued_bytes: int = 256 << 20  # samples arriving beyond it are dropped (memory bound)
     max_keys: int = 4096  # distinct keys per part; samples on further keys are refused
+    # key expressions within `keys` that are not recorded (the process graph's `drops`)
+    exclude: list[str] = field(default_factory=list)
+    pack_depth: bool = True  # depth images (`depth_mm`) stored losslessly compressed
 
 
 Item = tuple[str, bytes, int]  # key, payload, receive time (ns since the epoch)
+
+
+class Excluded:
+    """Whether a key falls under one of the `exclude` expressions; remembered per key (at most
+    `MAX_KEYS` of them), so a sample on an excluded key costs a dict lookup."""
+
+    MAX_KEYS = 4096
+
+    def __init__(self, exprs: list[str]) -> None:
+        self.exprs = list(exprs)
+        self._known: dict[str, bool] = {}
+
+    def __call__(self, key: str) -> bool:
+        if not self.exprs:
+            return False
+        hit = self._known.get(key)
+        if hit is None:
+            hit = any(key_matches(e, key) for e in self.exprs)
+            if len(self._known) < self.MAX_KEYS:
+                self._known[key] = hit
+        return hit
 
 
 class Parts:
@@ -137,6 +162,11 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         )
     if cfg.max_queued_bytes <= 0 or not 1 <= cfg.max_keys <= 0xFFFF:
         raise ConfigError("recorder.max_queued_bytes must be > 0 and max_keys within 1..65535")
+    for expr in cfg.exclude:
+        try:
+            key_matches(expr, cfg.keys)
+        except Exception as e:  # noqa: BLE001 - zenoh's error for a malformed expression
+            raise ConfigError(f"recorder.exclude: {expr!r} is not a key expression ({e})") from None
     out.parent.mkdir(parents=True, exist_ok=True)
     # not SimpleQueue: on CPython 3.11 its get(timeout) on an empty queue can wait for good
     # once a signal (our SIGTERM) interrupts it, and nothing is put after stop
@@ -145,6 +175,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     qlock = threading.Lock()
     dropped = [0, 0]  # messages, bytes left in the queue when the drain budget ran out
     full = [0]  # samples dropped because the queue held max_queued_bytes
+    excluded = Excluded(cfg.exclude)
+    skipped = [0]  # samples on excluded keys
     meta = {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename}
     parts = Parts(out, cfg, meta, ctx.log)
     ctx.extra_stats = lambda: {
@@ -154,12 +186,16 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         "queued_bytes": queued_bytes[0],
         "dropped_at_stop": dropped[0],
         "dropped_queue_full": full[0],
+        "excluded": skipped[0],
         "part": str(parts.path),
     }
 
     def on_sample(key: str, payload: bytes) -> None:
         # only enqueue: writing and compression stay off zenoh's thread; none once stopping
         if ctx.stop.is_set():
+            return
+        if excluded(key):
+            skipped[0] += 1
             return
         n = len(payload)
         with qlock:
@@ -191,6 +227,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     def write(item: Item) -> None:
         key, payload, t_ns = item
         try:
+            if cfg.pack_depth:  # here, on the recorder's thread, once per sample
+                payload = codec.pack_depth(payload)
             parts.add(key, payload, t_ns)
             ctx.bus.counters.got(None)
         except Refused as e:
@@ -201,7 +239,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     subscription = ctx.bus.subscribe_raw(cfg.keys, on_sample)
     if parts.path != out:
         ctx.log.warning("%s exists: recording to its next part %s", out, parts.path)
-    ctx.log.info("recording %s to %s", cfg.keys, parts.path)
+    but = f" but {', '.join(cfg.exclude)}" if cfg.exclude else ""
+    ctx.log.info("recording %s%s to %s", cfg.keys, but, parts.path)
     ctx.ready()  # file open and subscribed
     try:
         next_flush = time.monotonic() + cfg.flush_interval_s

@@ -154,7 +154,7 @@ def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_li
     assert effect.rest_after_s < CUT_S, effect  # stood before the link came back
     assert effect.drove_on, effect
     # nothing of the robot's own streams is missing across the cut
-    for key in (f"kinbot/{m.robot}/odom", f"kinbot/sim/{m.robot}/depth", f"kinbot/{m.robot}/scan"):
+    for key in (f"kinbot/{m.robot}/odom", f"kinbot/{m.robot}/depth", f"kinbot/{m.robot}/scan"):
         around = [s for t, s in seqs(robot_mcap, key) if cut["down"] - 1 <= t <= cut["up"] + 1]
         assert len(around) > 10, (key, around)
         assert around == list(range(around[0], around[0] + len(around))), key

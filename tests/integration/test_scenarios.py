@@ -63,7 +63,9 @@ def test_a_box_on_the_path_is_patched_and_driven_around(site_map, tmp_path):
     values = {"robot": "r1", "site": "lab"}
     declared = {k for n in graph.nodes.values() for k in n.keys("publishes", values)}
     declared |= set(graph.nodes["obstacle_watch"].keys("events", values))
-    assert declared - recorded == set(), sorted(declared - recorded)
+    dropped = {k.format(**values) for k in graph.nodes["recorder"].drops}
+    assert dropped and not dropped & recorded, sorted(dropped & recorded)  # off by default
+    assert declared - dropped - recorded == set(), sorted(declared - dropped - recorded)
     assert res.answered and all(res.answered.values()), res.answered
 
 

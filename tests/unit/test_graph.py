@@ -105,3 +105,23 @@ def test_a_bad_graph_is_refused_with_the_node_named(tmp_path):
 def test_the_readme_key_table_is_the_one_the_graph_generates():
     table = keytable.readme_table(keytable.README.read_text())
     assert table == keytable.markdown(), "run: python -m services.launch.keytable --write"
+
+
+def test_the_recorder_drops_the_simulators_raw_depth_by_default():
+    from common.config import parse_overrides
+
+    rec = NODES["recorder"]
+    assert rec.drops == ("kinbot/sim/{robot}/depth",)
+    # what it drops is something it subscribes to, and depth capture's copy is recorded
+    assert rec.drops[0] in NODES["sim"].outputs() and "kinbot/**" in rec.keys("subscribes")
+    assert "kinbot/{robot}/depth" in NODES["depth_capture"].outputs()
+    for profile in ("all-in-one", "split-robot", "split-offboard"):
+        argv = (
+            load_profile(profile)
+            .nodes["recorder"]
+            .argv({**VALUES, "recording": "x.mcap", "router": "tcp/127.0.0.1:1", "secrets": "s"})
+        )
+        sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+        assert parse_overrides(sets) == {"exclude": ["kinbot/sim/r7/depth"]}, argv
+        # `--record-all` appends an empty list: the later --set wins
+        assert parse_overrides([*sets, "exclude=[]"]) == {"exclude": []}
