@@ -188,6 +188,14 @@ class PartRead:
     channels: dict[int, Channel] = field(default_factory=dict)
     schemas: dict[int, Schema] = field(default_factory=dict)
     counts: dict[int, int] = field(default_factory=dict)  # messages per channel id
+    # bytes on disk per channel id: each chunk's compressed size shared among its channels in
+    # proportion to their bytes in it (a chunk compresses every key together)
+    stored: dict[int, float] = field(default_factory=dict)
+
+    def _store(self, sizes: dict[int, int], on_disk: int) -> None:
+        total = sum(sizes.values())
+        for cid, n in sizes.items():
+            self.stored[cid] = self.stored.get(cid, 0.0) + on_disk * n / total
 
     def _count(self, m: Message) -> None:
         self.first_ns = min(self.first_ns, m.log_time) if self.messages else m.log_time
@@ -293,8 +301,15 @@ def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
                 if isinstance(rec, Chunk):
                     records = _chunk_records(rec)
                     part.chunks += 1
+                    sizes: dict[int, int] = {}
+                    for r in records:
+                        if isinstance(r, Message):
+                            sizes[r.channel_id] = sizes.get(r.channel_id, 0) + _size(r)
+                    part._store(sizes, len(rec.data))
                 else:
                     records = [rec]
+                    if isinstance(rec, Message):
+                        part._store({rec.channel_id: _size(rec)}, _size(rec))
                 for r in records:
                     if isinstance(r, Schema):
                         part.schemas[r.id] = r
@@ -305,6 +320,57 @@ def read_part(path: Path, part: PartRead) -> Iterator[tuple[Channel, Message]]:
                         yield part.channels[r.channel_id], r
         except Exception as e:  # noqa: BLE001 - any damage ends the file, keeping what came before
             part.problem = _damage(e)
+
+
+MESSAGE_HEAD = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel, sequence, log and publish time
+
+
+def _size(m: Message) -> int:
+    return MESSAGE_HEAD + len(m.data)
+
+
+MESSAGE_INDEX = 0x07
+
+
+def _message_index(data: bytes) -> Iterator[tuple[int, int]]:
+    """(offset in the chunk, channel id) of each message in a chunk's MessageIndex records:
+    opcode u8 | length u64 | channel id u16 | u32 bytes of (log time u64, offset u64) pairs."""
+    pos = 0
+    while pos + 9 <= len(data):
+        op, n = struct.unpack_from("<BQ", data, pos)
+        body = data[pos + 9 : pos + 9 + n]
+        pos += 9 + n
+        if op != MESSAGE_INDEX or len(body) < 6:
+            continue
+        cid, size = struct.unpack_from("<HI", body)
+        pairs = body[6 : 6 + size]
+        for _t, offset in struct.iter_unpack("<QQ", pairs[: len(pairs) // 16 * 16]):
+            yield offset, cid
+
+
+def _stored_from_index(f: IO[bytes], summary: Summary) -> dict[int, float]:
+    """`PartRead.stored` of a finished file from its chunk and message indexes (no chunk is
+    decompressed): a message's size is the distance to the next one in its chunk."""
+    part = PartRead(Path())
+    for ci in summary.chunk_indexes:
+        f.seek(ci.chunk_start_offset + ci.chunk_length)
+        data = f.read(ci.message_index_length)
+        starts = sorted(_message_index(data))
+        ends = [o for o, _ in starts[1:]] + [ci.uncompressed_size]
+        sizes: dict[int, int] = {}
+        for (start, cid), end in zip(starts, ends, strict=True):
+            sizes[cid] = sizes.get(cid, 0) + end - start
+        if sizes:
+            part._store(sizes, ci.compressed_size)
+    return part.stored
+
+
+def _stored_part(path: Path, summary: Summary) -> dict[int, float]:
+    try:
+        with _Capped(path) as f:
+            return _stored_from_index(f, summary)
+    except Exception:  # noqa: BLE001 - a damaged index: no sizes (info still lists the keys)
+        return {}
 
 
 def iter_recording(
@@ -380,20 +446,27 @@ def summarise(path: Path, verify: bool = False) -> dict[str, Any]:
             part.counts = dict(st.channel_message_counts)
             part.messages = st.message_count
             part.first_ns, part.last_ns = st.message_start_time, st.message_end_time
+            part.stored = _stored_part(p, summary)
         else:
             for _ in read_part(p, part):
                 pass
+            if part.finished and not part.problem:  # read in log-time order: no chunk sizes
+                with _Capped(p) as f:
+                    s = _summary(f)
+                part.stored = _stored_part(p, s) if s is not None else {}
         parts.append(part)
     bad = [q for q in parts if q.problem and not q.messages]
     good = [q for q in parts if q not in bad]
     if not good:
         raise RecordingError("; ".join(f"{q.path}: {_unreadable(q)}" for q in bad))
     counts: dict[str, int] = {}
+    stored: dict[str, float] = {}
     schema_of: dict[str, str] = {}
     encoding_of: dict[str, str] = {}
     for q in good:
         for cid, ch in q.channels.items():
             counts[ch.topic] = counts.get(ch.topic, 0) + q.counts.get(cid, 0)
+            stored[ch.topic] = stored.get(ch.topic, 0.0) + q.stored.get(cid, 0.0)
             sch = q.schemas.get(ch.schema_id)
             schema_of.setdefault(ch.topic, sch.name if sch else "")
             encoding_of.setdefault(ch.topic, ch.message_encoding)
@@ -408,9 +481,12 @@ def summarise(path: Path, verify: bool = False) -> dict[str, Any]:
             "encoding": encoding_of[k],
             "messages": n,
             "rate_hz": n / dur_s if dur_s > 0 else 0.0,
+            "stored_bytes": round(stored[k]),
+            "bytes_per_s": stored[k] / dur_s if dur_s > 0 else 0.0,
         }
         for k, n in sorted(counts.items())
     ]
+    size = sum(q.path.stat().st_size for q in parts)
     return {
         "file": str(path),
         "parts": [str(q.path) for q in parts],
@@ -422,7 +498,8 @@ def summarise(path: Path, verify: bool = False) -> dict[str, Any]:
         "duration_s": dur_s,
         "start_ns": start_ns,
         "chunks": sum(q.chunks for q in good),
-        "bytes": sum(q.path.stat().st_size for q in parts),
+        "bytes": size,
+        "bytes_per_s": size / dur_s if dur_s > 0 else 0.0,  # the files' bytes per second
         "recorded_at": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(start_ns / 1e9)),
     }
 

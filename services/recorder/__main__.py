@@ -39,17 +39,21 @@ def _cmd_info(args: argparse.Namespace) -> int:
         return 0
     print(
         f"{s['file']}: {s['messages']} messages, {s['duration_s']:.2f} s, {s['chunks']} chunks, "
-        f"{s['bytes'] / 1e6:.2f} MB, from {s['recorded_at']} UTC"
+        f"{s['bytes'] / 1e6:.2f} MB ({s['bytes_per_s'] / 1e6:.3f} MB/s), "
+        f"from {s['recorded_at']} UTC"
     )
     if len(s["parts"]) > 1:
         print(f"parts: {', '.join(s['parts'])}")
     print(f"schemas: {', '.join(s['schemas']) or '-'}")
-    print(f"{'key':<40} {'schema':<16} {'messages':>9} {'rate Hz':>9}")
+    print(f"{'key':<40} {'schema':<16} {'messages':>9} {'rate Hz':>9} {'kB/s':>9}")
     for c in s["channels"]:
         enc = "" if c["encoding"] == ENCODING else f"  (encoded as {c['encoding']}, not {ENCODING})"
         print(
-            f"{c['key']:<40} {c['schema'] or '-':<16} {c['messages']:>9} {c['rate_hz']:>9.2f}{enc}"
+            f"{c['key']:<40} {c['schema'] or '-':<16} {c['messages']:>9} {c['rate_hz']:>9.2f}"
+            f" {c['bytes_per_s'] / 1e3:>9.1f}{enc}"
         )
+    total = sum(c["bytes_per_s"] for c in s["channels"])
+    print(f"{'total (messages; the file adds its index)':<76} {total / 1e3:>9.1f}")
     return 0
 
 

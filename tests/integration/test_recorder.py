@@ -6,6 +6,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from common import codec
@@ -201,3 +202,72 @@ def test_corrupt_and_missing_files_are_refused(procs, tmp_path):
     )
     assert p.p.wait(30) != 0
     assert bad.read_bytes() == b"not an mcap file at all"
+
+
+def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact(
+    router, bus, procs, tmp_path
+):
+    from services.sim.kinect import Intrinsics, VirtualKinect
+    from services.sim.world import load_world
+
+    world = load_world("worlds/default_mission.yaml")
+    kinect = VirtualKinect(world, Intrinsics.kinect(320), seed=4)
+    x, y, th = world.start_pose or (0.0, 0.0, 0.0)
+    frames = [kinect.render(x, y, th + 0.1 * i, i / 30.0, seq=i) for i in range(5)]
+    out = tmp_path / "run.mcap"
+    exclude = ["--set", 'exclude=["kinbot/sim/*/depth"]']
+    rec = procs(
+        PY, "-m", "services.recorder", "record", "--out", str(out), *bus_args(router), *exclude
+    )
+    rec.wait_for("recording", 60)
+
+    def probed() -> bool:
+        bus.transport.put(PROBE, codec.encode({"stamp_ns": time.time_ns()}))
+        return _written(bus) > 0
+
+    assert wait_until(probed, 60, 0.1)
+    probes = _written(bus)
+    for f in frames:
+        payload = codec.encode(f)
+        bus.transport.put("kinbot/sim/r1/depth", payload)  # excluded
+        bus.transport.put("kinbot/r1/depth", payload)
+        bus.transport.put("kinbot/r1/goal", codec.encode({"stamp_ns": 1, "x": 1.0, "y": 2.0}))
+        time.sleep(0.05)
+    assert wait_until(lambda: _written(bus) >= probes + 2 * len(frames), 60, 0.1)
+    replies = bus.get("kinbot/r1/recorder/stats", "Stats", timeout_s=5.0)
+    assert max(r.msg["extra"]["excluded"] for r in replies if r.msg) == len(frames)
+    assert rec.stop() == 0
+    recorded = [r for r in iter_recording(out) if r.key != PROBE]
+    assert {r.key for r in recorded} == {"kinbot/r1/depth", "kinbot/r1/goal"}
+    depth = [r for r in recorded if r.key == "kinbot/r1/depth"]
+    assert len(depth) == len(frames)
+    for r, f in zip(depth, frames, strict=True):
+        assert len(r.payload) < 0.75 * len(codec.encode(f))  # stored compressed
+        got = codec.decode(r.payload)
+        assert np.array_equal(got["depth_mm"], f["depth_mm"]) and got["seq"] == f["seq"]
+        assert r.stamp_ns == f["stamp_ns"]
+
+    # `info`: each key's stored bytes per second, and the file's
+    s = summarise(out)
+    by_key = {c["key"]: c for c in s["channels"]}
+    stored = sum(c["stored_bytes"] for c in s["channels"])
+    assert sum(len(r.payload) for r in depth) * 0.8 < by_key["kinbot/r1/depth"]["stored_bytes"]
+    assert (
+        by_key["kinbot/r1/goal"]["stored_bytes"] < by_key["kinbot/r1/depth"]["stored_bytes"] / 100
+    )
+    assert stored <= s["bytes"]
+    for c in s["channels"]:
+        assert c["bytes_per_s"] == pytest.approx(c["stored_bytes"] / s["duration_s"], rel=1e-3)
+    assert s["bytes_per_s"] == pytest.approx(s["bytes"] / s["duration_s"])
+    info = procs(PY, "-m", "services.recorder", "info", str(out))
+    assert info.p.wait(60) == 0
+    line = next(ln for ln in info.output().splitlines() if ln.startswith("kinbot/r1/depth "))
+    assert float(line.split()[-1]) == pytest.approx(
+        by_key["kinbot/r1/depth"]["bytes_per_s"] / 1e3, abs=0.1
+    )
+    js = procs(PY, "-m", "services.recorder", "info", str(out), "--json", "--verify")
+    assert js.p.wait(60) == 0
+    verified = json.loads(js.output().strip().splitlines()[-1])
+    assert {c["key"]: c["stored_bytes"] for c in verified["channels"]} == pytest.approx(
+        {k: c["stored_bytes"] for k, c in by_key.items()}, rel=0.05
+    )
