@@ -9,7 +9,7 @@ compressors see 16-bit noise and keep ~3.7 bits per pixel. Here:
   so a step of the sensor is a step of 1 whatever the depth;
 - each row's ranks are predicted from the two rows above (a 9-pixel mean of the valid pixels
   of each, extrapolated along the column: planes, floors and walls are linear in disparity),
-  and the residuals are zstd-coded as bytes (larger ones escaped to 16 bits).
+  and the residuals are zstd-coded as bytes (larger ones escaped to 32 bits).
 
 Everything is integer arithmetic, so encoder and decoder predict the same values on every
 machine; decoding walks the rows (each needs the rows above it), a few ms per QVGA frame.
@@ -19,7 +19,7 @@ machine; decoding walks the rows (each needs the rows above it), a few ms per QV
 
 Layout of `body`: u32 LE values in the palette | u32 LE escaped residuals | u32 LE sizes of the
 next three parts | zstd(palette u16 LE) | zstd(packed mask) | zstd(residual bytes) |
-zstd(escapes u16 LE). Every decompressed size follows from the shape and the header, and is
+zstd(escapes u32 LE). Every decompressed size follows from the shape and the header, and is
 checked before anything is used.
 """
 
@@ -93,7 +93,7 @@ def encode(depth: np.ndarray, level: int = LEVEL) -> bytes:
     zz = (res << 1) ^ (res >> 31)  # zigzag: small magnitudes are small numbers
     big = zz >= ESCAPE
     small = np.where(big, ESCAPE, zz).astype(np.uint8)
-    escapes = zz[big].astype("<u2")  # ranks < 65536, so |residual| < 32768
+    escapes = zz[big].astype("<u4")  # |residual| can exceed 65535 (pred up to 65535 + 20)
     c = zstandard.ZstdCompressor(level=level)
     parts = [
         c.compress(palette.astype("<u2").tobytes()),
@@ -139,7 +139,7 @@ def decode(body: bytes | memoryview, shape: tuple[int, ...]) -> np.ndarray:
     big = small == ESCAPE
     if int(big.sum()) != n_esc:
         raise CodecError(f"depth: {int(big.sum())} escaped residuals, header says {n_esc}")
-    esc = np.frombuffer(_unzstd(bytes(body[ends[3] :]), 2 * n_esc, "escapes"), "<u2")
+    esc = np.frombuffer(_unzstd(bytes(body[ends[3] :]), 4 * n_esc, "escapes"), "<u4")
     zz = small.astype(np.int32)
     zz[big] = esc
     res = (zz >> 1) ^ -(zz & 1)

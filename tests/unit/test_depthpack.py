@@ -52,8 +52,13 @@ def test_simulated_frames_come_back_bit_exact_and_smaller(sim_frames):
         np.arange(1, 301, dtype=np.uint16).reshape(300, 1),  # one column
         np.random.default_rng(1).integers(0, 65536, (64, 80), dtype=np.uint16),  # escapes
         (np.add.outer(np.arange(50) * 900, np.arange(40) * 3) % 65536).astype(np.uint16),
+        # every value once, shuffled: the largest palette and residuals beyond 16 bits
+        np.random.default_rng(3)
+        .permutation(np.arange(1, 65537) % 65536)
+        .astype(np.uint16)
+        .reshape(256, 256),
     ],
-    ids=["zeros", "max", "1x1", "row", "column", "random", "steep"],
+    ids=["zeros", "max", "1x1", "row", "column", "random", "steep", "full palette"],
 )
 def test_any_uint16_image_round_trips(depth):
     body = depthpack.encode(depth)
