@@ -22,6 +22,7 @@ import copy
 import random
 from typing import Any
 
+import msgpack
 import numpy as np
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import seed as hypothesis_seed
@@ -300,11 +301,26 @@ def truncated(name: str, n: int, seed: int = 0) -> list[bytes]:
     return out
 
 
+def packed(name: str, n: int, seed: int = 0) -> list[bytes]:
+    """Valid messages whose uint16 image `depth_mm` is stored compressed (msgpack ext type 2,
+    as the recorder stores depth and replay publishes it), one byte of it flipped."""
+    pick = random.Random(seed + 4)
+    out = []
+    for m in valid(name, max(4, n // 4), seed):
+        a = m.get("depth_mm")
+        if not isinstance(a, np.ndarray) or a.dtype != np.uint16 or a.ndim != 2 or not a.size:
+            continue
+        data = bytearray(codec._pack_depth_array(a))  # forced, whatever its size
+        data[pick.randrange(len(data))] ^= 1 << pick.randrange(8)
+        out.append(codec.encode({**m, "depth_mm": msgpack.ExtType(codec.EXT_PACKED, bytes(data))}))
+    return out
+
+
 def corpus(name: str, n: int, seed: int = 0) -> dict[str, list[bytes]]:
     """Encoded payloads of every kind, about `n` of each (fewer valid ones if the schema has few)."""
     return {
         "valid": [codec.encode(m) for m in valid(name, n, seed)],
         "invalid": [codec.encode(m) for _why, m in invalid(name, n, seed)],
         "random": random_bytes(n, seed),
-        "truncated": truncated(name, n, seed),
+        "truncated": truncated(name, n, seed) + packed(name, n, seed),
     }
