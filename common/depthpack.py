@@ -53,20 +53,20 @@ def _window_sums(x: np.ndarray) -> np.ndarray:
 
 def _row_means(ranks: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rounded mean rank of the valid pixels in a WINDOW around each pixel (along the last
-    axis), and whether the window holds any valid pixel. Integers: exact."""
-    s = _window_sums(np.where(valid, ranks, 0))
+    axis), and whether the window holds any valid pixel. Integers: exact. `ranks` is 0
+    wherever `valid` is not."""
+    s = _window_sums(ranks)
     n = _window_sums(valid)
-    has = n > 0
-    return np.where(has, (2 * s + n) // np.maximum(2 * n, 1), 0), has
+    return (2 * s + n) // np.maximum(2 * n, 1), n > 0  # 0 where n is (s is 0 there too)
 
 
 def _predict(m1: np.ndarray, h1: np.ndarray, m2: np.ndarray, h2: np.ndarray) -> np.ndarray:
     """The prediction of a row from the means of the row above (m1) and SPAN rows above it."""
     g = m1 - m2
-    ok = h2 & (np.abs(g) <= MAX_GRADIENT * SPAN)
-    # floor division of a rounded quotient: the same integers on every platform
-    step = np.where(ok, (2 * g + SPAN) // (2 * SPAN), 0)
-    return np.where(h1, m1 + step, 0)
+    ok = h1 & h2 & (np.abs(g) <= MAX_GRADIENT * SPAN)
+    # floor division of a rounded quotient: the same integers on every platform; where the
+    # row above has no valid pixel near, m1 is 0 and so is the prediction
+    return m1 + np.where(ok, (2 * g + SPAN) // (2 * SPAN), 0)
 
 
 def _predictions(ranks: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -88,8 +88,8 @@ def encode(depth: np.ndarray, level: int = LEVEL) -> bytes:
     palette = np.flatnonzero(present)
     rank_of = np.zeros(1 << 16, dtype=np.int32)  # a table: no sort of the pixels
     rank_of[palette] = np.arange(len(palette), dtype=np.int32)
-    ranks = rank_of[depth]
-    res = ranks[valid] - _predictions(ranks, valid)[valid]
+    ranks = rank_of[depth]  # 0 at the holes (rank_of[0] is never set)
+    res = (ranks - _predictions(ranks, valid))[valid]
     zz = (res << 1) ^ (res >> 31)  # zigzag: small magnitudes are small numbers
     big = zz >= ESCAPE
     small = np.where(big, ESCAPE, zz).astype(np.uint8)
