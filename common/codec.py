@@ -12,7 +12,7 @@ A compressed array is ext type 2: the same header, then u8 codec id, then the co
 Codec 1 is `common.depthpack` (lossless, uint16 2-D depth images only). `decode` returns the
 array itself (read-only, bit-exact); the shape in the header bounds what decompression may
 produce, so a lying or hostile body raises `CodecError` without allocating beyond it. The
-recorder stores depth frames this way (`pack_depth`); nothing else publishes it.
+recorder stores depth frames this way (`pack_depth`); replay restores them (`unpack_depth`).
 """
 
 from __future__ import annotations
@@ -137,10 +137,9 @@ def _unpack_packed(data: bytes) -> np.ndarray:
     return a
 
 
-def pack_depth(payload: bytes) -> bytes:
-    """`payload` with its top-level `depth_mm` (a uint16 2-D array, ext type 1) stored
-    compressed (ext type 2); every other byte is kept. Any other payload (no such field,
-    another dtype, garbage) comes back unchanged, as does one the codec would not shrink."""
+def _depth_field(payload: bytes) -> tuple[int, int, msgpack.ExtType] | None:
+    """Where the top-level `depth_mm` of a payload lies, if it is an ext value: (start, end,
+    value); None for any other payload (garbage included)."""
     try:
         up = msgpack.Unpacker(raw=False, max_buffer_size=len(payload) + 1)
         up.feed(payload)
@@ -151,19 +150,46 @@ def pack_depth(payload: bytes) -> bytes:
                 up.skip()
                 continue
             value = up.unpack()
-            end = up.tell()
-            if not isinstance(value, msgpack.ExtType) or value.code != EXT_NDARRAY:
-                return payload
-            a = _unpack_array(value.data)
-            if a.dtype != np.dtype("<u2") or a.ndim != 2 or not a.size or len(a) > MAX_DEPTH_ROWS:
-                return payload
-            packed = msgpack.packb(msgpack.ExtType(EXT_PACKED, _pack_depth_array(a)))
-            if len(packed) >= end - start:
-                return payload
-            return payload[:start] + packed + payload[end:]
-    except (CodecError, ValueError, msgpack.UnpackException, TypeError):
+            return (start, up.tell(), value) if isinstance(value, msgpack.ExtType) else None
+    except (ValueError, msgpack.UnpackException, TypeError):
+        return None
+    return None
+
+
+def pack_depth(payload: bytes) -> bytes:
+    """`payload` with its top-level `depth_mm` (a uint16 2-D array, ext type 1) stored
+    compressed (ext type 2); every other byte is kept. Any other payload (no such field,
+    another dtype, garbage) comes back unchanged, as does one the codec would not shrink."""
+    at = _depth_field(payload)
+    if at is None or at[2].code != EXT_NDARRAY:
+        return payload
+    start, end, value = at
+    try:
+        a = _unpack_array(value.data)
+    except CodecError:
         return payload  # garbage is recorded as it came
-    return payload
+    if a.dtype != np.dtype("<u2") or a.ndim != 2 or not a.size or len(a) > MAX_DEPTH_ROWS:
+        return payload
+    packed = msgpack.packb(msgpack.ExtType(EXT_PACKED, _pack_depth_array(a)))
+    if len(packed) >= end - start:
+        return payload
+    return payload[:start] + packed + payload[end:]
+
+
+def unpack_depth(payload: bytes) -> bytes:
+    """The payload `pack_depth` was given (byte for byte): a compressed `depth_mm` back as
+    ext type 1, so subscribers of a replay get what was on the bus. Any other payload, or
+    one whose compressed array does not decode, comes back unchanged."""
+    at = _depth_field(payload)
+    if at is None or at[2].code != EXT_PACKED:
+        return payload
+    start, end, value = at
+    try:
+        a = _unpack_packed(value.data)
+    except CodecError:
+        return payload  # decoding it again names the damage
+    raw = msgpack.packb(msgpack.ExtType(EXT_NDARRAY, _pack_array(a)))
+    return payload[:start] + raw + payload[end:]
 
 
 def _ext_hook(code: int, data: bytes) -> Any:

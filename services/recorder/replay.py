@@ -6,6 +6,7 @@ reason (`Checker`), unless the user asks for it (`publish_invalid`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from pathlib import Path
@@ -142,6 +143,7 @@ def replay(
             if m.log_time_ns - first < start_s * 1e9:
                 continue
             key = remap(m.key, rules or [])
+            m = dataclasses.replace(m, payload=codec.unpack_depth(m.payload))  # as on the bus
             if checker is not None and checker.reason(key, m) and not publish_invalid:
                 continue  # checked before the wait: its cost does not shift the spacing
             if t0_rec is None:

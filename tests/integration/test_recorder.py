@@ -265,6 +265,27 @@ def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact
     assert float(line.split()[-1]) == pytest.approx(
         by_key["kinbot/r1/depth"]["bytes_per_s"] / 1e3, abs=0.1
     )
+    # replay puts the depth frames back on the bus as they were sent, byte for byte
+    rx = open_bus(router)
+    got = []
+    rx.subscribe_raw("kinbot/r5/depth", lambda _k, p: got.append(p))
+    sync(bus, rx)
+    rp = procs(
+        PY,
+        "-m",
+        "services.recorder",
+        "replay",
+        str(out),
+        "--keys",
+        "kinbot/r1/depth",
+        "--remap",
+        "kinbot/r1=kinbot/r5",
+        *bus_args(router),
+    )
+    assert rp.p.wait(60) == 0, rp.output()
+    assert wait_until(lambda: len(got) == len(frames))
+    rx.close()
+    assert got == [codec.encode(f) for f in frames]
     js = procs(PY, "-m", "services.recorder", "info", str(out), "--json", "--verify")
     assert js.p.wait(60) == 0
     verified = json.loads(js.output().strip().splitlines()[-1])

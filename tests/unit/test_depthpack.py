@@ -33,6 +33,7 @@ def test_simulated_frames_come_back_bit_exact_and_smaller(sim_frames):
         raw = codec.encode(frame)
         packed = codec.pack_depth(raw)
         assert len(packed) < 0.75 * len(raw), (len(packed), len(raw))
+        assert codec.unpack_depth(packed) == raw  # what replay publishes: what was on the bus
         out = codec.decode(packed)
         assert out["depth_mm"].dtype == np.uint16 and out["depth_mm"].shape == (240, 320)
         assert np.array_equal(out["depth_mm"], frame["depth_mm"])
@@ -73,6 +74,7 @@ def test_other_payloads_are_stored_as_they_came():
     )
     for p in [b"", b"\xc1garbage", codec.encode({"seq": 1}), floats, flat, noise]:
         assert codec.pack_depth(p) == p  # noise: compressed it would not be smaller
+        assert codec.unpack_depth(p) == p
 
 
 def _ext(data: bytes) -> bytes:
