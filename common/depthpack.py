@@ -57,7 +57,7 @@ def _row_means(ranks: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.nda
     wherever `valid` is not."""
     s = _window_sums(ranks)
     n = _window_sums(valid)
-    return (2 * s + n) // np.maximum(2 * n, 1), n > 0  # 0 where n is (s is 0 there too)
+    return (s + n // 2) // np.maximum(n, 1), n > 0  # 0 where n is (s is 0 there too)
 
 
 def _predict(m1: np.ndarray, h1: np.ndarray, m2: np.ndarray, h2: np.ndarray) -> np.ndarray:
@@ -153,14 +153,19 @@ def decode(body: bytes | memoryview, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def _decode_ranks(valid: np.ndarray, res: np.ndarray) -> np.ndarray:
+    """The ranks row by row (each row's prediction needs the rows above it decoded); what
+    depends on the mask alone (the windows' counts) is computed for all rows first."""
     rows, cols = valid.shape
     ranks = np.zeros((rows, cols), dtype=np.int32)
+    n = _window_sums(valid)
+    half, den = n // 2, np.maximum(n, 1)  # as in _row_means
     m = np.zeros((rows + SPAN + 1, cols), dtype=np.int32)  # as in _predictions
     has = np.zeros((rows + SPAN + 1, cols), dtype=bool)
+    has[SPAN + 1 :] = n > 0
     starts = np.concatenate([[0], np.cumsum(valid.sum(axis=1))])
     for y in range(rows):
         v = valid[y]
         pred = _predict(m[y + SPAN], has[y + SPAN], m[y], has[y])
         ranks[y, v] = pred[v] + res[starts[y] : starts[y + 1]]
-        m[y + SPAN + 1], has[y + SPAN + 1] = _row_means(ranks[y], v)
+        m[y + SPAN + 1] = (_window_sums(ranks[y]) + half[y]) // den[y]
     return ranks
