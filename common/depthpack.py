@@ -36,7 +36,7 @@ WINDOW = 9  # pixels averaged along a row for the prediction
 SPAN = 3  # rows between the two rows the column's gradient is taken from
 MAX_GRADIENT = 20  # ranks per row; steeper is an edge: no extrapolation
 ESCAPE = 255  # residual byte meaning "the zigzag residual is in the escape stream"
-LEVEL = 3
+LEVEL = 1  # zstd level of the parts: higher levels gain nothing on these residuals
 _HEAD = struct.Struct("<5I")
 
 

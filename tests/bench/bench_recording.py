@@ -1,6 +1,8 @@
 """Recording size and cost of simulated 30 Hz QVGA depth: the old way (both depth streams, raw
 arrays in zstd chunks) and the new way (the graph's default: no raw simulator frames, depth
-stored with common.depthpack), side by side; the depth codec's ms per frame."""
+stored with common.depthpack), side by side, plus the new way without chunk compression and
+the raw frames dropped without packing (what the codec costs and saves on its own); the depth
+codec's size and ms per frame."""
 
 from __future__ import annotations
 
@@ -164,6 +166,9 @@ def main() -> None:
             runs = {
                 "old": record_run(endpoint, tmp, "old", old, payloads, duration_s),
                 "new": record_run(endpoint, tmp, "new", new, payloads, duration_s),
+                "raw simulator frames dropped, depth not packed": record_run(
+                    endpoint, tmp, "drop", [new[0], "pack_depth=false"], payloads, duration_s
+                ),
                 "new, no chunk compression": record_run(
                     endpoint, tmp, "none", [*new, "compression=none"], payloads, duration_s
                 ),
