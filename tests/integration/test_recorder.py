@@ -257,7 +257,8 @@ def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact
     )
     assert stored <= s["bytes"]
     for c in s["channels"]:
-        assert c["bytes_per_s"] == pytest.approx(c["stored_bytes"] / s["duration_s"], rel=1e-3)
+        # stored_bytes is rounded to a byte
+        assert c["bytes_per_s"] * s["duration_s"] == pytest.approx(c["stored_bytes"], abs=0.5)
     assert s["bytes_per_s"] == pytest.approx(s["bytes"] / s["duration_s"])
     info = procs(PY, "-m", "services.recorder", "info", str(out))
     assert info.p.wait(60) == 0
