@@ -148,3 +148,11 @@ def test_the_robot_name_scopes_every_key() -> None:
     acl = router_acl("robot", robot="r2", site="lab")
     assert allowed(acl, "depth_capture", "put", INGRESS, "kinbot/r2/depth")
     assert not allowed(acl, "depth_capture", "put", INGRESS, "kinbot/r1/depth")
+
+
+def test_the_keys_the_recorder_drops_still_reach_it():
+    """`drops` is the recorder's choice, not a right withheld: `--record-all` records them
+    under the same ACL (on the robot, where the simulator runs)."""
+    acl = ACLS["robot"]
+    for key in fill(NODES["recorder"].drops):
+        assert allowed(acl, "recorder", "put", EGRESS, key), key
