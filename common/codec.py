@@ -18,6 +18,7 @@ recorder stores depth frames this way (`pack_depth`); replay restores them (`unp
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable
 from typing import Any
 
 import msgpack
@@ -156,40 +157,49 @@ def _depth_field(payload: bytes) -> tuple[int, int, msgpack.ExtType] | None:
     return None
 
 
+def _swap_depth(
+    payload: bytes, code: int, convert: Callable[[bytes], bytes | None], only_smaller: bool
+) -> bytes:
+    """`payload` with its top-level `depth_mm` ext value of type `code` replaced by
+    `convert(its data)` (an encoded ext value); unchanged when there is none, `convert`
+    gives None or fails, or (`only_smaller`) the result would not be smaller."""
+    at = _depth_field(payload)
+    if at is None or at[2].code != code:
+        return payload
+    start, end, value = at
+    try:
+        new = convert(value.data)
+    except CodecError:
+        return payload  # garbage is recorded as it came; decoding it names the damage
+    if new is None or (only_smaller and len(new) >= end - start):
+        return payload
+    return payload[:start] + new + payload[end:]
+
+
+def _packed(data: bytes) -> bytes | None:
+    a = _unpack_array(data)
+    if a.dtype != np.dtype("<u2") or a.ndim != 2 or not a.size or len(a) > MAX_DEPTH_ROWS:
+        return None
+    return msgpack.packb(msgpack.ExtType(EXT_PACKED, _pack_depth_array(a)))  # type: ignore[no-any-return]
+
+
+def _unpacked(data: bytes) -> bytes:
+    a = _unpack_packed(data)
+    return msgpack.packb(msgpack.ExtType(EXT_NDARRAY, _pack_array(a)))  # type: ignore[no-any-return]
+
+
 def pack_depth(payload: bytes) -> bytes:
     """`payload` with its top-level `depth_mm` (a uint16 2-D array, ext type 1) stored
     compressed (ext type 2); every other byte is kept. Any other payload (no such field,
     another dtype, garbage) comes back unchanged, as does one the codec would not shrink."""
-    at = _depth_field(payload)
-    if at is None or at[2].code != EXT_NDARRAY:
-        return payload
-    start, end, value = at
-    try:
-        a = _unpack_array(value.data)
-    except CodecError:
-        return payload  # garbage is recorded as it came
-    if a.dtype != np.dtype("<u2") or a.ndim != 2 or not a.size or len(a) > MAX_DEPTH_ROWS:
-        return payload
-    packed = msgpack.packb(msgpack.ExtType(EXT_PACKED, _pack_depth_array(a)))
-    if len(packed) >= end - start:
-        return payload
-    return payload[:start] + packed + payload[end:]
+    return _swap_depth(payload, EXT_NDARRAY, _packed, only_smaller=True)
 
 
 def unpack_depth(payload: bytes) -> bytes:
     """The payload `pack_depth` was given (byte for byte): a compressed `depth_mm` back as
     ext type 1, so subscribers of a replay get what was on the bus. Any other payload, or
     one whose compressed array does not decode, comes back unchanged."""
-    at = _depth_field(payload)
-    if at is None or at[2].code != EXT_PACKED:
-        return payload
-    start, end, value = at
-    try:
-        a = _unpack_packed(value.data)
-    except CodecError:
-        return payload  # decoding it again names the damage
-    raw = msgpack.packb(msgpack.ExtType(EXT_NDARRAY, _pack_array(a)))
-    return payload[:start] + raw + payload[end:]
+    return _swap_depth(payload, EXT_PACKED, _unpacked, only_smaller=False)
 
 
 def _ext_hook(code: int, data: bytes) -> Any:

@@ -68,6 +68,13 @@ def _written(bus) -> int:
     return max((r.msg["extra"]["written"] for r in replies if r.msg), default=0)
 
 
+def _replay(procs, router, out, keys: str, robot_keys: str) -> None:
+    """Replay `keys` of `out` onto `robot_keys` (kinbot/r1 remapped) and wait for its end."""
+    args = [str(out), "--remap", f"kinbot/r1={robot_keys}", "--keys", keys, *bus_args(router)]
+    rp = procs(PY, "-m", "services.recorder", "replay", *args)
+    assert rp.p.wait(60) == 0, rp.output()
+
+
 def _start_recorder(procs, router, out, bus):
     rec = procs(PY, "-m", "services.recorder", "record", "--out", str(out), *bus_args(router))
     rec.wait_for("recording", 60)
@@ -119,19 +126,7 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
 
     rx.subscribe_raw("kinbot/r9/**", on)
     sync(bus, rx)
-    rp = procs(
-        PY,
-        "-m",
-        "services.recorder",
-        "replay",
-        str(out),
-        "--remap",
-        "kinbot/r1=kinbot/r9",
-        "--keys",
-        "kinbot/r1/**",
-        *bus_args(router),
-    )
-    assert rp.p.wait(60) == 0, rp.output()
+    _replay(procs, router, out, "kinbot/r1/**", "kinbot/r9")
     assert wait_until(lambda: len(got) == len(sent))
     rx.close()
     assert [(k.replace("r9", "r1"), p) for k, p, _ in got] == [(k, p) for k, p, _ in sent]
@@ -271,19 +266,7 @@ def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact
     got = []
     rx.subscribe_raw("kinbot/r5/depth", lambda _k, p: got.append(p))
     sync(bus, rx)
-    rp = procs(
-        PY,
-        "-m",
-        "services.recorder",
-        "replay",
-        str(out),
-        "--keys",
-        "kinbot/r1/depth",
-        "--remap",
-        "kinbot/r1=kinbot/r5",
-        *bus_args(router),
-    )
-    assert rp.p.wait(60) == 0, rp.output()
+    _replay(procs, router, out, "kinbot/r1/depth", "kinbot/r5")
     assert wait_until(lambda: len(got) == len(frames))
     rx.close()
     assert got == [codec.encode(f) for f in frames]
