@@ -7,12 +7,14 @@ compressors see 16-bit noise and keep ~3.7 bits per pixel. Here:
 - the holes go as a bit mask (zstd);
 - the other pixels' values are mapped to their rank in the image's sorted palette of values,
   so a step of the sensor is a step of 1 whatever the depth;
-- each row's ranks are predicted from the two rows above (a 9-pixel mean of the valid pixels
-  of each, extrapolated along the column: planes, floors and walls are linear in disparity),
-  and the residuals are zstd-coded as bytes (larger ones escaped to 32 bits).
+- each row's ranks are predicted from rows already decoded: the 9-pixel mean of the valid
+  pixels of the row above, plus the change per row from the same mean SPAN rows higher
+  (planes, floors and walls are linear in disparity); the residuals are zstd-coded as bytes
+  (larger ones escaped to 32 bits).
 
 Everything is integer arithmetic, so encoder and decoder predict the same values on every
-machine; decoding walks the rows (each needs the rows above it), a few ms per QVGA frame.
+machine; decoding walks the rows (each needs the rows above it): ~9 ms a QVGA frame against
+~2 ms to encode.
 
     body = encode(depth_mm)          # bytes
     depth_mm == decode(body, shape)  # bit-exact; CodecError on anything malformed
@@ -32,7 +34,7 @@ import zstandard
 
 from common.errors import CodecError
 
-WINDOW = 9  # pixels averaged along a row for the prediction
+WINDOW = 9  # pixels averaged along a row for the prediction (_window_sums is built for 9)
 SPAN = 3  # rows between the two rows the column's gradient is taken from
 MAX_GRADIENT = 20  # ranks per row; steeper is an edge: no extrapolation
 ESCAPE = 255  # residual byte meaning "the zigzag residual is in the escape stream"
