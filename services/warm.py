@@ -34,6 +34,7 @@ MODULES = [
     "services.planner.gradient",
     "services.planner.anyangle",
     "services.obstacle_watch.corridor",
+    "services.obstacle_watch.points",
 ]
 
 
@@ -53,16 +54,16 @@ def _theta_star() -> None:  # the benchmark's yardstick, not called by warm_up()
     theta_star(nav, 0, 0, 2, 2)
 
 
-def _corridor() -> None:
-    from services.obstacle_watch import corridor
+def _obstacle_watch() -> None:
+    from services.obstacle_watch.main import warm_up
 
-    corridor.warm_up()
+    warm_up()
 
 
 WARM_UPS: list[tuple[str, Callable[[], None]]] = [
     ("planner", _planner),
     ("theta*", _theta_star),
-    ("obstacle corridor", _corridor),
+    ("obstacle watch", _obstacle_watch),
 ]
 
 

@@ -189,10 +189,15 @@ class WatchService:
         }
 
 
-def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
-    ctx.waiting_for("the corridor check and the band compiled (numba cache)")
+def warm_up() -> None:
+    """Load (or compile) the watch's numba code: the corridor check and the band table."""
     corridor.warm_up()
     points.warm_up()
+
+
+def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
+    ctx.waiting_for("the corridor check and the band compiled (numba cache)")
+    warm_up()  # at once when the start gate's preload did it
     svc = WatchService(cfg, ctx)
     bus = ctx.bus
     bus.subscribe(bus.key("path"), "Path", svc.on_path)
@@ -212,4 +217,4 @@ def run(cfg: ObstacleWatchConfig, ctx: Context) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return service.main("obstacle_watch", ObstacleWatchConfig, run, argv, preload=corridor.warm_up)
+    return service.main("obstacle_watch", ObstacleWatchConfig, run, argv, preload=warm_up)
