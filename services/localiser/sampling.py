@@ -59,14 +59,26 @@ def kld_count(
     Draws up to max_particles i.i.d. from the weights, counts distinct bins k(m) among the first
     m draws, and returns the first m >= min_particles with m >= bound(k(m)), or max_particles.
     """
-    draws = rng.choice(particles.shape[0], size=cfg.max_particles, p=weights)
-    keys = bin_keys(particles[draws], cfg)
-    _, first = np.unique(keys, return_index=True)
-    new_bin = np.zeros(cfg.max_particles, np.int64)
-    new_bin[first] = 1
-    k = np.cumsum(new_bin)  # distinct bins among draws[:m+1]
-    m = np.arange(1, cfg.max_particles + 1)
-    ok = np.flatnonzero((m >= kld_bound(k, cfg.epsilon, cfg.z_quantile)) & (m >= cfg.min_particles))
+    # the draws of rng.choice(size=max_particles, p=weights), made only as far as needed: k(m)
+    # for m <= L depends only on the first L draws, and a tracking filter's answer is near
+    # min_particles, so a short prefix settles it (all max_particles only when needed)
+    cdf = np.cumsum(weights)
+    cdf /= cdf[-1]
+    u = rng.random(cfg.max_particles)
+    length = min(cfg.max_particles, max(1024, 4 * cfg.min_particles))
+    while True:
+        draws = np.searchsorted(cdf, u[:length], side="right")
+        keys = bin_keys(particles[draws], cfg)
+        _, first = np.unique(keys, return_index=True)
+        new_bin = np.zeros(length, np.int64)
+        new_bin[first] = 1
+        k = np.cumsum(new_bin)  # distinct bins among draws[:m+1]
+        m = np.arange(1, length + 1)
+        bound = kld_bound(k, cfg.epsilon, cfg.z_quantile)
+        ok = np.flatnonzero((m >= bound) & (m >= cfg.min_particles))
+        if ok.size or length == cfg.max_particles:
+            break
+        length = min(cfg.max_particles, 4 * length)
     n = int(m[ok[0]]) if ok.size else cfg.max_particles
     return int(min(max(n, cfg.min_particles), cfg.max_particles))
 
