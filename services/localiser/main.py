@@ -129,6 +129,7 @@ class LocaliserNode:
             (
                 "scans_in",
                 "scans_filtered",
+                "scans_at_rest",
                 "scans_superseded",
                 "scans_stale",
                 "scans_no_odom",
@@ -360,6 +361,13 @@ class LocaliserNode:
         assert self.loc is not None
         if self.resume is not None:
             self._resume(self.resume, pose)
+        if self.loc.at_rest(pose):
+            # standing still: the estimate stays; the ticker carries it at pose_rate_hz
+            with self.pub_lock:
+                self.last_filter_s = time.monotonic()
+            with self.lock:
+                self.counts["scans_at_rest"] += 1
+            return
         t0 = time.perf_counter()
         try:
             est = self.loc.on_scan(scan, pose)

@@ -220,12 +220,16 @@ class Localiser:
             raise ValueError(f"odometry pose must be 3 finite numbers, got {odom_pose!r}")
         self.stamp_ns = int(scan.get("stamp_ns", 0))
         beams = beams_from_scan(scan, self.cfg.max_beams)
-        sweep_beams = beams_from_scan(scan, self.cfg.sweep_beams_per_scan)
-        n_raw = len(np.asarray(scan["ranges_m"]).ravel())
-        a0 = float(scan["angle_min"])
-        fov = (a0, a0 + float(scan["angle_increment"]) * max(n_raw - 1, 0))
+        if self.at_rest(odom):
+            # standing still with nothing to weigh: the scan would change nothing (a sweep
+            # keeps one scan per pose; the update waits for update_min_trans_m / _rot)
+            return self.estimate()
         self._motion(odom)
-        self.sweep.add(odom, sweep_beams, fov)
+        if not self.searched:  # the sweep is only read by the search (and cleared when lost)
+            n_raw = len(np.asarray(scan["ranges_m"]).ravel())
+            a0 = float(scan["angle_min"])
+            fov = (a0, a0 + float(scan["angle_increment"]) * max(n_raw - 1, 0))
+            self.sweep.add(odom, beams_from_scan(scan, self.cfg.sweep_beams_per_scan), fov)
         if not self.searched:
             ready = self.sweep.coverage(odom) >= self.cfg.sweep_coverage
             ready |= self.sweep.travel_m() >= self.cfg.sweep_travel_m
@@ -242,6 +246,17 @@ class Localiser:
             self._measure(beams)
             self._moved_trans = self._moved_rot = 0.0
         return self.estimate()
+
+    def at_rest(self, odom: np.ndarray | tuple[float, float, float]) -> bool:
+        """True when a scan at odometry pose `odom` would change nothing: no motion since the
+        last scan, and the filter waits neither for a first scan in its sweep nor for the
+        first measurement update after a hint or a search."""
+        if self._odom is None or (self.updates == 0 and self.searched):
+            return False
+        if not self.searched and len(self.sweep) == 0:
+            return False
+        d = odometry_delta(self._odom, np.asarray(odom, dtype=np.float64))
+        return abs(d[1]) < 1e-6 and abs(d[0]) + abs(d[2]) < 1e-6
 
     def _motion(self, odom: np.ndarray) -> None:
         if self._odom is None:
