@@ -104,7 +104,7 @@ class NavigatorService:
         ex = self.ex
         while self.ctx.running():
             try:
-                kind, msg, extra = self.inbox.get(timeout=self.cfg.tick_s)
+                kind, msg, extra = self.inbox.get(timeout=self._tick_wait_s())
             except queue.Empty:
                 kind, msg, extra = "tick", None, None
             now = time.monotonic()
@@ -136,6 +136,14 @@ class NavigatorService:
                 self.apply()
             except Exception as e:  # noqa: BLE001 - one bad step must not end the executive
                 self.bus.counters.error(f"navigator {kind}", e)
+
+    def _tick_wait_s(self) -> float:
+        """How long the worker may wait for a message: tick_s while a goal is active (its
+        timers), else until the next NavState is due (nothing else happens on a tick)."""
+        if self.ex.state in ACTIVE:
+            return self.cfg.tick_s
+        due = self._last_pub + 1.0 / self.cfg.state_rate_hz - time.monotonic()
+        return max(self.cfg.tick_s, due)
 
     def apply(self) -> None:
         out = self.ex.take()
