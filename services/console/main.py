@@ -2,8 +2,8 @@
 
 Inputs: kinbot/site/<site>/map (Map, queried at start and on each map/version), kinbot/<robot>/
 pose (PoseEstimate), path (Path), nav/state (NavState), obstacle (ObstacleEvent), the
-liveliness tokens kinbot/<robot>/health/*, and every `stats_period_s` the stats replies
-kinbot/<robot>/*/stats (Stats).
+liveliness tokens kinbot/<robot>/health/*, and every `stats_period_s` while a page is open the
+stats replies kinbot/<robot>/*/stats (Stats).
 Outputs (from the page's buttons): kinbot/<robot>/goal (Goal), pose/global (LocaliseGlobal),
 stop (OperatorStop hold / release).
 Serves http://<host>:<port>/ (a page and a WebSocket at /ws).
@@ -12,6 +12,7 @@ Serves http://<host>:<port>/ (a page and a WebSocket at /ws).
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,9 +49,13 @@ def follow_map(follower: MapFollower, board: Board, ctx: Context) -> None:
         ctx.log.info("map version %d", grid.version)
 
 
-def poll_stats(cfg: ConsoleConfig, board: Board, ctx: Context) -> None:
+def poll_stats(cfg: ConsoleConfig, board: Board, ctx: Context, pages: Callable[[], int]) -> None:
+    """Every service's stats, while a page is open to show them (each query costs every
+    service a reply)."""
     key = f"kinbot/{ctx.robot}/*/stats"
     while not ctx.wait(cfg.stats_period_s):
+        if not pages():
+            continue
         try:
             replies = ctx.bus.get(key, "Stats", None, None, cfg.stats_timeout_s)
         except KinbotError as e:
@@ -89,7 +94,12 @@ def run(cfg: ConsoleConfig, ctx: Context) -> None:
         raise KinbotError(f"console: cannot serve on {cfg.host}:{cfg.port}")
     workers = [
         threading.Thread(target=follow_map, args=(follower, board, ctx), name="map", daemon=True),
-        threading.Thread(target=poll_stats, args=(cfg, board, ctx), name="stats", daemon=True),
+        threading.Thread(
+            target=poll_stats,
+            args=(cfg, board, ctx, lambda: len(server.sockets)),
+            name="stats",
+            daemon=True,
+        ),
     ]
     for w in workers:
         w.start()
