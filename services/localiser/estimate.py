@@ -56,14 +56,18 @@ def pose_stats(
     uniq, inv = np.unique(keys, return_inverse=True)
     bin_w = np.bincount(inv, weights=w, minlength=uniq.size)
     top = inv == int(np.argmax(bin_w))
-    seed_mean, _ = weighted_pose(particles[top], w[top])
+    seed_mean, cov = weighted_pose(particles[top], w[top])
+    last = top
     for _ in range(2):  # re-centre the cluster on its own mean
         near = (
             np.hypot(particles[:, 0] - seed_mean[0], particles[:, 1] - seed_mean[1]) <= cluster_xy_m
         ) & (np.abs(wrap_angle(particles[:, 2] - seed_mean[2])) <= cluster_theta)
         if not near.any():
             near = top
+        if np.array_equal(near, last):
+            break  # the same particles: the same mean and covariance
         seed_mean, cov = weighted_pose(particles[near], w[near])
+        last = near
     cw = float(w[near].sum())
     eig = np.linalg.eigvalsh(cov[:2, :2])
     return PoseStats(
