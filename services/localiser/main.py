@@ -361,20 +361,23 @@ class LocaliserNode:
         assert self.loc is not None
         if self.resume is not None:
             self._resume(self.resume, pose)
-        if self.loc.at_rest(pose):
+        rest = self.loc.at_rest(pose)
+        t0 = time.perf_counter()
+        try:
+            if rest and not self.loc.searched:
+                self.loc.on_scan(scan, pose)  # only the sweep takes it (the newest of a pose)
+            est = None if rest else self.loc.on_scan(scan, pose)
+        except (ValueError, KeyError, TypeError) as e:
+            with self.lock:
+                self.counts["scans_failed"] += 1
+            self._once(f"scan_{type(e).__name__}", "scan %d not usable: %s", scan.get("seq", -1), e)
+            return
+        if est is None:
             # standing still: the estimate stays; the ticker carries it at pose_rate_hz
             with self.pub_lock:
                 self.last_filter_s = time.monotonic()
             with self.lock:
                 self.counts["scans_at_rest"] += 1
-            return
-        t0 = time.perf_counter()
-        try:
-            est = self.loc.on_scan(scan, pose)
-        except (ValueError, KeyError, TypeError) as e:
-            with self.lock:
-                self.counts["scans_failed"] += 1
-            self._once(f"scan_{type(e).__name__}", "scan %d not usable: %s", scan.get("seq", -1), e)
             return
         ms = (time.perf_counter() - t0) * 1e3
         with self.lock:

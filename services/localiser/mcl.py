@@ -221,15 +221,14 @@ class Localiser:
         self.stamp_ns = int(scan.get("stamp_ns", 0))
         beams = beams_from_scan(scan, self.cfg.max_beams)
         if self.at_rest(odom):
-            # standing still with nothing to weigh: the scan would change nothing (a sweep
-            # keeps one scan per pose; the update waits for update_min_trans_m / _rot)
+            # standing still with nothing to weigh: no motion, no update (it waits for
+            # update_min_trans_m / _rot); a sweep keeps the newest scan of a pose
+            if not self.searched:
+                self._add_to_sweep(scan, odom)
             return self.estimate()
         self._motion(odom)
         if not self.searched:  # the sweep is only read by the search (and cleared when lost)
-            n_raw = len(np.asarray(scan["ranges_m"]).ravel())
-            a0 = float(scan["angle_min"])
-            fov = (a0, a0 + float(scan["angle_increment"]) * max(n_raw - 1, 0))
-            self.sweep.add(odom, beams_from_scan(scan, self.cfg.sweep_beams_per_scan), fov)
+            self._add_to_sweep(scan, odom)
         if not self.searched:
             ready = self.sweep.coverage(odom) >= self.cfg.sweep_coverage
             ready |= self.sweep.travel_m() >= self.cfg.sweep_travel_m
@@ -246,6 +245,12 @@ class Localiser:
             self._measure(beams)
             self._moved_trans = self._moved_rot = 0.0
         return self.estimate()
+
+    def _add_to_sweep(self, scan: RangeScan, odom: np.ndarray) -> None:
+        n_raw = len(np.asarray(scan["ranges_m"]).ravel())
+        a0 = float(scan["angle_min"])
+        fov = (a0, a0 + float(scan["angle_increment"]) * max(n_raw - 1, 0))
+        self.sweep.add(odom, beams_from_scan(scan, self.cfg.sweep_beams_per_scan), fov)
 
     def at_rest(self, odom: np.ndarray | tuple[float, float, float]) -> bool:
         """True when a scan at odometry pose `odom` would change nothing: no motion since the
