@@ -66,6 +66,39 @@ def test_not_converged_before_a_sweep(synth):
     assert est["particles"] == LocaliserConfig().global_particles
 
 
+def _pose(odom):
+    return (odom["x"], odom["y"], odom["theta"])
+
+
+def test_standing_still_leaves_the_filter_alone_until_the_robot_moves(synth):
+    rng = np.random.default_rng(7)
+    world = World(synth, np.array([2.0, 1.8, 0.4]), rng)
+    loc = Localiser(synth, GRID_WORLD, seed=7)
+    odom, scan = next(world.drive(0.0))  # standing: no motion
+    loc.on_scan(scan, _pose(odom))
+    odom, scan = next(world.drive(0.0))
+    assert loc.at_rest(_pose(odom)) and len(loc.sweep) == 1  # a sweep keeps one scan a pose
+    loc.on_scan(scan, _pose(odom))
+    assert len(loc.sweep) == 1
+    loc.set_pose_hint(2.0, 1.8, 0.4, 0.1, math.radians(5))
+    assert not loc.at_rest(_pose(odom))  # a hint's first scan is weighed standing still too
+    loc.on_scan(scan, _pose(odom))
+    for odom, scan in world.turn(math.pi):
+        est = loc.on_scan(scan, _pose(odom))
+    assert est["converged"]
+    particles = loc.particles.copy()
+    for _ in range(5):
+        odom, scan = next(world.drive(0.0))
+        assert loc.at_rest(_pose(odom))
+        still = loc.on_scan(scan, _pose(odom))
+        assert {**still, "stamp_ns": 0} == {**est, "stamp_ns": 0}
+    np.testing.assert_array_equal(loc.particles, particles)
+    odom, scan = next(world.drive(0.05))
+    assert not loc.at_rest(_pose(odom))
+    moved = loc.on_scan(scan, _pose(odom))
+    assert moved["converged"] and moved["x"] != est["x"]
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_global_localisation_on_the_synthetic_site(synth, seed):
     r = global_trial(synth, seed)
