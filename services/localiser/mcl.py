@@ -219,13 +219,13 @@ class Localiser:
         if odom.shape != (3,) or not np.all(np.isfinite(odom)):
             raise ValueError(f"odometry pose must be 3 finite numbers, got {odom_pose!r}")
         self.stamp_ns = int(scan.get("stamp_ns", 0))
-        beams = beams_from_scan(scan, self.cfg.max_beams)
         if self.at_rest(odom):
             # standing still with nothing to weigh: no motion, no update (it waits for
             # update_min_trans_m / _rot); a sweep keeps the newest scan of a pose
             if not self.searched:
                 self._add_to_sweep(scan, odom)
             return self.estimate()
+        beams = beams_from_scan(scan, self.cfg.max_beams)
         self._motion(odom)
         if not self.searched:  # the sweep is only read by the search (and cleared when lost)
             self._add_to_sweep(scan, odom)
