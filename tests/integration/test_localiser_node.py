@@ -258,9 +258,10 @@ def test_map_reload_keeps_the_estimate_and_uses_the_new_map():
 
 
 def accounted(st: dict[str, Any]) -> int:
-    """Scans the worker has finished with: filtered, or dropped for a reason."""
+    """Scans the worker has finished with: filtered, taken standing still (nothing moved to
+    weigh), or dropped for a reason."""
     dropped = st["scans_no_odom"] + st["scans_stale"] + st["scans_superseded"]
-    return int(dropped + st["scans_filtered"])
+    return int(dropped + st["scans_filtered"] + st["scans_at_rest"])
 
 
 def test_scans_without_odometry_stale_or_superseded_are_dropped_not_queued():
@@ -277,7 +278,7 @@ def test_scans_without_odometry_stale_or_superseded_are_dropped_not_queued():
         h.bus.publish(h.bus.key("scan"), "RangeScan", {**scan, "stamp_ns": old})
         assert wait_until(lambda: h.stats()["scans_stale"] == 1)
         # a burst newer than any odometry: the worker waits for odometry on the first one while
-        # the rest arrive; only the newest of those is filtered
+        # the rest arrive; only the newest of those is worked on
         t = old + 3_000_000_000
         for i in range(20):
             h.bus.publish(h.bus.key("scan"), "RangeScan", {**scan, "stamp_ns": t + i})
@@ -285,7 +286,8 @@ def test_scans_without_odometry_stale_or_superseded_are_dropped_not_queued():
         # every scan taken in is accounted for once: filtered or dropped for a reason
         assert wait_until(lambda: h.stats()["scans_in"] == 22 and accounted(h.stats()) == 22)
         st = h.stats()
-        assert st["scans_filtered"] >= 1 and st["scans_superseded"] >= 15, st
+        assert st["scans_filtered"] + st["scans_at_rest"] >= 1, st
+        assert st["scans_superseded"] >= 15, st
 
 
 def test_a_global_restart_forgets_the_pose_and_finds_the_robot_again():
