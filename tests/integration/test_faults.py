@@ -17,6 +17,7 @@ import pytest
 from evaluation.demo.faults import fault_effects
 from evaluation.demo.mission import MissionSpec, run_mission
 from evaluation.demo.score import load, score
+from services.navigator.executive import NavParams
 from tests.support import Proc
 
 pytestmark = pytest.mark.slow
@@ -36,6 +37,13 @@ KILLED = [
     "depth_capture",
     "router",
 ]
+
+
+def pose_gap_s(rec: Any, t_kill: float) -> float:
+    """Seconds between the last pose recorded before `t_kill` and the first one after it."""
+    before = [t for t, _ in rec.pose if t <= t_kill]
+    after = [t for t, _ in rec.pose if t > t_kill]
+    return (after[0] if after else float("inf")) - (before[-1] if before else t_kill)
 
 
 def mission(site_map: Path, out_dir: Path, **kw: Any) -> MissionSpec:
@@ -68,7 +76,13 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
     print(report)
     assert [e.node for e in effects] == KILLED, report
     assert all(e.ready_again_s is not None for e in effects), report
+    pose_gap = pose_gap_s(rec, dict(res.faults)["localiser"])
+    report += f"\nposes: {pose_gap:.2f} s between the last before the localiser's kill and the next"
     for e in effects:  # recorded time: the simulator's truth, not this test's clock
+        # back with a pose within the navigator's limit: driving on is right (0.1 s for the
+        # recorder hearing the poses a little apart from the navigator)
+        if e.node == "localiser" and pose_gap <= NavParams().pose_timeout_s + 0.1:
+            continue
         if e.node in MUST_STOP and e.moving:
             assert e.rest_after_s is not None and e.rest_after_s <= STOP_WITHIN_S, report
     assert sc.collisions == 0, sc
