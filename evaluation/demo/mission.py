@@ -262,7 +262,8 @@ def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
     out = {}
     for node in stack.graph.nodes.values():
         for key in node.keys("answers", stack.readiness.values):
-            out[key] = bool(bus.transport.get(key, None, 2.0))
+            # twice: one query in a busy second may go unanswered (seen once, from the localiser)
+            out[key] = any(bool(bus.transport.get(key, None, 2.0)) for _ in range(2))
     return out
 
 
