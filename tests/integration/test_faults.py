@@ -26,6 +26,7 @@ pytestmark = pytest.mark.slow
 MUST_STOP = {"depth_capture", "obstacle_watch", "localiser", "navigator", "motor_gateway", "router"}
 # the navigator's pose timeout (1.5 s), its watch timeout (1.0 s) or a lost link, then braking
 STOP_WITHIN_S = 3.5
+BRAKE_S = 1.0  # from a pause to rest, at most
 KILLED = [
     "localiser",
     "planner",
@@ -79,9 +80,9 @@ def test_every_node_killed_in_turn_mid_mission_the_robot_stops_where_it_must_and
     pose_gap = pose_gap_s(rec, dict(res.faults)["localiser"])
     report += f"\nposes: {pose_gap:.2f} s between the last before the localiser's kill and the next"
     for e in effects:  # recorded time: the simulator's truth, not this test's clock
-        # back with a pose within the navigator's limit: driving on is right (0.1 s for the
-        # recorder hearing the poses a little apart from the navigator)
-        if e.node == "localiser" and pose_gap <= NavParams().pose_timeout_s + 0.1:
+        # back with a pose within the navigator's limit plus a braking time: the pause it sends
+        # on a stale pose is undone by the returning pose before the robot comes to rest
+        if e.node == "localiser" and pose_gap <= NavParams().pose_timeout_s + BRAKE_S:
             continue
         if e.node in MUST_STOP and e.moving:
             assert e.rest_after_s is not None and e.rest_after_s <= STOP_WITHIN_S, report
