@@ -73,6 +73,9 @@ nodes:
     needs: [sim]
     subscribes:
       kinbot/sim/{robot}/depth: DepthFrame
+      # at rest (no goal, wheels still) it passes on idle_rate_hz frames, not every one
+      kinbot/{robot}/nav/state: NavState
+      kinbot/{robot}/motor/state: MotorState
     publishes:
       kinbot/{robot}/depth: DepthFrame
       kinbot/{robot}/scan: RangeScan

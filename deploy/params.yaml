@@ -129,6 +129,11 @@ depth_capture:
   scan_band_m: 0.06
   sim_queue_frames: 4
   stale_after_s: 1.0 # no frame for this long: the health token is withdrawn until one comes
+  # standing still with no goal (navigator idle/arrived/failed, wheels not moving): frames/s
+  # passed on; every frame again at a goal or a motion. 0: every frame always. Keep it above
+  # 1 / obstacle_watch.stale_after_s
+  idle_rate_hz: 4.0
+  idle_state_timeout_s: 1.0
 
 motor_gateway:
   # auto: the simulator's pty, asked for on kinbot/sim/<robot>/serial until a simulator answers

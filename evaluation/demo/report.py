@@ -20,7 +20,9 @@ def draw(base: GridMap, final: GridMap | None, rec: Recording, sc: MissionScore,
     img[occ == OCCUPIED] = (40, 40, 40)
     if final is not None and final.shape == base.shape:
         img[(final.occ == OCCUPIED) & (occ != OCCUPIED)] = (40, 40, 220)  # patches: red
-    img = cv2.resize(np.flipud(img), None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST)
+    img = cv2.resize(
+        np.flipud(img), None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST
+    ).astype(np.uint8, copy=False)
     h = img.shape[0]
 
     def px(x: float, y: float) -> tuple[int, int]:

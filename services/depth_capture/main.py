@@ -29,6 +29,7 @@ from services.depth_capture.drivers import (
     make_driver,
 )
 from services.depth_capture.laser import depth_to_scan
+from services.depth_capture.rest import RestGate
 
 
 @dataclass(frozen=True)
@@ -54,10 +55,15 @@ class DepthCaptureConfig:
     sim_queue_frames: int = 4
     # no frame from the driver for this long withdraws the health token until one comes
     stale_after_s: float = 1.0
+    # frames per second while the robot stands still with nothing to do (rest.py; 0: always
+    # every frame); below 1 / the obstacle watch's stale_after_s it would see stale depth
+    idle_rate_hz: float = 4.0
+    idle_state_timeout_s: float = 1.0  # navigator or motor state older: every frame
 
     def __post_init__(self) -> None:
         if not self.stale_after_s > 0:
             raise ValueError(f"stale_after_s must be > 0, got {self.stale_after_s}")
+        RestGate(self.idle_rate_hz, self.idle_state_timeout_s)  # its checks
 
     def camera(self) -> CameraInfo:
         return CameraInfo(
@@ -130,12 +136,32 @@ def open_driver(cfg: DepthCaptureConfig, ctx: Context, counts: Counts) -> DepthD
     raise DriverError(f"unknown driver {cfg.driver!r}: choose sim, tum, mcap or freenect")
 
 
+def follow_rest(cfg: DepthCaptureConfig, ctx: Context) -> RestGate:
+    """The gate of frames at rest, fed by the navigator's and the wheels' states."""
+    gate = RestGate(cfg.idle_rate_hz, cfg.idle_state_timeout_s)
+    if cfg.idle_rate_hz > 0:
+        ctx.bus.subscribe(
+            ctx.bus.key("nav/state"),
+            "NavState",
+            lambda m, _k: gate.on_nav(m["state"], time.monotonic()),
+        )
+        ctx.bus.subscribe(
+            ctx.bus.key("motor/state"),
+            "MotorState",
+            lambda m, _k: gate.on_motor(m["state"], time.monotonic()),
+        )
+    return gate
+
+
 def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
     counts = Counts()
+    gate = follow_rest(cfg, ctx)
     ctx.extra_stats = lambda: {
         "frames": counts.frames,
         "gaps": counts.gaps,
         "dropped": counts.dropped,
+        "skipped_at_rest": gate.skipped,
+        "resting": gate.resting(time.monotonic()),
         "driver": cfg.driver,
     }
     try:
@@ -148,9 +174,12 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
     ctx.log.info("publishing %s frames on %s", cfg.driver, depth_pub.key)
 
     def publish(frame: DepthFrame) -> None:
+        counts.seen(int(frame["seq"]))  # a frame skipped at rest is no gap
+        if not gate.admit(time.monotonic()):
+            counts.last_frame_s = time.monotonic()  # the source is alive
+            return
         if cfg.restamp and cfg.driver != "sim":
             frame["stamp_ns"] = time.time_ns()
-        counts.seen(int(frame["seq"]))
         scan = (
             depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None)
             if cfg.publish_scan

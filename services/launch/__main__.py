@@ -126,7 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     extra = {"console": ["--set", f"port={args.console_port}"]} if args.console_port else {}
     if args.record_all:  # a later --set wins over the profile's
-        extra |= {n.name: ["--set", "exclude=[]"] for n in graph.nodes.values() if n.drops}
+        every = ["--set", "exclude=[]", "--set", "subscribe=[]"]
+        extra |= {n.name: every for n in graph.nodes.values() if n.drops}
     stack = Stack(graph, values, client_config=client, extra=extra)
     stack.sup.say("launch", f"profile {args.profile}: {', '.join(graph.nodes)}; Ctrl-C stops all")
     stack.start()

@@ -142,6 +142,23 @@ def load_graph(path: Path = GRAPH) -> tuple[dict[str, Node], dict[str, tuple[str
     return nodes, shared
 
 
+def recorded_exprs(catalogue: dict[str, Node], drops: tuple[str, ...]) -> list[str]:
+    """What a recorder that drops `drops` subscribes to, so that the router never sends it the
+    dropped keys (the simulator's raw depth, 4.6 MB/s): for every declared output, the widest
+    `prefix/**` holding none of `drops` (chunks compared as written, placeholders included),
+    so keys nobody declared beside it are recorded too. Nested expressions are merged: no
+    sample reaches two of them."""
+    dropped = [d.split("/") for d in drops]
+    wide: set[str] = set()
+    for key in sorted({k for n in catalogue.values() for k in n.outputs()}):
+        chunks = key.split("/")
+        for i in range(1, len(chunks) + 1):
+            if not any(d[:i] == chunks[:i] for d in dropped):
+                wide.add("/".join(chunks[:i]) + "/**")
+                break
+    return sorted(w for w in wide if not any(w != v and w.startswith(v[:-2]) for v in wide))
+
+
 def profile_path(profile: str) -> Path:
     return PROFILES / f"{profile}.yaml"
 
@@ -168,6 +185,7 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
             cmd += ("--config", str(client).replace("{name}", name))
         if n.drops:  # json: a list the --set parser reads whatever the key expressions hold
             cmd += ("--set", f"exclude={json.dumps(list(n.drops))}")
+            cmd += ("--set", f"subscribe={json.dumps(recorded_exprs(catalogue, n.drops))}")
         cmd += tuple(str(a) for a in over.get("args", []))
         nodes[name] = dataclasses.replace(n, cmd=cmd)
     defaults = {str(k): str(v) for k, v in (spec.get("defaults") or {}).items()}

@@ -36,6 +36,10 @@ class RecorderConfig:
     # key expressions within `keys` that are not recorded (the process graph's `drops`)
     exclude: list[str] = field(default_factory=list)
     pack_depth: bool = True  # depth images (`depth_mm`) stored losslessly compressed
+    # the expressions subscribed to, within `keys`; empty: `keys` itself. The launcher gives
+    # the graph's outputs without `exclude` (graph.recorded_exprs): the router then never
+    # sends the recorder what it would drop
+    subscribe: list[str] = field(default_factory=list)
 
 
 Item = tuple[str, bytes, int]  # key, payload, receive time (ns since the epoch)
@@ -162,11 +166,14 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         )
     if cfg.max_queued_bytes <= 0 or not 1 <= cfg.max_keys <= 0xFFFF:
         raise ConfigError("recorder.max_queued_bytes must be > 0 and max_keys within 1..65535")
-    for expr in cfg.exclude:
-        try:
-            key_matches(expr, cfg.keys)
-        except Exception as e:  # noqa: BLE001 - zenoh's error for a malformed expression
-            raise ConfigError(f"recorder.exclude: {expr!r} is not a key expression ({e})") from None
+    for what, exprs in (("exclude", cfg.exclude), ("subscribe", cfg.subscribe)):
+        for expr in exprs:
+            try:
+                key_matches(expr, cfg.keys)
+            except Exception as e:  # noqa: BLE001 - zenoh's error for a malformed expression
+                raise ConfigError(
+                    f"recorder.{what}: {expr!r} is not a key expression ({e})"
+                ) from None
     out.parent.mkdir(parents=True, exist_ok=True)
     # not SimpleQueue: on CPython 3.11 its get(timeout) on an empty queue can wait for good
     # once a signal (our SIGTERM) interrupts it, and nothing is put after stop
@@ -236,11 +243,12 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         except Exception as e:  # noqa: BLE001 - one sample must never stop the recording
             ctx.bus.counters.error("recorder write", e)
 
-    subscription = ctx.bus.subscribe_raw(cfg.keys, on_sample)
+    subscriptions = [ctx.bus.subscribe_raw(k, on_sample) for k in cfg.subscribe or [cfg.keys]]
     if parts.path != out:
         ctx.log.warning("%s exists: recording to its next part %s", out, parts.path)
     but = f" but {', '.join(cfg.exclude)}" if cfg.exclude else ""
-    ctx.log.info("recording %s%s to %s", cfg.keys, but, parts.path)
+    what = ", ".join(cfg.subscribe) if cfg.subscribe else cfg.keys
+    ctx.log.info("recording %s%s to %s", what, but, parts.path)
     ctx.ready()  # file open and subscribed
     try:
         next_flush = time.monotonic() + cfg.flush_interval_s
@@ -257,7 +265,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         # nothing more arrives: zenoh runs no callback of ours (copying samples only to drop
         # them) while the queue is written, and none is running when the session closes
         t_stop = time.monotonic()
-        ctx.bus.undeclare(subscription)
+        for sub in subscriptions:
+            ctx.bus.undeclare(sub)
         queued, t_unsubscribed = q.qsize(), time.monotonic()
         dropped[:] = drain(take, write, cfg.stop_drain_s)
         t_drained = time.monotonic()

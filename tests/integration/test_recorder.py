@@ -199,9 +199,12 @@ def test_corrupt_and_missing_files_are_refused(procs, tmp_path):
     assert bad.read_bytes() == b"not an mcap file at all"
 
 
+@pytest.mark.parametrize("subscribe", [False, True], ids=["filtered", "never-sent"])
 def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact(
-    router, bus, procs, tmp_path
+    router, bus, procs, tmp_path, subscribe
 ):
+    """Excluded keys are dropped in the recorder, or (`subscribe`, as the launcher configures
+    it from the graph) never reach it at all."""
     from services.sim.kinect import Intrinsics, VirtualKinect
     from services.sim.world import load_world
 
@@ -211,6 +214,8 @@ def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact
     frames = [kinect.render(x, y, th + 0.1 * i, i / 30.0, seq=i) for i in range(5)]
     out = tmp_path / "run.mcap"
     exclude = ["--set", 'exclude=["kinbot/sim/*/depth"]']
+    if subscribe:
+        exclude += ["--set", 'subscribe=["kinbot/r1/**", "kinbot/test/**"]']
     rec = procs(
         PY, "-m", "services.recorder", "record", "--out", str(out), *bus_args(router), *exclude
     )
@@ -230,7 +235,8 @@ def test_excluded_keys_are_not_recorded_and_depth_is_stored_compressed_bit_exact
         time.sleep(0.05)
     assert wait_until(lambda: _written(bus) >= probes + 2 * len(frames), 60, 0.1)
     replies = bus.get("kinbot/r1/recorder/stats", "Stats", timeout_s=5.0)
-    assert max(r.msg["extra"]["excluded"] for r in replies if r.msg) == len(frames)
+    excluded = len(frames) if not subscribe else 0
+    assert max(r.msg["extra"]["excluded"] for r in replies if r.msg) == excluded
     assert rec.stop() == 0
     recorded = [r for r in iter_recording(out) if r.key != PROBE]
     assert {r.key for r in recorded} == {"kinbot/r1/depth", "kinbot/r1/goal"}

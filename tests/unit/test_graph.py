@@ -11,7 +11,7 @@ import pytest
 from common import schemas
 from common.errors import ConfigError
 from services.launch import keytable
-from services.launch.graph import GRAPH, PROFILES, load_graph, load_profile
+from services.launch.graph import GRAPH, PROFILES, load_graph, load_profile, recorded_exprs
 
 NODES, SHARED = load_graph()
 VALUES = {"robot": "r7", "site": "lab"}
@@ -122,6 +122,29 @@ def test_the_recorder_drops_the_simulators_raw_depth_by_default():
             .argv({**VALUES, "recording": "x.mcap", "router": "tcp/127.0.0.1:1", "secrets": "s"})
         )
         sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
-        assert parse_overrides(sets) == {"exclude": ["kinbot/sim/r7/depth"]}, argv
-        # `--record-all` appends an empty list: the later --set wins
-        assert parse_overrides([*sets, "exclude=[]"]) == {"exclude": []}
+        got = parse_overrides(sets)
+        assert got["exclude"] == ["kinbot/sim/r7/depth"], argv
+        assert got["subscribe"] == [e.format(**VALUES) for e in recorded_exprs(NODES, rec.drops)]
+        # `--record-all` appends empty lists: the later --set wins
+        assert parse_overrides([*sets, "exclude=[]", "subscribe=[]"]) == {
+            "exclude": [],
+            "subscribe": [],
+        }
+
+
+def test_the_recorder_subscribes_to_every_declared_output_but_never_to_what_it_drops():
+    """The router sends the recorder only what it records: each declared output reaches it
+    through exactly one of its expressions, a dropped key through none."""
+    import zenoh
+
+    exprs = [
+        zenoh.KeyExpr(e.format(**VALUES)) for e in recorded_exprs(NODES, NODES["recorder"].drops)
+    ]
+    dropped = {d.format(**VALUES) for d in NODES["recorder"].drops}
+    assert dropped
+    for n in NODES.values():
+        for key in n.outputs(VALUES):
+            hits = [e for e in exprs if e.intersects(zenoh.KeyExpr(key))]
+            assert len(hits) == (0 if key in dropped else 1), (key, hits)
+    # keys nobody declared beside the declared ones are recorded too
+    assert any(e.intersects(zenoh.KeyExpr("kinbot/r7/something/new")) for e in exprs)
