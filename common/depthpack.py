@@ -43,14 +43,13 @@ _HEAD = struct.Struct("<5I")
 
 
 def _window_sums(x: np.ndarray) -> np.ndarray:
-    """Sum over a WINDOW centred on each element of the last axis (zeros beyond the ends)."""
+    """Sum over a WINDOW centred on each element of the last axis (zeros beyond the ends):
+    differences of one running sum (int32: a row of ranks sums to at most 65535 x its width)."""
     h = WINDOW // 2
-    pad = np.zeros((*x.shape[:-1], x.shape[-1] + 2 * h), dtype=np.int32)
-    pad[..., h : h + x.shape[-1]] = x
-    s2 = pad[..., :-1] + pad[..., 1:]  # sums of 2, 4, 8, then the 9th element
-    s4 = s2[..., :-2] + s2[..., 2:]
-    s8 = s4[..., :-4] + s4[..., 4:]
-    return s8[..., :-1] + pad[..., 8:]
+    pad = np.zeros((*x.shape[:-1], x.shape[-1] + WINDOW), dtype=np.int32)
+    pad[..., h + 1 : h + 1 + x.shape[-1]] = x
+    c = np.cumsum(pad, axis=-1, dtype=np.int32)
+    return c[..., WINDOW:] - c[..., :-WINDOW]
 
 
 def _row_means(ranks: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -94,7 +93,7 @@ def encode(depth: np.ndarray, level: int = LEVEL) -> bytes:
     res = (ranks - _predictions(ranks, valid))[valid]
     zz = (res << 1) ^ (res >> 31)  # zigzag: small magnitudes are small numbers
     big = zz >= ESCAPE
-    small = np.where(big, ESCAPE, zz).astype(np.uint8)
+    small = np.minimum(zz, ESCAPE).astype(np.uint8)  # zz >= 0
     escapes = zz[big].astype("<u4")  # |residual| can exceed 65535 (pred up to 65535 + 20)
     c = zstandard.ZstdCompressor(level=level)
     parts = [

@@ -28,8 +28,8 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
-from scipy import ndimage
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 
@@ -138,8 +138,18 @@ def obstacle_mask(grid: GridMap, unknown_edges: bool = True) -> np.ndarray:
     if not unknown_edges:
         return occ
     free = grid.occ == FREE
-    near_free = ndimage.binary_dilation(free, structure=ndimage.generate_binary_structure(2, 1))
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))  # the 4 neighbours
+    near_free = cv2.dilate(free.view(np.uint8), cross).view(bool)
     return occ | ((grid.occ == UNKNOWN) & near_free)
+
+
+def _distance_cells(mask: np.ndarray) -> np.ndarray:
+    """Exact Euclidean distance (cells, float64) from each True cell to the nearest False one:
+    OpenCV's transform, as gridmap's navigable uses (scipy.ndimage would cost the localiser
+    ~0.3 s of start-up and ~20 MB)."""
+    return cv2.distanceTransform(
+        np.ascontiguousarray(mask).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE
+    ).astype(np.float64)
 
 
 def edge_distance(
@@ -164,7 +174,7 @@ def edge_distance(
         return np.full((h * k, w * k), max_dist_m, np.float32)
     obs = np.repeat(np.repeat(obstacles, k, axis=0), k, axis=1) if k > 1 else obstacles
     fres = res / k
-    outside = ndimage.distance_transform_edt(~obs) * fres - 0.5 * fres
-    inside = ndimage.distance_transform_edt(obs) * fres - 0.5 * fres
+    outside = _distance_cells(~obs) * fres - 0.5 * fres
+    inside = _distance_cells(obs) * fres - 0.5 * fres
     d = np.abs(np.where(obs, -inside, outside) + surface_inset_m)
     return np.minimum(d, max_dist_m).astype(np.float32)

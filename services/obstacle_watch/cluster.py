@@ -4,14 +4,15 @@ The blocking points are only the part of an obstacle inside the corridor; the wh
 is every band point connected to them (points closer than `tolerance_m` form one cluster, as
 PCL's Euclidean cluster extraction does). Clusters are found as connected components of an
 occupancy grid of cell `tolerance_m` (8-neighbours), which links points up to about
-2 * tolerance apart and costs one `ndimage.label` instead of a neighbour search per point.
+2 * tolerance apart and costs one connected-components pass instead of a neighbour search per
+point. OpenCV does both that and the hull: the watch needs nothing of scipy (~0.7 s of start-up
+and ~50 MB for ndimage and spatial).
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from scipy import ndimage
-from scipy.spatial import ConvexHull, QhullError
 
 
 def obstacle_cluster(
@@ -36,7 +37,7 @@ def obstacle_cluster(
     shape = tuple(int(v) for v in cells.max(axis=0) + 1)
     occ = np.zeros(shape, dtype=bool)
     occ[cells[:, 0], cells[:, 1]] = True
-    labels, _ = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
+    _, labels = cv2.connectedComponents(occ.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     point_label = labels[cells[:, 0], cells[:, 1]]
     hits = np.bincount(point_label[blocking[near]], minlength=int(labels.max()) + 1)
     keep = np.flatnonzero(hits >= max(1, min_points))
@@ -53,8 +54,11 @@ def patch_polygon(xy_map: np.ndarray, margin_m: float = 0.05) -> list[list[float
         raise ValueError("no points to make a patch polygon from")
     m = float(margin_m)
     grown = (xy_map[:, None, :] + np.array([[-m, -m], [m, -m], [m, m], [-m, m]])).reshape(-1, 2)
-    try:
-        hull = ConvexHull(grown)
-    except QhullError:  # margin 0 and collinear points
-        raise ValueError("the patch points span no area; use a margin > 0") from None
-    return [[float(x), float(y)] for x, y in grown[hull.vertices]]
+    # indices, not points: OpenCV's points would be float32; counter-clockwise with y up
+    at = cv2.convexHull(grown.astype(np.float32), clockwise=False, returnPoints=False)
+    hull = grown[at.ravel()]
+    x, y = hull[:, 0], hull[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    if len(hull) < 3 or area <= 0:  # margin 0 and collinear points
+        raise ValueError("the patch points span no area; use a margin > 0")
+    return [[float(px), float(py)] for px, py in hull]

@@ -138,3 +138,31 @@ def test_a_decompression_bomb_is_refused_without_allocating_it():
     body = struct.pack("<5I", 4, 0, len(bomb), 0, 0) + bomb
     with pytest.raises(CodecError):
         codec.decode(_ext(head + body))
+
+
+def _parts(body: bytes) -> list[bytes]:
+    """The four decompressed streams of an encoded body (zstd's own bytes may change with its
+    version; what they hold may not)."""
+    import zstandard
+
+    head = depthpack._HEAD
+    sizes = head.unpack_from(body)[2:]
+    ends = np.cumsum([head.size, *sizes, len(body) - head.size - sum(sizes)])
+    d = zstandard.ZstdDecompressor()
+    return [
+        d.decompressobj().decompress(body[a:b]) for a, b in zip(ends[:-1], ends[1:], strict=True)
+    ]
+
+
+def test_the_stored_format_does_not_change_recordings_made_earlier_decode_bit_exact():
+    import cv2
+
+    from common.paths import ROOT
+
+    data = ROOT / "tests" / "data"
+    frame = cv2.imread(str(data / "tum_pair" / "1_depth.png"), cv2.IMREAD_UNCHANGED)[::2, ::2]
+    stored = (data / "depthpack" / "tum_1_qvga.bin").read_bytes()
+    assert np.array_equal(depthpack.decode(stored, frame.shape), frame)
+    now = depthpack.encode(np.ascontiguousarray(frame))
+    assert stored[:8] == now[:8]  # palette and escape counts
+    assert _parts(stored) == _parts(now)
