@@ -4,6 +4,7 @@ limits."""
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 
@@ -149,9 +150,7 @@ def _parts(body: bytes) -> list[bytes]:
     sizes = head.unpack_from(body)[2:]
     ends = np.cumsum([head.size, *sizes, len(body) - head.size - sum(sizes)])
     d = zstandard.ZstdDecompressor()
-    return [
-        d.decompressobj().decompress(body[a:b]) for a, b in zip(ends[:-1], ends[1:], strict=True)
-    ]
+    return [d.decompressobj().decompress(body[a:b]) for a, b in itertools.pairwise(ends)]
 
 
 def test_the_stored_format_does_not_change_recordings_made_earlier_decode_bit_exact():
