@@ -11,6 +11,10 @@ recorder:
   max_keys: 4096
   exclude: []  # key expressions not recorded; the launcher passes the graph's `drops`
   pack_depth: true  # depth images stored losslessly compressed (common/depthpack.py)
+  # key expression -> most samples/s kept per key. Depth at 30 Hz costs ~0.6 MB/s however it is
+  # coded losslessly (the sensor's noise; `make bench` gives the floor); {"kinbot/*/depth": 10}
+  # keeps every third frame and the recording under 0.3 MB/s
+  rate_limits: {}
 
 localiser:
   site: lab

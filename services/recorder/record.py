@@ -40,30 +40,69 @@ class RecorderConfig:
     # the graph's outputs without `exclude` (graph.recorded_exprs): the router then never
     # sends the recorder what it would drop
     subscribe: list[str] = field(default_factory=list)
+    # key expression -> most samples per second recorded on each of its keys, e.g.
+    # {"kinbot/*/depth": 10}: depth at a third of its rate (the recording then stays under
+    # 0.3 MB/s); empty: everything, at its rate
+    rate_limits: dict[str, float] = field(default_factory=dict)
 
 
 Item = tuple[str, bytes, int]  # key, payload, receive time (ns since the epoch)
 
 
-class Excluded:
-    """Whether a key falls under one of the `exclude` expressions; remembered per key (at most
-    `MAX_KEYS` of them), so a sample on an excluded key costs a dict lookup."""
+class Matcher:
+    """The index of the first of `exprs` a key falls under (-1: none); remembered per key (at
+    most `MAX_KEYS` of them), so a sample costs a dict lookup."""
 
     MAX_KEYS = 4096
 
     def __init__(self, exprs: list[str]) -> None:
         self.exprs = list(exprs)
-        self._known: dict[str, bool] = {}
+        self._known: dict[str, int] = {}
 
-    def __call__(self, key: str) -> bool:
+    def __call__(self, key: str) -> int:
         if not self.exprs:
-            return False
+            return -1
         hit = self._known.get(key)
         if hit is None:
-            hit = any(key_matches(e, key) for e in self.exprs)
+            hit = next((i for i, e in enumerate(self.exprs) if key_matches(e, key)), -1)
             if len(self._known) < self.MAX_KEYS:
                 self._known[key] = hit
         return hit
+
+
+class Excluded(Matcher):
+    """Whether a key falls under one of the `exclude` expressions."""
+
+    def __call__(self, key: str) -> bool:  # type: ignore[override]
+        return super().__call__(key) >= 0
+
+
+class Thinned:
+    """`rate_limits`: at most that many samples per second are kept on each key under an
+    expression (by receive time, keeping the cadence: a 30 Hz stream limited to 10 Hz keeps
+    every third sample); the others are dropped and counted."""
+
+    def __init__(self, limits: dict[str, float]) -> None:
+        for expr, hz in limits.items():
+            if not hz > 0:
+                raise ConfigError(f"recorder.rate_limits: {expr!r}: {hz!r} Hz must be > 0")
+        self.match = Matcher(list(limits))
+        self.period_s = [1.0 / hz for hz in limits.values()]
+        self._due: dict[str, float] = {}
+        self.dropped = 0
+
+    def __call__(self, key: str, now_s: float) -> bool:
+        """Whether the sample on `key` arriving at `now_s` (monotonic s) is dropped."""
+        i = self.match(key)
+        if i < 0:
+            return False
+        period, due = self.period_s[i], self._due.get(key)
+        if due is not None and now_s < due - 0.25 * period:  # frame jitter: a quarter period
+            self.dropped += 1
+            return True
+        if due is not None or len(self._due) < Matcher.MAX_KEYS:
+            self._due[key] = now_s + period if due is None or now_s > due + period else due + period
+        return False
 
 
 class Parts:
@@ -166,7 +205,12 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         )
     if cfg.max_queued_bytes <= 0 or not 1 <= cfg.max_keys <= 0xFFFF:
         raise ConfigError("recorder.max_queued_bytes must be > 0 and max_keys within 1..65535")
-    for what, exprs in (("exclude", cfg.exclude), ("subscribe", cfg.subscribe)):
+    checked = (
+        ("exclude", cfg.exclude),
+        ("subscribe", cfg.subscribe),
+        ("rate_limits", cfg.rate_limits),
+    )
+    for what, exprs in checked:
         for expr in exprs:
             try:
                 key_matches(expr, cfg.keys)
@@ -183,6 +227,7 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     dropped = [0, 0]  # messages, bytes left in the queue when the drain budget ran out
     full = [0]  # samples dropped because the queue held max_queued_bytes
     excluded = Excluded(cfg.exclude)
+    thinned = Thinned(cfg.rate_limits)
     skipped = [0]  # samples on excluded keys
     meta = {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename}
     parts = Parts(out, cfg, meta, ctx.log)
@@ -194,6 +239,7 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         "dropped_at_stop": dropped[0],
         "dropped_queue_full": full[0],
         "excluded": skipped[0],
+        "thinned": thinned.dropped,
         "part": str(parts.path),
     }
 
@@ -203,6 +249,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
             return
         if excluded(key):
             skipped[0] += 1
+            return
+        if thinned(key, time.monotonic()):
             return
         n = len(payload)
         with qlock:

@@ -162,15 +162,28 @@ def main() -> None:
         try:
             router.wait_for("router listening")
             old = ["exclude=[]", "pack_depth=false", "compression=zstd"]
-            new = ['exclude=["kinbot/sim/r1/depth"]', "pack_depth=true"]
+            # as the launcher configures it: the router never sends it the raw frames
+            new = [
+                'exclude=["kinbot/sim/r1/depth"]',
+                'subscribe=["kinbot/r1/**"]',
+                "pack_depth=true",
+            ]
             runs = {
                 "old": record_run(endpoint, tmp, "old", old, payloads, duration_s),
                 "new": record_run(endpoint, tmp, "new", new, payloads, duration_s),
                 "raw simulator frames dropped, depth not packed": record_run(
-                    endpoint, tmp, "drop", [new[0], "pack_depth=false"], payloads, duration_s
+                    endpoint, tmp, "drop", [*new[:2], "pack_depth=false"], payloads, duration_s
                 ),
                 "new, no chunk compression": record_run(
                     endpoint, tmp, "none", [*new, "compression=none"], payloads, duration_s
+                ),
+                "new, depth limited to 10 Hz (rate_limits)": record_run(
+                    endpoint,
+                    tmp,
+                    "thinned",
+                    [*new, 'rate_limits={"kinbot/*/depth": 10}'],
+                    payloads,
+                    duration_s,
                 ),
             }
         finally:
