@@ -21,6 +21,8 @@ localiser:
   seed: 0
   pose_rate_hz: 12.0
   idle_after_s: 1.0
+  rest_pose_rate_hz: 2.0  # wheels still for rest_after_s: the (unchanged) pose this often
+  rest_after_s: 1.0
   odom_max_gap_s: 0.25
   odom_wait_s: 0.1
   stale_scan_s: 0.5

@@ -52,6 +52,10 @@ class LocaliserServiceConfig:
     seed: int = 0  # random seed of the filter
     pose_rate_hz: float = 12.0  # at least this many poses per second while data arrives
     idle_after_s: float = 1.0  # no odometry or scan for this long: stop the between-scan poses
+    # wheels still (odometry not moving) for rest_after_s: poses at rest_pose_rate_hz (five
+    # consumers take each; a pose at rest is the same pose), pose_rate_hz again at a motion
+    rest_pose_rate_hz: float = 2.0
+    rest_after_s: float = 1.0
     odom_max_gap_s: float = 0.25  # furthest odometry sample used for a scan's pose
     odom_wait_s: float = 0.1  # wait this long for odometry at or after a scan's stamp
     stale_scan_s: float = 0.5  # drop a scan this much older than the newest odometry
@@ -79,6 +83,8 @@ class LocaliserServiceConfig:
         for name in (
             "pose_rate_hz",
             "idle_after_s",
+            "rest_pose_rate_hz",
+            "rest_after_s",
             "odom_max_gap_s",
             "map_timeout_s",
             "odom_jump_m",
@@ -115,6 +121,7 @@ class LocaliserNode:
         self.epoch = 0
         self.joint: tuple[Pose, Pose] | None = None
         self.last_data_s = -math.inf  # monotonic time of the last odometry or scan
+        self.last_moving_s = -math.inf  # ... of the last odometry that moved
         self.map_version = -1  # of the filter in use
         self.maps = MapFollower(
             self.bus,
@@ -182,9 +189,12 @@ class LocaliserNode:
                 self.log.warning("odometry reset (seq %d -> %d); rebasing", prev["seq"], msg["seq"])
             ok = self.odom.add(int(msg["stamp_ns"]), pose)
             self.counts["odom_in" if ok else "odom_out_of_order"] += 1
+            moved = prev is None or (prev["x"], prev["y"], prev["theta"]) != pose
             if ok:
                 self.last_odom = msg
             self.last_data_s = time.monotonic()
+            if msg["moving"] or moved:
+                self.last_moving_s = self.last_data_s
             self.wake.notify_all()
 
     def on_scan(self, msg: RangeScan, _key: str) -> None:
@@ -468,11 +478,13 @@ class LocaliserNode:
     def ticker(self) -> None:
         period = 1.0 / self.cfg.pose_rate_hz
         while self.ctx.running():
-            with self.pub_lock:
-                due = self.last_pub_s + period
             now = time.monotonic()
-            if now < due:
-                self.ctx.wait(due - now)
+            with self.lock:
+                resting = now - self.last_moving_s > self.cfg.rest_after_s
+            with self.pub_lock:
+                due = self.last_pub_s + (1.0 / self.cfg.rest_pose_rate_hz if resting else period)
+            if now < due:  # at most a period: a motion ends the rest rate at once
+                self.ctx.wait(min(due - now, period))
                 continue
             with self.lock:
                 active = now - self.last_data_s <= self.cfg.idle_after_s

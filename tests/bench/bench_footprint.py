@@ -80,9 +80,18 @@ def recording_bytes(runs: Path) -> int:
     )
 
 
-def drive(router: str) -> tuple[Any, float]:
-    """Send the goal; returns the bus (kept open) and when the navigator started driving."""
-    bus = open_bus(router)
+def depth_sent(bus: Any) -> int:
+    """Depth frames depth capture has published so far (its stats: frames less those skipped
+    at rest), so the bench says at what depth rate it measured without subscribing to depth."""
+    for r in bus.get("kinbot/r1/depth_capture/stats", "Stats", timeout_s=2.0):
+        if r.msg is not None:
+            extra = r.msg["extra"]
+            return int(extra["frames"]) - int(extra.get("skipped_at_rest", 0))
+    raise AssertionError("depth capture's stats went unanswered")
+
+
+def drive(bus: Any) -> float:
+    """Send the goal; returns when the navigator started driving."""
     nav: dict[str, Any] = {}
     bus.subscribe("kinbot/r1/nav/state", "NavState", lambda m, k: nav.update(m))
     goal = {"stamp_ns": time.time_ns(), "x": GOAL[0], "y": GOAL[1], "id": "footprint"}
@@ -93,7 +102,7 @@ def drive(router: str) -> tuple[Any, float]:
         time.sleep(0.5)
     if nav.get("state") != "driving":
         raise AssertionError(f"the navigator never drove to the goal: {nav}")
-    return bus, time.monotonic()
+    return time.monotonic()
 
 
 def totals(cpu: dict[str, float]) -> float:
@@ -116,18 +125,20 @@ def main() -> int:
             nodes = find_nodes(ROOT, parent=launch.pid)
             start_cpu_s = sum(cpu_s(p) for p in nodes.values())  # a little past ready
             print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
-            b0 = recording_bytes(runs / "measured")
-            t0 = time.monotonic()
-            still = cpu_percent(nodes, WINDOW_S)
-            still_mbps = (recording_bytes(runs / "measured") - b0) / (time.monotonic() - t0) / 1e6
-            mem = memory_mb(nodes)
-            bus, _ = drive(launch.router)
+            bus = open_bus(launch.router)
             try:
-                b0, t0 = recording_bytes(runs / "measured"), time.monotonic()
+                b0, f0, t0 = recording_bytes(runs / "measured"), depth_sent(bus), time.monotonic()
+                still = cpu_percent(nodes, WINDOW_S)
+                dt = time.monotonic() - t0
+                still_mbps = (recording_bytes(runs / "measured") - b0) / dt / 1e6
+                still_hz = (depth_sent(bus) - f0) / dt
+                mem = memory_mb(nodes)
+                drive(bus)
+                b0, f0, t0 = recording_bytes(runs / "measured"), depth_sent(bus), time.monotonic()
                 driving = cpu_percent(nodes, WINDOW_S)
-                drive_mbps = (
-                    (recording_bytes(runs / "measured") - b0) / (time.monotonic() - t0) / 1e6
-                )
+                dt = time.monotonic() - t0
+                drive_mbps = (recording_bytes(runs / "measured") - b0) / dt / 1e6
+                drive_hz = (depth_sent(bus) - f0) / dt
                 mem_drive = memory_mb(nodes)
             finally:
                 bus.close()
@@ -139,7 +150,9 @@ def main() -> int:
         record(f"footprint {n} cpu standing", still[n], "%", "of one core")
         record(f"footprint {n} cpu driving", driving[n], "%", "of one core")
         record(f"footprint {n} pss", mem[n][0], "MB", f"rss {mem[n][1]:.0f} MB")
-    record("footprint start-up to every node ready", start_s, "s", f"target <= {TARGET_START_S}")
+    record(
+        "footprint start-up to every node ready", start_s, "s", f"target <= {TARGET_START_S}; was 7"
+    )
     record(
         "footprint start-up cpu of every node",
         start_cpu_s,
@@ -150,17 +163,22 @@ def main() -> int:
         "footprint stack cpu standing (no sim)",
         totals(still),
         "%",
-        f"target <= {TARGET_STILL_PCT}",
+        f"target <= {TARGET_STILL_PCT}; was 88 before idling",
     )
     record(
         "footprint stack cpu driving (no sim)",
         totals(driving),
         "%",
-        f"target <= {TARGET_DRIVE_PCT}",
+        f"target <= {TARGET_DRIVE_PCT}; was 77",
     )
     pss = sum(v[0] for n, v in mem.items() if n != "sim")
     rss = sum(v[1] for n, v in mem.items() if n != "sim")
-    record("footprint stack pss (no sim)", pss, "MB", f"target <= {TARGET_PSS_MB}; rss {rss:.0f}")
+    record(
+        "footprint stack pss (no sim)",
+        pss,
+        "MB",
+        f"target <= {TARGET_PSS_MB}; rss {rss:.0f} (was ~1200)",
+    )
     record(
         "footprint recording standing",
         still_mbps,
@@ -168,6 +186,13 @@ def main() -> int:
         f"target <= {TARGET_RECORDING_MBPS}",
     )
     record("footprint recording driving", drive_mbps, "MB/s", f"target <= {TARGET_RECORDING_MBPS}")
+    record("footprint depth rate standing", still_hz, "Hz", "depth capture's idle_rate_hz at rest")
+    record(
+        "footprint depth rate driving",
+        drive_hz,
+        "Hz",
+        "30 (the camera's rate; lower: CPU understated)",
+    )
     return 0
 
 

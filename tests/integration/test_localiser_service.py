@@ -190,6 +190,18 @@ def test_localiser_service_end_to_end(router, bus, procs):
     errs = [error(m, player.truth_at[m["stamp_ns"]]) for m in during]
     assert errs and max(e for e, _ in errs) < 0.25 and max(d for _, d in errs) < 7.0
 
+    # standing still (odometry not moving): the same pose, at rest_pose_rate_hz (2), not 12 Hz;
+    # the wheels moving again bring the full rate back at once
+    odom, scan, truth = drive[-1]
+    player.play([({**odom, "moving": False}, scan, truth)] * 60, scan_every=6)  # 3 s
+    t1 = time.monotonic()
+    at_rest = poses.between(t1 - 1.5, t1)
+    assert 1 <= len(at_rest) <= 5, f"{len(at_rest)} poses in 1.5 s at rest"
+    t0 = time.monotonic()
+    player.play([({**odom, "moving": True}, scan, truth)] * 20, scan_every=4)
+    t1 = time.monotonic()
+    assert_rate(poses.between(t0 + 0.2, t1), t0 + 0.2, t1)
+
     st = stats(bus)
     extra = st["extra"]
     assert extra["poses_carried"] > n_before
