@@ -90,6 +90,18 @@ def depth_sent(bus: Any) -> int:
     raise AssertionError("depth capture's stats went unanswered")
 
 
+def window(
+    nodes: dict[str, Any], bus: Any, runs: Path
+) -> tuple[dict[str, float], float, float, dict[str, tuple[float, float]]]:
+    """WINDOW_S of the running stack: CPU % per node, the recording's MB/s, the depth rate
+    (Hz) and, at its end, memory per node."""
+    b0, f0, t0 = recording_bytes(runs), depth_sent(bus), time.monotonic()
+    cpu = cpu_percent(nodes, WINDOW_S)
+    dt = time.monotonic() - t0
+    mbps = (recording_bytes(runs) - b0) / dt / 1e6
+    return cpu, mbps, (depth_sent(bus) - f0) / dt, memory_mb(nodes)
+
+
 def drive(bus: Any) -> float:
     """Send the goal; returns when the navigator started driving."""
     nav: dict[str, Any] = {}
@@ -127,19 +139,9 @@ def main() -> int:
             print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
             bus = open_bus(launch.router)
             try:
-                b0, f0, t0 = recording_bytes(runs / "measured"), depth_sent(bus), time.monotonic()
-                still = cpu_percent(nodes, WINDOW_S)
-                dt = time.monotonic() - t0
-                still_mbps = (recording_bytes(runs / "measured") - b0) / dt / 1e6
-                still_hz = (depth_sent(bus) - f0) / dt
-                mem = memory_mb(nodes)
+                still, still_mbps, still_hz, mem = window(nodes, bus, runs / "measured")
                 drive(bus)
-                b0, f0, t0 = recording_bytes(runs / "measured"), depth_sent(bus), time.monotonic()
-                driving = cpu_percent(nodes, WINDOW_S)
-                dt = time.monotonic() - t0
-                drive_mbps = (recording_bytes(runs / "measured") - b0) / dt / 1e6
-                drive_hz = (depth_sent(bus) - f0) / dt
-                mem_drive = memory_mb(nodes)
+                driving, drive_mbps, drive_hz, mem_drive = window(nodes, bus, runs / "measured")
             finally:
                 bus.close()
         finally:
