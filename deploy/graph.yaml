@@ -16,6 +16,9 @@
 # simulator's raw depth, which depth capture republishes as kinbot/{robot}/depth (recorded).
 # `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too.
 # `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
+# `nice` lowers a node's scheduling priority: on a busy laptop (and while everything starts)
+# the control path — camera, obstacle watch, localiser, navigator, wheels — goes first, the
+# operator's page and the recorder (which queues) after.
 # The split routers' ACL is generated from these declarations (services/launch/acl.py): a
 # user may put only what its node produces, subscribe to its inputs, answer what it answers,
 # query what it queries and watch what it watches; an undeclared key is denied.
@@ -42,6 +45,7 @@ nodes:
     needs: [router]
     subscribes: {"kinbot/**": "*"}
     drops: ["kinbot/sim/{robot}/depth"]
+    nice: 2
     stop_s: 12
     stops_last: true
 
@@ -170,6 +174,7 @@ nodes:
     # the web page of the robot (services/console); its buttons send what an operator sends
     cmd: [-m, services.console, --set, "site={site}"]
     needs: [router]
+    nice: 5
     queries:
       kinbot/site/{site}/map: Map
       kinbot/{robot}/*/stats: "*"
@@ -189,6 +194,7 @@ nodes:
   foxglove_bridge:
     cmd: [-m, services.foxglove_bridge, serve, --set, "site={site}"]
     needs: [router]
+    nice: 5
     subscribes:
       kinbot/{robot}/pose: PoseEstimate
       kinbot/{robot}/odom: Odometry

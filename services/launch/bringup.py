@@ -162,6 +162,7 @@ def children(
                 needs=[] if shuffled else graph.local_needs(node),
                 stop_s=node.stop_s,
                 stops_last=node.stops_last,
+                nice=node.nice,
                 delay_s=rng.uniform(0.0, max_delay_s) if shuffled else 0.0,
             )
         )

@@ -37,6 +37,7 @@ NODE_KEYS = {
     "stop_s",
     "stops_last",
     "external",
+    "nice",
 }
 
 
@@ -52,6 +53,7 @@ class Node:
     io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
     watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
     drops: tuple[str, ...] = ()  # the recorder: keys it subscribes to but does not record
+    nice: int = 0  # its scheduling priority lowered by this much (0..19): the UI, the recorder
 
     def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
         """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
@@ -117,6 +119,9 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
     if not spec.get("external") and not spec.get("cmd"):
         raise ConfigError(f"graph node {name}: no cmd")
     io = {k: {str(key): str(s) for key, s in (spec.get(k) or {}).items()} for k in KINDS}
+    nice = spec.get("nice", 0)
+    if not isinstance(nice, int) or isinstance(nice, bool) or not 0 <= nice <= 19:
+        raise ConfigError(f"graph node {name}: nice {nice!r} must be an integer within 0..19")
     return Node(
         name=name,
         cmd=tuple(str(a) for a in spec.get("cmd", [])),
@@ -128,6 +133,7 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
         io=io,
         watches=tuple(str(k) for k in spec.get("watches") or ()),
         drops=tuple(str(k) for k in spec.get("drops") or ()),
+        nice=nice,
     )
 
 

@@ -45,6 +45,7 @@ class Child:
     stop_s: float = 5.0
     delay_s: float = 0.0  # wait this long (after its needs are ready) before the first start
     stops_last: bool = False  # stop after every child but the ones it needs (the recorder)
+    nice: int = 0  # lower its priority by this much (the graph's `nice`)
     proc: subprocess.Popen[bytes] | None = None
     restarts: int = 0
     backoff_s: float = 0.5
@@ -101,6 +102,11 @@ class Supervisor:
             env=env,
             pass_fds=() if gate is None else (gate,),
         )
+        if c.nice:  # before it has imported much; lowering needs no privilege
+            with contextlib.suppress(OSError):
+                os.setpriority(
+                    os.PRIO_PROCESS, c.proc.pid, os.getpriority(os.PRIO_PROCESS, 0) + c.nice
+                )
         assert c.proc.stdout is not None
         threading.Thread(target=self._pump, args=(c, c.proc.stdout), daemon=True).start()
 

@@ -120,3 +120,24 @@ def test_a_loaded_child_never_started_exits_cleanly_when_the_launcher_stops():
     text = out.getvalue()
     assert "planner | not started" in text and "planner | stopped (0)" in text, text
     assert not planner.started_once
+
+
+def test_a_child_with_nice_runs_at_a_lower_priority_than_the_launcher():
+    import os
+
+    out = io.StringIO()
+    show = "import os, time\nprint('prio', os.getpriority(os.PRIO_PROCESS, 0), flush=True)\ntime.sleep(60)"
+    ui = Child("console", [sys.executable, "-c", show], nice=5)
+    control = Child("navigator", [sys.executable, "-c", show])
+    sup = Supervisor([ui, control], out=out)
+    stop = threading.Event()
+    t = threading.Thread(target=sup.run, args=(stop,))
+    t.start()
+    try:
+        assert wait_until(lambda: out.getvalue().count("prio") == 2, 20, interval_s=0.1)
+        base = os.getpriority(os.PRIO_PROCESS, 0)
+        assert os.getpriority(os.PRIO_PROCESS, ui.proc.pid) == base + 5
+        assert os.getpriority(os.PRIO_PROCESS, control.proc.pid) == base
+    finally:
+        stop.set()
+        t.join(15)
