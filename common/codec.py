@@ -79,9 +79,9 @@ def _array_header(dt: str, shape: tuple[int, ...]) -> bytes:
     )
 
 
-def _header(data: bytes) -> tuple[np.dtype[Any], tuple[int, ...], int]:
-    """dtype, shape and length of an array header (both ext types), checked against the
-    limits."""
+def _header(data: bytes) -> tuple[np.dtype[Any], tuple[int, ...], int, int]:
+    """dtype, shape, length of an array header (both ext types) and the array's size in
+    bytes, checked against the limits."""
     try:
         n = data[0]
         dt = data[1 : 1 + n].decode()
@@ -99,12 +99,11 @@ def _header(data: bytes) -> tuple[np.dtype[Any], tuple[int, ...], int]:
     want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     if want > MAX_ARRAY_BYTES:
         raise CodecError(f"array of {want} bytes exceeds the {MAX_ARRAY_BYTES}-byte limit")
-    return dtype, shape, off
+    return dtype, shape, off, want
 
 
 def _unpack_array(data: bytes) -> np.ndarray:
-    dtype, shape, off = _header(data)
-    want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    dtype, shape, off, want = _header(data)
     if len(data) - off != want:
         raise CodecError(
             f"array shape {shape} {dtype.str} needs {want} bytes, got {len(data) - off}"
@@ -122,7 +121,7 @@ def _pack_depth_array(a: np.ndarray) -> bytes:
 def _unpack_packed(data: bytes) -> np.ndarray:
     from common import depthpack
 
-    dtype, shape, off = _header(data)
+    dtype, shape, off, _ = _header(data)
     if off >= len(data):
         raise CodecError("compressed array without a codec id")
     codec_id = data[off]
@@ -138,23 +137,31 @@ def _unpack_packed(data: bytes) -> np.ndarray:
     return a
 
 
-def _depth_field(payload: bytes) -> tuple[int, int, msgpack.ExtType] | None:
-    """Where the top-level `depth_mm` of a payload lies, if it is an ext value: (start, end,
-    value); None for any other payload (garbage included)."""
+def _top_field(payload: bytes | bytearray | memoryview, name: str) -> tuple[int, int, Any] | None:
+    """Where the top-level field `name` of an encoded map lies and its value, the others
+    skipped undecoded (arrays are not copied): (start, end, value); None when the payload has
+    no such field or is not a map (garbage included)."""
     try:
         up = msgpack.Unpacker(raw=False, max_buffer_size=len(payload) + 1)
         up.feed(payload)
         for _ in range(up.read_map_header()):
             key = up.unpack()
             start = up.tell()
-            if key != "depth_mm":
+            if key != name:
                 up.skip()
                 continue
             value = up.unpack()
-            return (start, up.tell(), value) if isinstance(value, msgpack.ExtType) else None
-    except (ValueError, msgpack.UnpackException, TypeError):
+            return start, up.tell(), value
+    except Exception:  # noqa: BLE001 - malformed: no such field
         return None
     return None
+
+
+def _depth_field(payload: bytes) -> tuple[int, int, msgpack.ExtType] | None:
+    """Where the top-level `depth_mm` of a payload lies, if it is an ext value: (start, end,
+    value); None for any other payload (garbage included)."""
+    at = _top_field(payload, "depth_mm")
+    return at if at is not None and isinstance(at[2], msgpack.ExtType) else None
 
 
 def _swap_depth(
@@ -246,15 +253,5 @@ def decode(data: bytes | bytearray | memoryview) -> dict[str, Any]:
 
 def peek_stamp_ns(data: bytes | bytearray | memoryview) -> int | None:
     """`stamp_ns` of an encoded message without decoding its arrays; None if absent/invalid."""
-    try:
-        up = msgpack.Unpacker(raw=False, max_buffer_size=len(data) + 1)
-        up.feed(data)
-        for _ in range(up.read_map_header()):
-            key = up.unpack()
-            if key == "stamp_ns":
-                v = up.unpack()
-                return v if isinstance(v, int) else None
-            up.skip()
-    except Exception:  # noqa: BLE001 - a malformed payload simply has no stamp
-        return None
-    return None
+    at = _top_field(data, "stamp_ns")
+    return at[2] if at is not None and isinstance(at[2], int) else None
