@@ -37,6 +37,7 @@ from evaluation.localiser.logs import LogFormatError, ScanEvent
 from services.localiser.odombuf import OdomBuffer, Pose, carry
 
 COARSE_SHARED_FRAC = 0.5  # this share of scan intervals with no stamp change: coarse stamps
+BAD_LINES_SHOWN = 5  # malformed lines quoted in the warnings (all are counted)
 
 
 @dataclass
@@ -48,6 +49,7 @@ class CarmenRead:
     odom_frames: int = 0  # odometry frames (1 + re-anchorings)
     scans_in: int = 0
     scans_dropped: int = 0  # no odometry within max_gap_s of the scan's stamp
+    bad_lines: int = 0  # malformed ODOM / FLASER lines skipped (skip_bad=True)
     coarse_stamps: bool = False
     warnings: list[str] = field(default_factory=list)
 
@@ -60,6 +62,7 @@ class CarmenRead:
             "scans_in": self.scans_in,
             "scans_used": len(self.events),
             "scans_dropped": self.scans_dropped,
+            "bad_lines": self.bad_lines,
             "coarse_stamps": self.coarse_stamps,
         }
 
@@ -84,49 +87,72 @@ def _open(path: Path) -> IO[str]:
 
 
 def _parse(
-    path: Path, max_range_m: float, fov: float
+    path: Path, max_range_m: float, fov: float, bad: list[str] | None = None
 ) -> tuple[list[tuple[int, float, Pose]], list[_Scan]]:
+    """ODOM samples and scans of the log; a malformed line raises LogFormatError, or with a
+    `bad` list is skipped and its error appended there."""
     odom: list[tuple[int, float, Pose]] = []
     scans: list[_Scan] = []
     with _open(path) as f:
         for lineno, line in enumerate(f, 1):
-            parts = line.split()
-            if not parts or parts[0] not in ("ODOM", "FLASER"):
-                continue
-            where = f"{path}:{lineno}"
-            if parts[0] == "ODOM":
-                try:
-                    x, y, th = (float(v) for v in parts[1:4])
-                    ts = float(parts[7])
-                except (IndexError, ValueError):
-                    raise LogFormatError(f"{where}: ODOM needs x y theta tv rv accel ts") from None
-                odom.append((lineno, ts, (x, y, th)))
-                continue
             try:
-                n = int(parts[1])
-            except (IndexError, ValueError):
-                raise LogFormatError(f"{where}: FLASER needs the beam count n") from None
-            if n < 2 or len(parts) < 2 + n + 7:
-                raise LogFormatError(f"{where}: FLASER with n={n} needs {n + 9} fields or more")
-            try:
-                ranges = np.array(parts[2 : 2 + n], dtype=np.float64)
-                x, y, th, ox, oy, oth, ts = (float(v) for v in parts[2 + n : 2 + n + 7])
-            except ValueError as e:
-                raise LogFormatError(f"{where}: bad number in FLASER: {e}") from None
-            ranges[~np.isfinite(ranges) | (ranges >= max_range_m) | (ranges <= 0)] = np.nan
-            scan: RangeScan = {
-                "stamp_ns": round(ts * 1e9),
-                "seq": len(scans) + 1,
-                "frame_id": "front_laser",
-                "angle_min": -fov / 2,
-                "angle_increment": fov / (n - 1),
-                "range_min_m": 0.0,
-                "range_max_m": max_range_m,
-                "ranges_m": ranges.astype(np.float32),
-                "origin_forward_m": 0.0,
-            }
-            scans.append(_Scan(lineno, ts, scan, (x, y, th), (ox, oy, oth), len(odom)))
+                _parse_line(path, lineno, line, max_range_m, fov, odom, scans)
+            except LogFormatError as e:
+                if bad is None:
+                    raise
+                bad.append(str(e))
     return odom, scans
+
+
+def _parse_line(
+    path: Path,
+    lineno: int,
+    line: str,
+    max_range_m: float,
+    fov: float,
+    odom: list[tuple[int, float, Pose]],
+    scans: list[_Scan],
+) -> None:
+    parts = line.split()
+    if not parts or parts[0] not in ("ODOM", "FLASER"):
+        return
+    where = f"{path}:{lineno}"
+    if parts[0] == "ODOM":
+        try:
+            x, y, th = (float(v) for v in parts[1:4])
+            ts = float(parts[7])
+        except (IndexError, ValueError):
+            raise LogFormatError(f"{where}: ODOM needs x y theta tv rv accel ts") from None
+        if not all(math.isfinite(v) for v in (x, y, th, ts)):
+            raise LogFormatError(f"{where}: ODOM with a non-finite pose or stamp")
+        odom.append((lineno, ts, (x, y, th)))
+        return
+    try:
+        n = int(parts[1])
+    except (IndexError, ValueError):
+        raise LogFormatError(f"{where}: FLASER needs the beam count n") from None
+    if n < 2 or len(parts) < 2 + n + 7:
+        raise LogFormatError(f"{where}: FLASER with n={n} needs {n + 9} fields or more")
+    try:
+        ranges = np.array(parts[2 : 2 + n], dtype=np.float64)
+        x, y, th, ox, oy, oth, ts = (float(v) for v in parts[2 + n : 2 + n + 7])
+    except ValueError as e:
+        raise LogFormatError(f"{where}: bad number in FLASER: {e}") from None
+    if not all(math.isfinite(v) for v in (x, y, th, ox, oy, oth, ts)):
+        raise LogFormatError(f"{where}: FLASER with a non-finite pose or stamp")
+    ranges[~np.isfinite(ranges) | (ranges >= max_range_m) | (ranges <= 0)] = np.nan
+    scan: RangeScan = {
+        "stamp_ns": round(ts * 1e9),
+        "seq": len(scans) + 1,
+        "frame_id": "front_laser",
+        "angle_min": -fov / 2,
+        "angle_increment": fov / (n - 1),
+        "range_min_m": 0.0,
+        "range_max_m": max_range_m,
+        "ranges_m": ranges.astype(np.float32),
+        "origin_forward_m": 0.0,
+    }
+    scans.append(_Scan(lineno, ts, scan, (x, y, th), (ox, oy, oth), len(odom)))
 
 
 def coarse(stamps: list[float]) -> bool:
@@ -176,14 +202,23 @@ def read_carmen_log(
     odometry: str = "raw",
     max_gap_s: float = 0.25,
     reset_s: float = 1.0,
+    skip_bad: bool = False,
 ) -> CarmenRead:
     """Scan events of a CARMEN log (plain or .gz) with motion from `odometry` ("raw": the ODOM
-    lines; "flaser": the FLASER odom fields) and the FLASER pose as truth."""
+    lines; "flaser": the FLASER odom fields) and the FLASER pose as truth. A malformed ODOM or
+    FLASER line raises LogFormatError, or with `skip_bad` is counted in `bad_lines` (the first
+    errors go to `warnings`) and skipped."""
     if odometry not in ("raw", "flaser"):
         raise ValueError(f"odometry must be 'raw' or 'flaser', not {odometry!r}")
     path = Path(path)
-    odom, scans = _parse(path, max_range_m, fov)
+    bad: list[str] | None = [] if skip_bad else None
+    odom, scans = _parse(path, max_range_m, fov, bad)
     out = CarmenRead([], odometry, odom_lines=len(odom), scans_in=len(scans))
+    if bad:
+        out.bad_lines = len(bad)
+        out.warnings.extend(bad[:BAD_LINES_SHOWN])
+        if len(bad) > BAD_LINES_SHOWN:
+            out.warnings.append(f"{path}: {len(bad) - BAD_LINES_SHOWN} more malformed lines")
     out.coarse_stamps = coarse([s.stamp for s in scans])
     if out.coarse_stamps:
         out.warnings.append(

@@ -1,0 +1,61 @@
+"""Log-odds occupancy grid from scans at known poses.
+
+Each scan adds `hit` to the cells its returns end in and `miss` to the cells its beams cross
+before them (each cell once per scan; an end cell counts as a hit only). A cell is OCCUPIED
+above `occupied_logodds`, FREE below `free_logodds`, UNKNOWN otherwise or never seen. Beams
+without a return clear nothing (the sensor's maximum says nothing certain).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import cv2
+import numpy as np
+
+from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
+from services.mapper.scanmatch import Pose, transform
+
+HIT = math.log(0.7 / 0.3)
+MISS = math.log(0.4 / 0.6)
+
+
+def occupancy_grid(
+    scans: Iterable[tuple[Pose, np.ndarray]],
+    resolution_m: float = 0.05,
+    margin_m: float = 1.0,
+    occupied_logodds: float = HIT,
+    free_logodds: float = 2 * MISS,
+) -> GridMap:
+    """Grid of (pose, robot-frame points N x 2 m) pairs; the grid covers every point."""
+    items = [
+        (p, transform(np.asarray(pts, dtype=np.float64).reshape(-1, 2), p)) for p, pts in scans
+    ]
+    if not items:
+        raise ValueError("no scans to build a map from")
+    allpts = np.concatenate([w for _, w in items] + [np.array([[p[0], p[1]] for p, _ in items])])
+    lo = np.floor((allpts.min(axis=0) - margin_m) / resolution_m) * resolution_m
+    hi = allpts.max(axis=0) + margin_m
+    w, h = (np.ceil((hi - lo) / resolution_m).astype(int) + 1).tolist()
+    logodds = np.zeros((h, w), np.float32)
+    seen = np.zeros((h, w), bool)
+    rays = np.zeros((h, w), np.uint8)
+    for pose, world in items:
+        if len(world) == 0:
+            continue
+        end = np.floor((world - lo) / resolution_m).astype(np.int32)
+        org = np.floor((np.array(pose[:2]) - lo) / resolution_m).astype(np.int32)
+        lines = [np.array([org, e], np.int32) for e in end]
+        rays[:] = 0
+        cv2.polylines(rays, lines, False, 1)
+        hit = np.zeros((h, w), bool)
+        hit[end[:, 1], end[:, 0]] = True
+        crossed = (rays > 0) & ~hit
+        logodds[crossed] += MISS
+        logodds[hit] += HIT
+        seen |= crossed | hit
+    occ = np.full((h, w), UNKNOWN, np.int8)
+    occ[seen & (logodds <= free_logodds)] = FREE
+    occ[seen & (logodds >= occupied_logodds)] = OCCUPIED
+    return GridMap(occ, resolution_m, (float(lo[0]), float(lo[1])))

@@ -1,0 +1,225 @@
+"""Online 2-D SLAM: scan-to-submap matching, keyframes, loop closures and pose-graph
+optimisation. Knows nothing of the bus; `update` takes one scan's points and the odometry at
+its stamp and returns the corrected pose.
+
+- Tracking: the odometry change since the last scan moves the pose (the prior); the scan is
+  matched against the local submap (the last `submap_keyframes` keyframes, as the graph places
+  them) within `track_window` of the prior. A weak match (score below `min_track_score`)
+  keeps the prior (counted).
+- Keyframes: a scan `keyframe_dist_m` or `keyframe_rot_rad` away from the last keyframe
+  becomes one: a graph node with a sequential edge from the scan-matched relative pose.
+- Loop closures: older keyframes (at least `loop_min_travel_m` back along the path) within
+  `loop_radius_m` of a new keyframe are candidates, nearest first; the keyframe is matched
+  against a candidate's neighbourhood within `loop_window`, and a score of `loop_min_score` or
+  more adds a loop edge. A loop edge triggers an optimisation, at most one per
+  `optimise_every_keyframes`; `finish()` runs the last one.
+- Each scan is remembered as (keyframe, pose relative to it), so the whole trajectory follows
+  every optimisation.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from common.messages import RangeScan
+from services.localiser.odombuf import carry
+from services.mapper.posegraph import PoseGraph, angle_diff, compose, information, relative
+from services.mapper.scanmatch import Field, Pose, Window, match, transform
+
+TRACK_WINDOW = Window(0.3, math.radians(8), math.radians(0.5), 0.5, 0.3)
+LOOP_WINDOW = Window(1.0, math.radians(15), math.radians(0.5))
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    resolution_m: float = 0.05
+    sigma_m: float = 0.05  # likelihood field spread
+    point_spacing_m: float = 0.1  # scan points thinned to one per cell of this size
+    min_points: int = 20  # fewer valid points: the scan is not matched
+    keyframe_dist_m: float = 1.0
+    keyframe_rot_rad: float = math.radians(30)
+    submap_keyframes: int = 10
+    track_window: Window = TRACK_WINDOW
+    min_track_score: float = 0.3
+    loop_radius_m: float = 3.0
+    loop_min_travel_m: float = 10.0
+    loop_window: Window = LOOP_WINDOW
+    loop_min_score: float = 0.6
+    loop_neighbours: int = 2  # keyframes either side of a candidate in its submap
+    loop_tries: int = 2  # candidates matched per keyframe
+    optimise_every_keyframes: int = 3
+    edge_sigma_xy_m: float = 0.05
+    edge_sigma_theta_rad: float = math.radians(1.0)
+
+
+@dataclass
+class Keyframe:
+    node: int
+    points: np.ndarray  # thinned robot-frame points (N x 2, m) for matching
+    full: np.ndarray  # every valid robot-frame point, for the occupancy grid
+    travel_m: float  # path length at this keyframe
+    t_s: float
+
+
+@dataclass
+class SlamStats:
+    scans: int = 0
+    scans_unmatched: int = 0  # too few points
+    weak_matches: int = 0  # prior kept
+    loop_tries: int = 0
+    update_ms: list[float] = field(default_factory=list)
+
+
+def scan_points(scan: RangeScan, max_range_m: float | None = None) -> np.ndarray:
+    """Robot-frame points (N x 2, m) of a scan's valid returns (NaN, out of range dropped)."""
+    r = np.asarray(scan["ranges_m"], dtype=np.float64)
+    a = scan["angle_min"] + scan["angle_increment"] * np.arange(r.size)
+    hi = scan["range_max_m"] if max_range_m is None else min(max_range_m, scan["range_max_m"])
+    ok = np.isfinite(r) & (r > max(scan["range_min_m"], 0.0)) & (r <= hi)
+    fwd = float(scan.get("origin_forward_m", 0.0))
+    return np.column_stack([fwd + r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+
+
+def thin(points: np.ndarray, spacing_m: float) -> np.ndarray:
+    """One point (the mean) per square cell of `spacing_m`."""
+    if len(points) == 0:
+        return points
+    cells = np.floor(points / spacing_m).astype(np.int64)
+    _, inv, counts = np.unique(cells, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    out = np.empty((len(counts), 2))
+    out[:, 0] = np.bincount(inv, points[:, 0]) / counts
+    out[:, 1] = np.bincount(inv, points[:, 1]) / counts
+    return out
+
+
+class Slam:
+    def __init__(self, cfg: SlamConfig | None = None) -> None:
+        self.cfg = cfg or SlamConfig()
+        self.graph = PoseGraph()
+        self.keyframes: list[Keyframe] = []
+        self.stats = SlamStats()
+        self.pose: Pose = (0.0, 0.0, 0.0)
+        self._odom: Pose | None = None
+        self._travel_m = 0.0
+        self._submap: Field | None = None
+        self._scans: list[tuple[float, int, Pose]] = []  # (t s, keyframe, pose in its frame)
+        self._pending_loops = 0
+        self._last_opt_kf = 0
+        self._info = information(self.cfg.edge_sigma_xy_m, self.cfg.edge_sigma_theta_rad)
+
+    def update(self, t_s: float, points: np.ndarray, odom: Pose) -> Pose:
+        """Add one scan (robot-frame points, m) with the odometry pose at its stamp; returns
+        the corrected pose in the map frame (the first odometry pose's frame)."""
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        self.stats.scans += 1
+        pts = thin(np.asarray(points, dtype=np.float64).reshape(-1, 2), cfg.point_spacing_m)
+        if self._odom is None:
+            self.pose = odom
+        else:
+            prior = carry(self.pose, self._odom, odom)
+            pose = prior
+            if len(pts) < cfg.min_points or self._submap is None:
+                self.stats.scans_unmatched += 1
+            else:
+                m = match(self._submap, pts, prior, cfg.track_window)
+                if m.score >= cfg.min_track_score:
+                    pose = m.pose
+                else:
+                    self.stats.weak_matches += 1
+            self._travel_m += math.hypot(pose[0] - self.pose[0], pose[1] - self.pose[1])
+            self.pose = pose
+        self._odom = odom
+        if self._is_keyframe(len(pts)):
+            self._add_keyframe(t_s, pts, np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        kf = len(self.keyframes) - 1
+        if kf >= 0:
+            self._scans.append((t_s, kf, relative(self.graph.pose(kf), self.pose)))
+        self.stats.update_ms.append((time.perf_counter() - t0) * 1e3)
+        return self.pose
+
+    def finish(self) -> None:
+        """Optimise once more if loop edges arrived since the last optimisation."""
+        if self._pending_loops:
+            self._optimise()
+
+    def trajectory(self) -> np.ndarray:
+        """Every scan's pose after the latest optimisation: rows of t s, x m, y m, theta rad."""
+        poses = self.graph.poses()
+        rows = [(t, *compose(poses[kf], rel)) for t, kf, rel in self._scans]
+        return np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+
+    def keyframe_poses(self) -> list[Pose]:
+        return self.graph.poses()
+
+    def _is_keyframe(self, n_points: int) -> bool:
+        if n_points < self.cfg.min_points:
+            return False
+        if not self.keyframes:
+            return True
+        last = self.graph.pose(len(self.keyframes) - 1)
+        return (
+            math.hypot(self.pose[0] - last[0], self.pose[1] - last[1]) >= self.cfg.keyframe_dist_m
+            or angle_diff(self.pose[2], last[2]) >= self.cfg.keyframe_rot_rad
+        )
+
+    def _add_keyframe(self, t_s: float, pts: np.ndarray, full: np.ndarray) -> None:
+        node = self.graph.add_node(self.pose)
+        if node > 0:
+            prev = self.graph.pose(node - 1)
+            self.graph.add_edge(node, node - 1, relative(prev, self.pose), self._info, loop=False)
+        self.keyframes.append(Keyframe(node, pts, full, self._travel_m, t_s))
+        if (
+            self._close_loops(node)
+            and node - self._last_opt_kf >= self.cfg.optimise_every_keyframes
+        ):
+            self._optimise()
+        self._rebuild_submap()
+
+    def _close_loops(self, k: int) -> bool:
+        cfg = self.cfg
+        here = self.graph.pose(k)
+        travel = self.keyframes[k].travel_m
+        poses = self.graph.poses()
+        cands = [
+            (math.hypot(p[0] - here[0], p[1] - here[1]), j)
+            for j, p in enumerate(poses[:k])
+            if travel - self.keyframes[j].travel_m >= cfg.loop_min_travel_m
+        ]
+        cands = sorted(c for c in cands if c[0] <= cfg.loop_radius_m)[: cfg.loop_tries]
+        for _, j in cands:
+            self.stats.loop_tries += 1
+            near = [
+                i
+                for i in range(j - cfg.loop_neighbours, j + cfg.loop_neighbours + 1)
+                if 0 <= i < k and travel - self.keyframes[i].travel_m >= cfg.loop_min_travel_m
+            ]
+            world = np.concatenate([transform(self.keyframes[i].points, poses[i]) for i in near])
+            fld = Field(world, cfg.resolution_m, cfg.sigma_m, cfg.loop_window.xy_m + 0.5)
+            m = match(fld, self.keyframes[k].points, here, cfg.loop_window, candidates=10)
+            if m.score >= cfg.loop_min_score:
+                self.graph.add_edge(k, j, relative(poses[j], m.pose), self._info, loop=True)
+                self._pending_loops += 1
+                return True
+        return False
+
+    def _optimise(self) -> None:
+        last = len(self.keyframes) - 1
+        before = self.graph.pose(last)
+        self.graph.optimise()
+        self.pose = compose(self.graph.pose(last), relative(before, self.pose))
+        self._pending_loops = 0
+        self._last_opt_kf = last
+
+    def _rebuild_submap(self) -> None:
+        cfg = self.cfg
+        recent = range(max(0, len(self.keyframes) - cfg.submap_keyframes), len(self.keyframes))
+        world = np.concatenate(
+            [transform(self.keyframes[i].points, self.graph.pose(i)) for i in recent]
+        )
+        self._submap = Field(world, cfg.resolution_m, cfg.sigma_m, cfg.track_window.xy_m + 1.0)
