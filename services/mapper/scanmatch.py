@@ -56,7 +56,13 @@ class Field:
         sigma_m: float = 0.05,
         margin_m: float = 1.0,
         coarse_cells: int = 4,
+        outlines: list[np.ndarray] | None = None,
+        max_gap_m: float = 0.5,
     ) -> None:
+        """`outlines`: scans as world points in beam order; neighbours closer than `max_gap_m`
+        are joined by a segment, so a wall scores along its length, not only at the points a
+        scan happened to hit (scans seen from one robot-fixed angle pattern would otherwise
+        pull every match back onto the previous scan)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
         if pts.shape[0] == 0:
             raise ValueError("a field needs at least one point")
@@ -70,6 +76,8 @@ class Field:
         ij = np.floor((pts - lo) / resolution_m).astype(np.int64)
         img = np.full((h, w), 255, np.uint8)
         img[ij[:, 1], ij[:, 0]] = 0
+        for line in outlines or []:
+            _draw_outline(img, (line - lo) / resolution_m, max_gap_m / resolution_m)
         dist = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * resolution_m
         score = np.exp(-(dist**2) / (2 * sigma_m**2)).astype(np.float32)
         _zero_border(score)
@@ -96,6 +104,16 @@ class Field:
             pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.25, max_nn=30))
             self._target = pc
         return self._target
+
+
+def _draw_outline(img: np.ndarray, cells: np.ndarray, max_gap_cells: float) -> None:
+    if len(cells) < 2:
+        return
+    gap = np.hypot(*np.diff(cells, axis=0).T)
+    ends = np.nonzero(gap > max_gap_cells)[0] + 1
+    runs = [r for r in np.split(np.floor(cells).astype(np.int32), ends) if len(r) >= 2]
+    if runs:
+        cv2.polylines(img, [r.reshape(-1, 1, 2) for r in runs], False, 0, 1)
 
 
 def _zero_border(a: np.ndarray) -> None:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +44,7 @@ class SlamConfig:
     keyframe_dist_m: float = 1.0
     keyframe_rot_rad: float = math.radians(30)
     submap_keyframes: int = 10
+    submap_scans: int = 3  # the latest scans too: the submap reaches as far as the scan
     track_window: Window = TRACK_WINDOW
     min_track_score: float = 0.3
     loop_radius_m: float = 3.0
@@ -108,6 +110,7 @@ class Slam:
         self._travel_m = 0.0
         self._submap: Field | None = None
         self._scans: list[tuple[float, int, Pose]] = []  # (t s, keyframe, pose in its frame)
+        self._recent: deque[np.ndarray] = deque(maxlen=self.cfg.submap_scans)  # world points
         self._pending_loops = 0
         self._last_opt_kf = 0
         self._info = information(self.cfg.edge_sigma_xy_m, self.cfg.edge_sigma_theta_rad)
@@ -135,8 +138,12 @@ class Slam:
             self._travel_m += math.hypot(pose[0] - self.pose[0], pose[1] - self.pose[1])
             self.pose = pose
         self._odom = odom
+        if len(pts) >= cfg.min_points and cfg.submap_scans:
+            self._recent.append(transform(np.asarray(points, dtype=np.float64), self.pose))
         if self._is_keyframe(len(pts)):
             self._add_keyframe(t_s, pts, np.asarray(points, dtype=np.float64).reshape(-1, 2))
+        elif self._recent and self.keyframes:
+            self._rebuild_submap()
         kf = len(self.keyframes) - 1
         if kf >= 0:
             self._scans.append((t_s, kf, relative(self.graph.pose(kf), self.pose)))
@@ -200,7 +207,10 @@ class Slam:
                 if 0 <= i < k and travel - self.keyframes[i].travel_m >= cfg.loop_min_travel_m
             ]
             world = np.concatenate([transform(self.keyframes[i].points, poses[i]) for i in near])
-            fld = Field(world, cfg.resolution_m, cfg.sigma_m, cfg.loop_window.xy_m + 0.5)
+            outlines = [transform(self.keyframes[i].full, poses[i]) for i in near]
+            fld = Field(
+                world, cfg.resolution_m, cfg.sigma_m, cfg.loop_window.xy_m + 0.5, outlines=outlines
+            )
             m = match(fld, self.keyframes[k].points, here, cfg.loop_window, candidates=10)
             if m.score >= cfg.loop_min_score:
                 self.graph.add_edge(k, j, relative(poses[j], m.pose), self._info, loop=True)
@@ -215,11 +225,18 @@ class Slam:
         self.pose = compose(self.graph.pose(last), relative(before, self.pose))
         self._pending_loops = 0
         self._last_opt_kf = last
+        self._recent.clear()  # placed before the correction
 
     def _rebuild_submap(self) -> None:
         cfg = self.cfg
         recent = range(max(0, len(self.keyframes) - cfg.submap_keyframes), len(self.keyframes))
+        poses = [self.graph.pose(i) for i in recent]
         world = np.concatenate(
-            [transform(self.keyframes[i].points, self.graph.pose(i)) for i in recent]
+            [transform(self.keyframes[i].points, p) for i, p in zip(recent, poses, strict=True)]
         )
-        self._submap = Field(world, cfg.resolution_m, cfg.sigma_m, cfg.track_window.xy_m + 1.0)
+        outlines = [
+            transform(self.keyframes[i].full, p) for i, p in zip(recent, poses, strict=True)
+        ] + list(self._recent)
+        self._submap = Field(
+            world, cfg.resolution_m, cfg.sigma_m, cfg.track_window.xy_m + 1.0, outlines=outlines
+        )
