@@ -12,6 +12,8 @@ import json
 import sys
 from typing import Any
 
+import numpy as np
+
 from evaluation.localiser.logs import LogFormatError
 from evaluation.slam.metrics import trajectory_errors
 
@@ -22,6 +24,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", help="also write the map folder, trajectory and PNG here")
     ap.add_argument("--max-range-m", type=float, default=8.0)
     ap.add_argument("--robot", default="r1")
+    ap.add_argument(
+        "--ref-map", help="map_server YAML of the building from the reference poses: overlay"
+    )
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = ap.parse_args(argv)
     from services.mapper.offline import build_map, read_log, run_slam, run_summary, write_outputs
@@ -36,13 +41,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"evaluation.slam: {args.log} has no reference poses", file=sys.stderr)
         return 2
     summary = run_summary(run, log)
+    grid = build_map(run)
     if args.out:
-        summary = write_outputs(args.out, run, build_map(run), args.log, log)
-    report = {
+        summary = write_outputs(args.out, run, grid, args.log, log)
+    report: dict[str, Any] = {
         "slam": trajectory_errors(run.trajectory[:, 1:], run.truth),
         "odometry": trajectory_errors(run.odometry, run.truth),
         "run": summary,
     }
+    if args.ref_map:
+        report["overlay"] = _overlay(run, grid, args.ref_map, args.out)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -61,7 +69,33 @@ def main(argv: list[str] | None = None) -> int:
         f"(max {summary['optimise_ms_max']}), loop edges {summary['loop_edges_kept']}/"
         f"{summary['loop_edges']} kept"
     )
+    if args.ref_map:
+        o = report["overlay"]
+        print(
+            f"overlay   {o['within_0.1m']:.1%} of the map's walls within 0.1 m of the reference "
+            f"map's, {o['within_0.2m']:.1%} within 0.2 m (median {o['median_m']:.3f} m)"
+        )
     return 0
+
+
+def _overlay(run: Any, grid: Any, ref_yaml: str, out: str | None) -> dict[str, float]:
+    import cv2
+
+    from common.gridmap import load_map_server
+    from evaluation.slam.metrics import align_se2
+    from evaluation.slam.overlay import overlay_distances, overlay_image
+
+    ref = load_map_server(ref_yaml)
+    rot, t = align_se2(run.trajectory[:, 1:], run.truth)
+    d = overlay_distances(grid, rot, t, ref)
+    if out:
+        cv2.imwrite(f"{out}/overlay.png", overlay_image(grid, rot, t, ref))
+    return {
+        "walls": float(d.size),
+        "median_m": float(np.median(d)),
+        "within_0.1m": float(np.mean(d <= 0.1)),
+        "within_0.2m": float(np.mean(d <= 0.2)),
+    }
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """Log-odds occupancy grid from scans at known poses.
 
 Each scan adds `hit` to the cells its returns end in and `miss` to the cells its beams cross
-before them (each cell once per scan; an end cell counts as a hit only). A cell is OCCUPIED
+before them (each cell once per scan; an end cell counts as a hit only). A beam clears only up
+to `clear_short_cells` cells before its return: a wall hit at a grazing angle by one scan is
+otherwise crossed by the next one's beams through the neighbouring cell, and the misses win. A cell is OCCUPIED
 above `occupied_logodds`, FREE below `free_logodds`, UNKNOWN otherwise or never seen. Beams
 without a return clear nothing (the sensor's maximum says nothing certain).
 """
@@ -27,6 +29,7 @@ def occupancy_grid(
     margin_m: float = 1.0,
     occupied_logodds: float = HIT,
     free_logodds: float = 2 * MISS,
+    clear_short_cells: float = 2.0,
 ) -> GridMap:
     """Grid of (pose, robot-frame points N x 2 m) pairs; the grid covers every point."""
     items = [
@@ -45,8 +48,13 @@ def occupancy_grid(
         if len(world) == 0:
             continue
         end = np.floor((world - lo) / resolution_m).astype(np.int32)
-        org = np.floor((np.array(pose[:2]) - lo) / resolution_m).astype(np.int32)
-        lines = [np.array([org, e], np.int32) for e in end]
+        o = np.array(pose[:2])
+        ray = world - o
+        r = np.maximum(np.hypot(ray[:, 0], ray[:, 1]), 1e-9)
+        keep = np.maximum(r - clear_short_cells * resolution_m, 0.0) / r
+        stop = np.floor((o + ray * keep[:, None] - lo) / resolution_m).astype(np.int32)
+        org = np.floor((o - lo) / resolution_m).astype(np.int32)
+        lines = [np.array([org, e], np.int32) for e in stop]
         rays[:] = 0
         cv2.polylines(rays, lines, False, 1)
         hit = np.zeros((h, w), bool)
@@ -57,5 +65,5 @@ def occupancy_grid(
         seen |= crossed | hit
     occ = np.full((h, w), UNKNOWN, np.int8)
     occ[seen & (logodds <= free_logodds)] = FREE
-    occ[seen & (logodds >= occupied_logodds)] = OCCUPIED
+    occ[seen & (logodds >= occupied_logodds - 1e-3)] = OCCUPIED
     return GridMap(occ, resolution_m, (float(lo[0]), float(lo[1])))

@@ -1,12 +1,12 @@
-"""Correlative scan matching against a likelihood field, refined by Open3D's ICP.
+"""Correlative scan matching against a likelihood field.
 
 Poses are (x m, y m, theta rad). `Field` is a smoothed hit score of a point set on a grid
 (1 at a point, exp(-d^2 / 2 sigma^2) at distance d), with a max-pooled copy over blocks of
 `coarse_cells` cells: the coarse score of an offset bounds the fine score of every offset in the
 block it starts, so a coarse pass over the window picks a few blocks and only those are searched
-cell by cell (the two-level form of Olson's / Cartographer's branch-and-bound). The best cell is
-refined to sub-cell accuracy by point-to-plane ICP on the points embedded in 3-D, with the
-target extruded vertically so that its normals lie in the plane.
+cell by cell (the two-level form of Olson's / Cartographer's branch-and-bound). Scores are
+weighted by a Gaussian of the offset from the prior. The answer is the best cell and angle
+step (5 cm, 0.5 degrees by default).
 """
 
 from __future__ import annotations
@@ -16,12 +16,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import open3d as o3d
 
 from common.geometry import wrap_angle
 
 Pose = tuple[float, float, float]
-_EXTRUDE_M = (-0.2, 0.0, 0.2)  # heights of the target copies: normals come out horizontal
 
 
 @dataclass(frozen=True)
@@ -43,7 +41,6 @@ class Window:
 class Match:
     pose: Pose
     score: float  # mean field value of the scan points at the pose, 0..1
-    refined: bool  # ICP moved the correlative answer
 
 
 class Field:
@@ -87,23 +84,11 @@ class Field:
         self.fine_flat = score.ravel()
         self.coarse_flat = coarse.ravel()
         self.score = score
-        self._target: o3d.geometry.PointCloud | None = None
-        self._points = pts
 
     def cells(self, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Integer cell indices (ix, iy) of world points (..., 2)."""
         c = np.floor((world - self.origin) / self.res).astype(np.int64)
         return c[..., 0], c[..., 1]
-
-    def target(self) -> o3d.geometry.PointCloud:
-        """The field's points extruded in z, with normals, for ICP (built once)."""
-        if self._target is None:
-            pts = self._points
-            xyz = np.concatenate([np.column_stack([pts, np.full(len(pts), z)]) for z in _EXTRUDE_M])
-            pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
-            pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.25, max_nn=30))
-            self._target = pc
-        return self._target
 
 
 def _draw_outline(img: np.ndarray, cells: np.ndarray, max_gap_cells: float) -> None:
@@ -143,7 +128,6 @@ def match(
     prior: Pose,
     window: Window,
     candidates: int = 6,
-    refine: bool = True,
 ) -> Match:
     """Best pose of robot-frame `points` (N x 2) in `field` within `window` of `prior`."""
     pts = np.asarray(points, dtype=np.float64)
@@ -188,15 +172,7 @@ def match(
         prior[1] + (oy - n_xy) * field.res,
         float(wrap_angle(float(ths[t]))),
     )
-    score = score_at(field, pts, pose)  # unweighted: comparable across windows
-    if not refine:
-        return Match(pose, score, False)
-    refined = _icp(field, pts, pose, max_shift_m=2 * field.res)
-    if refined is not None:
-        r_score = score_at(field, pts, refined)
-        if r_score >= score - 0.02:  # ICP minimises distance, not this score: allow a tie
-            return Match(refined, r_score, True)
-    return Match(pose, score, False)
+    return Match(pose, score_at(field, pts, pose))  # unweighted: comparable across windows
 
 
 def _lookup(
@@ -213,29 +189,6 @@ def _lookup(
     iy = np.clip(by[:, :, None] + offs_y[None, None, :], 0, h - 1)  # [T, N, Y]
     vals = flat[iy[:, :, :, None] * w + ix[:, :, None, :]]  # [T, N, Y, X]
     return vals.mean(axis=1)
-
-
-def _icp(field: Field, pts: np.ndarray, pose: Pose, max_shift_m: float) -> Pose | None:
-    src = o3d.geometry.PointCloud(
-        o3d.utility.Vector3dVector(np.column_stack([pts, np.zeros(len(pts))]))
-    )
-    reg = o3d.pipelines.registration
-    res = reg.registration_icp(
-        src,
-        field.target(),
-        2 * field.res,
-        se2_matrix(pose),
-        reg.TransformationEstimationPointToPlane(),
-        reg.ICPConvergenceCriteria(max_iteration=15),
-    )
-    if res.fitness < 0.3:
-        return None
-    out = se2_from_matrix(res.transformation)
-    if math.hypot(out[0] - pose[0], out[1] - pose[1]) > max_shift_m:
-        return None
-    if abs(wrap_angle(out[2] - pose[2])) > math.radians(2.0):
-        return None
-    return out
 
 
 def se2_matrix(pose: Pose) -> np.ndarray:

@@ -29,7 +29,13 @@ import numpy as np
 from common.messages import RangeScan
 from services.localiser.odombuf import carry
 from services.mapper.posegraph import PoseGraph, angle_diff, compose, information, relative
-from services.mapper.scanmatch import Field, Pose, Window, match, transform
+from services.mapper.scanmatch import (
+    Field,
+    Pose,
+    Window,
+    match,
+    transform,
+)
 
 TRACK_WINDOW = Window(0.3, math.radians(8), math.radians(0.5), 0.5, 0.3)
 LOOP_WINDOW = Window(1.0, math.radians(15), math.radians(0.5))
@@ -39,7 +45,7 @@ LOOP_WINDOW = Window(1.0, math.radians(15), math.radians(0.5))
 class SlamConfig:
     resolution_m: float = 0.05
     sigma_m: float = 0.05  # likelihood field spread
-    point_spacing_m: float = 0.1  # scan points thinned to one per cell of this size
+    point_spacing_m: float = 0.05  # scan points thinned to one per cell of this size
     min_points: int = 20  # fewer valid points: the scan is not matched
     keyframe_dist_m: float = 1.0
     keyframe_rot_rad: float = math.radians(30)
@@ -62,7 +68,7 @@ class SlamConfig:
 class Keyframe:
     node: int
     points: np.ndarray  # thinned robot-frame points (N x 2, m) for matching
-    full: np.ndarray  # every valid robot-frame point, for the occupancy grid
+    full: np.ndarray  # every valid robot-frame point in beam order, for the occupancy grid
     travel_m: float  # path length at this keyframe
     t_s: float
 
@@ -180,7 +186,8 @@ class Slam:
         if node > 0:
             prev = self.graph.pose(node - 1)
             self.graph.add_edge(node, node - 1, relative(prev, self.pose), self._info, loop=False)
-        self.keyframes.append(Keyframe(node, pts, full, self._travel_m, t_s))
+        kf = Keyframe(node, pts, full, self._travel_m, t_s)
+        self.keyframes.append(kf)
         if (
             self._close_loops(node)
             and node - self._last_opt_kf >= self.cfg.optimise_every_keyframes
@@ -211,7 +218,7 @@ class Slam:
             fld = Field(
                 world, cfg.resolution_m, cfg.sigma_m, cfg.loop_window.xy_m + 0.5, outlines=outlines
             )
-            m = match(fld, self.keyframes[k].points, here, cfg.loop_window, candidates=10)
+            m = match(fld, self.keyframes[k].points, here, cfg.loop_window, 10)
             if m.score >= cfg.loop_min_score:
                 self.graph.add_edge(k, j, relative(poses[j], m.pose), self._info, loop=True)
                 self._pending_loops += 1
@@ -238,5 +245,9 @@ class Slam:
             transform(self.keyframes[i].full, p) for i, p in zip(recent, poses, strict=True)
         ] + list(self._recent)
         self._submap = Field(
-            world, cfg.resolution_m, cfg.sigma_m, cfg.track_window.xy_m + 1.0, outlines=outlines
+            world,
+            cfg.resolution_m,
+            cfg.sigma_m,
+            cfg.track_window.xy_m + 1.0,
+            outlines=outlines,
         )

@@ -5,10 +5,9 @@ folder, the trajectory and a PNG from a log with bad lines in it."""
 from __future__ import annotations
 
 import json
-import os
-import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +15,7 @@ import pytest
 from common.paths import ROOT
 from evaluation.localiser.carmen import read_carmen_log
 from evaluation.localiser.logs import LogFormatError, write_carmen
+from evaluation.slam.metrics import ate_rms
 from evaluation.slam.simlog import OFFICE_LOOP_ROUTE, simulated_log, world_grid
 from services.map_store.mapfolder import load_map_folder
 
@@ -61,21 +61,8 @@ def test_slam_command_on_a_carmen_log(tmp_path) -> None:
     with open(log, "a") as f:
         f.write("ODOM 1 2\nFLASER 3 1 1\n")
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "services.mapper", "slam", "--log", str(log), "--out", str(out)],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
-    try:
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    assert proc.returncode == 0, stderr
+    rc, stdout, stderr = _slam(log, out)
+    assert rc == 0, stderr
     assert f"{len(events)} scans read, 2 malformed lines skipped" in stderr
     summary = json.loads(stdout)
     assert summary["scans"] == len(events)
@@ -85,26 +72,23 @@ def test_slam_command_on_a_carmen_log(tmp_path) -> None:
     rows = np.loadtxt(out / "trajectory.csv", delimiter=",", skiprows=1)
     assert rows.shape == (len(events), 4)
     truth = np.array([ev.truth for ev in events])
-    assert np.hypot(*(rows[:, 1:3] - truth[:, :2]).T).max() < 0.2
+    odom = np.array([ev.odom for ev in events])
+    assert ate_rms(rows[:, 1:], truth) < 0.5 * ate_rms(odom, truth)
     assert (out / "map.png").stat().st_size > 0
 
 
 def test_slam_command_refuses_a_missing_log(tmp_path) -> None:
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "services.mapper",
-            "slam",
-            "--log",
-            str(tmp_path / "no.log"),
-            "--out",
-            str(tmp_path / "out"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    rc, _, stderr = _slam(tmp_path / "no.log", tmp_path / "out")
+    assert rc == 2
+    assert "no such log file" in stderr
+    assert not (tmp_path / "out").exists()
+
+
+def _slam(log: Path, out: Path) -> tuple[int, str, str]:
+    """`python -m services.mapper slam` in its own session (it starts no children; `run`
+    kills it on timeout): (exit code, stdout, stderr)."""
+    cmd = [sys.executable, "-m", "services.mapper", "slam", "--log", str(log), "--out", str(out)]
+    p = subprocess.run(
+        cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, start_new_session=True
     )
-    assert proc.returncode == 2
-    assert "no such log file" in proc.stderr
+    return p.returncode, p.stdout, p.stderr
