@@ -6,7 +6,9 @@ Poses are (x m, y m, theta rad). `Field` is a smoothed hit score of a point set 
 block it starts, so a coarse pass over the window picks a few blocks and only those are searched
 cell by cell (the two-level form of Olson's / Cartographer's branch-and-bound). Scores are
 weighted by a Gaussian of the offset from the prior. The answer is the best cell and angle
-step (5 cm, 0.5 degrees by default).
+step (5 cm, 0.5 degrees by default), with `Window.subcell` moved to the vertex of a parabola
+through the weighted scores either side in x, y and heading where they curve down clearly (a
+flat direction keeps the grid's answer, so a corridor's length stays with the prior).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from common.geometry import wrap_angle
 
 Pose = tuple[float, float, float]
+PEAK_MIN_CURVATURE = 1e-3  # score units per step^2
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,7 @@ class Window:
     theta_step_rad: float
     prior_sd_xy_m: float = math.inf
     prior_sd_theta_rad: float = math.inf
+    subcell: bool = False  # parabolic interpolation of the score peak
 
 
 @dataclass
@@ -166,13 +170,37 @@ def match(
         jj, ii = np.unravel_index(int(np.argmax(sc)), sc.shape)
         if sc[jj, ii] > best[0]:
             best = (float(sc[jj, ii]), int(t), int(offs_y[jj]), int(offs_x[ii]))
-    _, t, oy, ox = best
+    s0, t, oy, ox = best
+
+    def weighted(tt: int, yy: int, xx: int) -> float:
+        if not (0 <= tt < len(ths) and 0 <= yy < span and 0 <= xx < span):
+            return -1.0
+        v = _lookup(
+            field.fine_flat, w, h, bx[tt : tt + 1], by[tt : tt + 1], np.array([yy]), np.array([xx])
+        )
+        d2 = ((yy - n_xy) ** 2 + (xx - n_xy) ** 2) * field.res**2
+        return float(v[0, 0, 0]) * float(w_th[tt]) * math.exp(-0.5 * d2 / window.prior_sd_xy_m**2)
+
+    fx = fy = ft = 0.0
+    if window.subcell:
+        fx = _peak(weighted(t, oy, ox - 1), s0, weighted(t, oy, ox + 1))
+        fy = _peak(weighted(t, oy - 1, ox), s0, weighted(t, oy + 1, ox))
+        ft = _peak(weighted(t - 1, oy, ox), s0, weighted(t + 1, oy, ox))
     pose = (
-        prior[0] + (ox - n_xy) * field.res,
-        prior[1] + (oy - n_xy) * field.res,
-        float(wrap_angle(float(ths[t]))),
+        prior[0] + (ox + fx - n_xy) * field.res,
+        prior[1] + (oy + fy - n_xy) * field.res,
+        float(wrap_angle(float(ths[t]) + ft * window.theta_step_rad)),
     )
     return Match(pose, score_at(field, pts, pose))  # unweighted: comparable across windows
+
+
+def _peak(before: float, at: float, after: float) -> float:
+    """Offset (steps, within +-0.5) of the vertex of the parabola through three samples; 0 where
+    they do not curve down clearly (a flat direction keeps the grid's answer)."""
+    den = before - 2.0 * at + after
+    if before < 0 or after < 0 or den > -PEAK_MIN_CURVATURE:
+        return 0.0
+    return float(np.clip(0.5 * (before - after) / den, -0.5, 0.5))
 
 
 def _lookup(

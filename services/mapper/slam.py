@@ -37,7 +37,7 @@ from services.mapper.scanmatch import (
     transform,
 )
 
-TRACK_WINDOW = Window(0.3, math.radians(8), math.radians(0.5), 0.5, 0.3)
+TRACK_WINDOW = Window(0.3, math.radians(8), math.radians(0.5), 0.5, 0.3, subcell=True)
 LOOP_WINDOW = Window(1.0, math.radians(15), math.radians(0.5))
 
 
