@@ -15,7 +15,7 @@ SCALE = 4  # pixels per cell
 
 def draw(base: GridMap, final: GridMap | None, rec: Recording, sc: MissionScore, out: Path) -> Path:
     occ = base.occ
-    img = np.full((*occ.shape, 3), 150, np.uint8)
+    img: np.ndarray = np.full((*occ.shape, 3), 150, np.uint8)
     img[occ == FREE] = (255, 255, 255)
     img[occ == OCCUPIED] = (40, 40, 40)
     if final is not None and final.shape == base.shape:

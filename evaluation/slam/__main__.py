@@ -1,9 +1,15 @@
-"""python -m evaluation.slam --log LOG [--out DIR] [--max-range-m 8] [--json]
+"""SLAM on recorded logs.
 
-Runs the mapper's SLAM on a log with reference poses (a CARMEN log: FLASER poses; an MCAP
-recording of the simulator: kinbot/sim/<robot>/truth) and reports ATE and RPE over 1 m / 10 m
-of the SLAM trajectory and of the raw odometry, with the run's timings. With --out the map
-folder, trajectory and PNG are written as `python -m services.mapper slam` writes them."""
+python -m evaluation.slam slam --log LOG --out DIR [--max-range-m 8] [--robot r1] [--resolution-m 0.05]
+python -m evaluation.slam evaluate --log LOG [--out DIR] [--ref-map MAP.yaml] [--json]
+
+`slam` maps a CARMEN log or an MCAP recording (see `offline.py`) into DIR. `evaluate` also
+scores the trajectory against the log's reference poses (a CARMEN log: FLASER poses; an MCAP
+recording of the simulator: kinbot/sim/<robot>/truth): ATE and RPE over 1 m / 10 m of the SLAM
+trajectory and of the raw odometry, with the run's timings; `--ref-map` scores how the map
+overlays a map built from the reference poses and writes overlay.png into DIR.
+Exit 2 on a log that cannot be read at all (or, for `evaluate`, one without reference poses).
+"""
 
 from __future__ import annotations
 
@@ -20,30 +26,41 @@ from evaluation.slam.metrics import trajectory_errors
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m evaluation.slam")
-    ap.add_argument("--log", required=True)
-    ap.add_argument("--out", help="also write the map folder, trajectory and PNG here")
-    ap.add_argument("--max-range-m", type=float, default=8.0)
-    ap.add_argument("--robot", default="r1")
-    ap.add_argument(
-        "--ref-map", help="map_server YAML of the building from the reference poses: overlay"
-    )
-    ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("slam", help="map a CARMEN log or an MCAP recording")
+    e = sub.add_parser("evaluate", help="map a log and score it against its reference poses")
+    for p in (s, e):
+        p.add_argument("--log", required=True, help="CARMEN .log / .log.gz, or .mcap")
+        p.add_argument("--max-range-m", type=float, default=8.0, help="returns beyond: dropped")
+        p.add_argument("--robot", default="r1", help="robot name in an MCAP recording's keys")
+        p.add_argument("--resolution-m", type=float, default=0.05, help="map cell size")
+    s.add_argument("--out", required=True, help="folder for the map, trajectory and PNG")
+    e.add_argument("--out", help="also write the map, trajectory and PNG (and overlay) here")
+    e.add_argument("--ref-map", help="map_server YAML built from the reference poses")
+    e.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = ap.parse_args(argv)
-    from services.mapper.offline import build_map, read_log, run_slam, run_summary, write_outputs
+    from evaluation.slam.offline import build_map, read_log, run_slam, run_summary, write_outputs
 
     try:
         log = read_log(args.log, args.max_range_m, args.robot)
+        for w in log.warnings:
+            print(f"slam: warning: {w}", file=sys.stderr)
+        bad = log.summary.get("bad_lines", 0)
+        print(f"slam: {len(log.events)} scans read, {bad} malformed lines skipped", file=sys.stderr)
         run = run_slam(log.events, max_range_m=args.max_range_m)
-    except LogFormatError as e:
-        print(f"evaluation.slam: {e}", file=sys.stderr)
+    except LogFormatError as err:
+        print(f"slam: {err}", file=sys.stderr)
         return 2
-    if run.truth is None:
-        print(f"evaluation.slam: {args.log} has no reference poses", file=sys.stderr)
-        return 2
+    grid = build_map(run, args.resolution_m)
     summary = run_summary(run, log)
-    grid = build_map(run)
     if args.out:
         summary = write_outputs(args.out, run, grid, args.log, log)
+    if args.cmd == "slam":
+        print(json.dumps(summary, indent=2))
+        return 0
+    if run.truth is None:
+        print(f"slam: {args.log} has no reference poses", file=sys.stderr)
+        return 2
     report: dict[str, Any] = {
         "slam": trajectory_errors(run.trajectory[:, 1:], run.truth),
         "odometry": trajectory_errors(run.odometry, run.truth),
@@ -53,29 +70,34 @@ def main(argv: list[str] | None = None) -> int:
         report["overlay"] = _overlay(run, grid, args.ref_map, args.out)
     if args.json:
         print(json.dumps(report, indent=2))
-        return 0
+    else:
+        _print(report)
+    return 0
+
+
+def _print(report: dict[str, Any]) -> None:
     for name in ("slam", "odometry"):
-        err: dict[str, Any] = report[name]
+        err = report[name]
         r1, r10 = err["rpe_1m"], err["rpe_10m"]
         print(
             f"{name:<9} ATE {err['ate_rms_m']:.3f} m   RPE 1 m {r1['trans_mean_m']:.3f} m "
             f"{r1['rot_mean_deg']:.2f} deg   RPE 10 m {r10['trans_mean_m']:.3f} m "
             f"{r10['rot_mean_deg']:.2f} deg"
         )
+    run = report["run"]
     print(
-        f"run       {summary['scans']} scans in {summary['runtime_s']} s, update "
-        f"{summary['update_ms_mean']} ms/scan (p95 {summary['update_ms_p95']}), "
-        f"{summary['optimisations']} optimisations {summary['optimise_ms_mean']} ms mean "
-        f"(max {summary['optimise_ms_max']}), loop edges {summary['loop_edges_kept']}/"
-        f"{summary['loop_edges']} kept"
+        f"run       {run['scans']} scans in {run['runtime_s']} s, update "
+        f"{run['update_ms_mean']} ms/scan (p95 {run['update_ms_p95']}), "
+        f"{run['optimisations']} optimisations {run['optimise_ms_mean']} ms mean "
+        f"(max {run['optimise_ms_max']}), loop edges {run['loop_edges_kept']}/"
+        f"{run['loop_edges']} kept"
     )
-    if args.ref_map:
+    if "overlay" in report:
         o = report["overlay"]
         print(
             f"overlay   {o['within_0.1m']:.1%} of the map's walls within 0.1 m of the reference "
             f"map's, {o['within_0.2m']:.1%} within 0.2 m (median {o['median_m']:.3f} m)"
         )
-    return 0
 
 
 def _overlay(run: Any, grid: Any, ref_yaml: str, out: str | None) -> dict[str, float]:

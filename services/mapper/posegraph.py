@@ -22,7 +22,7 @@ import time
 import numpy as np
 import open3d as o3d
 
-from services.localiser.odombuf import carry
+from common.geometry import wrap_angle
 from services.mapper.scanmatch import Pose, se2_from_matrix, se2_matrix
 
 Z_WEIGHT = 1.0
@@ -98,12 +98,15 @@ class PoseGraph:
 
 def relative(frame: Pose, pose: Pose) -> Pose:
     """`pose` in the frame of `frame` (frame^-1 . pose)."""
-    return carry((0.0, 0.0, 0.0), frame, pose)
+    c, s = math.cos(frame[2]), math.sin(frame[2])
+    dx, dy = pose[0] - frame[0], pose[1] - frame[1]
+    return (c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(pose[2] - frame[2])))
 
 
 def compose(a: Pose, b: Pose) -> Pose:
     """a . b: pose b given in frame a, in a's parent frame."""
-    return carry(a, (0.0, 0.0, 0.0), b)
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], float(wrap_angle(a[2] + b[2])))
 
 
 def angle_diff(a: float, b: float) -> float:

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from common.messages import RangeScan
-from services.localiser.odombuf import carry
 from services.mapper.posegraph import PoseGraph, angle_diff, compose, information, relative
 from services.mapper.scanmatch import (
     Field,
@@ -131,7 +130,7 @@ class Slam:
         if self._odom is None:
             self.pose = odom
         else:
-            prior = carry(self.pose, self._odom, odom)
+            prior = compose(self.pose, relative(self._odom, odom))  # odometry's motion
             pose = prior
             if len(pts) < cfg.min_points or self._submap is None:
                 self.stats.scans_unmatched += 1

@@ -1,5 +1,5 @@
 """CARMEN input for the mapper: malformed ODOM / FLASER lines are counted and skipped (the
-reader without skip_bad still refuses them), and `python -m services.mapper slam` writes a map
+reader without skip_bad still refuses them), and `python -m evaluation.slam slam` writes a map
 folder, the trajectory and a PNG from a log with bad lines in it."""
 
 from __future__ import annotations
@@ -85,9 +85,9 @@ def test_slam_command_refuses_a_missing_log(tmp_path) -> None:
 
 
 def _slam(log: Path, out: Path) -> tuple[int, str, str]:
-    """`python -m services.mapper slam` in its own session (it starts no children; `run`
+    """`python -m evaluation.slam slam` in its own session (it starts no children; `run`
     kills it on timeout): (exit code, stdout, stderr)."""
-    cmd = [sys.executable, "-m", "services.mapper", "slam", "--log", str(log), "--out", str(out)]
+    cmd = [sys.executable, "-m", "evaluation.slam", "slam", "--log", str(log), "--out", str(out)]
     p = subprocess.run(
         cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, start_new_session=True
     )

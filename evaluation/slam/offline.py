@@ -1,7 +1,7 @@
 """SLAM over a recorded log: a CARMEN text log (raw ODOM lines + FLASER scans, plain or .gz)
-or an MCAP recording of ours (kinbot/<robot>/scan + kinbot/<robot>/odom); writes a map folder
-the map store serves (map.yaml + map.pgm, meta.json), trajectory.csv (t,x,y,theta: s, m, m,
-rad; one row per scan) and map.png (map and trajectory)."""
+or an MCAP recording of ours (kinbot/<robot>/scan + kinbot/<robot>/odom) through the mapper's
+`Slam`; writes a map folder the map store serves (map.yaml + map.pgm, meta.json), trajectory.csv
+(t,x,y,theta: s, m, m, rad; one row per scan) and map.png (map and trajectory)."""
 
 from __future__ import annotations
 
