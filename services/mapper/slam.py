@@ -115,6 +115,7 @@ class Slam:
         self._travel_m = 0.0
         self._submap: Field | None = None
         self._scans: list[tuple[float, int, Pose]] = []  # (t s, keyframe, pose in its frame)
+        self._early: list[tuple[float, Pose]] = []  # scans before the first keyframe (map frame)
         self._recent: deque[np.ndarray] = deque(maxlen=self.cfg.submap_scans)  # world points
         self._pending_loops = 0
         self._last_opt_kf = 0
@@ -150,7 +151,13 @@ class Slam:
         elif self._recent and self.keyframes:
             self._rebuild_submap()
         kf = len(self.keyframes) - 1
-        if kf >= 0:
+        if kf < 0:
+            self._early.append((t_s, self.pose))
+        else:
+            if self._early:  # kept until there is a keyframe to hang them on
+                first = self.graph.pose(0)
+                self._scans += [(t, 0, relative(first, p)) for t, p in self._early]
+                self._early.clear()
             self._scans.append((t_s, kf, relative(self.graph.pose(kf), self.pose)))
         self.stats.update_ms.append((time.perf_counter() - t0) * 1e3)
         return self.pose
@@ -164,6 +171,7 @@ class Slam:
         """Every scan's pose after the latest optimisation: rows of t s, x m, y m, theta rad."""
         poses = self.graph.poses()
         rows = [(t, *compose(poses[kf], rel)) for t, kf, rel in self._scans]
+        rows += [(t, *p) for t, p in self._early]  # no keyframe yet: as tracked
         return np.asarray(rows, dtype=np.float64).reshape(-1, 4)
 
     def keyframe_poses(self) -> list[Pose]:

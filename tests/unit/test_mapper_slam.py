@@ -78,3 +78,17 @@ def test_written_map_matches_the_world(drive, tmp_path) -> None:
     ok = (fx >= 0) & (fx < world.shape[1]) & (fy >= 0) & (fy < world.shape[0])
     assert ok.all()
     assert (world.occ[fy, fx] == FREE).mean() > 0.97
+
+
+def test_scans_without_returns_keep_their_rows() -> None:
+    """Scans with too few returns (a blinded sensor at the start, and later) are not matched
+    but keep their place in the trajectory, at the odometry's motion."""
+    events = simulated_log(world_grid("office_loop"), OFFICE_LOOP_ROUTE[:2], seed=4)[:40]
+    blind = [0, 1, 2, 20]
+    for k in blind:
+        events[k].scan["ranges_m"][:] = np.nan
+    run = run_slam(events)
+    assert run.trajectory.shape == (len(events), 4)
+    assert run.slam.stats.scans_unmatched >= 1
+    assert np.allclose(run.trajectory[:3, 1:], run.odometry[:3])  # the map frame is the odometry's
+    assert ate_rms(run.trajectory[:, 1:], run.truth) < 0.05
