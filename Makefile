@@ -33,7 +33,7 @@ demo: setup
 # the console's address is printed alongside the launcher's start (it loads the console's
 # config, ~0.5 s of imports the launch need not wait for)
 up: setup
-	@$(PY) -m services.console.url & $(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove) $(if $(RECORD_ALL),--record-all)
+	@$(PY) -m services.console.url & $(PY) -m services.launch $(if $(FOXGLOVE),--profile all-in-one-foxglove) $(if $(RECORD_ALL),--record-all) $(if $(ROBOTS),--robots $(ROBOTS))
 
 goal: setup
 	@.venv/bin/zenoh --mode client --connect $(ROUTER) put -k kinbot/$(ROBOT)/goal --encoder msgpack -v '{"x": $(X), "y": $(Y)}'

@@ -16,6 +16,10 @@
 # simulator's raw depth, which depth capture republishes as kinbot/{robot}/depth (recorded).
 # `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too.
 # `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
+# `per: robot` nodes run once per robot of a fleet (`--robots r1,r2,r3`, `make up ROBOTS=3`), as
+# `<node>@<robot>` on that robot's keys; the others run once for the site (their health token
+# and stats on the first robot's keys), with their `fleet:` arguments when there is more than
+# one robot ({robots}: the names as a JSON list). One robot: every node once, by its own name.
 # The split routers' ACL is generated from these declarations (services/launch/acl.py): a
 # user may put only what its node produces, subscribe to its inputs, answer what it answers,
 # query what it queries and watch what it watches; an undeclared key is denied.
@@ -47,6 +51,7 @@ nodes:
 
   sim:
     cmd: [-m, services.sim, run, --world, "{world}", --set, "map_frame={map}"]
+    fleet: [--set, "robots={robots}"]
     needs: [router]
     publishes:
       kinbot/sim/{robot}/depth: DepthFrame
@@ -69,6 +74,7 @@ nodes:
       kinbot/site/{site}/map/patch: PatchReply
 
   depth_capture:
+    per: robot
     cmd: [-m, services.depth_capture, --set, driver=sim]
     needs: [sim]
     subscribes:
@@ -78,6 +84,7 @@ nodes:
       kinbot/{robot}/scan: RangeScan
 
   motor_gateway:
+    per: robot
     cmd: [-m, services.motor_gateway]
     needs: [sim]
     subscribes:
@@ -96,6 +103,7 @@ nodes:
 
   localiser:
     # resumes from its last pose after a crash (state_dir)
+    per: robot
     cmd: [-m, services.localiser, serve, --set, "site={site}", --set, "state_dir={state}/localiser"]
     needs: [map_store]
     queries:
@@ -113,6 +121,7 @@ nodes:
 
   planner:
     cmd: [-m, services.planner, serve, --set, "site={site}"]
+    fleet: [--set, "robots={robots}"]
     needs: [map_store]
     queries:
       kinbot/site/{site}/map: Map
@@ -127,6 +136,7 @@ nodes:
       kinbot/site/{site}/plan: Path
 
   obstacle_watch:
+    per: robot
     cmd: [-m, services.obstacle_watch, --set, "site={site}"]
     needs: [depth_capture]
     subscribes:
@@ -145,6 +155,7 @@ nodes:
 
   navigator:
     # resumes its goal after a crash (state_dir)
+    per: robot
     cmd: [-m, services.navigator, --set, "site={site}", --set, "state_dir={state}/navigator"]
     needs: [planner, localiser, motor_gateway, obstacle_watch]
     subscribes:

@@ -20,6 +20,7 @@ import threading
 from pathlib import Path
 
 from common.errors import ConfigError
+from common.fleet import parse_robots
 from common.paths import ROOT
 from services.launch.bringup import Stack
 from services.launch.graph import load_profile
@@ -60,6 +61,10 @@ def main(argv: list[str] | None = None) -> int:
         help="split profiles: the secrets folder (default $KINBOT_SECRETS or deploy/secrets)",
     )
     ap.add_argument("--robot", default="r1")
+    ap.add_argument(
+        "--robots",
+        help="a fleet: r1,r2,r3, or a count (3: r1..r3); the per-robot nodes run once per robot",
+    )
     ap.add_argument("--site", default="lab")
     ap.add_argument("--world", default=str(ROOT / "worlds" / "default.yaml"))
     ap.add_argument("--map", default=str(ROOT / "maps" / "default"))
@@ -83,6 +88,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.graph:
         print(describe(args.profile))
         return 0
+    try:
+        robots = parse_robots(args.robots) if args.robots else [args.robot]
+    except ConfigError as e:
+        print(f"launch: {e}", file=sys.stderr)
+        return 2
     Path(args.runs).mkdir(parents=True, exist_ok=True)
     if "map_store" in graph.nodes and not (Path(args.map) / "map.yaml").exists():
         if Path(args.map) != ROOT / "maps" / "default":
@@ -100,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         "router": args.router or graph.defaults.get("router", "tcp/127.0.0.1:7447"),
         "link": args.link or graph.defaults.get("link", ""),
         "secrets": str(secrets_dir(args.secrets)),
-        "robot": args.robot,
+        "robot": robots[0],
+        "robots": ",".join(robots),
         "site": args.site,
         "world": args.world,
         "map": args.map,
@@ -109,10 +120,13 @@ def main(argv: list[str] | None = None) -> int:
         "recording": str(fresh_recording(Path(args.runs))),
     }
     if "sim" in graph.nodes:
-        for sub in forget_robot_state(Path(values["state"])):
-            print(
-                f"launch: the simulator starts afresh: the {sub}'s state of the last run is dropped"
-            )
+        state = Path(values["state"])
+        for folder in [state] if len(robots) == 1 else [state / r for r in robots]:
+            for sub in forget_robot_state(folder):
+                print(
+                    f"launch: the simulator starts afresh: the {sub}'s state of the last run"
+                    f" ({folder}) is dropped"
+                )
     if args.only:
         keep = {*args.only, "router"}
         for name in [n for n in graph.nodes if n not in keep]:
@@ -128,7 +142,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.record_all:  # a later --set wins over the profile's
         extra |= {n.name: ["--set", "exclude=[]"] for n in graph.nodes.values() if n.drops}
     stack = Stack(graph, values, client_config=client, extra=extra)
-    stack.sup.say("launch", f"profile {args.profile}: {', '.join(graph.nodes)}; Ctrl-C stops all")
+    stack.sup.say(
+        "launch",
+        f"profile {args.profile}: {', '.join(graph.nodes)}"
+        + (f" (robots {', '.join(robots)})" if len(robots) > 1 else "")
+        + "; Ctrl-C stops all",
+    )
     stack.start()
     try:
         stop.wait()

@@ -7,12 +7,15 @@
     stack.close()                      # every node stopped in reverse order, recording finalised
 
 A node is ready when its port accepts connections (`ready: listening`, the router) or when it
-holds its health token `kinbot/<robot>/health/<name>`. What a node still waits for comes from its
+holds its health token `kinbot/<robot>/health/<name>` (a fleet's `<name>@<robot>` instance: its
+robot's; a site node: the first robot's). `values["robots"]` (comma-separated, default
+`values["robot"]`) is the fleet. What a node still waits for comes from its
 stats reply (`waiting_for`). The launcher's own bus session opens once the router listens.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import socket
@@ -24,7 +27,7 @@ from typing import IO, Any
 from common.bus import Bus, Reply, open_bus
 from common.errors import BusError
 from common.messages import Stats
-from services.launch.graph import Graph
+from services.launch.graph import Graph, Instance
 from services.launch.supervisor import Child, Supervisor
 
 
@@ -53,6 +56,10 @@ class Readiness:
         self.graph, self.values, self.client_config = graph, values, client_config
         self.router = values["router"]
         self.robot = values["robot"]
+        self.robots = fleet(values)
+        self.instances = {i.name: i for i in graph.instances(self.robots)}
+        # (robot, node) of each health token -> the instance that holds it
+        self._token_of = {(i.robot, i.node.name): i.name for i in self.instances.values()}
         self._bus: Bus | None = None
         self._alive: set[str] = set()
         self._polled = 0.0
@@ -72,13 +79,23 @@ class Readiness:
         if self._bus is None and not self._closed and listening(self.router):
             try:
                 self._bus = open_bus(self.router, self.robot, self.client_config)
-                self._bus.watch_alive(f"kinbot/{self.robot}/health/*", self._on_token)
+                self._bus.watch_alive(self._tokens(), self._on_token)
             except BusError:
                 return None
         return self._bus
 
+    def _tokens(self) -> str:
+        return f"kinbot/{self.robot if len(self.robots) == 1 else '*'}/health/*"
+
+    def _instance(self, key: str) -> str | None:
+        """The instance holding health token `key` (kinbot/<robot>/health/<node>), if any."""
+        parts = key.split("/")
+        return self._token_of.get((parts[1], parts[-1])) if len(parts) == 4 else None
+
     def _on_token(self, key: str, alive: bool) -> None:
-        name = key.rsplit("/", 1)[-1]
+        name = self._instance(key)
+        if name is None:
+            return
         with self._lock:
             if alive:
                 self._appeared[name] = time.monotonic()
@@ -93,14 +110,14 @@ class Readiness:
                 asked = time.monotonic()
                 bus = self.bus()
                 if bus is not None:
-                    keys = bus.alive(f"kinbot/{self.robot}/health/*", 1.0)
-                    self._alive = {k.rsplit("/", 1)[-1] for k in keys}
+                    keys = bus.alive(self._tokens(), 1.0)
+                    self._alive = {n for k in keys if (n := self._instance(k)) is not None}
                     self._asked = asked
                 self._polled = time.monotonic()
             return set(self._alive)
 
     def ready(self, c: Child) -> bool:
-        node = self.graph.nodes[c.name]
+        node = self.instances[c.name].node
         if node.ready == "listening":
             if self._listening.get(c.name) != c.started_at and listening(self.router):
                 self._listening[c.name] = c.started_at
@@ -115,7 +132,8 @@ class Readiness:
         return c.name in alive and self._asked > c.started_at
 
     def why(self, c: Child) -> str:
-        node = self.graph.nodes[c.name]
+        inst = self.instances[c.name]
+        node = inst.node
         if node.ready == "listening":
             return f"a listener on {self.router}"
         bus = self.bus()
@@ -123,7 +141,7 @@ class Readiness:
             return f"the router on {self.router}"
         try:
             replies: list[Reply[Stats]] = bus.get(
-                f"kinbot/{self.robot}/{c.name}/stats", "Stats", timeout_s=1.0
+                f"kinbot/{inst.robot}/{node.name}/stats", "Stats", timeout_s=1.0
             )
         except BusError:
             replies = []
@@ -141,6 +159,25 @@ class Readiness:
             self._bus = None
 
 
+def fleet(values: dict[str, str]) -> list[str]:
+    """The robots of a launch: `values["robots"]` (comma-separated), else `values["robot"]`."""
+    return [r for r in values.get("robots", values["robot"]).split(",") if r]
+
+
+def instance_argv(inst: Instance, values: dict[str, str], robots: list[str]) -> list[str]:
+    """One instance's command: its robot's keys; a site node of a fleet with its `fleet:`
+    arguments, and dropping what it drops for every robot."""
+    mine = {**values, "robot": inst.robot, "robots": json.dumps(robots)}
+    if len(robots) > 1 and inst.node.per == "robot" and "state" in values:
+        mine["state"] = f"{values['state']}/{inst.robot}"  # each robot its own saved state
+    many = len(robots) > 1 and inst.node.per == "site"
+    argv = inst.node.argv(mine, fleet=many)
+    if many and inst.node.drops:  # a later --set exclude=[] (--record-all) still wins
+        drops = [k.format(**{**mine, "robot": r}) for k in inst.node.drops for r in robots]
+        argv += ["--set", f"exclude={json.dumps(drops)}"]
+    return argv
+
+
 def children(
     graph: Graph,
     values: dict[str, str],
@@ -148,20 +185,23 @@ def children(
     shuffle_seed: int | None = None,
     max_delay_s: float = 10.0,
 ) -> list[Child]:
-    """One Child per node. With `shuffle_seed`, the needs are ignored and each node starts after a
-    seeded random delay in [0, max_delay_s] (a start-order test)."""
+    """One Child per instance of a node. With `shuffle_seed`, the needs are ignored and each
+    starts after a seeded random delay in [0, max_delay_s] (a start-order test). `extra` (by
+    node name) goes to every instance of that node."""
     rng = random.Random(shuffle_seed)
+    robots = fleet(values)
     out = []
-    for node in graph.start_order():
-        argv = [sys.executable, *node.argv(values, (extra or {}).get(node.name))]
+    for inst in graph.instances(robots):
+        more = (extra or {}).get(inst.name, (extra or {}).get(inst.node.name, []))
+        argv = [sys.executable, *instance_argv(inst, values, robots), *more]
         shuffled = shuffle_seed is not None
         out.append(
             Child(
-                node.name,
+                inst.name,
                 argv,
-                needs=[] if shuffled else graph.local_needs(node),
-                stop_s=node.stop_s,
-                stops_last=node.stops_last,
+                needs=[] if shuffled else list(inst.needs),
+                stop_s=inst.node.stop_s,
+                stops_last=inst.node.stops_last,
                 delay_s=rng.uniform(0.0, max_delay_s) if shuffled else 0.0,
             )
         )

@@ -9,6 +9,10 @@ stop budget. A profile (deploy/launch/<profile>.yaml) lists nodes and may replac
 command (`cmd:`), add arguments (`args:`), give every service a client config
 (`client_config:`) and set the launcher's default values (`defaults:`, e.g. its router
 endpoint). Everything that starts the stack reads it from here.
+
+A fleet (`robots`: more than one) runs each `per: robot` node once per robot, as the instance
+`<node>@<robot>` with that robot's keys; every other node runs once for the site, with its
+`fleet:` arguments added. One robot: one instance per node, named as the node.
 """
 
 from __future__ import annotations
@@ -37,7 +41,10 @@ NODE_KEYS = {
     "stop_s",
     "stops_last",
     "external",
+    "per",
+    "fleet",
 }
+PER = ("site", "robot")
 
 
 @dataclass(frozen=True)
@@ -52,6 +59,8 @@ class Node:
     io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
     watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
     drops: tuple[str, ...] = ()  # the recorder: keys it subscribes to but does not record
+    per: str = "site"  # "robot": one instance per robot of a fleet
+    fleet: tuple[str, ...] = ()  # a site node's extra arguments when it serves a fleet
 
     def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
         """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
@@ -61,12 +70,31 @@ class Node:
     def outputs(self, values: dict[str, str] | None = None) -> dict[str, str]:
         return {**self.keys("publishes", values), **self.keys("events", values)}
 
-    def argv(self, values: dict[str, str], extra: list[str] | None = None) -> list[str]:
-        """The command's arguments (after the interpreter), placeholders filled."""
+    def argv(
+        self, values: dict[str, str], extra: list[str] | None = None, fleet: bool = False
+    ) -> list[str]:
+        """The command's arguments (after the interpreter), placeholders filled; with `fleet`,
+        its `fleet:` arguments too."""
         try:
-            return [str(a).format(**values) for a in self.cmd] + list(extra or [])
+            args = [*self.cmd, *(self.fleet if fleet else ())]
+            return [str(a).format(**values) for a in args] + list(extra or [])
         except KeyError as e:
             raise ConfigError(f"node {self.name}: no value for {{{e.args[0]}}}") from None
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One process of a launch: a node, for one robot (`per: robot`) or for the site (then
+    `robot` is the fleet's first robot, whose keys hold its health token and stats)."""
+
+    name: str
+    node: Node
+    robot: str
+    needs: tuple[str, ...] = ()  # instance names
+
+
+def instance_name(node: Node, robot: str, robots: list[str]) -> str:
+    return f"{node.name}@{robot}" if node.per == "robot" and len(robots) > 1 else node.name
 
 
 @dataclass(frozen=True)
@@ -102,6 +130,27 @@ class Graph:
         """The needs of `node` that this profile starts (the others run on another machine)."""
         return [n for n in node.needs if n in self.nodes]
 
+    def instances(self, robots: list[str]) -> list[Instance]:
+        """The processes of this profile for a fleet, in start order: a `per: robot` node once
+        per robot (needing its own robot's instances), every other node once."""
+        out = []
+        for node in self.start_order():
+            for robot in robots if node.per == "robot" else robots[:1]:
+                needs = []
+                for m in self.local_needs(node):
+                    need = self.nodes[m]
+                    # a robot's node needs its own robot's; a site node needs every robot's
+                    of = (
+                        robots[:1]
+                        if need.per == "site"
+                        else [robot]
+                        if node.per == "robot"
+                        else robots
+                    )
+                    needs += [instance_name(need, r, robots) for r in of]
+                out.append(Instance(instance_name(node, robot, robots), node, robot, tuple(needs)))
+        return out
+
     def producers(self, key: str) -> list[Node]:
         """Declared nodes (external included) that publish `key` (unfilled form)."""
         return [n for n in self.catalogue.values() if key in n.outputs()]
@@ -128,7 +177,15 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
         io=io,
         watches=tuple(str(k) for k in spec.get("watches") or ()),
         drops=tuple(str(k) for k in spec.get("drops") or ()),
+        per=_per(name, spec.get("per", "site")),
+        fleet=tuple(str(a) for a in spec.get("fleet") or ()),
     )
+
+
+def _per(name: str, per: Any) -> str:
+    if per not in PER:
+        raise ConfigError(f"graph node {name}: per must be one of {', '.join(PER)}, got {per!r}")
+    return str(per)
 
 
 def load_graph(path: Path = GRAPH) -> tuple[dict[str, Node], dict[str, tuple[str, ...]]]:

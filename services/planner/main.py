@@ -1,7 +1,8 @@
 """The planner service: `plan()` on the bus.
 
-Inputs: `kinbot/<robot>/goal` (Goal), `kinbot/<robot>/pose` (PoseEstimate, the latest is kept; with
-none yet, a goal asks the localiser's `kinbot/<robot>/pose` queryable),
+Inputs, for each robot it serves (`robots`, default: its own `--robot`): `kinbot/<robot>/goal`
+(Goal), `kinbot/<robot>/pose` (PoseEstimate, the latest is kept; with none yet, a goal asks the
+localiser's `kinbot/<robot>/pose` queryable),
 `kinbot/site/<site>/map/version` (MapVersion). Output: `kinbot/<robot>/path` (Path). Queryable:
 `kinbot/site/<site>/plan` answers a PlanRequest with a Path (site-scoped: any robot or tool).
 
@@ -9,11 +10,12 @@ Threads (zenoh callbacks only store the message and wake a thread):
 - the map loader asks `kinbot/site/<site>/map` until the map store answers, and again whenever
   a newer version is announced; it computes the navigable layer and clearance cost of the new
   map before handing it over, so planning never waits for them;
-- the worker plans: ad-hoc queries first (each one answered), then the *latest* goal (a goal
-  replaced before the worker got to it is dropped and counted), then the check of the current
-  path against a new map version.
+- the worker plans: ad-hoc queries first (each one answered), then the *latest* goal of each
+  robot in turn (a goal replaced before the worker got to it is dropped and counted), then the
+  check of every robot's current path against a new map version.
 
-The active goal is the last goal received. It is planned again, from the current pose, when a
+Each robot has its own active goal, path and pose (a `Track`). The active goal is the last goal
+received. It is planned again, from the current pose, when a
 new map version blocks the part of its path still ahead of the robot, when a new map arrives
 after a failed plan (NO_MAP, NO_PATH, ...), and when the first pose arrives after NO_POSE. It is
 dropped once the robot is within the goal's tolerance of it.
@@ -25,6 +27,7 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, InvalidStateError
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
@@ -33,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from common import service
-from common.bus import Publisher, Reply
+from common.bus import Bus, Publisher, Reply
 from common.errors import BusError, MessageError
 from common.gridmap import GridMap
 from common.mapclient import MapFollower
@@ -69,6 +72,8 @@ class PlannerConfig:
     # a query asking for a newer map version than the loaded one waits this long for the loader
     map_wait_s: float = 2.0
     pose_query_timeout_s: float = 0.3  # asking the localiser for its pose when none came yet
+    # the robots whose goals it plans (a fleet's site planner); () = its own --robot
+    robots: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         self.options()  # PlanOptions names the bad field
@@ -89,6 +94,22 @@ class PlannerConfig:
             snap_tolerance_m=self.start_snap_tolerance_m,
             goal_snap_tolerance_m=goal_tolerance_m if self.goal_snap_from_tolerance else 0.0,
         )
+
+
+class Track:
+    """One robot's planning state (guarded by the node's lock)."""
+
+    def __init__(self, bus: Bus, robot: str) -> None:
+        self.robot = robot
+        self.pose: PoseEstimate | None = None
+        self.goal: Goal | None = None  # the active goal
+        self.path: Path | None = None  # the last Path published for it
+        self.pending_goal: Goal | None = None  # to plan next (latest wins)
+        self.wait_pose = False  # the active goal got NO_POSE: plan on the first pose
+        self.pub: Publisher[Path] = bus.publisher(f"kinbot/{robot}/path", "Path")
+
+    def key(self, suffix: str) -> str:
+        return f"kinbot/{self.robot}/{suffix}"
 
 
 class PlannerNode:
@@ -112,11 +133,9 @@ class PlannerNode:
             cfg.map_retry_s,
             cfg.map_wait_s,
         )
-        self.pose: PoseEstimate | None = None
-        self.goal: Goal | None = None  # the active goal
-        self.path: Path | None = None  # the last Path published for it
-        self.pending_goal: Goal | None = None  # to plan next (latest wins)
-        self.wait_pose = False  # the active goal got NO_POSE: plan on the first pose
+        robots = cfg.robots or (self.bus.robot,)
+        self.tracks = {r: Track(self.bus, r) for r in robots}
+        self.turn = 0  # the robot whose pending goal the worker looks at first
         self.map_changed = False  # a new grid to check the active path against
         self.queries: deque[tuple[PlanRequest, Future[Path]]] = deque()
         self.counts: dict[str, int] = dict.fromkeys(
@@ -137,25 +156,45 @@ class PlannerNode:
         )
         self.by_status: dict[str, int] = {}
         self.plan_ms_last = 0.0
-        self.pub: Publisher[Path] = self.bus.publisher(self.bus.key("path"), "Path")
 
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
-    def on_goal(self, msg: Goal, _key: str) -> None:
+    def on_goal(self, tr: Track, msg: Goal) -> None:
         with self.wake:
             self.counts["goals"] += 1
-            if self.pending_goal is not None:
+            if tr.pending_goal is not None:
                 self.counts["goals_superseded"] += 1
-            self.pending_goal = msg
+            tr.pending_goal = msg
             self.wake.notify_all()
 
-    def on_pose(self, msg: PoseEstimate, _key: str) -> None:
+    def on_pose(self, tr: Track, msg: PoseEstimate) -> None:
         with self.wake:
-            self.pose = msg
+            tr.pose = msg
             self.counts["poses"] += 1
-            if self.wait_pose and self.goal is not None and self.pending_goal is None:
-                self.wait_pose = False
-                self.pending_goal = self.goal
+            if tr.wait_pose and tr.goal is not None and tr.pending_goal is None:
+                tr.wait_pose = False
+                tr.pending_goal = tr.goal
                 self.wake.notify_all()
+
+    def subscribe(self) -> None:
+        for tr in self.tracks.values():
+            self.bus.subscribe(tr.key("goal"), "Goal", self._for(tr, self.on_goal))
+            self.bus.subscribe(tr.key("pose"), "PoseEstimate", self._for(tr, self.on_pose))
+
+    @staticmethod
+    def _for(tr: Track, handler: Callable[[Track, Any], None]) -> Callable[[Any, str], None]:
+        """A bus callback of one robot's key."""
+        return lambda msg, _key: handler(tr, msg)
+
+    def _next_goal(self) -> tuple[Track, Goal] | None:
+        """The next robot's pending goal (taken), each robot in turn (under the lock)."""
+        tracks = list(self.tracks.values())
+        for i in range(len(tracks)):
+            tr = tracks[(self.turn + i) % len(tracks)]
+            if tr.pending_goal is not None:
+                goal, tr.pending_goal = tr.pending_goal, None
+                self.turn = (self.turn + i + 1) % len(tracks)
+                return tr, goal
+        return None
 
     def on_query(self, req: PlanRequest | None, _key: str, _params: dict[str, str]) -> Path:
         """Hand the request to the worker and wait for its Path."""
@@ -182,8 +221,16 @@ class PlannerNode:
             out["by_status"] = dict(self.by_status)
             out["map_version"] = self.grid.version if self.grid is not None else -1
             out["plan_ms_last"] = self.plan_ms_last
-            out["goal_id"] = self.goal["id"] if self.goal is not None else None
-            out["path_status"] = self.path["status"] if self.path is not None else None
+            per = {
+                r: {
+                    "goal_id": tr.goal["id"] if tr.goal is not None else None,
+                    "path_status": tr.path["status"] if tr.path is not None else None,
+                }
+                for r, tr in self.tracks.items()
+            }
+        out.update(next(iter(per.values())))  # the first robot's, as a one-robot planner's
+        if len(per) > 1:
+            out["robots"] = per
         return out
 
     # ---- map loader ------------------------------------------------------------------------
@@ -217,17 +264,15 @@ class PlannerNode:
                     self.wake.wait_for(
                         lambda: (
                             bool(self.queries)
-                            or self.pending_goal is not None
+                            or any(t.pending_goal is not None for t in self.tracks.values())
                             or self.map_changed
                             or self.ctx.stop.is_set()
                         ),
                         timeout=0.2,
                     )
                     query = self.queries.popleft() if self.queries else None
-                    goal = self.pending_goal if query is None else None
+                    goal = self._next_goal() if query is None else None
                     changed = self.map_changed and query is None and goal is None
-                    if goal is not None:
-                        self.pending_goal = None
                     if changed:
                         self.map_changed = False
                 try:
@@ -235,9 +280,10 @@ class PlannerNode:
                         if not query[1].cancelled():  # its caller gave up waiting
                             self._answer(*query)
                     elif goal is not None:
-                        self._on_goal(goal)
+                        self._on_goal(*goal)
                     elif changed:
-                        self._on_new_map()
+                        for tr in self.tracks.values():
+                            self._on_new_map(tr)
                 except Exception as e:  # noqa: BLE001 - one bad plan must not end the worker
                     self._plan_error(e, query, goal)
         finally:
@@ -251,7 +297,7 @@ class PlannerNode:
         self,
         e: Exception,
         query: tuple[PlanRequest, Future[Path]] | None,
-        goal: Goal | None,
+        goal: tuple[Track, Goal] | None,
     ) -> None:
         """Count the exception and answer what raised it with a PLAN_ERROR Path at once."""
         what = "plan query" if query is not None else "goal" if goal is not None else "map check"
@@ -266,8 +312,9 @@ class PlannerNode:
             req, fut = query
             _settle(fut, _failed(str(req.get("goal_id", "")), "PLAN_ERROR", msg, version))
         elif goal is not None:
+            tr, g = goal
             try:
-                self._publish(goal, _failed(str(goal.get("id", "")), "PLAN_ERROR", msg, version))
+                self._publish(tr, g, _failed(str(g.get("id", "")), "PLAN_ERROR", msg, version))
             except Exception as e2:  # noqa: BLE001 - nothing more to tell anyone
                 self.bus.counters.error("planner error reply", e2)
 
@@ -343,41 +390,41 @@ class PlannerNode:
         goal = (float(req["goal"][0]), float(req["goal"][1]))
         _settle(fut, self._plan(grid, start, goal, opts, goal_id))
 
-    def _on_goal(self, goal: Goal) -> None:
+    def _on_goal(self, tr: Track, goal: Goal) -> None:
         with self.lock:
-            grid, pose = self.grid, self.pose
-            self.goal, self.path, self.wait_pose = goal, None, False
+            grid, pose = self.grid, tr.pose
+            tr.goal, tr.path, tr.wait_pose = goal, None, False
         if grid is None:
-            self._publish(goal, _failed(goal["id"], "NO_MAP", self._no_map_message()))
+            self._publish(tr, goal, _failed(goal["id"], "NO_MAP", self._no_map_message()))
             return
         if pose is None:
-            pose = self._ask_pose()
+            pose = self._ask_pose(tr)
         if pose is None:
             with self.lock:
-                self.wait_pose = True
-            msg = f"no pose estimate on {self.bus.key('pose')} yet; planning once one arrives"
-            self._publish(goal, _failed(goal["id"], "NO_POSE", msg, grid.version))
+                tr.wait_pose = True
+            msg = f"no pose estimate on {tr.key('pose')} yet; planning once one arrives"
+            self._publish(tr, goal, _failed(goal["id"], "NO_POSE", msg, grid.version))
             return
         opts = self.cfg.options(float(goal["tolerance_m"]))
         out = self._plan(grid, (pose["x"], pose["y"]), (goal["x"], goal["y"]), opts, goal["id"])
-        self._publish(goal, out)
+        self._publish(tr, goal, out)
 
-    def _on_new_map(self) -> None:
+    def _on_new_map(self, tr: Track) -> None:
         with self.lock:
-            grid, pose, goal, path = self.grid, self.pose, self.goal, self.path
+            grid, pose, goal, path = self.grid, tr.pose, tr.goal, tr.path
         if grid is None or goal is None or path is None:
             return
         if path["status"] != "OK":
             if path["status"] != "NO_POSE":  # a map change may make a failed goal plannable
-                self._on_goal(goal)
+                self._on_goal(tr, goal)
             return
         if pose is None:
             return
         if math.hypot(pose["x"] - goal["x"], pose["y"] - goal["y"]) <= goal["tolerance_m"]:
             with self.lock:
                 self.counts["goals_reached"] += 1
-                if self.goal is goal:
-                    self.goal = self.path = None
+                if tr.goal is goal:
+                    tr.goal = tr.path = None
             return
         nav = grid.navigable(self.cfg.robot_radius_m)
         where = first_blocked(grid, nav, np.asarray(path["waypoints"]), (pose["x"], pose["y"]))
@@ -386,20 +433,25 @@ class PlannerNode:
                 self.counts["paths_still_clear"] += 1
             return
         self.log.info(
-            "map version %d blocks the path to goal %r near (%.2f, %.2f): re-planning",
+            "map version %d blocks the path to goal %r%s near (%.2f, %.2f): re-planning",
             grid.version,
             goal["id"],
+            self._of(tr),
             *where,
         )
         with self.lock:
             self.counts["replans"] += 1
-        self._on_goal(goal)
+        self._on_goal(tr, goal)
 
-    def _ask_pose(self) -> PoseEstimate | None:
+    def _of(self, tr: Track) -> str:
+        """` of <robot>` in a fleet's log lines; nothing for a one-robot planner."""
+        return f" of {tr.robot}" if len(self.tracks) > 1 else ""
+
+    def _ask_pose(self, tr: Track) -> PoseEstimate | None:
         """The localiser's latest pose from its queryable (it may predate our subscription)."""
         try:
             replies: list[Reply[PoseEstimate]] = self.bus.get(
-                self.bus.key("pose"), "PoseEstimate", timeout_s=self.cfg.pose_query_timeout_s
+                tr.key("pose"), "PoseEstimate", timeout_s=self.cfg.pose_query_timeout_s
             )
         except BusError:
             return None
@@ -408,19 +460,20 @@ class PlannerNode:
             return None
         best = max(poses, key=lambda m: int(m["stamp_ns"]))
         with self.lock:
-            if self.pose is None or self.pose["stamp_ns"] < best["stamp_ns"]:
-                self.pose = best
-            return self.pose
+            if tr.pose is None or tr.pose["stamp_ns"] < best["stamp_ns"]:
+                tr.pose = best
+            return tr.pose
 
-    def _publish(self, goal: Goal, path: Path) -> None:
+    def _publish(self, tr: Track, goal: Goal, path: Path) -> None:
         with self.lock:
-            if self.goal is not goal:  # a newer goal took over while this one was planned
+            if tr.goal is not goal:  # a newer goal took over while this one was planned
                 return
-            self.path = path
-        self.pub.put(path)
+            tr.path = path
+        tr.pub.put(path)
         self.log.info(
-            "path for goal %r: %s, %.2f m, %d waypoints, %.1f ms (map version %d)%s",
+            "path for goal %r%s: %s, %.2f m, %d waypoints, %.1f ms (map version %d)%s",
             path["goal_id"],
+            self._of(tr),
             path["status"],
             path["length_m"],
             len(path["waypoints"]),
@@ -479,8 +532,7 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
     warm_up()
     node = PlannerNode(cfg, ctx)
     bus = ctx.bus
-    bus.subscribe(bus.key("goal"), "Goal", node.on_goal)
-    bus.subscribe(bus.key("pose"), "PoseEstimate", node.on_pose)
+    node.subscribe()
     bus.queryable(
         f"kinbot/site/{cfg.site}/plan", "Path", node.on_query, request_schema="PlanRequest"
     )
@@ -492,7 +544,12 @@ def run(cfg: PlannerConfig, ctx: Context) -> None:
     ctx.waiting_for(f"map from kinbot/site/{cfg.site}/map")  # the loader says ready()
     for t in threads:
         t.start()
-    ctx.log.info("planning for site %s (robot radius %.2f m)", cfg.site, cfg.robot_radius_m)
+    ctx.log.info(
+        "planning for site %s (robot radius %.2f m)%s",
+        cfg.site,
+        cfg.robot_radius_m,
+        f" for robots {', '.join(node.tracks)}" if len(node.tracks) > 1 else "",
+    )
     ctx.wait()
     with node.wake:
         node.wake.notify_all()

@@ -1,4 +1,5 @@
-"""Scripted actors: people walking polylines and boxes that appear at a given time.
+"""Scripted actors: people walking polylines and boxes that appear at a given time; and the
+bodies of a fleet's other robots, posed wherever their plant has them.
 
 An actor's shape is fixed; only its pose changes with simulation time t (seconds). `solid_at(t)`
 gives the actor's `Solid` in the world frame, or None while it is absent.
@@ -7,6 +8,7 @@ gives the actor's `Solid` in the world frame, or None while it is absent.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,7 +86,35 @@ class AppearingBox:
         return None if pose is None else self.shape().moved(*pose)
 
 
-Actor = Person | AppearingBox
+@dataclass(frozen=True)
+class RobotBody:
+    """Another robot of the fleet, as a box over its footprint (the collision footprint's
+    dimensions: 0.40 m wide, 0.30 m ahead of and 0.05 m behind its rotation centre). `pose` gives
+    its world pose now (x, y, theta: m, rad); the simulation time t is not needed for it."""
+
+    name: str
+    pose: Callable[[], tuple[float, float, float]]
+    width_m: float = 0.40
+    front_m: float = 0.30
+    rear_m: float = 0.05
+    height_m: float = 0.28
+
+    def shape(self) -> Solid:
+        length = self.front_m + self.rear_m
+        return Solid(
+            "box", self.name, "robot", 0.0, 0.0, 0.0, self.height_m, sx=length, sy=self.width_m
+        )
+
+    def position_at(self, t: float) -> tuple[float, float, float]:
+        x, y, th = self.pose()
+        ahead = (self.front_m - self.rear_m) / 2  # the box centre, ahead of the rotation centre
+        return x + ahead * math.cos(th), y + ahead * math.sin(th), th
+
+    def solid_at(self, t: float) -> Solid:
+        return self.shape().moved(*self.position_at(t))
+
+
+Actor = Person | AppearingBox | RobotBody
 
 
 def _heading(d: np.ndarray) -> float:

@@ -15,26 +15,34 @@ Input: `kinbot/sim/<robot>/control` SimControl (teleport = kidnap; restart_actor
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import math
 import os
+import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from common import service
 from common.bus import Publisher
-from common.errors import ValidationError
+from common.errors import ConfigError, ValidationError
+from common.fleet import check_name, parse_robots
 from common.geometry import wrap_angle
 from common.messages import Collision, DepthFrame, SerialPort, SimControl, Truth
 from common.service import Context
+from services.sim.actors import RobotBody
 from services.sim.firmware_lib import Mode
+from services.sim.fleet import fleet_poses
 from services.sim.frames import Rigid2D
 from services.sim.kinect import Intrinsics, Mount, NoiseModel, VirtualKinect
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
-from services.sim.world import load_world
+from services.sim.world import World, load_world
 from services.sim.world_collision import CollisionChecker, Footprint, collision_message
 from services.sim.world_geometry import points_in_polygon
 
@@ -60,52 +68,57 @@ class SimConfig:
     # a map folder built from this world's raw scan: truth, collisions and teleports are then
     # in that map's frame (the frame the robot localises in); "" = the world frame
     map_frame: str = ""
+    # a fleet: these robots (names); () = the world's `robots:` list, else the bus's robot
+    robots: tuple[str, ...] = ()
 
 
-class Simulator:
-    def __init__(self, cfg: SimConfig, ctx: Context, world_name: str) -> None:
-        self.cfg, self.ctx = cfg, ctx
-        self.world = load_world(world_name)
-        sx, sy, st = self.world.start_pose or (0.0, 0.0, 0.0)
-        pose = (
-            sx if math.isnan(cfg.start_x) else cfg.start_x,
-            sy if math.isnan(cfg.start_y) else cfg.start_y,
-            st if math.isnan(cfg.start_theta) else cfg.start_theta,
-        )
+class RobotSim:
+    """One robot of the simulation: its plant with the firmware behind its own pty, its own
+    virtual Kinect and collision check, on its own keys (`kinbot/sim/<robot>/...`). `world` is
+    the site as this robot sees it: the other robots of the fleet are actors in it."""
+
+    def __init__(
+        self,
+        sim: Simulator,
+        robot: str,
+        index: int,
+        pose: tuple[float, float, float],
+        world: World,
+    ) -> None:
+        cfg, ctx = sim.cfg, sim.ctx
+        self.sim, self.robot, self.cfg, self.ctx = sim, robot, cfg, ctx
+        self.world = world
+        seed = cfg.seed + index  # each robot its own noise, the first one's as before
         pcfg = PlantConfig(
             slip_std=cfg.slip_std,
             speed_noise_std=cfg.speed_noise_std,
             motor_mismatch_std=cfg.motor_mismatch_std,
-            seed=cfg.seed,
+            seed=seed,
             mode=Mode.THESIS if cfg.thesis_protocol else Mode.SAFE,
         )
         # the process id in the name: two simulators of the same robot (two runs on one
         # machine) must not take over each other's serial link; the gateway asks for the path
-        link = cfg.link_path or f"/tmp/kinbot-{ctx.robot}-{os.getpid()}-uart"
+        link = (cfg.link_path if index == 0 else "") or f"/tmp/kinbot-{robot}-{os.getpid()}-uart"
         self.plant = PlantSim(pcfg, pose, link, cfg.time_scale, cfg.truth_hz)
         self.kinect = VirtualKinect(
-            self.world,
+            world,
             Intrinsics.kinect(cfg.camera_width),
             Mount(height_m=cfg.camera_height_m, forward_m=cfg.camera_forward_m, pitch_rad=0.0),
             NoiseModel(),
-            seed=cfg.seed,
+            seed=seed,
         )
-        self.collider = CollisionChecker(self.world, Footprint())
-        self.to_map = Rigid2D.world_to_map(cfg.map_frame) if cfg.map_frame else Rigid2D()
-        self.actor_t0 = 0.0
+        self.collider = CollisionChecker(world, Footprint())
         self.frames = 0
         self.collisions = 0
+        self.truths = 0
         self._last_collision_s = -1e9
-        bus, sim = ctx.bus, f"kinbot/sim/{ctx.robot}"
-        self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{sim}/depth", "DepthFrame")
-        self.truth_pub: Publisher[Truth] = bus.publisher(f"{sim}/truth", "Truth")
-        self.collision_pub: Publisher[Collision] = bus.publisher(f"{sim}/collision", "Collision")
-        self.serial_pub: Publisher[SerialPort] = bus.publisher(f"{sim}/serial", "SerialPort")
-        bus.queryable(f"{sim}/serial", "SerialPort", lambda *_: self.serial_msg())
-        bus.subscribe(f"{sim}/control", "SimControl", self.on_control)
-
-    def actor_time(self) -> float:
-        return self.plant.sim_time() - self.actor_t0
+        bus, key = ctx.bus, f"kinbot/sim/{robot}"
+        self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
+        self.truth_pub: Publisher[Truth] = bus.publisher(f"{key}/truth", "Truth")
+        self.collision_pub: Publisher[Collision] = bus.publisher(f"{key}/collision", "Collision")
+        self.serial_pub: Publisher[SerialPort] = bus.publisher(f"{key}/serial", "SerialPort")
+        bus.queryable(f"{key}/serial", "SerialPort", lambda *_: self.serial_msg())
+        bus.subscribe(f"{key}/control", "SimControl", self.on_control)
 
     def serial_msg(self) -> SerialPort:
         return {"stamp_ns": time.time_ns(), "path": self.plant.port}
@@ -113,15 +126,114 @@ class Simulator:
     def on_control(self, msg: SimControl, key: str) -> None:
         if msg["op"] == "teleport":
             try:
-                pose = self.teleport_pose(msg)
+                pose = self.sim.teleport_pose(msg)
             except ValidationError as e:
                 self.ctx.bus.counters.reject(key, e)
                 return
-            self.ctx.log.info("teleport to (%.2f, %.2f, %.2f)", msg["x"], msg["y"], msg["theta"])
+            self.ctx.log.info(
+                "%s: teleport to (%.2f, %.2f, %.2f)", self.robot, msg["x"], msg["y"], msg["theta"]
+            )
             self.plant.teleport(*pose)
         elif msg["op"] == "restart_actors":
-            self.actor_t0 = self.plant.sim_time()
-            self.ctx.log.info("actors restarted")
+            self.sim.restart_actors()
+
+    def on_truth(self, truth: Truth) -> None:
+        """`truth` is in the world frame; what is published is in the output frame."""
+        x, y, th = self.sim.to_map.apply(truth["x"], truth["y"], truth["theta"])
+        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
+        self.truths += 1
+        self.sim.truth_flowing()
+        hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.sim.actor_time())
+        if hits:
+            now = time.monotonic()
+            if now - self._last_collision_s >= 1.0:
+                self._last_collision_s = now
+                self.collisions += 1
+                msg = collision_message(hits, truth["stamp_ns"], x, y, th)
+                self.ctx.log.warning("%s: collision: %s", self.robot, msg["what"])
+                self.collision_pub.put(msg)
+        else:
+            self._last_collision_s = -1e9
+
+    def render_loop(self) -> None:
+        period = 1.0 / self.cfg.depth_rate_hz
+        nxt = time.monotonic()
+        while not self.ctx.stop.is_set():
+            x, y, th = self.plant.truth()
+            frame = self.kinect.render(
+                x, y, th, self.sim.actor_time(), stamp_ns=time.time_ns(), seq=self.frames
+            )
+            self.depth_pub.put(frame)
+            self.frames += 1
+            nxt += period
+            delay = nxt - time.monotonic()
+            if delay < -period:  # fell behind: skip ahead rather than burst
+                nxt = time.monotonic()
+            elif self.ctx.wait(max(0.0, delay)):
+                break
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "collisions": self.collisions,
+            "plant_overruns": self.plant.overruns,
+            "port": self.plant.port,
+        }
+
+
+class Simulator:
+    """The site's simulation: one world, the scripted actors' clock, and one `RobotSim` per
+    robot of the fleet (`robots`, else the world's `robots:` list, else the bus's robot alone).
+    Each robot's body is an obstacle in the others' worlds: their cameras see it and touching it
+    is a collision."""
+
+    def __init__(self, cfg: SimConfig, ctx: Context, world_name: str) -> None:
+        self.cfg, self.ctx = cfg, ctx
+        self.world = load_world(world_name)
+        self.to_map = Rigid2D.world_to_map(cfg.map_frame) if cfg.map_frame else Rigid2D()
+        self.actor_t0 = 0.0
+        self._clock: PlantSim | None = None
+        placed = fleet_poses(self.world, self.robot_names(), self.first_pose())
+        self.robots: list[RobotSim] = []
+        for i, (name, pose) in enumerate(placed):
+            others = tuple(
+                RobotBody(other, self._pose_of(other)) for other, _ in placed if other != name
+            )
+            view = dataclasses.replace(self.world, actors=self.world.actors + others)
+            self.robots.append(RobotSim(self, name, i, pose, view))
+        self._clock = self.robots[0].plant
+
+    def robot_names(self) -> list[str]:
+        if self.cfg.robots:
+            return [check_name(r) for r in self.cfg.robots]
+        if self.world.robots:
+            return [name for name, _ in self.world.robots]
+        return [self.ctx.robot]
+
+    def first_pose(self) -> tuple[float, float, float]:
+        """The world's start pose with the config's start_* overrides (the first robot's, when
+        the world does not place it)."""
+        sx, sy, st = self.world.start_pose or (0.0, 0.0, 0.0)
+        c = self.cfg
+        return (
+            sx if math.isnan(c.start_x) else c.start_x,
+            sy if math.isnan(c.start_y) else c.start_y,
+            st if math.isnan(c.start_theta) else c.start_theta,
+        )
+
+    def _pose_of(self, name: str) -> Callable[[], tuple[float, float, float]]:
+        def pose() -> tuple[float, float, float]:
+            return next(r for r in self.robots if r.robot == name).plant.truth()
+
+        return pose
+
+    def actor_time(self) -> float:
+        return 0.0 if self._clock is None else self._clock.sim_time() - self.actor_t0
+
+    def restart_actors(self) -> None:
+        if self._clock is not None:
+            self.actor_t0 = self._clock.sim_time()
+        self.ctx.log.info("actors restarted")
 
     def teleport_pose(self, msg: SimControl) -> tuple[float, float, float]:
         """The world-frame pose of a teleport; refused without x, y and theta or off the floor
@@ -136,78 +248,69 @@ class Simulator:
             )
         return x, y, wrap_angle(th)
 
-    def on_truth(self, truth: Truth) -> None:
-        """`truth` is in the world frame; what is published is in the output frame."""
-        x, y, th = self.to_map.apply(truth["x"], truth["y"], truth["theta"])
-        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
-        if not self.ctx.is_ready():  # world loaded, pty open, truth flowing
-            self.ctx.ready()
-        hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.actor_time())
-        if hits:
-            now = time.monotonic()
-            if now - self._last_collision_s >= 1.0:
-                self._last_collision_s = now
-                self.collisions += 1
-                msg = collision_message(hits, truth["stamp_ns"], x, y, th)
-                self.ctx.log.warning("collision: %s", msg["what"])
-                self.collision_pub.put(msg)
-        else:
-            self._last_collision_s = -1e9
+    def truth_flowing(self) -> None:
+        if not self.ctx.is_ready() and all(r.truths for r in self.robots):
+            self.ctx.ready()  # world loaded, every pty open, every robot's truth flowing
 
-    def render_loop(self) -> None:
-        period = 1.0 / self.cfg.depth_rate_hz
-        nxt = time.monotonic()
-        while not self.ctx.stop.is_set():
-            x, y, th = self.plant.truth()
-            frame = self.kinect.render(
-                x, y, th, self.actor_time(), stamp_ns=time.time_ns(), seq=self.frames
-            )
-            self.depth_pub.put(frame)
-            self.frames += 1
-            nxt += period
-            delay = nxt - time.monotonic()
-            if delay < -period:  # fell behind: skip ahead rather than burst
-                nxt = time.monotonic()
-            elif self.ctx.wait(max(0.0, delay)):
-                break
+    def stats(self) -> dict[str, Any]:
+        per = {r.robot: r.stats() for r in self.robots}
+        first = per[self.robots[0].robot]
+        if len(per) == 1:
+            return first
+        return {**first, "collisions": sum(p["collisions"] for p in per.values()), "robots": per}
 
     def run(self) -> None:
-        self.ctx.waiting_for("the firmware pty and the first truth sample")
-        port = self.plant.start()
-        self.plant.add_truth_callback(self.on_truth)
-        self.ctx.extra_stats = lambda: {
-            "frames": self.frames,
-            "collisions": self.collisions,
-            "plant_overruns": self.plant.overruns,
-            "port": self.plant.port,
-        }
+        self.ctx.waiting_for("the firmware ptys and the first truth sample of every robot")
+        for r in self.robots:
+            r.plant.start()
+            r.plant.add_truth_callback(r.on_truth)
+        self.ctx.extra_stats = self.stats
+        k = self.robots[0].kinect.intrinsics
         self.ctx.log.info(
-            "world %s; firmware UART on %s; camera %dx%d at %.0f Hz",
+            "world %s; camera %dx%d at %.0f Hz; %s",
             self.world.name,
-            port,
-            self.kinect.intrinsics.width,
-            self.kinect.intrinsics.height,
+            k.width,
+            k.height,
             self.cfg.depth_rate_hz,
+            ", ".join(f"{r.robot}: firmware UART on {r.plant.port}" for r in self.robots),
         )
-        self.serial_pub.put(self.serial_msg())
-        renderer = threading.Thread(target=self.render_loop, name="kinect", daemon=True)
-        renderer.start()
+        renderers = []
+        for r in self.robots:
+            r.serial_pub.put(r.serial_msg())
+            t = threading.Thread(target=r.render_loop, name=f"kinect-{r.robot}", daemon=True)
+            t.start()
+            renderers.append(t)
         try:
             while not self.ctx.wait(1.0):
-                self.serial_pub.put(self.serial_msg())
+                for r in self.robots:
+                    r.serial_pub.put(r.serial_msg())
         finally:
-            renderer.join(1.0)
-            self.plant.stop()
+            for t in renderers:
+                t.join(1.0)
+            for r in self.robots:
+                r.plant.stop()
 
 
 def add_run(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("run", help="run the simulator service (plant, firmware, Kinect, truth)")
     p.add_argument("--world", help="world file or name (default: the sim block's `world`)")
+    p.add_argument(
+        "--robots",
+        help="a fleet: r1,r2,r3 or a count (default: the world's robots, else --robot alone)",
+    )
     service.add_service_args(p)
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.robots:  # the same as --set robots=[...]
+        try:
+            robots = parse_robots(args.robots)
+        except ConfigError as e:
+            print(f"error: --robots: {e}", file=sys.stderr)
+            return 2
+        args.set = [*(args.set or []), f"robots={json.dumps(robots)}"]
+
     def go(cfg: SimConfig, ctx: Context) -> None:
         ctx.waiting_for(f"world {args.world or cfg.world} loaded")
         Simulator(cfg, ctx, args.world or cfg.world).run()

@@ -30,6 +30,7 @@ import open3d as o3d
 import yaml
 
 from common.errors import ConfigError
+from common.fleet import RESERVED
 from common.gridmap import FREE, OCCUPIED, GridMap
 from common.paths import ROOT
 from services.sim.actors import Actor, AppearingBox, Person
@@ -75,6 +76,8 @@ class World:
     ceiling_height: float | None = None
     scan_path: np.ndarray | None = None
     start_pose: tuple[float, float, float] | None = None  # x, y, theta (rad)
+    # a fleet: (name, start pose x, y, theta rad) of each robot; () = one robot at start_pose
+    robots: tuple[tuple[str, tuple[float, float, float]], ...] = ()
     _mesh_cache: dict[str, o3d.geometry.TriangleMesh] = field(
         default_factory=dict, init=False, repr=False, compare=False
     )
@@ -353,6 +356,12 @@ def build_world(data: dict[str, Any], src: Path | None = None) -> World:
                 )
             )
     sp = data.get("start_pose")
+    robots: list[tuple[str, tuple[float, float, float]]] = []
+    for ri, r in enumerate(data.get("robots", [])):
+        if r["name"] in RESERVED or r["name"] in (n for n, _ in robots):
+            raise WorldError(f"{src_s}: robots[{ri}].name {r['name']!r} is taken")
+        p = r["start_pose"]
+        robots.append((str(r["name"]), (float(p[0]), float(p[1]), math.radians(p[2]))))
     world = World(
         name=data.get("name", src.stem if src is not None else "world"),
         source=src,
@@ -363,6 +372,7 @@ def build_world(data: dict[str, Any], src: Path | None = None) -> World:
         ceiling_height=data["floor"].get("ceiling_height"),
         scan_path=np.asarray(data["scan_path"], float) if "scan_path" in data else None,
         start_pose=(float(sp[0]), float(sp[1]), math.radians(sp[2])) if sp else None,
+        robots=tuple(robots),
     )
     xmin, ymin, xmax, ymax = world.bounds()
     if max(xmax - xmin, ymax - ymin) > MAX_WORLD_SIZE_M:
