@@ -1,0 +1,176 @@
+"""A fleet's mission in the simulator: several robots on one site, each with its own goal.
+
+`run_fleet(spec)` starts the all-in-one profile for `spec.robots` (every per-robot node once per
+robot, one site planner, map store and recorder), tells each localiser where its robot stands
+(as an operator placing the robots would), sends every goal at once, waits until each robot's
+navigator has arrived or failed, stops everything and scores each robot from the recording.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from common.bus import Bus, open_bus
+from common.messages import NavState, Truth
+from common.paths import ROOT
+from common.router import free_port
+from common.waiting import Deadline
+from evaluation.demo import score as scoring
+from evaluation.demo.mission import MissionError
+from services.launch.bringup import NotReady, Stack
+from services.launch.graph import load_profile
+from services.launch.naming import fresh_recording
+from services.map_store import default_map
+from services.sim.frames import Rigid2D
+
+
+@dataclass
+class FleetSpec:
+    world: str = "worlds/fleet.yaml"  # lists the robots and where they start
+    goals: dict[str, tuple[float, float]] = field(default_factory=dict)  # world frame (m)
+    out_dir: Path = ROOT / "runs" / "fleet"
+    map_dir: Path = ROOT / "maps" / "default"
+    raw_scan_points: int = 3_000_000
+    site: str = "lab"
+    seed: int = 0
+    camera_width: int = 320
+    depth_rate_hz: float = 30.0  # each robot's camera
+    timeout_s: float = 300.0  # from the goals to the last arrival
+    ready_timeout_s: float = 300.0
+    hint_pose: bool = True  # tell each localiser its robot's true start (else: global search)
+    quiet: bool = False
+
+    @property
+    def robots(self) -> list[str]:
+        return list(self.goals)
+
+
+@dataclass
+class FleetResult:
+    scores: dict[str, scoring.MissionScore]
+    recording: Path
+    log: Path
+    ready_s: float
+
+
+class FleetWatch:
+    """Each robot's latest truth and nav state."""
+
+    def __init__(self, bus: Bus, robots: list[str]) -> None:
+        self.truth: dict[str, Truth] = {}
+        self.nav: dict[str, NavState] = {}
+        self._lock = threading.Lock()
+        for r in robots:
+            bus.subscribe(f"kinbot/sim/{r}/truth", "Truth", self._put(self.truth, r))
+            bus.subscribe(f"kinbot/{r}/nav/state", "NavState", self._put(self.nav, r))
+
+    def _put(self, into: dict[str, Any], robot: str) -> Callable[[Any, str], None]:
+        def put(msg: Any, _key: str) -> None:
+            with self._lock:
+                into[robot] = msg
+
+        return put
+
+    def done(self, robot: str) -> bool:
+        with self._lock:
+            n = self.nav.get(robot)
+        return (
+            n is not None
+            and n.get("goal_id") == f"fleet-{robot}"
+            and n["state"]
+            in (
+                "arrived",
+                "failed",
+            )
+        )
+
+
+def run_fleet(spec: FleetSpec) -> FleetResult:
+    def say(text: str) -> None:
+        if not spec.quiet:
+            print(f"{'fleet':>14} | {text}", flush=True)
+
+    spec.out_dir.mkdir(parents=True, exist_ok=True)
+    default_map.ensure_map(spec.map_dir, say, "default", spec.raw_scan_points, spec.seed)
+    to_map = Rigid2D.world_to_map(spec.map_dir)
+    router = f"tcp/127.0.0.1:{free_port()}"
+    mcap = fresh_recording(spec.out_dir, "fleet")
+    state = spec.out_dir / f"state-{mcap.stem.removeprefix('fleet-')}"
+    log_path = mcap.with_suffix(".log")
+    robots = spec.robots
+    values = {
+        "router": router,
+        "robot": robots[0],
+        "robots": ",".join(robots),
+        "site": spec.site,
+        "world": spec.world,
+        "map": str(spec.map_dir),
+        "state": str(state),
+        "recording": str(mcap),
+    }
+    sim = ["--set", f"camera_width={spec.camera_width}", "--set", f"seed={spec.seed}"]
+    sim += ["--set", f"depth_rate_hz={spec.depth_rate_hz}"]
+    extra = {"sim": sim, "console": ["--set", f"port={free_port()}"]}
+    with open(log_path, "w") as log:
+        out = log if spec.quiet else _Tee(log)
+        stack = Stack(load_profile("all-in-one"), values, out=out, extra=extra)
+        bus: Bus | None = None
+        ready_s = 0.0
+        try:
+            stack.start()
+            say(f"router {router}; robots {', '.join(robots)}; {len(stack.sup.children)} nodes")
+            try:
+                ready_s = stack.wait_ready(spec.ready_timeout_s)
+            except NotReady as e:
+                raise MissionError(str(e)) from None
+            say(f"every node ready after {ready_s:.1f} s")
+            bus = open_bus(router, robots[0])
+            watch = FleetWatch(bus, robots)
+            while len(watch.truth) < len(robots):
+                time.sleep(0.1)
+            if spec.hint_pose:
+                for r in robots:
+                    t = watch.truth[r]
+                    hint = {"stamp_ns": time.time_ns(), "x": t["x"], "y": t["y"]}
+                    bus.publish(f"kinbot/{r}/pose/hint", "PoseHint", {**hint, "theta": t["theta"]})
+            for r, (gx, gy) in spec.goals.items():
+                x, y, _ = to_map.apply(gx, gy)
+                goal = {"stamp_ns": time.time_ns(), "x": x, "y": y, "id": f"fleet-{r}"}
+                bus.publish(f"kinbot/{r}/goal", "Goal", goal)
+                say(f"{r}: goal ({x:.2f}, {y:.2f}) in the map frame (world {gx:.2f}, {gy:.2f})")
+            deadline = Deadline(spec.timeout_s)
+            while not deadline.expired() and not all(watch.done(r) for r in robots):
+                time.sleep(0.1)
+            time.sleep(1.0)
+        finally:
+            if bus is not None:
+                bus.close()
+            stack.close()
+    scores = {r: scoring.score(scoring.load(mcap, r)) for r in robots}
+    (mcap.with_suffix(".json")).write_text(
+        json.dumps({r: s.as_dict() for r, s in scores.items()}, indent=2)
+    )
+    return FleetResult(scores, mcap, log_path, ready_s)
+
+
+class _Tee:
+    def __init__(self, log: IO[str]) -> None:
+        self.log = log
+
+    def write(self, s: str) -> None:
+        self.log.write(s)
+        sys.stdout.write(s)
+
+    def flush(self) -> None:
+        self.log.flush()
+        sys.stdout.flush()
+
+    def isatty(self) -> bool:
+        return False
