@@ -12,6 +12,10 @@ router, it may only:
 - hold its health token (`kinbot/<robot>/health/<name>`), and watch the tokens it `watches`.
 
 People (`operator`) are the external node: they get exactly what the graph declares for it.
+
+A fleet (`robots`, more than one): a `per: robot` node's instance for robot R is the user
+`<node>@R`, with that robot's keys only (r2's navigator cannot drive r1); a site node's rights
+cover every robot's keys, its stats and health token on the first robot's.
 The other router (the link) gets what crosses it: in, what the other machine's users may send;
 out, what this machine's users may send. Everything else is denied (`default_permission: deny`).
 """
@@ -34,13 +38,26 @@ def _keys(keys: Iterable[str], values: dict[str, str]) -> set[str]:
     return {k.format(**values) for k in keys}
 
 
-def node_rights(node: Node, shared: dict[str, tuple[str, ...]], values: dict[str, str]) -> Rights:
-    """What `node` may do on its router, keys filled with `values` ({robot}, {site})."""
-    produces = _keys([*node.outputs(), *(k for k, ns in shared.items() if node.name in ns)], values)
-    inputs = _keys(node.keys("subscribes"), values)
-    answers = _keys(node.keys("answers"), values)
-    queries = _keys(node.keys("queries"), values)
-    watches = _keys(node.watches, values)
+def _each(keys: Iterable[str], values: dict[str, str], robots: list[str]) -> set[str]:
+    return {k for r in robots for k in _keys(keys, {**values, "robot": r})}
+
+
+def node_rights(
+    node: Node,
+    shared: dict[str, tuple[str, ...]],
+    values: dict[str, str],
+    robots: list[str] | None = None,
+) -> Rights:
+    """What `node` may do on its router, keys filled with `values` ({robot}, {site}); a site
+    node serving `robots` gets each robot's keys."""
+    rs = robots or [values["robot"]]
+    produces = _each(
+        [*node.outputs(), *(k for k, ns in shared.items() if node.name in ns)], values, rs
+    )
+    inputs = _each(node.keys("subscribes"), values, rs)
+    answers = _each(node.keys("answers"), values, rs)
+    queries = _each(node.keys("queries"), values, rs)
+    watches = _each(node.watches, values, rs)
     tokens: set[str] = set()
     asked = set(answers)
     if not node.external:  # every service: its stats queryable and its health token
@@ -92,9 +109,22 @@ def link_rights(this_side: Iterable[Rights], other_side: Iterable[Rights]) -> Ri
     return out
 
 
-def users_rights(users: Iterable[str], values: dict[str, str]) -> dict[str, Rights]:
+def users_rights(
+    users: Iterable[str], values: dict[str, str], robots: list[str] | None = None
+) -> dict[str, Rights]:
+    """Each user's rights; with a fleet of `robots`, a per-robot node is one user per robot
+    (`<node>@<robot>`), the first robot's keys holding the site nodes' stats and tokens."""
     nodes, shared = load_graph()
-    return {u: node_rights(nodes[u], shared, values) for u in users}
+    rs = robots or [values["robot"]]
+    out = {}
+    for u in users:
+        node = nodes[u]
+        if node.per == "robot" and len(rs) > 1:
+            for r in rs:
+                out[f"{u}@{r}"] = node_rights(node, shared, {**values, "robot": r})
+        else:
+            out[u] = node_rights(node, shared, {**values, "robot": rs[0]}, rs)
+    return out
 
 
 def access_control(

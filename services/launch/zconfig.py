@@ -44,12 +44,15 @@ def tls_section(root: Path, name: str, listens: bool) -> dict[str, Any]:
     return out
 
 
-def router_acl(side: str, robot: str = "r1", site: str = "lab") -> dict[str, Any]:
-    """The ACL of one machine's router: its users, and the other router as the link."""
+def router_acl(
+    side: str, robot: str = "r1", site: str = "lab", robots: list[str] | None = None
+) -> dict[str, Any]:
+    """The ACL of one machine's router: its users, and the other router as the link; `robots`:
+    a fleet's (default: `robot` alone)."""
     values = {"robot": robot, "site": site}
     other = next(s for s in ROUTERS if s != side)
-    users = acl.users_rights(side_users(side), values)
-    others = acl.users_rights(side_users(other), values)
+    users = acl.users_rights(side_users(side), values, robots)
+    others = acl.users_rights(side_users(other), values, robots)
     return acl.access_control(users, other, acl.link_rights(users.values(), others.values()))
 
 
