@@ -23,8 +23,8 @@ from common.paths import ROOT
 from common.router import free_port
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
-from evaluation.demo.mission import MissionError
-from services.launch.bringup import NotReady, Stack
+from evaluation.demo.mission import start_ready
+from services.launch.bringup import Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
 from services.map_store import default_map
@@ -124,13 +124,8 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
         bus: Bus | None = None
         ready_s = 0.0
         try:
-            stack.start()
-            say(f"router {router}; robots {', '.join(robots)}; {len(stack.sup.children)} nodes")
-            try:
-                ready_s = stack.wait_ready(spec.ready_timeout_s)
-            except NotReady as e:
-                raise MissionError(str(e)) from None
-            say(f"every node ready after {ready_s:.1f} s")
+            what = f"router {router}; robots {', '.join(robots)}; starting"
+            ready_s = start_ready(stack, spec.ready_timeout_s, say, what)
             bus = open_bus(router, robots[0])
             watch = FleetWatch(bus, robots)
             while len(watch.truth) < len(robots):

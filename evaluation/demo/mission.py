@@ -170,13 +170,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     answered: dict[str, bool] = {}
     bus: Bus | None = None
     try:
-        stack.start()
-        say(f"router {router}; starting {len(stack.graph.nodes)} nodes in dependency order")
-        try:
-            ready_s = stack.wait_ready(spec.ready_timeout_s)
-        except NotReady as e:
-            raise MissionError(str(e)) from None
-        say(f"every node ready after {ready_s:.1f} s")
+        ready_s = start_ready(stack, spec.ready_timeout_s, say, f"router {router}; starting")
         bus = open_bus(router, spec.robot)
         answered = probe_answers(stack, bus)
         watch = Watch(bus, spec.robot, spec.quiet)
@@ -254,6 +248,18 @@ def run_mission(spec: MissionSpec) -> MissionResult:
         say(f"no report: {e}")
     (mcap.with_suffix(".json")).write_text(json.dumps(sc.as_dict(), indent=2))
     return MissionResult(sc, mcap, report, log_path, ready_s, recoveries, faults, goal_s, answered)
+
+
+def start_ready(stack: Stack, timeout_s: float, say: Callable[[str], None], what: str) -> float:
+    """Start `stack` and wait until every node is ready (s); MissionError names those not."""
+    stack.start()
+    say(f"{what} {len(stack.sup.children)} nodes in dependency order")
+    try:
+        ready_s = stack.wait_ready(timeout_s)
+    except NotReady as e:
+        raise MissionError(str(e)) from None
+    say(f"every node ready after {ready_s:.1f} s")
+    return ready_s
 
 
 def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:

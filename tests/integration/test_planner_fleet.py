@@ -46,17 +46,8 @@ def test_one_planner_plans_each_robots_goal_from_its_own_pose(router, bus, procs
     pts = willow_points(grid)
     MapServer(bus, grid)
     paths = FleetPaths(bus)
-    planner = procs(
-        PY,
-        "-m",
-        "services.planner",
-        "serve",
-        *bus_args(router),
-        "--set",
-        f"site={SITE}",
-        "--set",
-        f"robots={json.dumps(ROBOTS)}",
-    )
+    fleet = ["--set", f"site={SITE}", "--set", f"robots={json.dumps(ROBOTS)}"]
+    planner = procs(PY, "-m", "services.planner", "serve", *bus_args(router), *fleet)
     planner.wait_for("for robots r1, r2, r3", 30)
     planner.wait_for("map version 1 loaded", 20)
     (gx, gy) = pts["goal"]
