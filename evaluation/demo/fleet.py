@@ -34,7 +34,8 @@ from services.sim.frames import Rigid2D
 @dataclass
 class FleetSpec:
     world: str = "worlds/fleet.yaml"  # lists the robots and where they start
-    goals: dict[str, tuple[float, float]] = field(default_factory=dict)  # world frame (m)
+    # every robot of the run, with its goal in the world frame (m); None: it stays where it is
+    goals: dict[str, tuple[float, float] | None] = field(default_factory=dict)
     out_dir: Path = ROOT / "runs" / "fleet"
     map_dir: Path = ROOT / "maps" / "default"
     raw_scan_points: int = 3_000_000
@@ -135,13 +136,15 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
                     t = watch.truth[r]
                     hint = {"stamp_ns": time.time_ns(), "x": t["x"], "y": t["y"]}
                     bus.publish(f"kinbot/{r}/pose/hint", "PoseHint", {**hint, "theta": t["theta"]})
-            for r, (gx, gy) in spec.goals.items():
+            driving = [r for r, g in spec.goals.items() if g is not None]
+            for r in driving:
+                gx, gy = spec.goals[r]  # type: ignore[misc]
                 x, y, _ = to_map.apply(gx, gy)
                 goal = {"stamp_ns": time.time_ns(), "x": x, "y": y, "id": f"fleet-{r}"}
                 bus.publish(f"kinbot/{r}/goal", "Goal", goal)
                 say(f"{r}: goal ({x:.2f}, {y:.2f}) in the map frame (world {gx:.2f}, {gy:.2f})")
             deadline = Deadline(spec.timeout_s)
-            while not deadline.expired() and not all(watch.done(r) for r in robots):
+            while not deadline.expired() and not all(watch.done(r) for r in driving):
                 time.sleep(0.1)
             time.sleep(1.0)
         finally:
