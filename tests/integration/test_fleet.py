@@ -17,7 +17,7 @@ pytestmark = pytest.mark.slow
 # world frame (m): r1 from the corridor into room A, r2 from room B out into the corridor,
 # r3 from the corridor into room C (worlds/fleet.yaml places them)
 GOALS = {"r1": (2.8, 3.0), "r2": (4.5, 0.8), "r3": (10.5, 3.6)}
-SINGLE_ROBOT_RMS_M = 0.04  # the single-robot demo gives 2.8 cm (README); some margin for load
+SINGLE_ROBOT_RMS_M = 0.08  # one robot's bound in the simulator (test_localiser_sim.py)
 
 
 def test_three_robots_three_goals_all_arrive_without_a_collision(site_map: Path, tmp_path: Path):
