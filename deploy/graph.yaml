@@ -66,12 +66,16 @@ nodes:
 
   map_store:
     cmd: [-m, services.map_store, serve, --map, "{map}", --state, "{state}/map", --set, "site={site}"]
+    # a fleet's: follows every robot's pose, so that no patch lands on a robot
+    fleet: [--set, "robots={robots}"]
     needs: [router]
     publishes:
       kinbot/site/{site}/map/version: MapVersion
     answers:
       kinbot/site/{site}/map: Map
       kinbot/site/{site}/map/patch: PatchReply
+    subscribes:
+      kinbot/{robot}/pose: PoseEstimate
 
   depth_capture:
     per: robot

@@ -45,6 +45,9 @@ class FleetSpec:
     depth_rate_hz: float = 30.0  # each robot's camera
     timeout_s: float = 300.0  # from the goals to the last arrival
     ready_timeout_s: float = 300.0
+    # robot -> (another robot, s): its goal is sent once the other robot's motor has been
+    # paused (by its obstacle watch) this long; robots not named here get theirs at once
+    after_pause: dict[str, tuple[str, float]] = field(default_factory=dict)
     hint_pose: bool = True  # tell each localiser its robot's true start (else: global search)
     quiet: bool = False
 
@@ -67,8 +70,10 @@ class FleetWatch:
     def __init__(self, bus: Bus, robots: list[str]) -> None:
         self.truth: dict[str, Truth] = {}
         self.nav: dict[str, NavState] = {}
+        self.paused_since: dict[str, float] = {}  # robot -> monotonic s its motor paused
         self._lock = threading.Lock()
         for r in robots:
+            bus.subscribe(f"kinbot/{r}/motor/state", "MotorState", self._motor(r))
             bus.subscribe(f"kinbot/sim/{r}/truth", "Truth", self._put(self.truth, r))
             bus.subscribe(f"kinbot/{r}/nav/state", "NavState", self._put(self.nav, r))
 
@@ -78,6 +83,21 @@ class FleetWatch:
                 into[robot] = msg
 
         return put
+
+    def _motor(self, robot: str) -> Callable[[Any, str], None]:
+        def put(msg: Any, _key: str) -> None:
+            with self._lock:
+                if msg["state"] != "paused":
+                    self.paused_since.pop(robot, None)
+                else:
+                    self.paused_since.setdefault(robot, time.monotonic())
+
+        return put
+
+    def paused_for(self, robot: str) -> float:
+        with self._lock:
+            since = self.paused_since.get(robot)
+        return 0.0 if since is None else time.monotonic() - since
 
     def done(self, robot: str) -> bool:
         with self._lock:
@@ -137,14 +157,26 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
                     hint = {"stamp_ns": time.time_ns(), "x": t["x"], "y": t["y"]}
                     bus.publish(f"kinbot/{r}/pose/hint", "PoseHint", {**hint, "theta": t["theta"]})
             driving = [r for r, g in spec.goals.items() if g is not None]
-            for r in driving:
+            waiting = [r for r in driving if r in spec.after_pause]
+
+            def send(r: str) -> None:
                 gx, gy = spec.goals[r]  # type: ignore[misc]
                 x, y, _ = to_map.apply(gx, gy)
                 goal = {"stamp_ns": time.time_ns(), "x": x, "y": y, "id": f"fleet-{r}"}
-                bus.publish(f"kinbot/{r}/goal", "Goal", goal)
+                bus.publish(f"kinbot/{r}/goal", "Goal", goal)  # type: ignore[union-attr]
                 say(f"{r}: goal ({x:.2f}, {y:.2f}) in the map frame (world {gx:.2f}, {gy:.2f})")
+
+            for r in driving:
+                if r not in waiting:
+                    send(r)
             deadline = Deadline(spec.timeout_s)
             while not deadline.expired() and not all(watch.done(r) for r in driving):
+                for r in list(waiting):
+                    other, wait_s = spec.after_pause[r]
+                    if watch.paused_for(other) >= wait_s:
+                        say(f"{other} paused {wait_s:g} s: {r} drives off")
+                        send(r)
+                        waiting.remove(r)
                 time.sleep(0.1)
             time.sleep(1.0)
         finally:

@@ -28,6 +28,7 @@ from common.bus import Publisher
 from common.gridmap import GridMap
 from common.messages import Map, MapPatch, MapRequest, MapVersion, PatchReply
 from common.service import Context
+from services.map_store.robots import RobotsOnSite
 from services.map_store.store import MapStore, PatchError, StoreConfig, StoreError
 
 
@@ -39,6 +40,11 @@ class MapStoreConfig:
     max_patch_area_m2: float = 4.0
     max_patch_points: int = 200_000
     announce_period_s: float = 1.0
+    # the robots whose poses it follows, so that no patch lands on one (robots.py); () = its
+    # own --robot (whose own patches never count as landing on itself)
+    robots: tuple[str, ...] = ()
+    robot_body_m: float = 0.45  # from a robot's pose: its footprint's far corner and a margin
+    robot_pose_fresh_s: float = 2.0  # an older pose no longer says where the robot is
 
     def __post_init__(self) -> None:  # from_dict names the file and block on ValueError
         checks = {
@@ -47,6 +53,8 @@ class MapStoreConfig:
             "max_patch_area_m2": self.max_patch_area_m2 > 0,
             "max_patch_points": self.max_patch_points >= 1,
             "announce_period_s": 0.0 < self.announce_period_s <= 3600.0,
+            "robot_body_m": 0.0 <= self.robot_body_m <= 5.0,
+            "robot_pose_fresh_s": self.robot_pose_fresh_s > 0,
         }
         for key, ok in checks.items():
             if not ok:
@@ -73,6 +81,9 @@ class MapService:
         ctx.bus.queryable(
             f"{site}/map/patch", "PatchReply", self.on_patch, request_schema="MapPatch"
         )
+        self.robots = RobotsOnSite(cfg.robot_body_m, cfg.robot_pose_fresh_s)
+        for r in cfg.robots or (ctx.robot,):
+            ctx.bus.subscribe(f"kinbot/{r}/pose", "PoseEstimate", self.robots.follow(r))
 
     def current(self) -> GridMap:
         with self._lock:
@@ -140,6 +151,7 @@ class MapService:
                 version = self.store.reset(req.get("robot", ""), req.get("reason") or "reset")
                 why = f"reset by {req.get('robot')}"
             else:
+                self._not_on_a_robot(req)
                 version = self.store.apply(req)
                 why = f"patch from {req.get('robot')}: {req.get('reason', '')}"
         except PatchError as e:
@@ -161,6 +173,15 @@ class MapService:
             "code": "OK",
             "reason": "",
         }
+
+    def _not_on_a_robot(self, req: MapPatch) -> None:
+        polygon = req.get("polygon")
+        on = self.robots.under(polygon, str(req.get("robot", ""))) if polygon else None
+        if on is not None:
+            robot, x, y = on
+            raise PatchError(
+                "ON_ROBOT", f"the patch reaches robot {robot} at ({x:.2f}, {y:.2f}): not static"
+            )
 
 
 def run(cfg: MapStoreConfig, ctx: Context, map_path: Path, state_dir: Path) -> None:

@@ -44,3 +44,32 @@ def test_three_robots_three_goals_all_arrive_without_a_collision(site_map: Path,
         for key in (f"kinbot/sim/{robot}/truth", f"kinbot/{robot}/pose", f"kinbot/{robot}/path"):
             assert key in keys, key
     assert not any(k.endswith("/depth") and k.startswith("kinbot/sim/") for k in keys)
+
+
+def test_a_robot_in_the_way_stops_the_other_is_not_patched_and_it_drives_on(
+    site_map: Path, tmp_path: Path
+):
+    """r2 stands in the corridor facing r1, whose goal is past it: r1 stops for r2 and r2 is not
+    burnt into the site map (the map store refuses a patch on a robot); once r1 has been paused
+    for 2 s r2 drives off into room B, and r1 drives on to its goal."""
+    res = run_fleet(
+        FleetSpec(
+            world="worlds/fleet_parked.yaml",
+            goals={"r1": (5.0, 0.8), "r2": (6.5, 3.0)},
+            after_pause={"r2": ("r1", 2.0)},
+            map_dir=site_map,
+            raw_scan_points=1_000_000,
+            out_dir=tmp_path,
+            depth_rate_hz=15.0,
+            timeout_s=150.0,
+            quiet=True,
+        )
+    )
+    r1, r2 = (score(load(res.recording, r)) for r in ("r1", "r2"))
+    assert r1.stops >= 1, r1  # it stopped for r2
+    assert r1.map_versions == 0, r1  # no robot in the site map
+    for sc in (r1, r2):
+        # r2 filling r1's scans close up pulls r1's localisation by up to ~12 cm (measured):
+        # a robot is not in the map the localiser matches against
+        assert sc.outcome == "arrived" and sc.final_error_m <= 0.20, sc
+        assert sc.collisions == 0, sc
