@@ -32,7 +32,8 @@ def describe(profile: str) -> str:
     lines = [f"profile {profile}:"]
     for n in g.start_order():
         needs = ", ".join(g.local_needs(n)) or "-"
-        lines.append(f"  {n.name:<15} needs {needs}")
+        per = "  (once per robot)" if n.per == "robot" else ""
+        lines.append(f"  {n.name:<15} needs {needs}{per}")
         for kind in ("publishes", "events", "subscribes", "queries", "answers"):
             for key, schema in n.keys(kind).items():
                 lines.append(f"      {kind:<10} {key}  ({schema})")

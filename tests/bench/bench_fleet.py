@@ -1,7 +1,11 @@
-"""A fleet's shared planner: plan queries per second and their latency with 1, 3 and 10 robots
-asking at once. Real processes over a loopback router: the site planner serving every robot,
-the default world's ground-truth map served from here; each robot is its own bus session asking
-`kinbot/site/lab/plan` back to back for seeded random start/goal pairs across the site.
+"""A fleet's shared site services. Real processes over a loopback router, each robot its own bus
+session:
+
+- the planner: plan queries per second and their latency with 1, 3 and 10 robots asking
+  `kinbot/site/lab/plan` back to back for seeded random start/goal pairs across the site (the
+  default world's ground-truth map served from here);
+- the map store: the patch round trip (query to durable reply) with 3 robots patching at once,
+  small boxes at seeded random free places of the default map (maps/default, built if missing).
 
 Run: .venv/bin/python -m tests.bench.bench_fleet
 """
@@ -76,6 +80,55 @@ def run_fleet(router: str, grid: Any, n: int) -> None:
     record(f"fleet planner {n} robots p99", float(np.percentile(every, 99)), "ms", "query->path")
 
 
+def patch(router: str, robot: str, boxes: list[list[list[float]]], out: list[float]) -> None:
+    bus = open_bus(router, robot)
+    try:
+        for poly in boxes:
+            req = {"robot": robot, "op": "add", "reason": "bench", "polygon": poly}
+            t0 = time.perf_counter()
+            (r,) = bus.get(f"kinbot/site/{SITE}/map/patch", "PatchReply", req, "MapPatch", 10.0)
+            out.append(time.perf_counter() - t0)
+            assert r.msg is not None and r.msg["ok"], (r.error, r.msg)
+    finally:
+        bus.close()
+
+
+def bench_patches(tmp: Path, robots: int = 3, per_robot: int = 20) -> None:
+    from services.map_store.default_map import ensure_map
+    from services.map_store.mapfolder import load_map_folder
+
+    map_dir = ensure_map(ROOT / "maps" / "default", lambda _s: None)
+    grid = load_map_folder(map_dir).grid
+    router = f"tcp/127.0.0.1:{free_port()}"
+    names = [f"r{i}" for i in range(1, robots + 1)]
+    procs = [Proc([PY, "-m", "common.router", "--listen", router], tmp / "router2.log")]
+    try:
+        procs[0].wait_for("listening", 20)
+        store = [PY, "-m", "services.map_store", "serve", "--map", str(map_dir)]
+        store += ["--state", str(tmp / "state"), *bus_args(router), "--set", f"site={SITE}"]
+        store += ["--set", f"robots={json.dumps(names)}"]
+        procs.append(Proc(store, tmp / "map_store.log"))
+        procs[1].wait_for("serving", 60)
+        lat: dict[str, list[float]] = {r: [] for r in names}
+        threads = []
+        for i, r in enumerate(names):
+            spots = [s for s, _ in pairs(grid, per_robot, 100 + i)]
+            boxes = [[[x, y], [x + 0.2, y], [x + 0.2, y + 0.2], [x, y + 0.2]] for x, y in spots]
+            threads.append(threading.Thread(target=patch, args=(router, r, boxes, lat[r])))
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        every = np.array([x for v in lat.values() for x in v]) * 1e3
+        assert len(every) == robots * per_robot, len(every)
+        ref = "journal fsync per patch"
+        record(f"fleet map patch {robots} robots p50", float(np.percentile(every, 50)), "ms", ref)
+        record(f"fleet map patch {robots} robots p99", float(np.percentile(every, 99)), "ms", ref)
+    finally:
+        for p in reversed(procs):
+            p.stop()
+
+
 def main() -> None:
     section("fleet: one site planner, several robots asking")
     grid = ground_truth_map(load_world(ROOT / "worlds" / "default.yaml"), 0.05)
@@ -103,6 +156,8 @@ def main() -> None:
         finally:
             for p in reversed(procs):
                 p.stop()
+        section("fleet: one map store, several robots patching at once")
+        bench_patches(Path(tmp))
 
 
 if __name__ == "__main__":
