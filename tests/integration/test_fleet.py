@@ -5,11 +5,12 @@ per robot from its MCAP recording."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from common.recording import summarise
-from evaluation.demo.fleet import FleetSpec, run_fleet
+from evaluation.demo.fleet import FleetResult, FleetSpec, run_fleet
 from evaluation.demo.score import load, score
 
 pytestmark = pytest.mark.slow
@@ -20,18 +21,21 @@ GOALS = {"r1": (2.8, 3.0), "r2": (4.5, 0.8), "r3": (10.5, 3.6)}
 SINGLE_ROBOT_RMS_M = 0.08  # one robot's bound in the simulator (test_localiser_sim.py)
 
 
-def test_three_robots_three_goals_all_arrive_without_a_collision(site_map: Path, tmp_path: Path):
-    res = run_fleet(
-        FleetSpec(
-            goals=GOALS,
-            map_dir=site_map,
-            raw_scan_points=1_000_000,
-            out_dir=tmp_path,
-            depth_rate_hz=15.0,  # three cameras on a shared two-core machine
-            timeout_s=200.0,
-            quiet=True,
-        )
+def fleet(site_map: Path, tmp_path: Path, **kw: Any) -> FleetResult:
+    spec = FleetSpec(
+        map_dir=site_map,
+        raw_scan_points=1_000_000,
+        out_dir=tmp_path,
+        depth_rate_hz=15.0,  # several cameras on a shared two-core machine
+        timeout_s=200.0,
+        quiet=True,
+        **kw,
     )
+    return run_fleet(spec)
+
+
+def test_three_robots_three_goals_all_arrive_without_a_collision(site_map: Path, tmp_path: Path):
+    res = fleet(site_map, tmp_path, goals=GOALS)
     for robot in GOALS:
         sc = score(load(res.recording, robot))  # from the recording alone
         assert sc.outcome == "arrived", (robot, sc)
@@ -52,18 +56,12 @@ def test_a_robot_in_the_way_stops_the_other_is_not_patched_and_it_drives_on(
     """r2 stands in the corridor facing r1, whose goal is past it: r1 stops for r2 and r2 is not
     burnt into the site map (the map store refuses a patch on a robot); once r1 has been paused
     for 2 s r2 drives off into room B, and r1 drives on to its goal."""
-    res = run_fleet(
-        FleetSpec(
-            world="worlds/fleet_parked.yaml",
-            goals={"r1": (5.0, 0.8), "r2": (6.5, 3.0)},
-            after_pause={"r2": ("r1", 2.0)},
-            map_dir=site_map,
-            raw_scan_points=1_000_000,
-            out_dir=tmp_path,
-            depth_rate_hz=15.0,
-            timeout_s=150.0,
-            quiet=True,
-        )
+    res = fleet(
+        site_map,
+        tmp_path,
+        world="worlds/fleet_parked.yaml",
+        goals={"r1": (5.0, 0.8), "r2": (6.5, 3.0)},
+        after_pause={"r2": ("r1", 2.0)},
     )
     r1, r2 = (score(load(res.recording, r)) for r in ("r1", "r2"))
     assert r1.stops >= 1, r1  # it stopped for r2
@@ -83,18 +81,12 @@ def test_a_box_patched_by_r1_is_in_r2s_next_plan_and_r2_never_stops_at_it(
     counts as static, on a first path through the box's place. r1 patches the box into the site
     map; the site planner re-plans r2 on that map version before r2 gets there, and r2 drives
     around the box without stopping."""
-    res = run_fleet(
-        FleetSpec(
-            world="worlds/fleet_box.yaml",
-            goals={"r1": (10.5, 3.6), "r2": (8.5, 0.8)},
-            after_pause={"r2": ("r1", 1.5)},
-            map_dir=site_map,
-            raw_scan_points=1_000_000,
-            out_dir=tmp_path,
-            depth_rate_hz=15.0,
-            timeout_s=150.0,
-            quiet=True,
-        )
+    res = fleet(
+        site_map,
+        tmp_path,
+        world="worlds/fleet_box.yaml",
+        goals={"r1": (10.5, 3.6), "r2": (8.5, 0.8)},
+        after_pause={"r2": ("r1", 1.5)},
     )
     r1, r2 = (load(res.recording, r) for r in ("r1", "r2"))
     s1, s2 = score(r1), score(r2)
