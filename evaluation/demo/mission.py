@@ -204,7 +204,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             recovering = [n for n in killed if n not in recoveries]
             if kills and driven_s >= kills[0][0] and not recovering:
                 name = kills.pop(0)[1]
-                killed[name] = _kill(stack, name)
+                killed[name] = kill_node(stack, name)
                 faults.append((name, time.time()))
                 say(f"killed {name} (kill -9) after {driven_s:.1f} s of driving")
             for name, t_kill in list(killed.items()):
@@ -273,7 +273,7 @@ def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
     return out
 
 
-def _kill(stack: Stack, name: str) -> float:
+def kill_node(stack: Stack, name: str) -> float:
     """SIGKILL `name` and wait for its death; the monotonic time of death (s)."""
     c = stack.child(name)
     p = c.proc

@@ -98,3 +98,19 @@ def test_a_box_patched_by_r1_is_in_r2s_next_plan_and_r2_never_stops_at_it(
     for sc in (s1, s2):
         assert sc.outcome == "arrived" and sc.final_error_m <= 0.10, sc
         assert sc.collisions == 0, sc
+
+
+def test_one_robots_services_killed_the_other_robots_carry_on(site_map: Path, tmp_path: Path):
+    """Every per-robot process of r2 is killed (kill -9) 3 s after the goals; the launcher
+    restarts them. r1 and r3 arrive as if nothing happened; nobody collides."""
+    nodes = ("navigator", "localiser", "motor_gateway", "obstacle_watch", "depth_capture")
+    res = fleet(site_map, tmp_path, goals=GOALS, kills=[(3.0, f"{n}@r2") for n in nodes])
+    for robot in ("r1", "r3"):
+        sc = score(load(res.recording, robot))
+        assert sc.outcome == "arrived" and sc.final_error_m <= 0.10, (robot, sc)
+        assert sc.collisions == 0, (robot, sc)
+    assert score(load(res.recording, "r2")).collisions == 0
+    log = res.log.read_text()
+    for n in nodes:
+        assert f"{n}@r2 ready again" in log, n  # restarted, and only r2's
+        assert f"{n}@r1 ready again" not in log and f"{n}@r3 ready again" not in log
