@@ -5,7 +5,9 @@ session:
   `kinbot/site/lab/plan` back to back for seeded random start/goal pairs across the site (the
   default world's ground-truth map served from here);
 - the map store: the patch round trip (query to durable reply) with 3 robots patching at once,
-  small boxes at seeded random free places of the default map (maps/default, built if missing).
+  small boxes at seeded random free places of the default map (maps/default, built if missing);
+- `make up` with 1 and with 3 robots standing still: CPU and memory of the site's processes
+  (router, recorder, simulator, map store, planner, console), and what each robot adds.
 
 Run: .venv/bin/python -m tests.bench.bench_fleet
 """
@@ -25,7 +27,9 @@ from common.bus import open_bus
 from common.gridmap import FREE
 from common.paths import ROOT
 from services.sim.world import ground_truth_map, load_world
+from tests.bench.bench_footprint import Launch
 from tests.bench.report import record, section
+from tests.footprint import cpu_percent, find_nodes, memory_mb
 from tests.support import PY, Proc, bus_args, free_port, map_reply
 
 SITE = "lab"
@@ -129,6 +133,59 @@ def bench_patches(tmp: Path, robots: int = 3, per_robot: int = 20) -> None:
             p.stop()
 
 
+SITE_NODES = ("router", "recorder", "sim", "map_store", "planner", "console")
+
+
+def site_footprint(
+    runs: Path, robots: int, window_s: float = 15.0
+) -> tuple[dict[str, float], dict[str, float], float]:
+    """CPU % (of one core) and PSS MB of each site process of `make up ROBOTS=<robots>`, and the
+    simulator's depth frames per second per robot."""
+    launch = Launch(runs / f"fleet{robots}", ("--robots", str(robots)))
+    try:
+        launch.wait_ready()
+        time.sleep(3.0)  # past the start-up
+        nodes = {n: p for n, p in find_nodes(ROOT, parent=launch.pid).items() if n in SITE_NODES}
+        bus = open_bus(launch.router)
+        try:
+            f0, t0 = sim_frames(bus), time.monotonic()
+            cpu = cpu_percent(nodes, window_s)
+            rate = (sim_frames(bus) - f0) / (time.monotonic() - t0) / robots
+        finally:
+            bus.close()
+        mem = {n: pss for n, (pss, _rss) in memory_mb(nodes).items()}
+        return cpu, mem, rate
+    finally:
+        launch.stop()
+
+
+def sim_frames(bus: Any) -> int:
+    """Depth frames the simulator rendered so far, every robot's."""
+    (r,) = bus.get("kinbot/r1/sim/stats", "Stats", timeout_s=3.0)
+    assert r.msg is not None, r.error
+    extra = r.msg["extra"]
+    return sum(p["frames"] for p in extra.get("robots", {"r1": extra}).values())
+
+
+def bench_site(tmp: Path) -> None:
+    (cpu1, mem1, fps1), (cpu3, mem3, fps3) = site_footprint(tmp, 1), site_footprint(tmp, 3)
+    # a 2-core machine: with 3 robots the whole stack saturates it, and the simulator renders
+    # fewer frames than asked (frames/s below), so its CPU share does not grow with the robots
+    for n in SITE_NODES:
+        print(
+            f"  {n:<12} cpu {cpu1[n]:5.1f} -> {cpu3[n]:5.1f} %, PSS {mem1[n]:4.0f} ->"
+            f" {mem3[n]:4.0f} MB (1 -> 3 robots, standing still)"
+        )
+    for what, one, three, unit in (("cpu", cpu1, cpu3, "%"), ("PSS", mem1, mem3, "MB")):
+        added = (sum(three.values()) - sum(one.values())) / 2
+        ref = f"site processes, 1 robot: {sum(one.values()):.0f} {unit}"
+        record(f"fleet site {what} per robot added", added, unit, ref)
+    sim = (cpu3["sim"] - cpu1["sim"]) / 2
+    record("fleet sim cpu per robot added", sim, "%", "its camera and plant, standing still")
+    record("fleet sim 1 robot frames/s", fps1, "1/s", "30 asked")
+    record("fleet sim 3 robots frames/s per robot", fps3, "1/s", "30 asked")
+
+
 def main() -> None:
     section("fleet: one site planner, several robots asking")
     grid = ground_truth_map(load_world(ROOT / "worlds" / "default.yaml"), 0.05)
@@ -158,6 +215,8 @@ def main() -> None:
                 p.stop()
         section("fleet: one map store, several robots patching at once")
         bench_patches(Path(tmp))
+        section("fleet: the site's processes with 1 and 3 robots (make up ROBOTS=3)")
+        bench_site(Path(tmp))
 
 
 if __name__ == "__main__":

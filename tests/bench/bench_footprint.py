@@ -39,11 +39,11 @@ READY = re.compile(r"every node ready after ([0-9.]+) s")
 class Launch:
     """`python -m services.launch` in its own process group, its output in `runs/launch.log`."""
 
-    def __init__(self, runs: Path) -> None:
+    def __init__(self, runs: Path, args: tuple[str, ...] = ()) -> None:
         runs.mkdir(parents=True, exist_ok=True)
         self.router = f"tcp/127.0.0.1:{free_port()}"
         argv = [PY, "-m", "services.launch", "--router", self.router, "--runs", str(runs)]
-        argv += ["--console-port", str(free_port())]
+        argv += ["--console-port", str(free_port()), *args]
         self.t0 = time.monotonic()
         self.proc = Proc(argv, runs / "launch.log")
         self.pid = self.proc.p.pid
