@@ -88,6 +88,7 @@ class RobotSim:
         cfg, ctx = sim.cfg, sim.ctx
         self.sim, self.robot, self.cfg, self.ctx = sim, robot, cfg, ctx
         self.world = world
+        self.tag = f"{robot}: " if sim.fleet else ""  # log lines of a fleet name the robot
         seed = cfg.seed + index  # each robot its own noise, the first one's as before
         pcfg = PlantConfig(
             slip_std=cfg.slip_std,
@@ -131,7 +132,7 @@ class RobotSim:
                 self.ctx.bus.counters.reject(key, e)
                 return
             self.ctx.log.info(
-                "%s: teleport to (%.2f, %.2f, %.2f)", self.robot, msg["x"], msg["y"], msg["theta"]
+                "%steleport to (%.2f, %.2f, %.2f)", self.tag, msg["x"], msg["y"], msg["theta"]
             )
             self.plant.teleport(*pose)
         elif msg["op"] == "restart_actors":
@@ -150,7 +151,7 @@ class RobotSim:
                 self._last_collision_s = now
                 self.collisions += 1
                 msg = collision_message(hits, truth["stamp_ns"], x, y, th)
-                self.ctx.log.warning("%s: collision: %s", self.robot, msg["what"])
+                self.ctx.log.warning("%scollision: %s", self.tag, msg["what"])
                 self.collision_pub.put(msg)
         else:
             self._last_collision_s = -1e9
@@ -194,6 +195,7 @@ class Simulator:
         self.actor_t0 = 0.0
         self._clock: PlantSim | None = None
         placed = fleet_poses(self.world, self.robot_names(), self.first_pose())
+        self.fleet = len(placed) > 1
         self.robots: list[RobotSim] = []
         for i, (name, pose) in enumerate(placed):
             others = tuple(
@@ -260,19 +262,28 @@ class Simulator:
         return {**first, "collisions": sum(p["collisions"] for p in per.values()), "robots": per}
 
     def run(self) -> None:
-        self.ctx.waiting_for("the firmware ptys and the first truth sample of every robot")
+        self.ctx.waiting_for(
+            "the firmware pty and the first truth sample"
+            if len(self.robots) == 1
+            else "the firmware ptys and the first truth sample of every robot"
+        )
         for r in self.robots:
             r.plant.start()
             r.plant.add_truth_callback(r.on_truth)
         self.ctx.extra_stats = self.stats
         k = self.robots[0].kinect.intrinsics
+        uarts = (
+            f"firmware UART on {self.robots[0].plant.port}"
+            if len(self.robots) == 1
+            else ", ".join(f"{r.robot}: firmware UART on {r.plant.port}" for r in self.robots)
+        )
         self.ctx.log.info(
-            "world %s; camera %dx%d at %.0f Hz; %s",
+            "world %s; %s; camera %dx%d at %.0f Hz",
             self.world.name,
+            uarts,
             k.width,
             k.height,
             self.cfg.depth_rate_hz,
-            ", ".join(f"{r.robot}: firmware UART on {r.plant.port}" for r in self.robots),
         )
         renderers = []
         for r in self.robots:
