@@ -15,16 +15,15 @@ Input: `kinbot/sim/<robot>/control` SimControl (teleport = kidnap; restart_actor
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
+import logging
 import math
 import os
 import sys
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -35,7 +34,6 @@ from common.fleet import check_name, parse_robots
 from common.geometry import wrap_angle
 from common.messages import Collision, DepthFrame, SerialPort, SimControl, Truth
 from common.service import Context
-from services.sim.actors import RobotBody
 from services.sim.firmware_lib import Mode
 from services.sim.fleet import fleet_poses
 from services.sim.frames import Rigid2D
@@ -45,6 +43,9 @@ from services.sim.plant_main import PlantSim
 from services.sim.world import World, load_world
 from services.sim.world_collision import CollisionChecker, Footprint, collision_message
 from services.sim.world_geometry import points_in_polygon
+
+if TYPE_CHECKING:
+    from services.sim.fleet_proc import BusSpec, Fleet
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,21 @@ class SimConfig:
     robots: tuple[str, ...] = ()
 
 
+class Host(Protocol):
+    """What a `RobotSim` needs of the simulation it runs in (this process's `Simulator`, or a
+    fleet member's process, `fleet_proc.Member`)."""
+
+    cfg: SimConfig
+    ctx: Any  # bus, log, stop, wait(s)
+    fleet: bool
+    to_map: Rigid2D
+
+    def actor_time(self) -> float: ...
+    def restart_actors(self) -> None: ...
+    def teleport_pose(self, msg: SimControl) -> tuple[float, float, float]: ...
+    def on_robot_truth(self, index: int, truth: Truth) -> None: ...
+
+
 class RobotSim:
     """One robot of the simulation: its plant with the firmware behind its own pty, its own
     virtual Kinect and collision check, on its own keys (`kinbot/sim/<robot>/...`). `world` is
@@ -79,14 +95,15 @@ class RobotSim:
 
     def __init__(
         self,
-        sim: Simulator,
+        sim: Host,
         robot: str,
         index: int,
         pose: tuple[float, float, float],
         world: World,
+        link_pid: int = 0,  # the simulator's process id for the pty's name (0: this one's)
     ) -> None:
         cfg, ctx = sim.cfg, sim.ctx
-        self.sim, self.robot, self.cfg, self.ctx = sim, robot, cfg, ctx
+        self.sim, self.robot, self.index, self.cfg, self.ctx = sim, robot, index, cfg, ctx
         self.world = world
         self.tag = f"{robot}: " if sim.fleet else ""  # log lines of a fleet name the robot
         seed = cfg.seed + index  # each robot its own noise, the first one's as before
@@ -99,7 +116,8 @@ class RobotSim:
         )
         # the process id in the name: two simulators of the same robot (two runs on one
         # machine) must not take over each other's serial link; the gateway asks for the path
-        link = (cfg.link_path if index == 0 else "") or f"/tmp/kinbot-{robot}-{os.getpid()}-uart"
+        pid = link_pid or os.getpid()
+        link = (cfg.link_path if index == 0 else "") or f"/tmp/kinbot-{robot}-{pid}-uart"
         self.plant = PlantSim(pcfg, pose, link, cfg.time_scale, cfg.truth_hz)
         self.kinect = VirtualKinect(
             world,
@@ -143,7 +161,7 @@ class RobotSim:
         x, y, th = self.sim.to_map.apply(truth["x"], truth["y"], truth["theta"])
         self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         self.truths += 1
-        self.sim.truth_flowing()
+        self.sim.on_robot_truth(self.index, truth)
         hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.sim.actor_time())
         if hits:
             now = time.monotonic()
@@ -183,12 +201,17 @@ class RobotSim:
 
 
 class Simulator:
-    """The site's simulation: one world, the scripted actors' clock, and one `RobotSim` per
-    robot of the fleet (`robots`, else the world's `robots:` list, else the bus's robot alone).
-    Each robot's body is an obstacle in the others' worlds: their cameras see it and touching it
-    is a collision."""
+    """The site's simulation: one world, the scripted actors' clock, and the robots of the fleet
+    (`robots`, else the world's `robots:` list, else the bus's robot alone). One robot runs here
+    (a `RobotSim`); a fleet's robots each run in a process of their own (`fleet_proc`), each
+    robot's body an obstacle in the others' worlds: their cameras see it and touching it is a
+    collision."""
 
-    def __init__(self, cfg: SimConfig, ctx: Context, world_name: str) -> None:
+    def __init__(
+        self, cfg: SimConfig, ctx: Context, world_name: str, bus: BusSpec | None = None
+    ) -> None:
+        from services.sim.fleet_proc import BusSpec, Fleet  # imports this module
+
         self.cfg, self.ctx = cfg, ctx
         self.world = load_world(world_name)
         self.to_map = Rigid2D.world_to_map(cfg.map_frame) if cfg.map_frame else Rigid2D()
@@ -197,13 +220,14 @@ class Simulator:
         placed = fleet_poses(self.world, self.robot_names(), self.first_pose())
         self.fleet = len(placed) > 1
         self.robots: list[RobotSim] = []
-        for i, (name, pose) in enumerate(placed):
-            others = tuple(
-                RobotBody(other, self._pose_of(other)) for other, _ in placed if other != name
-            )
-            view = dataclasses.replace(self.world, actors=self.world.actors + others)
-            self.robots.append(RobotSim(self, name, i, pose, view))
-        self._clock = self.robots[0].plant
+        self.members: Fleet | None = None
+        if self.fleet:
+            level = logging.getLevelName(ctx.log.getEffectiveLevel())
+            self.members = Fleet(cfg, world_name, placed, bus or BusSpec(), level)
+        else:
+            name, pose = placed[0]
+            self.robots.append(RobotSim(self, name, 0, pose, self.world))
+            self._clock = self.robots[0].plant
 
     def robot_names(self) -> list[str]:
         if self.cfg.robots:
@@ -223,12 +247,6 @@ class Simulator:
             st if math.isnan(c.start_theta) else c.start_theta,
         )
 
-    def _pose_of(self, name: str) -> Callable[[], tuple[float, float, float]]:
-        def pose() -> tuple[float, float, float]:
-            return next(r for r in self.robots if r.robot == name).plant.truth()
-
-        return pose
-
     def actor_time(self) -> float:
         return 0.0 if self._clock is None else self._clock.sim_time() - self.actor_t0
 
@@ -238,30 +256,16 @@ class Simulator:
         self.ctx.log.info("actors restarted")
 
     def teleport_pose(self, msg: SimControl) -> tuple[float, float, float]:
-        """The world-frame pose of a teleport; refused without x, y and theta or off the floor
-        (nothing is rendered or driven there)."""
-        missing = [k for k in ("x", "y", "theta") if k not in msg]
-        if missing:
-            raise ValidationError(f"teleport without {', '.join(missing)}", "teleport")
-        x, y, th = self.to_map.inverse().apply(msg["x"], msg["y"], msg["theta"])
-        if not points_in_polygon(np.array([[x, y]]), self.world.outline)[0]:
-            raise ValidationError(
-                f"teleport to ({msg['x']:.2f}, {msg['y']:.2f}) is off the floor", "teleport"
-            )
-        return x, y, wrap_angle(th)
+        return teleport_pose(self.world, self.to_map, msg)
 
-    def truth_flowing(self) -> None:
+    def on_robot_truth(self, index: int, truth: Truth) -> None:
         if not self.ctx.is_ready() and all(r.truths for r in self.robots):
             self.ctx.ready()  # world loaded, every pty open, every robot's truth flowing
 
-    def stats(self) -> dict[str, Any]:
-        per = {r.robot: r.stats() for r in self.robots}
-        first = per[self.robots[0].robot]
-        if len(per) == 1:
-            return first
-        return {**first, "collisions": sum(p["collisions"] for p in per.values()), "robots": per}
-
     def run(self) -> None:
+        if self.members is not None:
+            self.run_fleet(self.members)
+            return
         self.ctx.waiting_for(
             "the firmware pty and the first truth sample"
             if len(self.robots) == 1
@@ -270,7 +274,7 @@ class Simulator:
         for r in self.robots:
             r.plant.start()
             r.plant.add_truth_callback(r.on_truth)
-        self.ctx.extra_stats = self.stats
+        self.ctx.extra_stats = self.robots[0].stats
         k = self.robots[0].kinect.intrinsics
         uarts = (
             f"firmware UART on {self.robots[0].plant.port}"
@@ -301,6 +305,44 @@ class Simulator:
             for r in self.robots:
                 r.plant.stop()
 
+    def run_fleet(self, members: Fleet) -> None:
+        self.ctx.waiting_for("every robot's firmware pty and first truth sample")
+        self.ctx.extra_stats = members.stats
+        members.start()
+        self.ctx.log.info(
+            "world %s; robots %s, each in a process of its own; camera %d wide at %.0f Hz",
+            self.world.name,
+            ", ".join(
+                f"{n} (firmware UART on {p})"
+                for (n, _), p in zip(members.robots, members.ports, strict=True)
+            ),
+            self.cfg.camera_width,
+            self.cfg.depth_rate_hz,
+        )
+        try:
+            while not self.ctx.wait(0.2):
+                dead = members.dead()
+                if dead is not None:
+                    raise RuntimeError(dead)
+                if not self.ctx.is_ready() and members.all_truth():
+                    self.ctx.ready()  # world loaded, every pty open, every robot's truth flowing
+        finally:
+            members.stop()
+
+
+def teleport_pose(world: World, to_map: Rigid2D, msg: SimControl) -> tuple[float, float, float]:
+    """The world-frame pose of a teleport; refused without x, y and theta or off the floor
+    (nothing is rendered or driven there)."""
+    missing = [k for k in ("x", "y", "theta") if k not in msg]
+    if missing:
+        raise ValidationError(f"teleport without {', '.join(missing)}", "teleport")
+    x, y, th = to_map.inverse().apply(msg["x"], msg["y"], msg["theta"])
+    if not points_in_polygon(np.array([[x, y]]), world.outline)[0]:
+        raise ValidationError(
+            f"teleport to ({msg['x']:.2f}, {msg['y']:.2f}) is off the floor", "teleport"
+        )
+    return x, y, wrap_angle(th)
+
 
 def add_run(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("run", help="run the simulator service (plant, firmware, Kinect, truth)")
@@ -314,6 +356,8 @@ def add_run(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def _run(args: argparse.Namespace) -> int:
+    from services.sim.fleet_proc import BusSpec
+
     if args.robots:  # the same as --set robots=[...]
         try:
             robots = parse_robots(args.robots)
@@ -324,6 +368,7 @@ def _run(args: argparse.Namespace) -> int:
 
     def go(cfg: SimConfig, ctx: Context) -> None:
         ctx.waiting_for(f"world {args.world or cfg.world} loaded")
-        Simulator(cfg, ctx, args.world or cfg.world).run()
+        bus = BusSpec(tuple(args.connect or ()), args.config and str(args.config), tuple(args.cfg))
+        Simulator(cfg, ctx, args.world or cfg.world, bus).run()
 
     return service.run_service("sim", SimConfig, go, args)

@@ -26,7 +26,7 @@ def fleet(site_map: Path, tmp_path: Path, **kw: Any) -> FleetResult:
         map_dir=site_map,
         raw_scan_points=1_000_000,
         out_dir=tmp_path,
-        depth_rate_hz=15.0,  # several cameras on a shared two-core machine
+        depth_rate_hz=10.0,  # several cameras on a shared two-core machine
         timeout_s=200.0,
         quiet=True,
         **kw,
