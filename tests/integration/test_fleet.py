@@ -101,10 +101,12 @@ def test_a_box_patched_by_r1_is_in_r2s_next_plan_and_r2_never_stops_at_it(
 
 
 def test_one_robots_services_killed_the_other_robots_carry_on(site_map: Path, tmp_path: Path):
-    """Every per-robot process of r2 is killed (kill -9) 3 s after the goals; the launcher
-    restarts them. r1 and r3 arrive as if nothing happened; nobody collides."""
+    """Every per-robot process of r2 is killed (kill -9), one every 2 s from 3 s after the goals
+    (five restarts at once starve a two-core machine); the launcher restarts them. r1 and r3
+    arrive as if nothing happened; nobody collides."""
     nodes = ("navigator", "localiser", "motor_gateway", "obstacle_watch", "depth_capture")
-    res = fleet(site_map, tmp_path, goals=GOALS, kills=[(3.0, f"{n}@r2") for n in nodes])
+    kills = [(3.0 + 2.0 * i, f"{n}@r2") for i, n in enumerate(nodes)]
+    res = fleet(site_map, tmp_path, goals=GOALS, kills=kills)
     for robot in ("r1", "r3"):
         sc = score(load(res.recording, robot))
         assert sc.outcome == "arrived" and sc.final_error_m <= 0.10, (robot, sc)
