@@ -23,7 +23,7 @@ from common.paths import ROOT
 from common.router import free_port
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
-from evaluation.demo.mission import kill_node, start_ready
+from evaluation.demo.mission import start_ready
 from services.launch.bringup import Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
@@ -48,8 +48,6 @@ class FleetSpec:
     # robot -> (another robot, s): its goal is sent once the other robot's motor has been
     # paused (by its obstacle watch) this long; robots not named here get theirs at once
     after_pause: dict[str, tuple[str, float]] = field(default_factory=dict)
-    # (s after the goals, instance name): SIGKILL that process then (the launcher restarts it)
-    kills: list[tuple[float, str]] = field(default_factory=list)
     hint_pose: bool = True  # tell each localiser its robot's true start (else: global search)
     quiet: bool = False
 
@@ -171,13 +169,8 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
             for r in driving:
                 if r not in waiting:
                     send(r)
-            deadline, t_goals = Deadline(spec.timeout_s), time.monotonic()
-            kills = sorted(spec.kills)
+            deadline = Deadline(spec.timeout_s)
             while not deadline.expired() and not all(watch.done(r) for r in driving):
-                while kills and time.monotonic() - t_goals >= kills[0][0]:
-                    name = kills.pop(0)[1]
-                    kill_node(stack, name)
-                    say(f"killed {name} (kill -9)")
                 for r in list(waiting):
                     other, wait_s = spec.after_pause[r]
                     if watch.paused_for(other) >= wait_s:
