@@ -19,6 +19,10 @@
 # `nice` lowers a node's scheduling priority: on a busy laptop (and while everything starts)
 # the control path — camera, obstacle watch, localiser, navigator, wheels — goes first, the
 # operator's page and the recorder (which queues) after.
+# `per: robot` nodes run once per robot of a fleet (`--robots r1,r2,r3`, `make up ROBOTS=3`), as
+# `<node>@<robot>` on that robot's keys; the others run once for the site (their health token
+# and stats on the first robot's keys), with their `fleet:` arguments when there is more than
+# one robot ({robots}: the names as a JSON list). One robot: every node once, by its own name.
 # The split routers' ACL is generated from these declarations (services/launch/acl.py): a
 # user may put only what its node produces, subscribe to its inputs, answer what it answers,
 # query what it queries and watch what it watches; an undeclared key is denied.
@@ -51,6 +55,7 @@ nodes:
 
   sim:
     cmd: [-m, services.sim, run, --world, "{world}", --set, "map_frame={map}"]
+    fleet: [--set, "robots={robots}"]
     needs: [router]
     publishes:
       kinbot/sim/{robot}/depth: DepthFrame
@@ -65,14 +70,19 @@ nodes:
 
   map_store:
     cmd: [-m, services.map_store, serve, --map, "{map}", --state, "{state}/map", --set, "site={site}"]
+    # a fleet's: follows every robot's pose, so that no patch lands on a robot
+    fleet: [--set, "robots={robots}"]
     needs: [router]
     publishes:
       kinbot/site/{site}/map/version: MapVersion
     answers:
       kinbot/site/{site}/map: Map
       kinbot/site/{site}/map/patch: PatchReply
+    subscribes:
+      kinbot/{robot}/pose: PoseEstimate
 
   depth_capture:
+    per: robot
     cmd: [-m, services.depth_capture, --set, driver=sim]
     needs: [sim]
     subscribes:
@@ -85,6 +95,7 @@ nodes:
       kinbot/{robot}/scan: RangeScan
 
   motor_gateway:
+    per: robot
     cmd: [-m, services.motor_gateway]
     needs: [sim]
     subscribes:
@@ -103,6 +114,7 @@ nodes:
 
   localiser:
     # resumes from its last pose after a crash (state_dir)
+    per: robot
     cmd: [-m, services.localiser, serve, --set, "site={site}", --set, "state_dir={state}/localiser"]
     needs: [map_store]
     queries:
@@ -120,6 +132,7 @@ nodes:
 
   planner:
     cmd: [-m, services.planner, serve, --set, "site={site}"]
+    fleet: [--set, "robots={robots}"]
     needs: [map_store]
     queries:
       kinbot/site/{site}/map: Map
@@ -134,6 +147,7 @@ nodes:
       kinbot/site/{site}/plan: Path
 
   obstacle_watch:
+    per: robot
     cmd: [-m, services.obstacle_watch, --set, "site={site}"]
     needs: [depth_capture]
     subscribes:
@@ -152,6 +166,7 @@ nodes:
 
   navigator:
     # resumes its goal after a crash (state_dir)
+    per: robot
     cmd: [-m, services.navigator, --set, "site={site}", --set, "state_dir={state}/navigator"]
     needs: [planner, localiser, motor_gateway, obstacle_watch]
     subscribes:

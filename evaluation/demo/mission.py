@@ -170,13 +170,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     answered: dict[str, bool] = {}
     bus: Bus | None = None
     try:
-        stack.start()
-        say(f"router {router}; starting {len(stack.graph.nodes)} nodes in dependency order")
-        try:
-            ready_s = stack.wait_ready(spec.ready_timeout_s)
-        except NotReady as e:
-            raise MissionError(str(e)) from None
-        say(f"every node ready after {ready_s:.1f} s")
+        ready_s = start_ready(stack, spec.ready_timeout_s, say, f"router {router}; starting")
         bus = open_bus(router, spec.robot)
         answered = probe_answers(stack, bus)
         watch = Watch(bus, spec.robot, spec.quiet)
@@ -210,7 +204,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
             recovering = [n for n in killed if n not in recoveries]
             if kills and driven_s >= kills[0][0] and not recovering:
                 name = kills.pop(0)[1]
-                killed[name] = _kill(stack, name)
+                killed[name] = kill_node(stack, name)
                 faults.append((name, time.time()))
                 say(f"killed {name} (kill -9) after {driven_s:.1f} s of driving")
             for name, t_kill in list(killed.items()):
@@ -256,6 +250,18 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     return MissionResult(sc, mcap, report, log_path, ready_s, recoveries, faults, goal_s, answered)
 
 
+def start_ready(stack: Stack, timeout_s: float, say: Callable[[str], None], what: str) -> float:
+    """Start `stack` and wait until every node is ready (s); MissionError names those not."""
+    stack.start()
+    say(f"{what} {len(stack.sup.children)} nodes in dependency order")
+    try:
+        ready_s = stack.wait_ready(timeout_s)
+    except NotReady as e:
+        raise MissionError(str(e)) from None
+    say(f"every node ready after {ready_s:.1f} s")
+    return ready_s
+
+
 def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
     """Ask every queryable the graph declares, with no request: any reply (an answer or a
     refusal of the empty request) shows the node declared it."""
@@ -267,7 +273,7 @@ def probe_answers(stack: Stack, bus: Bus) -> dict[str, bool]:
     return out
 
 
-def _kill(stack: Stack, name: str) -> float:
+def kill_node(stack: Stack, name: str) -> float:
     """SIGKILL `name` and wait for its death; the monotonic time of death (s)."""
     c = stack.child(name)
     p = c.proc
