@@ -131,12 +131,12 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
     rx.close()
     assert [(k.replace("r9", "r1"), p) for k, p, _ in got] == [(k, p) for k, p, _ in sent]
     # the original spacing is the one the recording holds (receive times): no message goes out
-    # before its time (a busy machine only makes them later; only a slow first delivery can
-    # make the rest look early: 50 ms of it allowed, against a pattern spanning seconds)
+    # before its time (a busy machine only makes them later). Measured from the second one: a
+    # slow first delivery (routes set up on a loaded machine) makes all the rest look early
     rec_s = np.array([r.log_time_ns / 1e9 for r in recorded])
     out_s = np.array([t for *_, t in got])
-    early_s = (rec_s - rec_s[0]) - (out_s - out_s[0])
-    assert early_s.max() < 0.05, early_s
+    early_s = (rec_s - rec_s[1]) - (out_s - out_s[1])
+    assert early_s[1:].max() < 0.05, early_s
     assert rec_s[-1] - rec_s[0] > 1.0
 
 
