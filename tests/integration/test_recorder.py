@@ -130,13 +130,16 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
     assert wait_until(lambda: len(got) == len(sent))
     rx.close()
     assert [(k.replace("r9", "r1"), p) for k, p, _ in got] == [(k, p) for k, p, _ in sent]
-    # the original spacing is the one the recording holds (receive times): no message goes out
-    # before its time (a busy machine only makes them later). Measured from the second one: a
-    # slow first delivery (routes set up on a loaded machine) makes all the rest look early
+    # the original spacing is the one the recording holds (receive times): each message goes
+    # out at its recorded offset from the start, give or take the delivery (the 10th-90th
+    # percentile of the offsets within 50 ms: a slow first few deliveries while routes are
+    # set up on a loaded machine are allowed), and the whole pattern takes as long as it did
     rec_s = np.array([r.log_time_ns / 1e9 for r in recorded])
     out_s = np.array([t for *_, t in got])
-    early_s = (rec_s - rec_s[1]) - (out_s - out_s[1])
-    assert early_s[1:].max() < 0.05, early_s
+    offset_s = out_s - rec_s
+    spread_s = np.percentile(offset_s, 90) - np.percentile(offset_s, 10)
+    assert spread_s < 0.05, offset_s - offset_s[0]
+    assert (out_s[-1] - out_s[0]) > (rec_s[-1] - rec_s[0]) - 0.05
     assert rec_s[-1] - rec_s[0] > 1.0
 
 
