@@ -27,7 +27,7 @@ from typing import IO, Any
 from common.bus import Bus, Reply, open_bus
 from common.errors import BusError
 from common.messages import Stats
-from services.launch.graph import Graph, Instance
+from services.launch.graph import Graph, Instance, recorded_exprs
 from services.launch.supervisor import Child, Supervisor
 
 
@@ -164,7 +164,9 @@ def fleet(values: dict[str, str]) -> list[str]:
     return [r for r in values.get("robots", values["robot"]).split(",") if r]
 
 
-def instance_argv(inst: Instance, values: dict[str, str], robots: list[str]) -> list[str]:
+def instance_argv(
+    inst: Instance, values: dict[str, str], robots: list[str], graph: Graph
+) -> list[str]:
     """One instance's command: its robot's keys; a site node of a fleet with its `fleet:`
     arguments, and dropping what it drops (and subscribing to what it records) for every
     robot."""
@@ -174,13 +176,10 @@ def instance_argv(inst: Instance, values: dict[str, str], robots: list[str]) -> 
     many = len(robots) > 1 and inst.node.per == "site"
     argv = inst.node.argv(mine, fleet=many)
     if many and inst.node.drops:  # a later --set exclude=[] (--record-all) still wins
-        drops = [k.format(**{**mine, "robot": r}) for k in inst.node.drops for r in robots]
-        argv += ["--set", f"exclude={json.dumps(drops)}"]
-        subscribe = [a for a in inst.node.cmd if a.startswith("subscribe=")]
-        if subscribe:  # graph.recorded_exprs, one robot's: every robot's
-            exprs = json.loads(subscribe[-1].removeprefix("subscribe="))
-            every = sorted({e.format(**{**mine, "robot": r}) for e in exprs for r in robots})
-            argv += ["--set", f"subscribe={json.dumps(every)}"]
+        exprs = recorded_exprs(graph.catalogue, inst.node.drops)
+        for name, keys in (("exclude", inst.node.drops), ("subscribe", exprs)):
+            every = sorted({k.format(**{**mine, "robot": r}) for k in keys for r in robots})
+            argv += ["--set", f"{name}={json.dumps(every)}"]
     return argv
 
 
@@ -199,7 +198,7 @@ def children(
     out = []
     for inst in graph.instances(robots):
         more = (extra or {}).get(inst.name, (extra or {}).get(inst.node.name, []))
-        argv = [sys.executable, *instance_argv(inst, values, robots), *more]
+        argv = [sys.executable, *instance_argv(inst, values, robots, graph), *more]
         shuffled = shuffle_seed is not None
         out.append(
             Child(

@@ -70,13 +70,6 @@ class Matcher:
         return hit
 
 
-class Excluded(Matcher):
-    """Whether a key falls under one of the `exclude` expressions."""
-
-    def __call__(self, key: str) -> bool:  # type: ignore[override]
-        return super().__call__(key) >= 0
-
-
 class Thinned:
     """`rate_limits`: at most that many samples per second are kept on each key under an
     expression (by receive time, keeping the cadence: a 30 Hz stream limited to 10 Hz keeps
@@ -226,7 +219,7 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     qlock = threading.Lock()
     dropped = [0, 0]  # messages, bytes left in the queue when the drain budget ran out
     full = [0]  # samples dropped because the queue held max_queued_bytes
-    excluded = Excluded(cfg.exclude)
+    excluded = Matcher(cfg.exclude)
     thinned = Thinned(cfg.rate_limits)
     skipped = [0]  # samples on excluded keys
     meta = {"robot": ctx.robot, "keys": cfg.keys, "host": os.uname().nodename}
@@ -247,7 +240,7 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         # only enqueue: writing and compression stay off zenoh's thread; none once stopping
         if ctx.stop.is_set():
             return
-        if excluded(key):
+        if excluded(key) >= 0:
             skipped[0] += 1
             return
         if thinned(key, time.monotonic()):
