@@ -93,6 +93,10 @@ class NavParams:
     pause_timeout_s: float = 30.0  # paused this long: re-plan
     ack_timeout_s: float = 3.0  # the motor gateway must report on a command this soon
     goal_corrections: int = 2  # extra turn+drive moves when the end pose misses the goal
+    # an end pose farther than this share of the goal's tolerance gets a correction move while
+    # corrections remain: the pose is an estimate a few cm off, so arriving at the tolerance's
+    # edge by the estimate may be outside it in truth
+    goal_correct_share: float = 0.5
     max_replans: int = 5
 
 
@@ -635,14 +639,12 @@ class Executive:
         assert self.goal is not None
         g = self.goal
         d = math.hypot(g["x"] - px, g["y"] - py)
-        if d > float(g.get("tolerance_m", 0.1)):
-            if self._corrections >= self.p.goal_corrections:
-                self._fail(
-                    now,
-                    f"stopped {d:.2f} m from the goal "
-                    f"(tolerance {float(g.get('tolerance_m', 0.1)):.2f} m)",
-                )
-                return
+        tol = float(g.get("tolerance_m", 0.1))
+        spent = self._corrections >= self.p.goal_corrections
+        if d > tol and spent:
+            self._fail(now, f"stopped {d:.2f} m from the goal (tolerance {tol:.2f} m)")
+            return
+        if d > tol * self.p.goal_correct_share and not spent:
             self._corrections += 1
             self.waypoints.append((float(g["x"]), float(g["y"])))
             self.waypoints[-2] = (px, py)  # a short extra segment from where it stands

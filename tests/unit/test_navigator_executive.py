@@ -211,6 +211,20 @@ def test_heading_and_distance_are_corrected_from_the_pose_at_each_segment_end():
     assert math.hypot(r.x - 2.0, r.y - 1.0) <= 0.1
 
 
+def test_an_end_inside_the_tolerance_but_past_half_of_it_is_corrected_once_more():
+    """The pose is an estimate a few cm off: 7 cm short of a 10 cm tolerance by the estimate may
+    be outside it in truth, so the robot drives the rest while it has corrections left."""
+    ex = Executive(NavParams())
+    r = Robot(ex, drive_scale=0.93)
+    start(r, goal(1.0, 0.0))
+    r.answer_plan([[0, 0], [1, 0]])
+    r.run(r.last())  # forward 100 -> 0.93 m
+    assert ex.state == "driving" and r.last()["kind"] == "forward" and r.last()["magnitude"] == 7
+    r.run(r.last())
+    assert ex.state == "arrived" and abs(r.x - 1.0) < 0.01
+    assert [c["kind"] for c in r.commands] == ["forward", "forward"]
+
+
 def test_obstacle_pause_then_dynamic_resumes_the_same_motion():
     ex = Executive(NavParams())
     r = Robot(ex)
