@@ -42,14 +42,18 @@ LEVEL = 1  # zstd level of the parts: higher levels gain nothing on these residu
 _HEAD = struct.Struct("<5I")
 
 
-def _window_sums(x: np.ndarray) -> np.ndarray:
-    """Sum over a WINDOW centred on each element of the last axis (zeros beyond the ends):
-    differences of one running sum (int32: a row of ranks sums to at most 65535 x its width)."""
+def _window_sums(x: np.ndarray, dtype: type = np.int32) -> np.ndarray:
+    """Sum over a WINDOW centred on each element of the last axis (zeros beyond the ends), as
+    sums of 3 of sums of 3 (int32: a row of ranks sums to at most 65535 x its width; a mask's
+    counts fit int16, which is ~10x faster to add)."""
     h = WINDOW // 2
-    pad = np.zeros((*x.shape[:-1], x.shape[-1] + WINDOW), dtype=np.int32)
-    pad[..., h + 1 : h + 1 + x.shape[-1]] = x
-    c = np.cumsum(pad, axis=-1, dtype=np.int32)
-    return c[..., WINDOW:] - c[..., :-WINDOW]
+    pad = np.zeros((*x.shape[:-1], x.shape[-1] + 2 * h), dtype=dtype)
+    pad[..., h:-h] = x
+    s3 = pad[..., :-2] + pad[..., 1:-1]
+    s3 += pad[..., 2:]
+    out = s3[..., :-6] + s3[..., 3:-3]
+    out += s3[..., 6:]
+    return out
 
 
 def _row_means(ranks: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,7 +61,7 @@ def _row_means(ranks: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.nda
     axis), and whether the window holds any valid pixel. Integers: exact. `ranks` is 0
     wherever `valid` is not."""
     s = _window_sums(ranks)
-    n = _window_sums(valid)
+    n = _window_sums(valid, np.int16)
     return (s + n // 2) // np.maximum(n, 1), n > 0  # 0 where n is (s is 0 there too)
 
 
@@ -65,9 +69,12 @@ def _predict(m1: np.ndarray, h1: np.ndarray, m2: np.ndarray, h2: np.ndarray) -> 
     """The prediction of a row from the means of the row above (m1) and SPAN rows above it."""
     g = m1 - m2
     ok = h1 & h2 & (np.abs(g) <= MAX_GRADIENT * SPAN)
-    # floor division of a rounded quotient: the same integers on every platform; where the
-    # row above has no valid pixel near, m1 is 0 and so is the prediction
-    return m1 + np.where(ok, (2 * g + SPAN) // (2 * SPAN), 0)
+    # the change per row, round(g / SPAN) = floor((2g + 3) / 6), without integer division
+    # (~10 ns a pixel): shifted to a non-negative numerator, then x // 6 = (x * 10923) >> 16,
+    # exact for every |g| <= 60 (tests/unit/test_depthpack.py); where the row above has no
+    # valid pixel near, m1 is 0 and so is the prediction
+    step = (((2 * g + SPAN + 126) * 10923) >> 16) - 21
+    return m1 + np.where(ok, step, np.int32(0))
 
 
 def _predictions(ranks: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -158,7 +165,7 @@ def _decode_ranks(valid: np.ndarray, res: np.ndarray) -> np.ndarray:
     depends on the mask alone (the windows' counts) is computed for all rows first."""
     rows, cols = valid.shape
     ranks = np.zeros((rows, cols), dtype=np.int32)
-    n = _window_sums(valid)
+    n = _window_sums(valid, np.int16)
     half, den = n // 2, np.maximum(n, 1)  # as in _row_means
     m = np.zeros((rows + SPAN + 1, cols), dtype=np.int32)  # as in _predictions
     has = np.zeros((rows + SPAN + 1, cols), dtype=bool)

@@ -165,3 +165,16 @@ def test_the_stored_format_does_not_change_recordings_made_earlier_decode_bit_ex
     now = depthpack.encode(np.ascontiguousarray(frame))
     assert stored[:8] == now[:8]  # palette and escape counts
     assert _parts(stored) == _parts(now)
+
+
+def test_the_predicted_change_per_row_is_the_rounded_gradient_for_every_allowed_gradient():
+    """The prediction extrapolates round(g / SPAN) ranks per row (ties up), for each gradient
+    g the encoder allows; a steeper one is an edge and gets none."""
+    lim = depthpack.MAX_GRADIENT * depthpack.SPAN
+    g = np.arange(-lim - 5, lim + 6, dtype=np.int32)
+    m2 = np.full(g.shape, 1000, dtype=np.int32)
+    yes = np.ones(g.shape, dtype=bool)
+    got = depthpack._predict(m2 + g, yes, m2, yes) - (m2 + g)
+    want = [math.floor(x / depthpack.SPAN + 0.5) if abs(x) <= lim else 0 for x in g.tolist()]
+    assert got.tolist() == want
+    assert (depthpack._predict(m2 + g, yes, m2, ~yes) == m2 + g).all()  # no valid pixel SPAN up
