@@ -59,6 +59,13 @@ class Board:
             self._set("obstacle", view.obstacle_view(ev, self._waypoints, self._pose))
             self.counts["obstacles"] += 1
 
+    def forget_obstacle(self) -> None:
+        """No obstacle events come any more (nobody watches): a page opened later is not shown
+        the last one as if it were current."""
+        with self._lock:
+            self._parts.pop("obstacle", None)
+            self._versions.pop("obstacle", None)
+
     def on_nav(self, n: NavState, _key: str = "") -> None:
         v = view.nav_view(n)
         with self._lock:

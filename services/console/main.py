@@ -1,7 +1,8 @@
 """`python -m services.console [bus flags]`: the console, a web page of the robot.
 
 Inputs: kinbot/site/<site>/map (Map, queried at start and on each map/version), kinbot/<robot>/
-pose (PoseEstimate), path (Path), nav/state (NavState), obstacle (ObstacleEvent), the
+pose (PoseEstimate), path (Path), nav/state (NavState), obstacle (ObstacleEvent, while a page
+is open), the
 liveliness tokens kinbot/<robot>/health/*, and every `stats_period_s` while a page is open the
 stats replies kinbot/<robot>/*/stats (Stats).
 Outputs (from the page's buttons): kinbot/<robot>/goal (Goal), pose/global (LocaliseGlobal),
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from common import service
+from common.bus import Bus
 from common.errors import KinbotError
 from common.mapclient import MapFollower
 from common.service import Context
@@ -68,17 +70,39 @@ def poll_stats(cfg: ConsoleConfig, board: Board, ctx: Context, pages: Callable[[
         board.on_stats(stats)
 
 
+class WhileWatched:
+    """The obstacle events (30 a second, each ~150 us to decode and check) are subscribed to
+    only while a page is open: a console nobody watches costs the robot almost nothing. Pose,
+    path and nav state stay subscribed (a few a second; the driven track is kept for the next
+    page)."""
+
+    def __init__(self, bus: Bus, board: Board) -> None:
+        self.bus, self.board = bus, board
+        self._handle: Any = None
+        self._lock = threading.Lock()
+
+    def pages(self, n: int) -> None:
+        with self._lock:
+            if n and self._handle is None:
+                key = self.bus.key("obstacle")
+                self._handle = self.bus.subscribe(key, "ObstacleEvent", self.board.on_obstacle)
+            elif not n and self._handle is not None:
+                self.bus.undeclare(self._handle)
+                self._handle = None
+                self.board.forget_obstacle()
+
+
 def run(cfg: ConsoleConfig, ctx: Context) -> None:
     bus = ctx.bus
     board = Board(cfg.track_step_m, cfg.track_points)
     bus.subscribe(bus.key("pose"), "PoseEstimate", board.on_pose)
     bus.subscribe(bus.key("path"), "Path", board.on_path)
     bus.subscribe(bus.key("nav/state"), "NavState", board.on_nav)
-    bus.subscribe(bus.key("obstacle"), "ObstacleEvent", board.on_obstacle)
     bus.watch_alive(bus.key("health/*"), board.on_alive)
     follower = MapFollower(bus, cfg.site, ctx.stop, ctx.log)
     steering = Steering(bus)
-    server = ConsoleServer(board, steering, ctx.log, cfg.update_rate_hz)
+    watched = WhileWatched(bus, board)
+    server = ConsoleServer(board, steering, ctx.log, cfg.update_rate_hz, watched.pages)
     ctx.extra_stats = lambda: {
         "pages": len(server.sockets),
         "commands_sent": steering.sent,

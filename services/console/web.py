@@ -10,6 +10,7 @@ import asyncio
 import json
 import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -34,9 +35,15 @@ def same_origin(origin: str | None, host: str | None) -> bool:
 
 class ConsoleServer:
     def __init__(
-        self, board: Board, steering: Steering, log: logging.Logger, update_rate_hz: float
+        self,
+        board: Board,
+        steering: Steering,
+        log: logging.Logger,
+        update_rate_hz: float,
+        on_pages: Callable[[int], None] = lambda _n: None,
     ) -> None:
         self.board, self.steering, self.log = board, steering, log
+        self.on_pages = on_pages  # called with the number of open pages when it changes
         self.period_s = 1.0 / update_rate_hz
         self.sockets: set[web.WebSocketResponse] = set()
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -60,6 +67,7 @@ class ConsoleServer:
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(req)
         self.sockets.add(ws)
+        self.on_pages(len(self.sockets))
         sender = asyncio.ensure_future(self.send_updates(ws))
         try:
             async for m in ws:
@@ -69,6 +77,7 @@ class ConsoleServer:
         finally:
             sender.cancel()
             self.sockets.discard(ws)
+            self.on_pages(len(self.sockets))
         return ws
 
     def command(self, text: str) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from common.gridmap import GridMap
 from evaluation.synthetic.depth_scene import box_frame
 from services.console import view
 from services.console.board import Board
+from services.console.main import WhileWatched
 from services.console.steer import Steering
 from services.console.web import same_origin
 from services.obstacle_watch.watch import ObstacleWatch, WatchParams
@@ -184,3 +185,23 @@ def test_only_the_consoles_own_page_may_open_its_websocket():
     assert same_origin(None, "127.0.0.1:8080")  # a tool, not a browser
     assert not same_origin("https://evil.example", "127.0.0.1:8080")
     assert not same_origin("http://127.0.0.1:9999", "127.0.0.1:8080")
+
+
+def test_obstacle_events_are_taken_only_while_a_page_is_open_and_a_closed_ones_forgotten():
+    bus = Bus(MemoryTransport(), "r1")
+    board = Board()
+    watched = WhileWatched(bus, board)
+    w = ObstacleWatch(WatchParams())
+    w.on_pose({"x": 0.0, "y": 0.0, "theta": 0.0})
+    ev = w.on_frame(box_frame([((0.7, -0.2, 0.0), (1.0, 0.2, 0.5))]), 0.0).event
+    bus.publish("kinbot/r1/obstacle", "ObstacleEvent", ev)
+    assert board.counts["obstacles"] == 0  # nobody watches: not even decoded
+    watched.pages(1)
+    watched.pages(2)  # a second page: still one subscription
+    bus.publish("kinbot/r1/obstacle", "ObstacleEvent", ev)
+    assert board.counts["obstacles"] == 1 and board.changes({})["obstacle"]["blocked"]
+    watched.pages(1)
+    watched.pages(0)
+    bus.publish("kinbot/r1/obstacle", "ObstacleEvent", ev)
+    assert board.counts["obstacles"] == 1
+    assert "obstacle" not in board.changes({})  # the next page is not shown a stale one
