@@ -66,7 +66,7 @@ def read_pcd(path: Path) -> Depth:
         raise DepthFileError(f"{path}: not an organised cloud (WIDTH {width}, HEIGHT {height})")
     if not {"x", "y", "z"} <= set(fields.get("FIELDS", [])):
         raise DepthFileError(f"{path}: the points have no x y z fields")
-    import open3d as o3d
+    from common.o3d import o3d
 
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         pc = o3d.io.read_point_cloud(path, remove_nan_points=False, remove_infinite_points=False)

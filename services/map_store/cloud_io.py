@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
+
+from common.o3d import o3d
 
 from .cloud_header import HeaderError, check_body, parse_pcd, parse_ply
 

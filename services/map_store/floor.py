@@ -18,8 +18,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import open3d as o3d
 
+from common.o3d import o3d
 from common.plane import lsq_plane, ransac_plane
 
 

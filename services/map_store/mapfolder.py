@@ -120,7 +120,7 @@ def _write_bytes(path: Path, data: bytes) -> None:
 
 
 def _write_ply(path: Path, pts: np.ndarray) -> None:
-    import open3d as o3d
+    from common.o3d import o3d
 
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(pts, np.float64)))
     if not o3d.io.write_point_cloud(path, pc, write_ascii=False, compressed=False):

@@ -35,11 +35,11 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
-import open3d as o3d
 from scipy import ndimage
 from tqdm import tqdm
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
+from common.o3d import o3d
 
 from .floor import FloorChoice, choose_floor, find_planes, floor_transform, refine, refit
 

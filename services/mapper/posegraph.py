@@ -20,9 +20,9 @@ import math
 import time
 
 import numpy as np
-import open3d as o3d
 
 from common.geometry import wrap_angle
+from common.o3d import o3d
 from services.mapper.scanmatch import Pose, se2_from_matrix, se2_matrix
 
 Z_WEIGHT = 1.0

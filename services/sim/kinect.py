@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import open3d as o3d
 
 from common import messages
+from common.o3d import o3d
 from services.sim.world import World
 from services.sim.world_geometry import Solid, rotate_rows, solid_mesh
 

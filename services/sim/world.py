@@ -26,12 +26,12 @@ from typing import Any
 
 import jsonschema
 import numpy as np
-import open3d as o3d
 import yaml
 
 from common.errors import ConfigError
 from common.fleet import RESERVED
 from common.gridmap import FREE, OCCUPIED, GridMap
+from common.o3d import o3d
 from common.paths import ROOT
 from services.sim.actors import Actor, AppearingBox, Person
 from services.sim.world_geometry import (

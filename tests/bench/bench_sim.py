@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 
+from common.o3d import o3d
 from services.depth_capture.laser import depth_to_scan
 from services.sim.kinect import Intrinsics, VirtualKinect, camera_to_world
 from services.sim.raw_scan import RawScanConfig, generate_raw_scan, read_raw_scan, write_raw_scan

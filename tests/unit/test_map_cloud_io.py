@@ -6,9 +6,9 @@ import json
 from pathlib import Path
 
 import numpy as np
-import open3d as o3d
 import pytest
 
+from common.o3d import o3d
 from services.map_store.cloud_io import CloudReadError, read_cloud
 
 

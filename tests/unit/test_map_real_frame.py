@@ -5,11 +5,11 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
 from common.gridmap import OCCUPIED
+from common.o3d import o3d
 from services.map_store.cloud_io import read_cloud
 from services.map_store.pipeline import apply_transform, build_map
 from tests.support import DATA

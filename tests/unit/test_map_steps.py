@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import open3d as o3d
 import pytest
 
+from common.o3d import o3d
 from evaluation.synthetic.site_map import Box, Room, sample_raw_scan
 from services.map_store.floor import (
     FloorNotFound,

@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import open3d as o3d
 import pytest
 
+from common.o3d import o3d
 from services.obstacle_watch.cluster import obstacle_cluster
 from services.obstacle_watch.points import CameraGeometry, DepthProjector
 from tests.support import DATA

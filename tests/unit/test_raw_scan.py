@@ -6,9 +6,9 @@ import json
 import math
 
 import numpy as np
-import open3d as o3d
 import pytest
 
+from common.o3d import o3d
 from services.sim.__main__ import main
 from services.sim.raw_scan import RawScanConfig, generate_raw_scan, read_raw_scan, write_raw_scan
 from services.sim.world import load_world
