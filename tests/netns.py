@@ -5,7 +5,8 @@
         link.set_up("robot", False)            # cut the robot's side of the link
         link.run_in("offboard", fn)            # fn's sockets are opened inside that namespace
 
-A hub namespace holds a Linux bridge; robot, offboard and attacker each get a veth into it,
+A hub namespace holds a Linux bridge; robot, offboard and attacker each get a veth into it
+(and what runs in one, a /dev/shm of its own),
 named `link0` inside, with an address of 10.77.0.0/24 (ADDRESSES) and loopback up. Every name
 carries a random tag, so parallel runs never collide, and nothing is added to the host's own
 network (the tests give the launchers addresses, so no name needs resolving). `close()` (also
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import json
 import os
 import secrets
 import shutil
@@ -77,8 +79,13 @@ class Link:
         return self.names[role]
 
     def exec(self, role: str, argv: list[str]) -> list[str]:
-        """`argv` run inside `role`'s namespace (ip exec()s it: the pid stays the command's)."""
-        return ["ip", "netns", "exec", self.names[role], *argv]
+        """`argv` run inside `role`'s namespace, with a /dev/shm of its own (ip, unshare and sh
+        exec() in turn: the pid stays the command's). Two machines share no memory: on one
+        /dev/shm the routers of two namespaces would pass large messages (depth frames) by
+        shared memory instead of over the link."""
+        shm = 'mount -t tmpfs -o size=512m tmpfs /dev/shm && exec "$@"'
+        own_shm = ["unshare", "--mount", "--propagation", "private", "sh", "-c", shm, "sh"]
+        return ["ip", "netns", "exec", self.names[role], *own_shm, *argv]
 
     def create(self) -> None:
         ip("netns", "add", self.hub)
@@ -100,6 +107,18 @@ class Link:
     def set_up(self, role: str, up: bool) -> None:
         """Bring `role`'s end of the link up or down (a cable pulled, no packet passes)."""
         ip("-n", self.names[role], "link", "set", LINK, "up" if up else "down")
+
+    def bytes_sent(self, role: str) -> tuple[int, int]:
+        """(sent, received) bytes on `role`'s end of the link so far (its interface counters:
+        everything that crossed, TLS and TCP included)."""
+        r = subprocess.run(
+            ["ip", "-n", self.names[role], "-j", "-s", "link", "show", LINK],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        stats = json.loads(r.stdout)[0]["stats64"]
+        return int(stats["tx"]["bytes"]), int(stats["rx"]["bytes"])
 
     def run_in(self, role: str, fn: Callable[[], T]) -> T:
         """fn() on a thread that joined `role`'s network namespace: the sockets it opens live

@@ -6,12 +6,17 @@
 # name that address). Each service connects with its own certificate; only the navigator may
 # publish motor commands. Start split-robot on the robot laptop.
 # Needs on nodes of the other machine (the navigator's motor gateway) are not waited for here.
+# The recorder here records what crosses the link, less the robot's depth images (4.6 MB/s raw
+# at 30 Hz, recorded by the robot's own recorder): no node here takes depth, so the link carries
+# none (a Foxglove bridge started here would ask for it).
 nodes: [router, recorder, map_store, localiser, planner, navigator, console]
 client_config: "{secrets}/clients/{name}.json5"
 defaults:
   router: tls/127.0.0.1:7447
   link: tls/kinbot-robot.local:7448
 override:
+  recorder:
+    drops: ["kinbot/sim/{robot}/depth", "kinbot/{robot}/depth"]
   router:
     cmd: [-m, services.launch.router, offboard, --secrets, "{secrets}", --robot, "{robot}",
           --site, "{site}", --listen, "{router}", --connect, "{link}"]

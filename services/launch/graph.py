@@ -6,7 +6,7 @@
 A `Node` is one process: its command, what it publishes, subscribes to, queries and answers
 (key -> schema name), the nodes it needs ready before it starts, how its readiness shows and its
 stop budget. A profile (deploy/launch/<profile>.yaml) lists nodes and may replace a node's
-command (`cmd:`), add arguments (`args:`), give every service a client config
+command (`cmd:`) or a recorder's `drops:`, add arguments (`args:`), give every service a client config
 (`client_config:`) and set the launcher's default values (`defaults:`, e.g. its router
 endpoint). Everything that starts the stack reads it from here.
 
@@ -246,10 +246,11 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
             cmd += ("--connect", "{router}", "--robot", "{robot}")
         if client and n.ready == "health" and "cmd" not in over:
             cmd += ("--config", str(client).replace("{name}", name))
-        if n.drops:  # json: a list the --set parser reads whatever the key expressions hold
-            cmd += ("--set", f"exclude={json.dumps(list(n.drops))}")
-            cmd += ("--set", f"subscribe={json.dumps(recorded_exprs(catalogue, n.drops))}")
+        drops = tuple(str(k) for k in over.get("drops", n.drops))
+        if drops:  # json: a list the --set parser reads whatever the key expressions hold
+            cmd += ("--set", f"exclude={json.dumps(list(drops))}")
+            cmd += ("--set", f"subscribe={json.dumps(recorded_exprs(catalogue, drops))}")
         cmd += tuple(str(a) for a in over.get("args", []))
-        nodes[name] = dataclasses.replace(n, cmd=cmd)
+        nodes[name] = dataclasses.replace(n, cmd=cmd, drops=drops)
     defaults = {str(k): str(v) for k, v in (spec.get("defaults") or {}).items()}
     return Graph(profile, nodes, catalogue, shared, client, defaults)

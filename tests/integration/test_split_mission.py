@@ -141,6 +141,10 @@ def test_a_split_stack_on_two_loopback_routers_drives_a_whole_mission(
     info = summarise(recording)
     assert not info["notes"], info["notes"]
     keys = {c["key"] for c in info["channels"]}
-    assert {f"kinbot/{robot}/depth", f"kinbot/{robot}/odom", f"kinbot/{robot}/motor/cmd"} <= keys
+    assert {f"kinbot/{robot}/scan", f"kinbot/{robot}/odom", f"kinbot/{robot}/motor/cmd"} <= keys
+    # depth stays on the robot: its recorder has it; nothing offboard asked for it
+    assert f"kinbot/{robot}/depth" not in keys
+    (robot_rec,) = (runs / "robot").glob("up-*.mcap")
+    assert f"kinbot/{robot}/depth" in {c["key"] for c in summarise(robot_rec)["channels"]}
     for log in ("robot.log", "offboard.log"):
         assert "access control refused" not in (tmp_path / log).read_text(), log

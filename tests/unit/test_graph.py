@@ -115,7 +115,13 @@ def test_the_recorder_drops_the_simulators_raw_depth_by_default():
     # what it drops is something it subscribes to, and depth capture's copy is recorded
     assert rec.drops[0] in NODES["sim"].outputs() and "kinbot/**" in rec.keys("subscribes")
     assert "kinbot/{robot}/depth" in NODES["depth_capture"].outputs()
-    for profile in ("all-in-one", "split-robot", "split-offboard"):
+    # the offboard PC's recorder leaves the robot's depth to the robot's: the link carries none
+    offboard = ("kinbot/sim/{robot}/depth", "kinbot/{robot}/depth")
+    for profile, drops in (
+        ("all-in-one", rec.drops),
+        ("split-robot", rec.drops),
+        ("split-offboard", offboard),
+    ):
         argv = (
             load_profile(profile)
             .nodes["recorder"]
@@ -123,8 +129,8 @@ def test_the_recorder_drops_the_simulators_raw_depth_by_default():
         )
         sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
         got = parse_overrides(sets)
-        assert got["exclude"] == ["kinbot/sim/r7/depth"], argv
-        assert got["subscribe"] == [e.format(**VALUES) for e in recorded_exprs(NODES, rec.drops)]
+        assert got["exclude"] == [d.format(**VALUES) for d in drops], argv
+        assert got["subscribe"] == [e.format(**VALUES) for e in recorded_exprs(NODES, drops)]
         # `--record-all` appends empty lists: the later --set wins
         assert parse_overrides([*sets, "exclude=[]", "subscribe=[]"]) == {
             "exclude": [],
