@@ -22,9 +22,9 @@ import os
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jsonschema
+import fastjsonschema
 import numpy as np
 import yaml
 
@@ -34,6 +34,9 @@ from common.gridmap import FREE, OCCUPIED, GridMap
 from common.o3d import o3d
 from common.paths import ROOT
 from services.sim.actors import Actor, AppearingBox, Person
+
+if TYPE_CHECKING:
+    import jsonschema
 from services.sim.world_geometry import (
     Solid,
     horizontal_polygon_mesh,
@@ -137,8 +140,18 @@ def _schema() -> dict[str, Any]:
 
 
 @lru_cache(maxsize=1)
+def _fast_check() -> Any:
+    """A valid world passes fastjsonschema's compiled check (jsonschema's import alone costs
+    the simulator's start 0.3-0.6 s); no defaults are filled in."""
+    return fastjsonschema.compile(_schema(), use_default=False)
+
+
+@lru_cache(maxsize=1)
 def _validator() -> Any:
-    """jsonschema, not the bus's fastjsonschema: its error tree locates a hand-written mistake."""
+    """jsonschema for a world that failed the fast check: its error tree locates a hand-written
+    mistake."""
+    import jsonschema
+
     schema = _schema()
     cls = jsonschema.validators.validator_for(schema)
     cls.check_schema(schema)
@@ -222,6 +235,13 @@ def _what(e: jsonschema.ValidationError, path: list[Any]) -> tuple[list[Any], st
 
 def _validate(data: Any, src: Path, root: yaml.Node | None) -> None:
     """Raise the most relevant schema error with the file, its line and the field path."""
+    try:
+        _fast_check()(data)
+        return
+    except fastjsonschema.JsonSchemaException:
+        pass  # jsonschema, the reference, says where and what
+    import jsonschema
+
     error = jsonschema.exceptions.best_match(_validator().iter_errors(data))
     if error is None:
         return

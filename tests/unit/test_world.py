@@ -6,10 +6,13 @@ import math
 import textwrap
 from pathlib import Path
 
+import fastjsonschema
 import numpy as np
 import pytest
+import yaml
 
 from common.gridmap import FREE, OCCUPIED
+from services.sim import world as world_mod
 from services.sim.world import (
     WorldError,
     build_world,
@@ -47,6 +50,19 @@ def test_every_world_file_loads_and_has_reachable_floor(path):
     assert len(mesh.triangles) > 100
     if w.start_pose is not None:
         assert cell(g, *w.start_pose[:2]) == FREE, "start pose must be reachable"
+
+
+@pytest.mark.parametrize("path", list_worlds(), ids=lambda p: p.stem)
+def test_the_fast_world_check_and_the_reference_one_agree_on_every_world(path):
+    """Worlds are checked by fastjsonschema; jsonschema (which says where a mistake is) only
+    runs on a failure: both must take every world file, and refuse a broken one alike."""
+    data = yaml.safe_load(Path(path).read_text())
+    world_mod._fast_check()(data)
+    assert not list(world_mod._validator().iter_errors(data))
+    broken = {**data, "floor": {"outline": "nowhere"}}
+    with pytest.raises(fastjsonschema.JsonSchemaException):
+        world_mod._fast_check()(broken)
+    assert list(world_mod._validator().iter_errors(broken))
 
 
 def test_there_are_at_least_three_worlds_and_a_mission():
