@@ -14,11 +14,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from common import config
+from common.carmen import read_carmen_log
 from common.codec import decode
 from common.gridmap import MapFormatError, load_map_server
-from evaluation.localiser.carmen import read_carmen_log
+from common.scanlog import LogFormatError, ScanEvent, read_mcap
 from evaluation.localiser.evaluate import evaluate, evaluate_seeds, format_seeds, format_text
-from evaluation.localiser.logs import LogFormatError, ScanEvent, read_mcap
 from services.localiser.main import LocaliserServiceConfig
 
 CARMEN_MAX_RANGE_M = 8.0  # the classic datasets' lasers, cut where their maps stay reliable

@@ -26,7 +26,7 @@ import numpy as np
 
 from common.geometry import wrap_angle
 from common.gridmap import GridMap
-from evaluation.localiser.logs import ScanEvent
+from common.scanlog import ScanEvent
 from services.localiser.mcl import Localiser, LocaliserConfig
 
 WITHIN_POS_M, WITHIN_THETA = 0.3, math.radians(10.0)

@@ -16,7 +16,7 @@ import numpy as np
 from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from common.messages import Odometry, PoseEstimate, RangeScan
-from evaluation.localiser.logs import ScanEvent
+from common.scanlog import ScanEvent
 from evaluation.localiser.raysim import (
     KINECT_LASER,
     LaserSpec,

@@ -51,6 +51,7 @@ from common.messages import (
     SimControl,
     Truth,
 )
+from common.odombuf import OdomBuffer
 from common.paths import ROOT
 from common.procgroup import stop_group
 from common.router import free_port
@@ -66,7 +67,6 @@ from evaluation.localiser.simeval_geom import (
 from services.launch.bringup import Stack
 from services.launch.graph import load_profile
 from services.launch.supervisor import Child
-from services.localiser.odombuf import OdomBuffer
 from services.map_store.default_map import ensure_map
 from services.sim.frames import Rigid2D
 

@@ -3,7 +3,8 @@
 python -m evaluation.slam slam --log LOG --out DIR [--max-range-m 8] [--robot r1] [--resolution-m 0.05]
 python -m evaluation.slam evaluate --log LOG [--out DIR] [--ref-map MAP.yaml] [--json]
 
-`slam` maps a CARMEN log or an MCAP recording (see `offline.py`) into DIR. `evaluate` also
+`slam` maps a CARMEN log or an MCAP recording into DIR, as `python -m services.mapper slam`
+does (`services/mapper/offline.py`). `evaluate` also
 scores the trajectory against the log's reference poses (a CARMEN log: FLASER poses; an MCAP
 recording of the simulator: kinbot/sim/<robot>/truth): ATE and RPE over 1 m / 10 m of the SLAM
 trajectory and of the raw odometry, with the run's timings; `--ref-map` scores how the map
@@ -20,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from evaluation.localiser.logs import LogFormatError
+from common.scanlog import LogFormatError
 from evaluation.slam.metrics import trajectory_errors
+from services.mapper.cli import add_log_args, slam_of_args
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -30,28 +32,19 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("slam", help="map a CARMEN log or an MCAP recording")
     e = sub.add_parser("evaluate", help="map a log and score it against its reference poses")
     for p in (s, e):
-        p.add_argument("--log", required=True, help="CARMEN .log / .log.gz, or .mcap")
-        p.add_argument("--max-range-m", type=float, default=8.0, help="returns beyond: dropped")
-        p.add_argument("--robot", default="r1", help="robot name in an MCAP recording's keys")
-        p.add_argument("--resolution-m", type=float, default=0.05, help="map cell size")
+        add_log_args(p)
     s.add_argument("--out", required=True, help="folder for the map, trajectory and PNG")
     e.add_argument("--out", help="also write the map, trajectory and PNG (and overlay) here")
     e.add_argument("--ref-map", help="map_server YAML built from the reference poses")
     e.add_argument("--json", action="store_true", help="one JSON object on stdout")
     args = ap.parse_args(argv)
-    from evaluation.slam.offline import build_map, read_log, run_slam, run_summary, write_outputs
+    from services.mapper.offline import run_summary, write_outputs
 
     try:
-        log = read_log(args.log, args.max_range_m, args.robot)
-        for w in log.warnings:
-            print(f"slam: warning: {w}", file=sys.stderr)
-        bad = log.summary.get("bad_lines", 0)
-        print(f"slam: {len(log.events)} scans read, {bad} malformed lines skipped", file=sys.stderr)
-        run = run_slam(log.events, max_range_m=args.max_range_m)
+        run, grid, log = slam_of_args(args)
     except LogFormatError as err:
         print(f"slam: {err}", file=sys.stderr)
         return 2
-    grid = build_map(run, args.resolution_m)
     summary = run_summary(run, log)
     if args.out:
         summary = write_outputs(args.out, run, grid, args.log, log)

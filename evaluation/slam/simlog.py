@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from common.gridmap import GridMap
+from common.odombuf import carry
 from common.paths import ROOT
-from evaluation.localiser.logs import ScanEvent
+from common.scanlog import ScanEvent
 from evaluation.localiser.raysim import CARMEN_LASER, LaserSpec, simulate_scan
-from services.localiser.odombuf import carry
 
 # office_loop's ring corridor, anticlockwise from the south-west corner, and on past the
 # start so the loop closes over ground already seen (m)

@@ -37,10 +37,10 @@ from common.messages import (
     PoseHint,
     RangeScan,
 )
+from common.odombuf import OdomBuffer, Pose, carry
 from common.service import Context
 from common.waiting import Deadline
 from services.localiser.mcl import Localiser, LocaliserConfig
-from services.localiser.odombuf import OdomBuffer, Pose, carry
 from services.localiser.savedpose import PoseFile, SavedPose
 
 

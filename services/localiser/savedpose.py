@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from common.files import write_atomic
-from services.localiser.odombuf import Pose, carry
+from common.odombuf import Pose, carry
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ import numpy as np
 import open3d as o3d
 
 from common import messages
+from common.camera import camera_pose
 from services.sim.world import World
 from services.sim.world_geometry import Solid, rotate_rows, solid_mesh
 
@@ -96,18 +97,7 @@ class NoiseModel:
 
 def camera_to_world(x: float, y: float, theta: float, mount: Mount) -> np.ndarray:
     """4x4 pose of the camera optical frame in the world for robot pose (x, y, theta)."""
-    c, s = math.cos(theta), math.sin(theta)
-    cp, sp = math.cos(mount.pitch_rad), math.sin(mount.pitch_rad)
-    # optical axes in the robot frame: z forward (pitched down), x right, y down
-    z_ax = np.array([cp, 0.0, -sp])
-    x_ax = np.array([0.0, -1.0, 0.0])
-    y_ax = np.cross(z_ax, x_ax)
-    r_robot = np.stack([x_ax, y_ax, z_ax], axis=1)
-    yaw = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    tf = np.eye(4)
-    tf[:3, :3] = yaw @ r_robot
-    tf[:3, 3] = (x + c * mount.forward_m, y + s * mount.forward_m, mount.height_m)
-    return tf
+    return camera_pose(x, y, theta, mount.height_m, mount.forward_m, mount.pitch_rad)
 
 
 @dataclass

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from common import config
+from common.carmen import read_carmen_log
 from common.geometry import wrap_angle
 from common.gridmap import GridMap, load_map_server
 from common.paths import ROOT
-from evaluation.localiser.carmen import read_carmen_log
 from evaluation.localiser.evaluate import evaluate_seeds
 from evaluation.localiser.raysim import KINECT_LASER, SimRobot, simulate_scan
 from evaluation.localiser.scenarios import global_trial, random_start, route_trial

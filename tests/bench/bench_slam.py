@@ -12,8 +12,8 @@ import numpy as np
 
 from common.paths import ROOT
 from evaluation.slam.metrics import trajectory_errors
-from evaluation.slam.offline import SlamRun, read_log, run_slam
 from evaluation.slam.simlog import OFFICE_LOOP_ROUTE, simulated_log, world_grid
+from services.mapper.offline import SlamRun, read_log, run_slam
 from tests.bench.report import record, section
 
 FR079_LOG = ROOT.parent / "shared" / "data" / "carmen_fr079" / "freiburg-079-corrected.log.gz"

@@ -15,7 +15,7 @@ from common import codec
 from common.geometry import wrap_angle
 from common.gridmap import save_map_server
 from common.recording import KeyWriter
-from evaluation.localiser.logs import events_at_stamps
+from common.scanlog import events_at_stamps
 from evaluation.localiser.scenarios import World, random_start
 from evaluation.localiser.synthmap import rooms_and_corridor
 from tests.support import PY, ROOT

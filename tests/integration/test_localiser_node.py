@@ -16,12 +16,12 @@ import pytest
 from common.bus import Bus, memory_bus
 from common.geometry import wrap_angle
 from common.gridmap import OCCUPIED, GridMap
+from common.odombuf import OdomBuffer, carry, interpolate
 from common.service import Context
 from evaluation.localiser.raysim import OdometrySim
 from evaluation.localiser.scenarios import GRID_WORLD, World
 from evaluation.localiser.synthmap import rooms_and_corridor
 from services.localiser.main import LocaliserServiceConfig, run
-from services.localiser.odombuf import OdomBuffer, carry, interpolate
 from tests.support import map_reply, wait_until
 
 SITE = "lab"

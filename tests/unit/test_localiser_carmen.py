@@ -10,15 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.carmen import read_carmen_log
 from common.geometry import wrap_angle
 from common.gridmap import save_map_server
+from common.odombuf import Pose, carry
+from common.scanlog import ScanEvent
 from evaluation.localiser.__main__ import main
-from evaluation.localiser.carmen import read_carmen_log
-from evaluation.localiser.logs import ScanEvent
 from evaluation.localiser.raysim import CARMEN_LASER
 from evaluation.localiser.scenarios import sim_log_events
 from evaluation.localiser.synthmap import rooms_and_corridor
-from services.localiser.odombuf import Pose, carry
 
 SCALE = 1.06  # raw odometry overstates every distance by 6 %
 YAW_BIAS = 0.01  # rad of heading drift per scan

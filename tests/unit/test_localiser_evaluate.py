@@ -12,13 +12,13 @@ import pytest
 
 from common.gridmap import save_map_server
 from common.paths import ROOT
-from evaluation.localiser.__main__ import main
-from evaluation.localiser.logs import (
+from common.scanlog import (
     LogFormatError,
     events_from_messages,
     read_carmen,
     write_carmen,
 )
+from evaluation.localiser.__main__ import main
 from evaluation.localiser.raysim import CARMEN_LASER
 from evaluation.localiser.scenarios import sim_log_events
 from evaluation.localiser.synthmap import rooms_and_corridor

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from common.carmen import read_carmen_log
 from common.paths import ROOT
-from evaluation.localiser.carmen import read_carmen_log
-from evaluation.localiser.logs import LogFormatError, write_carmen
+from common.scanlog import LogFormatError, write_carmen
 from evaluation.slam.metrics import ate_rms
 from evaluation.slam.simlog import OFFICE_LOOP_ROUTE, simulated_log, world_grid
 from services.map_store.mapfolder import load_map_folder

@@ -6,8 +6,8 @@ from __future__ import annotations
 from common import codec
 from common.recording import KeyWriter
 from evaluation.slam.metrics import ate_rms
-from evaluation.slam.offline import read_log, run_slam
 from evaluation.slam.simlog import OFFICE_LOOP_ROUTE, simulated_log, world_grid
+from services.mapper.offline import read_log, run_slam
 
 T0_NS = 1_700_000_000_000_000_000
 

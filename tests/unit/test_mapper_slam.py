@@ -12,9 +12,9 @@ import pytest
 
 from common.gridmap import FREE, OCCUPIED
 from evaluation.slam.metrics import ate_rms, rpe
-from evaluation.slam.offline import LogRead, build_map, run_slam, write_outputs
 from evaluation.slam.simlog import OFFICE_LOOP_ROUTE, simulated_log, world_grid
 from services.map_store.mapfolder import load_map_folder
+from services.mapper.offline import LogRead, build_map, run_slam, write_outputs
 from services.mapper.posegraph import relative
 from services.mapper.scanmatch import se2_from_matrix
 

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from common.gridmap import FREE, OCCUPIED, GridMap, save_map_server
-from evaluation.localiser.logs import LogFormatError, ScanEvent
+from common.scanlog import LogFormatError, ScanEvent
 from services.mapper.occupancy import occupancy_grid
 from services.mapper.slam import Slam, SlamConfig, scan_points
 
@@ -42,11 +42,11 @@ def read_log(path: str | Path, max_range_m: float = 8.0, robot: str = "r1") -> L
     path = Path(path)
     if path.suffix == ".mcap":
         from common.codec import decode
-        from evaluation.localiser.logs import read_mcap
+        from common.scanlog import read_mcap
 
         events = list(read_mcap(path, decode, robot))
         return LogRead(events, "mcap", {"scans_used": len(events)})
-    from evaluation.localiser.carmen import read_carmen_log
+    from common.carmen import read_carmen_log
 
     r = read_carmen_log(path, max_range_m=max_range_m, skip_bad=True)
     return LogRead(r.events, "carmen", r.report(), list(r.warnings))

@@ -33,8 +33,8 @@ from typing import IO
 import numpy as np
 
 from common.messages import RangeScan
-from evaluation.localiser.logs import LogFormatError, ScanEvent
-from services.localiser.odombuf import OdomBuffer, Pose, carry
+from common.odombuf import OdomBuffer, Pose, carry
+from common.scanlog import LogFormatError, ScanEvent
 
 COARSE_SHARED_FRAC = 0.5  # this share of scan intervals with no stamp change: coarse stamps
 BAD_LINES_SHOWN = 5  # malformed lines quoted in the warnings (all are counted)

@@ -23,7 +23,7 @@ from typing import Any, cast
 import numpy as np
 
 from common.messages import RangeScan
-from services.localiser.odombuf import OdomBuffer
+from common.odombuf import OdomBuffer
 
 
 class LogFormatError(ValueError):
@@ -44,10 +44,10 @@ def read_carmen(
     fov: float = math.pi,
     odometry: str = "raw",
 ) -> Iterator[ScanEvent]:
-    """Scan events of a CARMEN log (`evaluation.localiser.carmen`: motion from the ODOM lines,
+    """Scan events of a CARMEN log (`common.carmen`: motion from the ODOM lines,
     or from the FLASER odom fields with odometry="flaser"). Readings >= max_range_m mean no
     return."""
-    from evaluation.localiser.carmen import read_carmen_log
+    from common.carmen import read_carmen_log
 
     yield from read_carmen_log(path, max_range_m, fov, odometry).events
 
@@ -57,7 +57,7 @@ def write_carmen(
 ) -> None:
     """Write ODOM + FLASER lines (no-return beams as max_range_m); for tests and experiments."""
     lines = [
-        "# CARMEN log written by evaluation.localiser.logs",
+        "# CARMEN log written by common.scanlog",
         "# message_name [message contents] ipc_timestamp ipc_hostname logger_timestamp",
     ]
     for ev in events:

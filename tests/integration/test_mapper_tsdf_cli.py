@@ -1,0 +1,154 @@
+"""`python -m services.mapper tsdf` on a recorded drive of the simulator's virtual Kinect:
+the map folder it writes, scored against the world's ground truth over the part the camera saw."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from common import codec
+from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
+from common.recording import KeyWriter
+from evaluation.slam.simlog import route_poses
+from evaluation.synthetic.site_map import score_map
+from services.map_store.mapfolder import load_map_folder
+from services.sim.kinect import Intrinsics, VirtualKinect
+from services.sim.world import ground_truth_map, load_world, obstacle_map
+from tests.support import PY, Proc
+
+T0_NS = 1_700_000_000_000_000_000
+ROBOT = "r3"
+# the corridor of the default world, then through door A into room A and round its table
+ROUTE = [(1.0, 0.8), (2.0, 0.8), (2.0, 2.6), (3.4, 2.6), (3.4, 3.6), (0.6, 3.6), (0.6, 2.4)]
+SPINS = {0: 2 * math.pi, 2: 2 * math.pi, 4: 2 * math.pi}  # full turns at these route points
+FOV_RAD = math.radians(57.0)
+# a level camera 0.25 m up sees the floor from 0.63 m; the virtual Kinect drops pixels seen
+# from 72 to 84 degrees off their normal, so floor returns thin out from 0.77 m (30 % kept at
+# 1.5 m, none beyond 2.4 m): the floor counts as seen up to 1.5 m
+FLOOR_FROM_M, RANGE_M = 0.65, 1.5
+
+
+def drive() -> np.ndarray:
+    """Robot poses every 2 cm along ROUTE, turning in place at the corners (10 degree steps)
+    and in the full turns of SPINS (3 degree steps): a frame at 30 Hz and 0.6 m/s."""
+    out: list[np.ndarray] = []
+    for i in range(len(ROUTE) - 1):
+        seg = route_poses(ROUTE[i : i + 2], 0.02)
+        if i in SPINS:
+            th0 = seg[0, 2]
+            n = round(SPINS[i] / math.radians(3))
+            x, y = ROUTE[i]
+            out.append(np.array([(x, y, th0 + k * SPINS[i] / n) for k in range(n)]))
+        out.append(seg[:-1])
+    return np.vstack(out)
+
+
+def record(path: Path, poses: np.ndarray) -> Path:
+    """Depth at 320 x 240 and truth for every pose, 1/30 s apart, as the recorder writes them
+    (one channel a key, log time = receive time just after the stamp)."""
+    kinect = VirtualKinect(load_world("default"), Intrinsics.kinect(320), seed=4)
+    with open(path, "wb") as f:
+        w = KeyWriter(f)
+        for k, (x, y, th) in enumerate(poses):
+            stamp = T0_NS + k * 33_333_333
+            truth = {"stamp_ns": stamp, "x": float(x), "y": float(y), "theta": float(th)}
+            w.add(f"kinbot/sim/{ROBOT}/truth", codec.encode(truth), stamp + 1_000_000)
+            frame: dict[str, Any] = dict(kinect.render(x, y, th, stamp_ns=stamp, seq=k))
+            w.add(f"kinbot/{ROBOT}/depth", codec.encode(frame), stamp + 2_000_000)
+        w.finish()
+    return path
+
+
+def seen_navigable(physical: GridMap, truth: GridMap, poses: np.ndarray) -> np.ndarray:
+    """bool mask over the truth's cells: navigable in truth, and the robot's whole disk around
+    it on seen floor (what a map made of these frames can at best call navigable). Seen: in
+    some pose's horizontal field of view, FLOOR_FROM_M to RANGE_M away, before the first
+    obstacle along the ray."""
+    seen = np.zeros(physical.shape, bool)
+    res = physical.resolution_m
+    steps = np.arange(FLOOR_FROM_M, RANGE_M, res / 2)
+    for x, y, th in poses[::3]:
+        for a in np.linspace(-FOV_RAD / 2, FOV_RAD / 2, 60):
+            for r in steps:
+                ix = int((x + r * math.cos(th + a) - physical.origin_xy_m[0]) / res)
+                iy = int((y + r * math.sin(th + a) - physical.origin_xy_m[1]) / res)
+                if physical.occ[iy, ix] != FREE:
+                    break
+                seen[iy, ix] = True
+    known = GridMap(np.where(seen, FREE, UNKNOWN).astype(np.int8), res, physical.origin_xy_m)
+    return np.asarray(known.navigable(0.27)) & (truth.occ == FREE)
+
+
+def run_tsdf(log: Path, *args: str) -> tuple[int, str]:
+    """`python -m services.mapper tsdf ARGS` to the end; (exit code, its output)."""
+    p = Proc([PY, "-m", "services.mapper", "tsdf", *args], log)
+    try:
+        code = p.p.wait()
+    finally:
+        p.stop()
+    return code, p.output()
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray, str]:
+    tmp = tmp_path_factory.mktemp("tsdf")
+    poses = drive()
+    rec = record(tmp / "drive.mcap", poses)
+    out = tmp / "map"
+    args = ["--recording", str(rec), "--out", str(out), "--poses", "truth", "--robot", ROBOT]
+    code, log = run_tsdf(tmp / "tsdf.log", *args)
+    assert code == 0, log
+    return out, poses, log
+
+
+def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
+    out, poses, _ = built
+    m = load_map_folder(out)
+    world = load_world("default")
+    truth = ground_truth_map(world, 0.05, 0.27)  # FREE = reachable robot centres
+    physical = obstacle_map(world, 0.05)  # OCCUPIED = something below 0.33 m
+    assert truth.shape == physical.shape and truth.origin_xy_m == physical.origin_xy_m
+    # the map is in the poses' frame: the pipeline only levels the floor (align_walls off)
+    world_to_map = np.array(m.meta["transform"])
+    assert np.allclose(world_to_map[:3, :3], np.eye(3), atol=0.01), world_to_map
+    s = score_map(
+        m.grid,
+        truth,
+        world_to_map,
+        0.27,
+        truth_navigable=seen_navigable(physical, truth, poses),
+        truth_obstacles=physical.occ == OCCUPIED,
+    )
+    print(f"navigable IoU over the seen part: {s}")
+    assert s.iou >= 0.80, s  # 0.84 measured
+    assert s.obstacle_cells_navigable == 0, s
+    summary = json.loads((out / "tsdf.json").read_text())["tsdf"]
+    assert summary["poses"] == "truth" and summary["frames_no_pose"] == 0
+    assert 0 < summary["keyframes"] < len(poses) // 2  # keyframes, not every frame
+    assert summary["frames"] == len(poses)
+
+
+def test_an_existing_folder_is_kept_without_force(built, tmp_path):
+    out, _, _ = built
+    before = sorted(p.name for p in out.iterdir())
+    none = str(tmp_path / "none.mcap")
+    code, log = run_tsdf(tmp_path / "again.log", "--recording", none, "--out", str(out))
+    assert code == 2 and "already exists" in log
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_a_corrupt_recording_is_refused_and_the_map_kept(built, tmp_path):
+    out, _, _ = built
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
+    before = (out / "map.pgm").read_bytes()
+    args = ["--recording", str(bad), "--out", str(out), "--force", "--robot", ROBOT]
+    code, log = run_tsdf(tmp_path / "bad.log", *args)
+    assert code == 2, log
+    assert "bad.mcap" in log and "Traceback" not in log
+    assert (out / "map.pgm").read_bytes() == before
