@@ -52,6 +52,22 @@ def route_poses(route: list[tuple[float, float]], step_m: float) -> np.ndarray:
     return np.array(out)
 
 
+def odometry_step(
+    odom: tuple[float, float, float],
+    truth_from: np.ndarray,
+    truth_to: np.ndarray,
+    noise: OdomNoise,
+    rng: np.random.Generator,
+) -> tuple[float, float, float]:
+    """The odometry pose after the robot moved truth_from -> truth_to, with the noise's scale
+    and heading errors drawn from `rng` (two draws)."""
+    step = carry((0.0, 0.0, 0.0), tuple(truth_from), tuple(truth_to))  # robot frame
+    dist = math.hypot(step[0], step[1])
+    scale = 1.0 + rng.normal(0.0, noise.scale_sd)
+    dth = step[2] + rng.normal(0.0, noise.turn_sd_rad) + noise.bias_rad_per_m * dist
+    return carry(odom, (0.0, 0.0, 0.0), (step[0] * scale, step[1] * scale, dth))
+
+
 def simulated_log(
     grid: GridMap,
     route: list[tuple[float, float]],
@@ -69,11 +85,7 @@ def simulated_log(
     events: list[ScanEvent] = []
     for k, pose in enumerate(truth):
         if k:
-            step = carry((0.0, 0.0, 0.0), tuple(truth[k - 1]), tuple(pose))  # robot frame
-            dist = math.hypot(step[0], step[1])
-            scale = 1.0 + rng.normal(0.0, noise.scale_sd)
-            dth = step[2] + rng.normal(0.0, noise.turn_sd_rad) + noise.bias_rad_per_m * dist
-            odom = carry(odom, (0.0, 0.0, 0.0), (step[0] * scale, step[1] * scale, dth))
+            odom = odometry_step(odom, truth[k - 1], pose, noise, rng)
         t = k * dt_s
         scan = simulate_scan(grid, pose, laser, rng, stamp_ns=round(t * 1e9), seq=k + 1)
         p = (float(pose[0]), float(pose[1]), float(pose[2]))

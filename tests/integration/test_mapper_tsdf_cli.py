@@ -6,62 +6,22 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
-from common import codec
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
-from common.recording import KeyWriter
-from evaluation.slam.simlog import route_poses
-from evaluation.synthetic.site_map import score_map
+from evaluation.synthetic.site_map import Score, score_map
 from services.map_store.mapfolder import load_map_folder
-from services.sim.kinect import Intrinsics, VirtualKinect
 from services.sim.world import ground_truth_map, load_world, obstacle_map
 from tests.support import PY, Proc
+from tests.tsdf_drive import ROBOT, drive, record
 
-T0_NS = 1_700_000_000_000_000_000
-ROBOT = "r3"
-# the corridor of the default world, then through door A into room A and round its table
-ROUTE = [(1.0, 0.8), (2.0, 0.8), (2.0, 2.6), (3.4, 2.6), (3.4, 3.6), (0.6, 3.6), (0.6, 2.4)]
-SPINS = {0: 2 * math.pi, 2: 2 * math.pi, 4: 2 * math.pi}  # full turns at these route points
 FOV_RAD = math.radians(57.0)
 # a level camera 0.25 m up sees the floor from 0.63 m; the virtual Kinect drops pixels seen
 # from 72 to 84 degrees off their normal, so floor returns thin out from 0.77 m (30 % kept at
 # 1.5 m, none beyond 2.4 m): the floor counts as seen up to 1.5 m
 FLOOR_FROM_M, RANGE_M = 0.65, 1.5
-
-
-def drive() -> np.ndarray:
-    """Robot poses every 2 cm along ROUTE, turning in place at the corners (10 degree steps)
-    and in the full turns of SPINS (3 degree steps): a frame at 30 Hz and 0.6 m/s."""
-    out: list[np.ndarray] = []
-    for i in range(len(ROUTE) - 1):
-        seg = route_poses(ROUTE[i : i + 2], 0.02)
-        if i in SPINS:
-            th0 = seg[0, 2]
-            n = round(SPINS[i] / math.radians(3))
-            x, y = ROUTE[i]
-            out.append(np.array([(x, y, th0 + k * SPINS[i] / n) for k in range(n)]))
-        out.append(seg[:-1])
-    return np.vstack(out)
-
-
-def record(path: Path, poses: np.ndarray) -> Path:
-    """Depth at 320 x 240 and truth for every pose, 1/30 s apart, as the recorder writes them
-    (one channel a key, log time = receive time just after the stamp)."""
-    kinect = VirtualKinect(load_world("default"), Intrinsics.kinect(320), seed=4)
-    with open(path, "wb") as f:
-        w = KeyWriter(f)
-        for k, (x, y, th) in enumerate(poses):
-            stamp = T0_NS + k * 33_333_333
-            truth = {"stamp_ns": stamp, "x": float(x), "y": float(y), "theta": float(th)}
-            w.add(f"kinbot/sim/{ROBOT}/truth", codec.encode(truth), stamp + 1_000_000)
-            frame: dict[str, Any] = dict(kinect.render(x, y, th, stamp_ns=stamp, seq=k))
-            w.add(f"kinbot/{ROBOT}/depth", codec.encode(frame), stamp + 2_000_000)
-        w.finish()
-    return path
 
 
 def seen_navigable(physical: GridMap, truth: GridMap, poses: np.ndarray) -> np.ndarray:
@@ -95,19 +55,27 @@ def run_tsdf(log: Path, *args: str) -> tuple[int, str]:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray, str]:
-    tmp = tmp_path_factory.mktemp("tsdf")
+def drive_log(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray]:
+    tmp = tmp_path_factory.mktemp("drive")
     poses = drive()
-    rec = record(tmp / "drive.mcap", poses)
-    out = tmp / "map"
-    args = ["--recording", str(rec), "--out", str(out), "--poses", "truth", "--robot", ROBOT]
-    code, log = run_tsdf(tmp / "tsdf.log", *args)
+    return record(tmp / "drive.mcap", poses, scans=True), poses
+
+
+def build(rec: Path, out: Path, poses: str) -> Path:
+    args = ["--recording", str(rec), "--out", str(out), "--poses", poses, "--robot", ROBOT]
+    code, log = run_tsdf(out.parent / f"{out.name}.log", *args)
     assert code == 0, log
-    return out, poses, log
+    return out
 
 
-def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
-    out, poses, _ = built
+@pytest.fixture(scope="module")
+def built(drive_log, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray]:
+    rec, poses = drive_log
+    return build(rec, tmp_path_factory.mktemp("tsdf") / "map", "truth"), poses
+
+
+def score(out: Path, poses: np.ndarray) -> Score:
+    """The map folder's navigable layer against the world's over the part the camera saw."""
     m = load_map_folder(out)
     world = load_world("default")
     truth = ground_truth_map(world, 0.05, 0.27)  # FREE = reachable robot centres
@@ -124,8 +92,14 @@ def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
         truth_navigable=seen_navigable(physical, truth, poses),
         truth_obstacles=physical.occ == OCCUPIED,
     )
-    print(f"navigable IoU over the seen part: {s}")
-    assert s.iou >= 0.80, s  # 0.84 measured
+    print(f"{out}: navigable IoU over the seen part: {s}")
+    return s
+
+
+def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
+    out, poses = built
+    s = score(out, poses)
+    assert s.iou >= 0.80, s  # 0.83 measured
     assert s.obstacle_cells_navigable == 0, s
     summary = json.loads((out / "tsdf.json").read_text())["tsdf"]
     assert summary["poses"] == "truth" and summary["frames_no_pose"] == 0
@@ -133,8 +107,21 @@ def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
     assert summary["frames"] == len(poses)
 
 
+def test_slam_poses_from_the_recordings_scans_and_odometry(drive_log, tmp_path):
+    """The SLAM's map frame is the first odometry pose's, which the drive starts at the truth:
+    no alignment needed. Its 57 degree virtual laser makes a poor SLAM (on this drive ATE
+    0.28 m against the odometry's 0.07 m), so the map is far from the truth-pose one."""
+    rec, poses = drive_log
+    out = build(rec, tmp_path / "map", "slam")
+    summary = json.loads((out / "tsdf.json").read_text())["tsdf"]
+    assert summary["poses"] == "slam" and summary["frames"] == len(poses)
+    assert summary["frames_no_pose"] < 3  # frames past the last scan's stamp
+    s = score(out, poses)
+    assert s.iou >= 0.35, s  # 0.47 measured, 208 obstacle cells navigable
+
+
 def test_an_existing_folder_is_kept_without_force(built, tmp_path):
-    out, _, _ = built
+    out, _ = built
     before = sorted(p.name for p in out.iterdir())
     none = str(tmp_path / "none.mcap")
     code, log = run_tsdf(tmp_path / "again.log", "--recording", none, "--out", str(out))
@@ -143,7 +130,7 @@ def test_an_existing_folder_is_kept_without_force(built, tmp_path):
 
 
 def test_a_corrupt_recording_is_refused_and_the_map_kept(built, tmp_path):
-    out, _, _ = built
+    out, _ = built
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
     before = (out / "map.pgm").read_bytes()

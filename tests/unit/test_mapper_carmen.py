@@ -1,6 +1,7 @@
 """CARMEN input for the mapper: malformed ODOM / FLASER lines are counted and skipped (the
-reader without skip_bad still refuses them), and `python -m evaluation.slam slam` writes a map
-folder, the trajectory and a PNG from a log with bad lines in it."""
+reader without skip_bad still refuses them), and `python -m services.mapper slam` (and the same
+run as `python -m evaluation.slam slam`) writes a map folder, the trajectory and a PNG from a
+log with bad lines in it."""
 
 from __future__ import annotations
 
@@ -54,14 +55,18 @@ def test_malformed_lines_are_counted_and_skipped(tmp_path) -> None:
         read_carmen_log(log)
 
 
-def test_slam_command_on_a_carmen_log(tmp_path) -> None:
+COMMANDS = ["services.mapper", "evaluation.slam"]
+
+
+@pytest.mark.parametrize("module", COMMANDS)
+def test_slam_command_on_a_carmen_log(tmp_path, module) -> None:
     events = simulated_log(world_grid("office_loop"), OFFICE_LOOP_ROUTE[:3], seed=1)
     log = tmp_path / "drive.log"
     write_carmen(log, events)
     with open(log, "a") as f:
         f.write("ODOM 1 2\nFLASER 3 1 1\n")
     out = tmp_path / "out"
-    rc, stdout, stderr = _slam(log, out)
+    rc, stdout, stderr = _slam(module, log, out)
     assert rc == 0, stderr
     assert f"{len(events)} scans read, 2 malformed lines skipped" in stderr
     summary = json.loads(stdout)
@@ -77,17 +82,18 @@ def test_slam_command_on_a_carmen_log(tmp_path) -> None:
     assert (out / "map.png").stat().st_size > 0
 
 
-def test_slam_command_refuses_a_missing_log(tmp_path) -> None:
-    rc, _, stderr = _slam(tmp_path / "no.log", tmp_path / "out")
+@pytest.mark.parametrize("module", COMMANDS)
+def test_slam_command_refuses_a_missing_log(tmp_path, module) -> None:
+    rc, _, stderr = _slam(module, tmp_path / "no.log", tmp_path / "out")
     assert rc == 2
     assert "no such log file" in stderr
     assert not (tmp_path / "out").exists()
 
 
-def _slam(log: Path, out: Path) -> tuple[int, str, str]:
-    """`python -m evaluation.slam slam` in its own session (it starts no children; `run`
-    kills it on timeout): (exit code, stdout, stderr)."""
-    cmd = [sys.executable, "-m", "evaluation.slam", "slam", "--log", str(log), "--out", str(out)]
+def _slam(module: str, log: Path, out: Path) -> tuple[int, str, str]:
+    """`python -m MODULE slam` in its own session (it starts no children; `run` kills it on
+    timeout): (exit code, stdout, stderr)."""
+    cmd = [sys.executable, "-m", module, "slam", "--log", str(log), "--out", str(out)]
     p = subprocess.run(
         cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, start_new_session=True
     )

@@ -8,8 +8,12 @@ import numpy as np
 import open3d as o3d
 import pytest
 
+from common import codec
 from common.camera import camera_pose
+from common.recording import KeyWriter
+from common.scanlog import LogFormatError
 from services.mapper.tsdf import TsdfConfig, TsdfMap
+from services.mapper.tsdf_run import pose_track
 
 W, H, F = 160, 120, 131.25  # a Kinect's 57 x 43 degrees at 160 x 120
 BOX = (1.8, -0.3, 2.4, 0.3, 0.5)  # x0, y0, x1, y1, top (m): 0.6 x 0.6 x 0.5 m on the floor
@@ -147,3 +151,32 @@ def test_a_frame_of_the_wrong_shape_is_refused():
     f["depth_mm"] = f["depth_mm"][:, :-1]
     with pytest.raises(ValueError, match="uint16"):
         TsdfMap().add(f, (0.0, 0.0, 0.0))
+
+
+def _pose(stamp_ns: int, x: float, converged: bool) -> dict:
+    return {
+        "stamp_ns": stamp_ns,
+        "x": x,
+        "y": 0.0,
+        "theta": 0.0,
+        "cov": [0.0] * 9,
+        "converged": converged,
+        "confidence": 0.9 if converged else 0.1,
+        "particles": 500,
+        "mode": "tracking" if converged else "global",
+    }
+
+
+def test_localiser_poses_count_only_once_converged(tmp_path):
+    path = tmp_path / "poses.mcap"
+    with open(path, "wb") as f:
+        w = KeyWriter(f)
+        for k, conv in enumerate([False, False, True, True]):
+            w.add("kinbot/r1/pose", codec.encode(_pose(k * 10**8, float(k), conv)), k * 10**8)
+        w.finish()
+    track = pose_track(path, "pose", "r1")
+    assert len(track) == 2
+    assert track.at(0, 10**7) is None  # the unconverged estimate is not used
+    assert track.at(25 * 10**7, 10**8) == pytest.approx((2.5, 0.0, 0.0))
+    with pytest.raises(LogFormatError, match="kinbot/sim/r1/truth"):
+        pose_track(path, "truth", "r1")
