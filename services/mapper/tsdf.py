@@ -41,16 +41,18 @@ class TsdfConfig:
     voxel_m: float = 0.03
     trunc_voxels: float = 8.0  # truncation distance, in voxels
     block_resolution: int = 8  # voxels along a block's edge (8^3 voxels, 4 KB a block)
-    block_count: int = 20_000  # initial hash capacity, blocks (grows when needed)
+    # initial hash capacity, blocks: preallocated (20,000 took 78 MB), grown when needed
+    block_count: int = 4_000
     min_depth_m: float = 0.5  # nearer returns are dropped (the Kinect's blind zone)
     max_depth_m: float = 4.0  # farther ones too: noise grows with z^2
     # the floor, seen at a grazing angle, returns only a share of its pixels beyond ~1 m: on a
-    # simulated drive round a room, keyframes every 0.1 m / 5 deg took the navigable IoU from
-    # 0.72 (0.2 m / 10 deg) to 0.84, integrating every frame gave 0.86
+    # simulated drive round a room (a frame every 5 cm / 10 deg), keyframes every 0.1 m / 5 deg
+    # took the navigable IoU from 0.72 (0.2 m / 10 deg) to 0.84, every frame gave 0.86
     keyframe_dist_m: float = 0.1
     keyframe_rot_rad: float = math.radians(5.0)
-    # extraction: voxels integrated from at least this many frames; 2 kept 777 navigable cells
-    # of that drive's 2,448 (far floor is seen once), the pipeline's outlier filter does the rest
+    # extraction: voxels integrated from at least this many frames; on that drive (keyframes
+    # every 0.2 m) 2 left 777 navigable cells against 2,448 with 1 (far floor is seen once);
+    # the pipeline's outlier filters take out what single views get wrong
     weight_threshold: float = 1.0
 
     def __post_init__(self) -> None:

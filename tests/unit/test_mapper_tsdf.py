@@ -121,6 +121,17 @@ def test_nothing_is_made_inside_the_box_or_behind_the_range(cloud):
     assert reach.max() <= TsdfConfig().max_depth_m + 0.4 + 0.1
 
 
+def test_the_volume_grows_past_its_initial_capacity():
+    sc = scene()
+    small, large = (TsdfMap(TsdfConfig(block_count=n, weight_threshold=1.0)) for n in (10, 4000))
+    for t in (small, large):
+        for p in POSES:
+            t.add(frame(sc, p), p)
+    assert small.blocks() == large.blocks() > 100
+    a, b = small.points(), large.points()  # the same surface, in the hash map's order
+    np.testing.assert_array_equal(a[np.lexsort(a.T)], b[np.lexsort(b.T)])
+
+
 def test_keyframes_every_distance_or_turn():
     t = TsdfMap(TsdfConfig(keyframe_dist_m=0.2, keyframe_rot_rad=math.radians(10)))
     assert t.is_keyframe((0.0, 0.0, 0.0))
