@@ -68,7 +68,10 @@ class TsdfConfig:
 class TsdfStats:
     frames: int = 0  # frames offered
     keyframes: int = 0  # frames integrated
-    integrate_ms: list[float] = field(default_factory=list)  # per integrated frame
+    integrate_ms: list[float] = field(default_factory=list)  # per integrated frame, wall clock
+    # the same in CPU time of the process (all of Open3D's threads): what a loaded machine
+    # distorts less
+    integrate_cpu_ms: list[float] = field(default_factory=list)
     extract_ms: float = 0.0
 
 
@@ -117,7 +120,7 @@ class TsdfMap:
                 f"depth_mm must be uint16 [{cam.height}, {cam.width}], got "
                 f"{depth.dtype} {list(depth.shape)}"
             )
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         cfg = self.cfg
         lo = max(cfg.min_depth_m, cam.min_range_m) * 1000.0
         hi = min(cfg.max_depth_m, cam.max_range_m)
@@ -134,6 +137,7 @@ class TsdfMap:
         )
         self._vbg.integrate(blocks, img, k, extrinsic, 1000.0, hi, float(cfg.trunc_voxels))
         self.stats.integrate_ms.append((time.perf_counter() - t0) * 1e3)
+        self.stats.integrate_cpu_ms.append((time.process_time() - c0) * 1e3)
         self.stats.keyframes += 1
 
     def points(self) -> np.ndarray:

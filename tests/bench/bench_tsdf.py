@@ -1,6 +1,7 @@
 """Mapper TSDF benchmark: integration time per keyframe and extraction time of the 3-D scan on
 the virtual Kinect's drive through the default world's room A (`tests/tsdf_drive.py`), at the
-Kinect's 640 x 480 and at 320 x 240, with the map pipeline's time on the extracted cloud.
+Kinect's 640 x 480 and at 320 x 240, with the map pipeline's time on the extracted cloud and
+the map's navigable IoU over the part the camera saw.
 
 Run: .venv/bin/python -m tests.bench.bench_tsdf   (about a minute)
 """
@@ -16,7 +17,7 @@ import open3d as o3d
 
 from services.mapper.tsdf_run import build_map_folder, integrate_recording
 from tests.bench.report import record, section
-from tests.tsdf_drive import ROBOT, drive
+from tests.tsdf_drive import ROBOT, drive, score
 from tests.tsdf_drive import record as record_drive
 
 FRAME_MS = 1000 / 30  # one Kinect frame at 30 Hz
@@ -36,6 +37,8 @@ def main() -> None:
             record(f"{name}.keyframes", ms.size, "frames", f"of {len(poses)} (0.1 m / 5 deg)")
             record(f"{name}.integrate_ms_mean", float(ms.mean()), "ms", ref)
             record(f"{name}.integrate_ms_p95", float(np.percentile(ms, 95)), "ms", ref)
+            cpu = float(np.mean(run.tsdf.stats.integrate_cpu_ms))
+            record(f"{name}.integrate_cpu_ms_mean", cpu, "ms", "CPU time, all threads")
             record(f"{name}.extract_ms", run.tsdf.stats.extract_ms, "ms", "once, at the end")
             record(
                 f"{name}.points",
@@ -48,6 +51,9 @@ def main() -> None:
             code = build_map_folder(run, Path(tmp) / "map", rec)
             assert code == 0, f"map build failed ({code})"
             record(f"{name}.map_build_s", time.perf_counter() - t0, "s", "pipeline + writes")
+            s = score(Path(tmp) / "map", poses)
+            record(f"{name}.navigable_iou_seen", s.iou, "", "raw-scan map of the site: >= 0.90")
+            record(f"{name}.obstacle_cells_navigable", s.obstacle_cells_navigable, "cells", "0")
 
 
 if __name__ == "__main__":

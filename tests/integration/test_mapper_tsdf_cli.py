@@ -4,44 +4,13 @@ the map folder it writes, scored against the world's ground truth over the part 
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
-from evaluation.synthetic.site_map import Score, score_map
-from services.map_store.mapfolder import load_map_folder
-from services.sim.world import ground_truth_map, load_world, obstacle_map
 from tests.support import PY, Proc
-from tests.tsdf_drive import ROBOT, drive, record
-
-FOV_RAD = math.radians(57.0)
-# a level camera 0.25 m up sees the floor from 0.63 m; the virtual Kinect drops pixels seen
-# from 72 to 84 degrees off their normal, so floor returns thin out from 0.77 m (30 % kept at
-# 1.5 m, none beyond 2.4 m): the floor counts as seen up to 1.5 m
-FLOOR_FROM_M, RANGE_M = 0.65, 1.5
-
-
-def seen_navigable(physical: GridMap, truth: GridMap, poses: np.ndarray) -> np.ndarray:
-    """bool mask over the truth's cells: navigable in truth, and the robot's whole disk around
-    it on seen floor (what a map made of these frames can at best call navigable). Seen: in
-    some pose's horizontal field of view, FLOOR_FROM_M to RANGE_M away, before the first
-    obstacle along the ray."""
-    seen = np.zeros(physical.shape, bool)
-    res = physical.resolution_m
-    steps = np.arange(FLOOR_FROM_M, RANGE_M, res / 2)
-    for x, y, th in poses[::3]:
-        for a in np.linspace(-FOV_RAD / 2, FOV_RAD / 2, 60):
-            for r in steps:
-                ix = int((x + r * math.cos(th + a) - physical.origin_xy_m[0]) / res)
-                iy = int((y + r * math.sin(th + a) - physical.origin_xy_m[1]) / res)
-                if physical.occ[iy, ix] != FREE:
-                    break
-                seen[iy, ix] = True
-    known = GridMap(np.where(seen, FREE, UNKNOWN).astype(np.int8), res, physical.origin_xy_m)
-    return np.asarray(known.navigable(0.27)) & (truth.occ == FREE)
+from tests.tsdf_drive import ROBOT, drive, record, score
 
 
 def run_tsdf(log: Path, *args: str) -> tuple[int, str]:
@@ -72,28 +41,6 @@ def build(rec: Path, out: Path, poses: str) -> Path:
 def built(drive_log, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, np.ndarray]:
     rec, poses = drive_log
     return build(rec, tmp_path_factory.mktemp("tsdf") / "map", "truth"), poses
-
-
-def score(out: Path, poses: np.ndarray) -> Score:
-    """The map folder's navigable layer against the world's over the part the camera saw."""
-    m = load_map_folder(out)
-    world = load_world("default")
-    truth = ground_truth_map(world, 0.05, 0.27)  # FREE = reachable robot centres
-    physical = obstacle_map(world, 0.05)  # OCCUPIED = something below 0.33 m
-    assert truth.shape == physical.shape and truth.origin_xy_m == physical.origin_xy_m
-    # the map is in the poses' frame: the pipeline only levels the floor (align_walls off)
-    world_to_map = np.array(m.meta["transform"])
-    assert np.allclose(world_to_map[:3, :3], np.eye(3), atol=0.01), world_to_map
-    s = score_map(
-        m.grid,
-        truth,
-        world_to_map,
-        0.27,
-        truth_navigable=seen_navigable(physical, truth, poses),
-        truth_obstacles=physical.occ == OCCUPIED,
-    )
-    print(f"{out}: navigable IoU over the seen part: {s}")
-    return s
 
 
 def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
