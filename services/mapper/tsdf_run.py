@@ -15,6 +15,7 @@ map shares the frame of the poses it was built from.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -156,30 +157,49 @@ def integrate_recording(
 
 
 def write_ply(path: Path, pts: np.ndarray) -> None:
-    """Binary little-endian PLY of float32 x, y, z."""
+    """Binary little-endian PLY of float32 x, y, z, written atomically, with the floor's
+    gravity (-Z) in a header comment as the simulator's raw scans have it."""
     head = (
-        "ply\nformat binary_little_endian 1.0\n"
-        f"element vertex {len(pts)}\n"
+        "ply\nformat binary_little_endian 1.0\ncomment kinbot TSDF scan\n"
+        f"comment gravity 0 0 -1\nelement vertex {len(pts)}\n"
         "property float x\nproperty float y\nproperty float z\nend_header\n"
     )
-    path.write_bytes(head.encode() + np.ascontiguousarray(pts, dtype="<f4").tobytes())
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(head.encode() + np.ascontiguousarray(pts, dtype="<f4").tobytes())
+    os.replace(tmp, path)
+
+
+def scan_path(out: Path) -> Path:
+    """Where the extracted cloud of map folder `out` goes: beside it, as `make map` keeps the
+    raw scan of maps/default in maps/default.scan.ply."""
+    return out.with_name(f"{out.name}.scan.ply")
 
 
 def build_map_folder(run: TsdfRun, out: Path, source: Path, force: bool = False) -> int:
-    """The map pipeline on the run's cloud, into `out` (written whole or not at all); then
-    the cloud (`tsdf_cloud.ply`) and the run's summary (`tsdf.json`) beside the map. Returns
-    the build's exit code (its messages on stderr)."""
-    with tempfile.TemporaryDirectory(prefix="tsdf-") as tmp:
-        ply = Path(tmp) / "tsdf_cloud.ply"
-        write_ply(ply, run.points)
-        params = Path(tmp) / "params.yaml"
+    """The cloud into `scan_path(out)`, then the map pipeline on it into `out` (written whole
+    or not at all) and the run's summary into `out/tsdf.json`. With truth poses the cloud is in
+    the simulator's world frame, which its sidecar (`.scan.ply.json`, world -> scan = identity)
+    says, as a raw scan's does; with other poses it has no sidecar (its frame is the poses').
+    Returns the build's exit code (its messages on stderr)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scan = scan_path(out)
+    write_ply(scan, run.points)
+    side = scan.with_name(scan.name + ".json")
+    if run.poses == "truth":
+        meta = {"gravity": [0.0, 0.0, -1.0], "transform": np.eye(4).tolist()}
+        tmp = side.with_name(side.name + ".tmp")
+        tmp.write_text(json.dumps({**meta, "points": len(run.points), "source": str(source)}))
+        os.replace(tmp, side)
+    else:
+        side.unlink(missing_ok=True)
+    with tempfile.TemporaryDirectory(prefix="tsdf-") as tmp_dir:
+        params = Path(tmp_dir) / "params.yaml"
         params.write_text("align_walls: 0\n")
-        cmd = [sys.executable, "-m", "services.map_store", "build", str(ply), "--out", str(out)]
+        cmd = [sys.executable, "-m", "services.map_store", "build", str(scan), "--out", str(out)]
         cmd += ["--up=0,0,1", "--params", str(params), "--quiet"]
         done = subprocess.run(cmd + (["--force"] if force else []), check=False)
-        if done.returncode != 0:
-            return done.returncode
-        write_ply(out / "tsdf_cloud.ply", run.points)
+    if done.returncode != 0:
+        return done.returncode
     meta = {"source": str(source), "tsdf": run.summary(), "params": asdict(run.tsdf.cfg)}
     (out / "tsdf.json").write_text(json.dumps(meta, indent=2))
     return 0

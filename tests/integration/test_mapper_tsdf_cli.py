@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from services.mapper.tsdf_run import scan_path
+from services.sim.frames import FrameError, Rigid2D
 from tests.support import PY, Proc
 from tests.tsdf_drive import ROBOT, drive, record, score
 
@@ -52,6 +54,9 @@ def test_the_map_of_the_drive_matches_the_world_where_the_camera_looked(built):
     assert summary["poses"] == "truth" and summary["frames_no_pose"] == 0
     assert 0 < summary["keyframes"] < len(poses) // 2  # keyframes, not every frame
     assert summary["frames"] == len(poses)
+    # the simulator relates the map to its world (as a mission needs) through the scan's sidecar
+    to_map = Rigid2D.world_to_map(out)
+    assert abs(to_map.tx) < 0.01 and abs(to_map.ty) < 0.01 and abs(to_map.yaw) < 1e-3
 
 
 def test_slam_poses_from_the_recordings_scans_and_odometry(drive_log, tmp_path):
@@ -63,6 +68,8 @@ def test_slam_poses_from_the_recordings_scans_and_odometry(drive_log, tmp_path):
     summary = json.loads((out / "tsdf.json").read_text())["tsdf"]
     assert summary["poses"] == "slam" and summary["frames"] == len(poses)
     assert summary["frames_no_pose"] < 3  # frames past the last scan's stamp
+    with pytest.raises(FrameError):  # the SLAM's frame is not claimed to be the world's
+        Rigid2D.world_to_map(out)
     s = score(out, poses)
     assert s.iou >= 0.35, s  # 0.47 measured, 208 obstacle cells navigable
 
@@ -80,9 +87,9 @@ def test_a_corrupt_recording_is_refused_and_the_map_kept(built, tmp_path):
     out, _ = built
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 4)
-    before = (out / "map.pgm").read_bytes()
+    before = (out / "map.pgm").read_bytes(), scan_path(out).read_bytes()
     args = ["--recording", str(bad), "--out", str(out), "--force", "--robot", ROBOT]
     code, log = run_tsdf(tmp_path / "bad.log", *args)
     assert code == 2, log
     assert "bad.mcap" in log and "Traceback" not in log
-    assert (out / "map.pgm").read_bytes() == before
+    assert ((out / "map.pgm").read_bytes(), scan_path(out).read_bytes()) == before
