@@ -20,6 +20,7 @@ from services.depth_capture.laser import depth_to_scan
 from services.map_store.mapfolder import load_map_folder
 from services.sim.kinect import Intrinsics, VirtualKinect
 from services.sim.world import ground_truth_map, load_world, obstacle_map
+from tests.support import PY, Proc
 
 T0_NS = 1_700_000_000_000_000_000
 ROBOT = "r3"
@@ -128,3 +129,13 @@ def score(out: Path, poses: np.ndarray) -> Score:
     )
     print(f"{out}: navigable IoU over the seen part: {s}")
     return s
+
+
+def run_tsdf(log: Path, *args: str) -> tuple[int, str]:
+    """`python -m services.mapper tsdf ARGS` to the end; (exit code, its output)."""
+    p = Proc([PY, "-m", "services.mapper", "tsdf", *args], log)
+    try:
+        code = p.p.wait()
+    finally:
+        p.stop()
+    return code, p.output()

@@ -38,6 +38,9 @@ class MissionSpec:
     goal: tuple[float, float] = (10.5, 3.6)  # world frame of the simulator (m)
     out_dir: Path = ROOT / "runs" / "demo"
     map_dir: Path = ROOT / "maps" / "default"
+    # map_dir is a map folder made elsewhere (the mapper's 3-D scan of a drive, ...): used as it
+    # is, never rebuilt from a raw scan of map_world
+    prebuilt_map: bool = False
     raw_scan_points: int = 3_000_000
     # restart the actors' clock once the robot's world x passes this (None: at once)
     actors_at_x: float | None = 4.6
@@ -76,6 +79,15 @@ class MissionError(RuntimeError):
 
 
 def ensure_map(spec: MissionSpec, say: Callable[[str], None]) -> Path:
+    if spec.prebuilt_map:
+        from services.map_store.mapfolder import MapFolderError, load_map_folder
+
+        try:
+            load_map_folder(spec.map_dir)
+        except MapFolderError as e:
+            raise MissionError(str(e)) from None
+        say(f"map {spec.map_dir} (made elsewhere)")
+        return spec.map_dir
     return default_map.ensure_map(
         spec.map_dir, say, spec.map_world, spec.raw_scan_points, spec.seed
     )

@@ -11,18 +11,7 @@ import pytest
 
 from services.mapper.tsdf_run import scan_path
 from services.sim.frames import FrameError, Rigid2D
-from tests.support import PY, Proc
-from tests.tsdf_drive import ROBOT, drive, record, score
-
-
-def run_tsdf(log: Path, *args: str) -> tuple[int, str]:
-    """`python -m services.mapper tsdf ARGS` to the end; (exit code, its output)."""
-    p = Proc([PY, "-m", "services.mapper", "tsdf", *args], log)
-    try:
-        code = p.p.wait()
-    finally:
-        p.stop()
-    return code, p.output()
+from tests.tsdf_drive import ROBOT, drive, record, run_tsdf, score
 
 
 @pytest.fixture(scope="module")
