@@ -71,11 +71,9 @@ def main(argv: list[str] | None = None) -> int:
 def _print(report: dict[str, Any]) -> None:
     for name in ("slam", "odometry"):
         err = report[name]
-        r1, r10 = err["rpe_1m"], err["rpe_10m"]
         print(
-            f"{name:<9} ATE {err['ate_rms_m']:.3f} m   RPE 1 m {r1['trans_mean_m']:.3f} m "
-            f"{r1['rot_mean_deg']:.2f} deg   RPE 10 m {r10['trans_mean_m']:.3f} m "
-            f"{r10['rot_mean_deg']:.2f} deg"
+            f"{name:<9} ATE {err['ate_rms_m']:.3f} m   RPE 1 m {_rpe(err['rpe_1m'])}   "
+            f"RPE 10 m {_rpe(err['rpe_10m'])}"
         )
     run = report["run"]
     print(
@@ -91,6 +89,13 @@ def _print(report: dict[str, Any]) -> None:
             f"overlay   {o['within_0.1m']:.1%} of the map's walls within 0.1 m of the reference "
             f"map's, {o['within_0.2m']:.1%} within 0.2 m (median {o['median_m']:.3f} m)"
         )
+
+
+def _rpe(r: dict[str, float]) -> str:
+    """One window's relative error; a drive shorter than the window has no relation."""
+    if not r.get("relations"):
+        return "n/a (drive too short)"
+    return f"{r['trans_mean_m']:.3f} m {r['rot_mean_deg']:.2f} deg"
 
 
 def _overlay(run: Any, grid: Any, ref_yaml: str, out: str | None) -> dict[str, float]:

@@ -98,3 +98,14 @@ def _slam(module: str, log: Path, out: Path) -> tuple[int, str, str]:
         cmd, cwd=ROOT, capture_output=True, text=True, timeout=120, start_new_session=True
     )
     return p.returncode, p.stdout, p.stderr
+
+
+def test_evaluate_a_drive_shorter_than_the_long_window(tmp_path, capsys) -> None:
+    from evaluation.slam.__main__ import main
+
+    events = simulated_log(world_grid("office_loop"), [(1.5, 1.25), (5.0, 1.25)], seed=1)
+    log = tmp_path / "short.log"
+    write_carmen(log, events)
+    assert main(["evaluate", "--log", str(log)]) == 0
+    out = capsys.readouterr().out
+    assert "RPE 10 m n/a (drive too short)" in out and "RPE 1 m 0." in out
