@@ -188,6 +188,8 @@ nodes:
   console:
     # the web page of the robot (services/console); its buttons send what an operator sends
     cmd: [-m, services.console, --set, "site={site}"]
+    # a fleet's: a page per robot (/?robot=r2), each drawing the others where they are
+    fleet: [--set, "robots={robots}"]
     needs: [router]
     nice: 5
     queries:

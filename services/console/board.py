@@ -30,10 +30,18 @@ class Board:
         self._versions[part] = self._versions.get(part, 0) + 1
 
     def on_map(self, grid: GridMap) -> None:
-        img = view.map_image(grid)
+        self.on_map_image(view.map_image(grid))
+
+    def on_map_image(self, img: dict[str, Any]) -> None:
+        """The site's map, drawn once for every robot's board."""
         with self._lock:
             self._set("map", img)
             self.counts["maps"] += 1
+
+    def pose_now(self) -> dict[str, Any] | None:
+        """The latest pose as the page draws it (for the other robots' pages)."""
+        with self._lock:
+            return self._parts.get("pose")
 
     def on_pose(self, p: PoseEstimate, _key: str = "") -> None:
         v = view.pose_view(p)

@@ -1,20 +1,21 @@
-"""`python -m services.console [bus flags]`: the console, a web page of the robot.
+"""`python -m services.console [bus flags]`: the console, a web page of each robot.
 
-Inputs: kinbot/site/<site>/map (Map, queried at start and on each map/version), kinbot/<robot>/
-pose (PoseEstimate), path (Path), nav/state (NavState), obstacle (ObstacleEvent, while a page
-is open), the
-liveliness tokens kinbot/<robot>/health/*, and every `stats_period_s` while a page is open the
-stats replies kinbot/<robot>/*/stats (Stats).
-Outputs (from the page's buttons): kinbot/<robot>/goal (Goal), pose/global (LocaliseGlobal),
-stop (OperatorStop hold / release).
-Serves http://<host>:<port>/ (a page and a WebSocket at /ws).
+Inputs, for each robot (`robots`, else the bus's robot): kinbot/<robot>/pose (PoseEstimate),
+path (Path), nav/state (NavState), obstacle (ObstacleEvent, while a page of that robot is
+open), the liveliness tokens kinbot/<robot>/health/*, and every `stats_period_s` while a page of
+it is open the stats replies kinbot/<robot>/*/stats (Stats); kinbot/site/<site>/map (Map,
+queried at start and on each map/version).
+Outputs (from a robot page's buttons): kinbot/<robot>/goal (Goal), pose/global
+(LocaliseGlobal), stop (OperatorStop hold / release).
+Serves http://<host>:<port>/?robot=<robot> (a page and a WebSocket at /ws?robot=<robot>; the
+first robot without one); each page also draws the other robots where they are.
 """
 
 from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from common import service
@@ -25,7 +26,7 @@ from common.service import Context
 
 from .board import Board
 from .steer import Steering
-from .web import ConsoleServer
+from .web import ConsoleServer, RobotPage
 
 
 @dataclass(frozen=True)
@@ -40,21 +41,29 @@ class ConsoleConfig:
     stats_timeout_s: float = 1.0
     track_step_m: float = 0.05  # the driven track keeps a pose this far from the last one
     track_points: int = 2000
+    # a fleet's robots, a page each (`/?robot=r2`); [] = the bus's robot only
+    robots: list[str] = field(default_factory=list)
 
 
-def follow_map(follower: MapFollower, board: Board, ctx: Context) -> None:
+def follow_map(follower: MapFollower, boards: list[Board], ctx: Context) -> None:
+    from . import view
+
     while True:
         grid = follower.next_map()
         if grid is None:
             return
-        board.on_map(grid)
+        img = view.map_image(grid)  # once for every robot's page
+        for board in boards:
+            board.on_map_image(img)
         ctx.log.info("map version %d", grid.version)
 
 
-def poll_stats(cfg: ConsoleConfig, board: Board, ctx: Context, pages: Callable[[], int]) -> None:
-    """Every service's stats, while a page is open to show them (each query costs every
-    service a reply)."""
-    key = f"kinbot/{ctx.robot}/*/stats"
+def poll_stats(
+    cfg: ConsoleConfig, robot: str, board: Board, ctx: Context, pages: Callable[[], int]
+) -> None:
+    """Every service's stats of `robot`, while a page of it is open to show them (each query
+    costs every service a reply)."""
+    key = f"kinbot/{robot}/*/stats"
     while not ctx.wait(cfg.stats_period_s):
         if not pages():
             continue
@@ -71,42 +80,55 @@ def poll_stats(cfg: ConsoleConfig, board: Board, ctx: Context, pages: Callable[[
 
 
 class WhileWatched:
-    """The obstacle events (30 a second, each ~150 us to decode and check) are subscribed to
-    only while a page is open: a console nobody watches costs the robot almost nothing. Pose,
-    path and nav state stay subscribed (a few a second; the driven track is kept for the next
-    page)."""
+    """A robot's obstacle events (30 a second, each ~150 us to decode and check) are
+    subscribed to only while a page of it is open: a console nobody watches costs the robot
+    almost nothing. Pose, path and nav state stay subscribed (a few a second; the driven track
+    is kept for the next page)."""
 
-    def __init__(self, bus: Bus, board: Board) -> None:
+    def __init__(self, bus: Bus, board: Board, robot: str | None = None) -> None:
         self.bus, self.board = bus, board
+        self.key = f"kinbot/{robot or bus.robot}/obstacle"
         self._handle: Any = None
         self._lock = threading.Lock()
 
     def pages(self, n: int) -> None:
         with self._lock:
             if n and self._handle is None:
-                key = self.bus.key("obstacle")
-                self._handle = self.bus.subscribe(key, "ObstacleEvent", self.board.on_obstacle)
+                self._handle = self.bus.subscribe(self.key, "ObstacleEvent", self.board.on_obstacle)
             elif not n and self._handle is not None:
                 self.bus.undeclare(self._handle)
                 self._handle = None
                 self.board.forget_obstacle()
 
 
+def robot_page(cfg: ConsoleConfig, bus: Bus, robot: str) -> tuple[RobotPage, WhileWatched]:
+    """One robot's board fed from its keys, and its buttons."""
+    board = Board(cfg.track_step_m, cfg.track_points)
+    base = f"kinbot/{robot}"
+    bus.subscribe(f"{base}/pose", "PoseEstimate", board.on_pose)
+    bus.subscribe(f"{base}/path", "Path", board.on_path)
+    bus.subscribe(f"{base}/nav/state", "NavState", board.on_nav)
+    bus.watch_alive(f"{base}/health/*", board.on_alive)
+    return RobotPage(board, Steering(bus, robot)), WhileWatched(bus, board, robot)
+
+
 def run(cfg: ConsoleConfig, ctx: Context) -> None:
     bus = ctx.bus
-    board = Board(cfg.track_step_m, cfg.track_points)
-    bus.subscribe(bus.key("pose"), "PoseEstimate", board.on_pose)
-    bus.subscribe(bus.key("path"), "Path", board.on_path)
-    bus.subscribe(bus.key("nav/state"), "NavState", board.on_nav)
-    bus.watch_alive(bus.key("health/*"), board.on_alive)
+    robots = list(cfg.robots) or [ctx.robot]
+    pages: dict[str, RobotPage] = {}
+    watched: dict[str, WhileWatched] = {}
+    for r in robots:
+        pages[r], watched[r] = robot_page(cfg, bus, r)
     follower = MapFollower(bus, cfg.site, ctx.stop, ctx.log)
-    steering = Steering(bus)
-    watched = WhileWatched(bus, board)
-    server = ConsoleServer(board, steering, ctx.log, cfg.update_rate_hz, watched.pages)
+    server = ConsoleServer(
+        pages, ctx.log, cfg.update_rate_hz, lambda robot, n: watched[robot].pages(n)
+    )
     ctx.extra_stats = lambda: {
-        "pages": len(server.sockets),
-        "commands_sent": steering.sent,
-        **board.counts,
+        "pages": server.open_pages(),
+        "commands_sent": sum(p.steering.sent for p in pages.values()),
+        **{
+            k: sum(p.board.counts[k] for p in pages.values()) for k in pages[robots[0]].board.counts
+        },
     }
     started = threading.Event()
     web = threading.Thread(
@@ -116,18 +138,15 @@ def run(cfg: ConsoleConfig, ctx: Context) -> None:
     started.wait()
     if not server.url:
         raise KinbotError(f"console: cannot serve on {cfg.host}:{cfg.port}")
-    workers = [
-        threading.Thread(target=follow_map, args=(follower, board, ctx), name="map", daemon=True),
-        threading.Thread(
-            target=poll_stats,
-            args=(cfg, board, ctx, lambda: len(server.sockets)),
-            name="stats",
-            daemon=True,
-        ),
-    ]
+    boards = [p.board for p in pages.values()]
+    workers = [threading.Thread(target=follow_map, args=(follower, boards, ctx), name="map")]
+    for r in robots:
+        args = (cfg, r, pages[r].board, ctx, lambda r=r: server.open_pages(r))
+        workers.append(threading.Thread(target=poll_stats, args=args, name=f"stats-{r}"))
     for w in workers:
+        w.daemon = True
         w.start()
-    ctx.log.info("console on %s", server.url)
+    ctx.log.info("console on %s (robots: %s)", server.url, ", ".join(robots))
     ctx.ready()  # the page is served; the map and the robot show up on it as they come
     ctx.wait()
     server.stop()

@@ -12,14 +12,17 @@ from common.messages import Goal, LocaliseGlobal, OperatorStop
 
 
 class Steering:
-    def __init__(self, bus: Bus) -> None:
-        self.goal: Publisher[Goal] = bus.publisher(bus.key("goal"), "Goal")
+    """The buttons of one robot's page (`robot`: the bus's own when None)."""
+
+    def __init__(self, bus: Bus, robot: str | None = None) -> None:
+        base = f"kinbot/{robot or bus.robot}"
+        self.goal: Publisher[Goal] = bus.publisher(f"{base}/goal", "Goal")
         self.localise: Publisher[LocaliseGlobal] = bus.publisher(
-            bus.key("pose/global"), "LocaliseGlobal"
+            f"{base}/pose/global", "LocaliseGlobal"
         )
         # a person's stop: the motor gateway holds the wheels until released, whatever the
         # navigator or the obstacle watch ask (a plain pause would be undone by their resume)
-        self.stop: Publisher[OperatorStop] = bus.publisher(bus.key("stop"), "OperatorStop")
+        self.stop: Publisher[OperatorStop] = bus.publisher(f"{base}/stop", "OperatorStop")
         self.goals = 0
         self.sent = 0
 

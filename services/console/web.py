@@ -11,6 +11,7 @@ import json
 import logging
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
@@ -33,22 +34,39 @@ def same_origin(origin: str | None, host: str | None) -> bool:
     return host is not None and urlsplit(origin).netloc == host
 
 
+@dataclass
+class RobotPage:
+    """What one robot's page reads (its board) and sends (its steering)."""
+
+    board: Board
+    steering: Steering
+
+
 class ConsoleServer:
+    """Serves a page per robot (`/?robot=r2`, the first robot without one); each page also
+    gets the site's other robots' poses (`others`) and the robots' names (`robots`)."""
+
     def __init__(
         self,
-        board: Board,
-        steering: Steering,
+        pages: dict[str, RobotPage],
         log: logging.Logger,
         update_rate_hz: float,
-        on_pages: Callable[[int], None] = lambda _n: None,
+        on_pages: Callable[[str, int], None] = lambda _r, _n: None,
     ) -> None:
-        self.board, self.steering, self.log = board, steering, log
-        self.on_pages = on_pages  # called with the number of open pages when it changes
+        if not pages:
+            raise ValueError("a console needs at least one robot")
+        self.pages, self.log = pages, log
+        self.robots = list(pages)
+        self.on_pages = on_pages  # (robot, open pages of that robot) when it changes
         self.period_s = 1.0 / update_rate_hz
         self.sockets: set[web.WebSocketResponse] = set()
+        self._open: dict[str, int] = dict.fromkeys(pages, 0)
         self.loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
         self.url = ""
+
+    def open_pages(self, robot: str | None = None) -> int:
+        return len(self.sockets) if robot is None else self._open.get(robot, 0)
 
     def app(self) -> web.Application:
         app = web.Application()
@@ -60,44 +78,69 @@ class ConsoleServer:
     async def index(self, _req: web.Request) -> web.FileResponse:
         return web.FileResponse(STATIC / "index.html")
 
+    def _opened(self, robot: str, ws: web.WebSocketResponse, delta: int) -> None:
+        (self.sockets.add if delta > 0 else self.sockets.discard)(ws)
+        self._open[robot] += delta
+        self.on_pages(robot, self._open[robot])
+
     async def websocket(self, req: web.Request) -> web.WebSocketResponse:
         if not same_origin(req.headers.get("Origin"), req.host):
             self.log.warning("WebSocket from origin %s refused", req.headers.get("Origin"))
             raise web.HTTPForbidden(text="cross-origin WebSocket refused")
+        robot = req.query.get("robot") or self.robots[0]
+        if robot not in self.pages:
+            raise web.HTTPNotFound(
+                text=f"no robot {robot!r} here (robots: {', '.join(self.robots)})"
+            )
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(req)
-        self.sockets.add(ws)
-        self.on_pages(len(self.sockets))
-        sender = asyncio.ensure_future(self.send_updates(ws))
+        self._opened(robot, ws, +1)
+        sender = asyncio.ensure_future(self.send_updates(ws, robot))
         try:
             async for m in ws:
                 if m.type != WSMsgType.TEXT:
                     continue
-                await ws.send_json(self.command(m.data))
+                await ws.send_json(self.command(robot, m.data))
         finally:
             sender.cancel()
-            self.sockets.discard(ws)
-            self.on_pages(len(self.sockets))
+            self._opened(robot, ws, -1)
         return ws
 
-    def command(self, text: str) -> dict[str, Any]:
+    def command(self, robot: str, text: str) -> dict[str, Any]:
         try:
             cmd = json.loads(text)
             if not isinstance(cmd, dict):
                 raise MessageError("a command is a JSON object")
-            done = self.steering.handle(cmd)
+            done = self.pages[robot].steering.handle(cmd)
         except (ValueError, MessageError) as e:
-            self.log.warning("command from the page refused: %s", e)
+            self.log.warning("command from %s's page refused: %s", robot, e)
             return {"ack": {"ok": False, "error": str(e)}}
-        self.log.info("from the page: %s", done)
+        self.log.info("from %s's page: %s", robot, done)
         return {"ack": {"ok": True, "done": done}}
 
-    async def send_updates(self, ws: web.WebSocketResponse) -> None:
+    def others(self, robot: str) -> dict[str, Any]:
+        """The other robots' latest poses, as the page draws them."""
+        out = {}
+        for name, page in self.pages.items():
+            pose = page.board.pose_now() if name != robot else None
+            if pose is not None:
+                out[name] = pose
+        return out
+
+    async def send_updates(self, ws: web.WebSocketResponse, robot: str) -> None:
         seen: dict[str, int] = {}
+        board = self.pages[robot].board
         loop = asyncio.get_running_loop()
         tick = loop.time()
+        first, shown = True, None
         while not ws.closed:
-            update = self.board.changes(seen)
+            update = board.changes(seen)
+            if first:
+                update |= {"robot": robot, "robots": self.robots}
+                first = False
+            others = self.others(robot) if len(self.robots) > 1 else {}
+            if others != shown:
+                update["others"] = shown = others
             if update:
                 await ws.send_json(update)
             # on a fixed beat: sleeping a whole period after each send made it 9.8 Hz, not 10;

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
 import base64
+import json
+import logging
 import math
+import threading
 
+import aiohttp
 import cv2
 import numpy as np
 import pytest
@@ -15,10 +20,11 @@ from common.gridmap import GridMap
 from evaluation.synthetic.depth_scene import box_frame
 from services.console import view
 from services.console.board import Board
-from services.console.main import WhileWatched
+from services.console.main import ConsoleConfig, WhileWatched, robot_page
 from services.console.steer import Steering
-from services.console.web import same_origin
+from services.console.web import ConsoleServer, same_origin
 from services.obstacle_watch.watch import ObstacleWatch, WatchParams
+from tests.support import free_port
 
 
 def pose(x: float, y: float, var: float = 0.01) -> dict:
@@ -205,3 +211,40 @@ def test_obstacle_events_are_taken_only_while_a_page_is_open_and_a_closed_ones_f
     bus.publish("kinbot/r1/obstacle", "ObstacleEvent", ev)
     assert board.counts["obstacles"] == 1
     assert "obstacle" not in board.changes({})  # the next page is not shown a stale one
+
+
+def test_a_fleets_console_has_a_page_per_robot_that_steers_it_and_draws_the_others():
+    bus = Bus(MemoryTransport(), "r1")
+    goals: list[str] = []
+    for r in ("r1", "r2"):
+        bus.subscribe(f"kinbot/{r}/goal", "Goal", lambda _m, k: goals.append(k))
+    pages = {r: robot_page(ConsoleConfig(), bus, r)[0] for r in ("r1", "r2")}
+    server = ConsoleServer(pages, logging.getLogger("console"), 50.0)
+    port, started = free_port(), threading.Event()
+    threading.Thread(target=server.serve, args=("127.0.0.1", port, started), daemon=True).start()
+    assert started.wait(30) and server.url
+    bus.publish("kinbot/r1/pose", "PoseEstimate", pose(2.0, 1.0))
+
+    async def page(robot: str) -> list[dict]:
+        got: list[dict] = []
+        async with aiohttp.ClientSession() as http:
+            url = f"http://127.0.0.1:{port}/ws?robot={robot}"
+            async with http.ws_connect(url) as ws:
+                while not any("others" in u and u["others"] for u in got):
+                    got.append(json.loads((await ws.receive()).data))
+                await ws.send_str(json.dumps({"cmd": "goal", "x": 1.0, "y": 2.0}))
+                while "ack" not in got[-1]:
+                    got.append(json.loads((await ws.receive()).data))
+            async with http.get(f"http://127.0.0.1:{port}/ws?robot=r9") as resp:
+                got.append({"status": resp.status})
+        return got
+
+    try:
+        got = asyncio.run(asyncio.wait_for(page("r2"), 30))
+    finally:
+        server.stop()
+    assert got[0]["robot"] == "r2" and got[0]["robots"] == ["r1", "r2"]
+    others = next(u["others"] for u in got if u.get("others"))
+    assert list(others) == ["r1"] and others["r1"]["x"] == 2.0
+    assert got[-2]["ack"]["ok"] and goals == ["kinbot/r2/goal"]  # r2's page drives r2 only
+    assert got[-1]["status"] == 404  # a robot the console does not have

@@ -5,9 +5,11 @@
 const canvas = document.getElementById("map");
 const ctx2d = canvas.getContext("2d");
 const view = {map: null, img: null, pose: null, path: null, paths: [], track: [],
-              obstacle: null, nav: null, goal: null};
+              obstacle: null, nav: null, goal: null, others: {}};
+// a fleet's console has a page per robot: ?robot=r2 (the server's first robot without it)
+const robotParam = new URLSearchParams(location.search).get("robot");
 // read by people and by the browser test; nothing here is used to steer
-window.kinbot = {connected: false, mapVersion: -1, mapFrame: null, poses: 0, paths: 0, pathPoints: 0,
+window.kinbot = {connected: false, robot: "", robots: [], others: 0, mapVersion: -1, mapFrame: null, poses: 0, paths: 0, pathPoints: 0,
                  trackPoints: 0, poseMode: "", navState: "", reason: "", lastAck: null,
                  corridorVertices: 0, blockingPoints: 0, corridorDraws: 0, blockingDraws: 0};
 let ws = null;
@@ -74,6 +76,16 @@ function draw() {
     ctx2d.strokeStyle = "#b71c1c"; ctx2d.lineWidth = 2;
     ctx2d.strokeRect(ox - 6, oy - 6, 12, 12);
   }
+  Object.entries(view.others).forEach(([name, o]) => {  // the site's other robots, grey
+    const [ox, oy] = toCanvas(o.x, o.y), r = 0.3 * s;
+    ctx2d.fillStyle = "rgba(97,97,97,0.7)";
+    ctx2d.beginPath(); ctx2d.arc(ox, oy, r, 0, 2 * Math.PI); ctx2d.fill();
+    ctx2d.strokeStyle = "#fff"; ctx2d.lineWidth = 2;
+    ctx2d.beginPath(); ctx2d.moveTo(ox, oy);
+    ctx2d.lineTo(ox + r * Math.cos(o.theta), oy - r * Math.sin(o.theta)); ctx2d.stroke();
+    ctx2d.fillStyle = "#212121"; ctx2d.font = "12px sans-serif";
+    ctx2d.fillText(name, ox + r + 2, oy - r);
+  });
   const p = view.pose;
   if (p) {
     const [px, py] = toCanvas(p.x, p.y);
@@ -94,7 +106,24 @@ function draw() {
 
 function text(id, s) { document.getElementById(id).textContent = s; }
 
+function robotLinks(robots, current) {
+  const nav = document.getElementById("robots");
+  nav.replaceChildren(...(robots.length > 1 ? robots : []).map(r => {
+    const a = document.createElement("a");
+    a.textContent = r; a.href = "?robot=" + encodeURIComponent(r);
+    if (r === current) a.className = "current";
+    return a;
+  }));
+}
+
 function apply(u) {
+  if (u.robot) {
+    window.kinbot.robot = u.robot; window.kinbot.robots = u.robots;
+    document.title = `kinbot ${u.robot}`;
+    text("robot", u.robot);
+    robotLinks(u.robots, u.robot);
+  }
+  if (u.others) { view.others = u.others; window.kinbot.others = Object.keys(u.others).length; }
   if (u.map) {
     view.map = u.map;
     const img = new Image();
@@ -166,7 +195,8 @@ function send(cmd) {
 }
 
 function connect() {
-  ws = new WebSocket(`ws://${location.host}/ws`);
+  const q = robotParam ? "?robot=" + encodeURIComponent(robotParam) : "";
+  ws = new WebSocket(`ws://${location.host}/ws${q}`);
   ws.onopen = () => { window.kinbot.connected = true; text("link", "live");
                       document.getElementById("link").className = "good"; };
   ws.onmessage = ev => apply(JSON.parse(ev.data));
