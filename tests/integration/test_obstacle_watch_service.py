@@ -94,7 +94,8 @@ def test_obstacle_watch_service_pauses_patches_and_stops_cleanly(router, procs):
 
     assert wait_until(blocked_and_paused, 20, interval_s=0.05)
     with lock:
-        ev = next(e for e in events if e["blocked"])
+        # (a stale event, frames late on a loaded machine, is blocked too, at no distance)
+        ev = next(e for e in events if e["blocked"] and e["state"] == "blocked")
     assert abs(ev["distance_m"] - 0.7) < 0.02 and ev["segment"] == 0 and ev["points"] > 1000
 
     # for people watching: the corridor from the robot along the path and the box's face,

@@ -481,7 +481,8 @@ def test_planner_with_the_map_store_replans_around_a_patched_box(router, bus, pr
         5.0,
     )
     assert r.msg is not None and r.msg["ok"] and r.msg["version"] == 1, r
-    assert wait_until(lambda: len(paths.of("w")) >= 2, 20)
+    # the re-plan on version 1 (a loaded machine may have seen the goal answered twice first)
+    assert wait_until(lambda: any(p["map_version"] == 1 for p in paths.of("w")), 20), paths.of("w")
     p1 = paths.latest("w")
     assert p1 is not None and p1["status"] == "OK" and p1["map_version"] == 1, p1
 
