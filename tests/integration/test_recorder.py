@@ -139,8 +139,10 @@ def test_record_then_replay_reproduces_payloads_order_and_spacing(router, bus, p
     offset_s = out_s - rec_s
     spread_s = np.percentile(offset_s, 90) - np.percentile(offset_s, 10)
     assert spread_s < 0.05, offset_s - offset_s[0]
-    assert (out_s[-1] - out_s[0]) > (rec_s[-1] - rec_s[0]) - 0.05
-    assert rec_s[-1] - rec_s[0] > 1.0
+    # ... over the same messages: the first few may have come late, shortening first to last
+    i, j = len(got) // 10, len(got) * 9 // 10
+    assert (out_s[j] - out_s[i]) > (rec_s[j] - rec_s[i]) - 0.05
+    assert rec_s[j] - rec_s[i] > 0.8
 
 
 def _goals_in_file(path) -> list[float]:
