@@ -274,6 +274,8 @@ class Path(TypedDict):
     length_m: float
     map_version: int
     time_ms: float
+    yield_to: NotRequired[str]
+    """set on a fleet's path that gives way: the robot it waits for; the path ends at the yield spot, not at the goal, and the planner sends the path to the goal once that robot has gone by. Absent or empty: the path ends at the goal"""
 
 
 PlanRequestHeuristic: TypeAlias = Literal["octile", "euclidean"]
@@ -295,6 +297,8 @@ class PlanRequest(TypedDict):
     goal_id: NotRequired[str]
     min_map_version: NotRequired[int]
     """plan on this map version or a newer one: the planner waits (up to its map_wait_s) for its map loader when it has an older one, and answers NO_MAP if the version does not come"""
+    robot: NotRequired[str]
+    """the robot that will drive the path (a fleet's navigator names itself): the site planner applies its give-way rule to it. Empty: a plain plan"""
 
 
 PoseEstimateMode: TypeAlias = Literal["global", "tracking", "lost", "thesis", "hint"]

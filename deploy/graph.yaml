@@ -141,6 +141,9 @@ nodes:
       kinbot/site/{site}/map/version: MapVersion
       kinbot/{robot}/goal: Goal
       kinbot/{robot}/pose: PoseEstimate
+      # a fleet's give-way rule: which robots drive, and the paths they drive
+      kinbot/{robot}/nav/state: NavState
+      kinbot/{robot}/path: Path
     publishes:
       kinbot/{robot}/path: Path
     answers:

@@ -97,6 +97,11 @@ planner:
   query_timeout_s: 5.0
   map_wait_s: 2.0
   pose_query_timeout_s: 0.3
+  # a fleet's give-way rule (services/planner/yielding.py)
+  give_way_pass_m: 0.5
+  give_way_clear_m: 0.7
+  give_way_margin_m: 1.0
+  give_way_check_s: 0.5
 
 navigator:
   site: lab
@@ -124,6 +129,7 @@ navigator:
   ack_timeout_s: 3.0
   goal_corrections: 2
   max_replans: 5
+  yield_poll_s: 2.0
   state_rate_hz: 4.0
   tick_s: 0.05
   plan_query_timeout_s: 8.0

@@ -38,6 +38,7 @@ class FleetSpec:
     goals: dict[str, tuple[float, float] | None] = field(default_factory=dict)
     out_dir: Path = ROOT / "runs" / "fleet"
     map_dir: Path = ROOT / "maps" / "default"
+    map_world: str = "default"  # the world whose raw scan map_dir is built from
     raw_scan_points: int = 3_000_000
     site: str = "lab"
     seed: int = 0
@@ -119,7 +120,7 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
             print(f"{'fleet':>14} | {text}", flush=True)
 
     spec.out_dir.mkdir(parents=True, exist_ok=True)
-    default_map.ensure_map(spec.map_dir, say, "default", spec.raw_scan_points, spec.seed)
+    default_map.ensure_map(spec.map_dir, say, spec.map_world, spec.raw_scan_points, spec.seed)
     to_map = Rigid2D.world_to_map(spec.map_dir)
     router = f"tcp/127.0.0.1:{free_port()}"
     mcap = fresh_recording(spec.out_dir, "fleet")

@@ -98,6 +98,9 @@ class NavParams:
     # edge by the estimate may be outside it in truth
     goal_correct_share: float = 0.5
     max_replans: int = 5
+    # at the end of a path that gives way to another robot (Path.yield_to), ask the planner
+    # again this often while it has not sent the path on (it sends it once the other is by)
+    yield_poll_s: float = 2.0
 
 
 @dataclass
@@ -119,8 +122,9 @@ class Outputs:
 
 
 class Executive:
-    def __init__(self, params: NavParams | None = None, first_id: int = 1) -> None:
+    def __init__(self, params: NavParams | None = None, first_id: int = 1, robot: str = "") -> None:
         self.p = params or NavParams()
+        self.robot = robot  # named in plan requests: a fleet's planner makes robots give way
         self.state: NavStateState = "idle"
         self.reason = ""
         self.goal: Goal | None = None
@@ -150,6 +154,8 @@ class Executive:
         self._replans = 0
         self._stopping = False
         self._path_version = -1  # map version of the path being driven
+        self._yield_to = ""  # the path being driven gives way to this robot (ends short)
+        self._holding = False  # at the end of such a path, waiting for the planner's next
         self._asked_version = -1  # min_map_version of the latest plan request
         self._len_key: tuple[Any, ...] = ()
         self._len_val: tuple[list[float], float] = ([], 0.0)
@@ -219,6 +225,8 @@ class Executive:
             self.transitions.append(state)
         if state != "paused":
             self._pose_hold = None
+        if state != "replanning":
+            self._holding = False
         self.state, self.reason, self._since = state, reason, now
 
     def _send(self, kind: MotionCommandKind, magnitude: int = 0) -> int:
@@ -268,7 +276,7 @@ class Executive:
             self.waypoints, self.segment = [], 0
             self._fail(now, f"bad goal: {', '.join(bad)} not finite")
             return
-        self.waypoints, self.segment = [], 0
+        self.waypoints, self.segment, self._yield_to = [], 0, ""
         self._loc_steps = self._corrections = self._replans = 0
         if self._converged():
             self._plan(now, "planning", accept_pushed=True)
@@ -300,7 +308,10 @@ class Executive:
             token is None
             and self.state in (*MOVING, "paused")
             and path.get("goal_id", "") == str(self.goal.get("id", ""))
-            and int(path.get("map_version", -1)) > self._path_version
+            and (
+                int(path.get("map_version", -1)) > self._path_version
+                or path.get("yield_to", "") != self._yield_to  # told to give way, or to go on
+            )
         ):
             self._halt()
             self._enter("replanning", now, f"planner re-planned on map {path['map_version']}")
@@ -335,6 +346,7 @@ class Executive:
         if token is not None:
             self._out.paths.append(path)
         self._path_version = int(path.get("map_version", -1))
+        self._yield_to = str(path.get("yield_to", ""))
         self.waypoints = [(float(x), float(y)) for x, y in path["waypoints"]]
         self.segment, self._turns, self._corrections = 0, 0, 0
         self._next_move(now)
@@ -457,6 +469,10 @@ class Executive:
         elif st in MOVING and m is not None and m.done_s is not None:
             if now - m.done_s >= p.pose_wait_s:
                 self._after_motion(now)
+        elif st == "replanning" and self._holding:
+            if now - self._since >= self.p.yield_poll_s:
+                self._hold(now)  # the planner's answer may be the way on
+                self._request_plan(now, accept_pushed=True)
         elif st in ("planning", "replanning"):
             if self._waiting_map_above is not None:
                 if now - self._since >= p.map_wait_s:
@@ -522,6 +538,8 @@ class Executive:
             "goal_id": str(self.goal.get("id", ""))[:MAX_ID],
             "min_map_version": self.map_version,
         }
+        if self.robot:
+            req["robot"] = self.robot
         self._asked_version = self.map_version
         self._out.plan_requests.append((self._plan_token, req))
 
@@ -635,8 +653,17 @@ class Executive:
             self._enter("driving", now)
             self._move("forward", round(dist * 100), "drive", now)
 
+    def _hold(self, now: float) -> None:
+        """At the end of a path that gives way: wait for the planner's path on (pushed once
+        the other robot is by; asked for every `yield_poll_s`)."""
+        self._enter("replanning", now, f"giving way to {self._yield_to}")
+        self._holding, self._accept_pushed, self._waiting_map_above = True, True, None
+
     def _at_end(self, now: float, px: float, py: float, th: float) -> None:
         assert self.goal is not None
+        if self._yield_to:
+            self._hold(now)
+            return
         g = self.goal
         d = math.hypot(g["x"] - px, g["y"] - py)
         tol = float(g.get("tolerance_m", 0.1))

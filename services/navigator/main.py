@@ -48,7 +48,9 @@ class NavigatorService:
     def __init__(self, cfg: NavigatorConfig, ctx: Context) -> None:
         self.cfg, self.ctx, self.bus = cfg, ctx, ctx.bus
         # command ids start from the clock so a restart does not reuse the last run's ids
-        self.ex = Executive(cfg, first_id=1 + (time.time_ns() // 1_000_000) % 1_000_000_000)
+        self.ex = Executive(
+            cfg, first_id=1 + (time.time_ns() // 1_000_000) % 1_000_000_000, robot=ctx.robot
+        )
         self.inbox: queue.Queue[tuple[str, Any, Any]] = queue.Queue()
         self.lock = threading.Lock()
         self.latest = self.ex.nav_state(time.time_ns())

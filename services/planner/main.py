@@ -40,13 +40,15 @@ from common.bus import Bus, Publisher, Reply
 from common.errors import BusError, MessageError
 from common.gridmap import GridMap
 from common.mapclient import MapFollower
-from common.messages import Goal, Path, PathStatus, PlanRequest, PoseEstimate
+from common.messages import Goal, NavState, Path, PathStatus, PlanRequest, PoseEstimate
 from common.service import Context
 from common.waiting import Deadline
 
 from .errors import PlanError
+from .giveway import GiveWay
 from .pathcheck import first_blocked
 from .planner import PlanOptions, error_dict, plan, prepare, warm_up
+from .yielding import Other, YieldOptions, ahead_of, yield_spot
 
 
 @dataclass(frozen=True)
@@ -74,14 +76,37 @@ class PlannerConfig:
     pose_query_timeout_s: float = 0.3  # asking the localiser for its pose when none came yet
     # the robots whose goals it plans (a fleet's site planner); () = its own --robot
     robots: tuple[str, ...] = ()
+    # a fleet's give-way rule (yielding.py): paths closer than give_way_pass_m in opposite
+    # directions meet head-on; the yield spot is give_way_clear_m off the other's path and
+    # give_way_margin_m nearer to the robot giving way than to the other; checked this often
+    give_way_pass_m: float = 0.5
+    give_way_clear_m: float = 0.7
+    give_way_margin_m: float = 1.0
+    give_way_check_s: float = 0.5
 
     def __post_init__(self) -> None:
         self.options()  # PlanOptions names the bad field
-        for name in ("map_timeout_s", "query_timeout_s", "pose_query_timeout_s", "map_wait_s"):
+        for name in (
+            "map_timeout_s",
+            "query_timeout_s",
+            "pose_query_timeout_s",
+            "map_wait_s",
+            "give_way_pass_m",
+            "give_way_clear_m",
+            "give_way_check_s",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        if not self.map_retry_s >= 0:
-            raise ValueError(f"map_retry_s must be >= 0, got {self.map_retry_s}")
+        for name in ("map_retry_s", "give_way_margin_m"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+
+    def yield_options(self) -> YieldOptions:
+        return YieldOptions(
+            pass_m=self.give_way_pass_m,
+            clear_m=self.give_way_clear_m,
+            margin_m=self.give_way_margin_m,
+        )
 
     def options(self, goal_tolerance_m: float | None = None) -> PlanOptions:
         return PlanOptions(
@@ -135,6 +160,9 @@ class PlannerNode:
         )
         robots = cfg.robots or (self.bus.robot,)
         self.tracks = {r: Track(self.bus, r) for r in robots}
+        # a fleet's robots give way to each other; one robot plans as it always did
+        self.give = GiveWay(list(robots), cfg.yield_options()) if len(robots) > 1 else None
+        self.next_check_s = 0.0  # monotonic s of the next give-way check
         self.turn = 0  # the robot whose pending goal the worker looks at first
         self.map_changed = False  # a new grid to check the active path against
         self.queries: deque[tuple[PlanRequest, Future[Path]]] = deque()
@@ -151,6 +179,8 @@ class PlannerNode:
                 "paths_still_clear",
                 "queries",
                 "map_loads",
+                "give_way",
+                "gone_by",
             ),
             0,
         )
@@ -167,6 +197,8 @@ class PlannerNode:
             self.wake.notify_all()
 
     def on_pose(self, tr: Track, msg: PoseEstimate) -> None:
+        if self.give is not None:
+            self.give.on_pose(tr.robot, float(msg["x"]), float(msg["y"]))
         with self.wake:
             tr.pose = msg
             self.counts["poses"] += 1
@@ -175,10 +207,21 @@ class PlannerNode:
                 tr.pending_goal = tr.goal
                 self.wake.notify_all()
 
+    def on_nav(self, tr: Track, msg: NavState) -> None:
+        if self.give is not None:
+            self.give.on_nav(tr.robot, msg)
+
+    def on_path(self, tr: Track, msg: Path) -> None:
+        if self.give is not None:
+            self.give.on_path(tr.robot, msg)
+
     def subscribe(self) -> None:
         for tr in self.tracks.values():
             self.bus.subscribe(tr.key("goal"), "Goal", self._for(tr, self.on_goal))
             self.bus.subscribe(tr.key("pose"), "PoseEstimate", self._for(tr, self.on_pose))
+            if self.give is not None:  # what the give-way rule knows of each robot
+                self.bus.subscribe(tr.key("nav/state"), "NavState", self._for(tr, self.on_nav))
+                self.bus.subscribe(tr.key("path"), "Path", self._for(tr, self.on_path))
 
     @staticmethod
     def _for(tr: Track, handler: Callable[[Track, Any], None]) -> Callable[[Any, str], None]:
@@ -275,6 +318,13 @@ class PlannerNode:
                     changed = self.map_changed and query is None and goal is None
                     if changed:
                         self.map_changed = False
+                    check = (
+                        self.give is not None
+                        and query is None
+                        and goal is None
+                        and not changed
+                        and time.monotonic() >= self.next_check_s
+                    )
                 try:
                     if query is not None:
                         if not query[1].cancelled():  # its caller gave up waiting
@@ -284,6 +334,8 @@ class PlannerNode:
                     elif changed:
                         for tr in self.tracks.values():
                             self._on_new_map(tr)
+                    elif check:
+                        self._give_way_check()
                 except Exception as e:  # noqa: BLE001 - one bad plan must not end the worker
                     self._plan_error(e, query, goal)
         finally:
@@ -388,7 +440,12 @@ class PlannerNode:
             return
         start = (float(req["start"][0]), float(req["start"][1]))
         goal = (float(req["goal"][0]), float(req["goal"][1]))
-        _settle(fut, self._plan(grid, start, goal, opts, goal_id))
+        tr = self.tracks.get(str(req.get("robot", "")))
+        if tr is None:  # a tool's plan, or one robot's planner: no give-way rule
+            _settle(fut, self._plan(grid, start, goal, opts, goal_id))
+        else:
+            out = self._plan(grid, start, goal, opts, goal_id)
+            _settle(fut, self._route(tr, out, grid, start, opts))
 
     def _on_goal(self, tr: Track, goal: Goal) -> None:
         with self.lock:
@@ -406,8 +463,9 @@ class PlannerNode:
             self._publish(tr, goal, _failed(goal["id"], "NO_POSE", msg, grid.version))
             return
         opts = self.cfg.options(float(goal["tolerance_m"]))
-        out = self._plan(grid, (pose["x"], pose["y"]), (goal["x"], goal["y"]), opts, goal["id"])
-        self._publish(tr, goal, out)
+        start = (float(pose["x"]), float(pose["y"]))
+        out = self._plan(grid, start, (goal["x"], goal["y"]), opts, goal["id"])
+        self._publish(tr, goal, self._route(tr, out, grid, start, opts))
 
     def _on_new_map(self, tr: Track) -> None:
         with self.lock:
@@ -443,6 +501,100 @@ class PlannerNode:
             self.counts["replans"] += 1
         self._on_goal(tr, goal)
 
+    # ---- a fleet's give-way rule (yielding.py) ----------------------------------------------
+    def _route(
+        self, tr: Track, out: Path, grid: GridMap, start: tuple[float, float], opts: PlanOptions
+    ) -> Path:
+        """What robot `tr` at `start` drives: `out`, its path to the goal, or, while that meets
+        a higher-ranked robot's path head-on, its path to a yield spot (`yield_to` set)."""
+        goal_id = out["goal_id"]
+        give = self.give
+        if give is None or out["status"] != "OK":
+            return out
+        ahead = ahead_of(out["waypoints"], start)
+        held = give.spot(tr.robot)
+        if held is not None:
+            if give.still_blocked(tr.robot, ahead) is not None:
+                return self._to_spot(tr, grid, start, opts, goal_id, out)
+            give.release(tr.robot)
+            with self.lock:
+                self.counts["gone_by"] += 1
+            self.log.info("%s has gone by: %s drives on to goal %r", held[0], tr.robot, goal_id)
+            return out
+        other = give.blocker(tr.robot, ahead)
+        if other is None:
+            return out
+        spot = yield_spot(grid, grid.navigable(opts.robot_radius_m), start, [other], give.opts)
+        if spot is None:  # nowhere to wait: the other one gives way, if it can
+            self._gives_way(self.tracks[other.name], grid, Other(tr.robot, start, ahead))
+            return out
+        give.wait(tr.robot, other.name, spot)
+        return self._to_spot(tr, grid, start, opts, goal_id, out)
+
+    def _to_spot(
+        self,
+        tr: Track,
+        grid: GridMap,
+        start: tuple[float, float],
+        opts: PlanOptions,
+        goal_id: str,
+        fallback: Path,
+    ) -> Path:
+        """The path from `start` to the yield spot of `tr` (`fallback` if there is none)."""
+        assert self.give is not None
+        held = self.give.spot(tr.robot)
+        out = None if held is None else self._plan(grid, start, held[1], opts, goal_id)
+        if held is None or out is None or out["status"] != "OK":
+            self.give.release(tr.robot)
+            return fallback
+        other, (x, y) = held
+        out["yield_to"] = other
+        out["message"] = f"giving way to {other}: waiting at ({x:.2f}, {y:.2f})"
+        with self.lock:
+            self.counts["give_way"] += 1
+        return out
+
+    def _gives_way(self, tr: Track, grid: GridMap, to: Other) -> None:
+        """Send `tr` to a yield spot off the path of `to` (a lower-ranked robot with none)."""
+        assert self.give is not None
+        with self.lock:
+            goal, pose = tr.goal, tr.pose
+        if goal is None or pose is None or self.give.spot(tr.robot) is not None:
+            return
+        opts = self.cfg.options(float(goal["tolerance_m"]))
+        start = (float(pose["x"]), float(pose["y"]))
+        spot = yield_spot(grid, grid.navigable(opts.robot_radius_m), start, [to], self.give.opts)
+        if spot is None:
+            return
+        self.give.wait(tr.robot, to.name, spot)
+        out = self._to_spot(tr, grid, start, opts, goal["id"], _failed(goal["id"], "NO_PATH", ""))
+        if out["status"] == "OK":
+            self._publish(tr, goal, out)
+
+    def _give_way_check(self) -> None:
+        """Every `give_way_check_s`: a driving robot whose path now meets a higher-ranked one's
+        head-on is sent to a yield spot, and a waiting robot whose way is clear to its goal."""
+        assert self.give is not None
+        self.next_check_s = time.monotonic() + self.cfg.give_way_check_s
+        with self.lock:
+            grid = self.grid
+            todo = [(tr, tr.goal, tr.pose) for tr in self.tracks.values()]
+        if grid is None:
+            return
+        for tr, goal, pose in todo:
+            ahead = self.give.ahead(tr.robot)
+            if goal is None or pose is None or ahead is None:
+                continue
+            waiting = self.give.spot(tr.robot) is not None
+            if not waiting and self.give.blocker(tr.robot, ahead) is None:
+                continue
+            opts = self.cfg.options(float(goal["tolerance_m"]))
+            start = (float(pose["x"]), float(pose["y"]))
+            out = self._plan(grid, start, (goal["x"], goal["y"]), opts, goal["id"])
+            out = self._route(tr, out, grid, start, opts)
+            if bool(out.get("yield_to")) != waiting:  # told to wait, or sent on
+                self._publish(tr, goal, out)
+
     def _of(self, tr: Track) -> str:
         """` of <robot>` in a fleet's log lines; nothing for a one-robot planner."""
         return f" of {tr.robot}" if len(self.tracks) > 1 else ""
@@ -469,6 +621,8 @@ class PlannerNode:
             if tr.goal is not goal:  # a newer goal took over while this one was planned
                 return
             tr.path = path
+        if self.give is not None:
+            self.give.on_path(tr.robot, path)
         tr.pub.put(path)
         self.log.info(
             "path for goal %r%s: %s, %.2f m, %d waypoints, %.1f ms (map version %d)%s",
