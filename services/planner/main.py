@@ -524,12 +524,21 @@ class PlannerNode:
         other = give.blocker(tr.robot, ahead)
         if other is None:
             return out
-        spot = yield_spot(grid, grid.navigable(opts.robot_radius_m), start, [other], give.opts)
+        spot = self._spot(grid, opts, start, other)
         if spot is None:  # nowhere to wait: the other one gives way, if it can
             self._gives_way(self.tracks[other.name], grid, Other(tr.robot, start, ahead))
             return out
         give.wait(tr.robot, other.name, spot)
         return self._to_spot(tr, grid, start, opts, goal_id, out)
+
+    def _spot(
+        self, grid: GridMap, opts: PlanOptions, start: tuple[float, float], other: Other
+    ) -> tuple[float, float] | None:
+        """A yield spot off `other`'s way, with room to turn in place there."""
+        assert self.give is not None
+        turn = grid.navigable(max(opts.robot_radius_m, self.cfg.turn_radius_m))
+        nav = grid.navigable(opts.robot_radius_m)
+        return yield_spot(grid, nav, start, [other], self.give.opts, turn)
 
     def _to_spot(
         self,
@@ -563,7 +572,7 @@ class PlannerNode:
             return
         opts = self.cfg.options(float(goal["tolerance_m"]))
         start = (float(pose["x"]), float(pose["y"]))
-        spot = yield_spot(grid, grid.navigable(opts.robot_radius_m), start, [to], self.give.opts)
+        spot = self._spot(grid, opts, start, to)
         if spot is None:
             return
         self.give.wait(tr.robot, to.name, spot)

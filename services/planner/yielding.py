@@ -135,9 +135,12 @@ def yield_spot(
     start: tuple[float, float],
     others: list[Other],
     opts: YieldOptions = YieldOptions(),
+    room: np.ndarray | None = None,
 ) -> tuple[float, float] | None:
     """Where a robot at `start` waits for `others` to go by (a cell centre, m), or None when
-    no navigable cell within `search_m` qualifies (see the module docstring)."""
+    no navigable cell within `search_m` qualifies (see the module docstring). `nav` is where
+    it may drive; `room` (default `nav`), where it may wait: it turns in place there to go on,
+    so a waiting place needs the footprint's turning room, not just its half-width."""
     from scipy.spatial import cKDTree
 
     res = grid.resolution_m
@@ -157,7 +160,7 @@ def yield_spot(
         return None
     xy = np.column_stack([cx.ravel()[cand], cy.ravel()[cand]])
     d_us = dist.ravel()[cand]
-    good = np.ones(len(cand), bool)
+    good = np.asarray(nav if room is None else room, bool).ravel()[cand]
     off = np.full(len(cand), np.inf)  # to the nearest of their paths
     for o in others:
         pts, _, s = sample(np.vstack([np.asarray([o.xy]), o.ahead]), opts.step_m)

@@ -91,6 +91,16 @@ def test_the_robot_at_the_dead_end_waits_in_the_bay_when_it_gets_there_first():
     check_spot(BAY, spot, (6.4, 0.6), r1)
 
 
+def test_the_spot_leaves_room_to_turn_in_place_when_asked_to():
+    r1 = Other("r1", (0.6, 0.6), ahead_of([[0.6, 0.6], [6.2, 0.6]], (0.6, 0.6)))
+    turn = BAY.navigable(0.361)  # the footprint's farthest corner from its rotation centre
+    spot = yield_spot(BAY, BAY.navigable(RADIUS), (6.4, 0.6), [r1], room=turn)
+    assert spot is not None and 4.2 + 0.361 <= spot[0] <= 5.7 - 0.361, spot
+    ix, iy = BAY.world_to_cell(*spot)
+    assert turn[iy, ix]
+    check_spot(BAY, spot, (6.4, 0.6), r1)
+
+
 def test_no_spot_when_the_other_robot_reaches_the_bay_first_and_the_corridor_is_a_dead_end():
     r1 = Other("r1", (3.6, 0.6), ahead_of([[0.6, 0.6], [6.2, 0.6]], (3.6, 0.6)))
     assert yield_spot(BAY, BAY.navigable(RADIUS), (6.4, 0.6), [r1]) is None
@@ -170,6 +180,8 @@ def test_a_robot_that_stopped_driving_or_drives_another_goal_holds_no_one():
     assert g.blocker("r2", r2) is None
     g.on_nav("r1", nav_state("driving", "c"))  # a new goal, its path not seen yet
     assert g.blocker("r2", r2) is None
+    g.on_nav("r1", nav_state("localising", "a"))  # sets off once localised: it holds r2
+    assert g.blocker("r2", r2) is not None
 
 
 def test_the_waiting_robot_is_let_go_once_the_other_has_gone_by():
