@@ -130,6 +130,7 @@ navigator:
   goal_corrections: 2
   max_replans: 5
   yield_poll_s: 2.0
+  yield_near_m: 0.15
   state_rate_hz: 4.0
   tick_s: 0.05
   plan_query_timeout_s: 8.0

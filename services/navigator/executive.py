@@ -101,6 +101,9 @@ class NavParams:
     # at the end of a path that gives way to another robot (Path.yield_to), ask the planner
     # again this often while it has not sent the path on (it sends it once the other is by)
     yield_poll_s: float = 2.0
+    # a give-way path ending this close to the robot (the planner's answer to a poll, from
+    # where it waits) is not driven: the robot stays where it waits
+    yield_near_m: float = 0.15
 
 
 @dataclass
@@ -349,6 +352,10 @@ class Executive:
         self._yield_to = str(path.get("yield_to", ""))
         self.waypoints = [(float(x), float(y)) for x, y in path["waypoints"]]
         self.segment, self._turns, self._corrections = 0, 0, 0
+        if self._yield_to and self._near_end():
+            self.segment = len(self.waypoints) - 1
+            self._hold(now)
+            return
         self._next_move(now)
 
     def on_plan_failed(self, token: int, reason: str, now: float, final: bool = False) -> None:
@@ -652,6 +659,12 @@ class Executive:
         else:
             self._enter("driving", now)
             self._move("forward", round(dist * 100), "drive", now)
+
+    def _near_end(self) -> bool:
+        if self.pose is None or not self.waypoints:
+            return False
+        x, y = self.waypoints[-1]
+        return math.hypot(x - self.pose["x"], y - self.pose["y"]) <= self.p.yield_near_m
 
     def _hold(self, now: float) -> None:
         """At the end of a path that gives way: wait for the planner's path on (pushed once

@@ -3,7 +3,10 @@ session:
 
 - the planner: plan queries per second and their latency with 1, 3 and 10 robots asking
   `kinbot/site/lab/plan` back to back for seeded random start/goal pairs across the site (the
-  default world's ground-truth map served from here);
+  default world's ground-truth map served from here); then the same with each query naming
+  its robot, every robot driving a path of its own (its pose, nav state and path published),
+  so the give-way rule checks each answer against the higher-ranked robots' paths and sends
+  some robots to yield spots;
 - the map store: the patch round trip (query to durable reply) with 3 robots patching at once,
   small boxes at seeded random free places of the default map (maps/default, built if missing);
 - `make up` with 1 and with 3 robots standing still: CPU and memory of the site's processes
@@ -50,13 +53,37 @@ def pairs(grid: Any, n: int, seed: int) -> list[tuple[list[float], list[float]]]
     return out
 
 
+def drive(bus: Any, robot: str, start: list[float], goal: list[float]) -> None:
+    """Make the planner see `robot` driving a path of its own from `start` to `goal`."""
+    req = {"start": start, "goal": goal, "robot_radius_m": 0.0, "goal_id": robot}
+    (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", req, "PlanRequest", 10.0)
+    assert r.msg is not None and r.msg["status"] == "OK", (r.error, r.msg)
+    x, y = start
+    pose = {"stamp_ns": time.time_ns(), "x": x, "y": y, "theta": 0.0, "cov": [0.0] * 9}
+    pose |= {"converged": True, "confidence": 1.0, "particles": 1, "mode": "tracking"}
+    bus.publish(f"kinbot/{robot}/pose", "PoseEstimate", pose)
+    nav = {"stamp_ns": time.time_ns(), "state": "driving", "goal": goal, "goal_id": robot}
+    nav |= {"segment": 0, "segments": 1, "progress": 0.0, "reason": "bench"}
+    bus.publish(f"kinbot/{robot}/nav/state", "NavState", nav)
+    bus.publish(f"kinbot/{robot}/path", "Path", r.msg)
+
+
 def ask(
-    router: str, robot: str, todo: list[tuple[list[float], list[float]]], out: list[float]
+    router: str,
+    robot: str,
+    todo: list[tuple[list[float], list[float]]],
+    out: list[float],
+    named: bool = False,
 ) -> None:
     bus = open_bus(router, robot)
     try:
+        if named:
+            drive(bus, robot, *todo[0])
+            time.sleep(0.5)  # the others' paths reach the planner before the timed queries
         for start, goal in todo:
             req = {"start": start, "goal": goal, "robot_radius_m": 0.0, "goal_id": robot}
+            if named:
+                req["robot"] = robot
             t0 = time.perf_counter()
             (r,) = bus.get(f"kinbot/site/{SITE}/plan", "Path", req, "PlanRequest", 10.0)
             out.append(time.perf_counter() - t0)
@@ -65,10 +92,12 @@ def ask(
         bus.close()
 
 
-def run_fleet(router: str, grid: Any, n: int) -> None:
+def run_fleet(router: str, grid: Any, n: int, named: bool = False) -> None:
     lat: dict[str, list[float]] = {f"r{i}": [] for i in range(1, n + 1)}
     threads = [
-        threading.Thread(target=ask, args=(router, r, pairs(grid, QUERIES_PER_ROBOT, i), lat[r]))
+        threading.Thread(
+            target=ask, args=(router, r, pairs(grid, QUERIES_PER_ROBOT, i), lat[r], named)
+        )
         for i, r in enumerate(lat)
     ]
     t0 = time.perf_counter()
@@ -79,9 +108,16 @@ def run_fleet(router: str, grid: Any, n: int) -> None:
     wall = time.perf_counter() - t0
     every = np.array([x for v in lat.values() for x in v]) * 1e3
     assert len(every) == n * QUERIES_PER_ROBOT, len(every)
-    record(f"fleet planner {n} robots queries/s", len(every) / wall, "1/s", "one planner worker")
-    record(f"fleet planner {n} robots p50", float(np.percentile(every, 50)), "ms", "query->path")
-    record(f"fleet planner {n} robots p99", float(np.percentile(every, 99)), "ms", "query->path")
+    what = f"fleet planner {n} robots{' giving way' if named else ''}"
+    record(f"{what} queries/s", len(every) / wall, "1/s", "one planner worker")
+    record(f"{what} p50", float(np.percentile(every, 50)), "ms", "query->path")
+    record(f"{what} p99", float(np.percentile(every, 99)), "ms", "query->path")
+
+
+def planner_counts(bus: Any) -> dict[str, int]:
+    (r,) = bus.get("kinbot/r1/planner/stats", "Stats", timeout_s=5.0)
+    extra = r.msg["extra"] if r.msg is not None else {}
+    return {k: extra.get(k, 0) for k in ("queries", "give_way", "gone_by")}
 
 
 def patch(router: str, robot: str, boxes: list[list[list[float]]], out: list[float]) -> None:
@@ -209,6 +245,9 @@ def main() -> None:
             procs[1].wait_for("map version 1 loaded", 60)
             for n in FLEETS:
                 run_fleet(router, grid, n)
+            for n in FLEETS[1:]:
+                run_fleet(router, grid, n, named=True)
+            print(f"  planner stats: {planner_counts(bus)}", flush=True)
             bus.close()
         finally:
             for p in reversed(procs):

@@ -27,9 +27,15 @@ def test_a_give_way_path_ends_in_a_wait_and_the_pushed_path_on_is_driven_to_the_
     assert ex.state == "replanning" and ex.reason == "giving way to r1"
     asked = [req for _, req in r.plans]
     assert len(asked) >= 10 and all(q["robot"] == "r2" for q in asked)  # every yield_poll_s
+    r.x = 1.08  # a little past the spot: the planner's answer, the way back to it, is not driven
+    r.feed_pose()
+    token, _ = r.plans[-1]
+    ex.on_path(yield_msg([[1.08, 0], [1, 0]]), r.now, token=token)
+    r.drain()
+    assert ex.state == "replanning" and [c["kind"] for c in r.commands] == ["forward"]
     ex.on_path(path_msg([[1, 0], [3, 0]]), r.now)  # the planner's push: the other has gone by
     r.drain()
-    assert ex.state == "driving" and r.last()["magnitude"] == 200
+    assert ex.state == "driving" and r.last()["magnitude"] == 192  # from x = 1.08
     r.run(r.last())
     assert ex.state == "arrived"
 
