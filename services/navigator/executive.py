@@ -314,6 +314,7 @@ class Executive:
             and (
                 int(path.get("map_version", -1)) > self._path_version
                 or path.get("yield_to", "") != self._yield_to  # told to give way, or to go on
+                or self._new_spot(path)
             )
         ):
             self._halt()
@@ -659,6 +660,13 @@ class Executive:
         else:
             self._enter("driving", now)
             self._move("forward", round(dist * 100), "drive", now)
+
+    def _new_spot(self, path: Path) -> bool:
+        """A give-way path to another spot than the one being driven to."""
+        if not path.get("yield_to") or not path["waypoints"] or not self.waypoints:
+            return False
+        (x, y), (u, v) = path["waypoints"][-1], self.waypoints[-1]
+        return math.hypot(x - u, y - v) > self.p.yield_near_m
 
     def _near_end(self) -> bool:
         if self.pose is None or not self.waypoints:

@@ -15,9 +15,9 @@ from common.messages import NavState, Path
 
 from .yielding import Other, YieldOptions, ahead_of, meets_head_on
 
-# nav states in which a robot follows (or is about to follow) its path: one still localising
-# has its path from the planner and sets off once its pose converges
-DRIVING = ("localising", "planning", "turning", "driving", "paused", "replanning")
+# nav states in which a robot follows (or is about to follow) its path; not `localising`: the
+# planner's path for a robot still localising starts from a pose that may be far off
+DRIVING = ("planning", "turning", "driving", "paused", "replanning")
 
 
 class GiveWay:

@@ -48,7 +48,7 @@ from .errors import PlanError
 from .giveway import GiveWay
 from .pathcheck import first_blocked
 from .planner import PlanOptions, error_dict, plan, prepare, warm_up
-from .yielding import Other, YieldOptions, ahead_of, yield_spot
+from .yielding import Other, YieldOptions, ahead_of, off_way, yield_spot
 
 
 @dataclass(frozen=True)
@@ -514,7 +514,14 @@ class PlannerNode:
         ahead = ahead_of(out["waypoints"], start)
         held = give.spot(tr.robot)
         if held is not None:
-            if give.still_blocked(tr.robot, ahead) is not None:
+            other = give.still_blocked(tr.robot, ahead)
+            if other is not None:
+                # the other's way changed (a re-plan, a path from its first converged pose):
+                # a spot on it is no place to wait
+                if off_way(held[1], other) < give.opts.clear_m - SPOT_SLACK_M:
+                    spot = self._spot(grid, opts, start, other)
+                    if spot is not None:
+                        give.wait(tr.robot, other.name, spot)
                 return self._to_spot(tr, grid, start, opts, goal_id, out)
             give.release(tr.robot)
             with self.lock:
@@ -594,14 +601,14 @@ class PlannerNode:
             ahead = self.give.ahead(tr.robot)
             if goal is None or pose is None or ahead is None:
                 continue
-            waiting = self.give.spot(tr.robot) is not None
-            if not waiting and self.give.blocker(tr.robot, ahead) is None:
+            held = self.give.spot(tr.robot)
+            if held is None and self.give.blocker(tr.robot, ahead) is None:
                 continue
             opts = self.cfg.options(float(goal["tolerance_m"]))
             start = (float(pose["x"]), float(pose["y"]))
             out = self._plan(grid, start, (goal["x"], goal["y"]), opts, goal["id"])
             out = self._route(tr, out, grid, start, opts)
-            if bool(out.get("yield_to")) != waiting:  # told to wait, or sent on
+            if self.give.spot(tr.robot) != held:  # told to wait, to wait elsewhere, or sent on
                 self._publish(tr, goal, out)
 
     def _of(self, tr: Track) -> str:
@@ -663,6 +670,7 @@ def _failed(goal_id: str, status: PathStatus, message: str, map_version: int = 0
     }
 
 
+SPOT_SLACK_M = 0.1  # a yield spot this much nearer the other's way than clear_m is still kept
 ANNOUNCE_WAIT_S = 0.3  # a query for a version not announced yet waits this long for it
 MAX_ID = 128  # Path.goal_id
 MAX_MESSAGE = 2000  # Path.message

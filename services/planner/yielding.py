@@ -103,6 +103,12 @@ def meets_head_on(
     return float(x), float(y)
 
 
+def off_way(xy: tuple[float, float], other: Other, step_m: float = 0.1) -> float:
+    """How far xy is from `other` and the rest of its path (m)."""
+    pts, _, _ = sample(np.vstack([np.asarray([other.xy]), other.ahead]), step_m)
+    return float(np.hypot(pts[:, 0] - xy[0], pts[:, 1] - xy[1]).min())
+
+
 def path_lengths(nav: np.ndarray, sx: int, sy: int, limit_cells: float) -> np.ndarray:
     """Shortest 8-connected path length (cells) from (sx, sy) over `nav` to every cell,
     [H, W], inf where unreachable or beyond `limit_cells`; no diagonal squeeze between two

@@ -56,6 +56,12 @@ def test_a_give_way_order_pushed_while_driving_replaces_the_path_at_once():
     ex.on_path(yield_msg([[0.5, 0], [0.5, 0.8]]), r.now)
     r.drain()
     assert len(r.commands) == n and ex.state == "turning"
+    # another spot (the other robot's way changed) replaces it
+    r.start(r.last())
+    ex.on_path(yield_msg([[0.5, 0], [0.5, -0.8]]), r.now)
+    r.drain()
+    assert r.commands[n]["kind"] == "stop" and r.last()["kind"] == "right"
+    assert ex.waypoints[-1] == (0.5, -0.8)
 
 
 def test_one_robot_without_a_name_asks_as_before():

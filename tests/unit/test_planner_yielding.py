@@ -13,6 +13,7 @@ from services.planner.yielding import (
     YieldOptions,
     ahead_of,
     meets_head_on,
+    off_way,
     path_lengths,
     sample,
     yield_spot,
@@ -52,6 +53,13 @@ def test_opposite_paths_in_a_corridor_meet_head_on_the_others_do_not():
     other = ahead_of([[0.6, 0.6], [6.4, 0.6]], (5.0, 0.6))
     assert meets_head_on(line((4.0, 0.6), (0.6, 0.6)), other) is None
     assert meets_head_on(line((5.5, 0.6), (0.6, 0.6)), other) is not None
+
+
+def test_off_way_measures_from_the_robot_and_the_rest_of_its_path():
+    r1 = Other("r1", (1.0, 0.6), ahead_of([[0.0, 0.6], [6.0, 0.6]], (1.0, 0.6)))
+    assert off_way((3.0, 1.3), r1) == pytest.approx(0.7)
+    assert off_way((0.0, 0.6), r1) == pytest.approx(1.0)  # behind it: from the robot itself
+    assert off_way((7.0, 0.6), r1) == pytest.approx(1.0)  # past its goal
 
 
 def test_sample_spacing_directions_and_arc_length():
@@ -180,7 +188,10 @@ def test_a_robot_that_stopped_driving_or_drives_another_goal_holds_no_one():
     assert g.blocker("r2", r2) is None
     g.on_nav("r1", nav_state("driving", "c"))  # a new goal, its path not seen yet
     assert g.blocker("r2", r2) is None
-    g.on_nav("r1", nav_state("localising", "a"))  # sets off once localised: it holds r2
+    # still localising: its path was planned from a pose that may be far off
+    g.on_nav("r1", nav_state("localising", "a"))
+    assert g.blocker("r2", r2) is None
+    g.on_nav("r1", nav_state("planning", "a"))
     assert g.blocker("r2", r2) is not None
 
 
