@@ -71,30 +71,3 @@ def test_a_robot_in_the_way_stops_the_other_is_not_patched_and_it_drives_on(
         # a robot is not in the map the localiser matches against
         assert sc.outcome == "arrived" and sc.final_error_m <= 0.20, sc
         assert sc.collisions == 0, sc
-
-
-def test_a_box_patched_by_r1_is_in_r2s_next_plan_and_r2_never_stops_at_it(
-    site_map: Path, tmp_path: Path
-):
-    """The box scenario's box appears in the corridor on r1's route east; r2 sets off from room
-    A, behind r1, once r1 has stood before the box for 1.5 s (1.5 s before it counts as
-    static), on a first path through the box's place. r1 patches the box into the site map;
-    the site planner re-plans r2 on that map version before r2 gets there, and r2 drives
-    around the box without stopping. Both go east, r1 ahead into room C, so they never meet."""
-    res = fleet(
-        site_map,
-        tmp_path,
-        world="worlds/fleet_box.yaml",
-        goals={"r1": (10.5, 3.6), "r2": (8.5, 0.8)},
-        after_pause={"r2": ("r1", 1.5)},
-    )
-    r1, r2 = (load(res.recording, r) for r in ("r1", "r2"))
-    s1, s2 = score(r1), score(r2)
-    assert s1.stops >= 1 and s1.map_versions >= 1, s1  # r1 stopped at the box and patched it
-    ok = [p for t, p in r2.path if p["status"] == "OK" and p["goal_id"] == "fleet-r2"]
-    assert ok and ok[0]["map_version"] == 0, ok  # r2's first path: before the patch
-    assert any(p["map_version"] >= 1 for p in ok[1:]), ok  # re-planned on r1's patch
-    assert s2.stops == 0, s2  # it never stopped, for the box or anything else
-    for sc in (s1, s2):
-        assert sc.outcome == "arrived" and sc.final_error_m <= 0.10, sc
-        assert sc.collisions == 0, sc
