@@ -219,9 +219,10 @@ class PlannerNode:
         for tr in self.tracks.values():
             self.bus.subscribe(tr.key("goal"), "Goal", self._for(tr, self.on_goal))
             self.bus.subscribe(tr.key("pose"), "PoseEstimate", self._for(tr, self.on_pose))
-            if self.give is not None:  # what the give-way rule knows of each robot
-                self.bus.subscribe(tr.key("nav/state"), "NavState", self._for(tr, self.on_nav))
-                self.bus.subscribe(tr.key("path"), "Path", self._for(tr, self.on_path))
+            # what the give-way rule knows of each robot; one robot's are taken too (a few a
+            # second), as the process graph declares, and left unused
+            self.bus.subscribe(tr.key("nav/state"), "NavState", self._for(tr, self.on_nav))
+            self.bus.subscribe(tr.key("path"), "Path", self._for(tr, self.on_path))
 
     @staticmethod
     def _for(tr: Track, handler: Callable[[Track, Any], None]) -> Callable[[Any, str], None]:

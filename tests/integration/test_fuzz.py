@@ -11,6 +11,8 @@ checks.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import math
 import threading
 import time
@@ -19,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import aiohttp
 import numpy as np
 import pytest
 
@@ -110,11 +113,35 @@ def send(bus: Bus, key: str, query: bool, batch: dict[str, list[bytes]]) -> dict
     return count
 
 
+@contextlib.contextmanager
+def a_console_page(port: int) -> Iterator[None]:
+    """A console page held open (the console takes obstacle events only while one is)."""
+    stop, opened = threading.Event(), threading.Event()
+
+    async def hold() -> None:
+        url = f"http://127.0.0.1:{port}/ws"
+        async with aiohttp.ClientSession() as http, http.ws_connect(url) as ws:
+            opened.set()
+            while not stop.is_set():
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(ws.receive(), 0.2)
+
+    t = threading.Thread(target=lambda: asyncio.run(hold()), name="console-page", daemon=True)
+    t.start()
+    assert opened.wait(30), "the console's page did not open"
+    try:
+        yield
+    finally:
+        stop.set()
+        t.join(5)
+
+
 @pytest.fixture(scope="module")
 def fuzzed(site_map: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Fuzzed]:
     tmp = tmp_path_factory.mktemp("fuzz")
     router = f"tcp/127.0.0.1:{free_port()}"
     spec = MissionSpec(map_dir=site_map, out_dir=tmp, world="worlds/default.yaml", quiet=True)
+    spec.console_port = free_port()
     log = open(tmp / "stack.log", "w")
     mcap = tmp / "fuzz.mcap"
     stack = stack_for(spec, router, mcap, tmp / "state", log)
@@ -126,21 +153,22 @@ def fuzzed(site_map: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator
         values = stack.readiness.values
         f = Fuzzed(stack, bus, values, mcap, Rigid2D.world_to_map(site_map))
         f.before = {n: stats(bus, n) or {} for n in stack.graph.nodes if n != "router"}
-        for i, ((key, query), (sch, nodes)) in enumerate(sorted(inputs(stack, values).items())):
-            batch = payloads(sch, query, seed=i)
-            t0 = time.monotonic()
-            name = f"{key} (query)" if query else key
-            f.sent[name] = send(bus, key, query, batch)
-            f.took_s[name] = time.monotonic() - t0
-            refused = sum(len(batch.get(k, [])) for k in REFUSED) if sch else 0
-            for n in nodes:
-                f.expected[n] = f.expected.get(n, 0) + refused
 
         def counted() -> bool:  # every refusal reached its node's counters
             f.after = {n: stats(bus, n) or {} for n in f.before}
             return all(rejected(f, n) >= want for n, want in f.expected.items())
 
-        wait_until(counted, timeout_s=60, interval_s=0.5)
+        with a_console_page(spec.console_port):
+            for i, ((key, query), (sch, nodes)) in enumerate(sorted(inputs(stack, values).items())):
+                batch = payloads(sch, query, seed=i)
+                t0 = time.monotonic()
+                name = f"{key} (query)" if query else key
+                f.sent[name] = send(bus, key, query, batch)
+                f.took_s[name] = time.monotonic() - t0
+                refused = sum(len(batch.get(k, [])) for k in REFUSED) if sch else 0
+                for n in nodes:
+                    f.expected[n] = f.expected.get(n, 0) + refused
+            wait_until(counted, timeout_s=60, interval_s=0.5)
         report(f)
         yield f
     finally:
