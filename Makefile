@@ -6,7 +6,7 @@ ROBOT ?= r1
 X ?= 7.9
 Y ?= 2.8
 
-.PHONY: setup test test-firmware lint bench router demo up goal map replay clean
+.PHONY: setup test test-firmware lint bench router demo explore up goal map replay clean
 
 setup:
 	@./deploy/setup.sh
@@ -29,6 +29,10 @@ router: setup
 # the main job: a whole mission in the simulator (see README)
 demo: setup
 	@$(PY) -m evaluation.demo
+
+# the robot maps the default world by itself (no map): runs/explore/map and its figures
+explore: setup
+	@$(PY) -m evaluation.explore $(if $(WORLD),--world $(WORLD))
 
 # the console's address is printed alongside the launcher's start (it loads the console's
 # config, ~0.5 s of imports the launch need not wait for)

@@ -53,6 +53,27 @@ class DepthFrame(TypedDict):
     mount: Mount
 
 
+ExploreStateState: TypeAlias = Literal["waiting", "exploring", "done", "failed"]
+"""waiting: for a map and a pose; done: no reachable frontier left"""
+
+
+class ExploreState(TypedDict):
+    """The explorer's progress: the frontier it sends the robot to, and whether any reachable frontier is left."""
+
+    stamp_ns: int
+    """time of the data, ns since the Unix epoch"""
+    state: ExploreStateState
+    """waiting: for a map and a pose; done: no reachable frontier left"""
+    goal: list[float] | None
+    """the current frontier goal (map frame, m)"""
+    goals: int
+    """frontier goals sent so far"""
+    frontiers: int
+    """reachable frontiers on the latest map"""
+    map_version: int
+    reason: str
+
+
 class Goal(TypedDict):
     """A navigation goal in the map frame."""
 
@@ -63,6 +84,8 @@ class Goal(TypedDict):
     theta: NotRequired[float]
     """final heading, rad; absent = any"""
     tolerance_m: NotRequired[float]
+    look_around_deg: NotRequired[int]
+    """on arrival, before the final heading, turn this many degrees left in place (a narrow camera sees around: the mapper's scans)"""
     id: NotRequired[str]
 
 
@@ -297,7 +320,7 @@ class PlanRequest(TypedDict):
     """plan on this map version or a newer one: the planner waits (up to its map_wait_s) for its map loader when it has an older one, and answers NO_MAP if the version does not come"""
 
 
-PoseEstimateMode: TypeAlias = Literal["global", "tracking", "lost", "thesis", "hint"]
+PoseEstimateMode: TypeAlias = Literal["global", "tracking", "lost", "thesis", "hint", "slam"]
 
 
 class PoseEstimate(TypedDict):

@@ -34,9 +34,16 @@ shared:
   # the obstacle watch's pause goes straight to the gateway, not through the navigator
   kinbot/{robot}/motor/cmd: [navigator, obstacle_watch]
   # people set goals, re-localise and stop the robot with their tools or from the console's page
-  kinbot/{robot}/goal: [console, operator]
   kinbot/{robot}/pose/global: [console, operator]
   kinbot/{robot}/stop: [console, operator]
+  # a prebuilt map's localiser and map store, or, while exploring, the mapper (never both in
+  # one profile: deploy/launch/explore.yaml runs the mapper instead)
+  kinbot/{robot}/pose: [localiser, mapper]
+  kinbot/site/{site}/map: [map_store, mapper]
+  kinbot/site/{site}/map/version: [map_store, mapper]
+  kinbot/site/{site}/map/patch: [map_store, mapper]
+  # the explorer's frontier goals
+  kinbot/{robot}/goal: [console, operator, explorer]
 
 nodes:
   router:
@@ -184,6 +191,40 @@ nodes:
       kinbot/{robot}/path: Path
     answers:
       kinbot/{robot}/nav/state: NavState
+
+  mapper:
+    # online SLAM (services/mapper): the corrected pose and the growing map on the site's keys
+    per: robot
+    cmd: [-m, services.mapper, serve, --set, "site={site}"]
+    needs: [depth_capture, motor_gateway]
+    subscribes:
+      kinbot/{robot}/scan: RangeScan
+      kinbot/{robot}/odom: Odometry
+    publishes:
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/site/{site}/map/version: MapVersion
+    answers:
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/site/{site}/map: Map
+      kinbot/site/{site}/map/patch: PatchReply
+
+  explorer:
+    # goals to the nearest reachable frontier until none is left (services/explorer)
+    per: robot
+    cmd: [-m, services.explorer, --set, "site={site}"]
+    needs: [navigator, mapper]
+    queries:
+      kinbot/site/{site}/map: Map
+    subscribes:
+      kinbot/site/{site}/map/version: MapVersion
+      kinbot/{robot}/pose: PoseEstimate
+      kinbot/{robot}/nav/state: NavState
+    publishes:
+      kinbot/{robot}/explore/state: ExploreState
+    events:
+      kinbot/{robot}/goal: Goal
+    answers:
+      kinbot/{robot}/explore/state: ExploreState
 
   console:
     # the web page of the robot (services/console); its buttons send what an operator sends

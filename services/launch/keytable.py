@@ -34,9 +34,13 @@ def rows() -> list[tuple[str, str, str]]:
         for key, schema in n.keys("answers").items():
             if key not in out:
                 out[key] = (f"{schema} (queryable)", [n.name], [])
-            else:
-                schema_, prod, cons = out[key]
-                out[key] = (f"{schema_} (+ queryable)", prod, cons)
+                continue
+            schema_, prod, cons = out[key]
+            if "queryable" not in schema_:
+                schema_ += " (+ queryable)"
+            if n.name not in prod:  # a second answerer of the same key (another profile's)
+                prod.append(n.name)
+            out[key] = (schema_, prod, cons)
     for n in nodes.values():
         for kind in ("subscribes", "queries"):
             for key in n.keys(kind):

@@ -21,11 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from common import schemas, service
 from common.bus import Publisher
 from common.gridmap import GridMap
+from common.mapreply import map_reply
 from common.messages import Map, MapPatch, MapRequest, MapVersion, PatchReply
 from common.service import Context
 from services.map_store.robots import RobotsOnSite
@@ -102,23 +101,7 @@ class MapService:
 
     def on_map(self, req: MapRequest | None, _key: str, _params: dict[str, str]) -> Map:
         assert req is not None
-        g = self.current()
-        h, w = g.shape
-        out: Map = {
-            "stamp_ns": time.time_ns(),
-            "site": self.cfg.site,
-            "version": g.version,
-            "resolution_m": g.resolution_m,
-            "origin": list(g.origin_xy_m),
-            "width": w,
-            "height": h,
-        }
-        if "occ" in req["layers"]:
-            out["occ"] = g.occ
-        if "navigable" in req["layers"]:  # the radius is that of this layer, so only with it
-            out["robot_radius_m"] = req["robot_radius_m"]
-            out["navigable"] = g.navigable(req["robot_radius_m"]).astype(np.uint8)
-        return out
+        return map_reply(self.current(), self.cfg.site, req)
 
     def _refuse(self, req: Any, code: str, message: str) -> PatchReply:
         """A PatchReply with ok=false; the first refusal of each code is logged as a warning."""

@@ -30,8 +30,12 @@ def occupancy_grid(
     occupied_logodds: float = HIT,
     free_logodds: float = 2 * MISS,
     clear_short_cells: float = 2.0,
+    footprint_m: float = 0.0,
 ) -> GridMap:
-    """Grid of (pose, robot-frame points N x 2 m) pairs; the grid covers every point."""
+    """Grid of (pose, robot-frame points N x 2 m) pairs; the grid covers every point.
+
+    `footprint_m` > 0: unknown cells within this radius of a pose become FREE (the robot stood
+    there; the camera never sees its own footprint)."""
     items = [
         (p, transform(np.asarray(pts, dtype=np.float64).reshape(-1, 2), p)) for p, pts in scans
     ]
@@ -66,4 +70,11 @@ def occupancy_grid(
     occ = np.full((h, w), UNKNOWN, np.int8)
     occ[seen & (logodds <= free_logodds)] = FREE
     occ[seen & (logodds >= occupied_logodds - 1e-3)] = OCCUPIED
+    if footprint_m > 0:
+        body = np.zeros((h, w), np.uint8)
+        r = max(1, round(footprint_m / resolution_m))
+        for pose, _ in items:
+            c = np.floor((np.array(pose[:2]) - lo) / resolution_m).astype(int)
+            cv2.circle(body, (int(c[0]), int(c[1])), r, 1, -1)
+        occ[(body > 0) & (occ == UNKNOWN)] = FREE
     return GridMap(occ, resolution_m, (float(lo[0]), float(lo[1])))

@@ -68,6 +68,16 @@ class PoseGraph:
     def pose(self, i: int) -> Pose:
         return se2_from_matrix(np.asarray(self.graph.nodes[i].pose))
 
+    def set_pose(self, i: int, pose: Pose) -> None:
+        self.graph.nodes[i].pose = se2_matrix(pose)
+
+    def copy(self) -> PoseGraph:
+        """An independent graph with the same nodes and edges (to optimise on another thread)."""
+        out = PoseGraph(self.line_process_m, self.max_iterations)
+        out.graph = o3d.pipelines.registration.PoseGraph(self.graph)
+        out.loop_edges = self.loop_edges
+        return out
+
     def poses(self) -> list[Pose]:
         return [se2_from_matrix(np.asarray(n.pose)) for n in self.graph.nodes]
 

@@ -61,6 +61,9 @@ class SlamConfig:
     optimise_every_keyframes: int = 3
     edge_sigma_xy_m: float = 0.05
     edge_sigma_theta_rad: float = math.radians(1.0)
+    # the loop search and the optimisation are left to the caller's other thread
+    # (`take_loop_work`, `find_loops`, `add_loops`, `apply_optimised`), off the update path
+    deferred_loops: bool = False
 
 
 @dataclass
@@ -70,6 +73,14 @@ class Keyframe:
     full: np.ndarray  # every valid robot-frame point in beam order, for the occupancy grid
     travel_m: float  # path length at this keyframe
     t_s: float
+
+
+@dataclass
+class LoopWork:
+    """New keyframes to search loops for, with every keyframe's pose when it was taken."""
+
+    keyframes: list[int]
+    poses: list[Pose]
 
 
 @dataclass
@@ -119,6 +130,7 @@ class Slam:
         self._recent: deque[np.ndarray] = deque(maxlen=self.cfg.submap_scans)  # world points
         self._pending_loops = 0
         self._last_opt_kf = 0
+        self._unchecked: list[int] = []  # keyframes whose loop search is deferred
         self._info = information(self.cfg.edge_sigma_xy_m, self.cfg.edge_sigma_theta_rad)
 
     def update(self, t_s: float, points: np.ndarray, odom: Pose) -> Pose:
@@ -195,18 +207,70 @@ class Slam:
             self.graph.add_edge(node, node - 1, relative(prev, self.pose), self._info, loop=False)
         kf = Keyframe(node, pts, full, self._travel_m, t_s)
         self.keyframes.append(kf)
-        if (
-            self._close_loops(node)
-            and node - self._last_opt_kf >= self.cfg.optimise_every_keyframes
-        ):
+        if self.cfg.deferred_loops:
+            self._unchecked.append(node)
+        elif self._close_loops(node) and self._optimise_due():
             self._optimise()
         self._rebuild_submap()
 
+    def _optimise_due(self) -> bool:
+        return len(self.keyframes) - 1 - self._last_opt_kf >= self.cfg.optimise_every_keyframes
+
     def _close_loops(self, k: int) -> bool:
-        cfg = self.cfg
-        here = self.graph.pose(k)
-        travel = self.keyframes[k].travel_m
+        found = self._match_loop(k, self.graph.poses())
+        if found is not None:
+            self.add_loops([found])
+        return found is not None
+
+    # ---- deferred loop closing: the caller holds its lock for all but `find_loops` ---------
+    def take_loop_work(self) -> LoopWork | None:
+        """The keyframes added since the last call, or None."""
+        if not self._unchecked:
+            return None
+        work = LoopWork(self._unchecked, self.graph.poses())
+        self._unchecked = []
+        return work
+
+    def find_loops(self, work: LoopWork) -> list[tuple[int, int, Pose]]:
+        """Loop edges (keyframe, candidate, keyframe's matched pose) for `work`; reads only
+        keyframes (never changed once added) and the work's poses, so needs no lock."""
+        out = []
+        for k in work.keyframes:
+            found = self._match_loop(k, work.poses)
+            if found is not None:
+                out.append(found)
+        return out
+
+    def add_loops(self, found: list[tuple[int, int, Pose]]) -> bool:
+        """Add the loop edges; True when an optimisation is due."""
         poses = self.graph.poses()
+        for k, j, pose in found:
+            self.graph.add_edge(k, j, relative(poses[j], pose), self._info, loop=True)
+            self._pending_loops += 1
+        return self._pending_loops > 0 and self._optimise_due()
+
+    def loops_pending(self) -> bool:
+        return self._pending_loops > 0
+
+    def apply_optimised(self, poses: list[Pose]) -> None:
+        """Take the optimised poses of the first len(poses) keyframes; keyframes added while
+        the optimisation ran follow the last of them rigidly, as does the current pose."""
+        n = len(poses)
+        last_before = self.graph.pose(n - 1)
+        for i in range(n, len(self.keyframes)):
+            self.graph.set_pose(i, compose(poses[-1], relative(last_before, self.graph.pose(i))))
+        for i, p in enumerate(poses):
+            self.graph.set_pose(i, p)
+        self.pose = compose(poses[-1], relative(last_before, self.pose))
+        self._pending_loops = 0
+        self._last_opt_kf = n - 1
+        self._recent.clear()  # placed before the correction
+        self._rebuild_submap()
+
+    def _match_loop(self, k: int, poses: list[Pose]) -> tuple[int, int, Pose] | None:
+        cfg = self.cfg
+        here = poses[k]
+        travel = self.keyframes[k].travel_m
         cands = [
             (math.hypot(p[0] - here[0], p[1] - here[1]), j)
             for j, p in enumerate(poses[:k])
@@ -227,10 +291,8 @@ class Slam:
             )
             m = match(fld, self.keyframes[k].points, here, cfg.loop_window, 10)
             if m.score >= cfg.loop_min_score:
-                self.graph.add_edge(k, j, relative(poses[j], m.pose), self._info, loop=True)
-                self._pending_loops += 1
-                return True
-        return False
+                return k, j, m.pose
+        return None
 
     def _optimise(self) -> None:
         last = len(self.keyframes) - 1

@@ -105,7 +105,9 @@ class Motion:
     id: int
     kind: str
     magnitude: int
-    purpose: str  # turn | drive | drive_part | final_turn | localise_turn | localise_drive
+    purpose: (
+        str  # turn | drive | drive_part | final_turn | look_turn | localise_turn | localise_drive
+    )
     sent_s: float
     acked: bool = False
     done_s: float | None = None
@@ -148,6 +150,7 @@ class Executive:
         self._turns = 0
         self._corrections = 0
         self._replans = 0
+        self._looked = False  # the goal's look-around turn is done
         self._stopping = False
         self._path_version = -1  # map version of the path being driven
         self._asked_version = -1  # min_map_version of the latest plan request
@@ -270,6 +273,7 @@ class Executive:
             return
         self.waypoints, self.segment = [], 0
         self._loc_steps = self._corrections = self._replans = 0
+        self._looked = False
         if self._converged():
             self._plan(now, "planning", accept_pushed=True)
         else:
@@ -650,6 +654,12 @@ class Executive:
             self.waypoints[-2] = (px, py)  # a short extra segment from where it stands
             self._turns = 0
             self._next_move(now)
+            return
+        look = int(g.get("look_around_deg") or 0)
+        if look and not self._looked:
+            self._looked = True
+            self._enter("turning", now, "looking around")
+            self._move("left", look, "look_turn", now)
             return
         if "theta" in g and g["theta"] is not None:
             err = wrap_angle(float(g["theta"]) - th)

@@ -1,0 +1,48 @@
+"""`python -m services.mapper <command>`: `serve` runs the mapper service on the bus (`main.py`);
+the offline commands (`cli.py`, when present) register their own parsers beside it.
+
+The dispatcher is plain argparse subcommands; each command module registers its own parser
+with an `add_<name>_command(subparsers)` function and sets `func`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from common import service
+
+from .main import MapperConfig, run
+
+try:  # the offline commands (slam on a log, tsdf) live in their own module
+    from . import cli
+except ImportError:
+    cli = None  # type: ignore[assignment]
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    return service.run_service("mapper", MapperConfig, run, args)
+
+
+def add_serve_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("serve", help="run the mapper on the bus (scan + odom -> pose + map)")
+    service.add_service_args(p)
+    p.set_defaults(func=cmd_serve)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m services.mapper", description="kinbot mapper")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    if cli is not None:
+        cli.add_commands(sub)
+    add_serve_command(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

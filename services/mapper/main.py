@@ -1,0 +1,380 @@
+"""`serve`: the mapper service, online SLAM on the bus.
+
+Inputs: `kinbot/<robot>/scan` (RangeScan), `kinbot/<robot>/odom` (Odometry).
+Outputs: `kinbot/<robot>/pose` (PoseEstimate, mode `slam`, the map frame being the first
+odometry pose's) and a queryable answering the latest; the growing grid as the site's map:
+queryable `kinbot/site/<site>/map` (MapRequest -> Map), `kinbot/site/<site>/map/version`
+(MapVersion) on every rebuild; queryable `kinbot/site/<site>/map/patch` (MapPatch ->
+PatchReply): the obstacle watch's static obstacles, burnt into every later grid.
+
+Threads (zenoh callbacks only store the message and wake one):
+- tracking: the latest scan, once odometry at or after its stamp has come (an older scan
+  still waiting is dropped and counted), goes through `Slam.update`; between scans each new
+  odometry reading moves the last corrected pose by the odometry's motion, so the pose stays
+  as fresh as the odometry;
+- loops: every `loop_period_s` the keyframes added since are matched against older ones and,
+  when a loop edge is due, a copy of the pose graph is optimised; only taking the work and
+  applying the result hold the lock the tracking holds;
+- map: every `map_period_s`, when keyframes were added or moved, the occupancy grid is rebuilt
+  from every keyframe's scan at its current pose and announced as a new version.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from common import schemas
+from common.bus import Publisher
+from common.geometry import wrap_angle
+from common.gridmap import GridMap
+from common.mapreply import map_reply
+from common.messages import (
+    Map,
+    MapPatch,
+    MapRequest,
+    MapVersion,
+    Odometry,
+    PatchReply,
+    PoseEstimate,
+    RangeScan,
+)
+from common.service import Context
+from common.waiting import Deadline
+
+from .occupancy import occupancy_grid
+from .patches import PatchRefused, burn, patch_geometry
+from .posegraph import compose, relative
+from .scanmatch import Pose
+from .slam import Slam, SlamConfig, scan_points
+
+# reported with every pose: a scan-matched pose is good to a few cm and about a degree
+POSE_COV = (0.03**2, 0.0, 0.0, 0.0, 0.03**2, 0.0, 0.0, 0.0, math.radians(1.5) ** 2)
+
+
+@dataclass(frozen=True)
+class MapperConfig:
+    """The `mapper:` block of deploy/params.yaml."""
+
+    site: str = "lab"
+    max_range_m: float = 5.5  # returns beyond are not used (the Kinect's useful range)
+    resolution_m: float = 0.05  # grid cell
+    keyframe_dist_m: float = 0.5
+    keyframe_rot_deg: float = 20.0
+    map_period_s: float = 1.0  # the grid is rebuilt at most this often
+    # unknown cells this close to a keyframe's pose are free: the robot stood there (room to
+    # turn in place: its footprint's far corner is 0.361 m from the centre)
+    footprint_m: float = 0.40
+    loop_period_s: float = 0.5  # the loop search runs this often
+    odom_keep: int = 256  # odometry readings kept to interpolate a scan's stamp in
+
+    def __post_init__(self) -> None:
+        for name in ("max_range_m", "resolution_m", "map_period_s", "loop_period_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if self.odom_keep < 2:
+            raise ValueError(f"odom_keep must be >= 2, got {self.odom_keep}")
+
+    def slam(self) -> SlamConfig:
+        return SlamConfig(
+            resolution_m=self.resolution_m,
+            keyframe_dist_m=self.keyframe_dist_m,
+            keyframe_rot_rad=math.radians(self.keyframe_rot_deg),
+            deferred_loops=True,
+        )
+
+
+def odom_at(stamps: list[int], poses: list[Pose], t_ns: int) -> Pose | None:
+    """The odometry pose at `t_ns`, interpolated between the readings around it; None when
+    `t_ns` is outside the readings."""
+    i = bisect.bisect_left(stamps, t_ns)
+    if i >= len(stamps) or (i == 0 and stamps[0] != t_ns):
+        return None
+    if stamps[i] == t_ns:
+        return poses[i]
+    a, b = poses[i - 1], poses[i]
+    f = (t_ns - stamps[i - 1]) / (stamps[i] - stamps[i - 1])
+    dth = float(wrap_angle(b[2] - a[2]))
+    return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), float(wrap_angle(a[2] + f * dth)))
+
+
+class MapperNode:
+    def __init__(self, cfg: MapperConfig, ctx: Context) -> None:
+        self.cfg, self.ctx, self.bus = cfg, ctx, ctx.bus
+        self.slam = Slam(cfg.slam())
+        self.lock = threading.Lock()  # guards slam and everything below
+        self.wake = threading.Condition(self.lock)
+        self.odom: deque[tuple[int, Pose]] = deque(maxlen=cfg.odom_keep)
+        self.scan: RangeScan | None = None  # the latest scan not yet tracked
+        self.scan_odom: Pose | None = None  # odometry at the last tracked scan
+        self.pose: PoseEstimate | None = None
+        self.posed_ns = 0  # the latest odometry reading the pose has taken in
+        self.revision = 0  # keyframes added or moved
+        self.grid: GridMap | None = None
+        self.patches: list[tuple[bool, np.ndarray]] = []
+        self.counts: dict[str, int] = dict.fromkeys(
+            (
+                "scans",
+                "scans_dropped",
+                "scans_tracked",
+                "scans_no_odom",
+                "odom",
+                "poses",
+                "loop_edges",
+                "optimisations",
+                "maps",
+                "patches",
+            ),
+            0,
+        )
+        self.ms: dict[str, float] = {"optimise_last": 0.0, "optimise_max": 0.0, "map_last": 0.0}
+        self._empty = schemas.get("MapPatch").validate({})  # what a request with no field is
+        site = f"kinbot/site/{cfg.site}"
+        self.pose_pub: Publisher[PoseEstimate] = self.bus.publisher(
+            self.bus.key("pose"), "PoseEstimate"
+        )
+        self.version_pub: Publisher[MapVersion] = self.bus.publisher(
+            f"{site}/map/version", "MapVersion"
+        )
+        self.bus.subscribe(self.bus.key("scan"), "RangeScan", self.on_scan)
+        self.bus.subscribe(self.bus.key("odom"), "Odometry", self.on_odom)
+        self.bus.queryable(self.bus.key("pose"), "PoseEstimate", self.on_pose_query)
+        self.bus.queryable(f"{site}/map", "Map", self.on_map, request_schema="MapRequest")
+        self.bus.queryable(
+            f"{site}/map/patch", "PatchReply", self.on_patch, request_schema="MapPatch"
+        )
+
+    # ---- callbacks ---------------------------------------------------------------------------
+    def on_scan(self, msg: RangeScan, _key: str) -> None:
+        with self.wake:
+            self.counts["scans"] += 1
+            if self.scan is not None:
+                self.counts["scans_dropped"] += 1
+            self.scan = msg
+            self.wake.notify_all()
+
+    def on_odom(self, msg: Odometry, _key: str) -> None:
+        with self.wake:
+            self.counts["odom"] += 1
+            if self.odom and msg["stamp_ns"] <= self.odom[-1][0]:
+                return  # out of order: interpolation needs rising stamps
+            self.odom.append((int(msg["stamp_ns"]), (msg["x"], msg["y"], msg["theta"])))
+            self.wake.notify_all()
+
+    def on_pose_query(self, _req: Any, _key: str, _params: dict[str, str]) -> PoseEstimate | None:
+        with self.lock:
+            return self.pose  # none yet: no reply
+
+    def on_map(self, req: MapRequest | None, _key: str, _params: dict[str, str]) -> Map | None:
+        assert req is not None
+        with self.lock:
+            grid = self.grid
+        return None if grid is None else map_reply(grid, self.cfg.site, req)
+
+    def on_patch(self, req: MapPatch | None, _key: str, _params: dict[str, str]) -> PatchReply:
+        with self.lock:
+            version = self.grid.version if self.grid is not None else 0
+        if not req or req == self._empty:  # a readiness probe
+            return _patch_reply(False, version, "EMPTY", "the request holds no patch")
+        try:
+            geom = patch_geometry(req)
+        except PatchRefused as e:
+            return _patch_reply(False, version, e.code, str(e))
+        with self.lock:
+            self.patches.append(geom)
+            self.counts["patches"] += 1
+            grid = self.grid
+        if grid is None:
+            return _patch_reply(True, 0, "OK", "")
+        new = GridMap(grid.occ.copy(), grid.resolution_m, grid.origin_xy_m, grid.version + 1)
+        burn(new, [geom])
+        self._publish_grid(new, f"patch from {req.get('robot', '')}: {req.get('reason', '')}")
+        return _patch_reply(True, new.version, "OK", "")
+
+    # ---- tracking ----------------------------------------------------------------------------
+    def tracker(self) -> None:
+        while self.ctx.running():
+            with self.wake:
+                self.wake.wait_for(
+                    lambda: self._scan_ready() or self._new_odom() or self.ctx.stop.is_set(),
+                    timeout=0.5,
+                )
+                if self._scan_ready():
+                    self._track()
+                elif self._new_odom():
+                    self._follow_odom()
+                else:
+                    continue
+                self.posed_ns = self.odom[-1][0]
+                pose = self.pose
+            if pose is not None:
+                self.pose_pub.put(pose)
+
+    def _scan_ready(self) -> bool:
+        return (
+            self.scan is not None and bool(self.odom) and self.odom[-1][0] >= self.scan["stamp_ns"]
+        )
+
+    def _new_odom(self) -> bool:
+        return bool(self.odom) and self.odom[-1][0] > self.posed_ns and self.scan_odom is not None
+
+    def _track(self) -> None:
+        """Slam.update on the waiting scan (under the lock)."""
+        scan, self.scan = self.scan, None
+        assert scan is not None
+        stamps = [t for t, _ in self.odom]
+        odom = odom_at(stamps, [p for _, p in self.odom], scan["stamp_ns"])
+        if odom is None:
+            self.counts["scans_no_odom"] += 1  # older than every reading kept
+            return
+        try:
+            pts = scan_points(scan, self.cfg.max_range_m)
+        except (ValueError, TypeError, KeyError) as e:  # a scan the schema let through oddly
+            self.bus.counters.error("mapper scan", e)
+            return
+        keyframes = len(self.slam.keyframes)
+        pose = self.slam.update(scan["stamp_ns"] / 1e9, pts, odom)
+        if len(self.slam.keyframes) != keyframes:
+            self.revision += 1
+        self.counts["scans_tracked"] += 1
+        self.scan_odom = odom
+        self._set_pose(pose, int(scan["stamp_ns"]))
+
+    def _follow_odom(self) -> None:
+        """Move the last corrected pose by the odometry's motion since its scan."""
+        assert self.scan_odom is not None
+        t, now = self.odom[-1]
+        self._set_pose(compose(self.slam.pose, relative(self.scan_odom, now)), t)
+
+    def _set_pose(self, pose: Pose, stamp_ns: int) -> None:
+        self.counts["poses"] += 1
+        self.pose = {
+            "stamp_ns": stamp_ns,
+            "x": float(pose[0]),
+            "y": float(pose[1]),
+            "theta": float(pose[2]),
+            "cov": list(POSE_COV),
+            "converged": True,
+            "confidence": 1.0,
+            "particles": 0,
+            "mode": "slam",
+        }
+
+    # ---- loop closing ------------------------------------------------------------------------
+    def looper(self) -> None:
+        while not self.ctx.wait(self.cfg.loop_period_s):
+            try:
+                self.close_loops()
+            except Exception as e:  # noqa: BLE001 - one failed search must not end the thread
+                self.bus.counters.error("mapper loop closing", e)
+
+    def close_loops(self) -> None:
+        with self.lock:
+            work = self.slam.take_loop_work()
+        if work is None:
+            return
+        found = self.slam.find_loops(work)
+        with self.lock:
+            due = self.slam.add_loops(found)
+            self.counts["loop_edges"] += len(found)
+            graph = self.slam.graph.copy() if due else None
+        if graph is None:
+            return
+        graph.optimise()
+        with self.lock:
+            self.slam.apply_optimised(graph.poses())
+            self.revision += 1
+            self.counts["optimisations"] += 1
+            self.ms["optimise_last"] = graph.optimise_ms[-1]
+            self.ms["optimise_max"] = max(self.ms["optimise_max"], graph.optimise_ms[-1])
+
+    # ---- map ---------------------------------------------------------------------------------
+    def mapping(self) -> None:
+        built = -1
+        while not self.ctx.wait(self.cfg.map_period_s):
+            with self.lock:
+                revision = self.revision
+                if revision == built or not self.slam.keyframes:
+                    continue
+                poses = self.slam.keyframe_poses()
+                scans = [(p, kf.full) for p, kf in zip(poses, self.slam.keyframes, strict=False)]
+                patches = list(self.patches)
+                version = (self.grid.version if self.grid is not None else 0) + 1
+            t0 = time.perf_counter()
+            try:
+                g = occupancy_grid(scans, self.cfg.resolution_m, footprint_m=self.cfg.footprint_m)
+            except Exception as e:  # noqa: BLE001 - the next rebuild may succeed
+                self.bus.counters.error("mapper grid", e)
+                continue
+            grid = GridMap(g.occ, g.resolution_m, g.origin_xy_m, version)
+            burn(grid, patches)
+            self.ms["map_last"] = (time.perf_counter() - t0) * 1e3
+            built = revision
+            self._publish_grid(grid, f"{len(scans)} keyframes")
+            self.ctx.ready()  # a pose and a map to serve
+
+    def _publish_grid(self, grid: GridMap, reason: str) -> None:
+        with self.lock:
+            if self.grid is not None and grid.version <= self.grid.version:
+                grid.version = self.grid.version + 1  # a patch came in between
+            self.grid = grid
+            self.counts["maps"] += 1
+        self.version_pub.put(
+            {
+                "stamp_ns": time.time_ns(),
+                "site": self.cfg.site,
+                "version": grid.version,
+                "reason": reason,
+            }
+        )
+
+    def stats(self) -> dict[str, Any]:
+        with self.lock:
+            out: dict[str, Any] = dict(self.counts)
+            out.update({f"{k}_ms": v for k, v in self.ms.items()})
+            upd = self.slam.stats.update_ms[-500:]
+            out["keyframes"] = len(self.slam.keyframes)
+            out["weak_matches"] = self.slam.stats.weak_matches
+            out["map_version"] = self.grid.version if self.grid is not None else 0
+        out["update_ms_mean"] = float(np.mean(upd)) if upd else 0.0
+        out["update_ms_p95"] = float(np.percentile(upd, 95)) if upd else 0.0
+        return out
+
+
+def _patch_reply(ok: bool, version: int, code: str, reason: str) -> PatchReply:
+    return {
+        "stamp_ns": time.time_ns(),
+        "ok": ok,
+        "version": version,
+        "code": code,
+        "reason": reason,
+    }
+
+
+def run(cfg: MapperConfig, ctx: Context) -> None:
+    node = MapperNode(cfg, ctx)
+    ctx.extra_stats = node.stats
+    ctx.waiting_for(f"a scan on {ctx.bus.key('scan')} and odometry on {ctx.bus.key('odom')}")
+    threads = [
+        threading.Thread(target=node.tracker, name="mapper-track", daemon=True),
+        threading.Thread(target=node.looper, name="mapper-loops", daemon=True),
+        threading.Thread(target=node.mapping, name="mapper-map", daemon=True),
+    ]
+    for t in threads:
+        t.start()
+    ctx.log.info(
+        "mapping site %s (range %.1f m, grid %.2f m)", cfg.site, cfg.max_range_m, cfg.resolution_m
+    )
+    ctx.wait()
+    with node.wake:
+        node.wake.notify_all()
+    deadline = Deadline(1.2)  # an optimisation in flight ends on its own: the threads are daemons
+    for t in threads:
+        t.join(deadline.remaining())
