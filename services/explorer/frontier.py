@@ -60,7 +60,7 @@ def steps_from(nav: np.ndarray, start: tuple[int, int]) -> np.ndarray:
     n = 0
     while front.any():
         steps[front > 0] = n
-        grown = cv2.dilate(seen, kernel) & allowed
+        grown = np.asarray(cv2.dilate(seen, kernel), np.uint8) & allowed
         front = grown & ~seen
         seen |= grown
         n += 1
@@ -90,18 +90,19 @@ def find_frontiers(
     robot: Point,
     params: FrontierParams,
     given_up: list[Point] = (),  # type: ignore[assignment]
-) -> list[Frontier]:
-    """The reachable frontiers, nearest first (empty: nothing left to explore from here)."""
+) -> list[Frontier] | None:
+    """The reachable frontiers, nearest first (empty: nothing left to explore from here);
+    None when the robot is not on the map's navigable part (no cell within `start_snap_m`)."""
     res = grid.resolution_m
     ox, oy = grid.origin_xy_m
     h, w = grid.shape
     nav = grid.navigable(params.robot_radius_m)
     cell = (math.floor((robot[1] - oy) / res), math.floor((robot[0] - ox) / res))
     if not (0 <= cell[0] < h and 0 <= cell[1] < w):
-        return []
+        return None
     start = cell if nav[cell] else nearest_navigable(nav, cell, round(params.start_snap_m / res))
     if start is None:
-        return []
+        return None
     steps = steps_from(nav, start)
     fr = frontier_cells(grid).astype(np.uint8)
     for gx, gy in given_up:

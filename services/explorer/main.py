@@ -43,12 +43,18 @@ class ExplorerConfig:
     reach_m: float = 0.5
     goal_tolerance_m: float = 0.25
     start_look_deg: int = 360  # the first goal: a turn where the robot stands
-    look_around_deg: int = 0  # on arrival at a frontier (0: it faces the frontier only)
+    # on arrival at a frontier: a full turn shows the 57 degree camera all round, so one stop
+    # clears what a dozen stops facing one frontier each would (0: face the frontier only)
+    look_around_deg: int = 360
+    # a frontier whose goal is nearer than this is taken only when no other is left: one the
+    # camera did not clear from here will not be cleared by creeping 20 cm towards it
+    min_goal_m: float = 0.6
     done_after_maps: int = 2  # maps in a row without a reachable frontier: done
     # after a goal ends, a map this much later is taken as made after it even when its version
     # did not change (the mapper rebuilds only when keyframes were added or moved)
     settle_s: float = 2.0
     max_goals: int = 200  # then failed (a frontier that keeps coming back)
+    max_off_map: int = 30  # maps in a row with the robot off the navigable part: failed
     state_rate_hz: float = 2.0
     map_timeout_s: float = 2.0
 
@@ -81,6 +87,7 @@ class Explorer:
         self.frontiers = 0
         self.given_up: list[Point] = []
         self.empty_maps = 0  # maps in a row without a reachable frontier
+        self.off_map = 0  # maps in a row with the robot off the navigable part
         self.ended_version = -1  # map version when the last goal ended
         self.ended_s = 0.0  # and when (monotonic s)
         self.goal_pub: Publisher[Goal] = self.bus.publisher(self.bus.key("goal"), "Goal")
@@ -145,6 +152,12 @@ class Explorer:
         elif not new_map:
             return
         found = find_frontiers(grid, (pose["x"], pose["y"]), self.cfg.params(), self.given_up)
+        if found is None:  # off the navigable map: the next map (or a re-plan) may put it back
+            self.off_map += 1
+            if self.off_map >= self.cfg.max_off_map:
+                self._set("failed", f"the robot is off the navigable map on {self.off_map} maps")
+            return
+        self.off_map = 0
         with self.lock:
             self.frontiers = len(found)
         if ended:
@@ -169,7 +182,7 @@ class Explorer:
         if self.goals >= self.cfg.max_goals:
             self._set("failed", f"{self.goals} goals and frontiers are still left")
             return
-        f = found[0]
+        f = next((f for f in found if f.path_m >= self.cfg.min_goal_m), found[0])
         theta = math.atan2(f.look[1] - f.goal[1], f.look[0] - f.goal[0])
         note = f"frontier of {f.cells} cells {f.path_m:.1f} m away" + (f" ({why})" if why else "")
         self._send(f.goal, theta, self.cfg.look_around_deg, note, f)

@@ -8,16 +8,24 @@ with an `add_<name>_command(subparsers)` function and sets `func`.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+from types import ModuleType
 
 from common import service
 
 from .main import MapperConfig, run
 
-try:  # the offline commands (slam on a log, tsdf) live in their own module
-    from . import cli
-except ImportError:
-    cli = None  # type: ignore[assignment]
+
+def offline_commands() -> ModuleType | None:
+    """`cli.py`, the offline commands (slam on a log, tsdf), when this tree has it; it
+    provides `add_commands(subparsers)`."""
+    try:
+        return importlib.import_module(f"{__package__}.cli")
+    except ModuleNotFoundError as e:
+        if e.name != f"{__package__}.cli":
+            raise  # cli.py is there but something it imports is not
+        return None
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -33,6 +41,7 @@ def add_serve_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m services.mapper", description="kinbot mapper")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    cli = offline_commands()
     if cli is not None:
         cli.add_commands(sub)
     add_serve_command(sub)

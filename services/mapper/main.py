@@ -22,6 +22,7 @@ Threads (zenoh callbacks only store the message and wake one):
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
 import threading
 import time
@@ -53,7 +54,7 @@ from .occupancy import occupancy_grid
 from .patches import PatchRefused, burn, patch_geometry
 from .posegraph import compose, relative
 from .scanmatch import Pose
-from .slam import Slam, SlamConfig, scan_points
+from .slam import TRACK_WINDOW, Slam, SlamConfig, scan_points
 
 # reported with every pose: a scan-matched pose is good to a few cm and about a degree
 POSE_COV = (0.03**2, 0.0, 0.0, 0.0, 0.03**2, 0.0, 0.0, 0.0, math.radians(1.5) ** 2)
@@ -68,15 +69,27 @@ class MapperConfig:
     resolution_m: float = 0.05  # grid cell
     keyframe_dist_m: float = 0.5
     keyframe_rot_deg: float = 20.0
+    # how far scan matching may move a pose from the odometry's motion (sd of the prior): the
+    # 57 degree laser from depth alone slid along corridors with the offline 0.5 m / 0.3 rad
+    # (0.8 m ATE on a 5 m drive where the simulator's wheel odometry erred by 4 mm)
+    prior_sd_xy_m: float = 0.05
+    prior_sd_theta_deg: float = 2.0
     map_period_s: float = 1.0  # the grid is rebuilt at most this often
-    # unknown cells this close to a keyframe's pose are free: the robot stood there (room to
-    # turn in place: its footprint's far corner is 0.361 m from the centre)
-    footprint_m: float = 0.40
+    # unknown cells this close to the robot's path are free: it was there (room to turn in
+    # place: its footprint's far corner is 0.361 m from the centre)
+    footprint_m: float = 0.37
     loop_period_s: float = 0.5  # the loop search runs this often
     odom_keep: int = 256  # odometry readings kept to interpolate a scan's stamp in
 
     def __post_init__(self) -> None:
-        for name in ("max_range_m", "resolution_m", "map_period_s", "loop_period_s"):
+        for name in (
+            "max_range_m",
+            "resolution_m",
+            "map_period_s",
+            "loop_period_s",
+            "prior_sd_xy_m",
+            "prior_sd_theta_deg",
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.odom_keep < 2:
@@ -87,6 +100,11 @@ class MapperConfig:
             resolution_m=self.resolution_m,
             keyframe_dist_m=self.keyframe_dist_m,
             keyframe_rot_rad=math.radians(self.keyframe_rot_deg),
+            track_window=dataclasses.replace(
+                TRACK_WINDOW,
+                prior_sd_xy_m=self.prior_sd_xy_m,
+                prior_sd_theta_rad=math.radians(self.prior_sd_theta_deg),
+            ),
             deferred_loops=True,
         )
 
@@ -301,24 +319,37 @@ class MapperNode:
         while not self.ctx.wait(self.cfg.map_period_s):
             with self.lock:
                 revision = self.revision
-                if revision == built or not self.slam.keyframes:
-                    continue
-                poses = self.slam.keyframe_poses()
-                scans = [(p, kf.full) for p, kf in zip(poses, self.slam.keyframes, strict=False)]
-                patches = list(self.patches)
-                version = (self.grid.version if self.grid is not None else 0) + 1
-            t0 = time.perf_counter()
+            if revision == built:
+                continue
             try:
-                g = occupancy_grid(scans, self.cfg.resolution_m, footprint_m=self.cfg.footprint_m)
+                grid = self.build_map()
             except Exception as e:  # noqa: BLE001 - the next rebuild may succeed
                 self.bus.counters.error("mapper grid", e)
                 continue
-            grid = GridMap(g.occ, g.resolution_m, g.origin_xy_m, version)
-            burn(grid, patches)
-            self.ms["map_last"] = (time.perf_counter() - t0) * 1e3
             built = revision
-            self._publish_grid(grid, f"{len(scans)} keyframes")
-            self.ctx.ready()  # a pose and a map to serve
+            if grid is not None:
+                self.ctx.ready()  # a pose and a map to serve
+
+    def build_map(self) -> GridMap | None:
+        """Rebuild the grid from every keyframe at its current pose, burn the patches in, serve
+        and announce it as the next version; None before the first keyframe."""
+        with self.lock:
+            if not self.slam.keyframes:
+                return None
+            poses = self.slam.keyframe_poses()
+            scans = [(p, kf.full) for p, kf in zip(poses, self.slam.keyframes, strict=False)]
+            path = self.slam.trajectory()[:, 1:3]
+            patches = list(self.patches)
+            version = (self.grid.version if self.grid is not None else 0) + 1
+        t0 = time.perf_counter()
+        g = occupancy_grid(
+            scans, self.cfg.resolution_m, footprint_m=self.cfg.footprint_m, path=path
+        )
+        grid = GridMap(g.occ, g.resolution_m, g.origin_xy_m, version)
+        burn(grid, patches)
+        self.ms["map_last"] = (time.perf_counter() - t0) * 1e3
+        self._publish_grid(grid, f"{len(scans)} keyframes")
+        return grid
 
     def _publish_grid(self, grid: GridMap, reason: str) -> None:
         with self.lock:

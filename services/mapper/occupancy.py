@@ -31,11 +31,13 @@ def occupancy_grid(
     free_logodds: float = 2 * MISS,
     clear_short_cells: float = 2.0,
     footprint_m: float = 0.0,
+    path: np.ndarray | None = None,
 ) -> GridMap:
     """Grid of (pose, robot-frame points N x 2 m) pairs; the grid covers every point.
 
-    `footprint_m` > 0: unknown cells within this radius of a pose become FREE (the robot stood
-    there; the camera never sees its own footprint)."""
+    `footprint_m` > 0: unknown cells within this radius of the robot's path (rows of x, y m;
+    default: the scans' poses) become FREE: the robot was there, where a camera with a minimum
+    range never sees the floor round it."""
     items = [
         (p, transform(np.asarray(pts, dtype=np.float64).reshape(-1, 2), p)) for p, pts in scans
     ]
@@ -73,8 +75,10 @@ def occupancy_grid(
     if footprint_m > 0:
         body = np.zeros((h, w), np.uint8)
         r = max(1, round(footprint_m / resolution_m))
-        for pose, _ in items:
-            c = np.floor((np.array(pose[:2]) - lo) / resolution_m).astype(int)
-            cv2.circle(body, (int(c[0]), int(c[1])), r, 1, -1)
+        where = np.array([p[:2] for p, _ in items]) if path is None else np.asarray(path)[:, :2]
+        cells = np.floor((where - lo) / resolution_m).astype(np.int32)
+        inside = (cells >= 0).all(axis=1) & (cells[:, 0] < w) & (cells[:, 1] < h)
+        for cx, cy in np.unique(cells[inside], axis=0):  # a scan a frame: many per cell
+            cv2.circle(body, (int(cx), int(cy)), r, 1, -1)
         occ[(body > 0) & (occ == UNKNOWN)] = FREE
     return GridMap(occ, resolution_m, (float(lo[0]), float(lo[1])))

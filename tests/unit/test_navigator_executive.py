@@ -492,6 +492,21 @@ def test_final_heading_and_nav_state_fields():
     assert ex.state == "arrived"
 
 
+def test_a_look_around_goal_turns_in_place_before_the_final_heading_then_arrives():
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    start(r, goal(1.0, 0.0, theta=math.pi / 2, look_around_deg=360))
+    r.answer_plan([[0, 0], [1, 0]])
+    r.run(r.last())  # the drive
+    assert ex.state == "turning" and ex.reason == "looking around"
+    assert r.last()["kind"] == "left" and r.last()["magnitude"] == 360
+    r.run(r.last())
+    assert ex.state == "turning" and r.last()["magnitude"] == 90  # then the final heading
+    r.run(r.last())
+    assert ex.state == "arrived"
+    assert [c["magnitude"] for c in r.commands] == [100, 360, 90]
+
+
 def test_a_goal_with_nan_is_refused_naming_the_field():
     ex = Executive(NavParams())
     r = Robot(ex)
