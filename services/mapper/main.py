@@ -24,9 +24,11 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
+import multiprocessing
 import threading
 import time
 from collections import deque
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -52,11 +54,12 @@ from common.waiting import Deadline
 
 from .occupancy import occupancy_grid
 from .patches import PatchRefused, burn, patch_geometry
-from .posegraph import compose, relative
+from .posegraph import compose, relative, solve
 from .scanmatch import Pose
 from .slam import TRACK_WINDOW, Slam, SlamConfig, scan_points
 
 # reported with every pose: a scan-matched pose is good to a few cm and about a degree
+IDLE_LOOP_PERIODS = 4  # loop periods without a keyframe: waiting loop edges are optimised
 POSE_COV = (0.03**2, 0.0, 0.0, 0.0, 0.03**2, 0.0, 0.0, 0.0, math.radians(1.5) ** 2)
 
 
@@ -67,8 +70,12 @@ class MapperConfig:
     site: str = "lab"
     max_range_m: float = 5.5  # returns beyond are not used (the Kinect's useful range)
     resolution_m: float = 0.05  # grid cell
-    keyframe_dist_m: float = 0.5
-    keyframe_rot_deg: float = 20.0
+    # a look-around turn makes a keyframe every keyframe_rot_deg: 8 a turn at 45 degrees, each
+    # of the 57 degree scans overlapping the next; the optimisation's time grows with the
+    # square of the keyframes (Open3D's dense Hessian)
+    keyframe_dist_m: float = 0.75
+    keyframe_rot_deg: float = 45.0
+    optimise_every_keyframes: int = 10
     # how far scan matching may move a pose from the odometry's motion (sd of the prior): the
     # 57 degree laser from depth alone slid along corridors with the offline 0.5 m / 0.3 rad
     # (0.8 m ATE on a 5 m drive where the simulator's wheel odometry erred by 4 mm)
@@ -105,6 +112,7 @@ class MapperConfig:
                 prior_sd_xy_m=self.prior_sd_xy_m,
                 prior_sd_theta_rad=math.radians(self.prior_sd_theta_deg),
             ),
+            optimise_every_keyframes=self.optimise_every_keyframes,
             deferred_loops=True,
         )
 
@@ -124,8 +132,11 @@ def odom_at(stamps: list[int], poses: list[Pose], t_ns: int) -> Pose | None:
 
 
 class MapperNode:
-    def __init__(self, cfg: MapperConfig, ctx: Context) -> None:
+    def __init__(self, cfg: MapperConfig, ctx: Context, solver: Executor | None = None) -> None:
+        """`solver`: where the pose graph is optimised (a process of its own in the service;
+        None: on the calling thread)."""
         self.cfg, self.ctx, self.bus = cfg, ctx, ctx.bus
+        self.solver = solver
         self.slam = Slam(cfg.slam())
         self.lock = threading.Lock()  # guards slam and everything below
         self.wake = threading.Condition(self.lock)
@@ -287,31 +298,37 @@ class MapperNode:
 
     # ---- loop closing ------------------------------------------------------------------------
     def looper(self) -> None:
+        idle, keyframes = 0, 0
         while not self.ctx.wait(self.cfg.loop_period_s):
+            with self.lock:
+                idle = idle + 1 if len(self.slam.keyframes) == keyframes else 0
+                keyframes = len(self.slam.keyframes)
             try:
-                self.close_loops()
+                # loop edges waiting for optimise_every_keyframes are optimised anyway once
+                # no keyframe came for a few periods (the robot stands: turning, done)
+                self.close_loops(force=idle >= IDLE_LOOP_PERIODS)
             except Exception as e:  # noqa: BLE001 - one failed search must not end the thread
                 self.bus.counters.error("mapper loop closing", e)
 
-    def close_loops(self) -> None:
+    def close_loops(self, force: bool = False) -> None:
+        """Search loops for the keyframes added since the last call; optimise when an
+        optimisation is due, or (`force`) whenever loop edges wait for one."""
         with self.lock:
             work = self.slam.take_loop_work()
-        if work is None:
-            return
-        found = self.slam.find_loops(work)
+        found = self.slam.find_loops(work) if work is not None else []
         with self.lock:
-            due = self.slam.add_loops(found)
+            due = self.slam.add_loops(found) or (force and self.slam.loops_pending())
             self.counts["loop_edges"] += len(found)
-            graph = self.slam.graph.copy() if due else None
-        if graph is None:
+            snap = self.slam.graph.snapshot() if due else None
+        if snap is None:
             return
-        graph.optimise()
+        poses, ms = self.solver.submit(solve, snap).result() if self.solver else solve(snap)
         with self.lock:
-            self.slam.apply_optimised(graph.poses())
+            self.slam.apply_optimised(poses)
             self.revision += 1
             self.counts["optimisations"] += 1
-            self.ms["optimise_last"] = graph.optimise_ms[-1]
-            self.ms["optimise_max"] = max(self.ms["optimise_max"], graph.optimise_ms[-1])
+            self.ms["optimise_last"] = ms
+            self.ms["optimise_max"] = max(self.ms["optimise_max"], ms)
 
     # ---- map ---------------------------------------------------------------------------------
     def mapping(self) -> None:
@@ -390,7 +407,16 @@ def _patch_reply(ok: bool, version: int, code: str, reason: str) -> PatchReply:
 
 
 def run(cfg: MapperConfig, ctx: Context) -> None:
-    node = MapperNode(cfg, ctx)
+    # a fresh interpreter (spawn): no zenoh session or thread is forked into it
+    solver = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        serve(cfg, ctx, solver)
+    finally:
+        solver.shutdown(wait=False, cancel_futures=True)
+
+
+def serve(cfg: MapperConfig, ctx: Context, solver: Executor) -> None:
+    node = MapperNode(cfg, ctx, solver)
     ctx.extra_stats = node.stats
     ctx.waiting_for(f"a scan on {ctx.bus.key('scan')} and odometry on {ctx.bus.key('odom')}")
     threads = [

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
@@ -71,11 +72,34 @@ class PoseGraph:
     def set_pose(self, i: int, pose: Pose) -> None:
         self.graph.nodes[i].pose = se2_matrix(pose)
 
-    def copy(self) -> PoseGraph:
-        """An independent graph with the same nodes and edges (to optimise on another thread)."""
-        out = PoseGraph(self.line_process_m, self.max_iterations)
-        out.graph = o3d.pipelines.registration.PoseGraph(self.graph)
-        out.loop_edges = self.loop_edges
+    def snapshot(self) -> GraphSnapshot:
+        """Nodes and edges as plain arrays: picklable, to optimise in another process (Open3D
+        holds the GIL while it optimises, seconds on a few hundred keyframes)."""
+        return GraphSnapshot(
+            np.array([np.asarray(n.pose) for n in self.graph.nodes]),
+            [
+                (
+                    e.source_node_id,
+                    e.target_node_id,
+                    np.asarray(e.transformation),
+                    np.asarray(e.information),
+                    bool(e.uncertain),
+                )
+                for e in self.graph.edges
+            ],
+            self.line_process_m,
+            self.max_iterations,
+        )
+
+    @classmethod
+    def from_snapshot(cls, snap: GraphSnapshot) -> PoseGraph:
+        out = cls(snap.line_process_m, snap.max_iterations)
+        reg = o3d.pipelines.registration
+        for m in snap.poses:
+            out.graph.nodes.append(reg.PoseGraphNode(m))
+        for i, j, t, info, uncertain in snap.edges:
+            out.graph.edges.append(reg.PoseGraphEdge(i, j, t, info, uncertain=uncertain))
+            out.loop_edges += int(uncertain)
         return out
 
     def poses(self) -> list[Pose]:
@@ -104,6 +128,21 @@ class PoseGraph:
     def active_loops(self) -> int:
         """Loop edges the line process kept (confidence above the prune threshold)."""
         return sum(1 for e in self.graph.edges if e.uncertain and e.confidence > 0.25)
+
+
+@dataclass
+class GraphSnapshot:
+    poses: np.ndarray  # n x 4 x 4, map frame
+    edges: list[tuple[int, int, np.ndarray, np.ndarray, bool]]  # i, j, i in j, info, loop
+    line_process_m: float
+    max_iterations: int
+
+
+def solve(snap: GraphSnapshot) -> tuple[list[Pose], float]:
+    """The optimised poses of a snapshot and the optimisation's wall time (ms)."""
+    g = PoseGraph.from_snapshot(snap)
+    g.optimise()
+    return g.poses(), g.optimise_ms[-1]
 
 
 def relative(frame: Pose, pose: Pose) -> Pose:

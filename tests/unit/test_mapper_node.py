@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 
+import cv2
 import numpy as np
 import pytest
 
@@ -55,7 +56,7 @@ def drive():
         bus.publish("kinbot/r1/pose", "PoseEstimate", pose)
         if i % 5 == 0:
             node.close_loops()  # what the loop thread does every loop_period_s
-    node.close_loops()
+    node.close_loops(force=True)  # what the loop thread does once the robot stands
     node.build_map()
     return world, events, bus, node, poses
 
@@ -85,18 +86,17 @@ def test_the_site_map_is_served_and_lines_up_with_the_world(drive) -> None:
     (reply,) = replies
     grid = grid_from_map(reply.msg)
     assert reply.msg["navigable"].any()
+    # as the offline map's test: walls where the world has them (the frames agree: the map
+    # frame is the first odometry pose's, which starts at the truth)
     occ = np.argwhere(grid.occ == OCCUPIED)
     xy = np.asarray(grid.origin_xy_m) + (occ[:, ::-1] + 0.5) * grid.resolution_m
+    wall = (world.occ != FREE).view(np.uint8)
+    dist_m = cv2.distanceTransform(1 - wall, cv2.DIST_L2, 5) * world.resolution_m
     cells = np.floor((xy - np.asarray(world.origin_xy_m)) / world.resolution_m).astype(int)
-    ok = (cells >= 0).all(axis=1) & (cells[:, 0] < world.shape[1]) & (cells[:, 1] < world.shape[0])
-    near = np.zeros(len(cells), bool)
-    walls = world.occ == OCCUPIED
-    for dy in range(-2, 3):  # within 10 cm of a wall of the world
-        for dx in range(-2, 3):
-            cy = np.clip(cells[:, 1] + dy, 0, world.shape[0] - 1)
-            cx = np.clip(cells[:, 0] + dx, 0, world.shape[1] - 1)
-            near |= ok & walls[cy, cx]
-    assert near.mean() > 0.9
+    ix = np.clip(cells[:, 0], 0, world.shape[1] - 1)
+    iy = np.clip(cells[:, 1], 0, world.shape[0] - 1)
+    d = dist_m[iy, ix]
+    assert np.median(d) <= 0.05 and np.mean(d <= 0.2) > 0.95, (np.median(d), np.mean(d <= 0.2))
 
 
 def test_a_patch_is_burnt_in_and_a_bad_scan_is_dropped(drive) -> None:
@@ -132,3 +132,18 @@ def test_odometry_is_interpolated_at_the_scan_stamp() -> None:
     assert odom_at(stamps, poses, 20) == poses[1]
     x, y, th = odom_at(stamps, poses, 15)
     assert (x, y) == (0.5, 0.0) and abs(abs(th) - np.pi) < 0.01  # across +-pi, not through 0
+
+
+def test_a_graph_optimised_in_another_process_gives_the_same_poses(drive) -> None:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from services.mapper.posegraph import solve
+
+    _, _, _, node, _ = drive
+    snap = node.slam.graph.snapshot()
+    here, _ = solve(snap)
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        there, ms = pool.submit(solve, snap).result()
+    assert ms > 0 and len(there) == len(here) == len(node.slam.keyframes)
+    assert np.allclose(np.array(there), np.array(here), atol=1e-9)
