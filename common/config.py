@@ -160,3 +160,11 @@ def load(
     path = path or PARAMS
     block = read_params(path).get(service) or {}
     return from_dict(cls, _merge(block, overrides or {}), f"{path}:{service}")
+
+
+def require_positive(params: object, *names: str) -> None:
+    """ValueError naming the first of `names` whose value on `params` is not > 0 (a
+    parameters class's `__post_init__`; from_dict names the file and block)."""
+    for name in names:
+        if not getattr(params, name) > 0:
+            raise ValueError(f"{name} must be > 0, got {getattr(params, name)}")

@@ -278,3 +278,19 @@ def main(
     add_service_args(parser)
     args = parser.parse_args(argv)
     return run_service(name, cfg_cls, run, args, shutdown_timeout_s, preload)
+
+
+def run_commands(
+    prog: str,
+    description: str,
+    adders: list[Callable[[Any], None]],
+    argv: list[str] | None = None,
+) -> int:
+    """A service's `python -m` dispatcher: each of `adders` registers its subcommand's parser
+    on the subparsers and sets `func`; the chosen one runs and its code is returned."""
+    parser = argparse.ArgumentParser(prog=prog, description=description)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in adders:
+        add(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))

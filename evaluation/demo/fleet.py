@@ -9,13 +9,12 @@ navigator has arrived or failed, stops everything and scores each robot from the
 from __future__ import annotations
 
 import json
-import sys
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 from common.bus import Bus, open_bus
 from common.messages import NavState, Truth
@@ -23,7 +22,7 @@ from common.paths import ROOT
 from common.router import free_port
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
-from evaluation.demo.mission import start_ready
+from evaluation.demo.mission import Tee, start_ready
 from services.launch.bringup import Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
@@ -140,7 +139,7 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
     sim += ["--set", f"depth_rate_hz={spec.depth_rate_hz}"]
     extra = {"sim": sim, "console": ["--set", f"port={free_port()}"]}
     with open(log_path, "w") as log:
-        out = log if spec.quiet else _Tee(log)
+        out = log if spec.quiet else Tee(log, False)
         stack = Stack(load_profile("all-in-one"), values, out=out, extra=extra)
         bus: Bus | None = None
         ready_s = 0.0
@@ -188,19 +187,3 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
         json.dumps({r: s.as_dict() for r, s in scores.items()}, indent=2)
     )
     return FleetResult(scores, mcap, log_path, ready_s)
-
-
-class _Tee:
-    def __init__(self, log: IO[str]) -> None:
-        self.log = log
-
-    def write(self, s: str) -> None:
-        self.log.write(s)
-        sys.stdout.write(s)
-
-    def flush(self) -> None:
-        self.log.flush()
-        sys.stdout.flush()
-
-    def isatty(self) -> bool:
-        return False

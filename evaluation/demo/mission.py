@@ -113,6 +113,25 @@ def stack_for(spec: MissionSpec, router: str, mcap: Path, state: Path, out: Any)
     )
 
 
+class Tee:
+    """The nodes' output into the run's log file, and on stdout unless `quiet`."""
+
+    def __init__(self, log: Any, quiet: bool) -> None:
+        self.log, self.quiet = log, quiet
+
+    def write(self, s: str) -> None:
+        self.log.write(s)
+        if not self.quiet:
+            sys.stdout.write(s)
+
+    def flush(self) -> None:
+        self.log.flush()
+        sys.stdout.flush()
+
+    def isatty(self) -> bool:
+        return False
+
+
 class Watch:
     """What the orchestrator needs to see live: truth, nav state, motor state."""
 
@@ -149,20 +168,7 @@ def run_mission(spec: MissionSpec) -> MissionResult:
     log_path = mcap.with_suffix(".log")
     log = open(log_path, "w")
 
-    class Tee:
-        def write(self, s: str) -> None:
-            log.write(s)
-            if not spec.quiet:
-                sys.stdout.write(s)
-
-        def flush(self) -> None:
-            log.flush()
-            sys.stdout.flush()
-
-        def isatty(self) -> bool:
-            return False
-
-    stack = stack_for(spec, router, mcap, state, Tee())
+    stack = stack_for(spec, router, mcap, state, Tee(log, spec.quiet))
     final_map = None
     recoveries: dict[str, float | None] = {}
     faults: list[tuple[str, float]] = []

@@ -15,7 +15,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import sys
 import tempfile
 import threading
 import time
@@ -32,7 +31,7 @@ from common.mapclient import MapUnavailable, fetch_map
 from common.messages import ExploreState, PoseEstimate, Truth
 from common.paths import ROOT
 from common.router import free_port
-from evaluation.demo.mission import start_ready
+from evaluation.demo.mission import Tee, start_ready
 from evaluation.slam.metrics import ate_rms
 from evaluation.synthetic.site_map import score_map
 from services.launch.bringup import Stack
@@ -193,18 +192,6 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
     log_path = mcap.with_suffix(".log")
     log = open(log_path, "w")
 
-    class Tee:
-        def write(self, s: str) -> None:
-            log.write(s)
-            if not spec.quiet:
-                sys.stdout.write(s)
-
-        def flush(self) -> None:
-            log.flush()
-
-        def isatty(self) -> bool:
-            return False
-
     values = {
         "router": router,
         "robot": spec.robot,
@@ -217,7 +204,7 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
     extra = {"sim": ["--set", f"camera_width={spec.camera_width}", "--set", f"seed={spec.seed}"]}
     for name, args in spec.node_args.items():
         extra[name] = extra.get(name, []) + args
-    stack = Stack(load_profile("explore"), values, out=Tee(), extra=extra)
+    stack = Stack(load_profile("explore"), values, out=Tee(log, spec.quiet), extra=extra)
     bus: Bus | None = None
     grid: GridMap | None = None
     ready_s = 0.0

@@ -24,6 +24,7 @@ from typing import Any
 
 from common import service
 from common.bus import Publisher
+from common.config import require_positive
 from common.gridmap import GridMap
 from common.mapclient import MapFollower
 from common.messages import ExploreState, ExploreStateState, Goal, NavState, PoseEstimate
@@ -59,10 +60,9 @@ class ExplorerConfig:
     map_timeout_s: float = 2.0
 
     def __post_init__(self) -> None:
-        if not self.state_rate_hz > 0 or not self.map_timeout_s > 0:
-            raise ValueError("state_rate_hz and map_timeout_s must be > 0")
-        if self.done_after_maps < 1 or self.max_goals < 1:
-            raise ValueError("done_after_maps and max_goals must be >= 1")
+        require_positive(
+            self, "state_rate_hz", "map_timeout_s", "done_after_maps", "max_goals", "max_off_map"
+        )
 
     def params(self) -> FrontierParams:
         return FrontierParams(

@@ -38,19 +38,12 @@ def add_serve_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.set_defaults(func=cmd_serve)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m services.mapper", description="kinbot mapper")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    cli = offline_commands()
-    if cli is not None:
-        cli.add_commands(sub)
-    add_serve_command(sub)
-    return parser
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    cli = offline_commands()
+    adders = [cli.add_commands] if cli is not None else []
+    return service.run_commands(
+        "python -m services.mapper", "kinbot mapper", [*adders, add_serve_command], argv
+    )
 
 
 if __name__ == "__main__":

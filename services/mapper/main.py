@@ -36,6 +36,7 @@ import numpy as np
 
 from common import schemas
 from common.bus import Publisher
+from common.config import require_positive
 from common.geometry import wrap_angle
 from common.gridmap import GridMap
 from common.mapreply import map_reply
@@ -70,11 +71,11 @@ class MapperConfig:
     site: str = "lab"
     max_range_m: float = 5.5  # returns beyond are not used (the Kinect's useful range)
     resolution_m: float = 0.05  # grid cell
-    # a look-around turn makes a keyframe every keyframe_rot_deg: 8 a turn at 45 degrees, each
-    # of the 57 degree scans overlapping the next; the optimisation's time grows with the
-    # square of the keyframes (Open3D's dense Hessian)
-    keyframe_dist_m: float = 0.75
-    keyframe_rot_deg: float = 45.0
+    # keyframes are the map's scans too: a look-around turn makes one every keyframe_rot_deg
+    # (at 45 degrees the grid kept only narrow wedges of each 57 degree scan round the start);
+    # the optimisation's time grows with the square of the keyframes (Open3D's dense Hessian)
+    keyframe_dist_m: float = 0.5
+    keyframe_rot_deg: float = 20.0
     optimise_every_keyframes: int = 10
     # how far scan matching may move a pose from the odometry's motion (sd of the prior): the
     # 57 degree laser from depth alone slid along corridors with the offline 0.5 m / 0.3 rad
@@ -89,16 +90,15 @@ class MapperConfig:
     odom_keep: int = 256  # odometry readings kept to interpolate a scan's stamp in
 
     def __post_init__(self) -> None:
-        for name in (
+        require_positive(
+            self,
             "max_range_m",
             "resolution_m",
             "map_period_s",
             "loop_period_s",
             "prior_sd_xy_m",
             "prior_sd_theta_deg",
-        ):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        )
         if self.odom_keep < 2:
             raise ValueError(f"odom_keep must be >= 2, got {self.odom_keep}")
 

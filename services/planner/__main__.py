@@ -27,19 +27,13 @@ def add_serve_command(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     p.set_defaults(func=cmd_serve)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m services.planner", description="kinbot path planner"
-    )
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    cli.add_plan_command(sub)
-    add_serve_command(sub)
-    return parser
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args))
+    return service.run_commands(
+        "python -m services.planner",
+        "kinbot path planner",
+        [cli.add_plan_command, add_serve_command],
+        argv,
+    )
 
 
 if __name__ == "__main__":
