@@ -77,6 +77,12 @@ class MapperConfig:
     keyframe_dist_m: float = 0.5
     keyframe_rot_deg: float = 20.0
     optimise_every_keyframes: int = 10
+    # loop closures: off on the simulated robot, where the 57 degree laser's matches against
+    # older keyframes were wrong often enough to make things worse (a 9-minute exploration:
+    # ATE 0.35-0.58 m with loops at scores >= 0.6 or 0.8, 0.09 m without, 0.044 m for the
+    # wheel odometry alone)
+    loops: bool = False
+    loop_min_score: float = 0.6
     # how far scan matching may move a pose from the odometry's motion (sd of the prior): the
     # 57 degree laser from depth alone slid along corridors with the offline 0.5 m / 0.3 rad
     # (0.8 m ATE on a 5 m drive where the simulator's wheel odometry erred by 4 mm)
@@ -113,6 +119,7 @@ class MapperConfig:
                 prior_sd_theta_rad=math.radians(self.prior_sd_theta_deg),
             ),
             optimise_every_keyframes=self.optimise_every_keyframes,
+            loop_min_score=self.loop_min_score,
             deferred_loops=True,
         )
 
@@ -315,7 +322,7 @@ class MapperNode:
         optimisation is due, or (`force`) whenever loop edges wait for one."""
         with self.lock:
             work = self.slam.take_loop_work()
-        found = self.slam.find_loops(work) if work is not None else []
+        found = self.slam.find_loops(work) if work is not None and self.cfg.loops else []
         with self.lock:
             due = self.slam.add_loops(found) or (force and self.slam.loops_pending())
             self.counts["loop_edges"] += len(found)
