@@ -88,6 +88,12 @@ class MapperConfig:
     # (0.8 m ATE on a 5 m drive where the simulator's wheel odometry erred by 4 mm)
     prior_sd_xy_m: float = 0.05
     prior_sd_theta_deg: float = 2.0
+    # scan matching in tracking: off on the simulated robot, whose wheel odometry beat every
+    # matching setting tried on a recorded 9-minute exploration (ATE 0.044 m; matching with a
+    # 2 degree prior 0.248 m, with 0.5 degrees 0.079 m): the match's small bias on a 57 degree
+    # scan adds up over the keyframes of each look-around turn. Without it keyframes are placed
+    # by the odometry alone
+    match_scans: bool = False
     map_period_s: float = 1.0  # the grid is rebuilt at most this often
     # unknown cells this close to the robot's path are free: it was there (room to turn in
     # place: its footprint's far corner is 0.361 m from the centre)
@@ -120,6 +126,7 @@ class MapperConfig:
             ),
             optimise_every_keyframes=self.optimise_every_keyframes,
             loop_min_score=self.loop_min_score,
+            min_track_score=0.3 if self.match_scans else math.inf,
             deferred_loops=True,
         )
 

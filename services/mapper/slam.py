@@ -145,7 +145,9 @@ class Slam:
         else:
             prior = compose(self.pose, relative(self._odom, odom))  # odometry's motion
             pose = prior
-            if len(pts) < cfg.min_points or self._submap is None:
+            if cfg.min_track_score > 1.0:  # no score reaches it: tracking by odometry only
+                pass
+            elif len(pts) < cfg.min_points or self._submap is None:
                 self.stats.scans_unmatched += 1
             else:
                 m = match(self._submap, pts, prior, cfg.track_window)

@@ -40,7 +40,9 @@ def drive():
     events = simulated_log(world, OFFICE_LOOP_ROUTE, seed=3)
     bus = Bus(MemoryTransport(), "r1")
     ctx = Context("mapper", bus, logging.getLogger("test-mapper"))
-    cfg = MapperConfig(max_range_m=8.0, prior_sd_xy_m=0.5, prior_sd_theta_deg=17.0, loops=True)
+    cfg = MapperConfig(
+        max_range_m=8.0, prior_sd_xy_m=0.5, prior_sd_theta_deg=17.0, loops=True, match_scans=True
+    )
     node = MapperNode(cfg, ctx)
     poses: list[dict] = []
     bus.subscribe("kinbot/r1/pose", "PoseEstimate", lambda m, _k: poses.append(m))
