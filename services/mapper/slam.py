@@ -307,6 +307,8 @@ class Slam:
 
     def _rebuild_submap(self) -> None:
         cfg = self.cfg
+        if cfg.min_track_score > 1.0:  # nothing is matched against it
+            return
         recent = range(max(0, len(self.keyframes) - cfg.submap_keyframes), len(self.keyframes))
         poses = [self.graph.pose(i) for i in recent]
         world = np.concatenate(
