@@ -149,3 +149,16 @@ def test_a_graph_optimised_in_another_process_gives_the_same_poses(drive) -> Non
         there, ms = pool.submit(solve, snap).result()
     assert ms > 0 and len(there) == len(here) == len(node.slam.keyframes)
     assert np.allclose(np.array(there), np.array(here), atol=1e-9)
+
+
+def test_without_scan_matching_the_poses_are_the_odometry() -> None:
+    events = simulated_log(world_grid("office_loop"), OFFICE_LOOP_ROUTE[:3], seed=2)[:80]
+    cfg = MapperConfig(max_range_m=8.0).slam()  # match_scans off, the default
+    from services.mapper.slam import Slam, scan_points
+
+    slam = Slam(cfg)
+    for ev in events:
+        slam.update(ev.t_s, scan_points(ev.scan, 8.0), ev.odom)
+    odom = np.array([ev.odom for ev in events])
+    assert np.allclose(slam.trajectory()[:, 1:], odom, atol=1e-9)
+    assert len(slam.keyframes) >= 2 and slam.stats.weak_matches == 0
