@@ -140,14 +140,18 @@ def picture(grid: GridMap, trajectory: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(img[::-1])
 
 
-def write_folder(grid: GridMap, out: Path, meta: dict[str, Any], trajectory: np.ndarray) -> Path:
-    """The map folder (map.yaml, map.pgm, meta.json, map.png), swapped into place whole."""
+def write_folder(
+    grid: GridMap, out: Path, meta: dict[str, Any], trajectory: np.ndarray, world: dict[str, Any]
+) -> Path:
+    """The map folder (map.yaml, map.pgm, meta.json, map.png, world.json: the world -> map
+    transform), swapped into place whole."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     try:
         save_map_server(grid, tmp, "map")
         cv2.imwrite(str(tmp / "map.png"), picture(grid, trajectory))
         (tmp / "meta.json").write_text(json.dumps({**meta, "shape": list(grid.shape)}, indent=2))
+        (tmp / "world.json").write_text(json.dumps(world, indent=2))
         if out.exists():
             shutil.rmtree(out)
         tmp.rename(out)
@@ -245,10 +249,14 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
     iou, bad = score(grid, spec.world, to_map) if grid is not None else (0.0, -1)
     map_dir = None
     if grid is not None:
+        out = (spec.map_out or spec.out_dir / "map").resolve()
         meta = {
             "kind": "explore",
             "world": spec.world,
-            "transform": _matrix(to_map).tolist(),  # world -> map
+            # as a built map's: source -> map, and the source's sidecar world -> source; here
+            # the source is the run's own frame (Rigid2D.world_to_map reads the two)
+            "transform": np.eye(4).tolist(),
+            "source": {"path": str(out / "world")},
             "explore_s": explore_s,
             "distance_m": dist,
             "goals": st["goals"] if st else 0,
@@ -256,7 +264,8 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
             "obstacle_cells_navigable": bad,
             "ate_m": ate,
         }
-        map_dir = write_folder(grid, spec.map_out or spec.out_dir / "map", meta, poses[:, 1:3])
+        sidecar = {"transform": _matrix(to_map).tolist()}  # world -> map
+        map_dir = write_folder(grid, out, meta, poses[:, 1:3], sidecar)
     res = ExploreResult(
         st["state"] if st else "none",
         st["reason"] if st else "",

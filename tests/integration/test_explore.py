@@ -8,6 +8,7 @@ import pytest
 
 from evaluation.explore.run import ExploreSpec, run_explore
 from services.map_store.mapfolder import load_map_folder
+from services.sim.frames import Rigid2D
 
 pytestmark = pytest.mark.slow
 
@@ -20,3 +21,6 @@ def test_exploring_the_default_world_gives_its_navigable_map(tmp_path):
     assert res.map_dir is not None
     loaded = load_map_folder(res.map_dir)  # the map store's loader takes the folder
     assert loaded.meta["kind"] == "explore" and loaded.navigable.any()
+    # and the simulator relates it to its world, as it does a built map (map_frame=<folder>)
+    start = Rigid2D.world_to_map(res.map_dir).apply(1.0, 0.8, 0.0)  # the world's start pose
+    assert abs(start[0]) < 0.01 and abs(start[1]) < 0.01
