@@ -40,7 +40,9 @@ class ExplorerConfig:
 
     site: str = "lab"
     robot_radius_m: float = 0.27
-    min_frontier_cells: int = 6
+    # smaller frontiers are gaps between a wall's hits, not space to explore: with 6 cells an
+    # exploration of the default world chased them for minutes after its map was complete
+    min_frontier_cells: int = 12
     reach_m: float = 0.5
     goal_tolerance_m: float = 0.25
     start_look_deg: int = 360  # the first goal: a turn where the robot stands
