@@ -68,6 +68,7 @@ class ExploreResult:
     obstacle_cells_navigable: int
     ate_m: float  # the mapper's pose against the truth, map frame, no re-alignment
     ate_aligned_m: float  # after the best SE(2) alignment
+    collisions: int  # the simulator's collision events (the robot touched something)
     map_dir: Path | None
     recording: Path
     log: Path
@@ -90,6 +91,12 @@ class Watch:
         bus.subscribe(f"kinbot/sim/{robot}/truth", "Truth", self._on_truth)
         bus.subscribe(f"kinbot/{robot}/pose", "PoseEstimate", self._on_pose)
         bus.subscribe(f"kinbot/{robot}/explore/state", "ExploreState", self._on_state)
+        self.collisions = 0
+        bus.subscribe(f"kinbot/sim/{robot}/collision", "Collision", self._on_collision)
+
+    def _on_collision(self, _m: Any, _k: str) -> None:
+        with self.lock:
+            self.collisions += 1
 
     def _on_truth(self, m: Truth, _k: str) -> None:
         with self.lock:
@@ -276,6 +283,7 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
         bad,
         ate,
         ate_al,
+        watch.collisions,
         map_dir,
         mcap,
         log_path,

@@ -5,8 +5,8 @@ A frontier cell is a FREE cell with an UNKNOWN 4-neighbour; 8-connected frontier
 frontier, and frontiers smaller than `min_cells` (a cell or two of noise) are ignored, as are
 frontier cells near a spot already given up (`given_up`). The robot can reach the navigable
 cells (the robot-radius clearance of `GridMap.navigable`) connected to the one it stands on;
-the goal of a frontier is the reachable navigable cell within `reach_m` of it that is fewest
-steps (4-connected, 1 step per cell) away; its `look` point, the frontier cells' mean within
+the goal of a frontier is the reachable cell with room to turn in place (`turn_radius_m`)
+within `reach_m` of it that is fewest steps (4-connected, 1 step per cell) away; its `look` point, the frontier cells' mean within
 `look_m` of the goal, is where the robot should face on arrival.
 """
 
@@ -26,6 +26,9 @@ Point = tuple[float, float]
 @dataclass(frozen=True)
 class FrontierParams:
     robot_radius_m: float = 0.27  # the planner's navigable layer
+    # a goal cell this far from anything not free: the robot turns in place there (a look-around)
+    # and its footprint's far corner is 0.361 m from its centre
+    turn_radius_m: float = 0.37
     min_cells: int = 6  # smaller frontiers are noise (0.3 m at 5 cm cells)
     reach_m: float = 0.5  # a goal this close to its frontier sees past it
     look_m: float = 1.5
@@ -104,6 +107,7 @@ def find_frontiers(
     if start is None:
         return None
     steps = steps_from(nav, start)
+    room = grid.navigable(params.turn_radius_m)
     fr = frontier_cells(grid).astype(np.uint8)
     for gx, gy in given_up:
         centre = (int((gx - ox) / res), int((gy - oy) / res))
@@ -116,7 +120,7 @@ def find_frontiers(
             continue
         mine = labels == k
         dist = cv2.distanceTransform((~mine).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        cand = (steps >= 0) & (dist * res <= params.reach_m)
+        cand = (steps >= 0) & room & (dist * res <= params.reach_m)
         if not cand.any():
             continue
         s = np.where(cand, steps, np.iinfo(np.int32).max)

@@ -44,7 +44,7 @@ class ExplorerConfig:
     # exploration of the default world chased them for minutes after its map was complete
     min_frontier_cells: int = 12
     reach_m: float = 0.5
-    goal_tolerance_m: float = 0.25
+    goal_tolerance_m: float = 0.15  # it turns in place there: not much nearer a wall
     start_look_deg: int = 360  # the first goal: a turn where the robot stands
     # on arrival at a frontier: a full turn shows the 57 degree camera all round, so one stop
     # clears what a dozen stops facing one frontier each would (0: face the frontier only)

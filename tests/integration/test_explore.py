@@ -18,6 +18,7 @@ def test_exploring_the_default_world_gives_its_navigable_map(tmp_path):
     assert res.state == "done", res
     assert res.iou >= 0.90, res
     assert res.obstacle_cells_navigable == 0, res
+    assert res.collisions == 0, res
     assert res.map_dir is not None
     loaded = load_map_folder(res.map_dir)  # the map store's loader takes the folder
     assert loaded.meta["kind"] == "explore" and loaded.navigable.any()

@@ -81,3 +81,12 @@ def test_a_robot_off_the_navigable_part_gets_none_not_an_empty_list() -> None:
     g = GridMap(occ, RES)
     assert find_frontiers(g, (0.08, 2.0), FrontierParams(start_snap_m=0.1)) is None  # at a wall
     assert find_frontiers(g, (50.0, 2.0), FrontierParams()) is None  # off the grid
+
+
+def test_a_goal_has_room_to_turn_in_place() -> None:
+    occ = room()
+    occ[20:60, 100:119] = UNKNOWN
+    g = GridMap(occ, RES)
+    (f,) = find_frontiers(g, (1.0, 2.0), FrontierParams())
+    r, c = int(f.goal[1] / RES), int(f.goal[0] / RES)
+    assert g.navigable(FrontierParams().turn_radius_m)[r, c]
