@@ -5,8 +5,9 @@ A frontier cell is a FREE cell with an UNKNOWN 4-neighbour; 8-connected frontier
 frontier, and frontiers smaller than `min_cells` (a cell or two of noise) are ignored, as are
 frontier cells near a spot already given up (`given_up`). The robot can reach the navigable
 cells (the robot-radius clearance of `GridMap.navigable`) connected to the one it stands on;
-the goal of a frontier is the reachable cell with room to turn in place (`turn_radius_m`)
-within `reach_m` of it that is fewest steps (4-connected, 1 step per cell) away; its `look` point, the frontier cells' mean within
+the goal of a frontier is the reachable cell within `reach_m` of it that is fewest steps
+(4-connected, 1 step per cell) away, among those with room to turn in place (`turn_radius_m`)
+when there are any; its `look` point, the frontier cells' mean within
 `look_m` of the goal, is where the robot should face on arrival.
 """
 
@@ -40,8 +41,9 @@ class FrontierParams:
 class Frontier:
     goal: Point  # map frame, m
     look: Point
-    path_m: float  # from the robot, along navigable cells (8-connected steps)
+    path_m: float  # from the robot, along navigable cells (4-connected steps)
     cells: int
+    room_to_turn: bool  # the goal is `turn_radius_m` clear: a look-around turn is safe there
 
 
 def frontier_cells(grid: GridMap) -> np.ndarray:
@@ -120,7 +122,11 @@ def find_frontiers(
             continue
         mine = labels == k
         dist = cv2.distanceTransform((~mine).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        cand = (steps >= 0) & room & (dist * res <= params.reach_m)
+        near = (steps >= 0) & (dist * res <= params.reach_m)
+        cand = near & room
+        turn = bool(cand.any())
+        if not turn:  # no room to turn near it: a goal to drive to and face it, no look-around
+            cand = near
         if not cand.any():
             continue
         s = np.where(cand, steps, np.iinfo(np.int32).max)
@@ -135,6 +141,7 @@ def find_frontiers(
                 look=(ox + (lx + 0.5) * res, oy + (ly + 0.5) * res),
                 path_m=float(steps[r, c]) * res,
                 cells=int(stats[k, cv2.CC_STAT_AREA]),
+                room_to_turn=turn,
             )
         )
     return sorted(out, key=lambda f: f.path_m)

@@ -40,9 +40,7 @@ class ExplorerConfig:
 
     site: str = "lab"
     robot_radius_m: float = 0.27
-    # smaller frontiers are gaps between a wall's hits, not space to explore: with 6 cells an
-    # exploration of the default world chased them for minutes after its map was complete
-    min_frontier_cells: int = 12
+    min_frontier_cells: int = 6
     reach_m: float = 0.5
     goal_tolerance_m: float = 0.15  # it turns in place there: not much nearer a wall
     start_look_deg: int = 360  # the first goal: a turn where the robot stands
@@ -187,7 +185,8 @@ class Explorer:
         f = next((f for f in found if f.path_m >= self.cfg.min_goal_m), found[0])
         theta = math.atan2(f.look[1] - f.goal[1], f.look[0] - f.goal[0])
         note = f"frontier of {f.cells} cells {f.path_m:.1f} m away" + (f" ({why})" if why else "")
-        self._send(f.goal, theta, self.cfg.look_around_deg, note, f)
+        look = self.cfg.look_around_deg if f.room_to_turn else 0
+        self._send(f.goal, theta, look, note, f)
 
     def _send(
         self,
