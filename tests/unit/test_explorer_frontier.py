@@ -90,3 +90,12 @@ def test_a_goal_has_room_to_turn_in_place() -> None:
     (f,) = find_frontiers(g, (1.0, 2.0), FrontierParams())
     r, c = int(f.goal[1] / RES), int(f.goal[0] / RES)
     assert g.navigable(FrontierParams().turn_radius_m)[r, c]
+
+
+def test_a_frontier_without_room_to_turn_still_gets_a_goal_marked_so() -> None:
+    occ = room(6.0, 0.75)  # a 0.65 m wide passage: navigable, but nowhere 0.37 m clear
+    occ[:, 100:119] = UNKNOWN
+    occ[0, :] = occ[-1, :] = OCCUPIED
+    g = GridMap(occ, RES)
+    (f,) = find_frontiers(g, (1.0, 0.375), FrontierParams(start_snap_m=0.2))
+    assert not f.room_to_turn and f.goal[0] > 4.0
