@@ -86,13 +86,8 @@ def _tsdf(args: argparse.Namespace) -> int:
     return code
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m services.mapper",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    sub = ap.add_subparsers(dest="cmd", required=True)
+def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """The offline commands' parsers (`slam`, `tsdf`) on `python -m services.mapper`."""
     s = sub.add_parser("slam", help="2-D SLAM over a CARMEN log or an MCAP recording")
     add_log_args(s)
     s.add_argument("--out", required=True, help="folder for the map, trajectory and PNG")
@@ -107,6 +102,3 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--every-deg", type=float, default=5.0, help="... or this much turn (deg)")
     t.add_argument("--force", action="store_true", help="replace an existing map folder")
     t.set_defaults(func=_tsdf)
-    args = ap.parse_args(argv)
-    code: int = args.func(args)
-    return code
