@@ -40,7 +40,6 @@ from services.sim.frames import Rigid2D
 from services.sim.kinect import Intrinsics, Mount, NoiseModel, VirtualKinect
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
-from services.sim.rest import RestThinning
 from services.sim.world import World, load_world
 from services.sim.world_collision import CollisionChecker, Footprint, collision_message
 from services.sim.world_geometry import points_in_polygon
@@ -60,11 +59,6 @@ class SimConfig:
     camera_height_m: float = 0.25
     camera_forward_m: float = 0.0
     truth_hz: float = 50.0
-    # a robot standing still for rest_truth_after_s: its (unchanged) truth at rest_truth_hz
-    # (the recorder and the router take each one; the scoring's speeds need only the first
-    # second of a stop at the full rate)
-    rest_truth_hz: float = 2.0
-    rest_truth_after_s: float = 1.0
     seed: int = 0
     slip_std: float = 0.002  # per-step ground/wheel travel noise, so odometry drifts
     speed_noise_std: float = 0.01
@@ -136,7 +130,6 @@ class RobotSim:
         self.frames = 0
         self.collisions = 0
         self.truths = 0
-        self.resting = RestThinning(cfg.rest_truth_after_s, cfg.rest_truth_hz)
         self._last_collision_s = -1e9
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
@@ -166,8 +159,7 @@ class RobotSim:
     def on_truth(self, truth: Truth) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""
         x, y, th = self.sim.to_map.apply(truth["x"], truth["y"], truth["theta"])
-        if self.resting.due(int(truth["stamp_ns"]), (x, y, th)):
-            self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
+        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         self.truths += 1
         self.sim.on_robot_truth(self.index, truth)
         hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.sim.actor_time())
