@@ -6,7 +6,6 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from common.gridmap import GridMap
 from common.messages import NavState, ObstacleEvent, Path, PoseEstimate
 
 from . import view
@@ -28,9 +27,6 @@ class Board:
     def _set(self, part: str, value: Any) -> None:
         self._parts[part] = value
         self._versions[part] = self._versions.get(part, 0) + 1
-
-    def on_map(self, grid: GridMap) -> None:
-        self.on_map_image(view.map_image(grid))
 
     def on_map_image(self, img: dict[str, Any]) -> None:
         """The site's map, drawn once for every robot's board."""

@@ -24,6 +24,7 @@ from common.errors import KinbotError
 from common.mapclient import MapFollower
 from common.service import Context
 
+from . import view
 from .board import Board
 from .steer import Steering
 from .web import ConsoleServer, RobotPage
@@ -46,8 +47,6 @@ class ConsoleConfig:
 
 
 def follow_map(follower: MapFollower, boards: list[Board], ctx: Context) -> None:
-    from . import view
-
     while True:
         grid = follower.next_map()
         if grid is None:

@@ -132,13 +132,11 @@ class ConsoleServer:
         board = self.pages[robot].board
         loop = asyncio.get_running_loop()
         tick = loop.time()
-        first, shown = True, None
+        await ws.send_json({"robot": robot, "robots": self.robots})
+        shown: dict[str, Any] = {}
         while not ws.closed:
             update = board.changes(seen)
-            if first:
-                update |= {"robot": robot, "robots": self.robots}
-                first = False
-            others = self.others(robot) if len(self.robots) > 1 else {}
+            others = self.others(robot)
             if others != shown:
                 update["others"] = shown = others
             if update:
