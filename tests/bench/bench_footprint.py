@@ -19,6 +19,7 @@ import signal
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,15 @@ from common.paths import ROOT
 from common.recording import recording_parts
 from common.waiting import Deadline, wait_until
 from tests.bench.report import record, section
-from tests.footprint import cpu_percent, cpu_s, find_nodes, memory_mb, table
+from tests.footprint import (
+    SpeedProbe,
+    cpu_percent,
+    cpu_s,
+    find_nodes,
+    memory_mb,
+    probe_reference_s,
+    table,
+)
 from tests.support import PY, Proc, free_port, open_bus
 
 WINDOW_S = 20.0
@@ -90,16 +99,25 @@ def depth_sent(bus: Any) -> int:
     raise AssertionError("depth capture's stats went unanswered")
 
 
-def window(
-    nodes: dict[str, Any], bus: Any, runs: Path
-) -> tuple[dict[str, float], float, float, dict[str, tuple[float, float]]]:
-    """WINDOW_S of the running stack: CPU % per node, the recording's MB/s, the depth rate
-    (Hz) and, at its end, memory per node."""
+@dataclass
+class Window:
+    cpu: dict[str, float]  # % of one core per node
+    scale: float  # the speed probe's factor to the reference speed over the window
+    mbps: float  # the recording's growth, MB/s
+    depth_hz: float
+    mem: dict[str, tuple[float, float]]  # (PSS, RSS) MB per node at the window's end
+
+
+def window(nodes: dict[str, Any], bus: Any, runs: Path, reference_s: float) -> Window:
+    """WINDOW_S of the running stack, the speed probe running alongside."""
     b0, f0, t0 = recording_bytes(runs), depth_sent(bus), time.monotonic()
-    cpu = cpu_percent(nodes, WINDOW_S)
+    with SpeedProbe() as probe:
+        cpu = cpu_percent(nodes, WINDOW_S)
     dt = time.monotonic() - t0
     mbps = (recording_bytes(runs) - b0) / dt / 1e6
-    return cpu, mbps, (depth_sent(bus) - f0) / dt, memory_mb(nodes)
+    return Window(
+        cpu, probe.scale(reference_s), mbps, (depth_sent(bus) - f0) / dt, memory_mb(nodes)
+    )
 
 
 def drive(bus: Any) -> float:
@@ -125,6 +143,7 @@ def main() -> int:
     section("footprint: make up's stack (all-in-one, with the simulator)")
     with tempfile.TemporaryDirectory() as d:
         runs = Path(d)
+        reference_s = probe_reference_s()  # nothing of the stack running yet
         warm = Launch(runs / "warm")
         try:
             warm.wait_ready()
@@ -139,18 +158,18 @@ def main() -> int:
             print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
             bus = open_bus(launch.router)
             try:
-                still, still_mbps, still_hz, mem = window(nodes, bus, runs / "measured")
+                still = window(nodes, bus, runs / "measured", reference_s)
                 drive(bus)
-                driving, drive_mbps, drive_hz, mem_drive = window(nodes, bus, runs / "measured")
+                driving = window(nodes, bus, runs / "measured", reference_s)
             finally:
                 bus.close()
         finally:
             launch.stop()
-    mem = {n: max(mem[n], mem_drive.get(n, mem[n])) for n in mem}
-    print(table(still, driving, mem), flush=True)
+    mem = {n: max(still.mem[n], driving.mem.get(n, still.mem[n])) for n in still.mem}
+    print(table(still.cpu, driving.cpu, mem), flush=True)
     for n in sorted(nodes):
-        record(f"footprint {n} cpu standing", still[n], "%", "of one core")
-        record(f"footprint {n} cpu driving", driving[n], "%", "of one core")
+        record(f"footprint {n} cpu standing", still.cpu[n], "%", "of one core")
+        record(f"footprint {n} cpu driving", driving.cpu[n], "%", "of one core")
         record(f"footprint {n} pss", mem[n][0], "MB", f"rss {mem[n][1]:.0f} MB")
     record(
         "footprint start-up to every node ready", start_s, "s", f"target <= {TARGET_START_S}; was 7"
@@ -161,18 +180,20 @@ def main() -> int:
         "s",
         f"CPU s to ready (with the simulator), over {os.cpu_count()} cores",
     )
-    record(
-        "footprint stack cpu standing (no sim)",
-        totals(still),
-        "%",
-        f"target <= {TARGET_STILL_PCT}; was 88 before idling",
+    targets = (
+        ("standing", still, TARGET_STILL_PCT, 88),
+        ("driving", driving, TARGET_DRIVE_PCT, 77),
     )
-    record(
-        "footprint stack cpu driving (no sim)",
-        totals(driving),
-        "%",
-        f"target <= {TARGET_DRIVE_PCT}; was 77",
-    )
+    for what, w, target, was in targets:
+        raw = totals(w.cpu)
+        record(f"footprint stack cpu {what} (no sim)", raw, "%", f"as measured; was {was}")
+        record(
+            f"footprint stack cpu {what} (no sim) at reference speed",
+            raw * w.scale,
+            "%",
+            f"target <= {target}; the speed probe took {1 / w.scale:.2f}x its "
+            f"{reference_s * 1e3:.1f} ms with the stack stopped",
+        )
     pss = sum(v[0] for n, v in mem.items() if n != "sim")
     rss = sum(v[1] for n, v in mem.items() if n != "sim")
     record(
@@ -181,17 +202,12 @@ def main() -> int:
         "MB",
         f"target <= {TARGET_PSS_MB}; rss {rss:.0f} (was ~1200)",
     )
-    record(
-        "footprint recording standing",
-        still_mbps,
-        "MB/s",
-        f"target <= {TARGET_RECORDING_MBPS}",
-    )
-    record("footprint recording driving", drive_mbps, "MB/s", f"target <= {TARGET_RECORDING_MBPS}")
-    record("footprint depth rate standing", still_hz, "Hz", "depth capture's idle_rate_hz at rest")
+    for what, w in (("standing", still), ("driving", driving)):
+        record(f"footprint recording {what}", w.mbps, "MB/s", f"target <= {TARGET_RECORDING_MBPS}")
+    record("footprint depth rate standing", still.depth_hz, "Hz", "depth capture's idle_rate_hz")
     record(
         "footprint depth rate driving",
-        drive_hz,
+        driving.depth_hz,
         "Hz",
         "30 (the camera's rate; lower: CPU understated)",
     )
