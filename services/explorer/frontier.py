@@ -26,10 +26,10 @@ Point = tuple[float, float]
 
 @dataclass(frozen=True)
 class FrontierParams:
-    robot_radius_m: float = 0.27  # the planner's navigable layer
+    robot_radius_m: float = 0.30  # the planner's navigable layer
     # a goal cell this far from anything not free: the robot turns in place there (a look-around)
     # and its footprint's far corner is 0.361 m from its centre
-    turn_radius_m: float = 0.37
+    turn_radius_m: float = 0.45  # plus the map's and the pose's error
     min_cells: int = 6  # smaller frontiers are noise (0.3 m at 5 cm cells)
     reach_m: float = 0.5  # a goal this close to its frontier sees past it
     look_m: float = 1.5

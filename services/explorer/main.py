@@ -39,9 +39,10 @@ class ExplorerConfig:
     """The `explorer:` block of deploy/params.yaml."""
 
     site: str = "lab"
-    robot_radius_m: float = 0.27
+    robot_radius_m: float = 0.30  # the planner's: a goal it would refuse is never sent
     min_frontier_cells: int = 6
     reach_m: float = 0.5
+    turn_radius_m: float = 0.45  # a look-around only where the map is this clear
     goal_tolerance_m: float = 0.15  # it turns in place there: not much nearer a wall
     start_look_deg: int = 360  # the first goal: a turn where the robot stands
     # on arrival at a frontier: a full turn shows the 57 degree camera all round, so one stop
@@ -69,6 +70,7 @@ class ExplorerConfig:
             robot_radius_m=self.robot_radius_m,
             min_cells=self.min_frontier_cells,
             reach_m=self.reach_m,
+            turn_radius_m=self.turn_radius_m,
         )
 
 
