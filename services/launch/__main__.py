@@ -23,8 +23,8 @@ from common.errors import ConfigError
 from common.fleet import parse_robots
 from common.paths import ROOT
 from services.launch.bringup import Stack
-from services.launch.graph import load_profile
-from services.launch.naming import fresh_recording, secrets_dir
+from services.launch.graph import Graph, load_profile
+from services.launch.naming import fresh_recording, parse_links, robot_login, secrets_dir
 
 
 def describe(profile: str) -> str:
@@ -73,6 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--console-port", type=int, help="the console's port (default: console.port of params)"
     )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.KEY=VALUE",
+        help="a parameter of one node (repeat), e.g. sim.depth_rate_hz=10",
+    )
     ap.add_argument("--only", nargs="*", help="start only these nodes (and the router)")
     ap.add_argument("--graph", action="store_true", help="print the profile's graph and exit")
     ap.add_argument(
@@ -107,10 +114,13 @@ def main(argv: list[str] | None = None) -> int:
         if subprocess.run(build, cwd=ROOT).returncode != 0:
             print("launch: building the default map failed", file=sys.stderr)
             return 1
+    secrets = secrets_dir(args.secrets)
     values = {
         "router": args.router or graph.defaults.get("router", "tcp/127.0.0.1:7447"),
         "link": args.link or graph.defaults.get("link", ""),
-        "secrets": str(secrets_dir(args.secrets)),
+        "secrets": str(secrets),
+        # a split fleet's robot laptop: its users' certificates are its robot's
+        "login": robot_login(secrets, robots[0]) if len(robots) == 1 else "",
         "robot": robots[0],
         "robots": ",".join(robots),
         "site": args.site,
@@ -120,6 +130,16 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "recording": str(fresh_recording(Path(args.runs))),
     }
+    try:
+        extra = node_settings(args.set, graph)
+        if "router" in graph.nodes and "{links}" in graph.nodes["router"].cmd:
+            # the offboard router of a split fleet: one link endpoint per robot
+            values["links"] = ",".join(
+                f"{r}={e}" for r, e in parse_links(values["link"], robots).items()
+            )
+    except ConfigError as e:
+        print(f"launch: {e}", file=sys.stderr)
+        return 2
     if "sim" in graph.nodes:
         state = Path(values["state"])
         for folder in [state] if len(robots) == 1 else [state / r for r in robots]:
@@ -139,10 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    extra = {"console": ["--set", f"port={args.console_port}"]} if args.console_port else {}
+    if args.console_port:
+        extra.setdefault("console", []).extend(["--set", f"port={args.console_port}"])
     if args.record_all:  # a later --set wins over the profile's
         every = ["--set", "exclude=[]", "--set", "subscribe=[]"]
-        extra |= {n.name: every for n in graph.nodes.values() if n.drops}
+        for n in graph.nodes.values():
+            if n.drops:
+                extra.setdefault(n.name, []).extend(every)
     stack = Stack(graph, values, client_config=client, extra=extra)
     stack.sup.say(
         "launch",
@@ -156,6 +179,19 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stack.close()
     return 0
+
+
+def node_settings(settings: list[str], graph: Graph) -> dict[str, list[str]]:
+    """`sim.depth_rate_hz=10` -> {"sim": ["--set", "depth_rate_hz=10"]} (every instance)."""
+    out: dict[str, list[str]] = {}
+    for s in settings:
+        node, dot, setting = s.partition(".")
+        if not dot or "=" not in setting:
+            raise ConfigError(f"--set {s!r}: NODE.KEY=VALUE, e.g. sim.depth_rate_hz=10")
+        if node not in graph.nodes:
+            raise ConfigError(f"--set {s!r}: no node {node} in profile {graph.name}")
+        out.setdefault(node, []).extend(["--set", setting])
+    return out
 
 
 def forget_robot_state(state: Path) -> list[str]:

@@ -17,7 +17,9 @@ A fleet (`robots`, more than one): a `per: robot` node's instance for robot R is
 `<node>@R`, with that robot's keys only (r2's navigator cannot drive r1); a site node's rights
 cover every robot's keys, its stats and health token on the first robot's.
 The other router (the link) gets what crosses it: in, what the other machine's users may send;
-out, what this machine's users may send. Everything else is denied (`default_permission: deny`).
+out, what this machine's users may send. A split fleet's offboard router has one link per robot
+router, each holding that robot's keys (and the site's) only. Everything else is denied
+(`default_permission: deny`).
 """
 
 from __future__ import annotations
@@ -128,13 +130,20 @@ def users_rights(
 
 
 def access_control(
-    users: dict[str, Rights], link_name: str | None, link: Rights | None
+    users: dict[str, Rights],
+    link_name: str | None,
+    link: Rights | None,
+    links: dict[str, Rights] | None = None,
+    names: dict[str, list[str]] | None = None,
 ) -> dict[str, Any]:
-    """The `access_control` section of a router's config: one subject per certificate common
-    name, its rules grouped by flow and key set. `link_name`: the other router's name."""
+    """The `access_control` section of a router's config: one subject per user, its rules
+    grouped by flow and key set. `link_name`: the other router's name; `links`: more routers
+    (a split fleet's offboard router links to each robot's). A subject's certificate common
+    names are its own name, or `names[subject]`."""
     everyone = dict(users)
     if link_name is not None and link is not None:
         everyone[link_name] = link
+    everyone |= links or {}
     rules, subjects, policies = [], [], []
     for name, rights in everyone.items():
         groups: dict[tuple[str, tuple[str, ...]], list[str]] = {}
@@ -153,7 +162,7 @@ def access_control(
                     "key_exprs": list(key_exprs),
                 }
             )
-        subjects.append({"id": name, "cert_common_names": [name]})
+        subjects.append({"id": name, "cert_common_names": (names or {}).get(name, [name])})
         policies.append({"id": name, "rules": ids, "subjects": [name]})
     return {
         "enabled": True,

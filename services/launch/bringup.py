@@ -170,7 +170,7 @@ def instance_argv(
     """One instance's command: its robot's keys; a site node of a fleet with its `fleet:`
     arguments, and dropping what it drops (and subscribing to what it records) for every
     robot."""
-    mine = {**values, "robot": inst.robot, "robots": json.dumps(robots)}
+    mine = {**values, "robot": inst.robot, "robots": json.dumps(robots), "user": inst.name}
     if len(robots) > 1 and inst.node.per == "robot" and "state" in values:
         mine["state"] = f"{values['state']}/{inst.robot}"  # each robot its own saved state
     many = len(robots) > 1 and inst.node.per == "site"

@@ -2,7 +2,11 @@
 
 A certificate's common name is its owner's identity on the routers (`robot`, `offboard`, a
 node's name, `operator`); a router's certificate also names the addresses it is reached at.
-Every file is written 0600. `python -m services.launch.secrets` is the command line.
+A split fleet (`robots`) names each robot laptop's router and users after their robot
+(`robot@r1`, `depth_capture@r1`, `operator@r1`) and the offboard PC's per-robot nodes after
+the robot they serve (`navigator@r1`), so that one robot's certificate is nobody on another
+robot's router. Every file is written 0600. `python -m services.launch.secrets` is the
+command line.
 """
 
 from __future__ import annotations
@@ -41,6 +45,52 @@ def side_users(side: str) -> list[str]:
 
 def all_users() -> list[str]:
     return list(dict.fromkeys(u for side in ROUTERS for u in side_users(side)))
+
+
+def of_robot(name: str, robot: str) -> str:
+    """A robot laptop's router or user in a split fleet: `robot@r1`, `sim@r1`."""
+    return f"{name}@{robot}"
+
+
+def fleet_users(side: str, robots: list[str]) -> list[str]:
+    """The certificates' common names of one side's users in a split fleet: every robot
+    laptop's users after its robot; offboard, the per-robot nodes once per robot (as the
+    launcher names their instances) when there are several, the site nodes and people once."""
+    if side == "robot":
+        return [of_robot(u, r) for r in robots for u in side_users(side)]
+    graph = load_profile(PROFILES[side])
+    out = []
+    for u in side_users(side):
+        if u in graph.nodes and graph.nodes[u].per == "robot" and len(robots) > 1:
+            out += [of_robot(u, r) for r in robots]
+        else:
+            out.append(u)
+    return out
+
+
+def fleet_of(root: Path) -> list[str]:
+    """The robots whose own router certificate is in `root` (a split fleet's), sorted."""
+    return sorted(p.stem.split("@", 1)[1] for p in root.glob("robot@*.pem"))
+
+
+def robot_router(root: Path, robot: str) -> str:
+    """The robot router's common name on this folder: `robot@<robot>` when the folder holds
+    that robot's own certificates (a split fleet), else `robot`."""
+    own = of_robot("robot", robot)
+    return own if Files(root).cert(own).exists() else "robot"
+
+
+def fleet_addresses(given: Iterable[str] | None, robots: list[str]) -> dict[str, list[str]]:
+    """`r1=10.0.0.5` entries -> each robot's router addresses (default kinbot-<robot>.local)."""
+    out: dict[str, list[str]] = {r: [] for r in robots}
+    for entry in given or ():
+        robot, sep, address = entry.partition("=")
+        if not sep or not address:
+            raise ConfigError(f"robot address {entry!r}: a fleet's names its robot, as r1=10.0.0.5")
+        if robot not in out:
+            raise ConfigError(f"robot address {entry!r}: {robot} is not one of {robots}")
+        out[robot].append(address)
+    return {r: a or [f"kinbot-{r}.local"] for r, a in out.items()}
 
 
 @dataclass(frozen=True)
@@ -194,12 +244,15 @@ def init(
     offboard_addresses: Iterable[str] | None = None,
     force: bool = False,
     reissue_routers: bool = False,
+    robots: list[str] | None = None,
 ) -> list[str]:
     """Create what is missing (everything with `force`); returns the names issued. A router's
     addresses default to the ones its certificate names now (else `DEFAULT_ROBOT_ADDRESS` for
     the robot). A folder with the CA's certificate but not its key holds a machine's copied
-    files: nothing can be signed there, so nothing is issued (unless `force`: a new CA)."""
+    files: nothing can be signed there, so nothing is issued (unless `force`: a new CA).
+    `robots`: a split fleet's certificates (`robot_addresses` then as `r1=HOST`)."""
     files = Files(root)
+    per_robot = fleet_addresses(robot_addresses, robots) if robots else {}
     if files.ca_cert.exists() and not files.ca_key.exists() and not force:
         return []
     issued = []
@@ -208,39 +261,59 @@ def init(
         force = True  # certificates of another CA would not verify any more
         issued.append("ca")
     given = {"robot": robot_addresses, "offboard": offboard_addresses}
-    for side in ROUTERS:
-        if force or reissue_routers or not files.cert(side).exists():
-            addresses = given[side]
+    routers = {"offboard": "offboard"} if robots else {s: s for s in ROUTERS}
+    routers |= {of_robot("robot", r): r for r in per_robot}
+    for name, side in routers.items():
+        if force or reissue_routers or not files.cert(name).exists():
+            addresses = per_robot[side] if side in per_robot else given[side]
             if addresses is None:
-                kept = files.cert(side).exists() and not force
+                kept = files.cert(name).exists() and not force
                 addresses = (
-                    [a for a in router_addresses(root, side) if a not in LOCAL] if kept else []
+                    [a for a in router_addresses(root, name) if a not in LOCAL] if kept else []
                 )
                 if side == "robot" and not addresses:
                     addresses = [DEFAULT_ROBOT_ADDRESS]
-            issue(files, side, addresses, server=True)
-            issued.append(side)
-    for user in all_users():
+            issue(files, name, addresses, server=True)
+            issued.append(name)
+    users = [u for s in ROUTERS for u in fleet_users(s, robots)] if robots else all_users()
+    for user in dict.fromkeys(users):
         if force or not files.cert(user).exists():
             issue(files, user)
             issued.append(user)
     return issued
 
 
+def _routers(root: Path) -> list[str]:
+    return [*ROUTERS, *(of_robot("robot", r) for r in fleet_of(root))]
+
+
 def rotate(root: Path, name: str) -> None:
     """A new key and certificate for one user or router (a router keeps its addresses)."""
-    known = [*ROUTERS, *all_users()]
+    robots = fleet_of(root)
+    fleet = [u for s in ROUTERS for u in fleet_users(s, robots)] if robots else []
+    known = [*_routers(root), *all_users(), *fleet]
     if name not in known:
-        raise ConfigError(f"no user {name!r} (users: {', '.join(known)})")
-    if name in ROUTERS:
+        raise ConfigError(f"no user {name!r} (users: {', '.join(dict.fromkeys(known))})")
+    if name in _routers(root):
         issue(Files(root), name, router_addresses(root, name), server=True)
     else:
         issue(Files(root), name)
 
 
-def machine_files(root: Path, side: str) -> list[Path]:
+def machine_files(root: Path, side: str, robot: str | None = None) -> list[Path]:
     """What one machine needs: the CA certificate (not its key), its router's and its users'
-    certificates and keys."""
+    certificates and keys; a split fleet's robot laptop (`robot`), that robot's own."""
     files = Files(root)
-    names = [side, *side_users(side)]
-    return [files.ca_cert] + [p for n in names for p in (files.cert(n), files.key(n))]
+    robots = fleet_of(root)
+    if side == "robot" and robots:
+        if robot not in robots:
+            raise ConfigError(f"a split fleet's robot files: name one of {robots} (--robot)")
+        names = [of_robot("robot", robot), *fleet_users(side, [robot])]
+    elif robots:
+        names = [side, *fleet_users(side, robots)]
+    else:
+        names = [side, *side_users(side)]
+    # the offboard PC of a fleet: the robot routers' certificates (never their keys) say which
+    # robots it links to
+    routers = [files.cert(of_robot("robot", r)) for r in robots] if side == "offboard" else []
+    return [files.ca_cert, *routers] + [p for n in names for p in (files.cert(n), files.key(n))]

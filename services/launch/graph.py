@@ -79,7 +79,8 @@ class Node:
         its `fleet:` arguments too."""
         try:
             args = [*self.cmd, *(self.fleet if fleet else ())]
-            return [str(a).format(**values) for a in args] + list(extra or [])
+            filled = {"user": self.name, "login": "", **values}  # one robot's login by default
+            return [str(a).format(**filled) for a in args] + list(extra or [])
         except KeyError as e:
             raise ConfigError(f"node {self.name}: no value for {{{e.args[0]}}}") from None
 
@@ -245,7 +246,8 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
         if n.ready == "health" and "cmd" not in over:  # every service: the bus flags
             cmd += ("--connect", "{router}", "--robot", "{robot}")
         if client and n.ready == "health" and "cmd" not in over:
-            cmd += ("--config", str(client).replace("{name}", name))
+            # {user}: the instance's name (a fleet's navigator@r2), filled at the launch
+            cmd += ("--config", str(client).replace("{name}", "{user}"))
         drops = tuple(str(k) for k in over.get("drops", n.drops))
         if drops:  # json: a list the --set parser reads whatever the key expressions hold
             cmd += ("--set", f"exclude={json.dumps(list(drops))}")

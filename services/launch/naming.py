@@ -9,6 +9,7 @@ import os
 import time
 from pathlib import Path
 
+from common.errors import ConfigError
 from common.paths import ROOT
 from common.recording import recording_parts
 
@@ -29,3 +30,34 @@ def fresh_recording(runs: Path, prefix: str = "up") -> Path:
 
 def secrets_dir(given: str | Path | None = None) -> Path:
     return Path(given or os.environ.get("KINBOT_SECRETS") or DEFAULT_DIR)
+
+
+def parse_links(text: str, robots: list[str]) -> dict[str, str]:
+    """Where the offboard router reaches each robot's router: `tls/10.0.0.5:7448` (one robot),
+    or `r1=tls/10.0.0.5:7448,r2=tls/10.0.0.6:7448` naming every robot once."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if len(robots) == 1 and len(parts) == 1 and "=" not in parts[0]:
+        return {robots[0]: parts[0]}
+    out: dict[str, str] = {}
+    for part in parts:
+        robot, sep, endpoint = part.partition("=")
+        if not sep or "/" not in endpoint:
+            raise ConfigError(f"link {part!r}: name the robot, as r1=tls/10.0.0.5:7448")
+        if robot not in robots:
+            raise ConfigError(f"link {part!r}: {robot} is not one of the robots {robots}")
+        if robot in out:
+            raise ConfigError(f"link: robot {robot} given twice in {text!r}")
+        out[robot] = endpoint
+    missing = [r for r in robots if r not in out]
+    if missing:
+        raise ConfigError(
+            f"link: no endpoint for {', '.join(missing)} (one per robot:"
+            f" {','.join(f'{r}=tls/HOST:7448' for r in robots)})"
+        )
+    return out
+
+
+def robot_login(secrets: Path, robot: str) -> str:
+    """A robot laptop's users log in as `<node>@<robot>` when the folder holds that robot's
+    own router certificate (a split fleet's, `secrets init --robots`): the suffix, or ''."""
+    return f"@{robot}" if (Path(secrets) / f"robot@{robot}.pem").exists() else ""

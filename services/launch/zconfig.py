@@ -20,8 +20,18 @@ from typing import Any
 import zenoh
 
 from common.bus import DEPLOY_ZENOH
+from common.errors import ConfigError
 from services.launch import acl
-from services.launch.certs import ROUTERS, Files, side_users, write_private
+from services.launch.certs import (
+    ROUTERS,
+    Files,
+    fleet_of,
+    fleet_users,
+    of_robot,
+    robot_router,
+    side_users,
+    write_private,
+)
 
 CLIENT_TEMPLATE = DEPLOY_ZENOH / "split-client.json5"
 
@@ -45,15 +55,36 @@ def tls_section(root: Path, name: str, listens: bool) -> dict[str, Any]:
 
 
 def router_acl(
-    side: str, robot: str = "r1", site: str = "lab", robots: list[str] | None = None
+    side: str,
+    robot: str = "r1",
+    site: str = "lab",
+    robots: list[str] | None = None,
+    fleet: bool = False,
 ) -> dict[str, Any]:
     """The ACL of one machine's router: its users, and the other router as the link; `robots`:
-    a fleet's (default: `robot` alone)."""
+    a fleet's (default: `robot` alone). `fleet`: a split fleet's, where each robot laptop's
+    router and users are `<name>@<robot>` (robot side: `robot`'s only) and the offboard router
+    links to each robot's router, each link holding its robot's keys only."""
     values = {"robot": robot, "site": site}
     other = next(s for s in ROUTERS if s != side)
-    users = acl.users_rights(side_users(side), values, robots)
-    others = acl.users_rights(side_users(other), values, robots)
-    return acl.access_control(users, other, acl.link_rights(users.values(), others.values()))
+    if not fleet:
+        users = acl.users_rights(side_users(side), values, robots)
+        others = acl.users_rights(side_users(other), values, robots)
+        return acl.access_control(users, other, acl.link_rights(users.values(), others.values()))
+    if side == "robot":
+        mine = acl.users_rights(side_users(side), values)
+        users = {of_robot(u, robot): r for u, r in mine.items()}
+        offboard = acl.users_rights(side_users(other), values)
+        return acl.access_control(users, other, acl.link_rights(mine.values(), offboard.values()))
+    fleet_robots = robots or [robot]
+    users = acl.users_rights(side_users(side), {**values, "robot": fleet_robots[0]}, fleet_robots)
+    links = {}
+    for r in fleet_robots:
+        each = {**values, "robot": r}
+        here = acl.users_rights(side_users(side), each)
+        there = acl.users_rights(side_users(other), each)
+        links[of_robot(other, r)] = acl.link_rights(here.values(), there.values())
+    return acl.access_control(users, None, None, links)
 
 
 def _with(template: Path, sections: dict[str, Any]) -> zenoh.Config:
@@ -63,13 +94,26 @@ def _with(template: Path, sections: dict[str, Any]) -> zenoh.Config:
     return conf
 
 
-def router_config(root: Path, side: str, robot: str = "r1", site: str = "lab") -> zenoh.Config:
-    tls = tls_section(root, side, listens=True)
+def router_config(
+    root: Path,
+    side: str,
+    robot: str = "r1",
+    site: str = "lab",
+    robots: list[str] | None = None,
+) -> zenoh.Config:
+    fleet = bool(fleet_of(root))
+    name = robot_router(root, robot) if side == "robot" else side
+    if fleet and side == "robot" and name == side:
+        raise ConfigError(
+            f"{root} holds a split fleet's certificates ({', '.join(fleet_of(root))}) but none"
+            f" of robot {robot}'s: run `secrets init --robots ...,{robot}` on the CA's machine"
+        )
+    tls = tls_section(root, name, listens=True)
     return _with(
         DEPLOY_ZENOH / f"{side}.json5",
         {
             **{f"transport/link/tls/{k}": v for k, v in tls.items()},
-            "access_control": router_acl(side, robot, site),
+            "access_control": router_acl(side, robot, site, robots, fleet),
         },
     )
 
@@ -79,8 +123,9 @@ def client_config(root: Path, user: str) -> zenoh.Config:
     return _with(CLIENT_TEMPLATE, {f"transport/link/tls/{k}": v for k, v in tls.items()})
 
 
-def router_path(root: Path, side: str) -> Path:
-    return root / f"{side}.json5"
+def router_path(root: Path, name: str) -> Path:
+    """A router's generated config: `robot.json5`, `offboard.json5`, `robot@r1.json5`."""
+    return root / f"{name}.json5"
 
 
 def client_path(root: Path, user: str) -> Path:
@@ -93,17 +138,29 @@ def _save(path: Path, conf: zenoh.Config, what: str) -> None:
 
 
 def write_configs(
-    root: Path, robot: str = "r1", site: str = "lab", sides: tuple[str, ...] = ROUTERS
+    root: Path,
+    robot: str = "r1",
+    site: str = "lab",
+    sides: tuple[str, ...] = ROUTERS,
+    robots: list[str] | None = None,
 ) -> list[Path]:
     """Write the router configs of `sides` and the client configs of their users whose
-    certificates are in `root` (a machine holds only its own); returns the files written."""
+    certificates are in `root` (a machine holds only its own); returns the files written. A
+    split fleet's folder (`robot@<robot>.pem`): the robot router's config is `robot`'s, the
+    offboard router's links to every robot of `robots` (default: the folder's)."""
     files = Files(root)
+    fleet = fleet_of(root)
     out = []
     for side in sides:
-        if files.cert(side).exists():
-            _save(router_path(root, side), router_config(root, side, robot, site), side)
-            out.append(router_path(root, side))
-        for user in side_users(side):
+        name = robot_router(root, robot) if side == "robot" else side
+        if files.cert(name).exists():
+            conf = router_config(root, side, robot, site, robots or fleet or None)
+            _save(router_path(root, name), conf, name)
+            out.append(router_path(root, name))
+        # a robot laptop's router writes its own robot's (another may share the folder)
+        of = [robot] if side == "robot" else fleet
+        users = fleet_users(side, of) if fleet else side_users(side)
+        for user in users:
             if files.cert(user).exists():
                 _save(client_path(root, user), client_config(root, user), user)
                 out.append(client_path(root, user))

@@ -156,3 +156,22 @@ def test_the_keys_the_recorder_drops_still_reach_it():
     acl = ACLS["robot"]
     for key in fill(NODES["recorder"].drops):
         assert allowed(acl, "recorder", "put", EGRESS, key), key
+
+
+def test_a_split_fleets_routers_keep_each_robots_certificates_to_its_keys() -> None:
+    robot = router_acl("robot", robot="r2", site="lab", fleet=True)
+    assert allowed(robot, "depth_capture@r2", "put", INGRESS, "kinbot/r2/depth")
+    assert not allowed(robot, "depth_capture@r1", "put", INGRESS, "kinbot/r1/depth")
+    assert not allowed(robot, "depth_capture@r2", "put", INGRESS, "kinbot/r1/depth")
+    assert not allowed(robot, "depth_capture", "put", INGRESS, "kinbot/r2/depth")
+    assert allowed(robot, "offboard", "put", INGRESS, "kinbot/r2/motor/cmd")
+    off = router_acl("offboard", robot="r1", site="lab", robots=["r1", "r2"], fleet=True)
+    assert allowed(off, "navigator@r1", "put", INGRESS, "kinbot/r1/motor/cmd")
+    assert not allowed(off, "navigator@r1", "put", INGRESS, "kinbot/r2/motor/cmd")
+    # each robot router brings in its own robot's keys, and is sent only those (and the site's)
+    assert allowed(off, "robot@r2", "put", INGRESS, "kinbot/r2/scan")
+    assert not allowed(off, "robot@r2", "put", INGRESS, "kinbot/r1/scan")
+    assert allowed(off, "robot@r2", "put", EGRESS, "kinbot/r2/motor/cmd")
+    assert not allowed(off, "robot@r2", "put", EGRESS, "kinbot/r1/motor/cmd")
+    assert allowed(off, "robot@r1", "put", EGRESS, "kinbot/site/lab/map/version")
+    assert not allowed(off, "robot", "put", INGRESS, "kinbot/r1/scan")

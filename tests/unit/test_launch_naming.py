@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import subprocess
 
-from services.launch.naming import fresh_recording
+import pytest
+
+from common.errors import ConfigError
+from services.launch.naming import fresh_recording, parse_links
 from tests.support import PY, ROOT
 
 PICK = "import sys; from services.launch.naming import fresh_recording; print(fresh_recording(sys.argv[1]))"
@@ -50,3 +53,17 @@ def test_a_fresh_simulator_drops_the_last_runs_pose_and_goal_but_keeps_the_map_p
     assert not (tmp_path / "localiser").exists() and not (tmp_path / "navigator").exists()
     assert (tmp_path / "map" / "patches.jsonl").read_text() == "{}\n"
     assert forget_robot_state(tmp_path) == []  # nothing left to drop
+
+
+def test_the_offboard_link_names_one_endpoint_per_robot():
+    assert parse_links("tls/10.0.0.5:7448", ["r1"]) == {"r1": "tls/10.0.0.5:7448"}
+    both = parse_links("r2=tls/b:7448, r1=tls/a:7448", ["r1", "r2"])
+    assert both == {"r1": "tls/a:7448", "r2": "tls/b:7448"}
+    for text, why in [
+        ("tls/a:7448", "name the robot"),
+        ("r1=tls/a:7448", "no endpoint for r2"),
+        ("r1=tls/a:7448,r1=tls/b:7448,r2=tls/c:7448", "given twice"),
+        ("r1=tls/a:7448,r3=tls/c:7448", "r3 is not one of"),
+    ]:
+        with pytest.raises(ConfigError, match=why):
+            parse_links(text, ["r1", "r2"])

@@ -119,3 +119,51 @@ def test_a_machine_with_copied_files_issues_nothing(tmp_path: Path) -> None:
     before = {p: p.read_bytes() for p in tmp_path.glob("*.pem")}
     assert certs.init(tmp_path) == []
     assert {p: p.read_bytes() for p in tmp_path.glob("*.pem")} == before
+
+
+# ---------------------------------------------------------------- a split fleet
+
+
+@pytest.fixture(scope="module")
+def fleet_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("fleet")
+    argv = ["--dir", str(d), "init", "--robots", "r1,r2", "--robot-address", "r1=10.0.0.5"]
+    assert secrets.main(argv) == 0
+    return d
+
+
+def test_a_fleet_gets_a_router_and_users_per_robot_and_per_robot_offboard_nodes(
+    fleet_root: Path,
+) -> None:
+    files = certs.Files(fleet_root)
+    assert certs.fleet_of(fleet_root) == ["r1", "r2"]
+    for r in ("r1", "r2"):
+        for name in (f"robot@{r}", f"depth_capture@{r}", f"operator@{r}", f"navigator@{r}"):
+            assert certs.common_name(files.cert(name)) == name
+            assert _signed_by_ca(fleet_root, name), name
+    assert not files.cert("robot").exists() and not files.cert("depth_capture").exists()
+    assert files.cert("planner").exists() and files.cert("operator").exists()
+    assert "10.0.0.5" in certs.router_addresses(fleet_root, "robot@r1")
+    assert "kinbot-r2.local" in certs.router_addresses(fleet_root, "robot@r2")
+    for r in ("r1", "r2"):
+        assert router_path(fleet_root, f"robot@{r}").exists()
+        assert client_path(fleet_root, f"sim@{r}").exists()
+
+
+def test_a_fleets_robot_laptop_gets_its_robots_files_only(fleet_root: Path) -> None:
+    names = {p.name for p in certs.machine_files(fleet_root, "robot", "r2")}
+    assert {"robot@r2.key", "sim@r2.key", "operator@r2.key", "ca.pem"} <= names
+    assert not any("r1" in n for n in names) and "ca.key" not in names
+    with pytest.raises(ConfigError, match="--robot"):
+        certs.machine_files(fleet_root, "robot")
+    offboard = {p.name for p in certs.machine_files(fleet_root, "offboard")}
+    # the robot routers' certificates, never their keys, name the fleet on the offboard PC
+    assert {"robot@r1.pem", "robot@r2.pem", "navigator@r2.key"} <= offboard
+    assert "robot@r1.key" not in offboard
+
+
+def test_a_fleets_robot_address_must_name_its_robot(tmp_path: Path) -> None:
+    argv = ["--dir", str(tmp_path), "init", "--robots", "r1,r2", "--robot-address", "10.0.0.5"]
+    assert secrets.main(argv) == 2
+    with pytest.raises(ConfigError, match="r3 is not one of"):
+        certs.fleet_addresses(["r3=10.0.0.7"], ["r1", "r2"])
