@@ -67,10 +67,15 @@ def unavailable() -> str | None:
 class Link:
     """Three namespaces on one bridged link; always `close()` it (or use `with`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, roles: tuple[str, ...] = ROLES) -> None:
+        """`roles`: the namespaces (default robot, offboard, attacker); a role not in ADDRESSES
+        (a fleet's robot1, robot2, ...) gets 10.77.0.<11 + its index>."""
         self.tag = secrets.token_hex(4)  # 8 hex digits: interface names stay under 16 chars
         self.hub = f"kinbot-{self.tag}-hub"
-        self.names = {role: f"kinbot-{self.tag}-{role}" for role in ROLES}
+        self.names = {role: f"kinbot-{self.tag}-{role}" for role in roles}
+        self.addresses = {
+            role: ADDRESSES.get(role, f"10.77.0.{11 + i}") for i, role in enumerate(roles)
+        }
         self._created: list[str] = []
         self._old_term: Callable[[int, FrameType | None], object] | int | None = None
         self._terminated = False
@@ -92,16 +97,16 @@ class Link:
         self._created.append(self.hub)
         ip("-n", self.hub, "link", "add", "br0", "type", "bridge")
         ip("-n", self.hub, "link", "set", "br0", "up")
-        for role, name in self.names.items():
+        for i, (role, name) in enumerate(self.names.items()):
             ip("netns", "add", name)
             self._created.append(name)
             ip("-n", name, "link", "set", "lo", "up")
             # both ends are created inside the hub, then one moves: no name in the host's table
-            port = f"p{role[0]}{self.tag}"
+            port = f"p{i}{self.tag}"
             ip("-n", self.hub, "link", "add", port, "type", "veth", "peer", "name", LINK)
             ip("-n", self.hub, "link", "set", LINK, "netns", name)
             ip("-n", self.hub, "link", "set", port, "master", "br0", "up")
-            ip("-n", name, "addr", "add", f"{ADDRESSES[role]}/{PREFIX_LEN}", "dev", LINK)
+            ip("-n", name, "addr", "add", f"{self.addresses[role]}/{PREFIX_LEN}", "dev", LINK)
             ip("-n", name, "link", "set", LINK, "up")
 
     def set_up(self, role: str, up: bool) -> None:
