@@ -82,14 +82,25 @@ def loopback_mission(out: Path) -> float | None:
     return sc.time_s if sc.ok() else None
 
 
-def main() -> int:
-    section("split deployment across network namespaces vs all-in-one on loopback")
+def prepare(title: str, prefix: str) -> Path | None:
+    """A namespace bench's start: its section, the default map, a folder for its runs; None
+    (and why, printed) where namespaces cannot be made."""
+    section(title)
     reason = unavailable()
     if reason is not None:
         print(f"  skipped: {reason}")
-        return 0
+        return None
     default_map.ensure_map(MAP, lambda s: print(f"  {s}", flush=True))
-    out = Path(tempfile.mkdtemp(prefix="kinbot-bench-netns-"))
+    return Path(tempfile.mkdtemp(prefix=prefix))
+
+
+def main() -> int:
+    out = prepare(
+        "split deployment across network namespaces vs all-in-one on loopback",
+        "kinbot-bench-netns-",
+    )
+    if out is None:
+        return 0
     loop = loopback_mission(out / "loopback")
     split, crossed = split_mission(out / "netns")
     if loop is None or split is None:

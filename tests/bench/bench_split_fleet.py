@@ -11,22 +11,17 @@ node subscribes to crosses. Needs root and `ip`; without them it says why and re
 from __future__ import annotations
 
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 from common.bus import open_bus
-from common.paths import ROOT
 from common.waiting import wait_until
 from services.launch.zconfig import client_path
-from services.map_store import default_map
 from services.sim.frames import Rigid2D
-from tests.bench.bench_netns import crossed_keys
-from tests.bench.report import record, section
-from tests.netns import Link, unavailable
+from tests.bench.bench_netns import MAP, crossed_keys, prepare
+from tests.bench.report import record
+from tests.netns import Link
 from tests.split_fleet import OFFBOARD, Namespaces, SplitFleet
 
-MAP = ROOT / "maps" / "default"
 ROBOTS = ["r1", "r2", "r3"]
 # one behind the other down the default world's corridor (world frame, m), each to a goal 5 m on
 STARTS = {"r1": 2.6, "r2": 1.8, "r3": 1.0}
@@ -65,13 +60,12 @@ def drive(fleet: SplitFleet, link: Link) -> dict[str, tuple[int, int, float]]:
 
 
 def main() -> int:
-    section("split fleet: three robot routers and one offboard router across namespaces")
-    reason = unavailable()
-    if reason is not None:
-        print(f"  skipped: {reason}")
+    out = prepare(
+        "split fleet: three robot routers and one offboard router across namespaces",
+        "kinbot-bench-split-fleet-",
+    )
+    if out is None:
         return 0
-    default_map.ensure_map(MAP, lambda s: print(f"  {s}", flush=True))
-    out = Path(tempfile.mkdtemp(prefix="kinbot-bench-split-fleet-"))
     roles = (OFFBOARD, *(f"robot{i + 1}" for i in range(len(ROBOTS))))
     with Link(roles) as link:
         fleet = SplitFleet(
