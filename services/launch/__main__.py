@@ -24,7 +24,13 @@ from common.fleet import parse_robots
 from common.paths import ROOT
 from services.launch.bringup import Stack
 from services.launch.graph import Graph, load_profile
-from services.launch.naming import fresh_recording, parse_links, robot_login, secrets_dir
+from services.launch.naming import (
+    fleet_of,
+    fresh_recording,
+    parse_links,
+    robot_login,
+    secrets_dir,
+)
 
 
 def describe(profile: str) -> str:
@@ -119,8 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         "router": args.router or graph.defaults.get("router", "tcp/127.0.0.1:7447"),
         "link": args.link or graph.defaults.get("link", ""),
         "secrets": str(secrets),
-        # a split fleet's robot laptop: its users' certificates are its robot's
-        "login": robot_login(secrets, robots[0]) if len(robots) == 1 else "",
+        "login": "",
         "robot": robots[0],
         "robots": ",".join(robots),
         "site": args.site,
@@ -132,11 +137,21 @@ def main(argv: list[str] | None = None) -> int:
     }
     try:
         extra = node_settings(args.set, graph)
+        if graph.client_config and len(robots) == 1:
+            # a split fleet's robot laptop: its users' certificates are its robot's
+            values["login"] = robot_login(secrets, robots[0])
+        if graph.client_config and len(robots) > 1 and not fleet_of(secrets):
+            raise ConfigError(
+                f"robots {', '.join(robots)}: {secrets} holds no split fleet's certificates"
+                f" (`python -m services.launch.secrets init --robots {','.join(robots)}`)"
+            )
         if "router" in graph.nodes and "{links}" in graph.nodes["router"].cmd:
             # the offboard router of a split fleet: one link endpoint per robot
-            values["links"] = ",".join(
-                f"{r}={e}" for r, e in parse_links(values["link"], robots).items()
-            )
+            try:
+                links = parse_links(values["link"], robots)
+            except ConfigError as e:
+                raise ConfigError(f"--link of {', '.join(robots)}: {e}") from None
+            values["links"] = ",".join(f"{r}={e}" for r, e in links.items())
     except ConfigError as e:
         print(f"launch: {e}", file=sys.stderr)
         return 2

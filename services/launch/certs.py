@@ -26,6 +26,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from common.errors import ConfigError
 from services.launch.graph import load_profile
 from services.launch.naming import DEFAULT_DIR as DEFAULT_DIR
+from services.launch.naming import fleet_of as fleet_of
 from services.launch.naming import secrets_dir as secrets_dir
 
 ROUTERS = ("robot", "offboard")  # the routers' common names, one per machine
@@ -66,11 +67,6 @@ def fleet_users(side: str, robots: list[str]) -> list[str]:
         else:
             out.append(u)
     return out
-
-
-def fleet_of(root: Path) -> list[str]:
-    """The robots whose own router certificate is in `root` (a split fleet's), sorted."""
-    return sorted(p.stem.split("@", 1)[1] for p in root.glob("robot@*.pem"))
 
 
 def robot_router(root: Path, robot: str) -> str:

@@ -57,7 +57,21 @@ def parse_links(text: str, robots: list[str]) -> dict[str, str]:
     return out
 
 
-def robot_login(secrets: Path, robot: str) -> str:
+def fleet_of(secrets: str | Path) -> list[str]:
+    """The robots whose own router certificate is in the folder (a split fleet's), sorted."""
+    return sorted(p.stem.split("@", 1)[1] for p in Path(secrets).glob("robot@*.pem"))
+
+
+def robot_login(secrets: str | Path, robot: str) -> str:
     """A robot laptop's users log in as `<node>@<robot>` when the folder holds that robot's
-    own router certificate (a split fleet's, `secrets init --robots`): the suffix, or ''."""
-    return f"@{robot}" if (Path(secrets) / f"robot@{robot}.pem").exists() else ""
+    own router certificate (a split fleet's, `secrets init --robots`): the suffix, or '' for
+    a one-robot folder. A fleet's folder without `robot`'s certificates is an error."""
+    fleet = fleet_of(secrets)
+    if robot in fleet:
+        return f"@{robot}"
+    if fleet:
+        raise ConfigError(
+            f"{secrets} holds the split fleet {', '.join(fleet)}'s certificates, none of robot"
+            f" {robot}: `secrets init --robots {','.join([*fleet, robot])}` on the CA's machine"
+        )
+    return ""

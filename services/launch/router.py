@@ -47,6 +47,13 @@ def main(argv: list[str] | None = None) -> int:
     root = secrets_dir(args.secrets)
     files = Files(root)
     name = robot_router(root, args.robot) if args.side == "robot" else args.side
+    if args.side == "robot" and name == "robot" and fleet_of(root):
+        print(
+            f"router: {root} holds the split fleet {', '.join(fleet_of(root))}'s certificates,"
+            f" none of robot {args.robot} (`secrets init --robots ...` on the CA's machine)",
+            file=sys.stderr,
+        )
+        return 2
     if not (files.ca_cert.exists() and files.cert(name).exists()):
         print(
             f"router: no {name} certificate in {root}: run"
