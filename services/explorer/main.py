@@ -185,10 +185,12 @@ class Explorer:
             self._set("failed", f"{self.goals} goals and frontiers are still left")
             return
         f = next((f for f in found if f.path_m >= self.cfg.min_goal_m), found[0])
-        theta = math.atan2(f.look[1] - f.goal[1], f.look[0] - f.goal[0])
         note = f"frontier of {f.cells} cells {f.path_m:.1f} m away" + (f" ({why})" if why else "")
-        look = self.cfg.look_around_deg if f.room_to_turn else 0
-        self._send(f.goal, theta, look, note, f)
+        if not f.room_to_turn:  # no turn in place there at all: it arrives facing its way in
+            self._send(f.goal, None, 0, note, f)
+            return
+        theta = math.atan2(f.look[1] - f.goal[1], f.look[0] - f.goal[0])
+        self._send(f.goal, theta, self.cfg.look_around_deg, note, f)
 
     def _send(
         self,
