@@ -126,6 +126,7 @@ navigator:
   start_snap_tolerance_m: 0.25
   map_wait_s: 5.0
   pause_timeout_s: 30.0
+  link_wait_s: 5.0
   ack_timeout_s: 3.0
   goal_corrections: 2
   max_replans: 5

@@ -91,6 +91,10 @@ class NavParams:
     start_snap_tolerance_m: float = 0.25
     map_wait_s: float = 5.0  # after a static obstacle, wait this long for the new map version
     pause_timeout_s: float = 30.0  # paused this long: re-plan
+    # the motor gateway's link to the firmware down (no reply) this long during a motion: fail;
+    # a shorter gap (a stalled simulator, a slow serial line) pauses, and the goal is re-planned
+    # from where the robot stands once the link is back
+    link_wait_s: float = 5.0
     ack_timeout_s: float = 3.0  # the motor gateway must report on a command this soon
     goal_corrections: int = 2  # extra turn+drive moves when the end pose misses the goal
     # an end pose farther than this share of the goal's tolerance gets a correction move while
@@ -152,6 +156,8 @@ class Executive:
         self._plan_backoff_s = self.p.plan_retry_s
         self._deadline_s = math.inf  # of the current goal
         self._pose_hold: str | None = None  # paused for want of a pose: "resume" | "next"
+        self._link_hold = False  # paused while the motor link is down (no reply from firmware)
+        self._plan_on_stop = False  # re-planning: ask once the stop sent is reported
         self._accept_pushed = False
         self._waiting_map_above: int | None = None
         self._turns = 0
@@ -231,6 +237,7 @@ class Executive:
             self.transitions.append(state)
         if state != "paused":
             self._pose_hold = None
+            self._link_hold = False
         if state != "replanning":
             self._holding = False
         self.state, self.reason, self._since = state, reason, now
@@ -314,6 +321,7 @@ class Executive:
         if (
             token is None
             and self.state in (*MOVING, "paused")
+            and not self._link_hold
             and path.get("goal_id", "") == str(self.goal.get("id", ""))
             and (
                 int(path.get("map_version", -1)) > self._path_version
@@ -377,6 +385,8 @@ class Executive:
         self.obstacle, self.obstacle_s = event, now
         st = event["state"]
         paused_moving = self.state == "paused" and self._resume_to in MOVING
+        if self._link_hold:
+            return  # nothing moves until the link is back (then the goal is re-planned)
         if st == "static" and (self.state in MOVING or paused_moving):
             self._halt()
             self._waiting_map_above = self.map_version
@@ -398,10 +408,15 @@ class Executive:
         self.held_by = ms.get("held_by", "")
         if released and m is not None and not m.acked:
             m.sent_s = now  # a motion queued behind the person's stop gets its report from now
+        if self._link_hold:
+            self._on_link(ms, now)
+            return
         if released and self.state == "paused" and st == "moving" and self._pose_hold is None:
             self._enter(self._resume_to, now)  # the gateway resumed on the release
         if self._stopping and st in ("stopped", "idle") and (m is None or ms["command_id"] != m.id):
             self._stopping = False  # the end of a motion we stopped
+            if self._plan_on_stop and self.state == "replanning":
+                self._request_plan(now, accept_pushed=False)
             return
         if m is None:
             return
@@ -420,8 +435,15 @@ class Executive:
                 self._pose_hold = None
                 self._replan(now, "motor gateway restarted: motion lost")
             return
-        if st == "fault" or not ms.get("link_ok", True):
+        if st == "fault":
             self._fail(now, f"motor: {ms.get('reason') or st}")
+            return
+        if not ms.get("link_ok", True):
+            # the motion's fate is unknown (the firmware's watchdog stops the wheels if the
+            # gap lasts): wait for the link, then stop and plan again from the pose
+            self.motion, self._pose_hold = None, None
+            self._enter("paused", now, f"motor link lost: {ms.get('reason') or 'no reply'}")
+            self._link_hold = True
             return
         if ms["command_id"] != m.id:
             return
@@ -441,6 +463,24 @@ class Executive:
             # e.g. across a router restart): the robot stands, plan again from where it is
             self.motion = None
             self._replan(now, f"motion stopped: {ms.get('reason', '')}".rstrip(": "))
+
+    def _on_link(self, ms: MotorState, now: float) -> None:
+        """A MotorState while paused for a lost link: a fault fails the goal; the link back
+        stops whatever the firmware still does and re-plans from the pose."""
+        if ms["state"] == "fault":
+            self._fail(now, f"motor: {ms.get('reason') or 'fault'}")
+        elif ms.get("link_ok", True):
+            self._send("stop")
+            self._stopping = True
+            if not self._converged():  # it was localising: again, from the start
+                self._loc_steps = 0
+                self._enter("localising", now, "waiting for a converged pose")
+                return
+            # asked once the stop is reported: a motion sent before the gateway takes the stop
+            # would be dropped by it
+            self._replan(now, "motor link back", wait_map=True)
+            self._waiting_map_above, self._plan_on_stop = None, True
+            self._plan_next_s = now + self.p.ack_timeout_s  # the report lost: ask anyway
 
     def on_map_version(self, msg: MapVersion, now: float) -> None:
         self.map_version = max(self.map_version, int(msg["version"]))
@@ -495,6 +535,9 @@ class Executive:
                     self._request_plan(now, accept_pushed=False)
             elif now - self._since >= p.plan_timeout_s:
                 self._wait_planner(now, f"no path within {p.plan_timeout_s:g} s")
+        elif st == "paused" and self._link_hold:
+            if now - self._since >= p.link_wait_s:
+                self._fail(now, f"motor: link down for {p.link_wait_s:g} s ({self.reason})")
         elif st == "paused" and self._pose_hold is not None:
             pass  # waits for a pose until the goal's deadline
         elif st == "paused" and not self.held_by and now - self._since >= p.pause_timeout_s:
@@ -542,6 +585,7 @@ class Executive:
         self._accept_pushed = accept_pushed
         self._since = now
         self._plan_next_s = None
+        self._plan_on_stop = False
         req: PlanRequest = {
             "start": [float(self.pose["x"]), float(self.pose["y"])],
             "goal": [float(self.goal["x"]), float(self.goal["y"])],

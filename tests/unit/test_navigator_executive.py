@@ -450,6 +450,63 @@ def test_motor_fault_or_silence_fails_the_mission():
     assert ex2.state == "failed" and "encoder stuck" in ex2.reason
 
 
+def test_a_motor_link_gap_pauses_then_replans_from_the_pose_once_the_link_is_back():
+    """A stalled simulator or a slow line: the gateway reports link_ok false without a fault.
+    Nothing moves meanwhile (a clear corridor or a pushed path resumes nothing); the link back
+    stops the motion and plans again from where the robot stands."""
+    ex = Executive(NavParams())
+    r = Robot(ex)
+    fwd = driving(r, goal(3.0, 0.0), [[0, 0], [3, 0]])
+    n = len(r.commands)
+    r.motor(fwd["id"], "moving", "no reply from firmware", link_ok=False)
+    assert ex.state == "paused" and "motor link lost" in ex.reason
+    r.advance(2.0)  # the watch reports clear, poses come
+    ex.on_path(path_msg([[0, 0], [3, 0]], map_version=2), r.now)  # a re-plan on a newer map
+    r.drain()
+    r.motor(fwd["id"], "moving", "no reply from firmware", link_ok=False)
+    assert ex.state == "paused" and len(r.commands) == n and len(r.plans) == 1
+    r.x = 0.8
+    r.feed_pose()  # a pose while the link is down resumes nothing
+    r.motor(fwd["id"], "moving")  # the link is back
+    assert r.last()["kind"] == "stop"
+    assert ex.state == "replanning" and ex.reason == "motor link back"
+    assert len(r.plans) == 1  # not before the gateway has taken the stop
+    r.motor(r.last()["id"], "stopped", "stop")
+    assert len(r.plans) == 2 and r.plans[-1][1]["start"] == [0.8, 0.0]
+    r.answer_plan([[0.8, 0], [3, 0]])
+    assert ex.state == "driving" and r.last()["kind"] == "forward"
+
+
+def test_after_a_motor_link_gap_a_lost_stop_report_still_leads_to_a_plan():
+    ex = Executive(NavParams(ack_timeout_s=3.0))
+    r = Robot(ex)
+    fwd = driving(r, goal(3.0, 0.0), [[0, 0], [3, 0]])
+    r.motor(fwd["id"], "moving", "no reply from firmware", link_ok=False)
+    r.motor(fwd["id"], "moving")
+    r.advance(2.9)
+    assert len(r.plans) == 1
+    r.advance(0.2)
+    assert len(r.plans) == 2 and ex.state == "replanning"
+
+
+def test_a_motor_link_down_for_link_wait_s_or_a_fault_while_it_is_down_fails():
+    ex = Executive(NavParams(link_wait_s=5.0))
+    r = Robot(ex)
+    fwd = driving(r, goal(3.0, 0.0), [[0, 0], [3, 0]])
+    r.motor(fwd["id"], "moving", "no reply from firmware", link_ok=False)
+    r.advance(4.9)
+    assert ex.state == "paused"
+    r.advance(0.2)
+    assert ex.state == "failed" and "link down for 5 s" in ex.reason
+    assert r.last()["kind"] == "stop"
+    ex2 = Executive(NavParams())
+    r2 = Robot(ex2)
+    fwd = driving(r2, goal(3.0, 0.0), [[0, 0], [3, 0]])
+    r2.motor(fwd["id"], "moving", "no reply from firmware", link_ok=False)
+    r2.motor(fwd["id"], "fault", "link lost: device gone", link_ok=False)
+    assert ex2.state == "failed" and "device gone" in ex2.reason
+
+
 def test_pose_far_off_the_path_replans():
     ex = Executive(NavParams(max_offpath_m=0.3))
     r = Robot(ex)
@@ -665,6 +722,7 @@ def test_a_restarted_motor_gateway_loses_the_motion_and_the_goal_is_replanned():
     r = Robot(ex)
     driving(r, goal(2.0, 0.0), [[0, 0], [2, 0]])
     r.x = 0.8
+    r.feed_pose()  # a pose while the link is down resumes nothing
     r.advance(0.5)
     r.motor(0, "idle")  # a new gateway: the firmware watchdog stopped the wheels
     assert ex.state == "replanning" and "motor gateway restarted" in ex.reason
