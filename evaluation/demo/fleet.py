@@ -4,11 +4,14 @@
 robot, one site planner, map store and recorder), tells each localiser where its robot stands
 (as an operator placing the robots would), sends every goal at once, waits until each robot's
 navigator has arrived or failed, stops everything and scores each robot from the recording.
+A robot named in `spec.kills` has every process of its own killed for good once its truth
+passes the given test (the others are then waited for alone).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import threading
 import time
 from collections.abc import Callable
@@ -19,6 +22,7 @@ from typing import Any
 from common.bus import Bus, open_bus
 from common.messages import NavState, Truth
 from common.paths import ROOT
+from common.procgroup import signal_group
 from common.router import free_port
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
@@ -48,6 +52,10 @@ class FleetSpec:
     # robot -> (another robot, s): its goal is sent once the other robot's motor has been
     # paused (by its obstacle watch) this long; robots not named here get theirs at once
     after_pause: dict[str, tuple[str, float]] = field(default_factory=dict)
+    # robot -> a test of its truth (world frame x, y in m): once it holds, every per-robot
+    # process of that robot is SIGKILLed (its process group) and left down (not restarted); the
+    # run then waits for the other robots only
+    kills: dict[str, Callable[[float, float], bool]] = field(default_factory=dict)
     hint_pose: bool = True  # tell each localiser its robot's true start (else: global search)
     quiet: bool = False
 
@@ -62,6 +70,7 @@ class FleetResult:
     recording: Path
     log: Path
     ready_s: float
+    killed: dict[str, float] = field(default_factory=dict)  # robot -> wall time of its kill (s)
 
 
 class FleetWatch:
@@ -144,6 +153,7 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
         stack = Stack(load_profile("all-in-one"), values, out=out, extra=extra)
         bus: Bus | None = None
         ready_s = 0.0
+        killed: dict[str, float] = {}
         try:
             what = f"router {router}; robots {', '.join(robots)}; starting"
             ready_s = start_ready(stack, spec.ready_timeout_s, say, what)
@@ -170,13 +180,25 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
                 if r not in waiting:
                     send(r)
             deadline = Deadline(spec.timeout_s)
-            while not deadline.expired() and not all(watch.done(r) for r in driving):
+            to_world = to_map.inverse()
+            while not deadline.expired() and not all(
+                watch.done(r) for r in driving if r not in killed
+            ):
+                for r, hit in spec.kills.items():
+                    t = watch.truth[r]
+                    if r not in killed and hit(*to_world.apply(t["x"], t["y"])[:2]):
+                        killed[r] = kill_robot(stack, r)
+                        say(f"killed every process of {r} (kill -9), left down")
                 for r in list(waiting):
                     other, wait_s = spec.after_pause[r]
                     if watch.paused_for(other) >= wait_s:
                         say(f"{other} paused {wait_s:g} s: {r} drives off")
                         send(r)
                         waiting.remove(r)
+                    elif watch.done(other) or other in killed:
+                        say(f"{other} ended before it paused: {r} gets no goal")
+                        waiting.remove(r)
+                        driving.remove(r)
                 time.sleep(0.1)
             time.sleep(1.0)
         finally:
@@ -187,4 +209,21 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
     (mcap.with_suffix(".json")).write_text(
         json.dumps({r: s.as_dict() for r, s in scores.items()}, indent=2)
     )
-    return FleetResult(scores, mcap, log_path, ready_s)
+    return FleetResult(scores, mcap, log_path, ready_s, killed)
+
+
+def kill_robot(stack: Stack, robot: str) -> float:
+    """SIGKILL the process group of each of `robot`'s per-robot nodes (`<node>@<robot>`), not to
+    be restarted, and reap them; the wall time of the kill (s)."""
+    mine = [c for c in stack.sup.children if c.name.endswith(f"@{robot}")]
+    for c in mine:
+        c.restart = False  # before the kill: the supervisor must not see a crash to restart
+        c.done = c.done or c.proc is None  # one waiting for its restart after a crash
+    t = time.time()
+    for c in mine:
+        if c.proc is not None and c.proc.poll() is None:
+            signal_group(c.proc, signal.SIGKILL)
+    for c in mine:
+        if c.proc is not None:
+            c.proc.wait()
+    return t
