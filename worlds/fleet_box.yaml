@@ -4,4 +4,4 @@ name: fleet_box
 base: scenario_box.yaml
 robots:
   - {name: r1, start_pose: [4.5, 0.8, 0]}
-  - {name: r2, start_pose: [2.0, 3.0, -90]}
+  - {name: r2, start_pose: [2.0, 2.6, -90]}

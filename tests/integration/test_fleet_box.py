@@ -2,8 +2,8 @@
 router, one run shared by two tests and scored from its MCAP recording: r1 meets the box
 scenario's box in the corridor and patches it into the site map; r2, already on its way from
 room A on a path through the box's place, is re-planned around it before it gets there and never
-stops for it. Once r1 is in room C's door, every per-robot process of r1 is killed for good; r2
-drives on and arrives."""
+stops for it. Once r1 is past room C's door, every per-robot process of r1 is killed for good;
+r2, still in the corridor, drives on into room C and arrives."""
 
 from __future__ import annotations
 
@@ -21,17 +21,17 @@ from services.sim.frames import Rigid2D
 
 pytestmark = pytest.mark.slow
 
-# world frame (m): r1 past the box into room C, r2 out of room A east along the corridor, short
-# of room C's door (so that it never passes r1, dead in room C)
-GOALS = {"r1": (10.5, 3.6), "r2": (8.5, 0.8)}
+# world frame (m): r1 past the box to the corridor's east end, r2 out of room A and along the
+# corridor into room C (it turns into the door 1 m short of where r1 is killed)
+GOALS = {"r1": (11.4, 0.8), "r2": (10.0, 2.8)}
 BOX_XY_M = (6.6, 1.1)  # worlds/scenario_box.yaml, 0.3 m square
 BOX_HALF_M = 0.15
 HALF_WIDTH_M = 0.20  # the robot's
 STOP_DISTANCE_M = 0.8  # the obstacle watch's (deploy/params.yaml)
 
 
-def r1_in_room_c(x: float, y: float) -> bool:
-    return x > 9.0 and y > 1.8  # in door_c, out of r2's way (world frame, m)
+def r1_past_door_c(x: float, _y: float) -> bool:
+    return x > 10.9  # world frame (m): r2, following, still has its turn into room C ahead
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def run(site_map: Path, tmp_path_factory: pytest.TempPathFactory) -> FleetResult
             # r2 sets off on a path through the box's place once r1 has stood before the box
             # for 0.5 s, 2.5 s before the box counts as static
             after_pause={"r2": ("r1", 0.5)},
-            kills={"r1": r1_in_room_c},
+            kills={"r1": r1_past_door_c},
             quiet=True,
         )
     )
@@ -123,9 +123,8 @@ def test_a_box_r1_patches_is_in_r2s_next_plan_and_r2_never_stops_for_it(
 
 def test_one_robots_services_killed_the_other_carries_on(run: FleetResult):
     t_kill = run.killed.get("r1")
-    assert t_kill is not None, "r1 never reached room C"
+    assert t_kill is not None, "r1 never got past room C's door"
     r1, r2 = (load(run.recording, r) for r in ("r1", "r2"))
-    s2 = score(r2)
     # r1's nodes stayed down: nothing of its own after the kill (allow for the recorder's queue)
     for kind in ("pose", "nav", "motor"):
         late = [t for t, _ in getattr(r1, kind) if t > t_kill + 1.0]
@@ -133,11 +132,12 @@ def test_one_robots_services_killed_the_other_carries_on(run: FleetResult):
     log = run.log.read_text()
     for node in ("depth_capture", "motor_gateway", "localiser", "obstacle_watch", "navigator"):
         assert f"{node}@r1 | exited (-9)" in log, node
-    assert "@r1 ready again" not in log and "@r2 ready again" not in log
-    # r2 was still driving when r1 went down, drove on and arrived
-    after = [(m["x"], m["y"]) for t, m in r2.truth if t >= t_kill]
+    assert "ready again" not in log  # nothing restarted, r1's nodes nor r2's
+    # r2 was still under way when r1 went down, drove on and arrived
+    after = np.array([(m["x"], m["y"]) for t, m in r2.truth if t >= t_kill])
     assert len(after) > 1
-    xy = np.array(after)
-    assert float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) > 0.5, "r2 hardly moved after the kill"
+    driven_m = float(np.sum(np.hypot(*np.diff(after, axis=0).T)))
+    assert driven_m > 1.0, f"r2 drove {driven_m:.2f} m after r1's kill"
+    s2 = score(r2)
     assert s2.outcome == "arrived" and s2.final_error_m <= 0.10, s2
     assert s2.collisions == 0 and score(r1).collisions == 0
