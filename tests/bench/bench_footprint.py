@@ -194,6 +194,12 @@ def main() -> int:
             f"target <= {target}; the speed probe took {1 / w.scale:.2f}x its "
             f"{reference_s * 1e3:.1f} ms with the stack stopped",
         )
+        record(
+            f"footprint stack cpu {what} per simulator cpu",
+            raw / w.cpu["sim"],
+            "x",
+            "the simulator's fixed workload as the yardstick: 1.29 at 35.8 % (a fast hour)",
+        )
     pss = sum(v[0] for n, v in mem.items() if n != "sim")
     rss = sum(v[1] for n, v in mem.items() if n != "sim")
     record(
