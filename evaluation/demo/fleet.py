@@ -11,7 +11,6 @@ passes the given test (the others are then waited for alone).
 from __future__ import annotations
 
 import json
-import signal
 import threading
 import time
 from collections.abc import Callable
@@ -22,7 +21,6 @@ from typing import Any
 from common.bus import Bus, open_bus
 from common.messages import NavState, Truth
 from common.paths import ROOT
-from common.procgroup import signal_group
 from common.router import free_port
 from common.waiting import Deadline
 from evaluation.demo import score as scoring
@@ -213,17 +211,8 @@ def run_fleet(spec: FleetSpec) -> FleetResult:
 
 
 def kill_robot(stack: Stack, robot: str) -> float:
-    """SIGKILL the process group of each of `robot`'s per-robot nodes (`<node>@<robot>`), not to
-    be restarted, and reap them; the wall time of the kill (s)."""
-    mine = [c for c in stack.sup.children if c.name.endswith(f"@{robot}")]
-    for c in mine:
-        c.restart = False  # before the kill: the supervisor must not see a crash to restart
-        c.done = c.done or c.proc is None  # one waiting for its restart after a crash
+    """Every per-robot node of `robot` (`<node>@<robot>`) SIGKILLed for good; the wall time of
+    the kill (s)."""
     t = time.time()
-    for c in mine:
-        if c.proc is not None and c.proc.poll() is None:
-            signal_group(c.proc, signal.SIGKILL)
-    for c in mine:
-        if c.proc is not None:
-            c.proc.wait()
+    stack.sup.kill([c.name for c in stack.sup.children if c.name.endswith(f"@{robot}")])
     return t

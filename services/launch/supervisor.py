@@ -86,6 +86,20 @@ class Supervisor:
     def child(self, name: str) -> Child:
         return next(c for c in self.children if c.name == name)
 
+    def kill(self, names: list[str]) -> None:
+        """SIGKILL these children's process groups and leave them down (a fault to inject: no
+        restart, no stop budget); returns once each is reaped."""
+        mine = [c for c in self.children if c.name in names]
+        for c in mine:
+            c.restart = False  # before the kill: the loop must not see a crash to restart
+            c.done = c.done or c.proc is None  # one waiting for its restart after a crash
+        for c in mine:
+            if c.proc is not None and c.proc.poll() is None:
+                signal_group(c.proc, signal.SIGKILL)
+        for c in mine:
+            if c.proc is not None:
+                c.proc.wait()
+
     def _pump(self, c: Child, stream: IO[bytes]) -> None:
         for raw in iter(stream.readline, b""):
             self.say(c.name, raw.decode(errors="replace").rstrip(), c.colour)

@@ -144,10 +144,6 @@ def test_a_child_with_nice_runs_at_a_lower_priority_than_the_launcher():
 
 
 def test_a_robot_killed_for_good_stays_down_and_the_other_robots_nodes_run_on():
-    from types import SimpleNamespace
-
-    from evaluation.demo.fleet import kill_robot
-
     out = io.StringIO()
     sleeper = [sys.executable, "-c", "import time\nprint('up', flush=True)\ntime.sleep(60)"]
     kids = [Child(n, sleeper) for n in ("navigator@r1", "localiser@r1", "navigator@r2")]
@@ -157,7 +153,7 @@ def test_a_robot_killed_for_good_stays_down_and_the_other_robots_nodes_run_on():
     t.start()
     try:
         wait_until(lambda: all(c.proc is not None for c in kids), 20, interval_s=0.05)
-        kill_robot(SimpleNamespace(sup=sup), "r1")  # type: ignore[arg-type]
+        sup.kill(["navigator@r1", "localiser@r1"])
         wait_until(lambda: kids[0].done and kids[1].done, 20, interval_s=0.05)
         assert all(c.restarts == 0 and c.proc.returncode == -9 for c in kids[:2])
         assert kids[2].proc.poll() is None and not kids[2].done
