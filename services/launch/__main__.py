@@ -25,9 +25,9 @@ from common.paths import ROOT
 from services.launch.bringup import Stack
 from services.launch.graph import Graph, load_profile
 from services.launch.naming import (
-    fleet_of,
     fresh_recording,
     parse_links,
+    require_fleet,
     robot_login,
     secrets_dir,
 )
@@ -140,11 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         if graph.client_config and len(robots) == 1:
             # a split fleet's robot laptop: its users' certificates are its robot's
             values["login"] = robot_login(secrets, robots[0])
-        if graph.client_config and len(robots) > 1 and not fleet_of(secrets):
-            raise ConfigError(
-                f"robots {', '.join(robots)}: {secrets} holds no split fleet's certificates"
-                f" (`python -m services.launch.secrets init --robots {','.join(robots)}`)"
-            )
+        if graph.client_config:
+            require_fleet(secrets, robots)
         if "router" in graph.nodes and "{links}" in graph.nodes["router"].cmd:
             # the offboard router of a split fleet: one link endpoint per robot
             try:

@@ -75,3 +75,12 @@ def robot_login(secrets: str | Path, robot: str) -> str:
             f" {robot}: `secrets init --robots {','.join([*fleet, robot])}` on the CA's machine"
         )
     return ""
+
+
+def require_fleet(secrets: str | Path, robots: list[str]) -> None:
+    """Several robots on split profiles need a split fleet's folder (`secrets init --robots`)."""
+    if len(robots) > 1 and not fleet_of(secrets):
+        raise ConfigError(
+            f"robots {', '.join(robots)}: {secrets} holds no split fleet's certificates"
+            f" (`python -m services.launch.secrets init --robots {','.join(robots)}`)"
+        )

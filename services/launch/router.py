@@ -21,8 +21,8 @@ import sys
 from common import router
 from common.errors import ConfigError
 from common.fleet import parse_robots
-from services.launch.certs import ROUTERS, Files, fleet_of, robot_router, secrets_dir
-from services.launch.naming import parse_links
+from services.launch.certs import ROUTERS, Files, robot_router, secrets_dir
+from services.launch.naming import parse_links, require_fleet, robot_login
 from services.launch.zconfig import router_path, write_configs
 
 
@@ -47,27 +47,17 @@ def main(argv: list[str] | None = None) -> int:
     root = secrets_dir(args.secrets)
     files = Files(root)
     name = robot_router(root, args.robot) if args.side == "robot" else args.side
-    if args.side == "robot" and name == "robot" and fleet_of(root):
-        print(
-            f"router: {root} holds the split fleet {', '.join(fleet_of(root))}'s certificates,"
-            f" none of robot {args.robot} (`secrets init --robots ...` on the CA's machine)",
-            file=sys.stderr,
-        )
-        return 2
-    if not (files.ca_cert.exists() and files.cert(name).exists()):
-        print(
-            f"router: no {name} certificate in {root}: run"
-            " `python -m services.launch.secrets init` (see deploy/README.md)",
-            file=sys.stderr,
-        )
-        return 2
     try:
-        robots = robots_arg(args.robots) if args.robots else [args.robot]
-        if len(robots) > 1 and args.side == "offboard" and not fleet_of(root):
+        if args.side == "robot":
+            robot_login(root, args.robot)  # a fleet's folder must hold this robot's own
+        if not (files.ca_cert.exists() and files.cert(name).exists()):
             raise ConfigError(
-                f"robots {', '.join(robots)}: {root} holds no split fleet's certificates"
-                f" (`secrets init --robots {','.join(robots)}`)"
+                f"no {name} certificate in {root}: run"
+                " `python -m services.launch.secrets init` (see deploy/README.md)"
             )
+        robots = robots_arg(args.robots) if args.robots else [args.robot]
+        if args.side == "offboard":
+            require_fleet(root, robots)
         links = parse_links(args.link, robots) if args.link else {}
         write_configs(root, args.robot, args.site, sides=(args.side,), robots=robots)
     except ConfigError as e:

@@ -20,7 +20,6 @@ from typing import Any
 import zenoh
 
 from common.bus import DEPLOY_ZENOH
-from common.errors import ConfigError
 from services.launch import acl
 from services.launch.certs import (
     ROUTERS,
@@ -32,6 +31,7 @@ from services.launch.certs import (
     side_users,
     write_private,
 )
+from services.launch.naming import robot_login
 
 CLIENT_TEMPLATE = DEPLOY_ZENOH / "split-client.json5"
 
@@ -102,12 +102,9 @@ def router_config(
     robots: list[str] | None = None,
 ) -> zenoh.Config:
     fleet = bool(fleet_of(root))
+    if side == "robot":
+        robot_login(root, robot)  # a fleet's folder must hold this robot's own certificates
     name = robot_router(root, robot) if side == "robot" else side
-    if fleet and side == "robot" and name == side:
-        raise ConfigError(
-            f"{root} holds a split fleet's certificates ({', '.join(fleet_of(root))}) but none"
-            f" of robot {robot}'s: run `secrets init --robots ...,{robot}` on the CA's machine"
-        )
     tls = tls_section(root, name, listens=True)
     return _with(
         DEPLOY_ZENOH / f"{side}.json5",
