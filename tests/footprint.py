@@ -12,12 +12,9 @@ and are left out. A process's children (none today) are counted with it.
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 
-import msgpack
-import numpy as np
 import psutil
 
 MB = 1024 * 1024
@@ -103,63 +100,3 @@ def table(
         still, drive = cpu_still.get(n, float("nan")), cpu_driving.get(n, float("nan"))
         lines.append(f"  {n:<16} {still:>11.1f} {drive:>11.1f} {pss:>8.0f} {rss:>8.0f}")
     return "\n".join(lines)
-
-
-def probe_work_s(n: int = 2000) -> float:
-    """CPU seconds (this thread's) of a fixed workload shaped like the stack's: the
-    interpreter's loop and msgpack on small messages, numpy on a QVGA depth frame."""
-    frame = _PROBE_FRAME
-    msg = {"stamp_ns": 1, "x": 1.0, "y": 2.0, "theta": 0.5, "cov": [0.1] * 9, "id": "r1"}
-    t0 = time.thread_time()
-    for i in range(n):
-        msgpack.unpackb(msgpack.packb({**msg, "seq": i}))
-        if i % 200 == 0:
-            (frame.astype(np.float32) * np.float32(1e-3)).sum()
-    return time.thread_time() - t0
-
-
-_PROBE_FRAME = np.random.default_rng(0).integers(400, 5000, (240, 320), dtype=np.uint16)
-
-
-def probe_reference_s(repeats: int = 20) -> float:
-    """The probe's CPU time with nothing of the stack running: the reference speed."""
-    return float(np.median([probe_work_s() for _ in range(repeats)]))
-
-
-class SpeedProbe:
-    """The probe's workload every `period_s` on a thread of its own while a CPU figure is
-    measured. A CPU second is not a fixed amount of work here: this machine's two CPUs share
-    one core's resources (the probe takes 4.8 ms with the other CPU idle, 8 ms with it busy,
-    and the same stack measured 36 and 56 % of a core twenty minutes apart), so a CPU figure
-    is also given at the reference speed, times `reference_s / median(probe)`.
-
-        ref = probe_reference_s()          # before the stack starts
-        with SpeedProbe() as probe:
-            cpu = cpu_percent(nodes, 20.0)
-        at_reference = cpu_total * probe.scale(ref)
-    """
-
-    def __init__(self, period_s: float = 0.5) -> None:
-        self.period_s = period_s
-        self.samples_s: list[float] = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="speed-probe", daemon=True)
-
-    def __enter__(self) -> SpeedProbe:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self._stop.set()
-        self._thread.join()
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.period_s):
-            self.samples_s.append(probe_work_s())
-
-    def median_s(self) -> float:
-        return float(np.median(self.samples_s)) if self.samples_s else float("nan")
-
-    def scale(self, reference_s: float) -> float:
-        """The factor that takes a CPU % measured alongside to the reference speed."""
-        return reference_s / self.median_s()

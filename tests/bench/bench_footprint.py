@@ -28,12 +28,10 @@ from common.recording import recording_parts
 from common.waiting import Deadline, wait_until
 from tests.bench.report import record, section
 from tests.footprint import (
-    SpeedProbe,
     cpu_percent,
     cpu_s,
     find_nodes,
     memory_mb,
-    probe_reference_s,
     table,
 )
 from tests.support import PY, Proc, free_port, open_bus
@@ -102,22 +100,18 @@ def depth_sent(bus: Any) -> int:
 @dataclass
 class Window:
     cpu: dict[str, float]  # % of one core per node
-    scale: float  # the speed probe's factor to the reference speed over the window
     mbps: float  # the recording's growth, MB/s
     depth_hz: float
     mem: dict[str, tuple[float, float]]  # (PSS, RSS) MB per node at the window's end
 
 
-def window(nodes: dict[str, Any], bus: Any, runs: Path, reference_s: float) -> Window:
-    """WINDOW_S of the running stack, the speed probe running alongside."""
+def window(nodes: dict[str, Any], bus: Any, runs: Path) -> Window:
+    """WINDOW_S of the running stack."""
     b0, f0, t0 = recording_bytes(runs), depth_sent(bus), time.monotonic()
-    with SpeedProbe() as probe:
-        cpu = cpu_percent(nodes, WINDOW_S)
+    cpu = cpu_percent(nodes, WINDOW_S)
     dt = time.monotonic() - t0
     mbps = (recording_bytes(runs) - b0) / dt / 1e6
-    return Window(
-        cpu, probe.scale(reference_s), mbps, (depth_sent(bus) - f0) / dt, memory_mb(nodes)
-    )
+    return Window(cpu, mbps, (depth_sent(bus) - f0) / dt, memory_mb(nodes))
 
 
 def drive(bus: Any) -> float:
@@ -143,7 +137,6 @@ def main() -> int:
     section("footprint: make up's stack (all-in-one, with the simulator)")
     with tempfile.TemporaryDirectory() as d:
         runs = Path(d)
-        reference_s = probe_reference_s()  # nothing of the stack running yet
         warm = Launch(runs / "warm")
         try:
             warm.wait_ready()
@@ -158,9 +151,9 @@ def main() -> int:
             print(f"  processes: {', '.join(sorted(nodes))}", flush=True)
             bus = open_bus(launch.router)
             try:
-                still = window(nodes, bus, runs / "measured", reference_s)
+                still = window(nodes, bus, runs / "measured")
                 drive(bus)
-                driving = window(nodes, bus, runs / "measured", reference_s)
+                driving = window(nodes, bus, runs / "measured")
             finally:
                 bus.close()
         finally:
@@ -186,19 +179,13 @@ def main() -> int:
     )
     for what, w, target, was in targets:
         raw = totals(w.cpu)
-        record(f"footprint stack cpu {what} (no sim)", raw, "%", f"as measured; was {was}")
-        record(
-            f"footprint stack cpu {what} (no sim) at reference speed",
-            raw * w.scale,
-            "%",
-            f"target <= {target}; the speed probe took {1 / w.scale:.2f}x its "
-            f"{reference_s * 1e3:.1f} ms with the stack stopped",
-        )
+        record(f"footprint stack cpu {what} (no sim)", raw, "%", f"target <= {target}; was {was}")
         record(
             f"footprint stack cpu {what} per simulator cpu",
             raw / w.cpu["sim"],
             "x",
-            "the simulator's fixed workload as the yardstick: 1.29 at 35.8 % (a fast hour)",
+            "the simulator's fixed workload as the yardstick"
+            + ("; 1.29 at 35.8 % in a fast hour" if what == "driving" else ""),
         )
     pss = sum(v[0] for n, v in mem.items() if n != "sim")
     rss = sum(v[1] for n, v in mem.items() if n != "sim")
