@@ -64,6 +64,7 @@ class Transport(Protocol):
     def alive(self, key: str, timeout_s: float) -> list[str]: ...
     def watch_alive(self, key: str, cb: Callable[[str, bool], None]) -> Any: ...
     def undeclare(self, handle: Any) -> None: ...
+    def matched(self, keys: list[str], timeout_s: float) -> bool: ...
     def close(self) -> None: ...
 
 
@@ -338,6 +339,25 @@ class ZenohTransport:
         except zenoh.ZError as e:
             raise BusError(f"put on {key} failed: {e}") from None
 
+    def matched(self, keys: list[str], timeout_s: float) -> bool:
+        """Wait until this session knows a subscriber of each of `keys` (a fresh session's puts
+        before that are not routed to them), at most `timeout_s`; whether all were known."""
+        try:
+            pubs = [self.session.declare_publisher(k) for k in keys]
+        except zenoh.ZError as e:
+            raise BusError(f"publisher on {keys} failed: {e}") from None
+        try:
+            deadline = time.monotonic() + timeout_s
+            # zenoh's stubs call matching_status a bool; it is a MatchingStatus
+            while not all(p.matching_status.matching for p in pubs):  # type: ignore[attr-defined]
+                if time.monotonic() >= deadline:
+                    return False
+                time.sleep(0.01)
+            return True
+        finally:
+            for p in pubs:
+                p.undeclare()
+
     def subscribe(self, key: str, cb: RawCallback) -> Any:
         def on_sample(s: zenoh.Sample) -> None:
             cb(str(s.key_expr), s.payload.to_bytes())
@@ -434,6 +454,11 @@ class MemoryTransport:
             subs = [cb for k, cb in self._subs if k.intersects(ke)]
         for cb in subs:
             cb(key, payload)
+
+    def matched(self, keys: list[str], timeout_s: float) -> bool:
+        """Delivery here is synchronous: nothing to wait for; whether each key has one."""
+        with self._lock:
+            return all(any(k.intersects(zenoh.KeyExpr(key)) for k, _ in self._subs) for key in keys)
 
     def subscribe(self, key: str, cb: RawCallback) -> Any:
         with self._lock:

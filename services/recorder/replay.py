@@ -14,7 +14,7 @@ from pathlib import Path
 from common import codec, schemas
 from common.bus import Bus
 from common.errors import MessageError
-from common.recording import Recorded, iter_recording, log
+from common.recording import Recorded, iter_recording, key_matches, log, summarise
 
 ENCODING = "msgpack"
 
@@ -111,6 +111,7 @@ def replay(
     keys: str | None = None,
     rules: list[tuple[str, str]] | None = None,
     settle_s: float = 0.5,
+    match_wait_s: float = 2.0,
     checker: Checker | None = None,
     publish_invalid: bool = False,
 ) -> int:
@@ -119,12 +120,17 @@ def replay(
     only published with `publish_invalid`.
 
     Waits `settle_s` first: a fresh session's first puts would otherwise race its connection
-    set-up and arrive bunched together.
+    set-up and arrive bunched together; then, up to `match_wait_s`, until the session knows a
+    subscriber of every key it will publish (before that, its puts reach none of them).
     """
     if rate <= 0:
         raise ValueError("rate must be > 0")
     if stop.wait(settle_s):
         return 0
+    recorded = [c["key"] for c in summarise(path)["channels"]]
+    out_keys = {remap(k, rules or []) for k in recorded if keys is None or key_matches(keys, k)}
+    if out_keys and not bus.transport.matched(sorted(out_keys), match_wait_s):
+        log.info("replay: some of %s have no subscriber yet; publishing anyway", sorted(out_keys))
     sent = 0
     noted: set[str] = set()
 
