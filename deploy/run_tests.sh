@@ -25,13 +25,14 @@ if [ $# -gt 0 ]; then
   echo "== python tests: $*"
   "${pytest[@]}" "$@" || failed+=(pytest)
 else
-  # two workers for the tests that only compute or wait for readiness; then, one at a time, the
-  # ones that run in real time (missions, the plant at 9600 baud), which another test beside
-  # them on a 2-core machine would slow down
+  # two workers for the tests that only compute or wait for readiness; then the ones that run
+  # in real time, in two lanes (tests/conftest.py): the stack tests (missions) one at a time,
+  # and beside them the light plant tests (9600 baud) one at a time
   echo "== python tests (two at a time)"
-  "${pytest[@]}" -n 2 -m "not slow and not alone" || failed+=(pytest)
-  echo "== python tests (real time, one at a time)"
-  "${pytest[@]}" -m "slow or alone" --durations=20 || failed+=(pytest-real-time)
+  "${pytest[@]}" -n 2 -m "not slow and not alone and not plant" || failed+=(pytest)
+  echo "== python tests (real time: one stack test and one plant test at a time)"
+  "${pytest[@]}" -n 2 --dist loadgroup -m "slow or alone or plant" --durations=20 \
+    || failed+=(pytest-real-time)
 fi
 if [ ${#failed[@]} -gt 0 ]; then
   echo "== failed: ${failed[*]}"

@@ -20,6 +20,16 @@ settings.register_profile("explore", derandomize=False, max_examples=500)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    # the real-time phase (deploy/run_tests.sh, --dist loadgroup) has two lanes: the stack tests
+    # one after another, and beside them the light plant tests one after another
+    for item in items:
+        if item.get_closest_marker("plant"):
+            item.add_marker(pytest.mark.xdist_group("plant"))
+        elif item.get_closest_marker("slow") or item.get_closest_marker("alone"):
+            item.add_marker(pytest.mark.xdist_group("stack"))
+
+
 @pytest.fixture
 def procs(tmp_path: Path) -> Iterator[Callable[..., Proc]]:
     started: list[Proc] = []

@@ -26,7 +26,7 @@ from services.sim.plant_main import PlantSim
 from tests.integration.test_link_motion import SAFETY_S, Watch
 
 # the plant runs in real time at the line's byte rate: no other test beside it
-pytestmark = pytest.mark.alone
+pytestmark = pytest.mark.plant
 
 
 class FaultShim:

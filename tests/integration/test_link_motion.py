@@ -17,7 +17,7 @@ from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 
 # the plant runs in real time at the line's byte rate: no other test beside it
-pytestmark = pytest.mark.alone
+pytestmark = pytest.mark.plant
 
 COUNT_CM = 47.123 / 40  # thesis: encoder odometry error < 1.2 cm per movement
 SAFETY_S = 30.0  # only guards against a hang; never a performance limit

@@ -18,7 +18,7 @@ from tests.integration.test_link_motion import Watch
 from tests.support import wait_until
 
 # the plant runs in real time at the line's byte rate: no other test beside it
-pytestmark = pytest.mark.alone
+pytestmark = pytest.mark.plant
 
 
 def test_plant_main_process(tmp_path: Path) -> None:

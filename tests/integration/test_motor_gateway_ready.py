@@ -10,7 +10,7 @@ import pytest
 from tests.support import PY, bus_args, standing, wait_until
 
 # the plant runs in real time at the line's byte rate: no other test beside it
-pytestmark = pytest.mark.alone
+pytestmark = pytest.mark.plant
 
 HEALTH = "kinbot/r1/health/motor_gateway"
 SERIAL = "kinbot/sim/r1/serial"

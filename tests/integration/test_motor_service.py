@@ -11,7 +11,7 @@ from common.geometry import wrap_angle
 from tests.support import PY, bus_args, standing, truth_later, wait_until
 
 # the plant runs in real time at the line's byte rate: no other test beside it
-pytestmark = pytest.mark.alone
+pytestmark = pytest.mark.plant
 
 EXACT = ["--set", "slip_std=0", "--set", "speed_noise_std=0", "--set", "motor_mismatch_std=0"]
 

@@ -17,8 +17,8 @@ from evaluation.demo.score import load
 from tests.support import PY, bus_args, wait_until
 
 # stop budgets (4.5 s to drain the queue, finish the file and close the session): a machine
-# shared with another test can spend them, so these run alone
-pytestmark = pytest.mark.alone
+# shared with another plant-timed test can spend them, so these never run beside one
+pytestmark = pytest.mark.plant
 
 
 def _start_recorder(procs, router, out, bus, *sets):
