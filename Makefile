@@ -28,7 +28,7 @@ router: setup
 
 # the main job: a whole mission in the simulator (see README)
 demo: setup
-	@$(PY) -m evaluation.demo
+	@$(PY) -m evaluation.demo $(if $(MAP),--map $(MAP))
 
 # the robot maps the default world by itself (no map): runs/explore/map and its figures
 explore: setup

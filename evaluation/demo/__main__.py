@@ -1,11 +1,13 @@
 """`make demo`: one complete mission in the simulator, headless.
 
     python -m evaluation.demo [--goal X,Y] [--world worlds/mission.yaml] [--out runs/demo]
+                              [--map DIR]
 
 Builds the map from a raw scan of the default world (once; reused while the world is
 unchanged), runs global localisation, a plan across the site, a person crossing the path and a
 box placed on it, then prints a summary, writes the MCAP recording and a PNG report, and exits
-0 only if the robot reached the goal without a collision.
+0 only if the robot reached the goal without a collision. `--map DIR` runs it on a map folder
+made elsewhere instead (`make explore`'s runs/explore/map, the mapper's 3-D scan of a drive).
 """
 
 from __future__ import annotations
@@ -30,6 +32,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "demo")
     ap.add_argument("--timeout", type=float, default=300.0, help="s")
     ap.add_argument("--camera-width", type=int, default=320, choices=[320, 640])
+    ap.add_argument(
+        "--map",
+        type=Path,
+        help="a map folder made elsewhere (e.g. runs/explore/map), used as it is",
+    )
     args = ap.parse_args(argv)
     gx, gy = (float(v) for v in args.goal.split(","))
     spec = MissionSpec(
@@ -38,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         out_dir=args.out,
         timeout_s=args.timeout,
         camera_width=args.camera_width,
+        **({"map_dir": args.map.resolve(), "prebuilt_map": True} if args.map else {}),
     )
     # SIGTERM unwinds like Ctrl-C, so every node is stopped and the recording finalised
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))

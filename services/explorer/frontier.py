@@ -5,10 +5,12 @@ A frontier cell is a FREE cell with an UNKNOWN 4-neighbour; 8-connected frontier
 frontier, and frontiers smaller than `min_cells` (a cell or two of noise) are ignored, as are
 frontier cells near a spot already given up (`given_up`). The robot can reach the navigable
 cells (the robot-radius clearance of `GridMap.navigable`) connected to the one it stands on;
-the goal of a frontier is the reachable cell within `reach_m` of it that is fewest steps
-(4-connected, 1 step per cell) away, among those with room to turn in place (`turn_radius_m`)
-when there are any; its `look` point, the frontier cells' mean within
-`look_m` of the goal, is where the robot should face on arrival.
+the goal of a frontier is the reachable cell with room to turn in place (`turn_radius_m`) within
+`reach_m` of it (else within `room_reach_m`) that is fewest steps (4-connected, 1 step per cell)
+away. A frontier with no such cell gets no goal: the robot would have to turn in place to leave
+a spot without that room, and the footprint's corners would sweep the furniture. Its `look`
+point, the frontier cells' mean within `look_m` of the goal, is where the robot should face on
+arrival.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class FrontierParams:
     turn_radius_m: float = 0.45  # plus the map's and the pose's error
     min_cells: int = 6  # smaller frontiers are noise (0.3 m at 5 cm cells)
     reach_m: float = 0.5  # a goal this close to its frontier sees past it
+    room_reach_m: float = 1.0  # else, the goal with room to turn is sought this far from it
     look_m: float = 1.5
     start_snap_m: float = 0.5  # the robot's cell, when not navigable, snaps this far
     given_up_m: float = 0.6  # frontier cells this close to a spot given up are ignored
@@ -43,7 +46,6 @@ class Frontier:
     look: Point
     path_m: float  # from the robot, along navigable cells (4-connected steps)
     cells: int
-    room_to_turn: bool  # the goal is `turn_radius_m` clear: a look-around turn is safe there
 
 
 def frontier_cells(grid: GridMap) -> np.ndarray:
@@ -122,11 +124,9 @@ def find_frontiers(
             continue
         mine = labels == k
         dist = cv2.distanceTransform((~mine).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        near = (steps >= 0) & (dist * res <= params.reach_m)
-        cand = near & room
-        turn = bool(cand.any())
-        if not turn:  # no room to turn near it: a goal to drive to and face it, no look-around
-            cand = near
+        cand = (steps >= 0) & room & (dist * res <= params.reach_m)
+        if not cand.any():
+            cand = (steps >= 0) & room & (dist * res <= params.room_reach_m)
         if not cand.any():
             continue
         s = np.where(cand, steps, np.iinfo(np.int32).max)
@@ -141,7 +141,6 @@ def find_frontiers(
                 look=(ox + (lx + 0.5) * res, oy + (ly + 0.5) * res),
                 path_m=float(steps[r, c]) * res,
                 cells=int(stats[k, cv2.CC_STAT_AREA]),
-                room_to_turn=turn,
             )
         )
     return sorted(out, key=lambda f: f.path_m)

@@ -42,7 +42,8 @@ class ExplorerConfig:
     robot_radius_m: float = 0.30  # the planner's: a goal it would refuse is never sent
     min_frontier_cells: int = 6
     reach_m: float = 0.5
-    turn_radius_m: float = 0.45  # a look-around only where the map is this clear
+    room_reach_m: float = 1.0  # a frontier with no turning room this near it gets no goal
+    turn_radius_m: float = 0.45  # goals only where the map is this clear: it turns in place
     goal_tolerance_m: float = 0.15  # it turns in place there: not much nearer a wall
     start_look_deg: int = 360  # the first goal: a turn where the robot stands
     # on arrival at a frontier: a full turn shows the 57 degree camera all round, so one stop
@@ -70,6 +71,7 @@ class ExplorerConfig:
             robot_radius_m=self.robot_radius_m,
             min_cells=self.min_frontier_cells,
             reach_m=self.reach_m,
+            room_reach_m=self.room_reach_m,
             turn_radius_m=self.turn_radius_m,
         )
 
@@ -146,7 +148,11 @@ class Explorer:
             if self.ended_version < 0:  # first sight of the end
                 self.ended_version = grid.version
                 self.ended_s = time.monotonic()
+                # the spot, and the frontier it was for: a goal up to room_reach_m short of its
+                # frontier that did not clear it would be sent again and again otherwise
                 self.given_up.append((goal["x"], goal["y"]))
+                if self.target is not None:
+                    self.given_up.append(self.target.look)
                 self.ctx.log.info("goal %s %s: %s", goal["id"], nav["state"], nav.get("reason", ""))
             settled = time.monotonic() - self.ended_s >= self.cfg.settle_s
             if grid.version <= self.ended_version and not settled:
@@ -186,9 +192,6 @@ class Explorer:
             return
         f = next((f for f in found if f.path_m >= self.cfg.min_goal_m), found[0])
         note = f"frontier of {f.cells} cells {f.path_m:.1f} m away" + (f" ({why})" if why else "")
-        if not f.room_to_turn:  # no turn in place there at all: it arrives facing its way in
-            self._send(f.goal, None, 0, note, f)
-            return
         theta = math.atan2(f.look[1] - f.goal[1], f.look[0] - f.goal[0])
         self._send(f.goal, theta, self.cfg.look_around_deg, note, f)
 

@@ -92,10 +92,22 @@ def test_a_goal_has_room_to_turn_in_place() -> None:
     assert g.navigable(FrontierParams().turn_radius_m)[r, c]
 
 
-def test_a_frontier_without_room_to_turn_still_gets_a_goal_marked_so() -> None:
-    occ = room(6.0, 0.75)  # a 0.65 m wide passage: navigable, but nowhere 0.37 m clear
+def test_a_frontier_without_room_to_turn_near_it_gets_no_goal() -> None:
+    """A passage navigable but nowhere turn_radius_m clear: the robot would have to turn in
+    place to come back out, so its frontier is not offered; past a 0.4 m passage, the room
+    short of it gets the goal."""
+    occ = room(6.0, 0.75)  # a 0.65 m wide passage: navigable, but nowhere 0.45 m clear
     occ[:, 100:119] = UNKNOWN
     occ[0, :] = occ[-1, :] = OCCUPIED
     g = GridMap(occ, RES)
-    (f,) = find_frontiers(g, (1.0, 0.375), FrontierParams(start_snap_m=0.2))
-    assert not f.room_to_turn and f.goal[0] > 4.0
+    assert find_frontiers(g, (1.0, 0.375), FrontierParams(start_snap_m=0.2)) == []
+    wide = room(6.0, 2.0)  # a 2 m room, then a 0.7 m wide passage x 4.6..5.0, then unknown
+    wide[16:, 92:100] = OCCUPIED
+    wide[:, 100:119] = UNKNOWN
+    wide[15, 92:119] = OCCUPIED
+    g = GridMap(wide, RES)
+    (f,) = find_frontiers(g, (1.0, 1.0), FrontierParams())
+    assert (
+        3.9 < f.goal[0] < 4.2
+        and g.navigable(FrontierParams().turn_radius_m)[int(f.goal[1] / RES), int(f.goal[0] / RES)]
+    )
