@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import termios
 import threading
 import time
@@ -107,6 +108,12 @@ class LinkConfig:
     max_retries: int = 5  # attempts per exchange before a fault
     poll_moving_s: float = 0.05  # status polls while moving or paused
     poll_idle_s: float = 0.1  # ... otherwise (odometry stays >= 10 Hz)
+    # before a motion, the wheels must have shown no new encoder edge for rest_quiet_s (at
+    # most rest_wait_s): the encoders have one channel, and the firmware counts their edges in
+    # the direction of the last drive, so a wheel still coasting when a motion reverses it is
+    # counted backwards (a turn right after an obstacle stop: 2-5 degrees of odometry heading)
+    rest_quiet_s: float = 0.12
+    rest_wait_s: float = 1.0
     heartbeat_s: float = 0.2  # a heartbeat if nothing else was sent for this long
     reconnect_s: float = 0.25
     lost_after_failures: int = 8  # consecutive unanswered exchanges => link_ok False
@@ -122,6 +129,8 @@ class LinkConfig:
             "poll_idle_s",
             "heartbeat_s",
             "reconnect_s",
+            "rest_quiet_s",
+            "rest_wait_s",
             "wheel_circumference_m",
             "track_m",
         ):
@@ -166,6 +175,7 @@ class LinkStats:
     commands: int = 0
     held_resumes: int = 0  # resumes ignored while a person's stop held the wheels
     errors: int = 0  # exceptions survived by the I/O thread
+    unsettled: int = 0  # motions sent after rest_wait_s with the wheels still turning
 
 
 class MotorLink:
@@ -214,6 +224,7 @@ class MotorLink:
         self._unwrap = (CountUnwrapper(), CountUnwrapper())
         self._count_m = self.cfg.wheel_circumference_m / self.cfg.counts_per_rev
         self._moving = False
+        self._last_edge_s = -math.inf  # monotonic s of the last poll that saw the wheels turn
 
     # -- public API (any thread) -------------------------------------------------------
     @property
@@ -486,6 +497,7 @@ class MotorLink:
         return "fault", 0
 
     def _run_motion(self, cmd: _Command) -> None:
+        self._settle()
         outcome, seq = self._two_phase(KINDS[cmd.kind], cmd.magnitude)
         ident: _Change = {"command_id": cmd.command_id, "target": cmd.magnitude, "travelled": 0}
         if outcome == "ok":
@@ -566,6 +578,15 @@ class MotorLink:
         self._set_state(state="stopped", reason="stop")
 
     # -- polling -------------------------------------------------------------------------
+    def _settle(self) -> None:
+        """Poll until no encoder edge came for `rest_quiet_s`, at most `rest_wait_s`."""
+        deadline = Deadline(self.cfg.rest_wait_s)
+        while time.monotonic() - self._last_edge_s < self.cfg.rest_quiet_s:
+            if deadline.expired():
+                self.stats.unsettled += 1
+                return
+            self._poll()
+
     def _poll(self) -> None:
         seq = self._next_seq()
         r = self._exchange(Frame(FrameType.STATUS_REQ, seq), STATUS_LEN)
@@ -578,6 +599,8 @@ class MotorLink:
         with self._lock:
             self._odom.update(dl, dr)
             self._moving = r.state == State.MOVING or dl != 0.0 or dr != 0.0
+            if self._moving:
+                self._last_edge_s = time.monotonic()
             self._odom_seq += 1
             msg = self._odom_msg()
             active_seq = self._active_seq

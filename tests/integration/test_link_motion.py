@@ -164,6 +164,31 @@ def test_stop_mid_motion(rig: tuple[PlantSim, MotorLink, Watch]) -> None:
     assert not sim.snapshot().moving
 
 
+def test_turns_sent_right_after_a_stop_at_speed_keep_the_odometry_heading(
+    rig: tuple[PlantSim, MotorLink, Watch],
+) -> None:
+    """The encoders have one channel: the firmware counts a wheel's edges in the direction of
+    its last drive. A turn sent the moment a forward drive is stopped at full speed reverses a
+    wheel while it still coasts; the link waits for the wheels to rest first, so the odometry
+    turns what the robot turned, within a count or two (without the wait: up to 5.4 degrees
+    more, on the side the turn goes)."""
+    sim, link, w = rig
+    errors = []
+    for i, kind in enumerate(["right", "left"] * 3):
+        cid = 40 + 3 * i
+        link.forward(100, command_id=cid)
+        w.wait(lambda m, c=cid: m["command_id"] == c and m["state"] == "moving")
+        plant_runs(sim, 0.6)  # at full speed, heading steady
+        th0, o0 = sim.truth()[2], link.odometry()["theta"]
+        link.command("stop", command_id=cid + 1)
+        link.command(kind, 90, command_id=cid + 2)
+        assert finish(sim, w, cid + 2)["state"] == "done"
+        odom_turn = wrap_angle(link.odometry()["theta"] - o0)
+        errors.append(math.degrees(wrap_angle(odom_turn - wrap_angle(sim.truth()[2] - th0))))
+    assert max(abs(e) for e in errors) <= 2.5, errors
+    assert link.stats.unsettled == 0
+
+
 def test_bad_commands_are_named(rig: tuple[PlantSim, MotorLink, Watch]) -> None:
     _, link, _ = rig
     with pytest.raises(CommandError, match="kind"):
