@@ -111,7 +111,7 @@ def find_frontiers(
     if start is None:
         return None
     steps = steps_from(nav, start)
-    room = grid.navigable(params.turn_radius_m)
+    goals_ok = (steps >= 0) & grid.navigable(params.turn_radius_m)  # reachable, room to turn
     fr = frontier_cells(grid).astype(np.uint8)
     for gx, gy in given_up:
         centre = (int((gx - ox) / res), int((gy - oy) / res))
@@ -124,9 +124,10 @@ def find_frontiers(
             continue
         mine = labels == k
         dist = cv2.distanceTransform((~mine).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        cand = (steps >= 0) & room & (dist * res <= params.reach_m)
+        dist_m = dist * res
+        cand = goals_ok & (dist_m <= params.reach_m)
         if not cand.any():
-            cand = (steps >= 0) & room & (dist * res <= params.room_reach_m)
+            cand = goals_ok & (dist_m <= params.room_reach_m)
         if not cand.any():
             continue
         s = np.where(cand, steps, np.iinfo(np.int32).max)
