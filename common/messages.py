@@ -374,6 +374,10 @@ class RangeScan(TypedDict):
     """float32 ranges, NaN = no return"""
     origin_forward_m: float
     """scan origin ahead of the rotation centre"""
+    floor_m: NotRequired[NDArray[float32]]
+    """float32 farthest floor seen along each beam (m from the scan origin), NaN = none: a beam without a return is clear that far"""
+    obstacle_m: NotRequired[NDArray[float32]]
+    """float32 nearest return along each beam from just above the floor to robot height (m from the scan origin), NaN = none"""
 
 
 class SerialPort(TypedDict):

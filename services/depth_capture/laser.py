@@ -11,6 +11,14 @@ are counter-clockwise from the robot's +x, so the image's right edge gives `angl
 mount's pitch is taken into account exactly: each pixel's horizontal bearing, horizontal range
 per metre of depth and height per metre of depth are constants of the intrinsics and pitch,
 precomputed once.
+
+The floor tells what the band cannot: a beam without a return (the wall beyond the depth
+range) is still clear as far as the floor is seen along it. A pixel below the horizon sees
+the floor at a depth fixed by the mount (`height_m`); `floor_ranges` gives, per beam, the
+farthest horizontal range at which one of its pixels returns that depth (within
+`FLOOR_TOL_M` plus the noise's growth with depth), NaN where none does. A line of sight to
+the floor passes below the band everywhere before it, so whatever stands on the floor as high
+as the band blocks it.
 """
 
 from __future__ import annotations
@@ -29,6 +37,24 @@ DEFAULT_BAND_M = 0.06  # the thesis measures "the first obstacle in a 6 cm band"
 # 5 m); a leg in front of a wall is a separate, nearer surface
 SURFACE_TOL_M = 0.05
 SURFACE_TOL_FRAC = 0.03
+# a return within this of the floor's depth (plus FLOOR_TOL_QUAD * depth^2, the Kinect's noise
+# growth) is the floor: 6-8 mm in height at 1-2 m, so the foot of a face standing on the floor
+# reads as floor for a few cm beyond it
+FLOOR_TOL_M = 0.03
+FLOOR_TOL_QUAD = 0.005
+# a beam must see the floor within this of the nearest floor it can see, or it has no floor
+# range: an obstacle inside the depth range's blind zone hides that floor, and nothing else
+# tells it is there (a low one, under the band, would be cleared over)
+FLOOR_NEAR_M = 0.3
+# obstacles to robot height: a return this high above the floor (plus OBSTACLE_QUAD * depth^2)
+# up to `LaserGeometry.top_m`, seen by at least OBSTACLE_MIN_PIXELS pixels of a beam, on one
+# row in ROWS_PER_PASS of the image's height (an obstacle is many rows tall; the floor's far
+# end thins out anyway): 120 rows for obstacles, 240 for the floor, at any resolution
+OBSTACLE_MIN_M = 0.05
+OBSTACLE_QUAD = 0.0015
+OBSTACLE_MIN_PIXELS = 2
+OBSTACLE_ROWS = 120
+FLOOR_ROWS = 240
 
 
 @dataclass(frozen=True)
@@ -44,6 +70,8 @@ class LaserGeometry:
     min_range_m: float
     max_range_m: float
     beams: int = 0  # 0: as many as the columns' bearing spacing allows, so none is empty
+    height_m: float = 0.0  # the camera above the floor; 0: no floor or obstacle ranges
+    top_m: float = 0.33  # obstacles up to this height above the floor (robot 0.28 m + margin)
 
 
 class VirtualLaser:
@@ -79,16 +107,46 @@ class VirtualLaser:
             beams = math.floor(span / float(np.abs(np.diff(col)).max()) + 1e-9) + 1
         self.beams = beams
         self.angle_increment = span / (beams - 1)
-        beam = np.rint((bearing - self.angle_min) / self.angle_increment).astype(np.int64)
-        order = np.argsort(beam, kind="stable")
-        self._pix = cand[order]
-        beam = beam[order]
-        self._beams_hit, self._starts = np.unique(beam, return_index=True)
-        self._counts = np.diff(np.append(self._starts, beam.size))
-        self._k = np.hypot(fwd, left).ravel()[self._pix].astype(np.float32)
+        k = np.hypot(fwd, left).ravel()
+        self._fwd, self._left = fwd.ravel(), left.ravel()
+        self.band = self._by_beam(cand)
+        self._pix, self._beams_hit, self._starts, self._counts = self.band
+        self._k = k[self._pix].astype(np.float32)
         self._up = up.ravel()[self._pix].astype(np.float32)
         self.range_min_m = g.min_range_m
         self.range_max_m = float(g.max_range_m * self._k.max())
+        self._floor(g, k, up)
+        rows = _rows(g, OBSTACLE_ROWS)
+        self.obstacle = self._by_beam(np.flatnonzero(rows & (self._fwd > 0) & (g.height_m > 0)))
+        self._obst_k = k[self.obstacle[0]].astype(np.float32)
+        self._obst_up = up.ravel()[self.obstacle[0]].astype(np.float32)
+
+    def _by_beam(self, pix: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`pix` (flat pixel indices) sorted by beam, those outside the beams dropped: (pixels,
+        the beams that have any, where each beam's run starts, its length)."""
+        bearing = np.arctan2(self._left[pix], self._fwd[pix])
+        beam = np.rint((bearing - self.angle_min) / self.angle_increment).astype(np.int64)
+        inside = (beam >= 0) & (beam < self.beams)
+        order = np.argsort(beam[inside], kind="stable")
+        pix, beam = pix[inside][order], beam[inside][order]
+        hit, starts = np.unique(beam, return_index=True)
+        return pix, hit, starts, np.diff(np.append(starts, beam.size))
+
+    def _floor(self, g: LaserGeometry, k: np.ndarray, up: np.ndarray) -> None:
+        """The pixels that can see the floor within the depth range, by beam."""
+        with np.errstate(divide="ignore"):
+            z = np.where(up < 0, g.height_m / -up, np.inf).ravel()  # the floor's depth, m
+        ok = (z >= g.min_range_m) & (z <= g.max_range_m) & (self._fwd > 0) & (g.height_m > 0)
+        ok &= _rows(g, FLOOR_ROWS)
+        self._floor_pix, self._floor_beams, self._floor_starts, _ = self._by_beam(
+            np.flatnonzero(ok)
+        )
+        zf = z[self._floor_pix]
+        self._floor_mm = (zf * 1000).astype(np.float32)
+        self._floor_tol_mm = ((FLOOR_TOL_M + FLOOR_TOL_QUAD * zf**2) * 1000).astype(np.float32)
+        self._floor_r = (zf * k[self._floor_pix]).astype(np.float32)
+        if self._floor_pix.size:  # the nearest floor each beam can see
+            self._floor_first = np.minimum.reduceat(self._floor_r, self._floor_starts)
 
     def ranges(self, depth_mm: np.ndarray) -> np.ndarray:
         """float32 [beams] horizontal ranges (m), NaN = no return in the band."""
@@ -98,15 +156,57 @@ class VirtualLaser:
         z = depth_mm.ravel()[self._pix].astype(np.float32) * np.float32(0.001)
         r = z * self._k
         ok = (z > 0) & (np.abs(z * self._up) <= g.band_m / 2) & (r >= g.min_range_m)
-        r = np.where(ok, r, np.float32(np.inf))
-        nearest = np.repeat(np.minimum.reduceat(r, self._starts), self._counts)
-        near = ok & (r <= nearest + np.maximum(SURFACE_TOL_M, SURFACE_TOL_FRAC * nearest))
-        total = np.add.reduceat(np.where(near, r, np.float32(0)), self._starts)
-        n = np.add.reduceat(near.astype(np.int32), self._starts)
+        return self._nearest(self.band, r, ok, 1)
+
+    def obstacle_ranges(self, depth_mm: np.ndarray) -> np.ndarray:
+        """float32 [beams]: the nearest return from OBSTACLE_MIN_M above the floor up to
+        `top_m` (horizontal m), NaN = none (or no mount height): what the robot would hit."""
+        g = self.g
+        z = depth_mm.ravel()[self.obstacle[0]].astype(np.float32) * np.float32(0.001)
+        r = z * self._obst_k
+        above = np.float32(g.height_m) + z * self._obst_up  # height above the floor, m
+        low = np.float32(OBSTACLE_MIN_M) + np.float32(OBSTACLE_QUAD) * z * z
+        ok = (z > 0) & (r >= g.min_range_m) & (above >= low) & (above <= g.top_m)
+        return self._nearest(self.obstacle, r, ok, OBSTACLE_MIN_PIXELS)
+
+    def _nearest(
+        self, beams: tuple[np.ndarray, ...], r: np.ndarray, ok: np.ndarray, min_pixels: int
+    ) -> np.ndarray:
+        """Per beam, the mean of the `ok` ranges near its nearest (SURFACE_TOL_*), NaN where
+        fewer than `min_pixels` are."""
+        _, hit, starts, counts = beams
         out = np.full(self.beams, np.nan, dtype=np.float32)
+        if hit.size == 0:
+            return out
+        r = np.where(ok, r, np.float32(np.inf))
+        nearest = np.repeat(np.minimum.reduceat(r, starts), counts)
+        near = ok & (r <= nearest + np.maximum(SURFACE_TOL_M, SURFACE_TOL_FRAC * nearest))
+        total = np.add.reduceat(np.where(near, r, np.float32(0)), starts)
+        n = np.add.reduceat(near.astype(np.int32), starts)
         with np.errstate(invalid="ignore", divide="ignore"):
-            out[self._beams_hit] = np.where(n > 0, total / np.maximum(n, 1), np.nan)
+            out[hit] = np.where(n >= min_pixels, total / np.maximum(n, 1), np.nan)
         return out
+
+    def floor_ranges(self, depth_mm: np.ndarray) -> np.ndarray:
+        """float32 [beams]: the farthest floor seen along each beam (horizontal m); NaN: none,
+        or none within FLOOR_NEAR_M of the nearest floor the beam can see."""
+        out = np.full(self.beams, np.nan, dtype=np.float32)
+        if self._floor_pix.size == 0:
+            return out
+        z = depth_mm.ravel()[self._floor_pix].astype(np.float32)
+        seen = np.abs(z - self._floor_mm) <= self._floor_tol_mm
+        far = np.maximum.reduceat(np.where(seen, self._floor_r, np.float32(0)), self._floor_starts)
+        near = np.minimum.reduceat(np.where(seen, self._floor_r, np.inf), self._floor_starts)
+        # no floor just beyond the blind range: something nearer than it may stand there
+        ok = (far > 0) & (near <= self._floor_first + np.float32(FLOOR_NEAR_M))
+        out[self._floor_beams] = np.where(ok, far, np.nan)
+        return out
+
+
+def _rows(g: LaserGeometry, rows: int) -> np.ndarray:
+    """Flat mask of the pixels on every (height // rows)-th image row."""
+    stride = max(1, g.height // rows)
+    return (np.arange(g.height * g.width) // g.width) % stride == 0
 
 
 @lru_cache(maxsize=16)
@@ -131,6 +231,7 @@ def geometry_of(
         c.min_range_m,
         c.max_range_m,
         int(beams if beams is not None else 0),
+        c.height_m,
     )
 
 
@@ -147,6 +248,7 @@ def depth_to_scan(
     some beams NaN, as depthimage_to_laserscan does.
     """
     laser = laser_for(geometry_of(frame, band_m, beams))
+    depth = np.asarray(frame["depth_mm"])
     return {
         "stamp_ns": int(frame["stamp_ns"]),
         "seq": int(frame["seq"]),
@@ -155,6 +257,8 @@ def depth_to_scan(
         "angle_increment": laser.angle_increment,
         "range_min_m": laser.range_min_m,
         "range_max_m": laser.range_max_m,
-        "ranges_m": laser.ranges(np.asarray(frame["depth_mm"])),
+        "ranges_m": laser.ranges(depth),
         "origin_forward_m": float(frame["mount"]["forward_m"]),
+        "floor_m": laser.floor_ranges(depth),
+        "obstacle_m": laser.obstacle_ranges(depth),
     }

@@ -57,7 +57,7 @@ from .occupancy import occupancy_grid
 from .patches import PatchRefused, burn, patch_geometry
 from .posegraph import compose, relative, solve
 from .scanmatch import Pose
-from .slam import TRACK_WINDOW, Slam, SlamConfig, scan_points
+from .slam import TRACK_WINDOW, Slam, SlamConfig, grid_rays, scan_points
 
 # reported with every pose: a scan-matched pose is good to a few cm and about a degree
 IDLE_LOOP_PERIODS = 4  # loop periods without a keyframe: waiting loop edges are optimised
@@ -279,11 +279,12 @@ class MapperNode:
             return
         try:
             pts = scan_points(scan, self.cfg.max_range_m)
+            rays = grid_rays(scan, self.cfg.max_range_m)
         except (ValueError, TypeError, KeyError) as e:  # a scan the schema let through oddly
             self.bus.counters.error("mapper scan", e)
             return
         keyframes = len(self.slam.keyframes)
-        pose = self.slam.update(scan["stamp_ns"] / 1e9, pts, odom)
+        pose = self.slam.update(scan["stamp_ns"] / 1e9, pts, odom, rays)
         if len(self.slam.keyframes) != keyframes:
             self.revision += 1
         self.counts["scans_tracked"] += 1
@@ -368,7 +369,7 @@ class MapperNode:
             if not self.slam.keyframes:
                 return None
             poses = self.slam.keyframe_poses()
-            scans = [(p, kf.full) for p, kf in zip(poses, self.slam.keyframes, strict=False)]
+            scans = [(p, *kf.rays()) for p, kf in zip(poses, self.slam.keyframes, strict=False)]
             path = self.slam.trajectory()[:, 1:3]
             patches = list(self.patches)
             version = (self.grid.version if self.grid is not None else 0) + 1

@@ -18,7 +18,7 @@ import numpy as np
 from common.gridmap import FREE, OCCUPIED, GridMap, save_map_server
 from common.scanlog import LogFormatError, ScanEvent
 from services.mapper.occupancy import occupancy_grid
-from services.mapper.slam import Slam, SlamConfig, scan_points
+from services.mapper.slam import Slam, SlamConfig, grid_rays, scan_points
 
 
 @dataclass
@@ -60,7 +60,9 @@ def run_slam(
     slam = Slam(cfg)
     t0 = time.perf_counter()
     for ev in events:
-        slam.update(ev.t_s, scan_points(ev.scan, max_range_m), ev.odom)
+        slam.update(
+            ev.t_s, scan_points(ev.scan, max_range_m), ev.odom, grid_rays(ev.scan, max_range_m)
+        )
     slam.finish()
     runtime = time.perf_counter() - t0
     odom = np.array([ev.odom for ev in events], dtype=np.float64)
@@ -73,7 +75,8 @@ def run_slam(
 def build_map(run: SlamRun, resolution_m: float = 0.05) -> GridMap:
     poses = run.slam.keyframe_poses()
     return occupancy_grid(
-        ((p, kf.full) for p, kf in zip(poses, run.slam.keyframes, strict=True)), resolution_m
+        ((p, *kf.rays()) for p, kf in zip(poses, run.slam.keyframes, strict=True)),
+        resolution_m,
     )
 
 

@@ -73,6 +73,11 @@ class Keyframe:
     full: np.ndarray  # every valid robot-frame point in beam order, for the occupancy grid
     travel_m: float  # path length at this keyframe
     t_s: float
+    # the occupancy grid's hits and clear ends (`grid_rays`; None: `full` for both)
+    grid: tuple[np.ndarray, np.ndarray] | None = None
+
+    def rays(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.grid if self.grid is not None else (self.full, self.full)
 
 
 @dataclass
@@ -100,6 +105,51 @@ def scan_points(scan: RangeScan, max_range_m: float | None = None) -> np.ndarray
     ok = np.isfinite(r) & (r > max(scan["range_min_m"], 0.0)) & (r <= hi)
     fwd = float(scan.get("origin_forward_m", 0.0))
     return np.column_stack([fwd + r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+
+
+def grid_rays(scan: RangeScan, max_range_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(hits, clear ends) of a scan for the occupancy grid, robot frame, N x 2 m each.
+
+    Hits: the band's returns and the nearest obstacle to robot height (`obstacle_m`). Each
+    beam clears to its nearest of those, or, with neither, to where the floor was last seen
+    (`floor_m`, capped at the range limit): so a low box the band passes over is not cleared
+    and a wall beyond the depth range still leaves the floor before it free. A beam with no
+    floor range clears nothing: the floor just past the blind range was not seen, so
+    something may stand nearer than the depth range. A scan without those fields (an older
+    recording, a CARMEN log) gives its returns for both."""
+    r = np.asarray(scan["ranges_m"], dtype=np.float64)
+    a = scan["angle_min"] + scan["angle_increment"] * np.arange(r.size)
+    hi = scan["range_max_m"] if max_range_m is None else min(max_range_m, scan["range_max_m"])
+    lo = max(scan["range_min_m"], 0.0)
+
+    def field_of(name: str) -> np.ndarray:
+        v = scan.get(name)
+        if v is None:
+            return np.full(r.size, np.nan)
+        f = np.asarray(v, dtype=np.float64)
+        if f.shape != r.shape:
+            raise ValueError(f"{name} has {f.size} beams, ranges_m {r.size}")
+        return f
+
+    def valid(x: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isfinite(x) & (x > lo) & (x <= hi), x, np.nan)
+
+    band, obstacle = valid(r), valid(field_of("obstacle_m"))
+    floor = field_of("floor_m")
+    with np.errstate(invalid="ignore"):
+        floor = np.where(np.isfinite(floor) & (floor > lo), np.minimum(floor, hi), np.nan)
+    end = np.fmin(band, obstacle)
+    end = np.where(np.isnan(end), floor, end)
+    if "floor_m" in scan:  # no floor seen near: something may stand in the blind range
+        end = np.where(np.isnan(floor), np.nan, end)
+    fwd = float(scan.get("origin_forward_m", 0.0))
+
+    def points(rng: np.ndarray) -> np.ndarray:
+        ok = np.isfinite(rng)
+        return np.column_stack([fwd + rng[ok] * np.cos(a[ok]), rng[ok] * np.sin(a[ok])])
+
+    return np.concatenate([points(band), points(obstacle)]), points(end)
 
 
 def thin(points: np.ndarray, spacing_m: float) -> np.ndarray:
@@ -133,9 +183,16 @@ class Slam:
         self._unchecked: list[int] = []  # keyframes whose loop search is deferred
         self._info = information(self.cfg.edge_sigma_xy_m, self.cfg.edge_sigma_theta_rad)
 
-    def update(self, t_s: float, points: np.ndarray, odom: Pose) -> Pose:
+    def update(
+        self,
+        t_s: float,
+        points: np.ndarray,
+        odom: Pose,
+        grid: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> Pose:
         """Add one scan (robot-frame points, m) with the odometry pose at its stamp; returns
-        the corrected pose in the map frame (the first odometry pose's frame)."""
+        the corrected pose in the map frame (the first odometry pose's frame). `grid`: the
+        scan's `grid_rays`, kept with a keyframe for the occupancy grid only."""
         t0 = time.perf_counter()
         cfg = self.cfg
         self.stats.scans += 1
@@ -161,7 +218,8 @@ class Slam:
         if len(pts) >= cfg.min_points and cfg.submap_scans:
             self._recent.append(transform(np.asarray(points, dtype=np.float64), self.pose))
         if self._is_keyframe(len(pts)):
-            self._add_keyframe(t_s, pts, np.asarray(points, dtype=np.float64).reshape(-1, 2))
+            full = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+            self._add_keyframe(t_s, pts, full, grid)
         elif self._recent and self.keyframes:
             self._rebuild_submap()
         kf = len(self.keyframes) - 1
@@ -202,12 +260,18 @@ class Slam:
             or angle_diff(self.pose[2], last[2]) >= self.cfg.keyframe_rot_rad
         )
 
-    def _add_keyframe(self, t_s: float, pts: np.ndarray, full: np.ndarray) -> None:
+    def _add_keyframe(
+        self,
+        t_s: float,
+        pts: np.ndarray,
+        full: np.ndarray,
+        grid: tuple[np.ndarray, np.ndarray] | None,
+    ) -> None:
         node = self.graph.add_node(self.pose)
         if node > 0:
             prev = self.graph.pose(node - 1)
             self.graph.add_edge(node, node - 1, relative(prev, self.pose), self._info, loop=False)
-        kf = Keyframe(node, pts, full, self._travel_m, t_s)
+        kf = Keyframe(node, pts, full, self._travel_m, t_s, grid)
         self.keyframes.append(kf)
         if self.cfg.deferred_loops:
             self._unchecked.append(node)

@@ -151,6 +151,67 @@ def test_noisy_ranges_are_unbiased_and_a_leg_before_a_wall_is_still_the_range():
     assert np.nanmin(centre) == pytest.approx(expect, abs=0.02), centre
 
 
+def test_a_beam_without_a_return_still_says_how_far_the_floor_was_seen():
+    """A wall beyond the depth range leaves the band empty, but the floor is seen out to where
+    grazing incidence loses it; a box standing in the way ends the floor short of it."""
+    world = wall_world(8.0)  # beyond the 5.5 m depth range
+    frame = VirtualKinect(world, Intrinsics.kinect(320), seed=5).render(0, 0, 0)
+    scan = depth_to_scan(frame)
+    assert np.isnan(scan["ranges_m"]).all()
+    floor = scan["floor_m"]
+    assert np.isfinite(floor).mean() > 0.95
+    assert 1.2 < float(np.nanmedian(floor)) < 3.0  # the simulator drops the floor at 72-84 deg
+    box = {"type": "box", "center": [1.2, 0.0], "size": [0.3, 0.6, 0.15]}  # below the band
+    frame = VirtualKinect(wall_world(8.0, [box]), Intrinsics.kinect(320), seed=5).render(0, 0, 0)
+    scan = depth_to_scan(frame)
+    phi = bearings(scan)
+    behind = np.abs(np.tan(phi) * 1.05) < 0.25  # beams that meet the box's near face
+    assert np.isnan(scan["ranges_m"][behind]).all()  # too low for the band
+    assert np.nanmax(scan["floor_m"][behind]) < 1.05 + 0.07  # the floor ends at the box's foot
+    assert np.nanmedian(scan["floor_m"][~behind]) > 1.2
+    # the box is below the band but not below the robot's height: an obstacle at its face
+    inner = np.abs(np.tan(phi) * 1.05) < 0.2
+    assert np.allclose(scan["obstacle_m"][inner], 1.05 / np.cos(phi[inner]), atol=0.03)
+    assert np.isnan(scan["obstacle_m"][~behind & (np.abs(phi) > 0.35)]).all()  # floor only
+
+
+def test_a_low_box_inside_the_blind_range_leaves_its_beams_without_a_floor_range() -> None:
+    """A 0.2 m box 0.35 m ahead: nearer than the depth range, under the band, so neither
+    sees it; the wall behind is in the band. The floor just past the blind range is hidden
+    behind the box, so those beams get no floor range (the mapper then clears nothing along
+    them); beams beside the box see the floor as usual."""
+    box = {"type": "box", "center": [0.45, 0.0], "size": [0.2, 0.3, 0.2]}
+    frame = VirtualKinect(wall_world(1.5, [box]), Intrinsics.kinect(320), seed=4).render(0, 0, 0)
+    scan = depth_to_scan(frame)
+    phi = bearings(scan)
+    behind = np.abs(np.tan(phi) * 0.35) < 0.1
+    assert np.isfinite(scan["ranges_m"][behind]).mean() > 0.9  # the wall, over the box
+    assert np.isnan(scan["obstacle_m"][behind]).mean() < 0.1  # the wall again, not the box
+    assert np.isnan(scan["floor_m"][behind]).all()
+    assert np.isfinite(scan["floor_m"][np.abs(phi) > 0.5]).all()  # past its edges
+
+
+def test_obstacles_to_robot_height_but_not_the_floor_or_a_table_top() -> None:
+    """`obstacle_m` sees what the robot would hit from 5 cm above the floor to `top_m`:
+    a 10 cm step, a wall; not the floor, nor a table top above the robot it drives under."""
+    table = {"type": "table", "center": [2.0, 0.0], "size": [1.0, 1.6], "height": 0.72}
+    step = {"type": "box", "center": [1.0, 0.4], "size": [0.2, 0.4, 0.1]}
+    frame = VirtualKinect(wall_world(4.0, [table, step]), Intrinsics.kinect(320), seed=2).render(
+        0, 0, 0
+    )
+    scan = depth_to_scan(frame)
+    phi = bearings(scan)
+    obst = scan["obstacle_m"]
+    wall = np.abs(np.tan(phi) * 4.0) < 0.5  # between the table's legs, to the wall
+    d = obst[wall] * np.cos(phi[wall])
+    legs = d < 1.9  # a beam that meets a table leg (0.05 m) first
+    assert legs.mean() < 0.2 and np.allclose(d[~legs], 4.0, atol=0.1)  # not the table top
+    left = (phi > math.atan2(0.25, 0.9)) & (phi < math.atan2(0.55, 0.9))  # on the step's face
+    assert left.sum() > 20 and np.nanmax(obst[left] * np.cos(phi[left])) < 0.95
+    band = scan["ranges_m"][left] * np.cos(phi[left])
+    assert (np.isnan(band) | (band > 1.4)).all()  # the band (0.22-0.28 m) passes over it
+
+
 def test_scan_fields_and_bad_frames():
     frame = VirtualKinect(wall_world(2.0), Intrinsics.kinect(320)).render(0, 0, 0, t=2.0)
     scan = depth_to_scan(frame)
@@ -164,6 +225,8 @@ def test_scan_fields_and_bad_frames():
         "range_max_m",
         "ranges_m",
         "origin_forward_m",
+        "floor_m",
+        "obstacle_m",
     }
     assert scan["stamp_ns"] == frame["stamp_ns"] and scan["seq"] == frame["seq"]
     bad = dict(frame)

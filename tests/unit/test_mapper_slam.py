@@ -14,9 +14,11 @@ from common.gridmap import FREE, OCCUPIED
 from evaluation.slam.metrics import ate_rms, rpe
 from evaluation.slam.simlog import OFFICE_LOOP_ROUTE, simulated_log, world_grid
 from services.map_store.mapfolder import load_map_folder
+from services.mapper.occupancy import occupancy_grid
 from services.mapper.offline import LogRead, build_map, run_slam, write_outputs
 from services.mapper.posegraph import relative
 from services.mapper.scanmatch import se2_from_matrix
+from services.mapper.slam import grid_rays, scan_points
 
 
 @pytest.fixture(scope="module")
@@ -92,3 +94,46 @@ def test_scans_without_returns_keep_their_rows() -> None:
     assert run.slam.stats.scans_unmatched >= 1
     assert np.allclose(run.trajectory[:3, 1:], run.odometry[:3])  # the map frame is the odometry's
     assert ate_rms(run.trajectory[:, 1:], run.truth) < 0.05
+
+
+def test_beams_clear_to_the_nearest_obstacle_or_as_far_as_the_floor_was_seen() -> None:
+    """The grid's rays of a scan (`grid_rays`): a beam clears to its band return, to a nearer
+    obstacle to robot height the band passes over (a hit too), or, with no return at all (the
+    wall beyond the depth range), to just short of where the floor was last seen."""
+    beams = 61
+    scan = {
+        "angle_min": -0.5,
+        "angle_increment": 1.0 / (beams - 1),
+        "range_min_m": 0.5,
+        "range_max_m": 5.5,
+        "ranges_m": np.full(beams, np.nan, np.float32),
+        "origin_forward_m": 0.0,
+    }
+    scan["ranges_m"][:5] = 2.0  # a wall piece on the right, so the scan has a return
+    hits, ends = grid_rays(scan)
+    assert np.array_equal(hits, ends) and len(hits) == 5  # an older recording: as before
+    floor = np.full(beams, 1.8, np.float32)
+    floor[-5:] = np.nan  # the floor not seen there
+    floor[-10:-5] = 0.4  # nearer than the range minimum: not trusted
+    obstacle = np.full(beams, np.nan, np.float32)
+    obstacle[:5] = 2.0  # the wall is an obstacle too
+    obstacle[28:33] = 1.0  # a low box straight ahead, under the band
+    scan.update(floor_m=floor, obstacle_m=obstacle)
+    hits, ends = grid_rays(scan, max_range_m=1.5)
+    assert len(hits) == 5  # the box's face; the wall is beyond the 1.5 m limit
+    reach = np.hypot(ends[:, 0], ends[:, 1])
+    assert len(ends) == beams - 10 and np.isclose(reach, 1.5).sum() == beams - 10 - 5
+    assert np.isclose(reach, 1.0).sum() == 5  # the box stops the floor's clearing
+    pose = (0.0, 0.0, 0.0)
+    with_floor = occupancy_grid([(pose, hits, ends)] * 2)
+    without = occupancy_grid([(pose, scan_points(scan, 1.5))] * 2)
+
+    def cell(g, x, y):
+        ix, iy = g.world_to_cell(x, y)
+        return g.occ[iy, ix]
+
+    assert cell(with_floor, 0.7, 0.3) == FREE and cell(without, 0.7, 0.3) != FREE
+    assert cell(with_floor, 1.0, 0.0) == OCCUPIED  # the box, which the band passes over
+    assert cell(with_floor, 1.45, 0.3) != FREE  # beyond the floor's end (less 0.1 m)
+    with pytest.raises(ValueError, match="floor_m has"):
+        grid_rays({**scan, "floor_m": floor[:10]})
