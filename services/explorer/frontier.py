@@ -5,12 +5,15 @@ A frontier cell is a FREE cell with an UNKNOWN 4-neighbour; 8-connected frontier
 frontier, and frontiers smaller than `min_cells` (a cell or two of noise) are ignored, as are
 frontier cells near a spot already given up (`given_up`). The robot can reach the navigable
 cells (the robot-radius clearance of `GridMap.navigable`) connected to the one it stands on;
-the goal of a frontier is the reachable cell with room to turn in place (`turn_radius_m`) within
-`reach_m` of it (else within `room_reach_m`) that is fewest steps (4-connected, 1 step per cell)
-away. A frontier with no such cell gets no goal: the robot would have to turn in place to leave
-a spot without that room, and the footprint's corners would sweep the furniture. Its `look`
-point, the frontier cells' mean within `look_m` of the goal, is where the robot should face on
-arrival.
+the goal of a frontier is the reachable cell with room to turn in place (`turn_radius_m` clear
+of anything not free) within `reach_m` of it (else within `room_reach_m`) that is fewest steps
+(4-connected, 1 step per cell) away. A frontier with no such cell gets no goal: the robot
+would have to turn in place to leave a spot without that room, and the footprint's corners
+would sweep the furniture. Only when no frontier has such a goal (a start among unknown
+wedges: beams beyond the camera's range clear nothing) is a goal offered that has only
+`turn_radius_m` without an obstacle, unknown cells allowed (`room` False: no final turn there).
+Its `look` point, the frontier cells' mean within `look_m` of the goal, is where the robot
+should face on arrival.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ class Frontier:
     look: Point
     path_m: float  # from the robot, along navigable cells (4-connected steps)
     cells: int
+    room: bool = True  # turn_radius_m clear of unknown too: a look-around there is safe
 
 
 def frontier_cells(grid: GridMap) -> np.ndarray:
@@ -111,18 +115,44 @@ def find_frontiers(
     if start is None:
         return None
     steps = steps_from(nav, start)
-    goals_ok = (steps >= 0) & grid.navigable(params.turn_radius_m)  # reachable, room to turn
+    reachable = steps >= 0
+    roomy = reachable & grid.navigable(params.turn_radius_m)
     fr = frontier_cells(grid).astype(np.uint8)
     for gx, gy in given_up:
         centre = (int((gx - ox) / res), int((gy - oy) / res))
         cv2.circle(fr, centre, round(params.given_up_m / res), 0, -1)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(fr, connectivity=8)
+    mine = [labels == k for k in range(1, count) if stats[k, cv2.CC_STAT_AREA] >= params.min_cells]
+    found = _with_goals(grid, mine, steps, roomy, params, room=True)
+    if found or not mine:
+        return found
+    # no frontier has a goal with room: one where only unknown cells are that near
+    return _with_goals(grid, mine, steps, reachable & _no_obstacle(grid, params), params, False)
+
+
+def _no_obstacle(grid: GridMap, params: FrontierParams) -> np.ndarray:
+    """Cells `turn_radius_m` from any occupied cell's edge (unknown cells count as free)."""
+    clear = GridMap(
+        np.where(grid.occ == UNKNOWN, FREE, grid.occ).astype(np.int8), grid.resolution_m
+    )
+    return clear.navigable(params.turn_radius_m)
+
+
+def _with_goals(
+    grid: GridMap,
+    frontiers: list[np.ndarray],
+    steps: np.ndarray,
+    goals_ok: np.ndarray,
+    params: FrontierParams,
+    room: bool,
+) -> list[Frontier]:
+    """The frontiers (bool masks) that have a goal among `goals_ok`, nearest first."""
+    res = grid.resolution_m
+    ox, oy = grid.origin_xy_m
+    h, w = grid.shape
     out = []
     yy, xx = np.mgrid[0:h, 0:w]
-    for k in range(1, count):
-        if stats[k, cv2.CC_STAT_AREA] < params.min_cells:
-            continue
-        mine = labels == k
+    for mine in frontiers:
         dist = cv2.distanceTransform((~mine).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         dist_m = dist * res
         cand = goals_ok & (dist_m <= params.reach_m)
@@ -141,7 +171,8 @@ def find_frontiers(
                 goal=(ox + (c + 0.5) * res, oy + (r + 0.5) * res),
                 look=(ox + (lx + 0.5) * res, oy + (ly + 0.5) * res),
                 path_m=float(steps[r, c]) * res,
-                cells=int(stats[k, cv2.CC_STAT_AREA]),
+                cells=int(mine.sum()),
+                room=room,
             )
         )
     return sorted(out, key=lambda f: f.path_m)

@@ -8,7 +8,8 @@ Outputs: goals on `kinbot/<robot>/goal` (ids `explore-<n>`), `kinbot/<robot>/exp
 The first goal is a look-around turn where the robot stands (the camera sees 57 degrees).
 Then, each time the navigator ends a goal (arrived or failed), and whenever a new map shows
 the current goal's frontier gone, the nearest reachable frontier becomes the goal, facing
-the frontier, with `look_around_deg` on arrival. A goal that ends is given up as a frontier
+the frontier, with `look_around_deg` on arrival (neither where unknown cells are within
+turning reach: `Frontier.room`). A goal that ends is given up as a frontier
 spot, so a frontier the camera cannot clear from there is not driven to again. With no
 reachable frontier on `done_after_maps` maps in a row taken after the last goal ended, the
 state is `done`; the obstacle watch's stops and the planner's re-plans are the navigator's.
@@ -192,6 +193,9 @@ class Explorer:
             return
         f = next((f for f in found if f.path_m >= self.cfg.min_goal_m), found[0])
         note = f"frontier of {f.cells} cells {f.path_m:.1f} m away" + (f" ({why})" if why else "")
+        if not f.room:  # unknown cells within turning reach: no turn there but the next path's
+            self._send(f.goal, None, 0, note + " (no room to turn)", f)
+            return
         theta = math.atan2(f.look[1] - f.goal[1], f.look[0] - f.goal[0])
         self._send(f.goal, theta, self.cfg.look_around_deg, note, f)
 
