@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-sim-s", type=float, default=ExploreSpec.max_sim_s)
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--no-scan-3d", action="store_true", help="skip the TSDF map (<map folder>-3d)")
     args = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, _stop)  # the stack is torn down in run_explore's finally
     spec = ExploreSpec(
@@ -29,6 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         seed=args.seed,
         max_sim_s=args.max_sim_s,
         quiet=args.quiet,
+        scan_3d=not args.no_scan_3d,
     )
     r = run_explore(spec)
     print(
@@ -37,6 +39,13 @@ def main(argv: list[str] | None = None) -> int:
         f"cells navigable; pose error {r.ate_m:.3f} m ({r.ate_aligned_m:.3f} m aligned); "
         f"map {r.map_dir}; recording {r.recording}"
     )
+    if "navigable_iou" in r.scan:
+        s = r.scan
+        print(
+            f"explore: 3-D scan: navigable IoU {s['navigable_iou']:.3f}, "
+            f"{s['obstacle_cells_navigable']} obstacle cells navigable, {s['keyframes']} "
+            f"keyframes, {s['integrate_ms_mean']} ms per keyframe; map {s['map_dir']}"
+        )
     return 0 if r.state == "done" else 1
 
 

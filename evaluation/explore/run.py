@@ -8,6 +8,12 @@ the mapper's last map, stops everything, and writes the map folder the map store
 The run is scored from the simulator's truth: time to explore (simulator stamps, first goal
 to done), distance driven, the mapper's pose error, and the navigable IoU of the map against
 the world's ground truth with the count of obstacle cells marked navigable.
+
+Then the 3-D scan (`scan_3d`): the recording's depth frames integrated into a TSDF volume at
+the mapper's poses (`services.mapper.tsdf_run`, `--poses pose`), the extracted cloud through
+the map store's pipeline into a second map folder (floor, obstacles to the robot's height),
+scored the same way. Both folders relate to the world through their sidecars, so `make demo
+MAP=DIR` runs a mission on either.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from common.mapclient import MapUnavailable, fetch_map
 from common.messages import ExploreState, PoseEstimate, Truth
 from common.paths import ROOT
 from common.router import free_port
+from common.scanlog import LogFormatError
 from evaluation.demo.mission import Tee, start_ready
 from evaluation.slam.metrics import ate_rms
 from evaluation.synthetic.site_map import score_map
@@ -38,7 +45,7 @@ from services.launch.bringup import Stack
 from services.launch.graph import load_profile
 from services.launch.naming import fresh_recording
 from services.sim import world as world_mod
-from services.sim.frames import Rigid2D
+from services.sim.frames import FrameError, Rigid2D
 
 
 @dataclass
@@ -55,6 +62,7 @@ class ExploreSpec:
     ready_timeout_s: float = 300.0
     quiet: bool = False
     node_args: dict[str, list[str]] = field(default_factory=dict)  # extra arguments per node
+    scan_3d: bool = True  # the TSDF map too, into <map folder>-3d
 
 
 @dataclass
@@ -73,6 +81,7 @@ class ExploreResult:
     recording: Path
     log: Path
     ready_s: float = 0.0
+    scan: dict[str, Any] = field(default_factory=dict)  # the 3-D scan's folder, scores, timings
 
     def summary(self) -> dict[str, Any]:
         out = asdict(self)
@@ -273,6 +282,7 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
         }
         sidecar = {"transform": _matrix(to_map).tolist()}  # world -> map
         map_dir = write_folder(grid, out, meta, poses[:, 1:3], sidecar)
+    scan = scan_3d(mcap, map_dir, spec, to_map, say) if spec.scan_3d and map_dir else {}
     res = ExploreResult(
         st["state"] if st else "none",
         st["reason"] if st else "",
@@ -288,9 +298,41 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
         mcap,
         log_path,
         ready_s,
+        scan,
     )
     mcap.with_suffix(".json").write_text(json.dumps(res.summary(), indent=2))
     return res
+
+
+def scan_3d(
+    mcap: Path, map_dir: Path, spec: ExploreSpec, to_map: Rigid2D, say: Any
+) -> dict[str, Any]:
+    """The TSDF map of the run (at the mapper's poses) into `<map_dir>-3d`, scored; {} with a
+    note when the recording gives none."""
+    from services.map_store.mapfolder import MapFolderError, load_map_folder
+    from services.mapper.tsdf_run import build_map_folder, integrate_recording
+
+    out = map_dir.with_name(map_dir.name + "-3d")
+    say(f"3-D scan: integrating the recording's depth frames at the mapper's poses -> {out}")
+    try:
+        run = integrate_recording(mcap, "pose", spec.robot)
+    except LogFormatError as e:
+        say(f"3-D scan: none ({e})")
+        return {}
+    code = build_map_folder(run, out, mcap, force=True, world_to_scan=_matrix(to_map))
+    if code != 0:
+        say(f"3-D scan: the map pipeline failed (exit {code})")
+        return {"error": f"map pipeline exit {code}"}
+    try:
+        grid = load_map_folder(out).grid
+        world_to_scan_map = Rigid2D.world_to_map(out)  # the pipeline's frame, through the sidecar
+    except (MapFolderError, FrameError) as e:
+        say(f"3-D scan: its map folder does not load ({e})")
+        return {"error": str(e)}
+    iou, bad = score(grid, spec.world, world_to_scan_map)
+    out_info = {"map_dir": str(out), "navigable_iou": iou, "obstacle_cells_navigable": bad}
+    say(f"3-D scan: navigable IoU {iou:.3f}, {bad} obstacle cells navigable; {out}")
+    return {**out_info, **run.summary()}
 
 
 def _first_motion_ns(truth: np.ndarray) -> float:

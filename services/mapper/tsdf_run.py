@@ -20,7 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -66,11 +66,14 @@ class TsdfRun:
         }
 
 
-def _records(path: Path, keys: set[str]) -> Iterator[tuple[str, dict[str, Any]]]:
-    """Decoded messages on `keys`, in log-time order; LogFormatError on a broken recording."""
+def _records(
+    path: Path, keys: set[str], skip: Callable[[bytes], bool] | None = None
+) -> Iterator[tuple[str, dict[str, Any]]]:
+    """Decoded messages on `keys`, in log-time order, but those whose payload `skip` turns
+    down before decoding; LogFormatError on a broken recording."""
     try:
         for rec in iter_recording(path):
-            if rec.key not in keys:
+            if rec.key not in keys or (skip is not None and skip(rec.payload)):
                 continue
             try:
                 yield rec.key, codec.decode(rec.payload)
@@ -133,7 +136,23 @@ def integrate_recording(
     run = TsdfRun(tsdf, np.zeros((0, 3)), poses)
     check = schemas.get("DepthFrame")
     key = f"kinbot/{robot}/depth"
-    for _, msg in _records(path, {key}):
+
+    def skip(payload: bytes) -> bool:
+        """A frame whose stamp has no pose, or whose pose is not a keyframe's, is not worth
+        decoding (most of them: a keyframe every 0.1 m or 5 degrees)."""
+        stamp = codec.peek_stamp_ns(payload)
+        if stamp is None:
+            return False  # decoded and validated, to be counted as it deserves
+        pose = track.at(stamp, MAX_POSE_GAP_NS)
+        if pose is None:
+            run.frames_no_pose += 1
+            return True
+        if not tsdf.is_keyframe(pose):
+            tsdf.stats.frames += 1
+            return True
+        return False
+
+    for _, msg in _records(path, {key}, skip):
         try:
             frame = cast(DepthFrame, check.validate(msg))
         except ValidationError as e:
@@ -175,18 +194,26 @@ def scan_path(out: Path) -> Path:
     return out.with_name(f"{out.name}.scan.ply")
 
 
-def build_map_folder(run: TsdfRun, out: Path, source: Path, force: bool = False) -> int:
+def build_map_folder(
+    run: TsdfRun,
+    out: Path,
+    source: Path,
+    force: bool = False,
+    world_to_scan: np.ndarray | None = None,
+) -> int:
     """The cloud into `scan_path(out)`, then the map pipeline on it into `out` (written whole
     or not at all) and the run's summary into `out/tsdf.json`. With truth poses the cloud is in
     the simulator's world frame, which its sidecar (`.scan.ply.json`, world -> scan = identity)
-    says, as a raw scan's does; with other poses it has no sidecar (its frame is the poses').
-    Returns the build's exit code (its messages on stderr)."""
+    says, as a raw scan's does; with other poses it has a sidecar only when the caller knows
+    the poses' frame in the world (`world_to_scan`, 4 x 4). Returns the build's exit code (its
+    messages on stderr)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     scan = scan_path(out)
     write_ply(scan, run.points)
     side = scan.with_name(scan.name + ".json")
-    if run.poses == "truth":
-        meta = {"gravity": [0.0, 0.0, -1.0], "transform": np.eye(4).tolist()}
+    if run.poses == "truth" or world_to_scan is not None:
+        t = np.eye(4) if world_to_scan is None else np.asarray(world_to_scan, float)
+        meta = {"gravity": [0.0, 0.0, -1.0], "transform": t.tolist()}
         tmp = side.with_name(side.name + ".tmp")
         tmp.write_text(json.dumps({**meta, "points": len(run.points), "source": str(source)}))
         os.replace(tmp, side)
