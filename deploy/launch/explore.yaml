@@ -9,3 +9,6 @@ override:
   # no map frame: the map being built is the first odometry pose's frame; truth stays in the world's
   sim:
     cmd: [-m, services.sim, run, --world, "{world}", --connect, "{router}", --robot, "{robot}"]
+  # the mapper's fields of the scan: the floor's reach and the obstacles to robot height
+  depth_capture:
+    cmd: [-m, services.depth_capture, --set, driver=sim, --set, scan_map_fields=true]

@@ -240,16 +240,18 @@ def depth_to_scan(
     band_m: float = DEFAULT_BAND_M,
     beams: int | None = None,
     frame_id: str | None = None,
+    map_fields: bool = True,
 ) -> RangeScan:
     """The RangeScan of a DepthFrame.
 
     By default the beam spacing is the bearing spacing of the image's central columns (about
     0.9 beams per column), so no beam is empty for lack of pixels; a larger `beams` leaves
-    some beams NaN, as depthimage_to_laserscan does.
+    some beams NaN, as depthimage_to_laserscan does. `map_fields`: with `floor_m` and
+    `obstacle_m`, which only the mapper reads (0.6 ms and 2.3 kB a 320 px frame).
     """
     laser = laser_for(geometry_of(frame, band_m, beams))
     depth = np.asarray(frame["depth_mm"])
-    return {
+    scan: RangeScan = {
         "stamp_ns": int(frame["stamp_ns"]),
         "seq": int(frame["seq"]),
         "frame_id": frame_id if frame_id is not None else str(frame["frame_id"]),
@@ -259,6 +261,8 @@ def depth_to_scan(
         "range_max_m": laser.range_max_m,
         "ranges_m": laser.ranges(depth),
         "origin_forward_m": float(frame["mount"]["forward_m"]),
-        "floor_m": laser.floor_ranges(depth),
-        "obstacle_m": laser.obstacle_ranges(depth),
     }
+    if map_fields:
+        scan["floor_m"] = laser.floor_ranges(depth)
+        scan["obstacle_m"] = laser.obstacle_ranges(depth)
+    return scan

@@ -52,6 +52,8 @@ class DepthCaptureConfig:
     publish_scan: bool = True
     scan_band_m: float = 0.06
     scan_beams: int = 0  # 0: one beam per central image column
+    # the scan's floor_m and obstacle_m, which only the mapper reads (the explore profile)
+    scan_map_fields: bool = False
     sim_queue_frames: int = 4
     # no frame from the driver for this long withdraws the health token until one comes
     stale_after_s: float = 1.0
@@ -181,7 +183,9 @@ def run(cfg: DepthCaptureConfig, ctx: Context) -> None:
         if cfg.restamp and cfg.driver != "sim":
             frame["stamp_ns"] = time.time_ns()
         scan = (
-            depth_to_scan(frame, cfg.scan_band_m, cfg.scan_beams or None)
+            depth_to_scan(
+                frame, cfg.scan_band_m, cfg.scan_beams or None, map_fields=cfg.scan_map_fields
+            )
             if cfg.publish_scan
             else None
         )

@@ -228,6 +228,7 @@ def test_scan_fields_and_bad_frames():
         "floor_m",
         "obstacle_m",
     }
+    assert not {"floor_m", "obstacle_m"} & set(depth_to_scan(frame, map_fields=False))
     assert scan["stamp_ns"] == frame["stamp_ns"] and scan["seq"] == frame["seq"]
     bad = dict(frame)
     del bad["fx"]
