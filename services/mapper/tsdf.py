@@ -68,6 +68,7 @@ class TsdfConfig:
 class TsdfStats:
     frames: int = 0  # frames offered
     keyframes: int = 0  # frames integrated
+    empty: int = 0  # keyframes with no depth within range (a wall nearer than 0.5 m): skipped
     integrate_ms: list[float] = field(default_factory=list)  # per integrated frame, wall clock
     # the same in CPU time of the process (all of Open3D's threads): what a loaded machine
     # distorts less
@@ -105,14 +106,14 @@ class TsdfMap:
         """Integrate `frame` seen from robot pose `pose` if it is a keyframe; True if it was.
         A frame whose fields do not make a camera raises ValueError."""
         self.stats.frames += 1
-        if not self.is_keyframe(pose):
+        if not self.is_keyframe(pose) or not self.integrate(frame, pose):
             return False
-        self.integrate(frame, pose)
         self._last = pose
         return True
 
-    def integrate(self, frame: DepthFrame, pose: Pose) -> None:
-        """Integrate one frame unconditionally."""
+    def integrate(self, frame: DepthFrame, pose: Pose) -> bool:
+        """Integrate one frame unconditionally; False (counted in `stats.empty`) when none of
+        its depth is within range: Open3D refuses to integrate a frame that touches no block."""
         cam = camera_of(frame)
         depth = np.asarray(frame["depth_mm"])
         if depth.dtype != np.uint16 or depth.shape != (cam.height, cam.width):
@@ -125,6 +126,9 @@ class TsdfMap:
         lo = max(cfg.min_depth_m, cam.min_range_m) * 1000.0
         hi = min(cfg.max_depth_m, cam.max_range_m)
         d = np.where(depth >= lo, depth, 0).astype(np.uint16)
+        if not ((d > 0) & (d <= hi * 1000.0)).any():
+            self.stats.empty += 1
+            return False
         img = o3d.t.geometry.Image(o3d.core.Tensor.from_numpy(np.ascontiguousarray(d)))
         k = o3d.core.Tensor.from_numpy(
             np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
@@ -132,21 +136,34 @@ class TsdfMap:
         extrinsic = o3d.core.Tensor.from_numpy(
             np.linalg.inv(camera_pose(*pose, cam.height_m, cam.forward_m, cam.pitch_rad))
         )
-        blocks = self._vbg.compute_unique_block_coordinates(
-            img, k, extrinsic, 1000.0, hi, float(cfg.trunc_voxels)
-        )
+        try:
+            blocks = self._vbg.compute_unique_block_coordinates(
+                img, k, extrinsic, 1000.0, hi, float(cfg.trunc_voxels)
+            )
+        except RuntimeError as e:  # a few stray pixels in range that Open3D's stride skips
+            if "No block is touched" not in str(e):
+                raise
+            self.stats.empty += 1
+            return False
         self._vbg.integrate(blocks, img, k, extrinsic, 1000.0, hi, float(cfg.trunc_voxels))
         self.stats.integrate_ms.append((time.perf_counter() - t0) * 1e3)
         self.stats.integrate_cpu_ms.append((time.process_time() - c0) * 1e3)
         self.stats.keyframes += 1
+        return True
 
     def points(self) -> np.ndarray:
         """The surface (zero crossings of voxels with enough weight): float64 [N, 3], m."""
         t0 = time.perf_counter()
         if self.stats.keyframes == 0:
             return np.zeros((0, 3))
-        pcd = self._vbg.extract_point_cloud(self.cfg.weight_threshold)
-        self.stats.extract_ms = (time.perf_counter() - t0) * 1e3
+        try:
+            pcd = self._vbg.extract_point_cloud(self.cfg.weight_threshold)
+        except RuntimeError as e:  # Open3D raises on a surface with no point at all
+            if "shape {0}" not in str(e):
+                raise
+            return np.zeros((0, 3))
+        finally:
+            self.stats.extract_ms = (time.perf_counter() - t0) * 1e3
         if "positions" not in pcd.point:
             return np.zeros((0, 3))
         return pcd.point.positions.numpy().astype(np.float64)

@@ -57,6 +57,7 @@ class TsdfRun:
             "frames_bad": self.frames_bad,
             "frames_no_pose": self.frames_no_pose,
             "keyframes": self.tsdf.stats.keyframes,
+            "keyframes_empty": self.tsdf.stats.empty,
             "blocks": self.tsdf.blocks(),
             "points": len(self.points),
             "integrate_ms_mean": round(float(ms.mean()), 2) if ms.size else None,

@@ -157,6 +157,22 @@ def test_the_camera_looks_ahead_of_the_robot_and_down_by_its_pitch(pitch):
         np.testing.assert_allclose(tf[:3, 0], right, atol=1e-12)  # image x: the robot's right
 
 
+def test_a_frame_with_no_depth_in_range_is_skipped_and_the_next_one_still_integrated():
+    """Facing a wall nearer than the camera's 0.5 m, a keyframe has no depth at all: it is
+    counted and skipped (Open3D would refuse it and end the run), and the next frame at the
+    same pose is a keyframe still."""
+    t = TsdfMap()
+    blind = frame(scene(), (0.0, 0.0, 0.0))
+    blind["depth_mm"] = np.zeros_like(blind["depth_mm"])
+    assert not t.add(blind, (0.0, 0.0, 0.0))
+    assert t.stats.empty == 1 and t.stats.keyframes == 0
+    assert t.add(frame(scene(), (0.0, 0.0, 0.0)), (0.0, 0.0, 0.0))
+    assert t.stats.keyframes == 1
+    for p in POSES[1:]:
+        t.add(frame(scene(), p), p)
+    assert t.stats.keyframes == 3 and len(t.points()) > 0
+
+
 def test_a_frame_of_the_wrong_shape_is_refused():
     f = frame(scene(), (0.0, 0.0, 0.0))
     f["depth_mm"] = f["depth_mm"][:, :-1]
