@@ -111,3 +111,19 @@ def test_a_frontier_without_room_to_turn_near_it_gets_no_goal() -> None:
         3.9 < f.goal[0] < 4.2
         and g.navigable(FrontierParams().turn_radius_m)[int(f.goal[1] / RES), int(f.goal[0] / RES)]
     )
+
+
+def test_with_no_goal_with_room_anywhere_one_among_unknown_cells_is_offered() -> None:
+    """A start among unknown wedges (beams beyond the camera's range): a 0.65 m strip of known
+    floor between unknown cells, nowhere 0.45 m clear of them, but no obstacle near. Its
+    frontier gets a goal marked without room (no turn there); walls instead of unknown cells
+    (the passage above) still get none."""
+    occ = np.full((round(4.0 / RES), round(6.0 / RES)), UNKNOWN, np.int8)
+    occ[27:40, 10:80] = FREE  # y 1.35..2.0, x 0.5..4.0
+    g = GridMap(occ, RES)
+    assert not (g.navigable(0.45) & (g.occ == FREE)).any()
+    found = find_frontiers(g, (1.0, 1.675), FrontierParams(start_snap_m=0.2))
+    assert found and not any(f.room for f in found)
+    assert all(g.navigable(0.30)[int(f.goal[1] / RES), int(f.goal[0] / RES)] for f in found)
+    occ[26, :] = occ[40, :] = OCCUPIED  # the same strip between walls
+    assert find_frontiers(GridMap(occ, RES), (1.0, 1.675), FrontierParams(start_snap_m=0.2)) == []
