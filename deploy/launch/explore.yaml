@@ -11,4 +11,4 @@ override:
     cmd: [-m, services.sim, run, --world, "{world}", --connect, "{router}", --robot, "{robot}"]
   # the mapper's fields of the scan: the floor's reach and the obstacles to robot height
   depth_capture:
-    cmd: [-m, services.depth_capture, --set, driver=sim, --set, scan_map_fields=true]
+    args: [--set, scan_map_fields=true]

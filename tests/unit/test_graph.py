@@ -154,3 +154,13 @@ def test_the_recorder_subscribes_to_every_declared_output_but_never_to_what_it_d
             assert len(hits) == (0 if key in dropped else 1), (key, hits)
     # keys nobody declared beside the declared ones are recorded too
     assert any(e.intersects(zenoh.KeyExpr("kinbot/r7/something/new")) for e in exprs)
+
+
+@pytest.mark.parametrize("profile", sorted(p.stem for p in PROFILES.glob("*.yaml")))
+def test_every_service_of_every_profile_is_told_where_the_bus_is(profile):
+    """A profile that replaces a node's command must give it the bus flags itself (a node
+    without them dials zenoh's default 7447 and never becomes ready)."""
+    g = load_profile(profile)
+    for n in g.nodes.values():
+        if n.ready == "health":
+            assert "--connect" in n.cmd or "--config" in n.cmd, (profile, n.name, n.cmd)
