@@ -1,4 +1,4 @@
-"""Exploration benchmark: `make explore` on worlds/two_rooms.yaml (the explore profile in the
+"""Exploration benchmark: `make explore` on worlds/small_room.yaml (the explore profile in the
 simulator from no map), with the mapper's CPU while it explores (psutil, its CPU seconds over
 the run's wall time, sampled until it stops), the time to explore, the distance driven, the
 map's scores and the 3-D scan's integration time per keyframe.
@@ -20,7 +20,7 @@ from evaluation.explore.run import ExploreResult, ExploreSpec, run_explore
 from tests.bench.report import record, section
 from tests.footprint import cpu_s, find_nodes
 
-WORLD = ROOT / "worlds" / "two_rooms.yaml"
+WORLD = ROOT / "worlds" / "small_room.yaml"
 
 
 def watch_mapper(done: threading.Event, out: dict[str, float]) -> None:
@@ -39,7 +39,7 @@ def watch_mapper(done: threading.Event, out: dict[str, float]) -> None:
 
 
 def main() -> None:
-    section("explore: worlds/two_rooms.yaml from no map (the explore profile in the simulator)")
+    section("explore: worlds/small_room.yaml from no map (the explore profile in the simulator)")
     done, cpu = threading.Event(), {}
     t = threading.Thread(target=watch_mapper, args=(done, cpu), daemon=True)
     t.start()

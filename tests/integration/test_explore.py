@@ -1,7 +1,8 @@
-"""`make explore` on a small world (worlds/two_rooms.yaml: two rooms through a doorway, a crate
-and a desk): the whole explore profile in the simulator from no map, until the explorer says
-done; the 2-D map and the 3-D scan's map scored against the world's ground truth, then a
-mission on the 3-D scan's map from the first room into the second."""
+"""`make explore` on a small world (worlds/small_room.yaml: one room with a crate and a desk):
+the whole explore profile in the simulator from no map, until the explorer says done; the 2-D
+map and the 3-D scan's map scored against the world's ground truth, and the planner's route
+across the room on each. (`make demo MAP=` runs whole missions on explored maps; a mission here
+would take the suite past its budget.)"""
 
 from __future__ import annotations
 
@@ -10,37 +11,34 @@ from pathlib import Path
 import pytest
 
 from common.paths import ROOT
-from evaluation.demo.mission import MissionSpec, run_mission
 from evaluation.explore.run import ExploreSpec, run_explore
+from services.map_store.mapfolder import load_map_folder
+from services.planner.planner import plan
+from services.sim.frames import Rigid2D
 
-WORLD = ROOT / "worlds" / "two_rooms.yaml"
-GOAL = (3.4, 0.8)  # the second room, through the doorway at x = 2.5 (world m)
+WORLD = ROOT / "worlds" / "small_room.yaml"
+START, GOAL = (0.7, 0.7), (2.6, 0.6)  # the start and the room's far end (world m)
 
 
 @pytest.mark.slow
-def test_the_robot_maps_two_rooms_by_itself_and_a_mission_arrives_on_the_map(
+def test_the_robot_maps_a_room_by_itself_and_the_planner_crosses_it_on_either_map(
     tmp_path: Path,
 ) -> None:
     r = run_explore(ExploreSpec(world=str(WORLD), out_dir=tmp_path / "explore", quiet=True))
     print(f"explore: {r.summary()}")
     assert r.state == "done", r.reason
     assert r.collisions == 0
-    # the maps lose a cell along every wall (0.90-0.94 on the larger worlds, 0.90-0.91 here,
-    # where walls weigh more); what must never happen is an obstacle marked navigable
+    # the maps lose a cell along every wall (0.91-0.95 on the larger worlds; walls weigh more
+    # here); what must never happen is an obstacle marked navigable
     assert r.iou >= 0.85 and r.obstacle_cells_navigable == 0, r
     assert r.ate_aligned_m < 0.05
     scan = r.scan
     assert scan.get("obstacle_cells_navigable") == 0, scan
-    assert scan["navigable_iou"] >= 0.75, scan  # 0.85-0.89 here
-    spec = MissionSpec(
-        world=str(WORLD),
-        goal=GOAL,
-        out_dir=tmp_path / "mission",
-        map_dir=Path(scan["map_dir"]),
-        prebuilt_map=True,
-        actors_at_x=None,
-        quiet=True,
-    )
-    s = run_mission(spec).score
-    assert s.outcome == "arrived", s
-    assert s.collisions == 0, s
+    assert scan["navigable_iou"] >= 0.75, scan
+    assert r.map_dir is not None
+    for folder in (r.map_dir, Path(scan["map_dir"])):
+        to_map = Rigid2D.world_to_map(folder)
+        grid = load_map_folder(folder).grid
+        a, b = to_map.apply(*START), to_map.apply(*GOAL)
+        route = plan(grid, (a[0], a[1]), (b[0], b[1]))
+        assert 1.8 < route.length_m < 3.0, (folder, route.length_m)

@@ -45,7 +45,7 @@ def gt(default):
 def test_every_world_file_loads_and_has_reachable_floor(path):
     w = load_world(path)
     g = ground_truth_map(w, 0.1)
-    assert (g.occ == FREE).sum() * 0.01 > 2.0  # m²; the smallest, two_rooms, has 3.4
+    assert (g.occ == FREE).sum() * 0.01 > 2.0  # m²; the smallest, small_room, has 2.8
     mesh = w.static_mesh()
     assert len(mesh.triangles) > 100
     if w.start_pose is not None:
