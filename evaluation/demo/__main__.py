@@ -27,7 +27,9 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    ap.add_argument("--goal", default="10.5,3.6", help="X,Y in the map frame (m)")
+    ap.add_argument(
+        "--goal", default="10.5,3.6", help="X,Y in the world frame (m), put into the map's"
+    )
     ap.add_argument("--world", default="worlds/mission.yaml")
     ap.add_argument("--out", type=Path, default=ROOT / "runs" / "demo")
     ap.add_argument("--timeout", type=float, default=300.0, help="s")
