@@ -47,9 +47,9 @@ FLOOR_TOL_QUAD = 0.005
 # tells it is there (a low one, under the band, would be cleared over)
 FLOOR_NEAR_M = 0.3
 # obstacles to robot height: a return this high above the floor (plus OBSTACLE_QUAD * depth^2)
-# up to `LaserGeometry.top_m`, seen by at least OBSTACLE_MIN_PIXELS pixels of a beam, on one
-# row in ROWS_PER_PASS of the image's height (an obstacle is many rows tall; the floor's far
-# end thins out anyway): 120 rows for obstacles, 240 for the floor, at any resolution
+# up to `LaserGeometry.top_m`, seen by at least OBSTACLE_MIN_PIXELS pixels of a beam; both
+# passes look at that many of the image's rows, whatever its resolution (an obstacle is many
+# rows tall; the floor's far end thins out anyway)
 OBSTACLE_MIN_M = 0.05
 OBSTACLE_QUAD = 0.0015
 OBSTACLE_MIN_PIXELS = 2
@@ -110,9 +110,8 @@ class VirtualLaser:
         k = np.hypot(fwd, left).ravel()
         self._fwd, self._left = fwd.ravel(), left.ravel()
         self.band = self._by_beam(cand)
-        self._pix, self._beams_hit, self._starts, self._counts = self.band
-        self._k = k[self._pix].astype(np.float32)
-        self._up = up.ravel()[self._pix].astype(np.float32)
+        self._k = k[self.band[0]].astype(np.float32)
+        self._up = up.ravel()[self.band[0]].astype(np.float32)
         self.range_min_m = g.min_range_m
         self.range_max_m = float(g.max_range_m * self._k.max())
         self._floor(g, k, up)
@@ -153,7 +152,7 @@ class VirtualLaser:
         g = self.g
         if depth_mm.shape != (g.height, g.width):
             raise ValueError(f"depth_mm shape {depth_mm.shape} != ({g.height}, {g.width})")
-        z = depth_mm.ravel()[self._pix].astype(np.float32) * np.float32(0.001)
+        z = depth_mm.ravel()[self.band[0]].astype(np.float32) * np.float32(0.001)
         r = z * self._k
         ok = (z > 0) & (np.abs(z * self._up) <= g.band_m / 2) & (r >= g.min_range_m)
         return self._nearest(self.band, r, ok, 1)

@@ -284,8 +284,9 @@ class MapperNode:
             self.bus.counters.error("mapper scan", e)
             return
         keyframes = len(self.slam.keyframes)
-        pose = self.slam.update(scan["stamp_ns"] / 1e9, pts, odom, rays)
+        pose = self.slam.update(scan["stamp_ns"] / 1e9, pts, odom)
         if len(self.slam.keyframes) != keyframes:
+            self.slam.keyframes[-1].grid = rays
             self.revision += 1
         self.counts["scans_tracked"] += 1
         self.scan_odom = odom

@@ -60,9 +60,10 @@ def run_slam(
     slam = Slam(cfg)
     t0 = time.perf_counter()
     for ev in events:
-        slam.update(
-            ev.t_s, scan_points(ev.scan, max_range_m), ev.odom, grid_rays(ev.scan, max_range_m)
-        )
+        keyframes, rays = len(slam.keyframes), grid_rays(ev.scan, max_range_m)
+        slam.update(ev.t_s, scan_points(ev.scan, max_range_m), ev.odom)
+        if len(slam.keyframes) != keyframes:
+            slam.keyframes[-1].grid = rays
     slam.finish()
     runtime = time.perf_counter() - t0
     odom = np.array([ev.odom for ev in events], dtype=np.float64)

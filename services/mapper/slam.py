@@ -73,7 +73,8 @@ class Keyframe:
     full: np.ndarray  # every valid robot-frame point in beam order, for the occupancy grid
     travel_m: float  # path length at this keyframe
     t_s: float
-    # the occupancy grid's hits and clear ends (`grid_rays`; None: `full` for both)
+    # the occupancy grid's hits and clear ends (`grid_rays`, set by the caller when the scan
+    # made a keyframe; None: `full` for both)
     grid: tuple[np.ndarray, np.ndarray] | None = None
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -100,11 +101,17 @@ class SlamStats:
 def scan_points(scan: RangeScan, max_range_m: float | None = None) -> np.ndarray:
     """Robot-frame points (N x 2, m) of a scan's valid returns (NaN, out of range dropped)."""
     r = np.asarray(scan["ranges_m"], dtype=np.float64)
-    a = scan["angle_min"] + scan["angle_increment"] * np.arange(r.size)
     hi = scan["range_max_m"] if max_range_m is None else min(max_range_m, scan["range_max_m"])
     ok = np.isfinite(r) & (r > max(scan["range_min_m"], 0.0)) & (r <= hi)
+    return _beam_points(scan, np.where(ok, r, np.nan))
+
+
+def _beam_points(scan: RangeScan, rng: np.ndarray) -> np.ndarray:
+    """Robot-frame points (N x 2, m) at the finite ranges `rng` (m, one per beam of `scan`)."""
+    a = scan["angle_min"] + scan["angle_increment"] * np.arange(rng.size)
+    ok = np.isfinite(rng)
     fwd = float(scan.get("origin_forward_m", 0.0))
-    return np.column_stack([fwd + r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+    return np.column_stack([fwd + rng[ok] * np.cos(a[ok]), rng[ok] * np.sin(a[ok])])
 
 
 def grid_rays(scan: RangeScan, max_range_m: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +125,6 @@ def grid_rays(scan: RangeScan, max_range_m: float | None = None) -> tuple[np.nda
     something may stand nearer than the depth range. A scan without those fields (an older
     recording, a CARMEN log) gives its returns for both."""
     r = np.asarray(scan["ranges_m"], dtype=np.float64)
-    a = scan["angle_min"] + scan["angle_increment"] * np.arange(r.size)
     hi = scan["range_max_m"] if max_range_m is None else min(max_range_m, scan["range_max_m"])
     lo = max(scan["range_min_m"], 0.0)
 
@@ -143,13 +149,8 @@ def grid_rays(scan: RangeScan, max_range_m: float | None = None) -> tuple[np.nda
     end = np.where(np.isnan(end), floor, end)
     if "floor_m" in scan:  # no floor seen near: something may stand in the blind range
         end = np.where(np.isnan(floor), np.nan, end)
-    fwd = float(scan.get("origin_forward_m", 0.0))
-
-    def points(rng: np.ndarray) -> np.ndarray:
-        ok = np.isfinite(rng)
-        return np.column_stack([fwd + rng[ok] * np.cos(a[ok]), rng[ok] * np.sin(a[ok])])
-
-    return np.concatenate([points(band), points(obstacle)]), points(end)
+    hits = np.concatenate([_beam_points(scan, band), _beam_points(scan, obstacle)])
+    return hits, _beam_points(scan, end)
 
 
 def thin(points: np.ndarray, spacing_m: float) -> np.ndarray:
@@ -183,16 +184,9 @@ class Slam:
         self._unchecked: list[int] = []  # keyframes whose loop search is deferred
         self._info = information(self.cfg.edge_sigma_xy_m, self.cfg.edge_sigma_theta_rad)
 
-    def update(
-        self,
-        t_s: float,
-        points: np.ndarray,
-        odom: Pose,
-        grid: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> Pose:
+    def update(self, t_s: float, points: np.ndarray, odom: Pose) -> Pose:
         """Add one scan (robot-frame points, m) with the odometry pose at its stamp; returns
-        the corrected pose in the map frame (the first odometry pose's frame). `grid`: the
-        scan's `grid_rays`, kept with a keyframe for the occupancy grid only."""
+        the corrected pose in the map frame (the first odometry pose's frame)."""
         t0 = time.perf_counter()
         cfg = self.cfg
         self.stats.scans += 1
@@ -218,8 +212,7 @@ class Slam:
         if len(pts) >= cfg.min_points and cfg.submap_scans:
             self._recent.append(transform(np.asarray(points, dtype=np.float64), self.pose))
         if self._is_keyframe(len(pts)):
-            full = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-            self._add_keyframe(t_s, pts, full, grid)
+            self._add_keyframe(t_s, pts, np.asarray(points, dtype=np.float64).reshape(-1, 2))
         elif self._recent and self.keyframes:
             self._rebuild_submap()
         kf = len(self.keyframes) - 1
@@ -260,18 +253,12 @@ class Slam:
             or angle_diff(self.pose[2], last[2]) >= self.cfg.keyframe_rot_rad
         )
 
-    def _add_keyframe(
-        self,
-        t_s: float,
-        pts: np.ndarray,
-        full: np.ndarray,
-        grid: tuple[np.ndarray, np.ndarray] | None,
-    ) -> None:
+    def _add_keyframe(self, t_s: float, pts: np.ndarray, full: np.ndarray) -> None:
         node = self.graph.add_node(self.pose)
         if node > 0:
             prev = self.graph.pose(node - 1)
             self.graph.add_edge(node, node - 1, relative(prev, self.pose), self._info, loop=False)
-        kf = Keyframe(node, pts, full, self._travel_m, t_s, grid)
+        kf = Keyframe(node, pts, full, self._travel_m, t_s)
         self.keyframes.append(kf)
         if self.cfg.deferred_loops:
             self._unchecked.append(node)

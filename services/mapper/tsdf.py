@@ -126,9 +126,6 @@ class TsdfMap:
         lo = max(cfg.min_depth_m, cam.min_range_m) * 1000.0
         hi = min(cfg.max_depth_m, cam.max_range_m)
         d = np.where(depth >= lo, depth, 0).astype(np.uint16)
-        if not ((d > 0) & (d <= hi * 1000.0)).any():
-            self.stats.empty += 1
-            return False
         img = o3d.t.geometry.Image(o3d.core.Tensor.from_numpy(np.ascontiguousarray(d)))
         k = o3d.core.Tensor.from_numpy(
             np.array([[cam.fx, 0.0, cam.cx], [0.0, cam.fy, cam.cy], [0.0, 0.0, 1.0]])
@@ -140,7 +137,7 @@ class TsdfMap:
             blocks = self._vbg.compute_unique_block_coordinates(
                 img, k, extrinsic, 1000.0, hi, float(cfg.trunc_voxels)
             )
-        except RuntimeError as e:  # a few stray pixels in range that Open3D's stride skips
+        except RuntimeError as e:  # nothing in range, or only pixels Open3D's stride skips
             if "No block is touched" not in str(e):
                 raise
             self.stats.empty += 1
