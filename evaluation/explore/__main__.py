@@ -43,8 +43,9 @@ def main(argv: list[str] | None = None) -> int:
         s = r.scan
         print(
             f"explore: 3-D scan: navigable IoU {s['navigable_iou']:.3f}, "
-            f"{s['obstacle_cells_navigable']} obstacle cells navigable, {s['keyframes']} "
-            f"keyframes, {s['integrate_ms_mean']} ms per keyframe; map {s['map_dir']}"
+            f"{s['obstacle_cells_navigable']} obstacle cells navigable (the volume alone "
+            f"{s['volume_alone']['navigable_iou']:.3f}, "
+            f"{s['volume_alone']['obstacle_cells_navigable']}), {s['keyframes']} keyframes, {s['integrate_ms_mean']} ms per keyframe; map {s['map_dir']}"
         )
     return 0 if r.state == "done" else 1
 

@@ -12,7 +12,9 @@ the world's ground truth with the count of obstacle cells marked navigable.
 Then the 3-D scan (`scan_3d`): the recording's depth frames integrated into a TSDF volume at
 the mapper's poses (`services.mapper.tsdf_run`, `--poses pose`), the extracted cloud through
 the map store's pipeline into a second map folder (floor, obstacles to the robot's height),
-scored the same way. Both folders relate to the world through their sidecars, so `make demo
+with the mapper's map as the ray-cast grid that carves what walked through the volume and
+fills the floor it lost (`services.map_store.rays`), scored the same way; the volume's map
+alone is scored beside it. Both folders relate to the world through their sidecars, so `make demo
 MAP=DIR` runs a mission on either.
 """
 
@@ -307,10 +309,10 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
 def scan_3d(
     mcap: Path, map_dir: Path, spec: ExploreSpec, to_map: Rigid2D, say: Any
 ) -> dict[str, Any]:
-    """The TSDF map of the run (at the mapper's poses) into `<map_dir>-3d`, scored; {} with a
-    note when the recording gives none."""
-    from services.map_store.mapfolder import MapFolderError, load_map_folder
-    from services.mapper.tsdf_run import build_map_folder, integrate_recording
+    """The TSDF map of the run (at the mapper's poses), carved and filled by the mapper's map
+    of the run, into `<map_dir>-3d`, scored, with the volume's map alone scored beside it; {}
+    with a note when the recording gives none."""
+    from services.mapper.tsdf_run import integrate_recording
 
     out = map_dir.with_name(map_dir.name + "-3d")
     say(f"3-D scan: integrating the recording's depth frames at the mapper's poses -> {out}")
@@ -319,20 +321,48 @@ def scan_3d(
     except LogFormatError as e:
         say(f"3-D scan: none ({e})")
         return {}
-    code = build_map_folder(run, out, mcap, force=True, world_to_scan=_matrix(to_map))
+    with tempfile.TemporaryDirectory(prefix="volume-", dir=out.parent) as tmp:
+        alone = _build_scored(run, Path(tmp) / "map", mcap, spec, to_map, None)
+    if "error" in alone:
+        say(f"3-D scan: {alone['error']}")
+        return alone
+    # the mapper's map: its rays carve what walked through the volume and fill its floor
+    fused = _build_scored(run, out, mcap, spec, to_map, map_dir / "map.yaml")
+    if "error" in fused:
+        say(f"3-D scan: {fused['error']}")
+        return fused
+    say(
+        f"3-D scan: navigable IoU {fused['navigable_iou']:.3f}, "
+        f"{fused['obstacle_cells_navigable']} obstacle cells navigable (the volume alone: "
+        f"{alone['navigable_iou']:.3f}, {alone['obstacle_cells_navigable']}); {out}"
+    )
+    return {
+        "map_dir": str(out),
+        **fused,
+        "volume_alone": alone,
+        **run.summary(),
+    }
+
+
+def _build_scored(
+    run: Any, out: Path, mcap: Path, spec: ExploreSpec, to_map: Rigid2D, occupancy: Path | None
+) -> dict[str, Any]:
+    """The run's cloud through the map pipeline into `out`, scored against the world."""
+    from services.map_store.mapfolder import MapFolderError, load_map_folder
+    from services.mapper.tsdf_run import build_map_folder
+
+    code = build_map_folder(
+        run, out, mcap, force=True, world_to_scan=_matrix(to_map), occupancy=occupancy
+    )
     if code != 0:
-        say(f"3-D scan: the map pipeline failed (exit {code})")
-        return {"error": f"map pipeline exit {code}"}
+        return {"error": f"the map pipeline failed (exit {code})"}
     try:
         grid = load_map_folder(out).grid
         world_to_scan_map = Rigid2D.world_to_map(out)  # the pipeline's frame, through the sidecar
     except (MapFolderError, FrameError) as e:
-        say(f"3-D scan: its map folder does not load ({e})")
-        return {"error": str(e)}
+        return {"error": f"its map folder does not load ({e})"}
     iou, bad = score(grid, spec.world, world_to_scan_map)
-    out_info = {"map_dir": str(out), "navigable_iou": iou, "obstacle_cells_navigable": bad}
-    say(f"3-D scan: navigable IoU {iou:.3f}, {bad} obstacle cells navigable; {out}")
-    return {**out_info, **run.summary()}
+    return {"navigable_iou": iou, "obstacle_cells_navigable": bad}
 
 
 def _first_motion_ns(truth: np.ndarray) -> float:

@@ -14,6 +14,8 @@ import numpy as np
 import yaml
 
 if TYPE_CHECKING:  # Open3D is imported only when a build runs, not by other commands
+    from common.gridmap import GridMap
+
     from .pipeline import BuildConfig, BuildResult
 
 
@@ -33,6 +35,14 @@ def add_build(sub: Any) -> None:
         type=Path,
         default=None,
         help="YAML mapping of BuildConfig fields overriding the defaults (the thesis' values)",
+    )
+    p.add_argument(
+        "--occupancy",
+        type=Path,
+        default=None,
+        help="map.yaml (or its folder) of an occupancy grid in the scan's frame ray-cast from "
+        "the same sensor, e.g. the mapper's map of the run: it clears obstacles it saw through "
+        "and adds its hits and free floor",
     )
     p.add_argument("--force", action="store_true", help="replace an existing map folder")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -63,6 +73,19 @@ def load_params(path: Path | None) -> BuildConfig:
     return BuildConfig.from_dict(d, str(path))
 
 
+def load_occupancy(path: Path | None) -> GridMap | None:
+    """The --occupancy grid: a map_server YAML or the folder holding `map.yaml`."""
+    if path is None:
+        return None
+    from common.gridmap import MapFormatError, load_map_server
+
+    yaml_path = path / "map.yaml" if path.is_dir() else path
+    try:
+        return load_map_server(yaml_path)
+    except (OSError, MapFormatError) as e:
+        raise ValueError(f"--occupancy {path}: {e}") from None
+
+
 def run_build(args: argparse.Namespace) -> int:
     from .cloud_io import CloudReadError, read_cloud
     from .floor import FloorNotFound
@@ -74,6 +97,7 @@ def run_build(args: argparse.Namespace) -> int:
         if args.out.exists() and not args.force:
             raise FileExistsError(f"{args.out}: already exists (use --force to replace it)")
         cfg = load_params(args.params)
+        rays = load_occupancy(args.occupancy)
         t0 = time.perf_counter()
         cloud = read_cloud(args.scan)
         read_s = time.perf_counter() - t0
@@ -93,6 +117,7 @@ def run_build(args: argparse.Namespace) -> int:
             up_source=src,
             viewpoint=viewpoint,
             camera_up=camera_up,
+            rays=rays,
             progress=not args.quiet,
         )
         extra = {

@@ -10,6 +10,7 @@ defaults from the thesis:
   transform   floor at z = 0 with normal +Z
   split       floor = |z| <= floor_band_m, the rest are obstacle candidates
   passthru    obstacles 0 < z <= 0.45 m
+  carve       obstacle points in cells a ray-cast grid saw free out  (only given one: rays.py)
   obstnoise   noise halo of dense surfaces and isolated points out   (not in the thesis)
   obstsmooth  obstacle points projected onto their local planes      (not in the thesis)
   align       turn about Z so walls run along the map axes           (not in the thesis)
@@ -17,6 +18,7 @@ defaults from the thesis:
   overlap     floor within 0.27 m (XY) of an obstacle removed
   cluster     the largest connected floor region kept
   grid        the 2D map rasterised
+  fuse        the ray-cast grid's hits occupied, its free cells free where unknown   (ditto)
 
 Frames: input points are in the scan's frame; after `transform` everything is in the map frame
 (floor z = 0, +Z up; heading kept, or turned by `align`). The last four steps work on a fine XY
@@ -42,6 +44,7 @@ from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 from common.o3d import o3d
 
 from .floor import FloorChoice, choose_floor, find_planes, floor_transform, refine, refit
+from .rays import carve, fuse
 
 
 class BuildError(ValueError):
@@ -451,6 +454,7 @@ def build_map(
     up_source: str = "given",
     viewpoint: np.ndarray | None = None,
     camera_up: np.ndarray | None = None,
+    rays: GridMap | None = None,
     progress: bool = False,
 ) -> BuildResult:
     """Run the whole pipeline on scan points (float [N, 3], scan frame, metres).
@@ -458,6 +462,8 @@ def build_map(
     `up` (scan frame) is the expected floor normal; None infers it (see `floor`). `viewpoint` is
     the sensor's position when known (a floor is at least `min_camera_height_m` below it);
     `camera_up` the image's up direction of a single camera frame (used when inferring up).
+    `rays` is an occupancy grid in the scan frame ray-cast from the same sensor: it carves the
+    obstacles and fills the map (`rays.py`; steps `carve` and `fuse`).
     Raises BuildError / FloorNotFound with the step and reason.
     """
     cfg = cfg or BuildConfig()
@@ -530,6 +536,12 @@ def build_map(
         band = band_mask(rest, 0.0, cfg.obstacle_max_z_m)
         obst, obst_counts = rest[band], rest_counts[band]
         s.n_out = len(obst)
+    if rays is not None:
+        with steps.run("carve", len(obst)) as s:
+            seen_free = carve(obst, np.linalg.inv(t), rays)
+            obst, obst_counts = obst[~seen_free], obst_counts[~seen_free]
+            s.n_out = len(obst)
+            s.note = "obstacle points in cells the rays saw free dropped"
     with steps.run("obstnoise", len(obst)) as s:
         if len(obst):
             min_count = sparse_voxel_floor(obst_counts, cfg.obstacle_min_count_fraction)
@@ -573,6 +585,11 @@ def build_map(
         grid = _rasterise(fine, floor_seen, nav, obst[:, :2], cfg)
         s.n_out = int((grid.occ == FREE).sum())
         s.note = f"{grid.shape[1]}x{grid.shape[0]} cells of {cfg.resolution_m} m"
+    if rays is not None:
+        with steps.run("fuse", s.n_out) as s:
+            grid, n_hit, n_clear = fuse(grid, np.linalg.inv(t), rays)
+            s.n_out = int((grid.occ == FREE).sum())
+            s.note = f"{n_hit} cells the rays hit made occupied, {n_clear} seen free made free"
 
     return BuildResult(
         grid, fine.centres(nav), obst.astype(np.float32), t, choice, cfg, steps.stats

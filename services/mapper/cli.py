@@ -80,7 +80,7 @@ def _tsdf(args: argparse.Namespace) -> int:
         print(f"tsdf: warning: {w}", file=sys.stderr)
     summary = run.summary()
     print(f"tsdf: {json.dumps(summary)}", file=sys.stderr)
-    code = build_map_folder(run, args.out, args.recording, args.force)
+    code = build_map_folder(run, args.out, args.recording, args.force, occupancy=args.occupancy)
     if code == 0:
         print(json.dumps(summary, indent=2))
     return code
@@ -100,5 +100,12 @@ def add_commands(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-
     t.add_argument("--voxel-m", type=float, default=0.03, help="TSDF voxel size (m)")
     t.add_argument("--every-m", type=float, default=0.1, help="a keyframe every this far (m)")
     t.add_argument("--every-deg", type=float, default=5.0, help="... or this much turn (deg)")
+    t.add_argument(
+        "--occupancy",
+        type=Path,
+        default=None,
+        help="map.yaml (or its folder) in the poses' frame ray-cast from the same depth, e.g. "
+        "the mapper's map of the run: carves what walked through and fuses with the volume's map",
+    )
     t.add_argument("--force", action="store_true", help="replace an existing map folder")
     t.set_defaults(func=_tsdf)

@@ -201,13 +201,16 @@ def build_map_folder(
     source: Path,
     force: bool = False,
     world_to_scan: np.ndarray | None = None,
+    occupancy: Path | None = None,
 ) -> int:
     """The cloud into `scan_path(out)`, then the map pipeline on it into `out` (written whole
     or not at all) and the run's summary into `out/tsdf.json`. With truth poses the cloud is in
     the simulator's world frame, which its sidecar (`.scan.ply.json`, world -> scan = identity)
     says, as a raw scan's does; with other poses it has a sidecar only when the caller knows
-    the poses' frame in the world (`world_to_scan`, 4 x 4). Returns the build's exit code (its
-    messages on stderr)."""
+    the poses' frame in the world (`world_to_scan`, 4 x 4). `occupancy` is a map.yaml in the
+    poses' frame ray-cast from the same depth (the mapper's map of the run): the build carves
+    the volume's obstacles with it and fuses the two (`services.map_store.rays`). Returns the
+    build's exit code (its messages on stderr)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     scan = scan_path(out)
     write_ply(scan, run.points)
@@ -225,9 +228,11 @@ def build_map_folder(
         params.write_text("align_walls: 0\n")
         cmd = [sys.executable, "-m", "services.map_store", "build", str(scan), "--out", str(out)]
         cmd += ["--up=0,0,1", "--params", str(params), "--quiet"]
+        cmd += ["--occupancy", str(occupancy)] if occupancy is not None else []
         done = subprocess.run(cmd + (["--force"] if force else []), check=False)
     if done.returncode != 0:
         return done.returncode
     meta = {"source": str(source), "tsdf": run.summary(), "params": asdict(run.tsdf.cfg)}
+    meta["occupancy"] = None if occupancy is None else str(occupancy)
     (out / "tsdf.json").write_text(json.dumps(meta, indent=2))
     return 0

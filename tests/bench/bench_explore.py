@@ -62,7 +62,8 @@ def main() -> None:
     record("explore.pose_error_aligned_m", r.ate_aligned_m, "m", "the mapper's pose vs truth")
     s = r.scan
     if "navigable_iou" in s:
-        record("explore.scan_3d.navigable_iou", s["navigable_iou"], "", "the 2-D map's above")
+        alone = s["volume_alone"]["navigable_iou"]
+        record("explore.scan_3d.navigable_iou", s["navigable_iou"], "", f"volume alone {alone:.3f}")
         record("explore.scan_3d.obstacle_cells_navigable", s["obstacle_cells_navigable"], "", "0")
         record("explore.scan_3d.integrate_ms_mean", s["integrate_ms_mean"], "ms", "33 ms a frame")
 

@@ -1,0 +1,60 @@
+"""A scan's map made to agree with an occupancy grid ray-cast from the same sensor.
+
+A TSDF volume only updates the voxels near the surfaces each frame sees, so nothing clears a
+voxel that a later frame sees through: a person who walked past stays in the cloud as a trail
+of obstacles, and the smeared edge of a surface seen at a grazing angle stays too. A 2-D
+occupancy grid cast from the same depth rays (the mapper's map: each beam clears the cells up
+to its first return below robot height) has exactly that evidence. Given one, in the scan's
+frame (`GridMap` cells, m):
+
+- `carve`: obstacle points in a cell the rays saw free are dropped (before the floor near
+  obstacles is cut away, so a trail does not take its floor with it);
+- `fuse`: cells the rays hit are obstacles in the map, and cells the rays saw free that the
+  scan left unknown (floor seen only at a grazing angle) are free.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
+
+
+def cells_of(grid: GridMap, xy: np.ndarray) -> np.ndarray:
+    """Each point's cell state in `grid` (float [N, 2], m); UNKNOWN outside it."""
+    ix = np.floor((xy[:, 0] - grid.origin_xy_m[0]) / grid.resolution_m)
+    iy = np.floor((xy[:, 1] - grid.origin_xy_m[1]) / grid.resolution_m)
+    h, w = grid.shape
+    inside = (ix >= 0) & (iy >= 0) & (ix < w) & (iy < h)
+    out = np.full(len(xy), UNKNOWN, np.int8)
+    out[inside] = grid.occ[iy[inside].astype(np.int64), ix[inside].astype(np.int64)]
+    return out
+
+
+def carve(points_map: np.ndarray, map_to_rays: np.ndarray, rays: GridMap) -> np.ndarray:
+    """Mask of the points (float [N, 3], map frame) that lie in a cell `rays` saw free;
+    `map_to_rays` (4x4) takes map-frame points into the rays' frame."""
+    xy = points_map[:, :3] @ map_to_rays[:2, :3].T + map_to_rays[:2, 3]
+    return cells_of(rays, xy) == FREE
+
+
+def fuse(grid: GridMap, map_to_rays: np.ndarray, rays: GridMap) -> tuple[GridMap, int, int]:
+    """`grid` (map frame) with the rays' obstacle cells OCCUPIED and their free cells FREE where
+    `grid` had UNKNOWN, each map cell looked up at its centre; also the counts of cells made
+    occupied and made free."""
+    h, w = grid.shape
+    iy, ix = np.mgrid[0:h, 0:w]
+    xy = np.column_stack(
+        [
+            grid.origin_xy_m[0] + (ix.ravel() + 0.5) * grid.resolution_m,
+            grid.origin_xy_m[1] + (iy.ravel() + 0.5) * grid.resolution_m,
+        ]
+    )
+    xy = xy @ map_to_rays[:2, :2].T + map_to_rays[:2, 3]
+    seen = cells_of(rays, xy).reshape(h, w)
+    occ = grid.occ.copy()
+    hit = (seen == OCCUPIED) & (occ != OCCUPIED)
+    clear = (seen == FREE) & (occ == UNKNOWN)
+    occ[hit] = OCCUPIED
+    occ[clear] = FREE
+    return GridMap(occ, grid.resolution_m, grid.origin_xy_m), int(hit.sum()), int(clear.sum())
