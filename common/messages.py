@@ -20,6 +20,8 @@ class Collision(TypedDict):
     y: float
     theta: float
     what: str
+    by_actor: NotRequired[bool]
+    """every hit is a moving actor that walked into the robot: at the point of contact the footprint was not moving towards it (at most 0.02 m/s) while the actor was"""
 
 
 class Mount(TypedDict):

@@ -6,7 +6,8 @@
 Builds the map from a raw scan of the default world (once; reused while the world is
 unchanged), runs global localisation, a plan across the site, a person crossing the path and a
 box placed on it, then prints a summary, writes the MCAP recording and a PNG report, and exits
-0 only if the robot reached the goal without a collision. `--map DIR` runs it on a map folder
+0 only if the robot reached the goal without a collision (a person walking into a robot that
+was not moving into them is counted apart, as "walked into"). `--map DIR` runs it on a map folder
 made elsewhere instead (`make explore`'s runs/explore/map, the mapper's 3-D scan of a drive).
 """
 
@@ -68,6 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         f"  localisation RMS    {s.loc_rms_m * 100:8.1f} cm / {s.loc_rms_deg:.2f} deg ({s.loc_samples} poses)"
     )
     print(f"  collisions          {s.collisions:8d}")
+    if s.walked_into:
+        print(
+            f"  walked into         {s.walked_into:8d}   (by a person; the robot was not moving into them)"
+        )
     print(f"  every node ready    {res.ready_s:8.1f} s after the start")
     print(f"  recording           {res.recording}")
     print(f"  report              {res.report}")

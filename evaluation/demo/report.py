@@ -49,7 +49,8 @@ def draw(base: GridMap, final: GridMap | None, rec: Recording, sc: MissionScore,
     lines = [
         f"{sc.outcome}: {sc.time_s:.1f} s, driven {sc.distance_m:.2f} m (plan {sc.path_length_m:.2f} m), "
         f"goal error {sc.final_error_m * 100:.1f} cm",
-        f"stops {sc.stops}, re-plans {sc.replans}, map version {sc.map_versions}, collisions {sc.collisions}, "
+        f"stops {sc.stops}, re-plans {sc.replans}, map version {sc.map_versions}, collisions {sc.collisions}"
+        f"{f' (+{sc.walked_into} walked into)' if sc.walked_into else ''}, "
         f"localisation RMS {sc.loc_rms_m * 100:.1f} cm / {sc.loc_rms_deg:.1f} deg",
         "blue: plan, orange: re-plans, green: driven, magenta x: stops, red cells: patches",
     ]

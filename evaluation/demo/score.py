@@ -90,19 +90,25 @@ class MissionScore:
     stops: int
     replans: int
     map_versions: int
-    collisions: int
+    collisions: int  # the robot touched something (an actor that walked into it not counted)
     loc_rms_m: float
     loc_rms_deg: float
     loc_samples: int
     stop_points: list[tuple[float, float]]
     # last depth frame -> robot still (s), when the depth stream stopped before the end
     stop_after_depth_loss_s: float | None = None
+    walked_into: int = 0  # contacts of actors that walked into a robot not moving into them
 
     def ok(self) -> bool:
         return self.outcome == "arrived" and self.collisions == 0
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def robot_collisions(rec: Recording) -> int:
+    """Collision events but those of an actor walking into the robot (`by_actor`)."""
+    return sum(1 for _, c in rec.collision if not c.get("by_actor", False))
 
 
 def truth_at(truth: list[tuple[float, messages.Truth]], t: float) -> messages.Truth | None:
@@ -128,7 +134,7 @@ def score(rec: Recording) -> MissionScore:
             0,
             0,
             0,
-            len(rec.collision),
+            robot_collisions(rec),
             math.nan,
             math.nan,
             0,
@@ -182,7 +188,8 @@ def score(rec: Recording) -> MissionScore:
         stops=stops,
         replans=max(0, len(ok_paths) - 1),
         map_versions=versions,
-        collisions=len(rec.collision),
+        collisions=robot_collisions(rec),
+        walked_into=len(rec.collision) - robot_collisions(rec),
         loc_rms_m=float(np.sqrt(np.mean(e[:, 0] ** 2))),
         loc_rms_deg=float(np.sqrt(np.mean(e[:, 1] ** 2))),
         loc_samples=len(errs),

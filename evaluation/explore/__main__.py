@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     r = run_explore(spec)
     print(
         f"explore: {r.state} ({r.reason}); {r.explore_s:.0f} s, {r.distance_m:.1f} m driven, "
-        f"{r.goals} goals, {r.collisions} collisions; navigable IoU {r.iou:.3f}, {r.obstacle_cells_navigable} obstacle "
+        f"{r.goals} goals, {r.collisions} collisions ({r.walked_into} walked into by a person); navigable IoU {r.iou:.3f}, {r.obstacle_cells_navigable} obstacle "
         f"cells navigable; pose error {r.ate_m:.3f} m ({r.ate_aligned_m:.3f} m aligned); "
         f"map {r.map_dir}; recording {r.recording}"
     )

@@ -84,6 +84,7 @@ class ExploreResult:
     log: Path
     ready_s: float = 0.0
     scan: dict[str, Any] = field(default_factory=dict)  # the 3-D scan's folder, scores, timings
+    walked_into: int = 0  # contacts of a person walking into the robot (not in `collisions`)
 
     def summary(self) -> dict[str, Any]:
         out = asdict(self)
@@ -103,11 +104,15 @@ class Watch:
         bus.subscribe(f"kinbot/{robot}/pose", "PoseEstimate", self._on_pose)
         bus.subscribe(f"kinbot/{robot}/explore/state", "ExploreState", self._on_state)
         self.collisions = 0
+        self.walked_into = 0
         bus.subscribe(f"kinbot/sim/{robot}/collision", "Collision", self._on_collision)
 
-    def _on_collision(self, _m: Any, _k: str) -> None:
+    def _on_collision(self, m: Any, _k: str) -> None:
         with self.lock:
-            self.collisions += 1
+            if m.get("by_actor", False):
+                self.walked_into += 1
+            else:
+                self.collisions += 1
 
     def _on_truth(self, m: Truth, _k: str) -> None:
         with self.lock:
@@ -301,6 +306,7 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
         log_path,
         ready_s,
         scan,
+        watch.walked_into,
     )
     mcap.with_suffix(".json").write_text(json.dumps(res.summary(), indent=2))
     return res

@@ -41,7 +41,12 @@ from services.sim.kinect import Intrinsics, Mount, NoiseModel, VirtualKinect
 from services.sim.plant import PlantConfig
 from services.sim.plant_main import PlantSim
 from services.sim.world import World, load_world
-from services.sim.world_collision import CollisionChecker, Footprint, collision_message
+from services.sim.world_collision import (
+    CollisionChecker,
+    Footprint,
+    collision_message,
+    walked_into,
+)
 from services.sim.world_geometry import points_in_polygon
 
 if TYPE_CHECKING:
@@ -131,6 +136,7 @@ class RobotSim:
         self.collisions = 0
         self.truths = 0
         self._last_collision_s = -1e9
+        self._last_pose: tuple[float, tuple[float, float, float]] | None = None
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
         self.truth_pub: Publisher[Truth] = bus.publisher(f"{key}/truth", "Truth")
@@ -162,17 +168,31 @@ class RobotSim:
         self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         self.truths += 1
         self.sim.on_robot_truth(self.index, truth)
-        hits = self.collider.check(truth["x"], truth["y"], truth["theta"], self.sim.actor_time())
+        t = self.sim.actor_time()
+        pose = (truth["x"], truth["y"], truth["theta"])
+        twist, self._last_pose = self._twist(t, pose), (t, pose)
+        hits = self.collider.check(*pose, t)
         if hits:
             now = time.monotonic()
             if now - self._last_collision_s >= 1.0:
                 self._last_collision_s = now
                 self.collisions += 1
-                msg = collision_message(hits, truth["stamp_ns"], x, y, th)
+                fp = self.collider.footprint
+                by_actor = all(walked_into(self.world, h, t, pose, twist, fp) for h in hits)
+                msg = collision_message(hits, truth["stamp_ns"], x, y, th, by_actor)
                 self.ctx.log.warning("%scollision: %s", self.tag, msg["what"])
                 self.collision_pub.put(msg)
         else:
             self._last_collision_s = -1e9
+
+    def _twist(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
+        """(v m/s, omega rad/s) of the robot since the last truth sample (actors' clock)."""
+        if self._last_pose is None or not t > self._last_pose[0]:
+            return 0.0, 0.0
+        t0, (x0, y0, th0) = self._last_pose
+        dt = t - t0
+        v = ((pose[0] - x0) * math.cos(th0) + (pose[1] - y0) * math.sin(th0)) / dt
+        return v, wrap_angle(pose[2] - th0) / dt
 
     def render_loop(self) -> None:
         period = 1.0 / self.cfg.depth_rate_hz

@@ -132,10 +132,48 @@ def _leaves_polygon(rect: np.ndarray, outline: np.ndarray) -> bool:
     return bool(points_in_polygon(outline, rect).any())
 
 
+STILL_MPS = 0.02  # the footprint's speed towards a contact below which it was not moving into it
+
+
+def walked_into(
+    world: World,
+    hit: Hit,
+    t: float,
+    pose: tuple[float, float, float],
+    twist: tuple[float, float],
+    footprint: Footprint,
+    dt: float = 0.1,
+) -> bool:
+    """Whether actor `hit` walked into the robot at time t (s): at the footprint's point
+    nearest the actor, the robot (world pose (x, y, theta), twist (v m/s, omega rad/s)) moved
+    towards it at most STILL_MPS while the actor (its pose `dt` s earlier and now) closed in."""
+    actor = next((a for a in world.actors if a.name == hit.name), None)
+    if hit.group != "actor" or actor is None:
+        return False
+    now, before = actor.position_at(t), actor.position_at(t - dt)
+    if now is None or before is None:
+        return False
+    x, y, th = pose
+    c, s = math.cos(th), math.sin(th)
+    to_local = np.array([[c, s], [-s, c]])  # world -> robot frame
+    centre = to_local @ (now[0] - x, now[1] - y)
+    hw = footprint.width_m / 2
+    near = np.array(
+        [np.clip(centre[0], -footprint.rear_m, footprint.front_m), np.clip(centre[1], -hw, hw)]
+    )
+    normal = centre - near if np.hypot(*(centre - near)) > 1e-6 else centre
+    normal = normal / max(float(np.hypot(*normal)), 1e-9)  # robot -> actor
+    v, w = twist
+    robot_closing = float(np.dot((v - w * near[1], w * near[0]), normal))
+    actor_v = to_local @ ((now[0] - before[0]) / dt, (now[1] - before[1]) / dt)
+    return robot_closing <= STILL_MPS and float(np.dot(actor_v, -normal)) > STILL_MPS
+
+
 def collision_message(
-    hits: list[Hit], stamp_ns: int, x: float, y: float, theta: float
+    hits: list[Hit], stamp_ns: int, x: float, y: float, theta: float, by_actor: bool = False
 ) -> Collision:
-    """The Collision message (`kinbot/sim/<robot>/collision`) for a non-empty list of hits."""
+    """The Collision message (`kinbot/sim/<robot>/collision`) for a non-empty list of hits;
+    `by_actor`: each of them walked into the robot (`walked_into`)."""
     what = ", ".join(f"{h.group} {h.name}" for h in hits)
     return {
         "stamp_ns": int(stamp_ns),
@@ -143,4 +181,5 @@ def collision_message(
         "y": float(y),
         "theta": float(theta),
         "what": what,
+        "by_actor": bool(by_actor),
     }

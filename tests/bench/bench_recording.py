@@ -87,6 +87,31 @@ def codec_figures(frames: list[dict]) -> None:
         f"{sigma:.2f}-step noise on {valid:.0f} valid px, holes not counted;"
         f" {floor * RATE_HZ / 1e3:.2f} MB/s at 30 Hz",
     )
+    real = real_kinect_kb()
+    record(
+        "depth codec: size per real Kinect QVGA frame",
+        real,
+        "kB",
+        f"tests/data/tum_pair at every other pixel; {real * RATE_HZ / 1e3:.2f} MB/s at 30 Hz,"
+        f" against the {TARGET_MB_S} MB/s target for the whole recording",
+    )
+
+
+def real_kinect_kb() -> float:
+    """depthpack's mean size (kB) of the two real Kinect v1 frames in tests/data/tum_pair at
+    QVGA (the values are the sensor's own disparity levels, in 1/5000 m)."""
+    import cv2
+
+    from common.paths import ROOT
+
+    sizes = []
+    for name in ("1_depth.png", "2_depth.png"):
+        frame = cv2.imread(str(ROOT / "tests" / "data" / "tum_pair" / name), cv2.IMREAD_UNCHANGED)
+        qvga = np.ascontiguousarray(frame[::2, ::2])
+        body = depthpack.encode(qvga)
+        assert np.array_equal(depthpack.decode(body, qvga.shape), qvga)
+        sizes.append(len(body) / 1e3)
+    return float(np.mean(sizes))
 
 
 def _paced(stop: threading.Event, rate_hz: float, send: Callable[[int], None]) -> threading.Thread:
