@@ -43,6 +43,7 @@ from services.sim.plant_main import PlantSim
 from services.sim.world import World, load_world
 from services.sim.world_collision import (
     CollisionChecker,
+    Contacts,
     Footprint,
     collision_message,
     walked_into,
@@ -135,7 +136,7 @@ class RobotSim:
         self.frames = 0
         self.collisions = 0
         self.truths = 0
-        self._last_collision_s = -1e9
+        self.contacts = Contacts()
         self._last_pose: tuple[float, tuple[float, float, float]] | None = None
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
@@ -172,18 +173,17 @@ class RobotSim:
         pose = (truth["x"], truth["y"], truth["theta"])
         twist, self._last_pose = self._twist(t, pose), (t, pose)
         hits = self.collider.check(*pose, t)
-        if hits:
-            now = time.monotonic()
-            if now - self._last_collision_s >= 1.0:
-                self._last_collision_s = now
-                self.collisions += 1
-                fp = self.collider.footprint
-                by_actor = all(walked_into(self.world, h, t, pose, twist, fp) for h in hits)
-                msg = collision_message(hits, truth["stamp_ns"], x, y, th, by_actor)
-                self.ctx.log.warning("%scollision: %s", self.tag, msg["what"])
-                self.collision_pub.put(msg)
-        else:
-            self._last_collision_s = -1e9
+        fp = self.collider.footprint
+        by_actor = self.contacts.update(
+            hits,
+            time.monotonic(),
+            lambda: all(walked_into(self.world, h, t, pose, twist, fp) for h in hits),
+        )
+        if by_actor is not None:
+            self.collisions += 1
+            msg = collision_message(hits, truth["stamp_ns"], x, y, th, by_actor)
+            self.ctx.log.warning("%scollision: %s", self.tag, msg["what"])
+            self.collision_pub.put(msg)
 
     def _twist(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
         """(v m/s, omega rad/s) of the robot since the last truth sample (actors' clock)."""

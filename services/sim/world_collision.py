@@ -10,6 +10,7 @@ top above the robot does not; its legs do). Leaving the floor outline counts as 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -167,6 +168,29 @@ def walked_into(
     robot_closing = float(np.dot((v - w * near[1], w * near[0]), normal))
     actor_v = to_local @ ((now[0] - before[0]) / dt, (now[1] - before[1]) / dt)
     return robot_closing <= STILL_MPS and float(np.dot(actor_v, -normal)) > STILL_MPS
+
+
+class Contacts:
+    """Collision events from the hits of each truth sample: one event when a contact begins
+    and one a second (`every_s`) while it goes on, each told as the contact began."""
+
+    def __init__(self, every_s: float = 1.0) -> None:
+        self.every_s = every_s
+        self._last_s = -math.inf
+        self._by_actor: bool | None = None
+
+    def update(self, hits: list[Hit], now_s: float, by_actor: Callable[[], bool]) -> bool | None:
+        """`by_actor` of the event due now (`by_actor()` is asked at a contact's first
+        sample), or None: no contact, or one reported less than `every_s` ago."""
+        if not hits:
+            self._last_s, self._by_actor = -math.inf, None
+            return None
+        if self._by_actor is None:
+            self._by_actor = by_actor()
+        if now_s - self._last_s < self.every_s:
+            return None
+        self._last_s = now_s
+        return self._by_actor
 
 
 def collision_message(

@@ -12,7 +12,7 @@ import pytest
 from common.paths import ROOT
 from services.sim.actors import Person
 from services.sim.world import load_world
-from services.sim.world_collision import CollisionChecker, Footprint, walked_into
+from services.sim.world_collision import CollisionChecker, Contacts, Footprint, Hit, walked_into
 
 FP = Footprint()
 
@@ -70,3 +70,21 @@ def test_a_robot_turning_its_corner_into_a_person_is_the_robot():
         w, lambda t: (1.6, 1.3, -math.pi / 2 + omega * t), (0.0, omega), t_end=4.0
     )
     assert not by_actor
+
+
+def test_a_contact_going_on_is_reported_each_second_as_it_began():
+    contacts = Contacts()
+    wall, person = [Hit("w", "wall")], [Hit("walker", "actor")]
+    asked = []
+
+    def began(by: bool):
+        return lambda: asked.append(by) or by
+
+    assert contacts.update([], 0.0, began(True)) is None
+    assert contacts.update(person, 0.0, began(True)) is True
+    # the person is now inside the footprint and the robot drives on: still their contact
+    assert contacts.update(person, 0.5, began(False)) is None
+    assert contacts.update(person, 1.0, began(False)) is True
+    assert asked == [True]
+    assert contacts.update([], 1.1, began(False)) is None
+    assert contacts.update(wall, 1.2, began(False)) is False  # a new contact, told anew
