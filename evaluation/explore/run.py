@@ -13,7 +13,7 @@ Then the 3-D scan (`scan_3d`): the recording's depth frames integrated into a TS
 the mapper's poses (`services.mapper.tsdf_run`, `--poses pose`), the extracted cloud through
 the map store's pipeline into a second map folder (floor, obstacles to the robot's height),
 with the mapper's map as the ray-cast grid that carves what walked through the volume and
-fills the floor it lost (`services.map_store.rays`), scored the same way; the volume's map
+says where the floor is (`services.map_store.rays`), scored the same way; the volume's map
 alone is scored beside it. Both folders relate to the world through their sidecars, so `make demo
 MAP=DIR` runs a mission on either.
 """
@@ -332,7 +332,7 @@ def scan_3d(
     if "error" in alone:
         say(f"3-D scan: {alone['error']}")
         return alone
-    # the mapper's map: its rays carve what walked through the volume and fill its floor
+    # the mapper's map: its rays carve what walked through the volume and say where the floor is
     fused = _build_scored(run, out, mcap, spec, to_map, map_dir / "map.yaml")
     if "error" in fused:
         say(f"3-D scan: {fused['error']}")

@@ -18,7 +18,7 @@ defaults from the thesis:
   overlap     floor within 0.27 m (XY) of an obstacle removed
   cluster     the largest connected floor region kept
   grid        the 2D map rasterised
-  fuse        the ray-cast grid's hits occupied, its free cells free where unknown   (ditto)
+  fuse        free only where the ray-cast grid saw free, its hits occupied         (ditto)
 
 Frames: input points are in the scan's frame; after `transform` everything is in the map frame
 (floor z = 0, +Z up; heading kept, or turned by `align`). The last four steps work on a fine XY
@@ -463,7 +463,7 @@ def build_map(
     the sensor's position when known (a floor is at least `min_camera_height_m` below it);
     `camera_up` the image's up direction of a single camera frame (used when inferring up).
     `rays` is an occupancy grid in the scan frame ray-cast from the same sensor: it carves the
-    obstacles and fills the map (`rays.py`; steps `carve` and `fuse`).
+    obstacles and says where the floor is (`rays.py`; steps `carve` and `fuse`).
     Raises BuildError / FloorNotFound with the step and reason.
     """
     cfg = cfg or BuildConfig()
@@ -587,9 +587,12 @@ def build_map(
         s.note = f"{grid.shape[1]}x{grid.shape[0]} cells of {cfg.resolution_m} m"
     if rays is not None:
         with steps.run("fuse", s.n_out) as s:
-            grid, n_hit, n_clear = fuse(grid, np.linalg.inv(t), rays)
+            grid, n_hit, n_clear, n_unseen = fuse(grid, np.linalg.inv(t), rays)
             s.n_out = int((grid.occ == FREE).sum())
-            s.note = f"{n_hit} cells the rays hit made occupied, {n_clear} seen free made free"
+            s.note = (
+                f"{n_hit} cells the rays hit made occupied, {n_clear} they saw free made free, "
+                f"{n_unseen} they never saw made unknown"
+            )
 
     return BuildResult(
         grid, fine.centres(nav), obst.astype(np.float32), t, choice, cfg, steps.stats

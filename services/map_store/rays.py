@@ -9,8 +9,10 @@ frame (`GridMap` cells, m):
 
 - `carve`: obstacle points in a cell the rays saw free are dropped (before the floor near
   obstacles is cut away, so a trail does not take its floor with it);
-- `fuse`: cells the rays hit are obstacles in the map, and cells the rays saw free that the
-  scan left unknown (floor seen only at a grazing angle) are free.
+- `fuse`: the map's free cells are those the rays saw free (the floor the scan lost at a
+  grazing angle too), but the scan's obstacles; its obstacles are the scan's and the cells the
+  rays hit. Floor only the scan has stays unknown: a table leg thinner than a cell that both
+  missed is then still kept clear of by the cell beside it the rays never saw.
 """
 
 from __future__ import annotations
@@ -38,10 +40,10 @@ def carve(points_map: np.ndarray, map_to_rays: np.ndarray, rays: GridMap) -> np.
     return cells_of(rays, xy) == FREE
 
 
-def fuse(grid: GridMap, map_to_rays: np.ndarray, rays: GridMap) -> tuple[GridMap, int, int]:
-    """`grid` (map frame) with the rays' obstacle cells OCCUPIED and their free cells FREE where
-    `grid` had UNKNOWN, each map cell looked up at its centre; also the counts of cells made
-    occupied and made free."""
+def fuse(grid: GridMap, map_to_rays: np.ndarray, rays: GridMap) -> tuple[GridMap, int, int, int]:
+    """`grid` (map frame) fused with the rays, each map cell looked up at its centre: OCCUPIED
+    where either has an obstacle, else FREE where the rays saw free, else UNKNOWN. Also the
+    counts of cells made occupied, made free, and free in `grid` left unknown."""
     h, w = grid.shape
     iy, ix = np.mgrid[0:h, 0:w]
     xy = np.column_stack(
@@ -52,9 +54,10 @@ def fuse(grid: GridMap, map_to_rays: np.ndarray, rays: GridMap) -> tuple[GridMap
     )
     xy = xy @ map_to_rays[:2, :2].T + map_to_rays[:2, 3]
     seen = cells_of(rays, xy).reshape(h, w)
-    occ = grid.occ.copy()
-    hit = (seen == OCCUPIED) & (occ != OCCUPIED)
-    clear = (seen == FREE) & (occ == UNKNOWN)
-    occ[hit] = OCCUPIED
-    occ[clear] = FREE
-    return GridMap(occ, grid.resolution_m, grid.origin_xy_m), int(hit.sum()), int(clear.sum())
+    occ = np.full((h, w), UNKNOWN, np.int8)
+    occ[seen == FREE] = FREE
+    occ[(grid.occ == OCCUPIED) | (seen == OCCUPIED)] = OCCUPIED
+    hit = int(((seen == OCCUPIED) & (grid.occ != OCCUPIED)).sum())
+    clear = int(((occ == FREE) & (grid.occ != FREE)).sum())
+    unseen = int(((grid.occ == FREE) & (occ == UNKNOWN)).sum())
+    return GridMap(occ, grid.resolution_m, grid.origin_xy_m), hit, clear, unseen

@@ -32,7 +32,7 @@ def test_the_robot_maps_a_room_by_itself_and_the_planner_crosses_it_on_either_ma
     # here); what must never happen is an obstacle marked navigable
     assert r.iou >= 0.85 and r.obstacle_cells_navigable == 0, r
     assert r.ate_aligned_m < 0.05
-    scan = r.scan  # the volume carved and filled by the mapper's map (alone: 0.84-0.89 here)
+    scan = r.scan  # the volume carved by the mapper's map, free where it saw free (alone 0.84-0.89)
     assert scan.get("obstacle_cells_navigable") == 0, scan
     assert scan["navigable_iou"] >= 0.85, scan
     assert r.map_dir is not None

@@ -14,6 +14,7 @@ TRAIL = (1.0, 1.0)  # where a person walked: in the volume, seen through by the 
 BOX = (3.0, 3.0)  # a real box: in both
 LOW = (2.0, 0.6)  # a low object only the rays hit
 HOLE = (1.2, 3.0)  # floor the volume lost, 0.6 m square; the rays saw it free
+UNSEEN = (3.0, 1.0)  # floor only the volume has, 0.6 m square the rays never saw
 
 
 def _column(cx: float, cy: float, half_m: float, rng: np.random.Generator) -> np.ndarray:
@@ -43,10 +44,14 @@ def rays() -> GridMap:
     occ = np.full((90, 90), UNKNOWN, np.int8)  # 4.5 m square from -0.25 m
     occ[5:85, 5:85] = FREE
     grid = GridMap(occ, 0.05, (-0.25, -0.25))
-    for cx, cy, half in (*BOX, 0.2), (*LOW, 0.05):
+    for (cx, cy), half, state in (
+        (BOX, 0.2, OCCUPIED),
+        (LOW, 0.05, OCCUPIED),
+        (UNSEEN, 0.3, UNKNOWN),
+    ):
         ix0, iy0 = grid.world_to_cell(cx - half, cy - half)
         ix1, iy1 = grid.world_to_cell(cx + half, cy + half)
-        occ[iy0 : iy1 + 1, ix0 : ix1 + 1] = OCCUPIED
+        occ[iy0 : iy1 + 1, ix0 : ix1 + 1] = state
     return grid
 
 
@@ -67,9 +72,10 @@ def test_without_the_rays_the_trail_is_an_obstacle_and_the_hole_unknown(scan):
     assert _cell(r.grid, r.transform, *_side(BOX)) == OCCUPIED
     assert _cell(r.grid, r.transform, *HOLE) == UNKNOWN
     assert _cell(r.grid, r.transform, *LOW) == FREE
+    assert _cell(r.grid, r.transform, *UNSEEN) == FREE
 
 
-def test_the_rays_carve_the_trail_keep_the_box_add_their_hits_and_fill_the_floor(scan, rays):
+def test_the_rays_carve_the_trail_keep_the_box_add_their_hits_and_say_where_is_floor(scan, rays):
     r = build_map(scan, CFG, up=np.array([0.0, 0.0, 1.0]), rays=rays)
     nav = r.grid.navigable(0.27)
     mx, my = (r.transform @ np.array([*TRAIL, 0.0, 1.0]))[:2]
@@ -78,6 +84,7 @@ def test_the_rays_carve_the_trail_keep_the_box_add_their_hits_and_fill_the_floor
     assert _cell(r.grid, r.transform, *_side(BOX)) == OCCUPIED
     assert _cell(r.grid, r.transform, *LOW) == OCCUPIED
     assert _cell(r.grid, r.transform, *HOLE) == FREE
+    assert _cell(r.grid, r.transform, *UNSEEN) == UNKNOWN  # floor only the volume saw
     steps = [s.name for s in r.steps]
     assert steps.index("carve") < steps.index("overlap") and steps[-1] == "fuse"
 
@@ -88,7 +95,7 @@ def test_carve_and_fuse_look_cells_up_through_the_transform(rays):
     pts = np.array([[11.0, 1.0, 0.2], [13.0, 3.0, 0.2], [50.0, 50.0, 0.2]])
     assert carve(pts, shift, rays).tolist() == [True, False, False]
     blank = GridMap(np.full((20, 20), UNKNOWN, np.int8), 0.05, (12.5, 2.5))
-    fused, hit, clear = fuse(blank, shift, rays)
-    assert hit > 0 and clear > 0 and hit + clear == 400
+    fused, hit, clear, unseen = fuse(blank, shift, rays)
+    assert hit > 0 and clear > 0 and hit + clear == 400 and unseen == 0
     assert fused.occ[10, 10] == OCCUPIED and fused.occ[0, 0] == FREE  # the box; floor
     assert cells_of(rays, np.array([[-9.0, -9.0]])).tolist() == [UNKNOWN]
