@@ -14,6 +14,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -107,6 +108,28 @@ class GridMap:
             self.origin_xy_m[0] + (ix + 0.5) * self.resolution_m,
             self.origin_xy_m[1] + (iy + 0.5) * self.resolution_m,
         )
+
+    def cell_centres(self) -> np.ndarray:
+        """Every cell's centre, row by row (as `occ.ravel()`): float [H*W, 2], m."""
+        h, w = self.occ.shape
+        iy, ix = np.mgrid[0:h, 0:w]
+        return np.column_stack(
+            [
+                self.origin_xy_m[0] + (ix.ravel() + 0.5) * self.resolution_m,
+                self.origin_xy_m[1] + (iy.ravel() + 0.5) * self.resolution_m,
+            ]
+        )
+
+    def lookup(self, layer: np.ndarray, xy: np.ndarray, outside: Any) -> np.ndarray:
+        """`layer` (an array of the grid's shape) at the cells holding points xy (float [N, 2],
+        m); `outside` for points off the grid."""
+        ix = np.floor((xy[:, 0] - self.origin_xy_m[0]) / self.resolution_m)
+        iy = np.floor((xy[:, 1] - self.origin_xy_m[1]) / self.resolution_m)
+        h, w = self.occ.shape
+        inside = (ix >= 0) & (iy >= 0) & (ix < w) & (iy < h)
+        out = np.full(len(xy), outside, layer.dtype)
+        out[inside] = layer[iy[inside].astype(np.int64), ix[inside].astype(np.int64)]
+        return out
 
     def in_bounds(self, ix: int, iy: int) -> bool:
         return 0 <= ix < self.occ.shape[1] and 0 <= iy < self.occ.shape[0]

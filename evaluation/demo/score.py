@@ -97,7 +97,7 @@ class MissionScore:
     stop_points: list[tuple[float, float]]
     # last depth frame -> robot still (s), when the depth stream stopped before the end
     stop_after_depth_loss_s: float | None = None
-    walked_into: int = 0  # contacts of actors that walked into a robot not moving into them
+    walked_into: int = 0  # events (one a second) of actors walking into a still robot
 
     def ok(self) -> bool:
         return self.outcome == "arrived" and self.collisions == 0
@@ -106,9 +106,9 @@ class MissionScore:
         return asdict(self)
 
 
-def robot_collisions(rec: Recording) -> int:
-    """Collision events but those of an actor walking into the robot (`by_actor`)."""
-    return sum(1 for _, c in rec.collision if not c.get("by_actor", False))
+def walked_into(rec: Recording) -> int:
+    """Collision events of an actor walking into the robot (`by_actor`)."""
+    return sum(1 for _, c in rec.collision if c.get("by_actor", False))
 
 
 def truth_at(truth: list[tuple[float, messages.Truth]], t: float) -> messages.Truth | None:
@@ -123,6 +123,7 @@ def truth_at(truth: list[tuple[float, messages.Truth]], t: float) -> messages.Tr
 
 
 def score(rec: Recording) -> MissionScore:
+    by_actor = walked_into(rec)
     if not rec.goal:
         return MissionScore(
             "no goal",
@@ -134,11 +135,12 @@ def score(rec: Recording) -> MissionScore:
             0,
             0,
             0,
-            robot_collisions(rec),
+            len(rec.collision) - by_actor,
             math.nan,
             math.nan,
             0,
             [],
+            walked_into=by_actor,
         )
     t_goal, goal = rec.goal[-1]
     end = [(t, n) for t, n in rec.nav if t >= t_goal and n["state"] in ("arrived", "failed")]
@@ -188,8 +190,8 @@ def score(rec: Recording) -> MissionScore:
         stops=stops,
         replans=max(0, len(ok_paths) - 1),
         map_versions=versions,
-        collisions=robot_collisions(rec),
-        walked_into=len(rec.collision) - robot_collisions(rec),
+        collisions=len(rec.collision) - by_actor,
+        walked_into=by_actor,
         loc_rms_m=float(np.sqrt(np.mean(e[:, 0] ** 2))),
         loc_rms_deg=float(np.sqrt(np.mean(e[:, 1] ** 2))),
         loc_samples=len(errs),

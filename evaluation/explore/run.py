@@ -84,7 +84,7 @@ class ExploreResult:
     log: Path
     ready_s: float = 0.0
     scan: dict[str, Any] = field(default_factory=dict)  # the 3-D scan's folder, scores, timings
-    walked_into: int = 0  # contacts of a person walking into the robot (not in `collisions`)
+    walked_into: int = 0  # events of a person walking into the robot (not in `collisions`)
 
     def summary(self) -> dict[str, Any]:
         out = asdict(self)
@@ -315,8 +315,8 @@ def run_explore(spec: ExploreSpec) -> ExploreResult:
 def scan_3d(
     mcap: Path, map_dir: Path, spec: ExploreSpec, to_map: Rigid2D, say: Any
 ) -> dict[str, Any]:
-    """The TSDF map of the run (at the mapper's poses), carved and filled by the mapper's map
-    of the run, into `<map_dir>-3d`, scored, with the volume's map alone scored beside it; {}
+    """The TSDF map of the run (at the mapper's poses), carved by the mapper's map of the run
+    and free where its rays saw free, into `<map_dir>-3d`, scored, with the volume's map alone scored beside it; {}
     with a note when the recording gives none."""
     from services.mapper.tsdf_run import integrate_recording
 

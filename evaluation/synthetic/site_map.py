@@ -205,19 +205,8 @@ def score_map(
     `truth.navigable(robot_radius_m)` and its obstacle cells to `truth.occ == OCCUPIED`; pass
     them (bool arrays of truth's shape) when the truth comes as separate layers.
     """
-    ny, nx = truth.shape
-    iy, ix = np.mgrid[0:ny, 0:nx]
-    wx = truth.origin_xy_m[0] + (ix.ravel() + 0.5) * truth.resolution_m
-    wy = truth.origin_xy_m[1] + (iy.ravel() + 0.5) * truth.resolution_m
-    r, t = world_to_map[:2, :2], world_to_map[:2, 3]
-    mx = r[0, 0] * wx + r[0, 1] * wy + t[0]
-    my = r[1, 0] * wx + r[1, 1] * wy + t[1]
-    bx = np.floor((mx - built.origin_xy_m[0]) / built.resolution_m).astype(np.int64)
-    by = np.floor((my - built.origin_xy_m[1]) / built.resolution_m).astype(np.int64)
-    inside = (bx >= 0) & (by >= 0) & (bx < built.shape[1]) & (by < built.shape[0])
-    built_nav = np.zeros(bx.shape, bool)
-    bnav = built.navigable(robot_radius_m)
-    built_nav[inside] = bnav[by[inside], bx[inside]]
+    xy = truth.cell_centres() @ world_to_map[:2, :2].T + world_to_map[:2, 3]
+    built_nav = built.lookup(built.navigable(robot_radius_m), xy, False)
     if truth_navigable is None:
         truth_navigable = truth.navigable(robot_radius_m)
     if truth_obstacles is None:

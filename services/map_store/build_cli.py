@@ -74,16 +74,15 @@ def load_params(path: Path | None) -> BuildConfig:
 
 
 def load_occupancy(path: Path | None) -> GridMap | None:
-    """The --occupancy grid: a map_server YAML or the folder holding `map.yaml`."""
+    """The --occupancy grid: a map folder or a map_server YAML."""
     if path is None:
         return None
-    from common.gridmap import MapFormatError, load_map_server
+    from .mapfolder import MapFolderError, load_map_folder
 
-    yaml_path = path / "map.yaml" if path.is_dir() else path
     try:
-        return load_map_server(yaml_path)
-    except (OSError, MapFormatError) as e:
-        raise ValueError(f"--occupancy {path}: {e}") from None
+        return load_map_folder(path).grid
+    except MapFolderError as e:
+        raise ValueError(f"--occupancy: {e}") from None
 
 
 def run_build(args: argparse.Namespace) -> int:

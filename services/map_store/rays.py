@@ -22,39 +22,20 @@ import numpy as np
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 
 
-def cells_of(grid: GridMap, xy: np.ndarray) -> np.ndarray:
-    """Each point's cell state in `grid` (float [N, 2], m); UNKNOWN outside it."""
-    ix = np.floor((xy[:, 0] - grid.origin_xy_m[0]) / grid.resolution_m)
-    iy = np.floor((xy[:, 1] - grid.origin_xy_m[1]) / grid.resolution_m)
-    h, w = grid.shape
-    inside = (ix >= 0) & (iy >= 0) & (ix < w) & (iy < h)
-    out = np.full(len(xy), UNKNOWN, np.int8)
-    out[inside] = grid.occ[iy[inside].astype(np.int64), ix[inside].astype(np.int64)]
-    return out
-
-
 def carve(points_map: np.ndarray, map_to_rays: np.ndarray, rays: GridMap) -> np.ndarray:
     """Mask of the points (float [N, 3], map frame) that lie in a cell `rays` saw free;
     `map_to_rays` (4x4) takes map-frame points into the rays' frame."""
     xy = points_map[:, :3] @ map_to_rays[:2, :3].T + map_to_rays[:2, 3]
-    return cells_of(rays, xy) == FREE
+    return rays.lookup(rays.occ, xy, UNKNOWN) == FREE
 
 
 def fuse(grid: GridMap, map_to_rays: np.ndarray, rays: GridMap) -> tuple[GridMap, int, int, int]:
     """`grid` (map frame) fused with the rays, each map cell looked up at its centre: OCCUPIED
     where either has an obstacle, else FREE where the rays saw free, else UNKNOWN. Also the
     counts of cells made occupied, made free, and free in `grid` left unknown."""
-    h, w = grid.shape
-    iy, ix = np.mgrid[0:h, 0:w]
-    xy = np.column_stack(
-        [
-            grid.origin_xy_m[0] + (ix.ravel() + 0.5) * grid.resolution_m,
-            grid.origin_xy_m[1] + (iy.ravel() + 0.5) * grid.resolution_m,
-        ]
-    )
-    xy = xy @ map_to_rays[:2, :2].T + map_to_rays[:2, 3]
-    seen = cells_of(rays, xy).reshape(h, w)
-    occ = np.full((h, w), UNKNOWN, np.int8)
+    xy = grid.cell_centres() @ map_to_rays[:2, :2].T + map_to_rays[:2, 3]
+    seen = rays.lookup(rays.occ, xy, UNKNOWN).reshape(grid.shape)
+    occ = np.full(grid.shape, UNKNOWN, np.int8)
     occ[seen == FREE] = FREE
     occ[(grid.occ == OCCUPIED) | (seen == OCCUPIED)] = OCCUPIED
     hit = int(((seen == OCCUPIED) & (grid.occ != OCCUPIED)).sum())

@@ -137,7 +137,6 @@ class RobotSim:
         self.collisions = 0
         self.truths = 0
         self.contacts = Contacts()
-        self._last_pose: tuple[float, tuple[float, float, float]] | None = None
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
         self.truth_pub: Publisher[Truth] = bus.publisher(f"{key}/truth", "Truth")
@@ -171,8 +170,8 @@ class RobotSim:
         self.sim.on_robot_truth(self.index, truth)
         t = self.sim.actor_time()
         pose = (truth["x"], truth["y"], truth["theta"])
-        twist, self._last_pose = self._twist(t, pose), (t, pose)
         hits = self.collider.check(*pose, t)
+        twist = self.plant.twist() if hits else (0.0, 0.0)
         fp = self.collider.footprint
         by_actor = self.contacts.update(
             hits,
@@ -184,15 +183,6 @@ class RobotSim:
             msg = collision_message(hits, truth["stamp_ns"], x, y, th, by_actor)
             self.ctx.log.warning("%scollision: %s", self.tag, msg["what"])
             self.collision_pub.put(msg)
-
-    def _twist(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
-        """(v m/s, omega rad/s) of the robot since the last truth sample (actors' clock)."""
-        if self._last_pose is None or not t > self._last_pose[0]:
-            return 0.0, 0.0
-        t0, (x0, y0, th0) = self._last_pose
-        dt = t - t0
-        v = ((pose[0] - x0) * math.cos(th0) + (pose[1] - y0) * math.sin(th0)) / dt
-        return v, wrap_angle(pose[2] - th0) / dt
 
     def render_loop(self) -> None:
         period = 1.0 / self.cfg.depth_rate_hz

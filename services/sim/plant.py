@@ -102,6 +102,12 @@ class Plant:
     def moving(self) -> bool:
         return max(abs(self.vel[0]), abs(self.vel[1])) > 1e-3
 
+    @property
+    def twist(self) -> tuple[float, float]:
+        """(v m/s, omega rad/s) of the body from the wheels' surface speeds (before slip)."""
+        left, right = self.vel
+        return 0.5 * (left + right), (right - left) / self.cfg.track_m
+
     def teleport(self, x: float, y: float, theta: float) -> None:
         """Move the robot without the wheels knowing (kidnap tests)."""
         self.x, self.y, self.theta = float(x), float(y), float(theta)

@@ -149,6 +149,10 @@ class PlantSim:
         with self._lock:
             return self.plant.pose
 
+    def twist(self) -> tuple[float, float]:
+        with self._lock:
+            return self.plant.twist
+
     def snapshot(self) -> PlantSnapshot:
         with self._lock:
             p = self.plant

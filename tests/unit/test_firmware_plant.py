@@ -141,3 +141,21 @@ def test_firmware_instances_are_independent() -> None:
     m = Frame(FrameType.FORWARD, 1, 10)
     a.rx(encode(m) + encode(commit_for(m)), 0)
     assert a.state == State.MOVING and b.state == State.IDLE
+
+
+def test_twist_is_the_body_motion_the_wheels_make() -> None:
+    """The body's (v, omega) from the wheels, against the pose it integrates to over 50 ms."""
+    for kind in (FrameType.FORWARD, FrameType.LEFT):
+        p = Plant(PlantConfig(seed=2, watchdog_ms=0))
+        start(p, Frame(kind, 1, 100 if kind == FrameType.FORWARD else 180))
+        for _ in range(int(0.5 / p.dt)):  # up to speed
+            p.step()
+        (x0, y0, th0), (v, w) = p.pose, p.twist
+        steps = int(0.05 / p.dt)
+        for _ in range(steps):
+            p.step()
+        dt = steps * p.dt
+        assert math.hypot(p.x - x0, p.y - y0) / dt == pytest.approx(abs(v), abs=0.01)
+        assert (p.theta - th0) / dt == pytest.approx(w, rel=0.05, abs=0.01)
+        assert (abs(v) > 0.1) == (kind == FrameType.FORWARD)
+        assert (abs(w) > 0.3) == (kind == FrameType.LEFT)

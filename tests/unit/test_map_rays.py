@@ -7,7 +7,7 @@ import pytest
 
 from common.gridmap import FREE, OCCUPIED, UNKNOWN, GridMap
 from services.map_store.pipeline import BuildConfig, build_map
-from services.map_store.rays import carve, cells_of, fuse
+from services.map_store.rays import carve, fuse
 
 CFG = BuildConfig(align_walls=0)
 TRAIL = (1.0, 1.0)  # where a person walked: in the volume, seen through by the rays
@@ -98,4 +98,11 @@ def test_carve_and_fuse_look_cells_up_through_the_transform(rays):
     fused, hit, clear, unseen = fuse(blank, shift, rays)
     assert hit > 0 and clear > 0 and hit + clear == 400 and unseen == 0
     assert fused.occ[10, 10] == OCCUPIED and fused.occ[0, 0] == FREE  # the box; floor
-    assert cells_of(rays, np.array([[-9.0, -9.0]])).tolist() == [UNKNOWN]
+    assert rays.lookup(rays.occ, np.array([[-9.0, -9.0]]), UNKNOWN).tolist() == [UNKNOWN]
+
+
+def test_a_missing_occupancy_grid_is_refused_by_name(tmp_path):
+    from services.map_store.build_cli import load_occupancy
+
+    with pytest.raises(ValueError, match=r"--occupancy: .*nope"):
+        load_occupancy(tmp_path / "nope")
