@@ -14,7 +14,12 @@
 # `watches:` lists the liveliness tokens (health keys) a node follows.
 # `drops:` (the recorder) lists keys it subscribes to but does not record by default: the
 # simulator's raw depth, which depth capture republishes as kinbot/{robot}/depth (recorded).
-# `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too.
+# `thins:` (the recorder) keeps at most so many samples a second of each key under an
+# expression: depth, stored losslessly, at 10 Hz keeps a robot's recording near 0.25 MB/s
+# (30 Hz takes ~0.7 MB/s; the scan, the obstacle events and every other key stay at their
+# full rate).
+# `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too, and
+# every sample of what is thinned.
 # `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
 # `nice` lowers a node's scheduling priority: on a busy laptop (and while everything starts)
 # the control path — camera, obstacle watch, localiser, navigator, wheels — goes first, the
@@ -56,6 +61,7 @@ nodes:
     needs: [router]
     subscribes: {"kinbot/**": "*"}
     drops: ["kinbot/sim/{robot}/depth"]
+    thins: {"kinbot/*/depth": 10}
     nice: 2
     stop_s: 12
     stops_last: true

@@ -12,3 +12,6 @@ override:
   # the mapper's fields of the scan: the floor's reach and the obstacles to robot height
   depth_capture:
     args: [--set, scan_map_fields=true]
+  # every depth frame recorded: the 3-D map is integrated from them after the run
+  recorder:
+    thins: {}

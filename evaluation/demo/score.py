@@ -34,6 +34,8 @@ class Recording:
     cmd: list[tuple[float, messages.MotionCommand]] = field(default_factory=list)
     collision: list[tuple[float, messages.Collision]] = field(default_factory=list)
     version: list[tuple[float, messages.MapVersion]] = field(default_factory=list)
+    # when depth frames came, by their scans: depth capture sends one for every frame, and the
+    # recording keeps every scan (it keeps depth images at 10 Hz)
     depth: list[float] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # parts not read to their end, one line each
 
@@ -62,8 +64,8 @@ def load(path: Path, robot: str = "r1") -> Recording:
     for m in iter_recording(path, on_note=note):
         t = m.log_time_ns / 1e9
         key = m.key
-        if key == f"kinbot/{robot}/depth":
-            rec.depth.append(t)  # arrays are not needed for scoring
+        if key == f"kinbot/{robot}/scan":
+            rec.depth.append(t)  # only the times are needed for scoring
             continue
         if key.startswith(f"kinbot/sim/{robot}/"):
             kind = key.rsplit("/", 1)[1]

@@ -46,6 +46,18 @@ def describe(profile: str) -> str:
     return "\n".join(lines)
 
 
+def record_all_args(graph: Graph) -> dict[str, list[str]]:
+    """`--record-all`: the arguments that make each recorder keep what the graph drops and
+    every sample of what it thins (a later --set wins over the profile's)."""
+    out: dict[str, list[str]] = {}
+    for n in graph.nodes.values():
+        if n.drops:
+            out.setdefault(n.name, []).extend(["--set", "exclude=[]", "--set", "subscribe=[]"])
+        if n.thins:
+            out.setdefault(n.name, []).extend(["--set", "rate_limits={}"])
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m services.launch",
@@ -91,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--record-all",
         action="store_true",
-        help="record the keys the graph's recorder drops too (the simulator's raw depth)",
+        help="record the keys the graph's recorder drops too (the simulator's raw depth), "
+        "and every sample of those it thins (depth at its full rate)",
     )
     args = ap.parse_args(argv)
     try:
@@ -173,11 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     if args.console_port:
         extra.setdefault("console", []).extend(["--set", f"port={args.console_port}"])
-    if args.record_all:  # a later --set wins over the profile's
-        every = ["--set", "exclude=[]", "--set", "subscribe=[]"]
-        for n in graph.nodes.values():
-            if n.drops:
-                extra.setdefault(n.name, []).extend(every)
+    if args.record_all:
+        for name, more in record_all_args(graph).items():
+            extra.setdefault(name, []).extend(more)
     stack = Stack(graph, values, client_config=client, extra=extra)
     stack.sup.say(
         "launch",

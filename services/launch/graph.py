@@ -35,6 +35,7 @@ NODE_KEYS = {
     *KINDS,
     "watches",
     "drops",
+    "thins",
     "cmd",
     "needs",
     "ready",
@@ -60,6 +61,7 @@ class Node:
     io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
     watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
     drops: tuple[str, ...] = ()  # the recorder: keys it subscribes to but does not record
+    thins: tuple[tuple[str, float], ...] = ()  # the recorder: (key expression, Hz) it keeps
     nice: int = 0  # its scheduling priority lowered by this much (0..19): the UI, the recorder
     per: str = "site"  # "robot": one instance per robot of a fleet
     fleet: tuple[str, ...] = ()  # a site node's extra arguments when it serves a fleet
@@ -183,10 +185,28 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
         io=io,
         watches=tuple(str(k) for k in spec.get("watches") or ()),
         drops=tuple(str(k) for k in spec.get("drops") or ()),
+        thins=_thins(name, spec.get("thins")),
         nice=nice,
         per=_per(name, spec.get("per", "site")),
         fleet=tuple(str(a) for a in spec.get("fleet") or ()),
     )
+
+
+def _thins(name: str, spec: Any) -> tuple[tuple[str, float], ...]:
+    if not spec:
+        return ()
+    if not isinstance(spec, dict) or not all(
+        isinstance(hz, (int, float)) and not isinstance(hz, bool) and hz > 0 for hz in spec.values()
+    ):
+        raise ConfigError(f"graph node {name}: thins must map key expressions to Hz > 0")
+    return tuple((str(k), float(hz)) for k, hz in spec.items())
+
+
+def rate_limits_arg(thins: tuple[tuple[str, float], ...]) -> str:
+    """The recorder's `rate_limits` setting of `thins`, its JSON braces doubled for the
+    placeholder filling of commands (the key expressions' own {robot} stay placeholders)."""
+    pairs = ", ".join(f"{json.dumps(k)}: {hz:g}" for k, hz in thins)
+    return f"rate_limits={{{{{pairs}}}}}"
 
 
 def _per(name: str, per: Any) -> str:
@@ -252,7 +272,10 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
         if drops:  # json: a list the --set parser reads whatever the key expressions hold
             cmd += ("--set", f"exclude={json.dumps(list(drops))}")
             cmd += ("--set", f"subscribe={json.dumps(recorded_exprs(catalogue, drops))}")
+        thins = _thins(name, over["thins"]) if "thins" in over else n.thins
+        if thins:
+            cmd += ("--set", rate_limits_arg(thins))
         cmd += tuple(str(a) for a in over.get("args", []))
-        nodes[name] = dataclasses.replace(n, cmd=cmd, drops=drops)
+        nodes[name] = dataclasses.replace(n, cmd=cmd, drops=drops, thins=thins)
     defaults = {str(k): str(v) for k, v in (spec.get("defaults") or {}).items()}
     return Graph(profile, nodes, catalogue, shared, client, defaults)

@@ -28,6 +28,7 @@ FINISH_RESERVE_S = 1.5  # of it kept for the summary, the last chunk and closing
 class RecorderConfig:
     keys: str = "kinbot/**"
     flush_interval_s: float = 1.0
+    batch_s: float = 0.05  # queued samples are written this often (s): one wake-up, not one each
     chunk_size_bytes: int = 4 << 20
     compression: str = "zstd"
     stop_drain_s: float = 2.0  # after SIGTERM: longest time spent writing what is still queued
@@ -198,6 +199,8 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
         )
     if cfg.max_queued_bytes <= 0 or not 1 <= cfg.max_keys <= 0xFFFF:
         raise ConfigError("recorder.max_queued_bytes must be > 0 and max_keys within 1..65535")
+    if not 0 < cfg.batch_s <= 1.0:
+        raise ConfigError(f"recorder.batch_s={cfg.batch_s}: must be within (0, 1] s")
     checked = (
         ("exclude", cfg.exclude),
         ("subscribe", cfg.subscribe),
@@ -293,9 +296,13 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
     ctx.ready()  # file open and subscribed
     try:
         next_flush = time.monotonic() + cfg.flush_interval_s
-        while not ctx.stop.is_set():
-            item = take(0.05)
-            if item is not None:
+        while not ctx.stop.wait(cfg.batch_s):
+            # what came in since, in one go: the thread wakes at 1 / batch_s, not once per
+            # sample (each wake-up costs more than writing a small sample); no more than was
+            # queued, so a writer that falls behind still flushes and sees the stop
+            for _ in range(q.qsize()):
+                if (item := take(None)) is None:
+                    break
                 write(item)
             if time.monotonic() >= next_flush:
                 try:

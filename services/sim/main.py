@@ -5,7 +5,8 @@
 Outputs (simulator-only keys, read by depth_capture's sim driver, the motor gateway's port
 discovery and the evaluators):
 - `kinbot/sim/<robot>/depth` DepthFrame at `depth_rate_hz`, rendered from the true pose;
-- `kinbot/sim/<robot>/truth` Truth at `truth_hz`;
+- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves, every
+  `truth_still_s` while it stands still (the collision checks stay at `truth_hz`);
 - `kinbot/sim/<robot>/collision` Collision when the footprint touches the world (and every
   second while it does);
 - `kinbot/sim/<robot>/serial` SerialPort: published at start and answered as a queryable.
@@ -54,6 +55,33 @@ if TYPE_CHECKING:
     from services.sim.fleet_proc import BusSpec, Fleet
 
 
+class TruthGate:
+    """Whether a truth sample goes out: every one that moved (by more than 0.1 mm or 0.1 mrad
+    since the last sent, so a slow creep still goes out within that), and an unchanged pose
+    every `still_s` (s). A robot standing still then sends 2 samples a second, not 50, and
+    scoring a pose against the nearest truth sample stays exact."""
+
+    MOVE_M, MOVE_RAD = 1e-4, 1e-4
+
+    def __init__(self, still_s: float) -> None:
+        if not still_s > 0:
+            raise ValueError(f"truth_still_s must be > 0, got {still_s}")
+        self.still_s = still_s
+        self._last: tuple[float, float, float, float] | None = None  # x, y, theta, time (s)
+
+    def __call__(self, x: float, y: float, theta: float, t_s: float) -> bool:
+        last = self._last
+        if (
+            last is None
+            or t_s - last[3] >= self.still_s
+            or math.hypot(x - last[0], y - last[1]) > self.MOVE_M
+            or abs(math.remainder(theta - last[2], math.tau)) > self.MOVE_RAD
+        ):
+            self._last = (x, y, theta, t_s)
+            return True
+        return False
+
+
 @dataclass(frozen=True)
 class SimConfig:
     world: str = "default_mission"
@@ -65,6 +93,7 @@ class SimConfig:
     camera_height_m: float = 0.25
     camera_forward_m: float = 0.0
     truth_hz: float = 50.0
+    truth_still_s: float = 0.5  # a pose that has not changed is sent this often (s)
     seed: int = 0
     slip_std: float = 0.002  # per-step ground/wheel travel noise, so odometry drifts
     speed_noise_std: float = 0.01
@@ -136,6 +165,7 @@ class RobotSim:
         self.frames = 0
         self.collisions = 0
         self.truths = 0
+        self.truth_gate = TruthGate(cfg.truth_still_s)
         self.contacts = Contacts()
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
@@ -165,7 +195,8 @@ class RobotSim:
     def on_truth(self, truth: Truth) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""
         x, y, th = self.sim.to_map.apply(truth["x"], truth["y"], truth["theta"])
-        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
+        if self.truth_gate(x, y, th, truth["stamp_ns"] / 1e9):
+            self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         self.truths += 1
         self.sim.on_robot_truth(self.index, truth)
         t = self.sim.actor_time()

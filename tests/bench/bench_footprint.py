@@ -196,7 +196,8 @@ def main() -> int:
         f"target <= {TARGET_PSS_MB}; rss {rss:.0f} (was ~1200)",
     )
     for what, w in (("standing", still), ("driving", driving)):
-        record(f"footprint recording {what}", w.mbps, "MB/s", f"target <= {TARGET_RECORDING_MBPS}")
+        ref = f"target <= {TARGET_RECORDING_MBPS}; depth at 10 Hz (the graph's thins), the rest in full"
+        record(f"footprint recording {what}", w.mbps, "MB/s", ref)
     record("footprint depth rate standing", still.depth_hz, "Hz", "depth capture's idle_rate_hz")
     record(
         "footprint depth rate driving",

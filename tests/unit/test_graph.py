@@ -132,10 +132,37 @@ def test_the_recorder_drops_the_simulators_raw_depth_by_default():
         assert got["exclude"] == [d.format(**VALUES) for d in drops], argv
         assert got["subscribe"] == [e.format(**VALUES) for e in recorded_exprs(NODES, drops)]
         # `--record-all` appends empty lists: the later --set wins
-        assert parse_overrides([*sets, "exclude=[]", "subscribe=[]"]) == {
-            "exclude": [],
-            "subscribe": [],
-        }
+        over = parse_overrides([*sets, "exclude=[]", "subscribe=[]"])
+        assert (over["exclude"], over["subscribe"]) == ([], [])
+
+
+def test_the_recorder_keeps_depth_at_10_hz_by_default_and_every_frame_when_told():
+    """A robot's recording stays near 0.25 MB/s: depth (lossless) at 10 Hz, every other key
+    at its rate; `--record-all` and a mapping run (the 3-D map is built from the frames) keep
+    every frame."""
+    from common.config import parse_overrides
+    from services.launch.__main__ import record_all_args
+
+    assert NODES["recorder"].thins == (("kinbot/*/depth", 10.0),)
+    values = {**VALUES, "recording": "x.mcap", "router": "tcp/127.0.0.1:1", "secrets": "s"}
+
+    def settings(profile: str, record_all: bool = False) -> dict:
+        g = load_profile(profile)
+        extra = record_all_args(g).get("recorder", []) if record_all else []
+        argv = g.nodes["recorder"].argv(values, extra)
+        return parse_overrides([argv[i + 1] for i, a in enumerate(argv) if a == "--set"])
+
+    for profile in ("all-in-one", "split-robot", "split-offboard"):
+        assert settings(profile)["rate_limits"] == {"kinbot/*/depth": 10}, profile
+        assert settings(profile, record_all=True)["rate_limits"] == {}, profile
+    assert "rate_limits" not in settings("explore")
+
+
+def test_a_bad_rate_for_the_recorder_is_refused_with_the_node_named(tmp_path):
+    bad = tmp_path / "graph.yaml"
+    bad.write_text('nodes:\n  rec: {cmd: [-m, x], thins: {"kinbot/*/depth": 0}}\n')
+    with pytest.raises(ConfigError, match="rec: thins must map key expressions to Hz > 0"):
+        load_graph(bad)
 
 
 def test_the_recorder_subscribes_to_every_declared_output_but_never_to_what_it_drops():
