@@ -200,6 +200,7 @@ class MotorLink:
         self._parser = Parser(Mode.SAFE)
         self._seq = 0
         self._last_tx = 0.0
+        self._poll_at = 0.0  # when the last poll was due (monotonic s)
         self._failures = 0
         self.stats = LinkStats()
         # motion being executed
@@ -403,20 +404,22 @@ class MotorLink:
         self._last_tx = time.monotonic()
         self.stats.frames_sent += 1
 
-    def _read_frames(self) -> list[AnyFrame]:
+    def _read_frames(self, want: int = 1) -> tuple[list[AnyFrame], int]:
+        """The frames completed by what came in, and how many bytes that was: waits for `want`
+        bytes (a whole reply: one wake-up, not one a byte at 9600 baud) or 5 ms."""
         ser = self._ser
         if ser is None:
             raise _Lost("port closed")
         try:
-            data = ser.read(max(1, ser.in_waiting))  # returns after <= 5 ms
+            data = ser.read(max(1, want, ser.in_waiting))  # returns after <= 5 ms
         except (*IO_ERRORS, TypeError) as exc:
             raise _Lost(str(exc)) from exc
         if not data:
-            return []
+            return [], 0
         before = self._parser.rejects
         frames = self._parser.feed(data)
         self.stats.rejected += self._parser.rejects - before
-        return frames
+        return frames, len(data)
 
     def _exchange(self, frame: Frame, reply_len: int) -> AnyFrame | None:
         """Send one frame, return its reply (matching seq) or None on timeout/garbage."""
@@ -424,8 +427,11 @@ class MotorLink:
         self._write(raw)
         wire = (len(raw) + reply_len) * self.cfg.byte_s
         deadline = Deadline(wire + self.cfg.reply_timeout_s)
+        missing = reply_len
         while not deadline.expired():
-            for f in self._read_frames():
+            frames, n = self._read_frames(missing)
+            missing = max(1, missing - n)
+            for f in frames:
                 if isinstance(f, Status):
                     if frame.type == FrameType.STATUS_REQ and f.req == frame.seq:
                         self._failures = 0
@@ -672,12 +678,16 @@ class MotorLink:
                 busy = self._active is not None or self._state["state"] in ("moving", "paused")
                 period = self.cfg.poll_moving_s if busy else self.cfg.poll_idle_s
                 now = time.monotonic()
-                since = now - self._last_tx
-                if since >= period:
+                due = self._poll_at + period
+                if now >= due:
+                    # a fixed schedule (odometry at 1 / period on average): re-arming from now
+                    # would lose the wake-up's delay every period
+                    self._poll_at = due if now - due < period else now
                     return "poll", None
+                since = now - self._last_tx
                 if since >= self.cfg.heartbeat_s:
                     return "heartbeat", None
-                self._wake.wait(timeout=min(period, self.cfg.heartbeat_s) - since)
+                self._wake.wait(timeout=min(due - now, self.cfg.heartbeat_s - since))
             return "exit", None
 
     def _pop_ready(self) -> _Command | None:

@@ -5,7 +5,7 @@
 Outputs (simulator-only keys, read by depth_capture's sim driver, the motor gateway's port
 discovery and the evaluators):
 - `kinbot/sim/<robot>/depth` DepthFrame at `depth_rate_hz`, rendered from the true pose;
-- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves, every
+- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves and for 1 s after, every
   `truth_still_s` while it stands still (the collision checks stay at `truth_hz`);
 - `kinbot/sim/<robot>/collision` Collision when the footprint touches the world (and every
   second while it does);
@@ -56,30 +56,33 @@ if TYPE_CHECKING:
 
 
 class TruthGate:
-    """Whether a truth sample goes out: every one that moved (by more than 0.1 mm or 0.1 mrad
-    since the last sent, so a slow creep still goes out within that), and an unchanged pose
-    every `still_s` (s). A robot standing still then sends 2 samples a second, not 50, and
-    scoring a pose against the nearest truth sample stays exact."""
+    """Whether a truth sample goes out: every one while the robot moves and for `hold_s` after
+    its last move (so speeds taken over a window of samples see it come to rest), then an
+    unchanged pose every `still_s`. A move is a change of more than 0.1 mm or 0.1 mrad from the
+    last sample sent, so a slow creep goes out within that. A robot standing still then sends 2
+    samples a second, not 50, and scoring a pose against the nearest truth sample stays exact."""
 
     MOVE_M, MOVE_RAD = 1e-4, 1e-4
 
-    def __init__(self, still_s: float) -> None:
+    def __init__(self, still_s: float, hold_s: float = 1.0) -> None:
         if not still_s > 0:
             raise ValueError(f"truth_still_s must be > 0, got {still_s}")
-        self.still_s = still_s
-        self._last: tuple[float, float, float, float] | None = None  # x, y, theta, time (s)
+        self.still_s, self.hold_s = still_s, hold_s
+        self._sent: tuple[float, float, float, float] | None = None  # x, y, theta, time (s)
+        self._moved_s = -math.inf  # when a sample last moved
 
     def __call__(self, x: float, y: float, theta: float, t_s: float) -> bool:
-        last = self._last
+        sent = self._sent
         if (
-            last is None
-            or t_s - last[3] >= self.still_s
-            or math.hypot(x - last[0], y - last[1]) > self.MOVE_M
-            or abs(math.remainder(theta - last[2], math.tau)) > self.MOVE_RAD
+            sent is None
+            or math.hypot(x - sent[0], y - sent[1]) > self.MOVE_M
+            or abs(math.remainder(theta - sent[2], math.tau)) > self.MOVE_RAD
         ):
-            self._last = (x, y, theta, t_s)
-            return True
-        return False
+            self._moved_s = t_s
+        elif t_s - self._moved_s > self.hold_s and t_s - sent[3] < self.still_s:
+            return False
+        self._sent = (x, y, theta, t_s)
+        return True
 
 
 @dataclass(frozen=True)

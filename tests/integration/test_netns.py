@@ -6,6 +6,7 @@ Skipped where the machine cannot create namespaces (not root, no `ip`)."""
 
 from __future__ import annotations
 
+import itertools
 import re
 import subprocess
 import time
@@ -153,11 +154,13 @@ def test_a_mission_across_namespaces_arrives_through_latency_resets_and_a_3_s_li
     assert effect.rest_after_s is not None and effect.rest_after_s <= POSE_TIMEOUT_S, effect
     assert effect.rest_after_s < CUT_S, effect  # stood before the link came back
     assert effect.drove_on, effect
-    # nothing of the robot's own streams is missing across the cut
+    # nothing of the robot's own streams is missing across the cut: every odometry message and
+    # scan, and depth at the recorder's 10 Hz (every third frame of 30 Hz, give or take one)
     for key in (f"kinbot/{m.robot}/odom", f"kinbot/{m.robot}/depth", f"kinbot/{m.robot}/scan"):
         around = [s for t, s in seqs(robot_mcap, key) if cut["down"] - 1 <= t <= cut["up"] + 1]
         assert len(around) > 10, (key, around)
-        assert around == list(range(around[0], around[0] + len(around))), key
+        steps = {b - a for a, b in itertools.pairwise(around)}
+        assert steps <= ({2, 3, 4} if key.endswith("/depth") else {1}), (key, around)
 
 
 # ---------------------------------------------------------------- an attacker on the link
