@@ -5,8 +5,7 @@
 Outputs (simulator-only keys, read by depth_capture's sim driver, the motor gateway's port
 discovery and the evaluators):
 - `kinbot/sim/<robot>/depth` DepthFrame at `depth_rate_hz`, rendered from the true pose;
-- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves and for 1 s after, every
-  `truth_still_s` while it stands still (the collision checks stay at `truth_hz`);
+- `kinbot/sim/<robot>/truth` Truth at `truth_hz`;
 - `kinbot/sim/<robot>/collision` Collision when the footprint touches the world (and every
   second while it does);
 - `kinbot/sim/<robot>/serial` SerialPort: published at start and answered as a queryable.
@@ -55,36 +54,6 @@ if TYPE_CHECKING:
     from services.sim.fleet_proc import BusSpec, Fleet
 
 
-class TruthGate:
-    """Whether a truth sample goes out: every one while the robot moves and for `hold_s` after
-    its last move (so speeds taken over a window of samples see it come to rest), then an
-    unchanged pose every `still_s`. A move is a change of more than 0.1 mm or 0.1 mrad from the
-    last sample sent, so a slow creep goes out within that. A robot standing still then sends 2
-    samples a second, not 50, and scoring a pose against the nearest truth sample stays exact."""
-
-    MOVE_M, MOVE_RAD = 1e-4, 1e-4
-
-    def __init__(self, still_s: float, hold_s: float = 1.0) -> None:
-        if not still_s > 0:
-            raise ValueError(f"truth_still_s must be > 0, got {still_s}")
-        self.still_s, self.hold_s = still_s, hold_s
-        self._sent: tuple[float, float, float, float] | None = None  # x, y, theta, time (s)
-        self._moved_s = -math.inf  # when a sample last moved
-
-    def __call__(self, x: float, y: float, theta: float, t_s: float) -> bool:
-        sent = self._sent
-        if (
-            sent is None
-            or math.hypot(x - sent[0], y - sent[1]) > self.MOVE_M
-            or abs(math.remainder(theta - sent[2], math.tau)) > self.MOVE_RAD
-        ):
-            self._moved_s = t_s
-        elif t_s - self._moved_s > self.hold_s and t_s - sent[3] < self.still_s:
-            return False
-        self._sent = (x, y, theta, t_s)
-        return True
-
-
 @dataclass(frozen=True)
 class SimConfig:
     world: str = "default_mission"
@@ -96,7 +65,6 @@ class SimConfig:
     camera_height_m: float = 0.25
     camera_forward_m: float = 0.0
     truth_hz: float = 50.0
-    truth_still_s: float = 0.5  # a pose that has not changed is sent this often (s)
     seed: int = 0
     slip_std: float = 0.002  # per-step ground/wheel travel noise, so odometry drifts
     speed_noise_std: float = 0.01
@@ -168,7 +136,6 @@ class RobotSim:
         self.frames = 0
         self.collisions = 0
         self.truths = 0
-        self.truth_gate = TruthGate(cfg.truth_still_s)
         self.contacts = Contacts()
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
@@ -198,8 +165,7 @@ class RobotSim:
     def on_truth(self, truth: Truth) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""
         x, y, th = self.sim.to_map.apply(truth["x"], truth["y"], truth["theta"])
-        if self.truth_gate(x, y, th, truth["stamp_ns"] / 1e9):
-            self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
+        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         self.truths += 1
         self.sim.on_robot_truth(self.index, truth)
         t = self.sim.actor_time()
