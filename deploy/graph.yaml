@@ -15,7 +15,7 @@
 # `drops:` (the recorder) lists keys it subscribes to but does not record by default: the
 # simulator's raw depth, which depth capture republishes as kinbot/{robot}/depth (recorded).
 # `thins:` (the recorder) keeps at most so many samples a second of each key under an
-# expression: depth, stored losslessly, at 10 Hz keeps a robot's recording near 0.25 MB/s
+# expression: depth, stored losslessly, at 10 Hz keeps a robot's recording near 0.26 MB/s
 # (30 Hz takes ~0.7 MB/s; the scan, the obstacle events and every other key stay at their
 # full rate).
 # `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too, and

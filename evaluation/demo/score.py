@@ -34,9 +34,9 @@ class Recording:
     cmd: list[tuple[float, messages.MotionCommand]] = field(default_factory=list)
     collision: list[tuple[float, messages.Collision]] = field(default_factory=list)
     version: list[tuple[float, messages.MapVersion]] = field(default_factory=list)
-    # when depth frames came, by their scans: depth capture sends one for every frame, and the
-    # recording keeps every scan (it keeps depth images at 10 Hz)
-    depth: list[float] = field(default_factory=list)
+    # when depth frames came, as the times of their scans: depth capture sends one for every
+    # frame, and the recording keeps every scan (it keeps depth images at 10 Hz)
+    scans: list[float] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # parts not read to their end, one line each
 
 
@@ -65,7 +65,7 @@ def load(path: Path, robot: str = "r1") -> Recording:
         t = m.log_time_ns / 1e9
         key = m.key
         if key == f"kinbot/{robot}/scan":
-            rec.depth.append(t)  # only the times are needed for scoring
+            rec.scans.append(t)  # only the times are needed for scoring
             continue
         if key.startswith(f"kinbot/sim/{robot}/"):
             kind = key.rsplit("/", 1)[1]
@@ -208,9 +208,9 @@ def _stop_after_depth_loss(rec: Recording, t_goal: float, t_end: float) -> float
     """Seconds from the last depth frame before the first loss of depth (no frame for more than
     LOSS_S after the goal, or the stream's end) to the robot's last movement (truth) before frames
     came back."""
-    if not rec.depth or not rec.truth:
+    if not rec.scans or not rec.truth:
         return None
-    frames = [t for t in rec.depth if t >= t_goal]
+    frames = [t for t in rec.scans if t >= t_goal]
     ends = [*frames[1:], rec.truth[-1][0]]
     lost = next(
         ((t, t_back) for t, t_back in zip(frames, ends, strict=True) if t_back - t > LOSS_S), None

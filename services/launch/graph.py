@@ -61,7 +61,7 @@ class Node:
     io: dict[str, dict[str, str]] = field(default_factory=dict)  # kind -> key -> schema
     watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
     drops: tuple[str, ...] = ()  # the recorder: keys it subscribes to but does not record
-    thins: tuple[tuple[str, float], ...] = ()  # the recorder: (key expression, Hz) it keeps
+    thins: dict[str, float] = field(default_factory=dict)  # the recorder: key expression -> Hz
     nice: int = 0  # its scheduling priority lowered by this much (0..19): the UI, the recorder
     per: str = "site"  # "robot": one instance per robot of a fleet
     fleet: tuple[str, ...] = ()  # a site node's extra arguments when it serves a fleet
@@ -192,21 +192,20 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
     )
 
 
-def _thins(name: str, spec: Any) -> tuple[tuple[str, float], ...]:
+def _thins(name: str, spec: Any) -> dict[str, float]:
     if not spec:
-        return ()
+        return {}
     if not isinstance(spec, dict) or not all(
         isinstance(hz, (int, float)) and not isinstance(hz, bool) and hz > 0 for hz in spec.values()
     ):
         raise ConfigError(f"graph node {name}: thins must map key expressions to Hz > 0")
-    return tuple((str(k), float(hz)) for k, hz in spec.items())
+    return {str(k): float(hz) for k, hz in spec.items()}
 
 
-def rate_limits_arg(thins: tuple[tuple[str, float], ...]) -> str:
-    """The recorder's `rate_limits` setting of `thins`, its JSON braces doubled for the
-    placeholder filling of commands (the key expressions' own {robot} stay placeholders)."""
-    pairs = ", ".join(f"{json.dumps(k)}: {hz:g}" for k, hz in thins)
-    return f"rate_limits={{{{{pairs}}}}}"
+def rate_limits_arg(thins: dict[str, float]) -> str:
+    """The recorder's `rate_limits` setting of `thins`, the JSON object's own braces doubled
+    for the placeholder filling of commands (the key expressions' {robot} stay placeholders)."""
+    return f"rate_limits={{{{{json.dumps(thins)[1:-1]}}}}}"
 
 
 def _per(name: str, per: Any) -> str:

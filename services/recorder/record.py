@@ -266,9 +266,10 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
                 key,
             )
 
-    def take(block_s: float | None) -> Item | None:
+    def take() -> Item | None:
+        """The oldest queued sample, None when there is none (the writer never waits here)."""
         try:
-            item = q.get(timeout=block_s) if block_s else q.get_nowait()
+            item = q.get_nowait()
         except queue.Empty:
             return None
         with qlock:
@@ -301,7 +302,7 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
             # sample (each wake-up costs more than writing a small sample); no more than was
             # queued, so a writer that falls behind still flushes and sees the stop
             for _ in range(q.qsize()):
-                if (item := take(None)) is None:
+                if (item := take()) is None:
                     break
                 write(item)
             if time.monotonic() >= next_flush:
@@ -337,18 +338,18 @@ def record(cfg: RecorderConfig, ctx: Context, out: Path) -> None:
 
 
 def drain(
-    take: Callable[[float | None], Item | None], write: Callable[[Item], None], budget_s: float
+    take: Callable[[], Item | None], write: Callable[[Item], None], budget_s: float
 ) -> list[int]:
     """Write queued messages until the queue is empty or `budget_s` is spent, then empty the
     queue without writing; returns [messages, bytes] dropped."""
     deadline = Deadline(budget_s)
     while not deadline.expired():
-        item = take(None)
+        item = take()
         if item is None:
             return [0, 0]
         write(item)
     n = nbytes = 0
-    while (item := take(None)) is not None:
+    while (item := take()) is not None:
         n += 1
         nbytes += len(item[1])
     return [n, nbytes]

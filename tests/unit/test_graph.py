@@ -143,7 +143,7 @@ def test_the_recorder_keeps_depth_at_10_hz_by_default_and_every_frame_when_told(
     from common.config import parse_overrides
     from services.launch.__main__ import record_all_args
 
-    assert NODES["recorder"].thins == (("kinbot/*/depth", 10.0),)
+    assert NODES["recorder"].thins == {"kinbot/*/depth": 10.0}
     values = {**VALUES, "recording": "x.mcap", "router": "tcp/127.0.0.1:1", "secrets": "s"}
 
     def settings(profile: str, record_all: bool = False) -> dict:
