@@ -175,7 +175,10 @@ class Bus:
         """`kinbot/<robot>/<suffix>`."""
         return f"kinbot/{self.robot}/{suffix}"
 
-    def publisher(self, key: str, schema: str, express: bool = True) -> Publisher[Any]:
+    def publisher(self, key: str, schema: str, express: bool = False) -> Publisher[Any]:
+        """`express`: sent at once, never batched with others (the commands that stop wheels);
+        a stream batches what leaves together (a frame's depth and scan), one wake-up of the
+        router and of each subscriber for several samples."""
         return Publisher(self, key, schema, express)
 
     def publish(self, key: str, schema: str, msg: Mapping[str, Any]) -> None:
@@ -334,7 +337,7 @@ class ZenohTransport:
     def put(self, key: str, payload: bytes, express: bool = True) -> None:
         try:
             # BLOCK: a congested link slows the publisher instead of silently losing samples
-            # (the recorder must see everything); express: no batching delay
+            # (the recorder must see everything); express: never batched
             self.session.put(key, payload, express=express, congestion_control=_BLOCK)
         except zenoh.ZError as e:
             raise BusError(f"put on {key} failed: {e}") from None

@@ -119,7 +119,9 @@ class Context:
         return f"kinbot/{self.robot}/health/{self.name}"
 
     def is_ready(self) -> bool:
-        return self._token is not None
+        # under the lock: the token is visible to others before `bus.token` returns
+        with self._ready_lock:
+            return self._token is not None
 
     def waiting_for(self, what: str) -> None:
         """Name what the service waits for before it can be ready (shown in stats and logs)."""

@@ -18,9 +18,15 @@
 # expression: depth, stored losslessly, at 10 Hz keeps a robot's recording near 0.26 MB/s
 # (30 Hz takes ~0.7 MB/s; the scan, the obstacle events and every other key stay at their
 # full rate).
+# `input_hz:` caps the inputs a node takes (key -> at most so many a second): zenoh drops the rest
+# as they arrive, before the node's Python sees them. The map store, the planner, the explorer
+# and the console draw on the pose (and the console on the obstacle events) at 5 Hz; the
+# localiser publishes ~23 a second for the navigator, the obstacle watch and the recorder.
 # `python -m services.launch --record-all` (`make up RECORD_ALL=1`) records them too, and
 # every sample of what is thinned.
 # `stop_s` is the stop budget: SIGTERM, then SIGKILL after that long.
+# Zenoh's shared memory is on for the nodes a DepthFrame passes through (in or out, or everything:
+# the recorder) and off for the others: its watchdog threads wake ~50 times a second.
 # `nice` lowers a node's scheduling priority: on a busy laptop (and while everything starts)
 # the control path — camera, obstacle watch, localiser, navigator, wheels — goes first, the
 # operator's page and the recorder (which queues) after.
@@ -93,6 +99,7 @@ nodes:
       kinbot/site/{site}/map/patch: PatchReply
     subscribes:
       kinbot/{robot}/pose: PoseEstimate
+    input_hz: {"kinbot/{robot}/pose": 5}
 
   depth_capture:
     per: robot
@@ -157,6 +164,7 @@ nodes:
       # a fleet's give-way rule: which robots drive, and the paths they drive
       kinbot/{robot}/nav/state: NavState
       kinbot/{robot}/path: Path
+    input_hz: {"kinbot/{robot}/pose": 5}
     publishes:
       kinbot/{robot}/path: Path
     answers:
@@ -228,6 +236,7 @@ nodes:
       kinbot/site/{site}/map/version: MapVersion
       kinbot/{robot}/pose: PoseEstimate
       kinbot/{robot}/nav/state: NavState
+    input_hz: {"kinbot/{robot}/pose": 5}
     publishes:
       kinbot/{robot}/explore/state: ExploreState
     events:
@@ -251,6 +260,7 @@ nodes:
       kinbot/{robot}/path: Path
       kinbot/{robot}/nav/state: NavState
       kinbot/{robot}/obstacle: ObstacleEvent
+    input_hz: {"kinbot/{robot}/pose": 5, "kinbot/{robot}/obstacle": 5}
     events:
       kinbot/{robot}/goal: Goal
       kinbot/{robot}/pose/global: LocaliseGlobal

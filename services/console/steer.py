@@ -22,7 +22,9 @@ class Steering:
         )
         # a person's stop: the motor gateway holds the wheels until released, whatever the
         # navigator or the obstacle watch ask (a plain pause would be undone by their resume)
-        self.stop: Publisher[OperatorStop] = bus.publisher(f"{base}/stop", "OperatorStop")
+        self.stop: Publisher[OperatorStop] = bus.publisher(
+            f"{base}/stop", "OperatorStop", express=True
+        )
         self.goals = 0
         self.sent = 0
 

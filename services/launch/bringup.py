@@ -27,7 +27,7 @@ from typing import IO, Any
 from common.bus import Bus, Reply, open_bus
 from common.errors import BusError
 from common.messages import Stats
-from services.launch.graph import Graph, Instance, recorded_exprs
+from services.launch.graph import Graph, Instance, input_hz_arg, recorded_exprs
 from services.launch.supervisor import Child, Supervisor
 
 
@@ -175,6 +175,8 @@ def instance_argv(
         mine["state"] = f"{values['state']}/{inst.robot}"  # each robot its own saved state
     many = len(robots) > 1 and inst.node.per == "site"
     argv = inst.node.argv(mine, fleet=many)
+    if inst.node.input_hz:
+        argv += ["--cfg", input_hz_arg(inst.node.input_hz, mine, robots if many else [inst.robot])]
     if many and inst.node.drops:  # a later --set exclude=[] (--record-all) still wins
         exprs = recorded_exprs(graph.catalogue, inst.node.drops)
         for name, keys in (("exclude", inst.node.drops), ("subscribe", exprs)):

@@ -36,6 +36,7 @@ NODE_KEYS = {
     "watches",
     "drops",
     "thins",
+    "input_hz",
     "cmd",
     "needs",
     "ready",
@@ -47,6 +48,7 @@ NODE_KEYS = {
     "fleet",
 }
 PER = ("site", "robot")
+FRAME_SCHEMA = "DepthFrame"
 
 
 @dataclass(frozen=True)
@@ -62,9 +64,21 @@ class Node:
     watches: tuple[str, ...] = ()  # liveliness tokens it follows (key expressions)
     drops: tuple[str, ...] = ()  # the recorder: keys it subscribes to but does not record
     thins: dict[str, float] = field(default_factory=dict)  # the recorder: key expression -> Hz
+    # inputs it takes at most so many times a second (key -> Hz): dropped by zenoh on arrival
+    input_hz: dict[str, float] = field(default_factory=dict)
     nice: int = 0  # its scheduling priority lowered by this much (0..19): the UI, the recorder
     per: str = "site"  # "robot": one instance per robot of a fleet
     fleet: tuple[str, ...] = ()  # a site node's extra arguments when it serves a fleet
+
+    @property
+    def moves_frames(self) -> bool:
+        """Whether depth frames (large: 150 kB) pass through it, in or out: zenoh's shared
+        memory is on for it, off elsewhere (its watchdog threads wake ~50 times a second)."""
+        return any(
+            s in (FRAME_SCHEMA, "*")
+            for kind in ("publishes", "subscribes")
+            for s in self.io.get(kind, {}).values()
+        )
 
     def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
         """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
@@ -185,21 +199,43 @@ def _node(name: str, spec: dict[str, Any]) -> Node:
         io=io,
         watches=tuple(str(k) for k in spec.get("watches") or ()),
         drops=tuple(str(k) for k in spec.get("drops") or ()),
-        thins=_thins(name, spec.get("thins")),
+        thins=_rates(name, "thins", spec.get("thins")),
+        input_hz=_input_hz(name, spec.get("input_hz"), io["subscribes"]),
         nice=nice,
         per=_per(name, spec.get("per", "site")),
         fleet=tuple(str(a) for a in spec.get("fleet") or ()),
     )
 
 
-def _thins(name: str, spec: Any) -> dict[str, float]:
+def _rates(name: str, field_name: str, spec: Any) -> dict[str, float]:
     if not spec:
         return {}
     if not isinstance(spec, dict) or not all(
         isinstance(hz, (int, float)) and not isinstance(hz, bool) and hz > 0 for hz in spec.values()
     ):
-        raise ConfigError(f"graph node {name}: thins must map key expressions to Hz > 0")
+        raise ConfigError(f"graph node {name}: {field_name} must map key expressions to Hz > 0")
     return {str(k): float(hz) for k, hz in spec.items()}
+
+
+def _input_hz(name: str, spec: Any, subscribes: dict[str, str]) -> dict[str, float]:
+    rates = _rates(name, "input_hz", spec)
+    for key in rates:
+        if key not in subscribes:
+            raise ConfigError(f"graph node {name}: input_hz names {key}, not one of its inputs")
+    return rates
+
+
+def input_hz_arg(rates: dict[str, float], values: dict[str, str], robots: list[str]) -> str:
+    """The zenoh setting (a `--cfg`) that drops, on arrival, what a node takes more often than
+    `rates` says (key -> Hz), with one rule per robot of `robots` (zenoh keeps one rate per
+    rule) and the other placeholders from `values`."""
+    rules = [
+        {"key_expr": key.format(**{**values, "robot": r}), "freq": hz}
+        for key, hz in rates.items()
+        for r in (robots if "{robot}" in key else robots[:1])
+    ]
+    conf = [{"flows": ["ingress"], "messages": ["put"], "rules": rules}]
+    return "downsampling:" + json.dumps(conf)
 
 
 def rate_limits_arg(thins: dict[str, float]) -> str:
@@ -264,6 +300,8 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
         cmd = tuple(str(a) for a in over.get("cmd", n.cmd))
         if n.ready == "health" and "cmd" not in over:  # every service: the bus flags
             cmd += ("--connect", "{router}", "--robot", "{robot}")
+            shm = "true" if n.moves_frames else "false"
+            cmd += ("--cfg", f"transport/shared_memory/enabled:{shm}")
         if client and n.ready == "health" and "cmd" not in over:
             # {user}: the instance's name (a fleet's navigator@r2), filled at the launch
             cmd += ("--config", str(client).replace("{name}", "{user}"))
@@ -271,7 +309,7 @@ def load_profile(profile: str, graph: Path = GRAPH) -> Graph:
         if drops:  # json: a list the --set parser reads whatever the key expressions hold
             cmd += ("--set", f"exclude={json.dumps(list(drops))}")
             cmd += ("--set", f"subscribe={json.dumps(recorded_exprs(catalogue, drops))}")
-        thins = _thins(name, over["thins"]) if "thins" in over else n.thins
+        thins = _rates(name, "thins", over["thins"]) if "thins" in over else n.thins
         if thins:
             cmd += ("--set", rate_limits_arg(thins))
         cmd += tuple(str(a) for a in over.get("args", []))

@@ -4,8 +4,8 @@
 
 Inputs: MotionCommand on `kinbot/<robot>/motor/cmd`; a person's OperatorStop on
 `kinbot/<robot>/stop` (hold: pause and let nothing move the wheels until released). Outputs: MotorState on
-`kinbot/<robot>/motor/state` (on change and every `state_period_s`; also a queryable answering
-the latest) and encoder Odometry on `kinbot/<robot>/odom` (each status poll, ≥ 10 Hz).
+`kinbot/<robot>/motor/state` (on a change of anything but the travelled distance, and every
+`state_period_s` with it; also a queryable answering the latest) and encoder Odometry on `kinbot/<robot>/odom` (each status poll, ≥ 10 Hz).
 With `port: auto` the simulator's pty is asked for on `kinbot/sim/<robot>/serial` until a
 simulator answers, for as long as the gateway runs (there is no fall-back device: a real one is
 named, `--set port=/dev/ttyUSB0`); a link lost with `auto` asks again, so a simulator restarted
@@ -17,7 +17,9 @@ from __future__ import annotations
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from common import service
 from common.bus import Publisher, Reply
@@ -160,7 +162,7 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
     bus = ctx.bus
     state_pub: Publisher[MotorState] = bus.publisher(bus.key("motor/state"), "MotorState")
     odom_pub: Publisher[Odometry] = bus.publisher(bus.key("odom"), "Odometry")
-    link = MotorLink(lcfg, on_state=state_pub.put, on_odom=odom_pub.put)
+    link = MotorLink(lcfg, on_state=changes(state_pub.put), on_odom=odom_pub.put)
 
     def on_cmd(msg: MotionCommand, key: str) -> None:
         try:
@@ -209,6 +211,25 @@ def run(cfg: GatewayConfig, ctx: Context) -> None:
                 link.command("stop")
     finally:
         link.stop()  # sends a last stop frame
+
+
+def changes(put: Callable[[MotorState], None]) -> Callable[[MotorState], None]:
+    """The link's state changes to publish: the travelled distance alone changes at every poll
+    of a motion, and goes out with the periodic state (four consumers take each MotorState)."""
+    last: dict[str, Any] = {}
+    lock = threading.Lock()  # the link's I/O thread and a person's stop both report
+
+    def on_state(msg: MotorState) -> None:
+        with lock:
+            news = any(
+                v != last.get(k) for k, v in msg.items() if k not in ("travelled", "stamp_ns")
+            )
+            last.clear()
+            last.update(msg)
+        if news:
+            put(msg)
+
+    return on_state
 
 
 def main(argv: list[str] | None = None) -> int:

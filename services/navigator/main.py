@@ -60,7 +60,7 @@ class NavigatorService:
         self._last_pub = 0.0
         self._last_key: tuple[Any, ...] = ()
         self.cmd: Publisher[MotionCommand] = self.bus.publisher(
-            self.bus.key("motor/cmd"), "MotionCommand"
+            self.bus.key("motor/cmd"), "MotionCommand", express=True
         )
         self.state_pub: Publisher[NavState] = self.bus.publisher(
             self.bus.key("nav/state"), "NavState"

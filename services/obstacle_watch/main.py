@@ -1,7 +1,8 @@
 """`python -m services.obstacle_watch [bus flags]`: the obstacle watch service.
 
 Subscribes kinbot/<robot>/depth, path, pose, odom, motor/state, motor/cmd; publishes ObstacleEvent on
-kinbot/<robot>/obstacle for every processed frame (and "stale" events at `event_rate_hz` while
+kinbot/<robot>/obstacle for every processed frame that says something new (a corridor that stays
+clear goes out at `event_rate_hz`, the watch's heartbeat; "stale" events at that rate while
 frames are missing), MotionCommand "pause" on kinbot/<robot>/motor/cmd, and sends MapPatch
 queries to kinbot/site/<site>/map/patch. Frames are processed on one worker thread, newest
 first: a frame that arrives while the previous one is still being processed replaces the
@@ -40,7 +41,9 @@ class ObstacleWatchConfig(WatchParams):
     """The `obstacle_watch:` block of deploy/params.yaml (WatchParams + the service's own)."""
 
     site: str = "lab"
-    event_rate_hz: float = 10.0  # "stale" events while no frame comes
+    # an unchanged clear corridor is reported this often (every other event at once), and
+    # "stale" events while no frame comes
+    event_rate_hz: float = 10.0
     patch_timeout_s: float = 5.0  # wait this long for the map store to make a patch durable
 
 
@@ -59,11 +62,14 @@ class WatchService:
         self.last_ms = 0.0
         self.total_ms = 0.0
         self.last_state = ""
+        self.last_sent: tuple[str, int] | None = None  # (state, segment) of the last event
+        self.last_sent_s = -1e18
+        self.events_held = 0  # clear events not sent (the heartbeat's rate is enough)
         self.events: Publisher[ObstacleEvent] = self.bus.publisher(
-            self.bus.key("obstacle"), "ObstacleEvent"
+            self.bus.key("obstacle"), "ObstacleEvent", express=True
         )
         self.motor: Publisher[MotionCommand] = self.bus.publisher(
-            self.bus.key("motor/cmd"), "MotionCommand"
+            self.bus.key("motor/cmd"), "MotionCommand", express=True
         )
 
     # ------------------------------------------------------------ zenoh threads: keep short
@@ -130,7 +136,10 @@ class WatchService:
     def apply(self, step: Step) -> None:
         if step.pause:
             self.motor.put({"stamp_ns": time.time_ns(), "id": 0, "kind": "pause", "magnitude": 0})
-        self.events.put(step.event)
+        if self.due(step, time.monotonic()):
+            self.events.put(step.event)
+        else:
+            self.events_held += 1
         state = step.event["state"]
         if state != self.last_state:
             self.ctx.log.info(
@@ -149,6 +158,18 @@ class WatchService:
             threading.Thread(
                 target=self.send_patch, args=(step.patch,), daemon=True, name="patch"
             ).start()
+
+    def due(self, step: Step, now_s: float) -> bool:
+        """Whether this step's event goes out: every one but a clear corridor that was clear on
+        the same segment at the last event, which goes out at `event_rate_hz` (three consumers
+        take each event; the navigator needs one within its watch_timeout_s)."""
+        ev = step.event
+        sent = (str(ev["state"]), int(ev["segment"]))
+        quiet = sent[0] == "clear" and sent == self.last_sent and step.patch is None
+        if quiet and now_s - self.last_sent_s < 1.0 / max(self.cfg.event_rate_hz, 0.1):
+            return False
+        self.last_sent, self.last_sent_s = sent, now_s
+        return True
 
     def send_patch(self, patch: MapPatch) -> None:
         key = f"kinbot/site/{self.cfg.site}/map/patch"
@@ -173,6 +194,7 @@ class WatchService:
         return {
             "frames": w.frames,
             "frames_dropped": self.dropped,
+            "clear_events_held": self.events_held,
             "pauses": w.pauses,
             "patches": w.patches,
             "patch_failures": self.patch_failures,

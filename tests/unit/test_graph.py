@@ -191,3 +191,60 @@ def test_every_service_of_every_profile_is_told_where_the_bus_is(profile):
     for n in g.nodes.values():
         if n.ready == "health":
             assert "--connect" in n.cmd or "--config" in n.cmd, (profile, n.name, n.cmd)
+
+
+def test_a_node_takes_its_capped_inputs_from_zenoh_at_their_rate_for_each_robot():
+    """`input_hz` becomes zenoh's ingress downsampling, one rule per robot (zenoh keeps one
+    rate per rule: a fleet's planner at 5 Hz per robot, not 5 Hz shared by all)."""
+    import json
+
+    from services.launch.bringup import instance_argv
+
+    values = {**VALUES, "router": "tcp/127.0.0.1:1", "map": "m", "state": "s", "world": "w"}
+    g = load_profile("all-in-one")
+
+    def rules(name: str, robots: list[str]) -> list[tuple[str, float]]:
+        inst = next(i for i in g.instances(robots) if i.name == name)
+        argv = instance_argv(inst, values, robots, g)
+        cfgs = [argv[i + 1] for i, a in enumerate(argv) if a == "--cfg"]
+        down = [c.partition(":")[2] for c in cfgs if c.startswith("downsampling:")]
+        if not down:
+            return []
+        (item,) = json.loads(down[0])
+        assert item["flows"] == ["ingress"] and item["messages"] == ["put"]
+        return [(r["key_expr"], r["freq"]) for r in item["rules"]]
+
+    assert rules("planner", ["r7"]) == [("kinbot/r7/pose", 5.0)]
+    assert rules("planner", ["r1", "r2"]) == [("kinbot/r1/pose", 5.0), ("kinbot/r2/pose", 5.0)]
+    assert set(rules("console", ["r7"])) == {("kinbot/r7/pose", 5.0), ("kinbot/r7/obstacle", 5.0)}
+    # the control path takes every pose
+    assert rules("navigator", ["r7"]) == [] and rules("obstacle_watch", ["r7"]) == []
+    assert rules("navigator@r2", ["r1", "r2"]) == []
+
+
+def test_a_cap_on_a_key_the_node_does_not_take_is_refused(tmp_path):
+    bad = tmp_path / "graph.yaml"
+    bad.write_text(
+        "nodes:\n  p: {cmd: [-m, x], subscribes: {kinbot/a: A}, input_hz: {kinbot/b: 5}}\n"
+    )
+    with pytest.raises(ConfigError, match="p: input_hz names kinbot/b, not one of its inputs"):
+        load_graph(bad)
+
+
+@pytest.mark.parametrize("profile", sorted(p.stem for p in PROFILES.glob("*.yaml")))
+def test_shared_memory_is_on_only_where_depth_frames_pass(profile):
+    """Each service is told whether zenoh's shared memory is on: on for the nodes that move
+    depth frames, off elsewhere (its watchdog threads cost every process wake-ups)."""
+    g = load_profile(profile)
+    for n in g.nodes.values():
+        if n.ready != "health" or "--connect" not in n.cmd:
+            continue
+        cfgs = [n.cmd[i + 1] for i, a in enumerate(n.cmd) if a == "--cfg"]
+        shm = [c for c in cfgs if c.startswith("transport/shared_memory/enabled:")]
+        want = "true" if n.name in FRAMES else "false"
+        # a command a profile replaces keeps the client config's default: on
+        ok = [[f"transport/shared_memory/enabled:{want}"], *([[]] if want == "true" else [])]
+        assert shm in ok, (profile, n.name)
+
+
+FRAMES = {"sim", "depth_capture", "obstacle_watch", "recorder", "foxglove_bridge"}
