@@ -63,9 +63,15 @@ def inputs(stack: Stack, values: dict[str, str]) -> dict[tuple[str, bool], tuple
     both subscribed to and answered (nav/state) is fuzzed both ways, each counted by its own."""
     out: dict[tuple[str, bool], tuple[str, list[str]]] = {}
     for node in stack.graph.nodes.values():
+        capped = {k.format(**values) for k in node.input_hz}
         for key, sch in node.keys("subscribes", values).items():
-            if sch != "*":  # the recorder takes everything: it is fuzzed by every key
-                out.setdefault((key, False), (sch, []))[1].append(node.name)
+            if sch == "*":  # the recorder takes everything: it is fuzzed by every key
+                continue
+            takers = out.setdefault((key, False), (sch, []))[1]
+            # of an input a node takes at a capped rate (input_hz) zenoh drops most before the
+            # node sees them: fuzzed all the same, not counted
+            if key not in capped:
+                takers.append(node.name)
         for key in node.keys("answers", values):
             req = schemas.for_key(key, query=True)
             out.setdefault((key, True), (req.name if req else "", []))[1].append(node.name)
