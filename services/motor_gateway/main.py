@@ -5,7 +5,8 @@
 Inputs: MotionCommand on `kinbot/<robot>/motor/cmd`; a person's OperatorStop on
 `kinbot/<robot>/stop` (hold: pause and let nothing move the wheels until released). Outputs: MotorState on
 `kinbot/<robot>/motor/state` (on a change of anything but the travelled distance, and every
-`state_period_s` with it; also a queryable answering the latest) and encoder Odometry on `kinbot/<robot>/odom` (each status poll, ≥ 10 Hz).
+`state_period_s` with it; also a queryable answering the latest) and encoder Odometry on
+`kinbot/<robot>/odom` (each status poll, ≥ 10 Hz).
 With `port: auto` the simulator's pty is asked for on `kinbot/sim/<robot>/serial` until a
 simulator answers, for as long as the gateway runs (there is no fall-back device: a real one is
 named, `--set port=/dev/ttyUSB0`); a link lost with `auto` asks again, so a simulator restarted
