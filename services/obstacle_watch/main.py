@@ -62,6 +62,7 @@ class WatchService:
         self.last_ms = 0.0
         self.total_ms = 0.0
         self.last_state = ""
+        self.period_s = 1.0 / max(cfg.event_rate_hz, 0.1)  # the heartbeat's, and stale events'
         self.last_sent: tuple[str, int] | None = None  # (state, segment) of the last event
         self.last_sent_s = -1e18
         self.events_held = 0  # clear events not sent (the heartbeat's rate is enough)
@@ -107,7 +108,7 @@ class WatchService:
 
     # ------------------------------------------------------------ worker
     def loop(self) -> None:
-        period = 1.0 / max(self.cfg.event_rate_hz, 0.1)
+        period = self.period_s
         while self.ctx.running():
             with self.lock:
                 due = self.watch.stale_due_s()
@@ -166,7 +167,7 @@ class WatchService:
         ev = step.event
         sent = (str(ev["state"]), int(ev["segment"]))
         quiet = sent[0] == "clear" and sent == self.last_sent and step.patch is None
-        if quiet and now_s - self.last_sent_s < 1.0 / max(self.cfg.event_rate_hz, 0.1):
+        if quiet and now_s - self.last_sent_s < self.period_s:
             return False
         self.last_sent, self.last_sent_s = sent, now_s
         return True

@@ -17,6 +17,11 @@ NODES, SHARED = load_graph()
 VALUES = {"robot": "r7", "site": "lab"}
 
 
+def flag_values(argv: list[str] | tuple[str, ...], flag: str) -> list[str]:
+    """What follows each `flag` in a command line."""
+    return [argv[i + 1] for i, a in enumerate(argv) if a == flag]
+
+
 def producers(key: str) -> dict[str, str]:
     return {n.name: s for n in NODES.values() for k, s in n.outputs().items() if k == key}
 
@@ -127,7 +132,7 @@ def test_the_recorder_drops_the_simulators_raw_depth_by_default():
             .nodes["recorder"]
             .argv({**VALUES, "recording": "x.mcap", "router": "tcp/127.0.0.1:1", "secrets": "s"})
         )
-        sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+        sets = flag_values(argv, "--set")
         got = parse_overrides(sets)
         assert got["exclude"] == [d.format(**VALUES) for d in drops], argv
         assert got["subscribe"] == [e.format(**VALUES) for e in recorded_exprs(NODES, drops)]
@@ -150,7 +155,7 @@ def test_the_recorder_keeps_depth_at_10_hz_by_default_and_every_frame_when_told(
         g = load_profile(profile)
         extra = record_all_args(g).get("recorder", []) if record_all else []
         argv = g.nodes["recorder"].argv(values, extra)
-        return parse_overrides([argv[i + 1] for i, a in enumerate(argv) if a == "--set"])
+        return parse_overrides(flag_values(argv, "--set"))
 
     for profile in ("all-in-one", "split-robot", "split-offboard"):
         assert settings(profile)["rate_limits"] == {"kinbot/*/depth": 10}, profile
@@ -206,7 +211,7 @@ def test_a_node_takes_its_capped_inputs_from_zenoh_at_their_rate_for_each_robot(
     def rules(name: str, robots: list[str]) -> list[tuple[str, float]]:
         inst = next(i for i in g.instances(robots) if i.name == name)
         argv = instance_argv(inst, values, robots, g)
-        cfgs = [argv[i + 1] for i, a in enumerate(argv) if a == "--cfg"]
+        cfgs = flag_values(argv, "--cfg")
         down = [c.partition(":")[2] for c in cfgs if c.startswith("downsampling:")]
         if not down:
             return []
@@ -239,7 +244,7 @@ def test_shared_memory_is_on_only_where_depth_frames_pass(profile):
     for n in g.nodes.values():
         if n.ready != "health" or "--connect" not in n.cmd:
             continue
-        cfgs = [n.cmd[i + 1] for i, a in enumerate(n.cmd) if a == "--cfg"]
+        cfgs = flag_values(n.cmd, "--cfg")
         shm = [c for c in cfgs if c.startswith("transport/shared_memory/enabled:")]
         want = "true" if n.name in FRAMES else "false"
         # a command a profile replaces keeps the client config's default: on
