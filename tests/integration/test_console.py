@@ -78,6 +78,11 @@ def test_the_page_shows_the_robot_and_a_tap_on_the_map_drives_it_there(site_map,
             page.tap("#pause")  # Stop: the gateway holds the wheels until Resume
             wait_until(lambda: kinbot()["navState"] == "paused", 60)
             assert "stopped by console" in kinbot()["reason"], kinbot()
+            # the page takes the pose at 5 Hz (the graph's input_hz): the one shown when the
+            # pause comes may be from before the braking (~0.2 s), so the standing pose is read
+            # five poses (a second) later
+            n = page.evaluate("window.kinbot.poses")
+            wait_until(lambda: page.evaluate("window.kinbot.poses") > n + 5, 60)
             n, x0, y0 = page.evaluate("[window.kinbot.poses, view.pose.x, view.pose.y]")
             # held through the navigator's and the obstacle watch's resumes: still paused,
             # and standing, after many more poses (the localiser publishes at its own rate)
