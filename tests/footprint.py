@@ -2,7 +2,7 @@
 
     nodes = find_nodes(ROOT, parent=launcher_pid)      # {"recorder": psutil.Process, ...}
     cpu = cpu_percent(nodes, duration_s=20.0)          # {"recorder": 4.1, ...} % of one core
-    mem = memory_mb(nodes)                             # {"recorder": (pss_mb, rss_mb), ...}
+    mem = memory_mb(nodes)                             # {"recorder": Memory(pss, rss, uss)}
 
 A node is a Python process whose working folder is the repository and whose command line runs
 `-m <module>`; it is named after its module (`services.recorder` -> `recorder`,
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import psutil
 
@@ -72,11 +73,21 @@ def cpu_percent(nodes: dict[str, psutil.Process], duration_s: float) -> dict[str
     return {n: 100.0 * (cpu_s(p) - before[n]) / wall for n, p in nodes.items()}
 
 
-def memory_mb(nodes: dict[str, psutil.Process]) -> dict[str, tuple[float, float]]:
-    """(PSS, RSS) of each node in MB (PSS shares a library's pages among the processes)."""
+class Memory(NamedTuple):
+    """One node's memory in MB. PSS shares each mapped page among the processes that map it;
+    USS is what the node alone holds (its heap, its copies). The libraries' share in PSS
+    follows the page cache: just-installed files are mapped more fully (fault-around)."""
+
+    pss: float
+    rss: float
+    uss: float
+
+
+def memory_mb(nodes: dict[str, psutil.Process]) -> dict[str, Memory]:
+    """The memory of each node and its children."""
     out = {}
     for n, p in nodes.items():
-        pss = rss = 0.0
+        pss = rss = uss = 0.0
         for q in _tree(p):
             try:
                 m = q.memory_full_info()
@@ -84,19 +95,20 @@ def memory_mb(nodes: dict[str, psutil.Process]) -> dict[str, tuple[float, float]
                 continue
             pss += getattr(m, "pss", m.rss) / MB
             rss += m.rss / MB
-        out[n] = (pss, rss)
+            uss += m.uss / MB
+        out[n] = Memory(pss, rss, uss)
     return out
 
 
 def table(
-    cpu_still: dict[str, float], cpu_driving: dict[str, float], mem: dict[str, tuple[float, float]]
+    cpu_still: dict[str, float], cpu_driving: dict[str, float], mem: dict[str, Memory]
 ) -> str:
-    """One line per node: CPU % standing, CPU % driving, PSS MB, RSS MB."""
-    lines = [
-        f"  {'process':<16} {'cpu still %':>11} {'cpu drive %':>11} {'PSS MB':>8} {'RSS MB':>8}"
-    ]
-    for n in sorted(mem, key=lambda n: -mem[n][0]):
-        pss, rss = mem[n]
+    """One line per node: CPU % standing, CPU % driving, PSS, USS and RSS MB."""
+    head = f"  {'process':<16} {'cpu still %':>11} {'cpu drive %':>11}"
+    lines = [head + f" {'PSS MB':>8} {'USS MB':>8} {'RSS MB':>8}"]
+    for n in sorted(mem, key=lambda n: -mem[n].pss):
+        m = mem[n]
         still, drive = cpu_still.get(n, float("nan")), cpu_driving.get(n, float("nan"))
-        lines.append(f"  {n:<16} {still:>11.1f} {drive:>11.1f} {pss:>8.0f} {rss:>8.0f}")
+        row = f"  {n:<16} {still:>11.1f} {drive:>11.1f}"
+        lines.append(row + f" {m.pss:>8.0f} {m.uss:>8.0f} {m.rss:>8.0f}")
     return "\n".join(lines)

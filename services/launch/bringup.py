@@ -223,12 +223,16 @@ def children(
 # A fixed 1 MiB threshold hands them back; frames and smaller arrays stay in the heap.
 MMAP_THRESHOLD_B = 1 << 20
 
+# Each node is one event loop and the nodes share the laptop's few cores, so one BLAS thread
+# per node: OpenBLAS's extra worker spins after it starts, ~0.1 CPU s per node at import
+# (1.1 CPU s of a start-up that is bound by CPU), and no node's matrices are large enough to
+# gain from a second thread.
+NODE_ENV = {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD_B), "OPENBLAS_NUM_THREADS": "1"}
+
 
 def node_env() -> dict[str, str]:
     """What the launcher adds to each node's environment (an operator's own setting wins)."""
-    if "MALLOC_MMAP_THRESHOLD_" in os.environ:
-        return {}
-    return {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD_B)}
+    return {k: v for k, v in NODE_ENV.items() if k not in os.environ}
 
 
 class Stack:

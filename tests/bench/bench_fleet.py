@@ -189,7 +189,7 @@ def site_footprint(
             rate = (sim_frames(bus) - f0) / (time.monotonic() - t0) / robots
         finally:
             bus.close()
-        mem = {n: pss for n, (pss, _rss) in memory_mb(nodes).items()}
+        mem = {n: m.pss for n, m in memory_mb(nodes).items()}
         return cpu, mem, rate
     finally:
         launch.stop()

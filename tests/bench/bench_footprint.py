@@ -6,8 +6,8 @@ on a free port, with its recording in a temporary folder. One launch first warms
 (page cache, numba's compiled functions), then the measured launch: from starting the launcher
 to its "every node ready" line; 20 s standing still; a goal sent over the bus as `make goal`
 does; 20 s of driving once the navigator drives. Per process (tests/footprint.py: matched by
-its working folder and `-m` module): CPU % of one core, PSS and RSS; the totals are of the stack
-without the simulator, next to their targets.
+its working folder and `-m` module): CPU % of one core, PSS, USS and RSS; the totals are of the
+stack without the simulator, next to their targets.
 """
 
 from __future__ import annotations
@@ -163,7 +163,8 @@ def main() -> int:
     for n in sorted(nodes):
         record(f"footprint {n} cpu standing", still.cpu[n], "%", "of one core")
         record(f"footprint {n} cpu driving", driving.cpu[n], "%", "of one core")
-        record(f"footprint {n} pss", mem[n][0], "MB", f"rss {mem[n][1]:.0f} MB")
+        m = mem[n]
+        record(f"footprint {n} pss", m.pss, "MB", f"uss {m.uss:.0f}, rss {m.rss:.0f} MB")
     record(
         "footprint start-up to every node ready", start_s, "s", f"target <= {TARGET_START_S}; was 7"
     )
@@ -187,13 +188,19 @@ def main() -> int:
             "the simulator's fixed workload as the yardstick"
             + ("; 1.29 at 35.8 % in a fast hour" if what == "driving" else ""),
         )
-    pss = sum(v[0] for n, v in mem.items() if n != "sim")
-    rss = sum(v[1] for n, v in mem.items() if n != "sim")
+    stack = [m for n, m in mem.items() if n != "sim"]
+    rss = sum(m.rss for m in stack)
     record(
         "footprint stack pss (no sim)",
-        pss,
+        sum(m.pss for m in stack),
         "MB",
         f"target <= {TARGET_PSS_MB}; rss {rss:.0f} (was ~1200)",
+    )
+    record(
+        "footprint stack uss (no sim)",
+        sum(m.uss for m in stack),
+        "MB",
+        "private to the nodes; PSS adds the libraries' share, which follows the page cache",
     )
     for what, w in (("standing", still), ("driving", driving)):
         ref = f"target <= {TARGET_RECORDING_MBPS}; depth at 10 Hz (the graph's thins), the rest in full"

@@ -31,8 +31,8 @@ def test_children_run_from_the_repository_are_found_and_measured(tmp_path):
         assert nodes is not None and set(nodes) == want
         cpu = cpu_percent(nodes, 1.0)
         assert cpu["timeit"] > cpu["server"] >= 0.0, cpu
-        for pss, rss in memory_mb(nodes).values():
-            assert 0.0 < pss <= rss
+        for m in memory_mb(nodes).values():
+            assert 0.0 < m.uss <= m.pss <= m.rss
         # a process run from another folder is someone else's
         assert find_nodes(tmp_path, parent=os.getpid()) == {}
     finally:

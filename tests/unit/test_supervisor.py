@@ -143,6 +143,27 @@ def test_a_child_with_nice_runs_at_a_lower_priority_than_the_launcher():
         t.join(15)
 
 
+def test_a_node_runs_one_blas_thread_unless_the_operator_sets_it(monkeypatch):
+    from services.launch.bringup import node_env
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    out = io.StringIO()
+    show = "import os, numpy\nprint('threads', len(os.listdir('/proc/self/task')), flush=True)"
+    node = Child("localiser", [sys.executable, "-c", show])
+    sup = Supervisor([node], out=out, env=node_env())
+    stop = threading.Event()
+    t = threading.Thread(target=sup.run, args=(stop,))
+    t.start()
+    try:
+        assert wait_until(lambda: "exited (0)" in out.getvalue(), 30, interval_s=0.1)
+        assert "localiser | threads 1" in out.getvalue(), out.getvalue()
+    finally:
+        stop.set()
+        t.join(15)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    assert "OPENBLAS_NUM_THREADS" not in node_env()
+
+
 def test_a_robot_killed_for_good_stays_down_and_the_other_robots_nodes_run_on():
     out = io.StringIO()
     sleeper = [sys.executable, "-c", "import time\nprint('up', flush=True)\ntime.sleep(60)"]
