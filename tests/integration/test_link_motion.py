@@ -170,8 +170,9 @@ def test_turns_sent_right_after_a_stop_at_speed_keep_the_odometry_heading(
     """The encoders have one channel: the firmware counts a wheel's edges in the direction of
     its last drive. A turn sent the moment a forward drive is stopped at full speed reverses a
     wheel while it still coasts; the link waits for the wheels to rest first, so the odometry
-    turns what the robot turned, within a count or two (without the wait: up to 5.4 degrees
-    more, on the side the turn goes)."""
+    turns what the robot turned, within two counts of one wheel (3.75 degrees: the encoders'
+    phase where the turn starts and where it ends; without the wait: up to 5.4 degrees more,
+    on the side the turn goes)."""
     sim, link, w = rig
     errors = []
     for i, kind in enumerate(["right", "left"] * 3):
@@ -185,7 +186,8 @@ def test_turns_sent_right_after_a_stop_at_speed_keep_the_odometry_heading(
         assert finish(sim, w, cid + 2)["state"] == "done"
         odom_turn = wrap_angle(link.odometry()["theta"] - o0)
         errors.append(math.degrees(wrap_angle(odom_turn - wrap_angle(sim.truth()[2] - th0))))
-    assert max(abs(e) for e in errors) <= 2.5, errors
+    two_counts_deg = math.degrees(2 * COUNT_CM / 100 / LinkConfig(port="").track_m)
+    assert max(abs(e) for e in errors) <= two_counts_deg, errors
     assert link.stats.unsettled == 0
 
 
