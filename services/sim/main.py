@@ -5,7 +5,8 @@
 Outputs (simulator-only keys, read by depth_capture's sim driver, the motor gateway's port
 discovery and the evaluators):
 - `kinbot/sim/<robot>/depth` DepthFrame at `depth_rate_hz`, rendered from the true pose;
-- `kinbot/sim/<robot>/truth` Truth at `truth_hz`;
+- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves, at `truth_idle_hz` while
+  it stands (every sample is still checked for collisions);
 - `kinbot/sim/<robot>/collision` Collision when the footprint touches the world (and every
   second while it does);
 - `kinbot/sim/<robot>/serial` SerialPort: published at start and answered as a queryable.
@@ -65,6 +66,9 @@ class SimConfig:
     camera_height_m: float = 0.25
     camera_forward_m: float = 0.0
     truth_hz: float = 50.0
+    # while the pose stands still: a standing robot's truth repeated 50 times a second was most
+    # of what the recorder and the router handled
+    truth_idle_hz: float = 5.0
     seed: int = 0
     slip_std: float = 0.002  # per-step ground/wheel travel noise, so odometry drifts
     speed_noise_std: float = 0.01
@@ -92,6 +96,31 @@ class Host(Protocol):
     def restart_actors(self) -> None: ...
     def teleport_pose(self, msg: SimControl) -> tuple[float, float, float]: ...
     def on_robot_truth(self, index: int, truth: Truth) -> None: ...
+
+
+class TruthGate:
+    """Whether a truth sample goes out: every one that moved, the first one standing (when the
+    robot came to rest is a figure), then `idle_hz` a second while the pose stands, so a
+    subscriber still sees the robot standing."""
+
+    EPS = 1e-9  # m and rad: a standing plant's pose does not change at all
+
+    def __init__(self, idle_hz: float) -> None:
+        if not idle_hz > 0:
+            raise ConfigError(f"sim.truth_idle_hz must be > 0, got {idle_hz}")
+        self.period_ns = int(1e9 / idle_hz)
+        self.last: tuple[float, float, float] | None = None
+        self.moving = True
+        self.sent_ns = 0
+
+    def due(self, pose: tuple[float, float, float], stamp_ns: int) -> bool:
+        last, self.last = self.last, pose
+        was_moving = self.moving
+        self.moving = last is None or math.dist(pose, last) > self.EPS
+        if self.moving or was_moving or stamp_ns - self.sent_ns >= self.period_ns:
+            self.sent_ns = stamp_ns
+            return True
+        return False
 
 
 class RobotSim:
@@ -136,6 +165,7 @@ class RobotSim:
         self.frames = 0
         self.collisions = 0
         self.truths = 0
+        self.truth_gate = TruthGate(cfg.truth_idle_hz)
         self.contacts = Contacts()
         bus, key = ctx.bus, f"kinbot/sim/{robot}"
         self.depth_pub: Publisher[DepthFrame] = bus.publisher(f"{key}/depth", "DepthFrame")
@@ -165,7 +195,8 @@ class RobotSim:
     def on_truth(self, truth: Truth) -> None:
         """`truth` is in the world frame; what is published is in the output frame."""
         x, y, th = self.sim.to_map.apply(truth["x"], truth["y"], truth["theta"])
-        self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
+        if self.truth_gate.due((x, y, th), truth["stamp_ns"]):
+            self.truth_pub.put({"stamp_ns": truth["stamp_ns"], "x": x, "y": y, "theta": th})
         self.truths += 1
         self.sim.on_robot_truth(self.index, truth)
         t = self.sim.actor_time()
