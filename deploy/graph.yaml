@@ -33,7 +33,9 @@
 # `per: robot` nodes run once per robot of a fleet (`--robots r1,r2,r3`, `make up ROBOTS=3`), as
 # `<node>@<robot>` on that robot's keys; the others run once for the site (their health token
 # and stats on the first robot's keys), with their `fleet:` arguments when there is more than
-# one robot ({robots}: the names as a JSON list). One robot: every node once, by its own name.
+# one robot ({robots}: the names as a JSON list). A `per: robot` node's `fleet:` arguments may
+# name {peers}, the other robots (a JSON list), and its keys {peer}: each other robot's key.
+# One robot: every node once, by its own name.
 # The split routers' ACL is generated from these declarations (services/launch/acl.py): a
 # user may put only what its node produces, subscribe to its inputs, answer what it answers,
 # query what it queries and watch what it watches; an undeclared key is denied.
@@ -136,6 +138,8 @@ nodes:
     # resumes from its last pose after a crash (state_dir)
     per: robot
     cmd: [-m, services.localiser, serve, --set, "site={site}", --set, "state_dir={state}/localiser"]
+    # a fleet's: leaves out the beams that end on another robot (not in the map it matches)
+    fleet: [--set, "peers={peers}"]
     needs: [map_store]
     queries:
       kinbot/site/{site}/map: Map
@@ -145,6 +149,8 @@ nodes:
       kinbot/{robot}/scan: RangeScan
       kinbot/{robot}/pose/hint: PoseHint
       kinbot/{robot}/pose/global: LocaliseGlobal
+      kinbot/{peer}/pose: PoseEstimate
+    input_hz: {"kinbot/{peer}/pose": 5}
     publishes:
       kinbot/{robot}/pose: PoseEstimate
     answers:

@@ -14,8 +14,9 @@ router, it may only:
 People (`operator`) are the external node: they get exactly what the graph declares for it.
 
 A fleet (`robots`, more than one): a `per: robot` node's instance for robot R is the user
-`<node>@R`, with that robot's keys only (r2's navigator cannot drive r1); a site node's rights
-cover every robot's keys, its stats and health token on the first robot's.
+`<node>@R`, with that robot's keys only (r2's navigator cannot drive r1), and its `{peer}` keys
+for each other robot (reading the other robots' poses); a site node's rights cover every
+robot's keys, its stats and health token on the first robot's.
 The other router (the link) gets what crosses it: in, what the other machine's users may send;
 out, what this machine's users may send. A split fleet's offboard router has one link per robot
 router, each holding that robot's keys (and the site's) only. Everything else is denied
@@ -29,7 +30,7 @@ from typing import Any
 
 import zenoh
 
-from services.launch.graph import Node, load_graph
+from services.launch.graph import Node, fill, load_graph, peers
 
 INGRESS, EGRESS = "ingress", "egress"
 Grant = tuple[str, str]  # (message, flow)
@@ -37,11 +38,19 @@ Rights = dict[Grant, set[str]]  # -> key expressions
 
 
 def _keys(keys: Iterable[str], values: dict[str, str]) -> set[str]:
-    return {k.format(**values) for k in keys}
+    return {f for k in keys for f in fill(k, values)}
 
 
 def _each(keys: Iterable[str], values: dict[str, str], robots: list[str]) -> set[str]:
-    return {k for r in robots for k in _keys(keys, {**values, "robot": r})}
+    """`keys` for each robot of `robots`; with more than one, {peer} is each's other robots
+    (with one, the peers that `values` name)."""
+    out: set[str] = set()
+    for r in robots:
+        v = {**values, "robot": r}
+        if len(robots) > 1:
+            v["peers"] = peers(robots, r)
+        out |= _keys(keys, v)
+    return out
 
 
 def node_rights(
@@ -123,7 +132,8 @@ def users_rights(
         node = nodes[u]
         if node.per == "robot" and len(rs) > 1:
             for r in rs:
-                out[f"{u}@{r}"] = node_rights(node, shared, {**values, "robot": r})
+                mine = {**values, "robot": r, "peers": peers(rs, r)}
+                out[f"{u}@{r}"] = node_rights(node, shared, mine)
         else:
             out[u] = node_rights(node, shared, {**values, "robot": rs[0]}, rs)
     return out

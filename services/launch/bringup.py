@@ -27,7 +27,7 @@ from typing import IO, Any
 from common.bus import Bus, Reply, open_bus
 from common.errors import BusError
 from common.messages import Stats
-from services.launch.graph import Graph, Instance, input_hz_arg, recorded_exprs
+from services.launch.graph import Graph, Instance, input_hz_arg, peers, recorded_exprs
 from services.launch.supervisor import Child, Supervisor
 
 
@@ -167,16 +167,18 @@ def fleet(values: dict[str, str]) -> list[str]:
 def instance_argv(
     inst: Instance, values: dict[str, str], robots: list[str], graph: Graph
 ) -> list[str]:
-    """One instance's command: its robot's keys; a site node of a fleet with its `fleet:`
-    arguments, and dropping what it drops (and subscribing to what it records) for every
-    robot."""
+    """One instance's command: its robot's keys, with its `fleet:` arguments in a fleet ({peers}:
+    the other robots); a site node of a fleet dropping what it drops (and subscribing to what it
+    records) for every robot."""
     mine = {**values, "robot": inst.robot, "robots": json.dumps(robots), "user": inst.name}
+    mine["peers"] = peers(robots, inst.robot)
     if len(robots) > 1 and inst.node.per == "robot" and "state" in values:
         mine["state"] = f"{values['state']}/{inst.robot}"  # each robot its own saved state
     many = len(robots) > 1 and inst.node.per == "site"
-    argv = inst.node.argv(mine, fleet=many)
-    if inst.node.input_hz:
-        argv += ["--cfg", input_hz_arg(inst.node.input_hz, mine, robots if many else [inst.robot])]
+    argv = inst.node.argv(mine, fleet=len(robots) > 1)
+    cap = input_hz_arg(inst.node.input_hz, mine, robots if many else [inst.robot])
+    if cap:
+        argv += ["--cfg", cap]
     if many and inst.node.drops:  # a later --set exclude=[] (--record-all) still wins
         exprs = recorded_exprs(graph.catalogue, inst.node.drops)
         for name, keys in (("exclude", inst.node.drops), ("subscribe", exprs)):

@@ -11,8 +11,9 @@ command (`cmd:`) or a recorder's `drops:`, add arguments (`args:`), give every s
 endpoint). Everything that starts the stack reads it from here.
 
 A fleet (`robots`: more than one) runs each `per: robot` node once per robot, as the instance
-`<node>@<robot>` with that robot's keys; every other node runs once for the site, with its
-`fleet:` arguments added. One robot: one instance per node, named as the node.
+`<node>@<robot>` with that robot's keys; every other node runs once for the site. Either adds
+its `fleet:` arguments. A `{peer}` key is each of the fleet's other robots' (`fill`): none for
+one robot. One robot: one instance per node, named as the node.
 """
 
 from __future__ import annotations
@@ -68,7 +69,7 @@ class Node:
     input_hz: dict[str, float] = field(default_factory=dict)
     nice: int = 0  # its scheduling priority lowered by this much (0..19): the UI, the recorder
     per: str = "site"  # "robot": one instance per robot of a fleet
-    fleet: tuple[str, ...] = ()  # a site node's extra arguments when it serves a fleet
+    fleet: tuple[str, ...] = ()  # its extra arguments when it runs in a fleet
 
     @property
     def moves_frames(self) -> bool:
@@ -81,9 +82,10 @@ class Node:
         )
 
     def keys(self, kind: str, values: dict[str, str] | None = None) -> dict[str, str]:
-        """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given."""
+        """The keys of one kind ("publishes", ...), with {robot}/{site} filled when given (and
+        a {peer} key once per other robot of the fleet: `fill`)."""
         out = self.io.get(kind, {})
-        return {k.format(**values): s for k, s in out.items()} if values else dict(out)
+        return {f: s for k, s in out.items() for f in fill(k, values)} if values else dict(out)
 
     def outputs(self, values: dict[str, str] | None = None) -> dict[str, str]:
         return {**self.keys("publishes", values), **self.keys("events", values)}
@@ -99,6 +101,19 @@ class Node:
             return [str(a).format(**filled) for a in args] + list(extra or [])
         except KeyError as e:
             raise ConfigError(f"node {self.name}: no value for {{{e.args[0]}}}") from None
+
+
+def fill(key: str, values: dict[str, str]) -> list[str]:
+    """`key` with its placeholders filled from `values`. A `{peer}` key is another robot's of
+    the fleet: once per name of `values["peers"]` (a JSON list), none without (one robot)."""
+    if "{peer}" not in key:
+        return [key.format(**values)]
+    return [key.format(**values, peer=p) for p in json.loads(values.get("peers") or "[]")]
+
+
+def peers(robots: list[str], robot: str) -> str:
+    """The `peers` value of `robot`'s instance: the fleet's other robots, a JSON list."""
+    return json.dumps([r for r in robots if r != robot])
 
 
 @dataclass(frozen=True)
@@ -228,12 +243,15 @@ def _input_hz(name: str, spec: Any, subscribes: dict[str, str]) -> dict[str, flo
 def input_hz_arg(rates: dict[str, float], values: dict[str, str], robots: list[str]) -> str:
     """The zenoh setting (a `--cfg`) that drops, on arrival, what a node takes more often than
     `rates` says (key -> Hz), with one rule per robot of `robots` (zenoh keeps one rate per
-    rule) and the other placeholders from `values`."""
+    rule) and the other placeholders from `values`; "" when no rule is left."""
     rules = [
-        {"key_expr": key.format(**{**values, "robot": r}), "freq": hz}
+        {"key_expr": k, "freq": hz}
         for key, hz in rates.items()
         for r in (robots if "{robot}" in key else robots[:1])
+        for k in fill(key, {**values, "robot": r})
     ]
+    if not rules:  # only {peer} keys, and one robot
+        return ""
     conf = [{"flows": ["ingress"], "messages": ["put"], "rules": rules}]
     return "downsampling:" + json.dumps(conf)
 

@@ -44,8 +44,11 @@ def rows() -> list[tuple[str, str, str]]:
     for n in nodes.values():
         for kind in ("subscribes", "queries"):
             for key in n.keys(kind):
-                if key in out and n.name not in out[key][2]:
-                    out[key][2].append(n.name)
+                # a {peer} key: the same key, of the fleet's other robots
+                name = f"{n.name} (other robots')" if "{peer}" in key else n.name
+                key = key.replace("{peer}", "{robot}")
+                if key in out and name not in out[key][2]:
+                    out[key][2].append(name)
     table = []
     for key, (schema, prod, cons) in out.items():
         to = ", ".join(cons) or "people, the recorder"

@@ -28,6 +28,7 @@ from typing import Any
 from common import service
 from common.bus import Publisher
 from common.errors import ConfigError, ValidationError
+from common.fleet import check_name
 from common.gridmap import GridMap
 from common.mapclient import MapFollower
 from common.messages import (
@@ -38,9 +39,11 @@ from common.messages import (
     RangeScan,
 )
 from common.odombuf import OdomBuffer, Pose, carry
+from common.robots import RobotsOnSite
 from common.service import Context
 from common.waiting import Deadline
 from services.localiser.mcl import Localiser, LocaliserConfig
+from services.localiser.peers import without_peers
 from services.localiser.savedpose import PoseFile, SavedPose
 
 
@@ -77,6 +80,11 @@ class LocaliserServiceConfig:
     resume_max_age_s: float = 60.0
     resume_std_xy_m: float = 0.1  # spread of the resumed particles
     resume_std_deg: float = 3.0
+    # a fleet's other robots (the launcher sets them): the beams that end within peer_body_m of
+    # one's pose (at most peer_pose_fresh_s old) are left out of the filter (peers.py)
+    peers: tuple[str, ...] = ()
+    peer_body_m: float = 0.45  # from a robot's pose: its footprint's far corner and a margin
+    peer_pose_fresh_s: float = 1.0
     filter: LocaliserConfig = field(default_factory=LocaliserConfig)
 
     def __post_init__(self) -> None:
@@ -92,11 +100,15 @@ class LocaliserServiceConfig:
             "save_rate_hz",
             "resume_std_xy_m",
             "resume_std_deg",
+            "peer_body_m",
+            "peer_pose_fresh_s",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if self.odom_wait_s < 0 or self.stale_scan_s <= 0 or self.map_retry_s < 0:
             raise ValueError("odom_wait_s and map_retry_s must be >= 0, stale_scan_s > 0")
+        for peer in self.peers:
+            check_name(peer)
 
 
 class LocaliserNode:
@@ -152,6 +164,7 @@ class LocaliserNode:
                 "poses_blind",
                 "poses_saved",
                 "resumed",
+                "beams_on_peers",
             ),
             0,
         )
@@ -170,6 +183,7 @@ class LocaliserNode:
         self.pose_file = PoseFile(cfg.state_dir, ctx.robot)
         self.to_save: SavedPose | None = None  # under pub_lock; written by the saver thread
         self.resume: SavedPose | None = None  # seeds the filter at the first scan (worker only)
+        self.peers = RobotsOnSite(cfg.peer_body_m, cfg.peer_pose_fresh_s)
 
     # ---- callbacks (zenoh threads: store and wake) -----------------------------------------
     def on_odom(self, msg: Odometry, key: str) -> None:
@@ -376,6 +390,8 @@ class LocaliserNode:
         try:
             if rest and not self.loc.searched:
                 self.loc.on_scan(scan, pose)  # only the sweep takes it (the newest of a pose)
+            if not rest and self.cfg.peers:
+                scan = self._without_peers(scan, pose, epoch)
             est = None if rest else self.loc.on_scan(scan, pose)
         except (ValueError, KeyError, TypeError) as e:
             with self.lock:
@@ -395,6 +411,23 @@ class LocaliserNode:
             self.filter_ms_last = ms
             self.filter_ms_total += ms
         self.publish(est, pose, epoch)
+
+    def _without_peers(self, scan: RangeScan, odom: Pose, epoch: int) -> RangeScan:
+        """`scan` without the beams that end on another robot, placed by the converged estimate
+        carried to the scan's odometry pose (none while the filter does not know where it is)."""
+        with self.pub_lock:
+            base = self.base
+        if base is None:
+            return scan
+        est, ref, of_epoch = base
+        if ref is None or of_epoch != epoch or not est["converged"]:
+            return scan
+        at = carry((est["x"], est["y"], est["theta"]), ref, odom)
+        scan, dropped = without_peers(scan, at, self.peers, self.ctx.robot)
+        if dropped:
+            with self.lock:
+                self.counts["beams_on_peers"] += dropped
+        return scan
 
     def _resume(self, rec: SavedPose, odom: Pose) -> None:
         """Seed the filter from the saved pose, carried by the odometry since (same frame)."""
@@ -585,6 +618,9 @@ def run(cfg: LocaliserServiceConfig, ctx: Context) -> None:
     bus.subscribe(bus.key("scan"), "RangeScan", node.on_scan)
     bus.subscribe(bus.key("pose/hint"), "PoseHint", node.on_hint)
     bus.subscribe(bus.key("pose/global"), "LocaliseGlobal", node.on_global)
+    for peer in cfg.peers:
+        if peer != ctx.robot:
+            bus.subscribe(f"kinbot/{peer}/pose", "PoseEstimate", node.peers.follow(peer))
     with node.lock:  # from here on the stats show the map: everything is declared
         node.map_version = grid.version
     ctx.log.info("localising (site %s)", cfg.site)

@@ -26,8 +26,8 @@ from common.bus import Publisher
 from common.gridmap import GridMap
 from common.mapreply import map_reply
 from common.messages import Map, MapPatch, MapRequest, MapVersion, PatchReply
+from common.robots import RobotsOnSite
 from common.service import Context
-from services.map_store.robots import RobotsOnSite
 from services.map_store.store import MapStore, PatchError, StoreConfig, StoreError
 
 
@@ -39,7 +39,7 @@ class MapStoreConfig:
     max_patch_area_m2: float = 4.0
     max_patch_points: int = 200_000
     announce_period_s: float = 1.0
-    # the robots whose poses it follows, so that no patch lands on one (robots.py); () = its
+    # the robots whose poses it follows, so that no patch lands on one (common/robots.py); () = its
     # own --robot (whose own patches never count as landing on itself)
     robots: tuple[str, ...] = ()
     robot_body_m: float = 0.45  # from a robot's pose: its footprint's far corner and a margin

@@ -67,7 +67,8 @@ def test_a_robot_in_the_way_stops_the_other_is_not_patched_and_it_drives_on(
     assert r1.stops >= 1, r1  # it stopped for r2
     assert r1.map_versions == 0, r1  # no robot in the site map
     for sc in (r1, r2):
-        # r2 filling r1's scans close up pulls r1's localisation by up to ~12 cm (measured):
-        # a robot is not in the map the localiser matches against
-        assert sc.outcome == "arrived" and sc.final_error_m <= 0.20, sc
+        # r2 fills r1's view close up: r1's localiser leaves the beams on r2 out (without that,
+        # r1 arrived 7-15 cm off; with it 2-4 cm, five runs each)
+        assert sc.outcome == "arrived" and sc.final_error_m <= 0.10, sc
+        assert sc.loc_rms_m <= SINGLE_ROBOT_RMS_M, sc
         assert sc.collisions == 0, sc

@@ -8,6 +8,7 @@ import pytest
 
 from services.launch.acl import EGRESS, INGRESS, allowed
 from services.launch.certs import PEOPLE, ROUTERS, side_users
+from services.launch.graph import fill as fill_key
 from services.launch.graph import load_graph
 from services.launch.zconfig import router_acl
 
@@ -17,7 +18,7 @@ ACLS = {side: router_acl(side, **VALUES) for side in ROUTERS}
 
 
 def fill(keys) -> set[str]:
-    return {k.format(**VALUES) for k in keys}
+    return {f for k in keys for f in fill_key(k, VALUES)}
 
 
 def produced(name: str) -> set[str]:

@@ -106,6 +106,15 @@ def test_a_fleet_runs_each_per_robot_node_once_per_robot_with_its_own_keys_and_s
         "motor_gateway@r2",
         "obstacle_watch@r2",
     }
+    # each robot's localiser told the others, and capped to 5 Hz of their poses
+    for me, peer in (("r1", "r2"), ("r2", "r1")):
+        argv = kids[f"localiser@{me}"].argv
+        assert f"peers={json.dumps([peer])}" in argv
+        assert f'"key_expr": "kinbot/{peer}/pose", "freq": 5' in " ".join(argv)
+    # one robot: no peers, no peer's key
+    one = {c.name: c for c in children(load_profile("all-in-one"), VALUES)}
+    assert not any(a.startswith("peers=") for a in one["localiser"].argv)
+    assert "/pose" not in " ".join(one["localiser"].argv)
     # the site's nodes once, told the fleet
     for site in ("sim", "planner"):
         assert f"robots={json.dumps(['r1', 'r2'])}" in kids[site].argv
@@ -123,11 +132,18 @@ def test_a_fleet_runs_each_per_robot_node_once_per_robot_with_its_own_keys_and_s
 
 
 def test_a_fleets_acl_keeps_each_robots_nodes_to_that_robots_keys():
-    users = ["navigator", "planner", "sim"]
+    users = ["navigator", "planner", "sim", "localiser"]
     acl = access_control(
-        users_rights(users, {"robot": "r1", "site": "lab"}, ["r1", "r2"]), None, None
+        users_rights(users, {"robot": "r1", "site": "lab"}, ["r1", "r2", "r3"]), None, None
     )
     put = "put"
+    # a localiser reads the other robots' poses (to leave them out of its scans), writes its own
+    sub = "declare_subscriber"
+    assert allowed(acl, "localiser@r1", sub, INGRESS, "kinbot/r2/pose")
+    assert allowed(acl, "localiser@r1", sub, INGRESS, "kinbot/r3/pose")
+    assert not allowed(acl, "localiser@r1", sub, INGRESS, "kinbot/r2/scan")
+    assert allowed(acl, "localiser@r1", put, INGRESS, "kinbot/r1/pose")
+    assert not allowed(acl, "localiser@r1", put, INGRESS, "kinbot/r2/pose")
     assert allowed(acl, "navigator@r2", put, INGRESS, "kinbot/r2/motor/cmd")
     assert not allowed(acl, "navigator@r2", put, INGRESS, "kinbot/r1/motor/cmd")
     assert allowed(acl, "navigator@r2", "liveliness_token", INGRESS, "kinbot/r2/health/navigator")

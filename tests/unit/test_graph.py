@@ -40,6 +40,7 @@ def consumed() -> list[tuple[str, str, str, str]]:
 
 @pytest.mark.parametrize(("node", "kind", "key", "schema"), consumed())
 def test_every_consumed_key_has_its_declared_producer_with_the_same_schema(node, kind, key, schema):
+    key = key.replace("{peer}", "{robot}")  # another robot's key is the same node's output
     found = producers(key) if kind == "subscribes" else answerers(key)
     assert found, f"{node} {kind} {key}, which no node declares"
     assert set(found.values()) == {schema}, f"{node} {kind} {key} as {schema}; declared {found}"

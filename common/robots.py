@@ -3,7 +3,9 @@
 A fleet's map store follows every robot's pose (`kinbot/<robot>/pose`) and refuses a patch whose
 polygon reaches within `body_m` of another robot's latest pose (code ON_ROBOT): one robot's
 obstacle watch, stopped in front of another robot for its static time, would otherwise burn that
-robot into the site map, where it stays after the robot has driven off.
+robot into the site map, where it stays after the robot has driven off. A fleet's localiser
+follows the other robots' poses and leaves out the beams that end on one (`near`): a robot is not
+in the map it matches the scan against.
 """
 
 from __future__ import annotations
@@ -43,6 +45,21 @@ class RobotsOnSite:
             if robot != patcher and now - t <= self.fresh_s and reaches(poly, x, y, self.body_m):
                 return robot, x, y
         return None
+
+    def near(self, x: np.ndarray, y: np.ndarray, but: str) -> np.ndarray:
+        """Which of the points (x, y) (m, map frame) lie within `body_m` of a robot other than
+        `but` with a fresh pose: a bool array of their shape."""
+        now = self.clock()
+        with self._lock:
+            at = [
+                (px, py)
+                for r, (px, py, t) in self._at.items()
+                if r != but and now - t <= self.fresh_s
+            ]
+        hit = np.zeros(np.shape(x), dtype=bool)
+        for px, py in at:
+            hit |= np.hypot(x - px, y - py) < self.body_m
+        return hit
 
 
 def reaches(poly: np.ndarray, x: float, y: float, r: float) -> bool:
