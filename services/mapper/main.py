@@ -88,6 +88,11 @@ class MapperConfig:
     # (0.8 m ATE on a 5 m drive where the simulator's wheel odometry erred by 4 mm)
     prior_sd_xy_m: float = 0.05
     prior_sd_theta_deg: float = 2.0
+    # a match's correction is kept only along the directions its scan pins down (scanmatch.py's
+    # `observable`): the 57 degree laser sees a corridor's side walls and nothing of where along
+    # it the robot is. On a recorded 9 m drive of the virtual Kinect (bench_slam): ATE 0.026 m
+    # against 0.058 m with all of each match, and 0.066 m for the drifting odometry
+    min_curvature_ratio: float = 0.1
     # scan matching in tracking: off on the simulated robot, whose wheel odometry beat every
     # matching setting tried on a recorded 9-minute exploration (ATE 0.044 m; matching with a
     # 2 degree prior 0.248 m, with 0.5 degrees 0.079 m): the match's small bias on a 57 degree
@@ -111,6 +116,10 @@ class MapperConfig:
             "prior_sd_xy_m",
             "prior_sd_theta_deg",
         )
+        if not 0.0 <= self.min_curvature_ratio < 1.0:
+            raise ValueError(
+                f"min_curvature_ratio must be in [0, 1), got {self.min_curvature_ratio}"
+            )
         if self.odom_keep < 2:
             raise ValueError(f"odom_keep must be >= 2, got {self.odom_keep}")
 
@@ -123,6 +132,7 @@ class MapperConfig:
                 TRACK_WINDOW,
                 prior_sd_xy_m=self.prior_sd_xy_m,
                 prior_sd_theta_rad=math.radians(self.prior_sd_theta_deg),
+                min_curvature_ratio=self.min_curvature_ratio,
             ),
             optimise_every_keyframes=self.optimise_every_keyframes,
             loop_min_score=self.loop_min_score,

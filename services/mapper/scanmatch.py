@@ -8,7 +8,9 @@ cell by cell (the two-level form of Olson's / Cartographer's branch-and-bound). 
 weighted by a Gaussian of the offset from the prior. The answer is the best cell and angle
 step (5 cm, 0.5 degrees by default), with `Window.subcell` moved to the vertex of a parabola
 through the weighted scores either side in x, y and heading where they curve down clearly (a
-flat direction keeps the grid's answer, so a corridor's length stays with the prior).
+flat direction keeps the grid's answer). With `Window.min_curvature_ratio`, the correction is
+kept only along the directions the scan pins down (`observable`): a corridor's length stays
+with the prior.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ class Window:
     prior_sd_xy_m: float = math.inf
     prior_sd_theta_rad: float = math.inf
     subcell: bool = False  # parabolic interpolation of the score peak
+    # the correction is kept only along the directions the scan pins down: where the score's
+    # curvature in x, y is below this share of its sharpest direction's (a corridor's length
+    # seen by a narrow scan), the prior's position stays (`observable`); 0: keep all of it
+    min_curvature_ratio: float = 0.0
 
 
 @dataclass
@@ -191,7 +197,35 @@ def match(
         prior[1] + (oy + fy - n_xy) * field.res,
         float(wrap_angle(float(ths[t]) + ft * window.theta_step_rad)),
     )
+    if window.min_curvature_ratio > 0:
+        pose = observable(field, pts, prior, pose, window.min_curvature_ratio)
     return Match(pose, score_at(field, pts, pose))  # unweighted: comparable across windows
+
+
+def observable(field: Field, points: np.ndarray, prior: Pose, pose: Pose, ratio: float) -> Pose:
+    """`pose` with its correction from `prior` in x, y kept only along the directions where the
+    score curves down at least `ratio` times as sharply as in its sharpest one (finite
+    differences one cell either side). A scan that sees only a corridor's side walls cannot tell
+    where along the corridor it is: the score is flat that way, and the best cell along it is
+    noise, which a match would otherwise add to the pose every scan."""
+    h = field.res
+    x, y, th = pose
+
+    def s(dx: float, dy: float) -> float:
+        return score_at(field, points, (x + dx, y + dy, th))
+
+    s0 = s(0.0, 0.0)
+    hxx = (s(h, 0.0) - 2 * s0 + s(-h, 0.0)) / h**2
+    hyy = (s(0.0, h) - 2 * s0 + s(0.0, -h)) / h**2
+    hxy = (s(h, h) - s(h, -h) - s(-h, h) + s(-h, -h)) / (4 * h**2)
+    curv, axes = np.linalg.eigh(-np.array([[hxx, hxy], [hxy, hyy]]))
+    if curv[1] <= 0:  # no direction curves down: nothing is pinned
+        return (prior[0], prior[1], th)
+    d = np.array([x - prior[0], y - prior[1]])
+    kept = sum(
+        ((axes[:, k] @ d) * axes[:, k] for k in range(2) if curv[k] >= ratio * curv[1]), np.zeros(2)
+    )
+    return (prior[0] + float(kept[0]), prior[1] + float(kept[1]), th)
 
 
 def _peak(before: float, at: float, after: float) -> float:

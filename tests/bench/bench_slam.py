@@ -46,7 +46,37 @@ def _errors(run: SlamRun, name: str, ate_ref: str) -> None:
         )
 
 
+def _ate(est: np.ndarray, truth: np.ndarray | None) -> float:
+    assert truth is not None
+    return float(trajectory_errors(est, truth)["ate_rms_m"])  # type: ignore[arg-type]
+
+
+def narrow_laser() -> None:
+    """The online mapper's tracking on the virtual Kinect's 57° laser (tests/tsdf_drive.py: 9 m
+    of the default world's corridor and room A, three full turns, drifting odometry), with the
+    correction kept where the scan pins it down and, side by side, all of it."""
+    import dataclasses
+    import tempfile
+    from pathlib import Path
+
+    from services.mapper.main import MapperConfig
+    from tests.tsdf_drive import ROBOT, drive
+    from tests.tsdf_drive import record as record_drive
+
+    section("slam: the virtual Kinect's 57° laser along a corridor, drifting odometry")
+    with tempfile.TemporaryDirectory() as tmp:
+        log = read_log(record_drive(Path(tmp) / "d.mcap", drive(), scans=True), robot=ROBOT)
+    cfg = MapperConfig(match_scans=True).slam()
+    free = dataclasses.replace(cfg.track_window, min_curvature_ratio=0.0)
+    pinned = run_slam(log.events, cfg)
+    whole = run_slam(log.events, dataclasses.replace(cfg, track_window=free))
+    ref = f"all of each match {_ate(whole.trajectory[:, 1:], whole.truth):.3f}, "
+    ref += f"odometry {_ate(whole.odometry, whole.truth):.3f}"
+    record("slam.narrow.ate_rms_m", _ate(pinned.trajectory[:, 1:], pinned.truth), "m", ref)
+
+
 def main() -> None:
+    narrow_laser()
     section("slam: office_loop ring corridor, ray-cast 180° laser, drifting odometry")
     events = simulated_log(world_grid("office_loop"), OFFICE_LOOP_ROUTE, seed=0)
     run = run_slam(events)
