@@ -31,6 +31,7 @@ from common.errors import MessageError
 from common.recording import iter_recording
 from evaluation.demo.mission import MissionSpec, stack_for
 from services.launch.bringup import Stack
+from services.launch.graph import fill as fill_key
 from services.sim.frames import Rigid2D
 from tests import fuzz
 from tests.support import free_port, open_bus, wait_until
@@ -63,7 +64,7 @@ def inputs(stack: Stack, values: dict[str, str]) -> dict[tuple[str, bool], tuple
     both subscribed to and answered (nav/state) is fuzzed both ways, each counted by its own."""
     out: dict[tuple[str, bool], tuple[str, list[str]]] = {}
     for node in stack.graph.nodes.values():
-        capped = {k.format(**values) for k in node.input_hz}
+        capped = {f for k in node.input_hz for f in fill_key(k, values)}
         for key, sch in node.keys("subscribes", values).items():
             if sch == "*":  # the recorder takes everything: it is fuzzed by every key
                 continue
