@@ -18,6 +18,7 @@ import numpy as np
 
 from common.messages import RangeScan
 from common.robots import RobotsOnSite
+from services.localiser.beams import make_beams
 
 
 def without_peers(
@@ -28,12 +29,11 @@ def without_peers(
     never changed: a copy goes out when a beam is dropped."""
     ranges = np.asarray(scan["ranges_m"], dtype=np.float32).ravel()
     angles = float(scan["angle_min"]) + float(scan["angle_increment"]) * np.arange(ranges.size)
+    ends = make_beams(angles, ranges, float(scan.get("origin_forward_m", 0.0)))  # robot frame
     x, y, th = pose
-    fwd = float(scan.get("origin_forward_m", 0.0))
-    ox, oy = x + fwd * math.cos(th), y + fwd * math.sin(th)
+    c, s = math.cos(th), math.sin(th)
     with np.errstate(invalid="ignore"):
-        ex = ox + ranges * np.cos(th + angles)
-        ey = oy + ranges * np.sin(th + angles)
+        ex, ey = x + c * ends.bx - s * ends.by, y + s * ends.bx + c * ends.by
         hit = robots.near(ex, ey, me) & np.isfinite(ranges)
     n = int(np.count_nonzero(hit))
     if n == 0:

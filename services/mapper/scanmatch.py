@@ -221,10 +221,8 @@ def observable(field: Field, points: np.ndarray, prior: Pose, pose: Pose, ratio:
     curv, axes = np.linalg.eigh(-np.array([[hxx, hxy], [hxy, hyy]]))
     if curv[1] <= 0:  # no direction curves down: nothing is pinned
         return (prior[0], prior[1], th)
-    d = np.array([x - prior[0], y - prior[1]])
-    kept = sum(
-        ((axes[:, k] @ d) * axes[:, k] for k in range(2) if curv[k] >= ratio * curv[1]), np.zeros(2)
-    )
+    pinned = axes[:, curv >= ratio * curv[1]]  # the directions the scan pins down
+    kept = pinned @ (pinned.T @ np.array([x - prior[0], y - prior[1]]))
     return (prior[0] + float(kept[0]), prior[1] + float(kept[1]), th)
 
 

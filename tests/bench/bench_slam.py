@@ -8,6 +8,10 @@ Freiburg 079)
 
 from __future__ import annotations
 
+import dataclasses
+import tempfile
+from pathlib import Path
+
 import numpy as np
 
 from common.paths import ROOT
@@ -55,10 +59,6 @@ def narrow_laser() -> None:
     """The online mapper's tracking on the virtual Kinect's 57° laser (tests/tsdf_drive.py: 9 m
     of the default world's corridor and room A, three full turns, drifting odometry), with the
     correction kept where the scan pins it down and, side by side, all of it."""
-    import dataclasses
-    import tempfile
-    from pathlib import Path
-
     from services.mapper.main import MapperConfig
     from tests.tsdf_drive import ROBOT, drive
     from tests.tsdf_drive import record as record_drive
