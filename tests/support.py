@@ -133,8 +133,8 @@ def standing(
 ) -> dict[str, Any]:
     """The simulator's Truth once the robot stands: the last `samples` samples of `truth` (a
     list a subscriber appends to), all stamped after `since_ns`, within `tol_m` of each other in
-    position and `tol_m` rad in heading. A standing robot's truth comes at truth_idle_hz (5):
-    5 samples span 0.8 s."""
+    position and `tol_m` rad in heading. A robot's truth comes at truth_hz (50) for its first
+    second standing (5 samples span 0.08 s), then at truth_idle_hz (5)."""
 
     def still() -> bool:
         last = truth[-samples:]

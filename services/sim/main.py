@@ -5,8 +5,8 @@
 Outputs (simulator-only keys, read by depth_capture's sim driver, the motor gateway's port
 discovery and the evaluators):
 - `kinbot/sim/<robot>/depth` DepthFrame at `depth_rate_hz`, rendered from the true pose;
-- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves, at `truth_idle_hz` while
-  it stands (every sample is still checked for collisions);
+- `kinbot/sim/<robot>/truth` Truth at `truth_hz` while the robot moves and for its first second
+  standing, then at `truth_idle_hz` (every sample is still checked for collisions);
 - `kinbot/sim/<robot>/collision` Collision when the footprint touches the world (and every
   second while it does);
 - `kinbot/sim/<robot>/serial` SerialPort: published at start and answered as a queryable.
@@ -66,8 +66,8 @@ class SimConfig:
     camera_height_m: float = 0.25
     camera_forward_m: float = 0.0
     truth_hz: float = 50.0
-    # while the pose stands still: a standing robot's truth repeated 50 times a second was most
-    # of what the recorder and the router handled
+    # while the pose has stood still for a second: a standing robot's truth repeated 50 times a
+    # second was most of what the recorder and the router handled
     truth_idle_hz: float = 5.0
     seed: int = 0
     slip_std: float = 0.002  # per-step ground/wheel travel noise, so odometry drifts
@@ -99,25 +99,28 @@ class Host(Protocol):
 
 
 class TruthGate:
-    """Whether a truth sample goes out: every one that moved, the first one standing (when the
-    robot came to rest is a figure), then `idle_hz` a second while the pose stands, so a
-    subscriber still sees the robot standing."""
+    """Whether a truth sample goes out: every one that moved and every one of the first
+    `settle_s` standing (a stop and how long it lasted are figures the evaluators read off the
+    samples, and a short stop may be all a router restart left to the recording), then
+    `idle_hz` a second while the pose stands, so a subscriber still sees the robot standing."""
 
     EPS = 1e-9  # m and rad: a standing plant's pose does not change at all
 
-    def __init__(self, idle_hz: float) -> None:
+    def __init__(self, idle_hz: float, settle_s: float = 1.0) -> None:
         if not idle_hz > 0:
             raise ConfigError(f"sim.truth_idle_hz must be > 0, got {idle_hz}")
         self.period_ns = int(1e9 / idle_hz)
+        self.settle_ns = int(settle_s * 1e9)
         self.last: tuple[float, float, float] | None = None
-        self.moving = True
+        self.moved_ns = 0  # stamp of the last sample that moved
         self.sent_ns = 0
 
     def due(self, pose: tuple[float, float, float], stamp_ns: int) -> bool:
         last, self.last = self.last, pose
-        was_moving = self.moving
-        self.moving = last is None or math.dist(pose, last) > self.EPS
-        if self.moving or was_moving or stamp_ns - self.sent_ns >= self.period_ns:
+        if last is None or math.dist(pose, last) > self.EPS:
+            self.moved_ns = stamp_ns
+        settling = stamp_ns - self.moved_ns <= self.settle_ns
+        if settling or stamp_ns - self.sent_ns >= self.period_ns:
             self.sent_ns = stamp_ns
             return True
         return False
